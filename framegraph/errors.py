@@ -1,0 +1,186 @@
+"""The exception tree of framegraph.
+
+Every error the library raises derives from :class:`FrameGraphError` and carries a
+stable machine-readable ``code`` (the same string the REST API puts in
+``{"error": {"code": ...}}``) plus structured ``details``. Builtin bases are kept
+where they fit, so ``except ValueError`` and ``except LookupError`` still work::
+
+    FrameGraphError
+    ├── InvalidInputError (ValueError)            code "invalid_input"
+    │   ├── InvalidTransformError                 code "invalid_transform"
+    │   ├── InvalidFrameNameError                 code "invalid_input"
+    │   └── PointAtInfinityError                  code "invalid_input"
+    ├── FrameNotFoundError (LookupError)          code "frame_not_found"
+    ├── EdgeNotFoundError (LookupError)           code "edge_not_found"
+    ├── NoPathError (LookupError)                 code "no_path"
+    ├── NotInvertibleError (ValueError)           code "not_invertible"
+    ├── ExtrapolationError (LookupError)          code "extrapolation"
+    │   └── StaleTransformError                   code "stale"
+    ├── LimitExceededError                        code "payload_too_large"
+    ├── UnauthorizedError                         code "unauthorized"
+    └── ServiceUnavailableError (ConnectionError) code "unavailable"
+
+The HTTP layer maps ``code`` to a status in one table, and the Python client rebuilds
+the class from the code with :func:`error_from_code`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+__all__ = [
+    "FrameGraphError",
+    "InvalidInputError",
+    "InvalidTransformError",
+    "InvalidFrameNameError",
+    "PointAtInfinityError",
+    "FrameNotFoundError",
+    "EdgeNotFoundError",
+    "NoPathError",
+    "NotInvertibleError",
+    "ExtrapolationError",
+    "StaleTransformError",
+    "LimitExceededError",
+    "UnauthorizedError",
+    "ServiceUnavailableError",
+    "error_from_code",
+]
+
+
+class FrameGraphError(Exception):
+    """Base class of every framegraph error.
+
+    Parameters
+    ----------
+    message : str
+        A sentence a person understands, naming the frame, field or value at fault.
+    **details
+        JSON-safe structured fields (``frame``, ``target``, ``source``, ``edge``, ...).
+    """
+
+    code = "error"
+
+    def __init__(self, message: str, **details: Any) -> None:
+        super().__init__(message)
+        self.message = message
+        self.details = details
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON error body ``{"code", "message", ...details}``."""
+        return {"code": self.code, "message": self.message, **self.details}
+
+    def __reduce__(self):  # keep details through pickling (threads, multiprocessing)
+        return (_rebuild, (type(self), self.message, self.details))
+
+
+def _rebuild(cls, message, details):
+    return cls(message, **details)
+
+
+class InvalidInputError(FrameGraphError, ValueError):
+    """An argument has the wrong shape, type or value (NaN, inf, out of range)."""
+
+    code = "invalid_input"
+
+
+class InvalidTransformError(InvalidInputError):
+    """A matrix is not a valid transform of the kind declared (or of any kind)."""
+
+    code = "invalid_transform"
+
+
+class InvalidFrameNameError(InvalidInputError):
+    """A frame name breaks the naming rules (1-128 chars of ``[A-Za-z0-9_.-/]``)."""
+
+    code = "invalid_input"
+
+
+class PointAtInfinityError(InvalidInputError):
+    """A homogeneous point with ``h = 0`` (a direction) has no real coordinates."""
+
+    code = "invalid_input"
+
+
+class FrameNotFoundError(FrameGraphError, LookupError):
+    """A frame name is not in the graph."""
+
+    code = "frame_not_found"
+
+
+class EdgeNotFoundError(FrameGraphError, LookupError):
+    """No edge ``parent -> child`` exists."""
+
+    code = "edge_not_found"
+
+
+class NoPathError(FrameGraphError, LookupError):
+    """Two frames are in separate components of the graph."""
+
+    code = "no_path"
+
+
+class NotInvertibleError(FrameGraphError, ValueError):
+    """A transform (or an edge walked backwards) has no inverse."""
+
+    code = "not_invertible"
+
+
+class ExtrapolationError(FrameGraphError, LookupError):
+    """A time outside the history of a dynamic edge was requested."""
+
+    code = "extrapolation"
+
+
+class StaleTransformError(ExtrapolationError):
+    """A dynamic edge has received no sample for longer than its time-to-live."""
+
+    code = "stale"
+
+
+class LimitExceededError(FrameGraphError):
+    """A configured limit (body size, rows, frames, edges, samples) was hit."""
+
+    code = "payload_too_large"
+
+
+class UnauthorizedError(FrameGraphError):
+    """A request lacked the bearer token the service requires."""
+
+    code = "unauthorized"
+
+
+class ServiceUnavailableError(FrameGraphError, ConnectionError):
+    """The client could not reach the service (connection refused, timeout)."""
+
+    code = "unavailable"
+
+
+_BY_CODE: dict[str, type[FrameGraphError]] = {
+    cls.code: cls
+    for cls in (
+        InvalidInputError,
+        InvalidTransformError,
+        FrameNotFoundError,
+        EdgeNotFoundError,
+        NoPathError,
+        NotInvertibleError,
+        ExtrapolationError,
+        StaleTransformError,
+        LimitExceededError,
+        UnauthorizedError,
+        ServiceUnavailableError,
+    )
+}
+
+
+def error_from_code(code: str, message: str, **details: Any) -> FrameGraphError:
+    """Rebuild the library exception for an API error ``code``.
+
+    Examples
+    --------
+    >>> err = error_from_code("no_path", "no path from 'a' to 'b'", target="a", source="b")
+    >>> isinstance(err, NoPathError), err.details["target"]
+    (True, 'a')
+    """
+    cls = _BY_CODE.get(code, FrameGraphError)
+    return cls(message, **details)
