@@ -1,0 +1,647 @@
+"""Quaternions: batch kernels on ``(..., 4)`` arrays and the :class:`Quaternion` value type.
+
+Conventions (stated once, visible at every interface)
+-----------------------------------------------------
+* Component order is ``[x, y, z, w]`` (scalar last, as in the course notes, scipy and
+  ROS). Every function where quaternions enter or leave takes ``scalar_first=False``;
+  pass ``scalar_first=True`` for ``[w, x, y, z]`` (Eigen's constructor, pytransform3d).
+* The product is Hamilton's, exactly as in the notes (section N)::
+
+      v3 = w1 v2 + w2 v1 + v1 x v2,     w3 = w1 w2 - v1 . v2
+
+  so ``R(p q) = R(p) R(q)``: the product composes rotations like matrices do.
+* The norm is ``|q| = sqrt(q . q)``. The notes write ``|q| = q . q``, which is the
+  *squared* norm; the two agree only for unit quaternions.
+* ``q`` and ``-q`` are one rotation (the double cover). The canonical form has
+  ``w >= 0``.
+"""
+
+from __future__ import annotations
+
+from numbers import Real
+
+import numpy as np
+
+from ._validation import DEFAULT_ATOL, as_float_array, as_scalar
+from .errors import InvalidInputError
+
+__all__ = [
+    "Quaternion",
+    "quat_multiply",
+    "quat_conjugate",
+    "quat_inverse",
+    "quat_dot",
+    "quat_norm",
+    "quat_normalize",
+    "quat_is_unit",
+    "quat_rotate",
+    "quat_power",
+    "quat_slerp",
+    "quat_canonical",
+    "quat_angle",
+    "quat_from_matrix",
+    "matrix_from_quat",
+    "quat_from_axis_angle",
+    "axis_angle_from_quat",
+]
+
+
+# --------------------------------------------------------------------------- ordering
+def _in(q, scalar_first: bool, name: str = "q") -> np.ndarray:
+    arr = as_float_array(q, name, last_dims=(4,))
+    return arr[..., [1, 2, 3, 0]] if scalar_first else arr
+
+
+def _out(q: np.ndarray, scalar_first: bool) -> np.ndarray:
+    return q[..., [3, 0, 1, 2]] if scalar_first else q
+
+
+# --------------------------------------------------------------------------- kernels
+def _mul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Hamilton product of scalar-last arrays (trusted)."""
+    px, py, pz, pw = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
+    qx, qy, qz, qw = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    out = np.empty(np.broadcast_shapes(p.shape, q.shape))
+    # v3 = w1 v2 + w2 v1 + v1 x v2 ;  w3 = w1 w2 - v1 . v2
+    out[..., 0] = pw * qx + qw * px + (py * qz - pz * qy)
+    out[..., 1] = pw * qy + qw * py + (pz * qx - px * qz)
+    out[..., 2] = pw * qz + qw * pz + (px * qy - py * qx)
+    out[..., 3] = pw * qw - (px * qx + py * qy + pz * qz)
+    return out
+
+
+def _to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix of scalar-last quaternions (any non-zero norm; trusted)."""
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    n2 = x * x + y * y + z * z + w * w
+    s = 2.0 / n2
+    xs, ys, zs = x * s, y * s, z * s
+    wx, wy, wz = w * xs, w * ys, w * zs
+    xx, xy, xz = x * xs, x * ys, x * zs
+    yy, yz, zz = y * ys, y * zs, z * zs
+    out = np.empty(q.shape[:-1] + (3, 3))
+    out[..., 0, 0] = 1.0 - (yy + zz)
+    out[..., 0, 1] = xy - wz
+    out[..., 0, 2] = xz + wy
+    out[..., 1, 0] = xy + wz
+    out[..., 1, 1] = 1.0 - (xx + zz)
+    out[..., 1, 2] = yz - wx
+    out[..., 2, 0] = xz - wy
+    out[..., 2, 1] = yz + wx
+    out[..., 2, 2] = 1.0 - (xx + yy)
+    return out
+
+
+def _to_matrix_symmetric(q: np.ndarray) -> np.ndarray:
+    """The notes' second (symmetric-diagonal) form, for unit quaternions (trusted)."""
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    out = _to_matrix(q)
+    out[..., 0, 0] = x * x + w * w - y * y - z * z
+    out[..., 1, 1] = -x * x + y * y + w * w - z * z
+    out[..., 2, 2] = -y * y - x * x + z * z + w * w
+    return out
+
+
+def _from_matrix(R: np.ndarray) -> np.ndarray:
+    """Unit scalar-last quaternion of rotation matrices, Shepperd's method (trusted).
+
+    Picks the largest of ``w, x, y, z`` to divide by, so it is exact at 0 and pi.
+    """
+    R = np.asarray(R)
+    flat = R.reshape(-1, 3, 3)
+    n = flat.shape[0]
+    d0, d1, d2 = flat[:, 0, 0], flat[:, 1, 1], flat[:, 2, 2]
+    tr = d0 + d1 + d2
+    choice = np.argmax(np.stack([d0, d1, d2, tr], axis=1), axis=1)
+    q = np.empty((n, 4))
+    m = choice == 3
+    if m.any():
+        r = flat[m]
+        q[m, 0] = r[:, 2, 1] - r[:, 1, 2]
+        q[m, 1] = r[:, 0, 2] - r[:, 2, 0]
+        q[m, 2] = r[:, 1, 0] - r[:, 0, 1]
+        q[m, 3] = 1.0 + tr[m]
+    for i in range(3):
+        m = choice == i
+        if not m.any():
+            continue
+        j, k = (i + 1) % 3, (i + 2) % 3
+        r = flat[m]
+        q[m, i] = 1.0 - tr[m] + 2.0 * r[:, i, i]
+        q[m, j] = r[:, j, i] + r[:, i, j]
+        q[m, k] = r[:, k, i] + r[:, i, k]
+        q[m, 3] = r[:, k, j] - r[:, j, k]
+    q /= np.sqrt(np.einsum("ij,ij->i", q, q))[:, None]
+    return q.reshape(R.shape[:-2] + (4,))
+
+
+def _canonical(q: np.ndarray) -> np.ndarray:
+    """Flip sign so that w > 0, or (w == 0) the first non-zero of x, y, z is > 0."""
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    neg = (w < 0) | ((w == 0) & ((x < 0) | ((x == 0) & ((y < 0) | ((y == 0) & (z < 0))))))
+    return np.where(neg[..., None], -q, q)
+
+
+def _axis_angle(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit axis and angle in [0, pi] of unit quaternions; axis (1, 0, 0) at angle 0."""
+    q = _canonical(q)
+    v = q[..., :3]
+    s = np.linalg.norm(v, axis=-1)
+    angle = 2.0 * np.arctan2(s, q[..., 3])
+    safe = s > 0
+    axis = np.where(safe[..., None], v / np.where(safe, s, 1.0)[..., None],
+                    np.array([1.0, 0.0, 0.0]))
+    return axis, angle
+
+
+def _from_axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    half = 0.5 * angle
+    out = np.empty(np.broadcast_shapes(axis.shape[:-1], np.shape(angle)) + (4,))
+    out[..., :3] = np.sin(half)[..., None] * axis
+    out[..., 3] = np.cos(half)
+    return out
+
+
+def _unit_axis(axis, name: str = "axis") -> np.ndarray:
+    a = as_float_array(axis, name, last_dims=(3,))
+    n = np.linalg.norm(a, axis=-1, keepdims=True)
+    if np.any(n == 0):
+        raise InvalidInputError(f"{name} must be a non-zero vector; got {a.tolist()}",
+                                field=name)
+    return a / n
+
+
+def _rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate vectors ``v`` by unit quaternions ``q`` (trusted): ``q v q^-1``.
+
+    Uses the expansion ``v' = v + 2 w (u x v) + 2 u x (u x v)`` with ``u`` the vector
+    part, two cross products instead of two quaternion products.
+    """
+    u = q[..., :3]
+    w = q[..., 3:4]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+# --------------------------------------------------------------------------- public batch API
+def quat_multiply(p, q, *, scalar_first: bool = False) -> np.ndarray:
+    """Hamilton product ``p q`` of quaternions, batched over leading dimensions.
+
+    Parameters
+    ----------
+    p, q : array_like, shape (..., 4)
+        Quaternions ``[x, y, z, w]`` (or ``[w, x, y, z]`` with ``scalar_first=True``).
+
+    Returns
+    -------
+    ndarray, shape (..., 4)
+        ``v3 = w1 v2 + w2 v1 + v1 x v2``, ``w3 = w1 w2 - v1 . v2``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> i, j = [1, 0, 0, 0], [0, 1, 0, 0]
+    >>> quat_multiply(i, j)          # i j = k
+    array([0., 0., 1., 0.])
+    >>> quat_multiply(j, i)          # j i = -k: not commutative
+    array([ 0.,  0., -1.,  0.])
+    """
+    return _out(_mul(_in(p, scalar_first, "p"), _in(q, scalar_first, "q")), scalar_first)
+
+
+def quat_conjugate(q, *, scalar_first: bool = False) -> np.ndarray:
+    """Conjugate ``q* = [-v, w]`` (the inverse of a unit quaternion)."""
+    a = _in(q, scalar_first).copy()
+    a[..., :3] *= -1.0
+    return _out(a, scalar_first)
+
+
+def quat_inverse(q, *, scalar_first: bool = False) -> np.ndarray:
+    """Inverse ``q^-1 = q* / |q|^2``, valid for any non-zero quaternion."""
+    a = _in(q, scalar_first)
+    n2 = np.einsum("...i,...i->...", a, a)
+    if np.any(n2 == 0):
+        raise InvalidInputError("the zero quaternion has no inverse", field="q")
+    c = a.copy()
+    c[..., :3] *= -1.0
+    return _out(c / n2[..., None], scalar_first)
+
+
+def quat_dot(p, q) -> np.ndarray:
+    """Dot product ``p . q = p_w q_w + p_v . q_v`` (order-independent)."""
+    a = as_float_array(p, "p", last_dims=(4,))
+    b = as_float_array(q, "q", last_dims=(4,))
+    return np.einsum("...i,...i->...", a, b)
+
+
+def quat_norm(q) -> np.ndarray:
+    """Norm ``|q| = sqrt(q . q)`` (the notes' ``q . q`` is its square)."""
+    a = as_float_array(q, "q", last_dims=(4,))
+    return np.sqrt(np.einsum("...i,...i->...", a, a))
+
+
+def quat_normalize(q) -> np.ndarray:
+    """``q / |q|``; the zero quaternion is an error (order-independent)."""
+    a = as_float_array(q, "q", last_dims=(4,))
+    n = np.sqrt(np.einsum("...i,...i->...", a, a))
+    if np.any(n == 0):
+        raise InvalidInputError("the zero quaternion cannot be normalised", field="q")
+    return a / n[..., None]
+
+
+def quat_is_unit(q, *, atol: float = DEFAULT_ATOL) -> np.ndarray:
+    """Whether ``| |q| - 1 | <= atol`` (order-independent)."""
+    return np.abs(quat_norm(q) - 1.0) <= atol
+
+
+def quat_canonical(q, *, scalar_first: bool = False) -> np.ndarray:
+    """The representative of ``{q, -q}`` with ``w >= 0`` (ties broken on x, then y, z)."""
+    return _out(_canonical(_in(q, scalar_first)), scalar_first)
+
+
+def quat_rotate(q, vectors, *, scalar_first: bool = False) -> np.ndarray:
+    """Rotate vectors by unit quaternions: ``N' = q N q^-1``, vectorised.
+
+    Parameters
+    ----------
+    q : array_like, shape (4,) or (N, 4)
+        Unit quaternions (normalised here if they are not).
+    vectors : array_like, shape (3,) or (N, 3)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> q = [0, 0, np.sqrt(0.5), np.sqrt(0.5)]      # 90 degrees about z
+    >>> quat_rotate(q, [1.0, 0.0, 0.0]).round(12)
+    array([0., 1., 0.])
+    """
+    a = quat_normalize(_in(q, scalar_first))
+    v = as_float_array(vectors, "vectors", last_dims=(3,))
+    return _rotate(a, v)
+
+
+def quat_power(q, n, *, scalar_first: bool = False) -> np.ndarray:
+    """Power ``q^n`` for real ``n``: a rotation by ``n theta`` about the same axis.
+
+    For a quaternion of norm ``r``, ``q^n = r^n [sin(n phi) u, cos(n phi)]`` where
+    ``q = r [sin(phi) u, cos(phi)]`` with ``phi`` in ``[0, pi]`` (the principal branch).
+    For integer ``n`` this equals the ``n``-fold product exactly (up to rounding); for
+    ``q = -1`` and non-integer ``n`` the axis is undefined and ``(1, 0, 0)`` is used.
+    """
+    a = _in(q, scalar_first)
+    n = np.asarray(as_float_array(n, "n"))
+    r = np.sqrt(np.einsum("...i,...i->...", a, a))
+    if np.any(r == 0) and np.any(n <= 0):
+        raise InvalidInputError("the zero quaternion has no non-positive power", field="q")
+    v = a[..., :3]
+    s = np.linalg.norm(v, axis=-1)
+    phi = np.arctan2(s, a[..., 3])
+    safe = s > 0
+    u = np.where(safe[..., None], v / np.where(safe, s, 1.0)[..., None], np.array([1., 0, 0]))
+    rn = np.where(r > 0, r, 1.0) ** n * (r > 0)
+    out = np.empty(np.broadcast_shapes(a.shape[:-1], n.shape) + (4,))
+    out[..., :3] = (rn * np.sin(n * phi))[..., None] * u
+    out[..., 3] = rn * np.cos(n * phi)
+    return _out(out, scalar_first)
+
+
+def quat_slerp(q0, q1, t, *, shortest: bool = True, scalar_first: bool = False) -> np.ndarray:
+    """Spherical linear interpolation between unit quaternions.
+
+    ``slerp(q0, q1, t) = q0 (q0^-1 q1)^t``: constant angular speed, ``t = 0`` gives
+    ``q0`` and ``t = 1`` gives ``q1``. With ``shortest=True`` (default) ``q1`` is
+    replaced by ``-q1`` when ``q0 . q1 < 0``, so the path is the short arc between the
+    two *rotations*.
+
+    Parameters
+    ----------
+    q0, q1 : array_like, shape (..., 4)
+    t : float or array_like
+        Broadcast against the leading dimensions.
+    """
+    a = quat_normalize(_in(q0, scalar_first, "q0"))
+    b = quat_normalize(_in(q1, scalar_first, "q1"))
+    t = np.asarray(as_float_array(t, "t"))
+    return _out(_slerp(a, b, t, shortest), scalar_first)
+
+
+def _slerp(a: np.ndarray, b: np.ndarray, t, shortest: bool = True) -> np.ndarray:
+    dot = np.einsum("...i,...i->...", a, b)
+    if shortest:
+        b = np.where((dot < 0)[..., None], -b, b)
+        dot = np.abs(dot)
+    dot = np.clip(dot, -1.0, 1.0)
+    omega = np.arccos(dot)
+    so = np.sin(omega)
+    small = so < 1e-9
+    so_safe = np.where(small, 1.0, so)
+    w0 = np.where(small, 1.0 - t, np.sin((1.0 - t) * omega) / so_safe)
+    w1 = np.where(small, t, np.sin(t * omega) / so_safe)
+    out = w0[..., None] * a + w1[..., None] * b
+    return out / np.linalg.norm(out, axis=-1, keepdims=True)
+
+
+def quat_angle(p, q, *, scalar_first: bool = False) -> np.ndarray:
+    """Angle in radians, in ``[0, pi]``, of the rotation taking ``p`` to ``q``.
+
+    Sign-invariant: ``quat_angle(p, -p) == 0``.
+    """
+    a = quat_normalize(_in(p, scalar_first, "p"))
+    b = quat_normalize(_in(q, scalar_first, "q"))
+    d = np.abs(np.einsum("...i,...i->...", a, b))
+    # 2 atan2(|p^-1 q|_v, |p . q|) is accurate near 0 unlike 2 acos(|p . q|)
+    rel = _mul(np.concatenate([-a[..., :3], a[..., 3:]], axis=-1), b)
+    return 2.0 * np.arctan2(np.linalg.norm(rel[..., :3], axis=-1), d)
+
+
+def quat_from_matrix(matrix, *, scalar_first: bool = False, atol: float = DEFAULT_ATOL):
+    """Unit quaternion (canonical, ``w >= 0``) of rotation matrices ``(..., 3, 3)``.
+
+    The matrix is validated (orthonormal, ``det = +1`` within ``atol``).
+    """
+    from .rotations import check_rotation
+
+    R = check_rotation(matrix, atol=atol, name="matrix")
+    return _out(_canonical(_from_matrix(R)), scalar_first)
+
+
+def matrix_from_quat(q, *, scalar_first: bool = False, form: str = "rodrigues",
+                     unit_atol: float = DEFAULT_ATOL) -> np.ndarray:
+    """Rotation matrix of unit quaternions, ``R(q) = I + 2 w [v]x + 2 [v]x^2``.
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 4)
+        Quaternions within ``unit_atol`` of unit length.
+    form : {"rodrigues", "symmetric"}
+        The notes give two equal forms: diagonal ``1 - 2 (y^2 + z^2)`` ("rodrigues")
+        or ``x^2 + w^2 - y^2 - z^2`` ("symmetric"); equal for unit quaternions.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> matrix_from_quat([0, 0, np.sqrt(0.5), np.sqrt(0.5)]).round(12)
+    array([[ 0., -1.,  0.],
+           [ 1.,  0.,  0.],
+           [ 0.,  0.,  1.]])
+    """
+    a = _in(q, scalar_first)
+    _check_unit(a, unit_atol)
+    if form == "rodrigues":
+        return _to_matrix(a)
+    if form == "symmetric":
+        return _to_matrix_symmetric(a / np.linalg.norm(a, axis=-1, keepdims=True))
+    raise InvalidInputError(f"form must be 'rodrigues' or 'symmetric'; got {form!r}",
+                            field="form")
+
+
+def quat_from_axis_angle(axis, angle, *, degrees: bool = False,
+                         scalar_first: bool = False) -> np.ndarray:
+    """``q = [sin(theta/2) n, cos(theta/2)]`` for a rotation of ``angle`` about ``axis``.
+
+    ``axis`` need not be unit length (it is normalised) but must be non-zero.
+    """
+    n = _unit_axis(axis)
+    ang = as_float_array(angle, "angle")
+    if degrees:
+        ang = np.deg2rad(ang)
+    return _out(_from_axis_angle(n, ang), scalar_first)
+
+
+def axis_angle_from_quat(q, *, degrees: bool = False, scalar_first: bool = False):
+    """Unit axis and angle in ``[0, pi]`` (``[0, 180]`` with degrees) of quaternions.
+
+    At angle 0 the axis is undefined; ``(1, 0, 0)`` is returned.
+    """
+    a = quat_normalize(_in(q, scalar_first))
+    axis, angle = _axis_angle(a)
+    return axis, (np.rad2deg(angle) if degrees else angle)
+
+
+def _check_unit(a: np.ndarray, atol: float) -> None:
+    n = np.sqrt(np.einsum("...i,...i->...", a, a))
+    off = np.abs(n - 1.0)
+    if off.size and np.max(off) > atol:
+        i = int(np.argmax(off.reshape(-1)))
+        raise InvalidInputError(
+            f"quaternion must have unit norm within {atol:g}; got norm "
+            f"{n.reshape(-1)[i]:.9g}" + (f" at index {i}" if a.ndim > 1 else "")
+            + " (normalise it first, or use Quaternion(...).normalized())",
+            field="quaternion", norm=float(n.reshape(-1)[i]))
+
+
+# --------------------------------------------------------------------------- value type
+class Quaternion:
+    """An immutable quaternion ``x i + y j + z k + w``.
+
+    Parameters
+    ----------
+    x, y, z, w : float
+        Components; the constructor takes them by name or in the order ``x, y, z, w``
+        (scalar last). Use :meth:`from_array` with ``scalar_first=True`` for
+        ``[w, x, y, z]`` data.
+
+    Notes
+    -----
+    ``*`` is the Hamilton product (or scaling by a real number); ``**`` the power
+    ``q^n``; ``==`` compares components exactly (use :meth:`isclose` for tolerance
+    and for the double cover ``q ~ -q``).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> q = Quaternion.from_axis_angle([0, 0, 1], 90, degrees=True)
+    >>> q.rotate([1.0, 0.0, 0.0]).round(12)
+    array([0., 1., 0.])
+    >>> (q ** 2).isclose(Quaternion.from_axis_angle([0, 0, 1], np.pi))
+    True
+    """
+
+    __slots__ = ("_q",)
+
+    def __init__(self, x: float = 0.0, y: float = 0.0, z: float = 0.0, w: float = 1.0):
+        q = as_float_array([x, y, z, w], "quaternion")
+        if q.shape != (4,):
+            raise InvalidInputError("Quaternion takes four scalars x, y, z, w; got shape "
+                                    f"{q.shape}", field="quaternion")
+        q.setflags(write=False)
+        self._q = q
+
+    # construction ------------------------------------------------------------------
+    @classmethod
+    def _trusted(cls, q: np.ndarray) -> Quaternion:
+        obj = cls.__new__(cls)
+        q = np.array(q, dtype=np.float64)
+        q.setflags(write=False)
+        obj._q = q
+        return obj
+
+    @classmethod
+    def identity(cls) -> Quaternion:
+        """The identity rotation ``[0, 0, 0, 1]``."""
+        return cls(0.0, 0.0, 0.0, 1.0)
+
+    @classmethod
+    def from_array(cls, array, *, scalar_first: bool = False) -> Quaternion:
+        """From a length-4 array, ``[x, y, z, w]`` unless ``scalar_first=True``."""
+        arr = as_float_array(array, "quaternion")
+        if arr.shape != (4,):
+            raise InvalidInputError(f"quaternion must have shape (4,); got {arr.shape}",
+                                    field="quaternion")
+        return cls._trusted(_in(arr, scalar_first, "quaternion"))
+
+    @classmethod
+    def from_matrix(cls, matrix, *, atol: float = DEFAULT_ATOL) -> Quaternion:
+        """The unit quaternion (``w >= 0``) of a 3x3 rotation matrix."""
+        m = as_float_array(matrix, "matrix", last_dims=(3, 3))
+        if m.shape != (3, 3):
+            raise InvalidInputError(f"matrix must have shape (3, 3); got {m.shape}",
+                                    field="matrix")
+        return cls._trusted(quat_from_matrix(m, atol=atol))
+
+    @classmethod
+    def from_axis_angle(cls, axis, angle: float, *, degrees: bool = False) -> Quaternion:
+        """``[sin(theta/2) n, cos(theta/2)]``."""
+        return cls._trusted(quat_from_axis_angle(axis, as_scalar(angle, "angle"),
+                                                 degrees=degrees))
+
+    @classmethod
+    def from_rotvec(cls, rotvec, *, degrees: bool = False) -> Quaternion:
+        """From a rotation vector (axis times angle)."""
+        from .rotations import quat_from_rotvec
+
+        return cls._trusted(quat_from_rotvec(rotvec, degrees=degrees))
+
+    @classmethod
+    def from_rpy(cls, rpy, *, degrees: bool = False) -> Quaternion:
+        """From roll, pitch, yaw about fixed axes: ``Rz(yaw) Ry(pitch) Rx(roll)``."""
+        from .rotations import matrix_from_rpy
+
+        return cls._trusted(_canonical(_from_matrix(matrix_from_rpy(rpy, degrees=degrees))))
+
+    @classmethod
+    def from_euler(cls, seq: str, angles, *, degrees: bool = False) -> Quaternion:
+        """From Euler angles (scipy's rule: lowercase extrinsic, uppercase intrinsic)."""
+        from .rotations import matrix_from_euler
+
+        m = matrix_from_euler(seq, angles, degrees=degrees)
+        return cls._trusted(_canonical(_from_matrix(m)))
+
+    # components ----------------------------------------------------------------------
+    x = property(lambda self: float(self._q[0]), doc="First vector component.")
+    y = property(lambda self: float(self._q[1]), doc="Second vector component.")
+    z = property(lambda self: float(self._q[2]), doc="Third vector component.")
+    w = property(lambda self: float(self._q[3]), doc="Scalar component.")
+
+    @property
+    def vector(self) -> np.ndarray:
+        """The vector part ``[x, y, z]`` (a copy)."""
+        return self._q[:3].copy()
+
+    def as_array(self, *, scalar_first: bool = False) -> np.ndarray:
+        """``[x, y, z, w]`` (or ``[w, x, y, z]``), a copy."""
+        return _out(self._q.copy(), scalar_first)
+
+    def as_dict(self) -> dict[str, float]:
+        """``{"x", "y", "z", "w"}``: the wire form, whose order is never guessed."""
+        return {"x": self.x, "y": self.y, "z": self.z, "w": self.w}
+
+    # algebra ---------------------------------------------------------------------------
+    def __mul__(self, other):
+        if isinstance(other, Quaternion):
+            return Quaternion._trusted(_mul(self._q, other._q))
+        if isinstance(other, Real):
+            return Quaternion._trusted(self._q * float(other))
+        return NotImplemented
+
+    def __rmul__(self, other):
+        if isinstance(other, Real):
+            return Quaternion._trusted(self._q * float(other))
+        return NotImplemented
+
+    def __neg__(self) -> Quaternion:
+        return Quaternion._trusted(-self._q)
+
+    def __pow__(self, n) -> Quaternion:
+        if not isinstance(n, Real):
+            return NotImplemented
+        return Quaternion._trusted(quat_power(self._q, float(n)))
+
+    def __eq__(self, other) -> bool:
+        if not isinstance(other, Quaternion):
+            return NotImplemented
+        return bool(np.array_equal(self._q, other._q))
+
+    def __hash__(self) -> int:
+        return hash(self._q.tobytes())
+
+    def conjugate(self) -> Quaternion:
+        """``q* = [-v, w]``."""
+        return Quaternion._trusted(quat_conjugate(self._q))
+
+    def inverse(self) -> Quaternion:
+        """``q* / |q|^2`` (also for non-unit quaternions)."""
+        return Quaternion._trusted(quat_inverse(self._q))
+
+    def dot(self, other: Quaternion) -> float:
+        """``p . q = p_w q_w + p_v . q_v``."""
+        return float(np.dot(self._q, other._q))
+
+    def norm(self) -> float:
+        """``sqrt(q . q)`` (the notes' ``q . q`` is the squared norm)."""
+        return float(np.sqrt(np.dot(self._q, self._q)))
+
+    def normalized(self) -> Quaternion:
+        """``q / |q|``."""
+        return Quaternion._trusted(quat_normalize(self._q))
+
+    def is_unit(self, *, atol: float = DEFAULT_ATOL) -> bool:
+        """Whether ``| |q| - 1 | <= atol``."""
+        return bool(abs(self.norm() - 1.0) <= atol)
+
+    def canonical(self) -> Quaternion:
+        """The sign with ``w >= 0`` (same rotation)."""
+        return Quaternion._trusted(_canonical(self._q))
+
+    # rotations -------------------------------------------------------------------------
+    def to_matrix(self, *, form: str = "rodrigues") -> np.ndarray:
+        """The 3x3 rotation matrix (requires a unit quaternion within 1e-6)."""
+        return matrix_from_quat(self._q, form=form)
+
+    def to_axis_angle(self, *, degrees: bool = False) -> tuple[np.ndarray, float]:
+        """Unit axis and angle in ``[0, pi]``."""
+        axis, angle = axis_angle_from_quat(self._q, degrees=degrees)
+        return axis, float(angle)
+
+    def rotate(self, points) -> np.ndarray:
+        """Rotate points ``(3,)`` or ``(N, 3)`` by ``q N q^-1`` (vectorised)."""
+        self._require_unit()
+        return _rotate(self._q, as_float_array(points, "points", last_dims=(3,)))
+
+    def rotate_by_conjugation(self, point) -> np.ndarray:
+        """The notes' literal ``q [N, 0] q^-1`` for one point (reference for ``rotate``)."""
+        p = as_float_array(point, "point", last_dims=(3,))
+        pq = np.concatenate([p, [0.0]])
+        return _mul(_mul(self._q, pq), quat_inverse(self._q))[:3]
+
+    def slerp(self, other: Quaternion, t: float) -> Quaternion:
+        """Shortest-arc interpolation: ``t = 0`` is ``self``, ``t = 1`` is ``other``."""
+        return Quaternion._trusted(quat_slerp(self._q, other._q, as_scalar(t, "t")))
+
+    def angle_to(self, other: Quaternion, *, degrees: bool = False) -> float:
+        """Angle of the rotation between ``self`` and ``other``, in ``[0, pi]``."""
+        a = float(quat_angle(self._q, other._q))
+        return float(np.rad2deg(a)) if degrees else a
+
+    def isclose(self, other: Quaternion, *, atol: float = DEFAULT_ATOL,
+                rotation: bool = True) -> bool:
+        """Component-wise closeness; with ``rotation=True`` ``q`` and ``-q`` match."""
+        if np.allclose(self._q, other._q, rtol=0, atol=atol):
+            return True
+        return bool(rotation and np.allclose(self._q, -other._q, rtol=0, atol=atol))
+
+    def _require_unit(self) -> None:
+        _check_unit(self._q, DEFAULT_ATOL)
+
+    def __repr__(self) -> str:
+        return f"Quaternion(x={self.x:.9g}, y={self.y:.9g}, z={self.z:.9g}, w={self.w:.9g})"

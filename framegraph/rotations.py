@@ -1,0 +1,474 @@
+"""Rotation matrices and every conversion between rotation representations.
+
+Conventions
+-----------
+* Angles are radians; every function that takes or returns angles has
+  ``degrees=False``.
+* Matrices act on column vectors: ``p_a = R_a_b @ p_b`` (course notes, section A).
+* Roll-pitch-yaw is about *fixed* axes, pre-multiplied:
+  ``R = Rz(yaw) @ Ry(pitch) @ Rx(roll)`` (ROS/URDF ``rpy``).
+* Euler sequences follow scipy's rule: lowercase letters are extrinsic (fixed axes,
+  applied right to left), uppercase intrinsic (moving axes, post-multiplied):
+  ``"xyz"`` with angles ``(a, b, c)`` is ``Rz(c) Ry(b) Rx(a)``; ``"XYZ"`` is
+  ``Rx(a) Ry(b) Rz(c)``. The notes' "Euler zyx" ``Rx(alpha) Ry(beta) Rz(theta)`` is
+  the intrinsic sequence ``"XYZ"`` with angles ``(alpha, beta, theta)``
+  (equivalently extrinsic ``"zyx"`` with ``(theta, beta, alpha)``).
+* Gimbal lock (second angle 0 or pi for proper sequences, +-pi/2 for Tait-Bryan): the
+  third angle is set to 0, the first absorbs the rotation, and a
+  :class:`GimbalLockWarning` is issued. Never a NaN.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+
+from ._validation import DEFAULT_ATOL, as_float_array
+from .errors import InvalidInputError, InvalidTransformError
+from .quaternion import (
+    _axis_angle,
+    _canonical,
+    _from_matrix,
+    _to_matrix,
+    _unit_axis,
+)
+
+__all__ = [
+    "GimbalLockWarning",
+    "rot2d",
+    "rot2d_homogeneous",
+    "translation2d",
+    "rot_x",
+    "rot_y",
+    "rot_z",
+    "skew",
+    "check_rotation",
+    "rotation_residual",
+    "is_rotation",
+    "nearest_rotation",
+    "matrix_from_rpy",
+    "rpy_from_matrix",
+    "matrix_from_euler",
+    "euler_from_matrix",
+    "matrix_from_axis_angle",
+    "axis_angle_from_matrix",
+    "matrix_from_rotvec",
+    "rotvec_from_matrix",
+    "quat_from_rotvec",
+    "rotvec_from_quat",
+    "quat_from_euler",
+    "euler_from_quat",
+]
+
+
+class GimbalLockWarning(UserWarning):
+    """Euler extraction met a singular configuration; the third angle was set to 0."""
+
+
+def _angles(angle, degrees: bool, name: str = "angle") -> np.ndarray:
+    a = as_float_array(angle, name)
+    return np.deg2rad(a) if degrees else a
+
+
+# --------------------------------------------------------------------------- 2D
+def rot2d(theta, *, degrees: bool = False) -> np.ndarray:
+    """2D rotation ``R(theta) = [[cos, -sin], [sin, cos]]``, shape ``(..., 2, 2)``.
+
+    Examples
+    --------
+    >>> rot2d(90, degrees=True).round(12) @ [1.0, 0.0]
+    array([0., 1.])
+    """
+    t = _angles(theta, degrees, "theta")
+    c, s = np.cos(t), np.sin(t)
+    out = np.empty(t.shape + (2, 2))
+    out[..., 0, 0], out[..., 0, 1] = c, -s
+    out[..., 1, 0], out[..., 1, 1] = s, c
+    return out
+
+
+def rot2d_homogeneous(theta, *, degrees: bool = False) -> np.ndarray:
+    """The 3x3 homogeneous form of :func:`rot2d` (notes, section A)."""
+    r = rot2d(theta, degrees=degrees)
+    out = np.zeros(r.shape[:-2] + (3, 3))
+    out[..., :2, :2] = r
+    out[..., 2, 2] = 1.0
+    return out
+
+
+def translation2d(tx: float, ty: float) -> np.ndarray:
+    """The 3x3 homogeneous translation ``[[1, 0, tx], [0, 1, ty], [0, 0, 1]]`` (section B)."""
+    t = as_float_array([tx, ty], "translation")
+    out = np.eye(3)
+    out[:2, 2] = t
+    return out
+
+
+# --------------------------------------------------------------------------- elementary 3D
+def _elementary(axis: int, angle) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    out = np.zeros(np.shape(angle) + (3, 3))
+    i, j = (axis + 1) % 3, (axis + 2) % 3
+    out[..., axis, axis] = 1.0
+    out[..., i, i], out[..., i, j] = c, -s
+    out[..., j, i], out[..., j, j] = s, c
+    return out
+
+
+def rot_x(angle, *, degrees: bool = False) -> np.ndarray:
+    """Rotation about x: ``[[1, 0, 0], [0, c, -s], [0, s, c]]`` (section D)."""
+    return _elementary(0, _angles(angle, degrees))
+
+
+def rot_y(angle, *, degrees: bool = False) -> np.ndarray:
+    """Rotation about y: ``[[c, 0, s], [0, 1, 0], [-s, 0, c]]`` (section D)."""
+    return _elementary(1, _angles(angle, degrees))
+
+
+def rot_z(angle, *, degrees: bool = False) -> np.ndarray:
+    """Rotation about z: ``[[c, -s, 0], [s, c, 0], [0, 0, 1]]`` (section D).
+
+    Examples
+    --------
+    >>> rot_z(90, degrees=True).round(12)
+    array([[ 0., -1.,  0.],
+           [ 1.,  0.,  0.],
+           [ 0.,  0.,  1.]])
+    """
+    return _elementary(2, _angles(angle, degrees))
+
+
+def skew(v) -> np.ndarray:
+    """The cross-product matrix ``[v]x`` with ``[v]x u = v x u``."""
+    a = as_float_array(v, "v", last_dims=(3,))
+    out = np.zeros(a.shape[:-1] + (3, 3))
+    out[..., 0, 1], out[..., 0, 2] = -a[..., 2], a[..., 1]
+    out[..., 1, 0], out[..., 1, 2] = a[..., 2], -a[..., 0]
+    out[..., 2, 0], out[..., 2, 1] = -a[..., 1], a[..., 0]
+    return out
+
+
+# --------------------------------------------------------------------------- validation
+def rotation_residual(matrix) -> tuple[float, float]:
+    """``(max |R^T R - I|, det R)`` of a 3x3 matrix (or the worst over a batch)."""
+    R = as_float_array(matrix, "matrix", last_dims=(3, 3))
+    orth = np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(3))
+    det = np.linalg.det(R)
+    if R.ndim == 2:
+        return float(orth.max()), float(det)
+    k = int(np.argmax(orth.reshape(len(orth.reshape(-1, 9)), 9).max(axis=1)
+                      + np.abs(det.reshape(-1) - 1)))
+    return float(orth.reshape(-1, 9)[k].max()), float(det.reshape(-1)[k])
+
+
+def check_rotation(matrix, *, atol: float = DEFAULT_ATOL, name: str = "rotation",
+                   error=InvalidTransformError) -> np.ndarray:
+    """Validate rotation matrices (section E) and return them as a float array.
+
+    A rotation is orthogonal (``R^-1 = R^T``, i.e. orthonormal columns) and has
+    ``det R = +1``. Both are checked within ``atol``; the error names the residual.
+
+    Examples
+    --------
+    >>> check_rotation(np.diag([1.0, 1.0, -1.0]))
+    Traceback (most recent call last):
+    ...
+    framegraph.errors.InvalidTransformError: rotation has determinant -1 (a reflection); expected +1 within 1e-06
+    """
+    R = as_float_array(matrix, name, last_dims=(3, 3), error=error)
+    orth = np.max(np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(3)), axis=(-2, -1))
+    det = np.linalg.det(R)
+    if np.any(orth > atol):
+        k = np.unravel_index(np.argmax(orth), orth.shape) if orth.ndim else ()
+        where = f" at index {tuple(int(i) for i in k)}" if orth.ndim else ""
+        raise error(
+            f"{name} is not orthonormal{where}: max |R^T R - I| = {float(orth[k]):.3g} "
+            f"exceeds tolerance {atol:g} (use nearest_rotation() for noisy data)",
+            field=name, residual=float(orth[k]), tolerance=atol)
+    if np.any(np.abs(det - 1.0) > atol):
+        k = np.unravel_index(np.argmax(np.abs(det - 1.0)), det.shape) if det.ndim else ()
+        where = f" at index {tuple(int(i) for i in k)}" if det.ndim else ""
+        d = float(det[k])
+        what = " (a reflection)" if d < 0 else ""
+        raise error(f"{name} has determinant {d:.6g}{what}{where}; expected +1 within "
+                    f"{atol:g}", field=name, determinant=d, tolerance=atol)
+    return R
+
+
+def is_rotation(matrix, *, atol: float = DEFAULT_ATOL) -> bool:
+    """Whether ``matrix`` is a rotation within ``atol`` (see :func:`check_rotation`)."""
+    try:
+        check_rotation(matrix, atol=atol)
+    except InvalidInputError:
+        return False
+    return True
+
+
+def nearest_rotation(matrix) -> np.ndarray:
+    """The rotation closest to ``matrix`` in the Frobenius norm (SVD projection).
+
+    For noisy calibration data: ``U diag(1, 1, det(U V^T)) V^T`` where
+    ``matrix = U S V^T``; the ``det`` factor keeps the result a proper rotation.
+    """
+    M = as_float_array(matrix, "matrix", last_dims=(3, 3))
+    U, _, Vt = np.linalg.svd(M)
+    d = np.sign(np.linalg.det(U @ Vt))
+    d = np.where(d == 0, 1.0, d)
+    D = np.zeros(M.shape[:-2] + (3, 3))
+    D[..., 0, 0] = 1.0
+    D[..., 1, 1] = 1.0
+    D[..., 2, 2] = d
+    return U @ D @ Vt
+
+
+# --------------------------------------------------------------------------- axis-angle
+def matrix_from_axis_angle(axis, angle, *, degrees: bool = False,
+                           form: str = "skew") -> np.ndarray:
+    """Rodrigues' rotation matrix of ``angle`` about ``axis`` (sections G and N).
+
+    Parameters
+    ----------
+    axis : array_like, shape (..., 3)
+        Non-zero; normalised here.
+    angle : float or array_like
+    form : {"skew", "outer"}
+        ``"skew"``: ``R = I + sin(theta) [n]x + (1 - cos(theta)) [n]x^2`` (section N).
+        ``"outer"``: ``R = cos(theta) I + (1 - cos(theta)) n n^T + sin(theta) [n]x``
+        (section G; the notes print ``I`` where ``cos(theta) I`` belongs, a slip: since
+        ``[n]x^2 = n n^T - I`` the two forms agree only with the cosine).
+
+    Examples
+    --------
+    >>> matrix_from_axis_angle([0, 0, 1], 90, degrees=True).round(12)
+    array([[ 0., -1.,  0.],
+           [ 1.,  0.,  0.],
+           [ 0.,  0.,  1.]])
+    """
+    n = _unit_axis(axis)
+    t = _angles(angle, degrees)
+    c, s = np.cos(t)[..., None, None], np.sin(t)[..., None, None]
+    K = skew(n)
+    eye = np.eye(3)
+    if form == "skew":
+        return eye + s * K + (1.0 - c) * (K @ K)
+    if form == "outer":
+        return c * eye + (1.0 - c) * (n[..., :, None] * n[..., None, :]) + s * K
+    raise InvalidInputError(f"form must be 'skew' or 'outer'; got {form!r}", field="form")
+
+
+def axis_angle_from_matrix(matrix, *, degrees: bool = False, atol: float = DEFAULT_ATOL):
+    """Unit axis and angle in ``[0, pi]`` of rotation matrices.
+
+    The axis is the eigenvector of eigenvalue 1 (section E.4; the others are
+    ``e^{+-i theta}``), computed through Shepperd's quaternion extraction rather than
+    an eigen-solver, so it is exact near ``theta = 0`` and ``theta = pi``. At angle 0
+    the axis is undefined and ``(1, 0, 0)`` is returned; at ``pi`` the sign of the axis
+    is arbitrary (both are the same rotation).
+    """
+    R = check_rotation(matrix, atol=atol, name="matrix")
+    axis, angle = _axis_angle(_from_matrix(R))
+    return axis, (np.rad2deg(angle) if degrees else angle)
+
+
+def matrix_from_rotvec(rotvec, *, degrees: bool = False) -> np.ndarray:
+    """Rotation matrix of a rotation vector ``theta n`` (the zero vector is identity)."""
+    v = as_float_array(rotvec, "rotvec", last_dims=(3,))
+    return _to_matrix(_quat_from_rotvec(np.deg2rad(v) if degrees else v))
+
+
+def rotvec_from_matrix(matrix, *, degrees: bool = False, atol: float = DEFAULT_ATOL):
+    """Rotation vector ``theta n`` with ``theta`` in ``[0, pi]``."""
+    R = check_rotation(matrix, atol=atol, name="matrix")
+    return rotvec_from_quat(_from_matrix(R), degrees=degrees)
+
+
+def _quat_from_rotvec(v: np.ndarray) -> np.ndarray:
+    theta = np.linalg.norm(v, axis=-1)
+    # sin(theta/2)/theta, with its Taylor series near 0 (no division by zero)
+    small = theta < 1e-4
+    t2 = theta * theta
+    k = np.where(small, 0.5 - t2 / 48.0 + t2 * t2 / 3840.0,
+                 np.sin(0.5 * theta) / np.where(small, 1.0, theta))
+    out = np.empty(v.shape[:-1] + (4,))
+    out[..., :3] = k[..., None] * v
+    out[..., 3] = np.cos(0.5 * theta)
+    return out
+
+
+def quat_from_rotvec(rotvec, *, degrees: bool = False, scalar_first: bool = False):
+    """Unit quaternion of a rotation vector."""
+    v = as_float_array(rotvec, "rotvec", last_dims=(3,))
+    q = _quat_from_rotvec(np.deg2rad(v) if degrees else v)
+    return q[..., [3, 0, 1, 2]] if scalar_first else q
+
+
+def rotvec_from_quat(q, *, degrees: bool = False, scalar_first: bool = False):
+    """Rotation vector of quaternions (angle in ``[0, pi]``)."""
+    a = as_float_array(q, "q", last_dims=(4,))
+    if scalar_first:
+        a = a[..., [1, 2, 3, 0]]
+    a = _canonical(a / np.linalg.norm(a, axis=-1, keepdims=True))
+    axis, angle = _axis_angle(a)
+    v = axis * angle[..., None]
+    return np.rad2deg(v) if degrees else v
+
+
+# --------------------------------------------------------------------------- Euler angles
+_AXES = {"x": 0, "y": 1, "z": 2}
+
+
+def _parse_seq(seq) -> tuple[list[int], bool]:
+    if not isinstance(seq, str) or len(seq) != 3:
+        raise InvalidInputError(f"seq must be a 3-letter axis sequence like 'xyz' or 'ZYX'; "
+                                f"got {seq!r}", field="seq")
+    if not (seq.islower() or seq.isupper()) or any(c.lower() not in _AXES for c in seq):
+        raise InvalidInputError(
+            f"seq {seq!r} must be three of x, y, z, all lowercase (extrinsic) or all "
+            "uppercase (intrinsic)", field="seq")
+    axes = [_AXES[c.lower()] for c in seq]
+    if axes[0] == axes[1] or axes[1] == axes[2]:
+        raise InvalidInputError(f"seq {seq!r} repeats an axis in consecutive positions; the "
+                                "12 valid sequences are xyz xzy yxz yzx zxy zyx xyx xzx yxy "
+                                "yzy zxz zyz (or uppercase)", field="seq")
+    return axes, seq.islower()
+
+
+def matrix_from_euler(seq: str, angles, *, degrees: bool = False) -> np.ndarray:
+    """Rotation matrix from Euler angles in any of the 12 sequences.
+
+    Parameters
+    ----------
+    seq : str
+        Three axes, lowercase extrinsic (``"xyz"``: ``Rz(c) Ry(b) Rx(a)``) or
+        uppercase intrinsic (``"XYZ"``: ``Rx(a) Ry(b) Rz(c)``).
+    angles : array_like, shape (..., 3)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> a = np.deg2rad([10, 20, 30])
+    >>> np.allclose(matrix_from_euler("XYZ", a), rot_x(a[0]) @ rot_y(a[1]) @ rot_z(a[2]))
+    True
+    """
+    axes, extrinsic = _parse_seq(seq)
+    ang = _angles(angles, degrees, "angles")
+    if ang.shape[-1:] != (3,):
+        raise InvalidInputError(f"angles must have shape (..., 3); got {ang.shape}",
+                                field="angles")
+    m = [_elementary(ax, ang[..., i]) for i, ax in enumerate(axes)]
+    return m[2] @ m[1] @ m[0] if extrinsic else m[0] @ m[1] @ m[2]
+
+
+def quat_from_euler(seq: str, angles, *, degrees: bool = False, scalar_first: bool = False):
+    """Unit quaternion (``w >= 0``) from Euler angles; see :func:`matrix_from_euler`."""
+    q = _canonical(_from_matrix(matrix_from_euler(seq, angles, degrees=degrees)))
+    return q[..., [3, 0, 1, 2]] if scalar_first else q
+
+
+def euler_from_quat(seq: str, q, *, degrees: bool = False, scalar_first: bool = False,
+                    warn: bool = True) -> np.ndarray:
+    """Euler angles of unit quaternions, directly (Bernardes & Viollet, 2022).
+
+    The first and third angles lie in ``[-pi, pi]``; the second in ``[0, pi]`` for
+    proper sequences (``"zxz"``...) and ``[-pi/2, pi/2]`` for Tait-Bryan ones. At gimbal
+    lock the third angle is 0 and a :class:`GimbalLockWarning` is issued.
+    """
+    axes, extrinsic = _parse_seq(seq)
+    a = as_float_array(q, "q", last_dims=(4,))
+    if scalar_first:
+        a = a[..., [1, 2, 3, 0]]
+    a = a / np.linalg.norm(a, axis=-1, keepdims=True)
+    shape = a.shape[:-1]
+    a = a.reshape(-1, 4)
+    if not extrinsic:
+        axes = axes[::-1]
+    i, j, k = axes
+    proper = i == k
+    if proper:
+        k = 3 - i - j
+    sign = (i - j) * (j - k) * (k - i) // 2
+    w = a[:, 3]
+    if proper:
+        qa, qb, qc, qd = w, a[:, i], a[:, j], a[:, k] * sign
+    else:
+        qa, qb = w - a[:, j], a[:, i] + a[:, k] * sign
+        qc, qd = a[:, j] + w, a[:, k] * sign - a[:, i]
+    out = np.empty((a.shape[0], 3))
+    out[:, 1] = 2.0 * np.arctan2(np.hypot(qc, qd), np.hypot(qa, qb))
+    eps = 1e-7
+    lock0 = np.abs(out[:, 1]) <= eps
+    lockpi = np.abs(out[:, 1] - np.pi) <= eps
+    locked = lock0 | lockpi
+    half_sum = np.arctan2(qb, qa)
+    half_diff = np.arctan2(qd, qc)
+    first = half_sum - half_diff
+    third = half_sum + half_diff
+    # at a singularity only the sum (or difference) is defined: put it all in one angle
+    lock_val = np.where(lock0, 2.0 * half_sum, 2.0 * half_diff * (-1.0 if extrinsic else 1.0))
+    zero_idx, val_idx = (2, 0) if extrinsic else (0, 2)
+    res = [first, None, third]
+    res[zero_idx] = np.where(locked, 0.0, res[zero_idx])
+    res[val_idx] = np.where(locked, lock_val, res[val_idx])
+    out[:, 0], out[:, 2] = res[0], res[2]
+    if not proper:
+        out[:, 2] *= sign
+        out[:, 1] -= np.pi / 2
+    if not extrinsic:
+        out = out[:, ::-1].copy()
+    out = (out + np.pi) % (2 * np.pi) - np.pi
+    # the second angle of a proper sequence lives in [0, pi]; keep pi as pi
+    if proper:
+        out[:, 1] = np.where(lockpi, np.pi, np.abs(out[:, 1]))
+    if warn and locked.any():
+        warnings.warn(
+            f"gimbal lock in Euler sequence {seq!r} ({int(locked.sum())} of {len(locked)} "
+            "rotations): the angles are not unique; the third angle was set to 0",
+            GimbalLockWarning, stacklevel=2)
+    out = out.reshape(shape + (3,))
+    return np.rad2deg(out) if degrees else out
+
+
+def euler_from_matrix(seq: str, matrix, *, degrees: bool = False,
+                      atol: float = DEFAULT_ATOL, warn: bool = True) -> np.ndarray:
+    """Euler angles of rotation matrices in any of the 12 sequences.
+
+    Inverse of :func:`matrix_from_euler`; see :func:`euler_from_quat` for the ranges
+    and the gimbal-lock rule (third angle 0, :class:`GimbalLockWarning`).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> R = matrix_from_euler("ZYX", [30, 20, 10], degrees=True)
+    >>> euler_from_matrix("ZYX", R, degrees=True).round(9)
+    array([30., 20., 10.])
+    """
+    R = check_rotation(matrix, atol=atol, name="matrix")
+    return euler_from_quat(seq, _from_matrix(R), degrees=degrees, warn=warn)
+
+
+def matrix_from_rpy(rpy, *, degrees: bool = False) -> np.ndarray:
+    """``Rz(yaw) Ry(pitch) Rx(roll)`` from ``[roll, pitch, yaw]`` (fixed axes).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> np.allclose(matrix_from_rpy([0.1, 0.2, 0.3]),
+    ...             rot_z(0.3) @ rot_y(0.2) @ rot_x(0.1))
+    True
+    """
+    return matrix_from_euler("xyz", _named(rpy, "rpy"), degrees=degrees)
+
+
+def rpy_from_matrix(matrix, *, degrees: bool = False, atol: float = DEFAULT_ATOL,
+                    warn: bool = True) -> np.ndarray:
+    """``[roll, pitch, yaw]`` with pitch in ``[-pi/2, pi/2]``; inverse of :func:`matrix_from_rpy`."""
+    return euler_from_matrix("xyz", matrix, degrees=degrees, atol=atol, warn=warn)
+
+
+def _named(values, name: str) -> np.ndarray:
+    a = as_float_array(values, name)
+    if a.shape[-1:] != (3,):
+        raise InvalidInputError(f"{name} must have shape (..., 3); got {a.shape}", field=name)
+    return a
+

@@ -1,0 +1,592 @@
+"""The :class:`Transform` value type: a homogeneous matrix and its kind.
+
+``T_a_b`` maps coordinates expressed in frame ``b`` to coordinates in frame ``a``
+(the notes' ``^A_B T``: ``^A N = ^A_B T ^B N``). Transforms compose by
+post-multiplication, ``T_a_c = T_a_b @ T_b_c``, so the inner frame names cancel.
+
+Kinds, from the most specific to the most general:
+
+========== ========= ===================================================================
+kind       shape     meaning
+========== ========= ===================================================================
+rigid      4x4       ``[R t; 0 1]`` with ``R`` a rotation (section H)
+similarity 4x4       ``[s R t; 0 1]`` with uniform scale ``s > 0``
+affine     4x4       last row ``0 0 0 1`` (section K; includes section J's non-uniform
+                     scaling, which is *not* a similarity despite the notes' wording,
+                     and reflections)
+projective 4x4       any invertible 4x4 (section M)
+projection 3x4       ``[A | b]`` 3D -> 2D (section M); perspective when ``det A != 0``;
+                     it has no inverse
+========== ========= ===================================================================
+
+The kind of a product is the most general of its operands; a projection composed with
+a spatial transform is a projection.
+"""
+
+from __future__ import annotations
+
+from enum import Enum
+
+import numpy as np
+
+from ._validation import DEFAULT_ATOL, as_batch, as_float_array, as_scalar, readonly
+from .errors import InvalidInputError, InvalidTransformError, NotInvertibleError
+from .homogeneous import _dehomogenize
+from .quaternion import Quaternion, _canonical, _check_unit, _from_matrix, _to_matrix
+from .rotations import (
+    check_rotation,
+    euler_from_quat,
+    matrix_from_axis_angle,
+    matrix_from_euler,
+    matrix_from_rotvec,
+    rotvec_from_quat,
+)
+
+__all__ = ["Transform", "TransformKind", "QUATERNION_UNIT_ATOL", "MAX_CONDITION"]
+
+QUATERNION_UNIT_ATOL = 1e-3
+"""Quaternions given to constructors may be off unit norm by this much (then normalised)."""
+
+MAX_CONDITION = 1e12
+"""A general inverse is refused when the condition number exceeds this."""
+
+
+class TransformKind(str, Enum):
+    """What a :class:`Transform` is, ordered from specific to general."""
+
+    RIGID = "rigid"
+    SIMILARITY = "similarity"
+    AFFINE = "affine"
+    PROJECTIVE = "projective"
+    PROJECTION = "projection"
+
+    @property
+    def rank(self) -> int:
+        return _RANK[self]
+
+    def __str__(self) -> str:
+        return self.value
+
+
+_RANK = {TransformKind.RIGID: 0, TransformKind.SIMILARITY: 1, TransformKind.AFFINE: 2,
+         TransformKind.PROJECTIVE: 3, TransformKind.PROJECTION: 4}
+_SPATIAL = (TransformKind.RIGID, TransformKind.SIMILARITY, TransformKind.AFFINE)
+
+
+def _parse_kind(kind) -> TransformKind | None:
+    if kind is None or isinstance(kind, TransformKind):
+        return kind
+    try:
+        return TransformKind(str(kind).lower())
+    except ValueError:
+        raise InvalidTransformError(
+            f"kind must be one of {', '.join(k.value for k in TransformKind)}; got {kind!r}",
+            field="kind", value=str(kind)) from None
+
+
+def _similarity_scale(A: np.ndarray) -> float:
+    """Uniform scale of ``A = s R`` (the cube root of ``det A``, sign kept)."""
+    return float(np.cbrt(np.linalg.det(A)))
+
+
+def _residuals(M: np.ndarray) -> dict[str, float]:
+    """The numbers kind inference and verification look at."""
+    A = M[:3, :3]
+    last = float(np.max(np.abs(M[3] - [0.0, 0.0, 0.0, 1.0])))
+    det = float(np.linalg.det(A))
+    orth = float(np.max(np.abs(A.T @ A - np.eye(3))))
+    s = float(np.cbrt(det))
+    sim = (float(np.max(np.abs(A.T @ A / (s * s) - np.eye(3)))) if s != 0 else float("inf"))
+    return {"last_row": last, "det": det, "orth": orth, "scale": s, "sim": sim}
+
+
+def infer_kind(matrix: np.ndarray, atol: float = DEFAULT_ATOL) -> TransformKind:
+    """The most specific kind that ``matrix`` is within ``atol``."""
+    if matrix.shape == (3, 4):
+        return TransformKind.PROJECTION
+    r = _residuals(matrix)
+    if r["last_row"] > atol:
+        return TransformKind.PROJECTIVE
+    if r["det"] > 0 and r["orth"] <= atol and abs(r["det"] - 1.0) <= atol:
+        return TransformKind.RIGID
+    if r["det"] > 0 and r["sim"] <= atol:
+        return TransformKind.SIMILARITY
+    return TransformKind.AFFINE
+
+
+def _verify(matrix: np.ndarray, kind: TransformKind, atol: float) -> None:
+    """Raise :class:`InvalidTransformError` naming the residual if ``matrix`` is not ``kind``."""
+    if kind is TransformKind.PROJECTION:
+        if matrix.shape != (3, 4):
+            raise InvalidTransformError(
+                f"a projection must be a 3x4 matrix [A | b]; got shape {matrix.shape}",
+                field="matrix", kind=kind.value)
+        return
+    if matrix.shape != (4, 4):
+        raise InvalidTransformError(
+            f"a {kind.value} transform must be a 4x4 matrix; got shape {matrix.shape}",
+            field="matrix", kind=kind.value)
+    if kind is TransformKind.PROJECTIVE:
+        return
+    r = _residuals(matrix)
+    if r["last_row"] > atol:
+        raise InvalidTransformError(
+            f"matrix declared {kind.value} has last row {matrix[3].tolist()}; expected "
+            f"[0, 0, 0, 1] within {atol:g}", field="matrix", kind=kind.value,
+            residual=r["last_row"])
+    if kind is TransformKind.AFFINE:
+        return
+    if r["det"] <= 0:
+        what = "a reflection" if r["det"] < 0 else "singular"
+        raise InvalidTransformError(
+            f"matrix declared {kind.value} has a linear block with determinant "
+            f"{r['det']:.6g} ({what}); expected > 0", field="matrix", kind=kind.value,
+            determinant=r["det"])
+    if kind is TransformKind.SIMILARITY:
+        if r["sim"] > atol:
+            raise InvalidTransformError(
+                f"matrix declared similarity is not a uniform scale times a rotation: "
+                f"max |A^T A / s^2 - I| = {r['sim']:.3g} (s = {r['scale']:.6g}) exceeds "
+                f"tolerance {atol:g}", field="matrix", kind=kind.value, residual=r["sim"])
+        return
+    if r["orth"] > atol or abs(r["det"] - 1.0) > atol:
+        raise InvalidTransformError(
+            f"matrix declared rigid has a rotation block that is not a rotation: "
+            f"max |R^T R - I| = {r['orth']:.3g}, det R = {r['det']:.6g} (tolerance "
+            f"{atol:g}; use nearest_rotation() for noisy calibration data)",
+            field="matrix", kind=kind.value, residual=r["orth"], determinant=r["det"])
+
+
+class Transform:
+    """An immutable homogeneous transform ``T_a_b`` and its :class:`TransformKind`.
+
+    Parameters
+    ----------
+    matrix : array_like, shape (4, 4) or (3, 4)
+        The homogeneous matrix (copied and stored read-only).
+    kind : str or TransformKind, optional
+        Declared kind, verified against ``matrix`` within ``atol``; inferred if omitted.
+    atol : float
+        Tolerance of the inference and verification.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from framegraph import Transform
+    >>> T_a_b = Transform.from_rpy([0, 0, 90], translation=[1, 0, 0], degrees=True)
+    >>> T_a_b.kind
+    <TransformKind.RIGID: 'rigid'>
+    >>> T_a_b.apply([1.0, 0.0, 0.0]).round(12)          # a point of b, in a
+    array([1., 1., 0.])
+    >>> (T_a_b @ T_a_b.inverse()).isclose(Transform.identity())
+    True
+    """
+
+    __slots__ = ("_matrix", "_kind", "__weakref__")
+    __array_priority__ = 100  # so ndarray @ Transform defers to us
+
+    def __init__(self, matrix, kind=None, *, atol: float = DEFAULT_ATOL):
+        if isinstance(matrix, Transform):
+            matrix = matrix._matrix
+        m = as_float_array(matrix, "matrix", error=InvalidTransformError)
+        if m.shape not in ((4, 4), (3, 4)):
+            raise InvalidTransformError(
+                f"matrix must have shape (4, 4) (spatial) or (3, 4) (projection); got shape "
+                f"{m.shape}", field="matrix", shape=list(m.shape))
+        declared = _parse_kind(kind)
+        if declared is None:
+            declared = infer_kind(m, atol)
+        else:
+            _verify(m, declared, atol)
+        self._matrix = readonly(m)
+        self._kind = declared
+
+    @classmethod
+    def _trusted(cls, matrix: np.ndarray, kind: TransformKind) -> Transform:
+        """Wrap an already valid matrix without checks (hot paths only; takes ownership)."""
+        obj = cls.__new__(cls)
+        matrix.setflags(write=False)
+        obj._matrix = matrix
+        obj._kind = kind
+        return obj
+
+    # constructors -----------------------------------------------------------------------
+    @classmethod
+    def from_matrix(cls, matrix, kind=None, *, atol: float = DEFAULT_ATOL) -> Transform:
+        """Same as ``Transform(matrix, kind)``."""
+        return cls(matrix, kind, atol=atol)
+
+    @classmethod
+    def identity(cls) -> Transform:
+        """The 4x4 identity (rigid)."""
+        return cls._trusted(np.eye(4), TransformKind.RIGID)
+
+    @classmethod
+    def _compose_parts(cls, R: np.ndarray, translation, scale, kind=None) -> Transform:
+        s = as_scalar(scale, "scale", positive=True)
+        t = np.zeros(3) if translation is None else as_float_array(
+            translation, "translation", last_dims=(3,))
+        if t.shape != (3,):
+            raise InvalidInputError(f"translation must have shape (3,); got {t.shape}",
+                                    field="translation")
+        m = np.eye(4)
+        m[:3, :3] = s * R
+        m[:3, 3] = t
+        inferred = TransformKind.RIGID if s == 1.0 else TransformKind.SIMILARITY
+        k = _parse_kind(kind)
+        if k is not None and k.rank < inferred.rank:
+            raise InvalidTransformError(
+                f"kind {k.value} was declared but scale = {s:g} makes a similarity",
+                field="kind", value=k.value)
+        if k is TransformKind.PROJECTION:
+            raise InvalidTransformError("a rotation and translation cannot make a projection",
+                                        field="kind", value=k.value)
+        return cls._trusted(m, k or inferred)
+
+    @classmethod
+    def from_rotation_matrix(cls, rotation, translation=None, *, scale: float = 1.0,
+                             atol: float = DEFAULT_ATOL, kind=None) -> Transform:
+        """``[s R t; 0 1]`` from a 3x3 rotation matrix (validated within ``atol``)."""
+        R = check_rotation(rotation, atol=atol, name="rotation")
+        if R.shape != (3, 3):
+            raise InvalidTransformError(f"rotation must have shape (3, 3); got {R.shape}",
+                                        field="rotation")
+        return cls._compose_parts(R, translation, scale, kind)
+
+    @classmethod
+    def from_quaternion(cls, quaternion, translation=None, *, scalar_first: bool = False,
+                        scale: float = 1.0, unit_atol: float = QUATERNION_UNIT_ATOL,
+                        kind=None) -> Transform:
+        """From a quaternion (``Quaternion`` or ``[x, y, z, w]``) and a translation.
+
+        A quaternion off unit norm by more than ``unit_atol`` is an error; within it, it
+        is normalised.
+        """
+        if isinstance(quaternion, Quaternion):
+            q = quaternion.as_array()
+        else:
+            q = as_float_array(quaternion, "quaternion")
+            if q.shape != (4,):
+                raise InvalidInputError(f"quaternion must have shape (4,); got {q.shape}",
+                                        field="quaternion")
+            if scalar_first:
+                q = q[[1, 2, 3, 0]]
+        _check_unit(q, unit_atol)
+        return cls._compose_parts(_to_matrix(q / np.linalg.norm(q)), translation, scale, kind)
+
+    @classmethod
+    def from_rpy(cls, rpy, translation=None, *, degrees: bool = False, scale: float = 1.0,
+                 kind=None) -> Transform:
+        """Roll, pitch, yaw about fixed axes: ``R = Rz(yaw) Ry(pitch) Rx(roll)``."""
+        a = as_float_array(rpy, "rpy")
+        if a.shape != (3,):
+            raise InvalidInputError(f"rpy must have shape (3,); got {a.shape}", field="rpy")
+        return cls._compose_parts(matrix_from_euler("xyz", a, degrees=degrees), translation,
+                                  scale, kind)
+
+    @classmethod
+    def from_euler(cls, seq: str, angles, translation=None, *, degrees: bool = False,
+                   scale: float = 1.0, kind=None) -> Transform:
+        """Euler angles, scipy's rule: lowercase extrinsic, uppercase intrinsic."""
+        a = as_float_array(angles, "angles")
+        if a.shape != (3,):
+            raise InvalidInputError(f"angles must have shape (3,); got {a.shape}",
+                                    field="angles")
+        return cls._compose_parts(matrix_from_euler(seq, a, degrees=degrees), translation,
+                                  scale, kind)
+
+    @classmethod
+    def from_axis_angle(cls, axis, angle: float, translation=None, *, degrees: bool = False,
+                        scale: float = 1.0, kind=None) -> Transform:
+        """A rotation of ``angle`` about ``axis`` (non-zero, normalised here)."""
+        ang = as_scalar(angle, "angle")
+        return cls._compose_parts(matrix_from_axis_angle(axis, ang, degrees=degrees),
+                                  translation, scale, kind)
+
+    @classmethod
+    def from_rotvec(cls, rotvec, translation=None, *, degrees: bool = False,
+                    scale: float = 1.0, kind=None) -> Transform:
+        """A rotation vector ``theta n``."""
+        v = as_float_array(rotvec, "rotvec")
+        if v.shape != (3,):
+            raise InvalidInputError(f"rotvec must have shape (3,); got {v.shape}",
+                                    field="rotvec")
+        return cls._compose_parts(matrix_from_rotvec(v, degrees=degrees), translation,
+                                  scale, kind)
+
+    @classmethod
+    def from_translation(cls, translation) -> Transform:
+        """A pure translation ``[I t; 0 1]`` (section D)."""
+        return cls._compose_parts(np.eye(3), translation, 1.0)
+
+    @classmethod
+    def from_scale(cls, sx: float, sy: float | None = None, sz: float | None = None) -> Transform:
+        """Scaling ``diag(sx, sy, sz, 1)`` (section J): a similarity only when uniform."""
+        sy = sx if sy is None else sy
+        sz = sx if sz is None else sz
+        s = as_float_array([sx, sy, sz], "scale")
+        m = np.diag([*s, 1.0])
+        return cls(m)
+
+    @classmethod
+    def from_intrinsics(cls, fx: float, fy: float, cx: float, cy: float,
+                        skew: float = 0.0) -> Transform:
+        """The pinhole projection ``[K | 0]`` with ``K = [[fx, skew, cx], [0, fy, cy], [0, 0, 1]]``.
+
+        It maps camera-frame points to homogeneous pixels ``[u, v, s]`` with ``s`` the
+        depth along the optical axis (+z).
+        """
+        fx = as_scalar(fx, "fx", positive=True)
+        fy = as_scalar(fy, "fy", positive=True)
+        m = np.zeros((3, 4))
+        m[0, :3] = [fx, as_scalar(skew, "skew"), as_scalar(cx, "cx")]
+        m[1, 1:3] = [fy, as_scalar(cy, "cy")]
+        m[2, 2] = 1.0
+        return cls._trusted(m, TransformKind.PROJECTION)
+
+    # readers ------------------------------------------------------------------------------
+    @property
+    def matrix(self) -> np.ndarray:
+        """The homogeneous matrix, a read-only array (copy it to modify)."""
+        return self._matrix
+
+    @property
+    def kind(self) -> TransformKind:
+        """The :class:`TransformKind`."""
+        return self._kind
+
+    @property
+    def is_projection(self) -> bool:
+        """Whether this is a 3x4 3D -> 2D projection."""
+        return self._kind is TransformKind.PROJECTION
+
+    @property
+    def is_perspective(self) -> bool:
+        """A projection whose ``A`` block is non-singular (section M)."""
+        return self.is_projection and abs(np.linalg.det(self._matrix[:, :3])) > 1e-12
+
+    @property
+    def translation(self) -> np.ndarray:
+        """The translation column ``t`` (rigid, similarity, affine)."""
+        self._require(_SPATIAL, "translation")
+        return self._matrix[:3, 3].copy()
+
+    @property
+    def scale(self) -> float:
+        """The uniform scale ``s`` of a rigid (1) or similarity transform."""
+        self._require(_SPATIAL[:2], "scale")
+        return 1.0 if self._kind is TransformKind.RIGID else _similarity_scale(self._matrix[:3, :3])
+
+    @property
+    def rotation(self) -> np.ndarray:
+        """The rotation ``R`` of a rigid or similarity transform (scale divided out)."""
+        self._require(_SPATIAL[:2], "rotation")
+        return self._matrix[:3, :3] / self.scale
+
+    def as_quaternion(self, *, scalar_first: bool = False) -> np.ndarray:
+        """The rotation as a unit quaternion, canonical (``w >= 0``)."""
+        q = _canonical(_from_matrix(self.rotation))
+        return q[[3, 0, 1, 2]] if scalar_first else q
+
+    def quaternion(self) -> Quaternion:
+        """The rotation as a :class:`Quaternion` (``w >= 0``)."""
+        return Quaternion._trusted(self.as_quaternion())
+
+    def as_rpy(self, *, degrees: bool = False) -> np.ndarray:
+        """``[roll, pitch, yaw]`` of the rotation (fixed axes)."""
+        return euler_from_quat("xyz", _from_matrix(self.rotation), degrees=degrees)
+
+    def as_euler(self, seq: str, *, degrees: bool = False) -> np.ndarray:
+        """Euler angles of the rotation in sequence ``seq``."""
+        return euler_from_quat(seq, _from_matrix(self.rotation), degrees=degrees)
+
+    def as_rotvec(self, *, degrees: bool = False) -> np.ndarray:
+        """The rotation vector of the rotation."""
+        return rotvec_from_quat(_from_matrix(self.rotation), degrees=degrees)
+
+    def _require(self, kinds, what: str) -> None:
+        if self._kind not in kinds:
+            raise InvalidTransformError(
+                f"{what} is defined for {', '.join(k.value for k in kinds)} transforms; this "
+                f"one is {self._kind.value}", field=what, kind=self._kind.value)
+
+    # algebra ------------------------------------------------------------------------------
+    def __matmul__(self, other):
+        if not isinstance(other, Transform):
+            return NotImplemented
+        if other._kind is TransformKind.PROJECTION:
+            raise InvalidTransformError(
+                f"cannot compose {self._kind.value} @ projection: a projection maps to a 2D "
+                "image and nothing spatial can follow it", field="transform")
+        kind = self._kind if self._kind.rank >= other._kind.rank else other._kind
+        return Transform._trusted(self._matrix @ other._matrix, kind)
+
+    def __rmatmul__(self, other):
+        return NotImplemented
+
+    def inverse(self) -> Transform:
+        """The inverse transform ``T_b_a`` of ``T_a_b``.
+
+        Closed form for rigid (``[R^T, -R^T t]``, section H) and similarity
+        (``[R^T / s, -R^T t / s]``); a checked general inverse for affine and projective
+        (singular or ill-conditioned -> :class:`NotInvertibleError` with the condition
+        number); a 3x4 projection has none.
+        """
+        m, k = self._matrix, self._kind
+        if k is TransformKind.RIGID:
+            out = np.eye(4)
+            Rt = m[:3, :3].T
+            out[:3, :3] = Rt
+            out[:3, 3] = -Rt @ m[:3, 3]
+            return Transform._trusted(out, k)
+        if k is TransformKind.SIMILARITY:
+            A = m[:3, :3]
+            s2 = _similarity_scale(A) ** 2
+            out = np.eye(4)
+            Ai = A.T / s2
+            out[:3, :3] = Ai
+            out[:3, 3] = -Ai @ m[:3, 3]
+            return Transform._trusted(out, k)
+        if k is TransformKind.PROJECTION:
+            raise NotInvertibleError(
+                "a 3x4 projection has no inverse (a pixel is a ray, not a point); use "
+                "FrameGraph.backproject for rays", kind=k.value)
+        block = m[:3, :3] if k is TransformKind.AFFINE else m
+        cond = float(np.linalg.cond(block))
+        if not np.isfinite(cond) or cond > MAX_CONDITION:
+            raise NotInvertibleError(
+                f"{k.value} matrix is singular or ill-conditioned (condition number "
+                f"{cond:.3g} > {MAX_CONDITION:.0e}); it has no reliable inverse",
+                kind=k.value, condition=cond if np.isfinite(cond) else None)
+        if k is TransformKind.AFFINE:
+            out = np.eye(4)
+            Ai = np.linalg.inv(block)
+            out[:3, :3] = Ai
+            out[:3, 3] = -Ai @ m[:3, 3]
+        else:
+            out = np.linalg.inv(m)
+        return Transform._trusted(out, k)
+
+    @property
+    def is_invertible(self) -> bool:
+        """Whether :meth:`inverse` succeeds."""
+        try:
+            self.inverse()
+        except NotInvertibleError:
+            return False
+        return True
+
+    # actions ------------------------------------------------------------------------------
+    def apply(self, points) -> np.ndarray:
+        """Map points of the source frame to the target frame.
+
+        Parameters
+        ----------
+        points : array_like, shape (N, 3) or (N, 4), or one row (3,) / (4,)
+            ``(N, 3)``: real coordinates. ``(N, 4)``: homogeneous ``[x, y, z, h]``, with
+            ``h = 0`` for directions (translation then has no effect).
+
+        Returns
+        -------
+        ndarray
+            Same shape as the input for spatial transforms (for a projective 4x4 and
+            ``(N, 3)`` input the result is divided by ``h``). For a projection, homogeneous
+            pixels ``[u, v, s]`` of shape ``(N, 3)``; see :meth:`project`.
+        """
+        p, single = as_batch(points, "points", (3, 4))
+        out = self._apply(p)
+        return out[0] if single else out
+
+    def _apply(self, p: np.ndarray) -> np.ndarray:
+        m, k = self._matrix, self._kind
+        if p.shape[1] == 4:
+            return p @ m.T
+        if k is TransformKind.PROJECTION:
+            return p @ m[:, :3].T + m[:, 3]
+        out = p @ m[:3, :3].T
+        out += m[:3, 3]
+        if k is TransformKind.PROJECTIVE:
+            h = p @ m[3, :3] + m[3, 3]
+            out = _dehomogenize(np.concatenate([out, h[:, None]], axis=1), "transformed points")
+        return out
+
+    def apply_vectors(self, vectors) -> np.ndarray:
+        """Map direction vectors ``(N, 3)``: the linear part only, no translation.
+
+        Defined for rigid, similarity and affine transforms; for a projective matrix pass
+        homogeneous rows with ``h = 0`` to :meth:`apply`.
+        """
+        self._require(_SPATIAL, "apply_vectors")
+        v, single = as_batch(vectors, "vectors", 3)
+        out = v @ self._matrix[:3, :3].T
+        return out[0] if single else out
+
+    def apply_planes(self, planes) -> np.ndarray:
+        """Map planes ``[nx, ny, nz, d]`` (``n . x + d = 0`` in the source frame).
+
+        Rigid: ``n' = R n``, ``d' = d - n'^T t`` (section I). In general the plane
+        transforms by the inverse transpose ``pi' = T^-T pi``. Normals are returned unit
+        length (``d`` scaled with them).
+        """
+        p, single = as_batch(planes, "planes", 4)
+        nrm = np.linalg.norm(p[:, :3], axis=1)
+        if np.any(nrm == 0):
+            row = int(np.argmax(nrm == 0))
+            raise InvalidInputError(f"planes row {row} has a zero normal [0, 0, 0]; a plane "
+                                    "needs a non-zero normal", field="planes", index=row)
+        p = p / nrm[:, None]
+        if self._kind is TransformKind.RIGID:
+            R, t = self._matrix[:3, :3], self._matrix[:3, 3]
+            n2 = p[:, :3] @ R.T
+            out = np.empty_like(p)
+            out[:, :3] = n2
+            out[:, 3] = p[:, 3] - n2 @ t
+        else:
+            out = p @ self.inverse()._matrix   # (T^-T pi)^T = pi^T T^-1
+            out /= np.linalg.norm(out[:, :3], axis=1)[:, None]
+        return out[0] if single else out
+
+    def project(self, points) -> tuple[np.ndarray, np.ndarray]:
+        """Pixels ``(u/s, v/s)`` and depth ``s`` of points ``(N, 3)`` (projections only).
+
+        Rows with ``s == 0`` get NaN pixels; callers flag ``s <= 0`` as behind the camera.
+        """
+        self._require((TransformKind.PROJECTION,), "project")
+        p, single = as_batch(points, "points", 3)
+        uvs = self._apply(p)
+        s = uvs[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            pix = uvs[:, :2] / np.where(s == 0, np.nan, s)[:, None]
+        return (pix[0], s[0]) if single else (pix, s)
+
+    # comparison / display -----------------------------------------------------------------
+    def isclose(self, other: Transform, *, atol: float = DEFAULT_ATOL) -> bool:
+        """Element-wise closeness of the matrices (kinds not compared)."""
+        if not isinstance(other, Transform):
+            raise InvalidInputError("isclose expects a Transform", field="other")
+        a, b = self._matrix, other._matrix
+        return a.shape == b.shape and bool(np.allclose(a, b, rtol=0, atol=atol))
+
+    def __eq__(self, other) -> bool:
+        if not isinstance(other, Transform):
+            return NotImplemented
+        return self._kind is other._kind and bool(np.array_equal(self._matrix, other._matrix))
+
+    def __hash__(self) -> int:
+        return hash((self._kind, self._matrix.tobytes()))
+
+    def __repr__(self) -> str:
+        rows = np.array2string(self._matrix, precision=6, suppress_small=True,
+                               separator=", ", prefix="Transform(")
+        return f"Transform({rows}, kind='{self._kind.value}')"
+
+    def to_dict(self) -> dict:
+        """``{"matrix": nested rows, "kind": str}`` (JSON-safe, round-trips exactly)."""
+        return {"matrix": self._matrix.tolist(), "kind": self._kind.value}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> Transform:
+        """Inverse of :meth:`to_dict` (the kind is verified)."""
+        if not isinstance(data, dict) or "matrix" not in data:
+            raise InvalidTransformError("transform dict needs a 'matrix' field", field="matrix")
+        return cls(data["matrix"], data.get("kind"))
