@@ -138,3 +138,19 @@ __all__ = [
     "UnauthorizedError",
     "ServiceUnavailableError",
 ]
+
+from .camera import PlaneHits, Projection, Rays  # noqa: E402
+from .consistency import LoopReport  # noqa: E402
+from .graph import EdgeInfo, FrameGraph, FrameInfo, FrameKind, LookupResult  # noqa: E402
+
+__all__ += [
+    "FrameGraph",
+    "FrameKind",
+    "FrameInfo",
+    "EdgeInfo",
+    "LookupResult",
+    "LoopReport",
+    "Projection",
+    "Rays",
+    "PlaneHits",
+]

@@ -174,7 +174,7 @@ def check_rotation(matrix, *, atol: float = DEFAULT_ATOL, name: str = "rotation"
     >>> check_rotation(np.diag([1.0, 1.0, -1.0]))
     Traceback (most recent call last):
     ...
-    framegraph.errors.InvalidTransformError: rotation has determinant -1 (a reflection); expected +1 within 1e-06
+    framegraph.errors.InvalidTransformError: rotation has determinant -1 (a reflection); ...
     """
     R = as_float_array(matrix, name, last_dims=(3, 3), error=error)
     orth = np.max(np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(3)), axis=(-2, -1))
@@ -462,7 +462,7 @@ def matrix_from_rpy(rpy, *, degrees: bool = False) -> np.ndarray:
 
 def rpy_from_matrix(matrix, *, degrees: bool = False, atol: float = DEFAULT_ATOL,
                     warn: bool = True) -> np.ndarray:
-    """``[roll, pitch, yaw]`` with pitch in ``[-pi/2, pi/2]``; inverse of :func:`matrix_from_rpy`."""
+    """``[roll, pitch, yaw]``, pitch in ``[-pi/2, pi/2]``; inverse of :func:`matrix_from_rpy`."""
     return euler_from_matrix("xyz", matrix, degrees=degrees, atol=atol, warn=warn)
 
 

@@ -25,7 +25,7 @@ a spatial transform is a projection.
 
 from __future__ import annotations
 
-from enum import Enum
+from enum import StrEnum
 
 import numpy as np
 
@@ -51,7 +51,7 @@ MAX_CONDITION = 1e12
 """A general inverse is refused when the condition number exceeds this."""
 
 
-class TransformKind(str, Enum):
+class TransformKind(StrEnum):
     """What a :class:`Transform` is, ordered from specific to general."""
 
     RIGID = "rigid"

@@ -1,0 +1,62 @@
+"""The change records a :class:`~framegraph.graph.FrameGraph` writes to its journal.
+
+A write is validated first, then described by these records and handed to the journal
+(the durable store) *before* it is applied in memory, so an acknowledged write is always
+on disk and a write the journal refused never happened. Replaying the records in order
+rebuilds the graph.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+__all__ = ["AddFrame", "RemoveFrame", "SetEdge", "RemoveEdge", "Change", "Journal"]
+
+
+@dataclass(frozen=True)
+class AddFrame:
+    """Create a frame, or replace its kind and description."""
+
+    name: str
+    kind: str
+    description: str | None = None
+
+
+@dataclass(frozen=True)
+class RemoveFrame:
+    """Remove a frame and every edge that touches it."""
+
+    name: str
+
+
+@dataclass(frozen=True)
+class SetEdge:
+    """Set the static value of ``parent -> child`` (``stamp is None``) or add a sample."""
+
+    parent: str
+    child: str
+    matrix: np.ndarray
+    kind: str
+    stamp: float | None = None
+    ttl: float | None = None
+
+
+@dataclass(frozen=True)
+class RemoveEdge:
+    """Remove the edge ``parent -> child``."""
+
+    parent: str
+    child: str
+
+
+Change = AddFrame | RemoveFrame | SetEdge | RemoveEdge
+
+
+class Journal(Protocol):
+    """Anything that can durably record a batch of changes (all or nothing)."""
+
+    def write(self, changes: list[Change]) -> None:
+        """Commit ``changes`` as one transaction, or raise and commit nothing."""

@@ -1,0 +1,903 @@
+"""The :class:`FrameGraph`: named frames, static and time-stamped edges, and lookups.
+
+An edge ``parent -> child`` holds ``T_parent_child``: it maps coordinates in the child
+frame to the parent frame (the notes' ``^A N = ^A_B T ^B N``). A lookup
+``lookup(target, source)`` returns ``T_target_source`` by composing the edges along the
+path with the fewest edges, by post-multiplication; an edge walked against its
+direction is inverted (closed form when rigid), and a 3x4 projection is only walked
+forward, into its image frame.
+
+The graph is not limited to a tree: a frame may have several parents (a camera
+calibrated to both the robot and the table); :meth:`FrameGraph.check_consistency`
+reports how well such loops close.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import difflib
+import threading
+import time as _time
+from collections import deque
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from enum import StrEnum
+
+import networkx as nx
+import numpy as np
+
+from . import camera
+from ._validation import as_scalar
+from .changes import AddFrame, Change, Journal, RemoveEdge, RemoveFrame, SetEdge
+from .errors import (
+    EdgeNotFoundError,
+    ExtrapolationError,
+    FrameNotFoundError,
+    InvalidInputError,
+    InvalidTransformError,
+    LimitExceededError,
+    NoPathError,
+    NotInvertibleError,
+    StaleTransformError,
+)
+from .history import EdgeHistory, Sample
+from .names import normalize_frame_name
+from .transform import Transform, TransformKind
+
+__all__ = ["FrameGraph", "FrameKind", "FrameInfo", "EdgeInfo", "LookupResult"]
+
+_PROJ = TransformKind.PROJECTION
+
+
+class FrameKind(StrEnum):
+    """``spatial`` frames hold 3D coordinates; ``image`` frames hold 2D pixels."""
+
+    SPATIAL = "spatial"
+    IMAGE = "image"
+
+
+@dataclass(frozen=True)
+class FrameInfo:
+    """A frame, its kind and its neighbours (sorted by name)."""
+
+    name: str
+    kind: FrameKind
+    parents: tuple[str, ...]
+    children: tuple[str, ...]
+    description: str | None = None
+
+
+@dataclass(frozen=True)
+class EdgeInfo:
+    """An edge ``parent -> child``: its static value, or the newest of its samples."""
+
+    parent: str
+    child: str
+    transform: Transform
+    static: bool
+    samples: int
+    first_stamp: float | None
+    last_stamp: float | None
+    ttl: float | None
+    age: float | None
+    stale: bool
+
+
+class LookupResult:
+    """``T_target_source``, the path it was composed along, and the time it used.
+
+    ``time`` is ``None`` when every edge on the path is static.
+    """
+
+    __slots__ = ("transform", "target", "source", "path", "time")
+
+    def __init__(self, transform: Transform, target: str, source: str,
+                 path: tuple[str, ...], time: float | None):
+        self.transform = transform
+        self.target = target
+        self.source = source
+        self.path = path
+        self.time = time
+
+    @property
+    def matrix(self) -> np.ndarray:
+        return self.transform.matrix
+
+    @property
+    def kind(self) -> TransformKind:
+        return self.transform.kind
+
+    def __repr__(self) -> str:
+        return (f"LookupResult(target={self.target!r}, source={self.source!r}, "
+                f"path={self.path!r}, time={self.time!r}, transform={self.transform!r})")
+
+
+class _Edge:
+    __slots__ = ("parent", "child", "static", "history", "ttl", "last_arrival")
+
+    def __init__(self, parent: str, child: str):
+        self.parent, self.child = parent, child
+        self.static: Transform | None = None
+        self.history: EdgeHistory | None = None
+        self.ttl: float | None = None
+        self.last_arrival = 0.0
+
+    @property
+    def name(self) -> str:
+        return f"{self.parent} -> {self.child}"
+
+    def value(self) -> Transform:
+        return self.static if self.static is not None else self.history.newest.transform
+
+
+class _Plan:
+    """A resolved path: runs of static edges pre-multiplied, dynamic edges left to evaluate."""
+
+    __slots__ = ("path", "steps", "dynamic", "matrix", "kind", "transform")
+
+    def __init__(self, path, steps):
+        self.path = path
+        self.steps = steps  # list of (matrix, kind) or (_Edge, inverted)
+        self.dynamic = [s[0] for s in steps if isinstance(s[0], _Edge)]
+        if not self.dynamic:
+            m, k = _multiply(steps)
+            self.transform = Transform._trusted(np.array(m), k)
+            self.matrix, self.kind = self.transform.matrix, k
+        else:
+            self.matrix = self.kind = self.transform = None
+
+
+def _multiply(parts) -> tuple[np.ndarray, TransformKind]:
+    if not parts:
+        return np.eye(4), TransformKind.RIGID
+    m, kind = parts[0]
+    for m2, k2 in parts[1:]:
+        m = m @ m2
+        if k2.rank > kind.rank:
+            kind = k2
+    return m, kind
+
+
+class FrameGraph:
+    """A thread-safe graph of named frames whose edges hold homogeneous transforms.
+
+    Parameters
+    ----------
+    cache_duration : float
+        Seconds of history kept per dynamic edge, behind its newest stamp (tf2: 10 s).
+    max_samples : int
+        Bound on samples per dynamic edge (the oldest are dropped first).
+    default_ttl : float, optional
+        Time-to-live in seconds for dynamic edges without their own: an edge that has
+        received no sample for longer (on this process's monotonic clock) is stale.
+    max_frames, max_edges : int, optional
+        Limits on the size of the graph (:class:`LimitExceededError` beyond).
+    journal : Journal, optional
+        Durable store; every write is committed to it before it is applied.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from framegraph import FrameGraph, Transform
+    >>> g = FrameGraph()
+    >>> g.set_transform("world", "robot", Transform.from_translation([1, 0, 0]))
+    True
+    >>> g.set_transform("robot", "camera", Transform.from_rpy([0, 0, 90], degrees=True))
+    True
+    >>> g.transform_points("world", "camera", [[1.0, 0.0, 0.0]]).round(12)
+    array([[1., 1., 0.]])
+    >>> g.lookup("world", "camera").path
+    ('world', 'robot', 'camera')
+    """
+
+    def __init__(self, *, cache_duration: float = 10.0, max_samples: int = 1000,
+                 default_ttl: float | None = None, max_frames: int | None = None,
+                 max_edges: int | None = None, journal: Journal | None = None):
+        self.cache_duration = as_scalar(cache_duration, "cache_duration", positive=True)
+        if int(max_samples) < 1:
+            raise InvalidInputError(f"max_samples must be >= 1; got {max_samples}",
+                                    field="max_samples")
+        self.max_samples = int(max_samples)
+        self.default_ttl = (None if default_ttl is None
+                            else as_scalar(default_ttl, "default_ttl", positive=True))
+        self.max_frames = max_frames
+        self.max_edges = max_edges
+        self.journal = journal
+        self._g = nx.DiGraph()
+        self._lock = threading.Lock()
+        self._plans: dict[tuple[str, str], _Plan] = {}
+        self._multi_parent = 0  # frames with more than one parent (tree walk off if > 0)
+        self._version = 0
+        self._listeners: list[Callable[[int], None]] = []
+
+    # ------------------------------------------------------------------ inspection
+    @property
+    def version(self) -> int:
+        """Increases by one with every applied write."""
+        return self._version
+
+    def __len__(self) -> int:
+        return self._g.number_of_nodes()
+
+    def __contains__(self, name) -> bool:
+        try:
+            return normalize_frame_name(name) in self._g
+        except InvalidInputError:
+            return False
+
+    @property
+    def edge_count(self) -> int:
+        return self._g.number_of_edges()
+
+    def frames(self) -> list[FrameInfo]:
+        """Every frame, sorted by name."""
+        with self._lock:
+            return [self._frame_info(n) for n in sorted(self._g)]
+
+    def frame(self, name: str) -> FrameInfo:
+        """One frame (:class:`FrameNotFoundError` if unknown)."""
+        name = normalize_frame_name(name)
+        with self._lock:
+            self._require_frame(name)
+            return self._frame_info(name)
+
+    def edges(self) -> list[EdgeInfo]:
+        """Every edge, sorted by ``(parent, child)``."""
+        with self._lock:
+            now = _time.monotonic()
+            return [self._edge_info(d["edge"], now)
+                    for _, _, d in sorted(self._g.edges(data=True), key=lambda e: e[:2])]
+
+    def edge(self, parent: str, child: str) -> EdgeInfo:
+        """One edge (:class:`EdgeNotFoundError` if there is none)."""
+        parent, child = normalize_frame_name(parent, "parent"), normalize_frame_name(child, "child")
+        with self._lock:
+            return self._edge_info(self._require_edge(parent, child), _time.monotonic())
+
+    def stale_edges(self) -> list[EdgeInfo]:
+        """Dynamic edges whose newest sample is older than their time-to-live."""
+        return [e for e in self.edges() if e.stale]
+
+    def path(self, target: str, source: str) -> list[str]:
+        """The frames from ``target`` to ``source`` a lookup composes along."""
+        target, source = self._names(target, source)
+        with self._lock:
+            return list(self._plan(target, source).path)
+
+    def subscribe(self, listener: Callable[[int], None]) -> Callable[[], None]:
+        """Call ``listener(version)`` after every applied write; returns an unsubscribe."""
+        self._listeners.append(listener)
+        return lambda: self._listeners.remove(listener) if listener in self._listeners else None
+
+    # ------------------------------------------------------------------ writes
+    def add_frame(self, name: str, kind: str | FrameKind = FrameKind.SPATIAL,
+                  description: str | None = None) -> bool:
+        """Create a frame (True) or replace its kind and description (False)."""
+        name = normalize_frame_name(name)
+        kind = _frame_kind(kind)
+        if description is not None and not isinstance(description, str):
+            raise InvalidInputError("description must be a string", field="description")
+        with self._lock:
+            created = name not in self._g
+            if not created and kind != self._g.nodes[name]["kind"]:
+                self._check_kind_change(name, kind)
+            if created:
+                self._check_limit("frames", len(self._g) + 1, self.max_frames)
+            self._commit([AddFrame(name, kind.value, description)])
+        return created
+
+    def remove_frame(self, name: str) -> None:
+        """Remove a frame and every edge touching it."""
+        name = normalize_frame_name(name)
+        with self._lock:
+            self._require_frame(name)
+            self._commit([RemoveFrame(name)])
+
+    def remove_transform(self, parent: str, child: str) -> None:
+        """Remove the edge ``parent -> child`` (its frames stay)."""
+        parent, child = normalize_frame_name(parent, "parent"), normalize_frame_name(child, "child")
+        with self._lock:
+            self._require_edge(parent, child)
+            self._commit([RemoveEdge(parent, child)])
+
+    def set_transform(self, parent: str, child: str, transform, stamp: float | None = None, *,
+                      ttl: float | None = None, reparent: bool = False) -> bool:
+        """Set ``T_parent_child``: static when ``stamp`` is None, else add a sample.
+
+        Parameters
+        ----------
+        parent, child : str
+            Frame names; unknown frames are created (``image`` for the parent of a
+            projection, ``spatial`` otherwise).
+        transform : Transform or array_like (4, 4) / (3, 4)
+            Maps child coordinates to parent coordinates.
+        stamp : float, optional
+            Seconds. Given: the edge is dynamic and this is one sample of its history
+            (a static edge becomes dynamic). None: the edge is static (a dynamic edge
+            becomes static and forgets its history).
+        ttl : float, optional
+            Time-to-live of a dynamic edge (seconds on the service clock).
+        reparent : bool
+            Remove the child's other parent edges first (tf2's single-parent semantics).
+
+        Returns
+        -------
+        bool
+            True when the edge is new.
+        """
+        return self.set_transforms([(parent, child, transform, stamp, ttl)],
+                                   reparent=reparent)[0]
+
+    def set_transforms(self, items: Iterable, *, reparent: bool = False) -> list[bool]:
+        """Apply many edge updates atomically: all of them, or (on any error) none.
+
+        ``items`` are tuples ``(parent, child, transform[, stamp[, ttl]])`` or dicts with
+        those keys. Returns, per item, whether its edge is new.
+        """
+        parsed = [_parse_item(i, item) for i, item in enumerate(items)]
+        with self._lock:
+            changes, created = self._prepare_edges(parsed, reparent)
+            self._commit(changes)
+        return created
+
+    def clear(self) -> None:
+        """Remove every frame and edge."""
+        with self._lock:
+            self._commit([RemoveFrame(n) for n in sorted(self._g)])
+
+    def apply_changes(self, changes: list[Change], *, journal: bool = False) -> None:
+        """Replay change records (e.g. from a store); ``journal=False`` skips the journal."""
+        with self._lock:
+            if journal:
+                self._commit(changes)
+            else:
+                self._apply(changes)
+
+    # ------------------------------------------------------------------ lookups
+    def lookup(self, target: str, source: str, time: float | None = None) -> LookupResult:
+        """``T_target_source`` at ``time`` (None: the latest common time of the path).
+
+        Raises
+        ------
+        FrameNotFoundError, NoPathError, NotInvertibleError, ExtrapolationError,
+        StaleTransformError
+        """
+        target, source = self._names(target, source)
+        if time is not None:
+            time = as_scalar(time, "time")
+        with self._lock:
+            plan = self._plan(target, source)
+            if plan.transform is not None:
+                return LookupResult(plan.transform, target, source, plan.path, None)
+            m, kind, used = self._evaluate(plan, time)
+        return LookupResult(Transform._trusted(m, kind), target, source, plan.path, used)
+
+    def lookup_at(self, target: str, target_time: float, source: str, source_time: float,
+                  fixed: str) -> LookupResult:
+        """The source at ``source_time`` seen from the target at ``target_time``.
+
+        Composes ``T_target_fixed(target_time) @ T_fixed_source(source_time)`` through a
+        frame ``fixed`` that does not move over the interval (tf2's advanced lookup). The
+        reported ``time`` is ``target_time``.
+        """
+        fixed = normalize_frame_name(fixed, "fixed")
+        a = self.lookup(target, fixed, as_scalar(target_time, "target_time"))
+        b = self.lookup(fixed, source, as_scalar(source_time, "source_time"))
+        if b.transform.is_projection:
+            raise NotInvertibleError(f"fixed frame {fixed!r} is reached from the source only "
+                                     "through a projection", frame=fixed)
+        path = a.path + b.path[1:]
+        return LookupResult(a.transform @ b.transform, a.target, b.source, path,
+                            float(target_time))
+
+    def transform_points(self, target: str, source: str, points, time: float | None = None):
+        """Points ``(N, 3)`` (or homogeneous ``(N, 4)``) of ``source`` expressed in ``target``."""
+        return self.lookup(target, source, time).transform.apply(points)
+
+    def transform_homogeneous(self, target: str, source: str, points, time=None):
+        """Homogeneous points ``(N, 4)``; rows with ``h = 0`` are directions."""
+        from ._validation import as_batch
+
+        p, single = as_batch(points, "points", 4)
+        out = self.lookup(target, source, time).transform._apply(p)
+        return out[0] if single else out
+
+    def transform_vectors(self, target: str, source: str, vectors, time=None):
+        """Direction vectors ``(N, 3)``: rotated (linear part), never translated."""
+        return self.lookup(target, source, time).transform.apply_vectors(vectors)
+
+    def transform_planes(self, target: str, source: str, planes, time=None):
+        """Planes ``[nx, ny, nz, d]`` (``n . x + d = 0``) of ``source`` in ``target``."""
+        return self.lookup(target, source, time).transform.apply_planes(planes)
+
+    def project(self, image: str, source: str, points, time: float | None = None):
+        """Pixels and depth of points of ``source`` in the image frame ``image``.
+
+        Returns a :class:`~framegraph.camera.Projection`: ``pixels (N, 2)`` (NaN where
+        not in front), ``depth (N,)`` and ``in_front (N,)``.
+        """
+        res = self._image_lookup(image, source, time)
+        return camera.project(res.transform, points, res.time)
+
+    def backproject(self, image: str, pixels, target: str, plane=None,
+                    time: float | None = None):
+        """Rays (or plane hits) in ``target`` of pixels of ``image``.
+
+        Without ``plane``: :class:`~framegraph.camera.Rays` with the camera centre and
+        unit directions in ``target``. With ``plane = (frame, [nx, ny, nz, d])``:
+        :class:`~framegraph.camera.PlaneHits` with the intersection points in ``target``
+        and ``hit`` False where the ray is parallel to the plane or meets it behind the
+        camera (those points are NaN).
+        """
+        res = self._image_lookup(image, target, time)
+        if plane is None:
+            return camera.backproject(res.transform, pixels, res.time)
+        if not isinstance(plane, (tuple, list)) or len(plane) != 2:
+            raise InvalidInputError("plane must be (frame, [nx, ny, nz, d])", field="plane")
+        frame, coeffs = plane
+        plane_t = self.lookup(target, frame, res.time if time is None else time)
+        plane_in_target = plane_t.transform.apply_planes(coeffs)
+        return camera.intersect(res.transform, pixels, plane_in_target, res.time)
+
+    def check_consistency(self, time: float | None = None):
+        """Residuals of every independent loop; see :mod:`framegraph.consistency`."""
+        from .consistency import check_consistency
+
+        return check_consistency(self, time)
+
+    # ------------------------------------------------------------------ serialisation
+    def to_dict(self) -> dict:
+        """JSON-safe snapshot (frames, kinds, static values, histories); see :meth:`from_dict`."""
+        from .serialize import graph_to_dict
+
+        return graph_to_dict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict, **kwargs) -> FrameGraph:
+        """Rebuild a graph from :meth:`to_dict` output."""
+        from .serialize import graph_from_dict
+
+        return graph_from_dict(data, cls, **kwargs)
+
+    def to_node_link(self) -> dict:
+        """networkx node-link JSON of the frames and edges."""
+        from .serialize import graph_to_node_link
+
+        return graph_to_node_link(self)
+
+    def to_dot(self) -> str:
+        """Graphviz DOT text (no Graphviz needed)."""
+        from .serialize import graph_to_dot
+
+        return graph_to_dot(self)
+
+    # ================================================================== internals
+    def _names(self, target, source) -> tuple[str, str]:
+        return normalize_frame_name(target, "target"), normalize_frame_name(source, "source")
+
+    def _require_frame(self, name: str, field: str = "frame") -> None:
+        if name not in self._g:
+            close = difflib.get_close_matches(name, list(self._g), n=3, cutoff=0.6)
+            hint = f"; did you mean {', '.join(repr(c) for c in close)}?" if close else ""
+            raise FrameNotFoundError(f"frame {name!r} does not exist{hint}", frame=name,
+                                     field=field, suggestions=close)
+
+    def _require_edge(self, parent: str, child: str) -> _Edge:
+        data = self._g.get_edge_data(parent, child)
+        if data is None:
+            for f, field in ((parent, "parent"), (child, "child")):
+                self._require_frame(f, field)
+            raise EdgeNotFoundError(f"there is no edge {parent!r} -> {child!r}",
+                                    parent=parent, child=child)
+        return data["edge"]
+
+    def _frame_info(self, name: str) -> FrameInfo:
+        node = self._g.nodes[name]
+        return FrameInfo(name, node["kind"], tuple(sorted(self._g.pred[name])),
+                         tuple(sorted(self._g.succ[name])), node.get("description"))
+
+    def _edge_info(self, e: _Edge, now: float) -> EdgeInfo:
+        if e.static is not None:
+            return EdgeInfo(e.parent, e.child, e.static, True, 0, None, None, None, None, False)
+        h = e.history
+        ttl = e.ttl if e.ttl is not None else self.default_ttl
+        age = now - e.last_arrival
+        return EdgeInfo(e.parent, e.child, h.newest.transform, False, len(h), h.first, h.last,
+                        ttl, age, ttl is not None and age > ttl)
+
+    def _check_limit(self, what: str, count: int, limit: int | None) -> None:
+        if limit is not None and count > limit:
+            raise LimitExceededError(f"the graph may hold at most {limit} {what}; this write "
+                                     f"would make {count}", limit=what, maximum=limit)
+
+    def _check_kind_change(self, name: str, kind: FrameKind) -> None:
+        if self._g.pred[name] or self._g.succ[name]:
+            raise InvalidInputError(
+                f"frame {name!r} has edges; remove them before changing its kind to "
+                f"{kind.value}", frame=name, field="kind")
+
+    # -- writes ---------------------------------------------------------------
+    def _prepare_edges(self, parsed, reparent: bool):
+        g = self._g
+        new_frames: dict[str, FrameKind] = {}
+        seen_edges: set[tuple[str, str]] = set()
+        removed: set[tuple[str, str]] = set()
+        pending_newest: dict[tuple[str, str], float] = {}
+        changes: list[Change] = []
+        created: list[bool] = []
+        new_edges = 0
+
+        def kind_of(name):
+            if name in new_frames:
+                return new_frames[name]
+            return g.nodes[name]["kind"] if name in g else None
+
+        for i, (parent, child, T, stamp, ttl) in enumerate(parsed):
+            where = f"transforms[{i}] ({parent} -> {child})" if len(parsed) > 1 else \
+                f"edge {parent} -> {child}"
+            pk, ck = kind_of(parent), kind_of(child)
+            if T.kind is _PROJ:
+                if pk is FrameKind.SPATIAL:
+                    raise InvalidTransformError(
+                        f"{where}: a 3x4 projection must have an image frame as its parent; "
+                        f"{parent!r} is spatial", parent=parent, child=child, field="parent")
+                if ck is FrameKind.IMAGE:
+                    raise InvalidTransformError(
+                        f"{where}: a projection maps a spatial frame into an image; child "
+                        f"{child!r} is an image frame", parent=parent, child=child,
+                        field="child")
+                pk = pk or FrameKind.IMAGE
+            else:
+                for f, k, role in ((parent, pk, "parent"), (child, ck, "child")):
+                    if k is FrameKind.IMAGE:
+                        raise InvalidTransformError(
+                            f"{where}: {role} {f!r} is an image frame; an image frame can only "
+                            "be the parent of a 3x4 projection", parent=parent, child=child,
+                            field=role)
+                pk = pk or FrameKind.SPATIAL
+            ck = ck or FrameKind.SPATIAL
+            for f, k in ((parent, pk), (child, ck)):
+                if f not in g and f not in new_frames:
+                    new_frames[f] = k
+                    changes.append(AddFrame(f, k.value))
+            if reparent:
+                for old in (list(g.pred[child]) if child in g else []):
+                    if old != parent and (old, child) not in removed:
+                        removed.add((old, child))
+                        changes.append(RemoveEdge(old, child))
+                        new_edges -= 1
+            key = (parent, child)
+            exists = (g.has_edge(parent, child) and key not in removed) or key in seen_edges
+            if not exists:
+                new_edges += 1
+            created.append(not exists)
+            seen_edges.add(key)
+            if stamp is not None:
+                e = g.get_edge_data(parent, child, {}).get("edge")
+                newest = pending_newest.get(key)
+                if e is not None and e.history is not None and key not in removed:
+                    newest = max(newest or e.history.last, e.history.last)
+                if newest is not None and stamp < newest - self.cache_duration:
+                    raise ExtrapolationError(
+                        f"{where}: sample stamp {stamp} is older than the edge's cache window "
+                        f"[{newest - self.cache_duration}, {newest}] ({self.cache_duration} s "
+                        "behind its newest sample); it would be dropped at once",
+                        parent=parent, child=child, stamp=stamp,
+                        available=[newest - self.cache_duration, newest])
+                pending_newest[key] = max(stamp, newest if newest is not None else stamp)
+            changes.append(SetEdge(parent, child, T.matrix, T.kind.value, stamp, ttl))
+        self._check_limit("frames", len(g) + len(new_frames), self.max_frames)
+        self._check_limit("edges", g.number_of_edges() + new_edges, self.max_edges)
+        return changes, created
+
+    def _commit(self, changes: list[Change]) -> None:
+        """Journal then apply (caller holds the lock)."""
+        if not changes:
+            return
+        if self.journal is not None:
+            self.journal.write(changes)
+        self._apply(changes)
+
+    def _apply(self, changes: list[Change]) -> None:
+        g = self._g
+        topology = False
+        now = _time.monotonic()
+        for c in changes:
+            if isinstance(c, SetEdge):
+                data = g.get_edge_data(c.parent, c.child)
+                if data is None:
+                    for f in (c.parent, c.child):
+                        if f not in g:
+                            kind = FrameKind.IMAGE if (f == c.parent and c.kind == "projection") \
+                                else FrameKind.SPATIAL
+                            g.add_node(f, kind=kind, description=None)
+                    e = _Edge(c.parent, c.child)
+                    g.add_edge(c.parent, c.child, edge=e)
+                    if len(g.pred[c.child]) == 2:
+                        self._multi_parent += 1
+                    topology = True
+                else:
+                    e = data["edge"]
+                m = c.matrix
+                if not (isinstance(m, np.ndarray) and not m.flags.writeable
+                        and m.dtype == np.float64):
+                    m = np.array(m, dtype=np.float64)
+                T = Transform._trusted(m, TransformKind(c.kind))
+                if c.stamp is None:
+                    if e.static is None:
+                        topology = True  # dynamic -> static changes the plans
+                    e.static, e.history, e.ttl = T, None, None
+                    topology = True  # plans hold static products
+                else:
+                    if e.history is None:
+                        e.history = EdgeHistory(self.cache_duration, self.max_samples)
+                        e.static = None
+                        topology = True
+                    e.history.insert(Sample(float(c.stamp), T, now))
+                    e.last_arrival = now
+                    if c.ttl is not None:
+                        e.ttl = c.ttl
+            elif isinstance(c, AddFrame):
+                if c.name in g:
+                    g.nodes[c.name]["kind"] = FrameKind(c.kind)
+                    if c.description is not None:
+                        g.nodes[c.name]["description"] = c.description
+                else:
+                    g.add_node(c.name, kind=FrameKind(c.kind), description=c.description)
+                topology = True
+            elif isinstance(c, RemoveEdge) and g.has_edge(c.parent, c.child):
+                if len(g.pred[c.child]) == 2:
+                    self._multi_parent -= 1
+                g.remove_edge(c.parent, c.child)
+                topology = True
+            elif isinstance(c, RemoveFrame) and c.name in g:
+                for child in list(g.succ[c.name]):
+                    if len(g.pred[child]) == 2:
+                        self._multi_parent -= 1
+                if len(g.pred[c.name]) >= 2:
+                    self._multi_parent -= 1
+                g.remove_node(c.name)
+                topology = True
+        if topology:
+            self._plans.clear()
+        self._version += 1
+        for listener in list(self._listeners):
+            with contextlib.suppress(Exception):  # a listener must never break a write
+                listener(self._version)
+
+    # -- paths and plans ----------------------------------------------------------
+    def _plan(self, target: str, source: str) -> _Plan:
+        plan = self._plans.get((target, source))
+        if plan is None:
+            self._require_frame(target, "target")
+            self._require_frame(source, "source")
+            plan = self._build_plan(self._find_path(target, source))
+            if len(self._plans) > 100_000:
+                self._plans.clear()
+            self._plans[(target, source)] = plan
+        return plan
+
+    def _build_plan(self, path: tuple[str, ...]) -> _Plan:
+        steps: list = []
+        run: list = []
+        for a, b in zip(path, path[1:], strict=False):
+            data = self._g.get_edge_data(a, b)
+            inverted = data is None
+            e: _Edge = (self._g.get_edge_data(b, a) if inverted else data)["edge"]
+            if e.static is not None:
+                run.append(self._edge_matrix(e, e.static, inverted))
+            else:
+                if e.history.newest.transform.kind is _PROJ and inverted:
+                    self._edge_matrix(e, e.history.newest.transform, inverted)  # raises
+                if run:
+                    steps.append(_multiply(run))
+                    run = []
+                steps.append((e, inverted))
+        if run or not steps:
+            steps.append(_multiply(run))
+        return _Plan(path, steps)
+
+    @staticmethod
+    def _edge_matrix(e: _Edge, T: Transform, inverted: bool) -> tuple[np.ndarray, TransformKind]:
+        if not inverted:
+            return T.matrix, T.kind
+        try:
+            inv = T.inverse()
+        except NotInvertibleError as exc:
+            raise NotInvertibleError(
+                f"the path needs the inverse of edge {e.name} ({T.kind.value}), which has none: "
+                f"{exc.message}", parent=e.parent, child=e.child, kind=T.kind.value) from None
+        return inv.matrix, inv.kind
+
+    def _find_path(self, target: str, source: str) -> tuple[str, ...]:
+        if target == source:
+            return (target,)
+        if self._multi_parent == 0:
+            path = self._tree_path(target, source)
+            if path is not None:
+                return path
+        return self._bfs_path(target, source)
+
+    def _tree_path(self, target: str, source: str):
+        """Walk parents up from both ends to their common ancestor (every frame has <= 1 parent)."""
+        pred = self._g.pred
+        up_source = {source: 0}
+        chain = [source]
+        node = source
+        while pred[node]:
+            node = next(iter(pred[node]))
+            if node in up_source:
+                return None  # a cycle of parents: leave it to the general search
+            up_source[node] = len(chain)
+            chain.append(node)
+        up_target = [target]
+        node = target
+        seen = {target}
+        while node not in up_source:
+            if not pred[node]:
+                return None  # separate trees: the general search explains it
+            node = next(iter(pred[node]))
+            if node in seen:
+                return None
+            seen.add(node)
+            up_target.append(node)
+        meet = up_source[node]
+        path = tuple(up_target) + tuple(reversed(chain[:meet]))
+        kinds = self._g.nodes
+        if any(kinds[n]["kind"] is FrameKind.IMAGE for n in path[1:-1]):
+            return None
+        return path
+
+    def _bfs_path(self, target: str, source: str) -> tuple[str, ...]:
+        """Fewest edges; among equals, the lexicographically smallest frame sequence."""
+        g = self._g
+        nodes = g.nodes
+
+        def neighbours(n):
+            return set(g.pred[n]) | set(g.succ[n])
+
+        dist = {source: 0}
+        frontier = deque([source])
+        found = False
+        while frontier and not found:
+            nxt = deque()
+            for n in frontier:
+                if n != source and nodes[n]["kind"] is FrameKind.IMAGE:
+                    continue  # pixels are a dead end: no edge leaves an image backwards
+                for m in neighbours(n):
+                    if m not in dist:
+                        dist[m] = dist[n] + 1
+                        if m == target:
+                            found = True
+                        nxt.append(m)
+            frontier = nxt
+        if not found:
+            raise self._no_path(target, source)
+        path = [target]
+        node = target
+        while node != source:
+            d = dist[node] - 1
+            node = min(m for m in neighbours(node) if dist.get(m) == d and
+                       (m == source or nodes[m]["kind"] is not FrameKind.IMAGE))
+            path.append(node)
+        return tuple(path)
+
+    def _no_path(self, target: str, source: str) -> NoPathError:
+        und = self._g.to_undirected(as_view=True)
+        comp_t = nx.node_connected_component(und, target)
+        if source in comp_t:
+            return NoPathError(
+                f"no path from {target!r} to {source!r}: they are connected only through an "
+                "image frame, and a projection cannot be walked backwards", target=target,
+                source=source)
+        comp_s = nx.node_connected_component(und, source)
+        rt = sorted(m for m in comp_t if not self._g.pred[m])
+        rs = sorted(m for m in comp_s if not self._g.pred[m])
+        return NoPathError(
+            f"no path from {target!r} to {source!r}: they are in separate trees (roots "
+            f"{', '.join(map(repr, rt[:5])) or 'none'} vs "
+            f"{', '.join(map(repr, rs[:5])) or 'none'})",
+            target=target, source=source, target_roots=rt, source_roots=rs)
+
+    # -- time ----------------------------------------------------------------------
+    def _evaluate(self, plan: _Plan, time: float | None):
+        now = _time.monotonic()
+        for e in plan.dynamic:
+            ttl = e.ttl if e.ttl is not None else self.default_ttl
+            if ttl is not None and now - e.last_arrival > ttl:
+                age = now - e.last_arrival
+                raise StaleTransformError(
+                    f"edge {e.name} is stale: its last sample arrived {age:.3f} s ago, longer "
+                    f"than its time-to-live of {ttl:g} s", parent=e.parent, child=e.child,
+                    age=age, ttl=ttl)
+        if time is None:
+            time = min(e.history.last for e in plan.dynamic)
+            for e in plan.dynamic:
+                if e.history.first > time:
+                    raise ExtrapolationError(
+                        f"edges on the path {' -> '.join(plan.path)} have no common time: "
+                        f"edge {e.name} has data only from {e.history.first} to "
+                        f"{e.history.last}, but another edge ends at {time}",
+                        parent=e.parent, child=e.child, time=time,
+                        available=[e.history.first, e.history.last])
+        parts = []
+        for step in plan.steps:
+            e = step[0]
+            if not isinstance(e, _Edge):
+                parts.append(step)
+                continue
+            h = e.history
+            if not h.covers(time):
+                side = "past" if time < h.first else "future"
+                raise ExtrapolationError(
+                    f"lookup at time {time} would require extrapolation into the {side} on "
+                    f"edge {e.name}: its samples span [{h.first}, {h.last}]",
+                    parent=e.parent, child=e.child, time=time, available=[h.first, h.last])
+            m, k = h.at(time)
+            if step[1]:
+                m, k = self._edge_matrix(e, Transform._trusted(np.array(m), k), True)
+            parts.append((m, k))
+        m, kind = _multiply(parts)
+        if m is parts[0][0]:
+            m = np.array(m)
+        return m, kind, time
+
+    def _image_lookup(self, image: str, other: str, time) -> LookupResult:
+        image = normalize_frame_name(image, "image")
+        with self._lock:
+            self._require_frame(image, "image")
+            if self._g.nodes[image]["kind"] is not FrameKind.IMAGE:
+                raise InvalidInputError(f"frame {image!r} is a spatial frame; project and "
+                                        "backproject need an image frame", frame=image,
+                                        field="image")
+        res = self.lookup(image, other, time)
+        if not res.transform.is_projection:
+            raise InvalidInputError(f"the path from {other!r} to image {image!r} has no "
+                                    "projection", frame=image, field="image")
+        return res
+
+
+def _frame_kind(kind) -> FrameKind:
+    try:
+        return FrameKind(str(kind.value if isinstance(kind, FrameKind) else kind).lower())
+    except ValueError:
+        raise InvalidInputError(f"frame kind must be 'spatial' or 'image'; got {kind!r}",
+                                field="kind", value=str(kind)) from None
+
+
+def _parse_item(i: int, item):
+    if isinstance(item, dict):
+        unknown = set(item) - {"parent", "child", "transform", "stamp", "ttl"}
+        if unknown:
+            raise InvalidInputError(f"transforms[{i}] has unknown keys {sorted(unknown)}",
+                                    field=f"transforms[{i}]")
+        try:
+            parent, child, T = item["parent"], item["child"], item["transform"]
+        except KeyError as exc:
+            raise InvalidInputError(f"transforms[{i}] is missing {exc.args[0]!r}",
+                                    field=f"transforms[{i}]") from None
+        stamp, ttl = item.get("stamp"), item.get("ttl")
+    else:
+        try:
+            parent, child, T, *rest = item
+        except (TypeError, ValueError):
+            raise InvalidInputError(f"transforms[{i}] must be (parent, child, transform"
+                                    "[, stamp[, ttl]]) or a dict", field=f"transforms[{i}]"
+                                    ) from None
+        if len(rest) > 2:
+            raise InvalidInputError(f"transforms[{i}] has too many fields",
+                                    field=f"transforms[{i}]")
+        stamp = rest[0] if rest else None
+        ttl = rest[1] if len(rest) > 1 else None
+    parent = normalize_frame_name(parent, "parent")
+    child = normalize_frame_name(child, "child")
+    if parent == child:
+        raise InvalidInputError(f"an edge needs two different frames; got {parent!r} -> "
+                                f"{child!r}", field="child", frame=child)
+    if not isinstance(T, Transform):
+        T = Transform(T)
+    if stamp is not None:
+        stamp = as_scalar(stamp, "stamp")
+    if ttl is not None:
+        ttl = as_scalar(ttl, "ttl", positive=True)
+    return parent, child, T, stamp, ttl

@@ -1,0 +1,180 @@
+"""The time-stamped history of a dynamic edge, and interpolation between its samples.
+
+Samples are kept sorted by stamp (they may arrive out of order; a sample at an existing
+stamp replaces it), within ``cache_duration`` seconds of the newest stamp and at most
+``max_samples`` of them (the oldest go first), as tf2's time cache does.
+
+Interpolation at a time ``t`` between the samples around it: for rigid and similarity
+samples, slerp along the shortest arc for the rotation (``q`` and ``-q`` are one
+rotation), linear for translation and scale; for any other kind, element-wise on the
+matrices. A time outside ``[first, last]`` is outside the history (a sample exactly at
+either end is inside).
+"""
+
+from __future__ import annotations
+
+import math
+from bisect import bisect_left
+
+import numpy as np
+
+from .transform import Transform, TransformKind
+
+__all__ = ["EdgeHistory", "Sample"]
+
+_ROTATIONAL = (TransformKind.RIGID, TransformKind.SIMILARITY)
+
+
+class Sample:
+    """One time-stamped value of an edge.
+
+    Its rotation, translation and scale are decomposed lazily, the first time an
+    interpolation needs them, so a high-rate stream of samples costs little.
+    """
+
+    __slots__ = ("stamp", "transform", "arrival", "_parts")
+
+    def __init__(self, stamp: float, transform: Transform, arrival: float):
+        self.stamp = stamp
+        self.transform = transform
+        self.arrival = arrival
+        self._parts = None
+
+    def parts(self):
+        """``(q, t, s)`` as float tuples for rigid/similarity samples, else None."""
+        if self._parts is None:
+            T = self.transform
+            if T.kind in _ROTATIONAL:
+                m = T.matrix
+                s = T.scale
+                self._parts = (_quat_of(m[:3, :3].tolist(), s), tuple(m[:3, 3].tolist()), s)
+            else:
+                self._parts = False
+        return self._parts or None
+
+
+def _quat_of(r, s: float) -> tuple[float, float, float, float]:
+    """Shepperd's method on one 3x3 (nested lists, scaled by ``s``), scalar math."""
+    (a, b, c), (d, e, f), (g, h, i) = r
+    if s != 1.0:
+        a, b, c, d, e, f, g, h, i = (v / s for v in (a, b, c, d, e, f, g, h, i))
+    tr = a + e + i
+    if tr >= a and tr >= e and tr >= i:
+        w4 = 2.0 * math.sqrt(1.0 + tr)
+        q = ((h - f) / w4, (c - g) / w4, (d - b) / w4, 0.25 * w4)
+    elif a >= e and a >= i:
+        x4 = 2.0 * math.sqrt(1.0 + a - e - i)
+        q = (0.25 * x4, (b + d) / x4, (c + g) / x4, (h - f) / x4)
+    elif e >= i:
+        y4 = 2.0 * math.sqrt(1.0 - a + e - i)
+        q = ((b + d) / y4, 0.25 * y4, (f + h) / y4, (c - g) / y4)
+    else:
+        z4 = 2.0 * math.sqrt(1.0 - a - e + i)
+        q = ((c + g) / z4, (f + h) / z4, 0.25 * z4, (d - b) / z4)
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    sign = -1.0 if q[3] < 0 else 1.0
+    return (sign * q[0] / n, sign * q[1] / n, sign * q[2] / n, sign * q[3] / n)
+
+
+class EdgeHistory:
+    """Bounded, sorted samples of one dynamic edge."""
+
+    __slots__ = ("stamps", "samples", "cache_duration", "max_samples")
+
+    def __init__(self, cache_duration: float, max_samples: int):
+        self.stamps: list[float] = []
+        self.samples: list[Sample] = []
+        self.cache_duration = cache_duration
+        self.max_samples = max_samples
+
+    def __len__(self) -> int:
+        return len(self.stamps)
+
+    @property
+    def first(self) -> float:
+        return self.stamps[0]
+
+    @property
+    def last(self) -> float:
+        return self.stamps[-1]
+
+    @property
+    def newest(self) -> Sample:
+        return self.samples[-1]
+
+    @property
+    def last_arrival(self) -> float:
+        return max(s.arrival for s in self.samples)
+
+    def too_old(self, stamp: float) -> bool:
+        """Whether a sample at ``stamp`` would fall outside the cache window at once."""
+        return bool(self.stamps) and stamp < self.stamps[-1] - self.cache_duration
+
+    def insert(self, sample: Sample) -> bool:
+        """Insert (or replace at an equal stamp); prune by age and count. True if new stamp."""
+        i = bisect_left(self.stamps, sample.stamp)
+        if i < len(self.stamps) and self.stamps[i] == sample.stamp:
+            self.samples[i] = sample
+            added = False
+        else:
+            self.stamps.insert(i, sample.stamp)
+            self.samples.insert(i, sample)
+            added = True
+        horizon = self.stamps[-1] - self.cache_duration
+        drop = bisect_left(self.stamps, horizon)
+        drop = max(drop, len(self.stamps) - self.max_samples)
+        if drop > 0:
+            del self.stamps[:drop]
+            del self.samples[:drop]
+        return added
+
+    def covers(self, t: float) -> bool:
+        return bool(self.stamps) and self.stamps[0] <= t <= self.stamps[-1]
+
+    def at(self, t: float) -> tuple[np.ndarray, TransformKind]:
+        """The interpolated matrix and kind at time ``t`` (caller checked ``covers(t)``)."""
+        stamps = self.stamps
+        i = bisect_left(stamps, t)
+        if stamps[i] == t:
+            s = self.samples[i]
+            return s.transform.matrix, s.transform.kind
+        a, b = self.samples[i - 1], self.samples[i]
+        u = (t - a.stamp) / (b.stamp - a.stamp)
+        ka, kb = a.transform.kind, b.transform.kind
+        kind = ka if ka.rank >= kb.rank else kb
+        pa, pb = a.parts(), b.parts()
+        if pa is not None and pb is not None:
+            return _interpolate_rigid(pa, pb, u), kind
+        ma, mb = a.transform.matrix, b.transform.matrix
+        return ma + u * (mb - ma), kind
+
+
+def _interpolate_rigid(a, b, u: float) -> np.ndarray:
+    """Slerp (shortest arc) the rotations, lerp translation and scale; scalar math."""
+    (ax, ay, az, aw), ta, sa = a
+    (bx, by, bz, bw), tb, sb = b
+    dot = ax * bx + ay * by + az * bz + aw * bw
+    if dot < 0.0:  # q and -q are one rotation: take the short way round
+        bx, by, bz, bw, dot = -bx, -by, -bz, -bw, -dot
+    if dot > 0.9999999:
+        wa, wb = 1.0 - u, u
+    else:
+        omega = math.acos(min(dot, 1.0))
+        so = math.sin(omega)
+        wa, wb = math.sin((1.0 - u) * omega) / so, math.sin(u * omega) / so
+    x, y, z, w = wa * ax + wb * bx, wa * ay + wb * by, wa * az + wb * bz, wa * aw + wb * bw
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    x, y, z, w = x / n, y / n, z / n, w / n
+    s = sa + u * (sb - sa)
+    tx = ta[0] + u * (tb[0] - ta[0])
+    ty = ta[1] + u * (tb[1] - ta[1])
+    tz = ta[2] + u * (tb[2] - ta[2])
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz = x * y, x * z, y * z
+    wx, wy, wz = w * x, w * y, w * z
+    return np.array([
+        [s * (1 - 2 * (yy + zz)), s * 2 * (xy - wz), s * 2 * (xz + wy), tx],
+        [s * 2 * (xy + wz), s * (1 - 2 * (xx + zz)), s * 2 * (yz - wx), ty],
+        [s * 2 * (xz - wy), s * 2 * (yz + wx), s * (1 - 2 * (xx + yy)), tz],
+        [0.0, 0.0, 0.0, 1.0],
+    ])
