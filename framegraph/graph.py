@@ -204,6 +204,9 @@ class FrameGraph:
         self.max_edges = max_edges
         self.journal = journal
         self._g = nx.DiGraph()
+        # Writers serialise on _write_lock (validate, journal, apply); _lock guards the
+        # in-memory state only while a write is applied, so readers never wait on I/O.
+        self._write_lock = threading.Lock()
         self._lock = threading.Lock()
         self._plans: dict[tuple[str, str], _Plan] = {}
         self._multi_parent = 0  # frames with more than one parent (tree walk off if > 0)
@@ -277,7 +280,7 @@ class FrameGraph:
         kind = _frame_kind(kind)
         if description is not None and not isinstance(description, str):
             raise InvalidInputError("description must be a string", field="description")
-        with self._lock:
+        with self._write_lock:
             created = name not in self._g
             if not created and kind != self._g.nodes[name]["kind"]:
                 self._check_kind_change(name, kind)
@@ -289,14 +292,14 @@ class FrameGraph:
     def remove_frame(self, name: str) -> None:
         """Remove a frame and every edge touching it."""
         name = normalize_frame_name(name)
-        with self._lock:
+        with self._write_lock:
             self._require_frame(name)
             self._commit([RemoveFrame(name)])
 
     def remove_transform(self, parent: str, child: str) -> None:
         """Remove the edge ``parent -> child`` (its frames stay)."""
         parent, child = normalize_frame_name(parent, "parent"), normalize_frame_name(child, "child")
-        with self._lock:
+        with self._write_lock:
             self._require_edge(parent, child)
             self._commit([RemoveEdge(parent, child)])
 
@@ -335,23 +338,25 @@ class FrameGraph:
         those keys. Returns, per item, whether its edge is new.
         """
         parsed = [_parse_item(i, item) for i, item in enumerate(items)]
-        with self._lock:
+        with self._write_lock:
             changes, created = self._prepare_edges(parsed, reparent)
             self._commit(changes)
         return created
 
     def clear(self) -> None:
         """Remove every frame and edge."""
-        with self._lock:
+        with self._write_lock:
             self._commit([RemoveFrame(n) for n in sorted(self._g)])
 
     def apply_changes(self, changes: list[Change], *, journal: bool = False) -> None:
         """Replay change records (e.g. from a store); ``journal=False`` skips the journal."""
-        with self._lock:
+        with self._write_lock:
             if journal:
                 self._commit(changes)
             else:
-                self._apply(changes)
+                with self._lock:
+                    self._apply(changes)
+                self._notify()
 
     # ------------------------------------------------------------------ lookups
     def lookup(self, target: str, source: str, time: float | None = None) -> LookupResult:
@@ -591,12 +596,14 @@ class FrameGraph:
         return changes, created
 
     def _commit(self, changes: list[Change]) -> None:
-        """Journal then apply (caller holds the lock)."""
+        """Journal, then apply under the read lock (caller holds the write lock)."""
         if not changes:
             return
         if self.journal is not None:
-            self.journal.write(changes)
-        self._apply(changes)
+            self.journal.write(changes)  # slow I/O: readers keep going meanwhile
+        with self._lock:
+            self._apply(changes)
+        self._notify()
 
     def _apply(self, changes: list[Change]) -> None:
         g = self._g
@@ -661,9 +668,13 @@ class FrameGraph:
         if topology:
             self._plans.clear()
         self._version += 1
+
+    def _notify(self) -> None:
+        """Tell listeners about the new version (outside the locks, so they may read)."""
+        version = self._version
         for listener in list(self._listeners):
             with contextlib.suppress(Exception):  # a listener must never break a write
-                listener(self._version)
+                listener(version)
 
     # -- paths and plans ----------------------------------------------------------
     def _plan(self, target: str, source: str) -> _Plan:
