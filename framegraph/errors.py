@@ -18,7 +18,8 @@ where they fit, so ``except ValueError`` and ``except LookupError`` still work::
     │   └── StaleTransformError                   code "stale"
     ├── LimitExceededError                        code "payload_too_large"
     ├── UnauthorizedError                         code "unauthorized"
-    └── ServiceUnavailableError (ConnectionError) code "unavailable"
+    ├── ServiceUnavailableError (ConnectionError) code "unavailable"
+    └── StoreError                                code "store_error"
 
 The HTTP layer maps ``code`` to a status in one table, and the Python client rebuilds
 the class from the code with :func:`error_from_code`.
@@ -43,6 +44,7 @@ __all__ = [
     "LimitExceededError",
     "UnauthorizedError",
     "ServiceUnavailableError",
+    "StoreError",
     "error_from_code",
 ]
 
@@ -155,6 +157,12 @@ class ServiceUnavailableError(FrameGraphError, ConnectionError):
     code = "unavailable"
 
 
+class StoreError(FrameGraphError):
+    """The durable store cannot be opened, read or written (names the file)."""
+
+    code = "store_error"
+
+
 _BY_CODE: dict[str, type[FrameGraphError]] = {
     cls.code: cls
     for cls in (
@@ -169,6 +177,7 @@ _BY_CODE: dict[str, type[FrameGraphError]] = {
         LimitExceededError,
         UnauthorizedError,
         ServiceUnavailableError,
+        StoreError,
     )
 }
 

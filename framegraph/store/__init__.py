@@ -1,0 +1,13 @@
+"""Durable stores behind a small interface, so another engine can replace SQLite later.
+
+A store is a :class:`~framegraph.changes.Journal` (``write(changes)`` commits a batch as
+one transaction, or raises and commits nothing) that can also ``load()`` the change
+records that rebuild the graph, and ``close()``.
+"""
+
+from __future__ import annotations
+
+from .base import Store, open_store
+from .sqlite import SCHEMA_VERSION, SQLiteStore
+
+__all__ = ["Store", "SQLiteStore", "open_store", "SCHEMA_VERSION"]

@@ -1,0 +1,172 @@
+"""The embedded default store: SQLite (standard library), WAL mode, ``synchronous=FULL``.
+
+What is kept: every frame (kind, description), every static edge, and the newest sample
+of each dynamic edge (with its time-to-live). Older samples are transient by design, as
+in tf2. Each :meth:`SQLiteStore.write` is one transaction, committed (fsync'd) before it
+returns, so a write the service acknowledged survives a crash, a kill or a power cut.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sqlite3
+import threading
+
+import numpy as np
+
+from ..changes import AddFrame, Change, RemoveEdge, RemoveFrame, SetEdge
+from ..errors import StoreError
+from ..transform import Transform
+
+__all__ = ["SQLiteStore", "SCHEMA_VERSION"]
+
+SCHEMA_VERSION = 1
+APPLICATION = "framegraph"
+
+_SCHEMA = """
+CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE frames (
+    name TEXT PRIMARY KEY,
+    kind TEXT NOT NULL CHECK (kind IN ('spatial', 'image')),
+    description TEXT
+);
+CREATE TABLE edges (
+    parent TEXT NOT NULL REFERENCES frames(name),
+    child TEXT NOT NULL REFERENCES frames(name),
+    matrix TEXT NOT NULL,
+    kind TEXT NOT NULL,
+    stamp REAL,
+    ttl REAL,
+    PRIMARY KEY (parent, child)
+);
+"""
+
+
+class SQLiteStore:
+    """A framegraph store in one SQLite file.
+
+    Raises :class:`~framegraph.errors.StoreError`, naming the file, when the file is not
+    a framegraph store, is corrupt or truncated, or was written by a newer schema.
+    """
+
+    def __init__(self, path: str):
+        self.path = os.path.abspath(path)
+        self._lock = threading.Lock()
+        try:
+            self._db = sqlite3.connect(self.path, check_same_thread=False,
+                                       isolation_level=None, timeout=10.0)
+            self._db.execute("PRAGMA journal_mode=WAL")
+            self._db.execute("PRAGMA synchronous=FULL")
+            self._db.execute("PRAGMA foreign_keys=ON")
+            self._check_or_create()
+        except sqlite3.Error as exc:
+            raise StoreError(f"store file {self.path} cannot be used: {exc} (it is corrupt, "
+                             "truncated or not a framegraph store; move it aside to start "
+                             "empty, or restore a backup)", path=self.path) from None
+
+    def _check_or_create(self) -> None:
+        db = self._db
+        ok = db.execute("PRAGMA quick_check").fetchone()[0]
+        if ok != "ok":
+            raise StoreError(f"store file {self.path} failed SQLite's integrity check ({ok})",
+                             path=self.path)
+        tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+        if not tables:
+            db.execute("BEGIN IMMEDIATE")  # schema and meta in one transaction
+            for statement in _SCHEMA.split(";"):
+                if statement.strip():
+                    db.execute(statement)
+            db.execute("INSERT INTO meta VALUES ('application', ?), ('schema_version', ?)",
+                       (APPLICATION, str(SCHEMA_VERSION)))
+            db.execute("COMMIT")
+            return
+        if "meta" not in tables:
+            raise StoreError(f"store file {self.path} is an SQLite database but not a "
+                             f"framegraph store (tables: {', '.join(sorted(tables))})",
+                             path=self.path)
+        meta = dict(db.execute("SELECT key, value FROM meta"))
+        if meta.get("application") != APPLICATION:
+            raise StoreError(f"store file {self.path} is not a framegraph store "
+                             f"(application {meta.get('application')!r})", path=self.path)
+        version = int(meta.get("schema_version", "0"))
+        if version > SCHEMA_VERSION:
+            raise StoreError(f"store file {self.path} has schema version {version}, newer than "
+                             f"this framegraph understands ({SCHEMA_VERSION}); upgrade "
+                             "framegraph instead of risking a misread", path=self.path,
+                             schema_version=version)
+        if version < SCHEMA_VERSION:
+            self._migrate(version)
+
+    def _migrate(self, version: int) -> None:
+        # No older schema has been released; a future version adds its steps here,
+        # one transaction per step, each ending with the new schema_version.
+        raise StoreError(f"store file {self.path} has schema version {version}, which this "
+                         f"framegraph cannot migrate to {SCHEMA_VERSION}", path=self.path,
+                         schema_version=version)
+
+    # ------------------------------------------------------------------ journal
+    def write(self, changes: list[Change]) -> None:
+        """Commit ``changes`` as one transaction (durable on return), or nothing."""
+        with self._lock:
+            db = self._db
+            try:
+                db.execute("BEGIN IMMEDIATE")
+                for c in changes:
+                    self._write_one(db, c)
+                db.execute("COMMIT")
+            except sqlite3.Error as exc:
+                if db.in_transaction:
+                    db.execute("ROLLBACK")
+                raise StoreError(f"could not write to store file {self.path}: {exc}; nothing "
+                                 "was changed", path=self.path) from None
+
+    @staticmethod
+    def _write_one(db: sqlite3.Connection, c: Change) -> None:
+        if isinstance(c, AddFrame):
+            db.execute("INSERT INTO frames (name, kind, description) VALUES (?, ?, ?) "
+                       "ON CONFLICT(name) DO UPDATE SET kind = excluded.kind, description = "
+                       "COALESCE(excluded.description, frames.description)",
+                       (c.name, c.kind, c.description))
+        elif isinstance(c, SetEdge):
+            matrix = json.dumps(np.asarray(c.matrix).tolist())
+            db.execute(
+                "INSERT INTO edges (parent, child, matrix, kind, stamp, ttl) "
+                "VALUES (?, ?, ?, ?, ?, ?) ON CONFLICT(parent, child) DO UPDATE SET "
+                "matrix = excluded.matrix, kind = excluded.kind, stamp = excluded.stamp, "
+                "ttl = CASE WHEN excluded.stamp IS NULL THEN NULL "
+                "           ELSE COALESCE(excluded.ttl, edges.ttl) END "
+                "WHERE excluded.stamp IS NULL OR edges.stamp IS NULL "
+                "   OR excluded.stamp >= edges.stamp",
+                (c.parent, c.child, matrix, c.kind, c.stamp, c.ttl))
+        elif isinstance(c, RemoveEdge):
+            db.execute("DELETE FROM edges WHERE parent = ? AND child = ?", (c.parent, c.child))
+        elif isinstance(c, RemoveFrame):
+            db.execute("DELETE FROM edges WHERE parent = ? OR child = ?", (c.name, c.name))
+            db.execute("DELETE FROM frames WHERE name = ?", (c.name,))
+
+    def load(self) -> list[Change]:
+        """The records that rebuild the stored graph: frames first, then edges."""
+        with self._lock:
+            try:
+                frames = self._db.execute(
+                    "SELECT name, kind, description FROM frames ORDER BY name").fetchall()
+                edges = self._db.execute(
+                    "SELECT parent, child, matrix, kind, stamp, ttl FROM edges "
+                    "ORDER BY parent, child").fetchall()
+            except sqlite3.Error as exc:
+                raise StoreError(f"could not read store file {self.path}: {exc}",
+                                 path=self.path) from None
+        out: list[Change] = [AddFrame(n, k, d) for n, k, d in frames]
+        for parent, child, matrix, kind, stamp, ttl in edges:
+            try:
+                T = Transform(json.loads(matrix), kind)
+            except (ValueError, TypeError) as exc:
+                raise StoreError(f"store file {self.path} holds an unreadable transform for edge "
+                                 f"{parent} -> {child}: {exc}", path=self.path) from None
+            out.append(SetEdge(parent, child, T.matrix, T.kind.value, stamp, ttl))
+        return out
+
+    def close(self) -> None:
+        with self._lock:
+            self._db.close()
