@@ -1,0 +1,99 @@
+"""One table from error code to HTTP status, and the handlers that apply it.
+
+Every error leaves the service as ``{"error": {"code", "message", ...details}}``;
+FastAPI's own validation errors and unknown routes are converted to the same shape, and
+anything unexpected becomes a 500 ``internal`` without a traceback.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from framegraph.errors import FrameGraphError
+
+__all__ = ["STATUS", "install_error_handlers", "error_response"]
+
+log = logging.getLogger("framegraph.api")
+
+STATUS: dict[str, int] = {
+    "invalid_input": 422,
+    "invalid_transform": 422,
+    "frame_not_found": 404,
+    "edge_not_found": 404,
+    "no_path": 409,
+    "not_invertible": 409,
+    "extrapolation": 409,
+    "stale": 409,
+    "payload_too_large": 413,
+    "unauthorized": 401,
+    "unavailable": 503,
+}
+
+
+def _json_safe(value):
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {str(k): _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    if value is None or isinstance(value, (str, int, float, bool)):
+        return value
+    return str(value)
+
+
+def error_response(code: str, message: str, status: int | None = None, **details) -> JSONResponse:
+    body = {"error": _json_safe({"code": code, "message": message, **details})}
+    headers = {"WWW-Authenticate": "Bearer"} if code == "unauthorized" else None
+    return JSONResponse(body, status_code=status or STATUS.get(code, 400), headers=headers)
+
+
+def _location(loc) -> str:
+    parts = [str(p) for p in loc if p not in ("body", "query", "path")]
+    out = ""
+    for p in parts:
+        out += f"[{p}]" if p.isdigit() else (("." if out else "") + p)
+    return out or ".".join(str(p) for p in loc)
+
+
+async def _framegraph_error(request: Request, exc: FrameGraphError) -> JSONResponse:
+    return error_response(exc.code, exc.message, **exc.details)
+
+
+async def _validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
+    errors = exc.errors()
+    first = errors[0] if errors else {"loc": (), "msg": "invalid request"}
+    field = _location(first.get("loc", ()))
+    msg = first.get("msg", "invalid value")
+    details = [{"field": _location(e.get("loc", ())), "message": e.get("msg", "")}
+               for e in errors[:20]]
+    return error_response("invalid_input", f"{field}: {msg}" if field else msg, field=field,
+                          errors=details)
+
+
+async def _http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+    code = {404: "not_found", 405: "method_not_allowed", 413: "payload_too_large",
+            401: "unauthorized"}.get(exc.status_code, "http_error")
+    message = exc.detail if isinstance(exc.detail, str) else str(exc.detail)
+    if exc.status_code == 404 and message == "Not Found":
+        message = f"no route {request.method} {request.url.path}"
+    return error_response(code, message, exc.status_code)
+
+
+async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
+    log.exception("unexpected error on %s %s", request.method, request.url.path)
+    return error_response("internal", "internal error: the request could not be completed; "
+                          "the service log has the details", 500)
+
+
+def install_error_handlers(app: FastAPI) -> None:
+    app.add_exception_handler(FrameGraphError, _framegraph_error)
+    app.add_exception_handler(RequestValidationError, _validation_error)
+    app.add_exception_handler(StarletteHTTPException, _http_error)
+    app.add_exception_handler(Exception, _unexpected)

@@ -1,0 +1,1 @@
+"""Thin routers: parse, call :mod:`framegraph`, shape the answer."""

@@ -1,0 +1,46 @@
+"""Helpers shared by the routers (responses, JSON-safe arrays, status codes)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+from fastapi.responses import Response
+
+from ..schemas import ErrorOut
+
+__all__ = ["json_response", "rows", "rows_nullable", "ERRORS"]
+
+
+def json_response(content, status_code: int = 200) -> Response:
+    """A JSON response without FastAPI's per-field re-encoding (content is JSON-safe)."""
+    body = json.dumps(content, allow_nan=False, separators=(",", ":"))
+    return Response(body, status_code=status_code, media_type="application/json")
+
+
+def rows(arr: np.ndarray) -> list:
+    return np.asarray(arr, dtype=np.float64).tolist()
+
+
+def rows_nullable(arr: np.ndarray) -> list:
+    """Nested rows with NaN written as null (JSON has no NaN)."""
+    a = np.asarray(arr, dtype=np.float64)
+    bad = ~np.isfinite(a)
+    if not bad.any():
+        return a.tolist()
+    obj = a.astype(object)
+    obj[bad] = None
+    return obj.tolist()
+
+
+def _err(description: str) -> dict:
+    return {"model": ErrorOut, "description": description}
+
+
+ERRORS = {
+    401: _err("unauthorized: a bearer token is required"),
+    404: _err("frame_not_found / edge_not_found"),
+    409: _err("no_path / not_invertible / extrapolation / stale"),
+    413: _err("payload_too_large: a configured limit was hit"),
+    422: _err("invalid_input / invalid_transform"),
+}

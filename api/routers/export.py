@@ -1,0 +1,29 @@
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends, Query
+from fastapi.responses import PlainTextResponse
+from starlette.concurrency import run_in_threadpool
+
+from ..deps import Graph, require_read
+from ..schemas import ConsistencyOut
+from ._common import ERRORS, json_response
+
+router = APIRouter(tags=["graph"], responses=ERRORS, dependencies=[Depends(require_read)])
+
+
+@router.get("/graph", summary="The graph as networkx node-link JSON")
+async def graph_json(graph: Graph):
+    return json_response(await run_in_threadpool(graph.to_node_link))
+
+
+@router.get("/graph.dot", response_class=PlainTextResponse, summary="Graphviz DOT text")
+async def graph_dot(graph: Graph):
+    return PlainTextResponse(await run_in_threadpool(graph.to_dot),
+                             media_type="text/vnd.graphviz")
+
+
+@router.get("/consistency", response_model=ConsistencyOut,
+            summary="Residual of every independent loop (calibration closure)")
+async def consistency(graph: Graph, time: float | None = Query(None)):
+    loops = await run_in_threadpool(graph.check_consistency, time)
+    return json_response({"loops": [r.to_dict() for r in loops]})

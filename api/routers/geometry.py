@@ -1,0 +1,205 @@
+"""Points, vectors, planes, projection and back-projection: JSON or .npy bodies.
+
+The body is read raw and parsed off the event loop (a batch of 10^6 points must not
+stall lookups from other clients), so the request schemas are attached to the OpenAPI
+document by hand.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+from fastapi import APIRouter, Depends, Request
+from pydantic import BaseModel, ValidationError
+from starlette.concurrency import run_in_threadpool
+
+from framegraph.errors import InvalidInputError, LimitExceededError
+from framegraph.wire import as_points_array
+
+from ..deps import require_read
+from ..npy import NPY, is_npy, npy_response, parse_npy, wants_npy
+from ..schemas import (
+    BackprojectIn,
+    BackprojectOut,
+    PlanesIn,
+    PlanesOut,
+    PointsIn,
+    PointsOut,
+    ProjectIn,
+    ProjectOut,
+    VectorsIn,
+    VectorsOut,
+)
+from ._common import ERRORS, json_response, rows, rows_nullable
+
+router = APIRouter(tags=["geometry"], responses=ERRORS, dependencies=[Depends(require_read)])
+
+
+def _inline(schema: dict) -> dict:
+    defs = schema.pop("$defs", {})
+
+    def walk(node):
+        if isinstance(node, dict):
+            ref = node.get("$ref")
+            if ref and ref.startswith("#/$defs/"):
+                return walk(dict(defs[ref.split("/")[-1]]))
+            return {k: walk(v) for k, v in node.items()}
+        if isinstance(node, list):
+            return [walk(v) for v in node]
+        return node
+
+    return walk(schema)
+
+
+def _openapi(model: type[BaseModel], array_field: str, names: tuple[str, ...]) -> dict:
+    params = [{"name": n, "in": "query", "required": False, "schema": {"type": "string"},
+               "description": f"{n} (for .npy bodies; JSON bodies carry it themselves)"}
+              for n in names]
+    params.append({"name": "time", "in": "query", "required": False,
+                   "schema": {"type": "number"}, "description": "for .npy bodies"})
+    return {
+        "parameters": params,
+        "requestBody": {"required": True, "content": {
+            "application/json": {"schema": _inline(model.model_json_schema())},
+            NPY: {"schema": {"type": "string", "format": "binary"},
+                  "description": f"a 2-D .npy array of {array_field}"}}},
+    }
+
+
+def _npy_out(description: str) -> dict:
+    return {200: {"content": {NPY: {"schema": {"type": "string", "format": "binary"}}},
+                  "description": description}}
+
+
+def _validation_message(exc: ValidationError) -> tuple[str, str]:
+    e = exc.errors()[0]
+    field = ".".join(str(p) for p in e.get("loc", ())) or "body"
+    return field, f"{field}: {e.get('msg', 'invalid value')}"
+
+
+async def _parse(request: Request, model: type[BaseModel], field: str,
+                 widths: tuple[int, ...], names: tuple[str, ...]):
+    settings = request.app.state.settings
+    raw = await request.body()
+
+    def meta_from(obj: dict):
+        try:
+            return model.model_validate({**obj, field: []})
+        except ValidationError as exc:
+            where, message = _validation_message(exc)
+            raise InvalidInputError(message, field=where) from None
+
+    if is_npy(request):
+        q = request.query_params
+        obj = {n: q.get(n) for n in names if q.get(n) is not None}
+        if q.get("time") is not None:
+            obj["time"] = q.get("time")
+        meta = meta_from(obj)
+        arr = await run_in_threadpool(parse_npy, raw, field, widths, settings.max_rows)
+        return meta, arr
+
+    def parse_json():
+        try:
+            obj = json.loads(raw)
+        except (ValueError, UnicodeDecodeError) as exc:
+            raise InvalidInputError(f"body is not valid JSON ({exc}); send JSON, or a .npy "
+                                    f"array with Content-Type: {NPY}", field="body") from None
+        if not isinstance(obj, dict):
+            raise InvalidInputError("body must be a JSON object", field="body")
+        data = obj.get(field)
+        if not isinstance(data, list):
+            raise InvalidInputError(f"{field} must be a list of rows", field=field)
+        if len(data) > settings.max_rows:
+            raise LimitExceededError(f"{field}: {len(data)} rows exceed the limit of "
+                                     f"{settings.max_rows} (setting max_rows)",
+                                     limit="max_rows", maximum=settings.max_rows)
+        meta = meta_from(obj)
+        return meta, as_points_array(data, field, widths)
+
+    return await run_in_threadpool(parse_json)
+
+
+def _time_header(t) -> dict:
+    return {"X-Framegraph-Time": "" if t is None else repr(float(t))}
+
+
+@router.post("/points", response_model=PointsOut, summary="Points of source, in target",
+             openapi_extra=_openapi(PointsIn, "points", ("target", "source")),
+             responses=_npy_out("(N, 3) or (N, 4) float64 when Accept: application/x-npy"))
+async def points(request: Request):
+    meta, arr = await _parse(request, PointsIn, "points", (3, 4), ("target", "source"))
+    graph = request.app.state.graph
+    res = graph.lookup(meta.target, meta.source, meta.time)
+    out = await run_in_threadpool(res.transform.apply, arr)
+    if wants_npy(request):
+        return npy_response(out, _time_header(res.time))
+    return await run_in_threadpool(
+        lambda: json_response({"points": rows_nullable(out), "time": res.time}))
+
+
+@router.post("/vectors", response_model=VectorsOut, summary="Directions of source, in target",
+             openapi_extra=_openapi(VectorsIn, "vectors", ("target", "source")),
+             responses=_npy_out("(N, 3) float64 when Accept: application/x-npy"))
+async def vectors(request: Request):
+    meta, arr = await _parse(request, VectorsIn, "vectors", (3,), ("target", "source"))
+    res = request.app.state.graph.lookup(meta.target, meta.source, meta.time)
+    out = await run_in_threadpool(res.transform.apply_vectors, arr)
+    if wants_npy(request):
+        return npy_response(out, _time_header(res.time))
+    return await run_in_threadpool(lambda: json_response({"vectors": rows(out),
+                                                          "time": res.time}))
+
+
+@router.post("/planes", response_model=PlanesOut, summary="Planes of source, in target",
+             openapi_extra=_openapi(PlanesIn, "planes", ("target", "source")),
+             responses=_npy_out("(N, 4) float64 when Accept: application/x-npy"))
+async def planes(request: Request):
+    meta, arr = await _parse(request, PlanesIn, "planes", (4,), ("target", "source"))
+    res = request.app.state.graph.lookup(meta.target, meta.source, meta.time)
+    out = await run_in_threadpool(res.transform.apply_planes, arr)
+    if wants_npy(request):
+        return npy_response(out, _time_header(res.time))
+    return await run_in_threadpool(lambda: json_response({"planes": rows(out),
+                                                          "time": res.time}))
+
+
+@router.post("/project", response_model=ProjectOut, summary="Pixels and depth of points",
+             openapi_extra=_openapi(ProjectIn, "points", ("image", "source")),
+             responses=_npy_out("(N, 4) float64 [u, v, depth, in_front] when Accept: "
+                                "application/x-npy (u, v NaN where not in front)"))
+async def project(request: Request):
+    meta, arr = await _parse(request, ProjectIn, "points", (3,), ("image", "source"))
+    graph = request.app.state.graph
+    p = await run_in_threadpool(graph.project, meta.image, meta.source, arr, meta.time)
+    if wants_npy(request):
+        out = np.column_stack([p.pixels, p.depth, p.in_front.astype(np.float64)])
+        return npy_response(out, _time_header(p.time))
+    return await run_in_threadpool(lambda: json_response({
+        "pixels": rows_nullable(p.pixels), "depth": rows(p.depth),
+        "in_front": p.in_front.tolist(), "time": p.time}))
+
+
+@router.post("/backproject", response_model=BackprojectOut,
+             summary="Rays of pixels, or where they meet a plane",
+             openapi_extra=_openapi(BackprojectIn, "pixels", ("image", "target")),
+             responses=_npy_out("(N, 6) [origin, direction] or, with a plane, (N, 4) "
+                                "[point, hit] float64 when Accept: application/x-npy"))
+async def backproject(request: Request):
+    meta, arr = await _parse(request, BackprojectIn, "pixels", (2,), ("image", "target"))
+    graph = request.app.state.graph
+    plane = None if meta.plane is None else (meta.plane.frame, meta.plane.plane)
+    r = await run_in_threadpool(graph.backproject, meta.image, arr, meta.target, plane,
+                                meta.time)
+    npy = wants_npy(request)
+    if plane is None:
+        if npy:
+            return npy_response(np.column_stack([r.origins, r.directions]),
+                                _time_header(r.time))
+        return await run_in_threadpool(lambda: json_response({
+            "origins": rows(r.origins), "directions": rows(r.directions), "time": r.time}))
+    if npy:
+        return npy_response(np.column_stack([r.points, r.hit.astype(np.float64)]),
+                            _time_header(r.time))
+    return await run_in_threadpool(lambda: json_response({
+        "points": rows_nullable(r.points), "hit": r.hit.tolist(), "time": r.time}))

@@ -1,0 +1,78 @@
+from __future__ import annotations
+
+import asyncio
+import time as _time
+
+from fastapi import APIRouter, Depends, Query
+
+from framegraph.errors import ExtrapolationError, FrameNotFoundError, InvalidInputError, NoPathError
+from framegraph.wire import lookup_to_wire
+
+from ..deps import AppSettings, Graph, require_read
+from ..schemas import LookupOut
+from ._common import ERRORS, json_response
+
+router = APIRouter(tags=["lookup"], responses=ERRORS, dependencies=[Depends(require_read)])
+
+_NOT_YET = (FrameNotFoundError, NoPathError, ExtrapolationError)
+
+
+async def _wait_for(graph, wait: float, attempt):
+    """Retry ``attempt`` after each graph change until it succeeds or ``wait`` runs out.
+
+    Waits on an asyncio event set from the graph's change listener: no worker thread is
+    held while waiting.
+    """
+    try:
+        return attempt()
+    except _NOT_YET:
+        if wait <= 0:
+            raise
+    loop = asyncio.get_running_loop()
+    changed = asyncio.Event()
+    unsubscribe = graph.subscribe(lambda _v: loop.call_soon_threadsafe(changed.set))
+    deadline = _time.monotonic() + wait
+    try:
+        while True:
+            changed.clear()
+            try:
+                return attempt()
+            except _NOT_YET:
+                remaining = deadline - _time.monotonic()
+                if remaining <= 0:
+                    raise
+            try:
+                await asyncio.wait_for(changed.wait(), remaining)
+            except TimeoutError:
+                return attempt()
+    finally:
+        unsubscribe()
+
+
+def _check_wait(wait: float, settings) -> float:
+    if wait < 0 or wait != wait:
+        raise InvalidInputError(f"wait must be >= 0 seconds; got {wait}", field="wait")
+    if wait > settings.max_wait:
+        raise InvalidInputError(f"wait of {wait} s exceeds the limit of {settings.max_wait} s "
+                                "(setting max_wait)", field="wait", maximum=settings.max_wait)
+    return wait
+
+
+@router.get("/lookup", response_model=LookupOut, summary="T_target_source, composed along a path")
+async def lookup(graph: Graph, settings: AppSettings,
+                 target: str = Query(..., description="Frame the answer maps into."),
+                 source: str = Query(..., description="Frame the answer maps from."),
+                 time: float | None = Query(None, description="Seconds; omitted: latest common"),
+                 wait: float = Query(0.0, description="Seconds to wait for missing data")):
+    wait = _check_wait(wait, settings)
+    res = await _wait_for(graph, wait, lambda: graph.lookup(target, source, time))
+    return json_response(lookup_to_wire(res))
+
+
+@router.get("/lookup_at", response_model=LookupOut,
+            summary="The source at source_time seen from the target at target_time")
+async def lookup_at(graph: Graph, target: str = Query(...), target_time: float = Query(...),
+                    source: str = Query(...), source_time: float = Query(...),
+                    fixed: str = Query(..., description="A frame fixed over the interval")):
+    res = graph.lookup_at(target, target_time, source, source_time, fixed)
+    return json_response(lookup_to_wire(res))

@@ -1,0 +1,317 @@
+"""Request and response bodies (pydantic v2). Field names here are the HTTP contract."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+Vec3 = list[float]
+Rows = list[list[float]]
+
+_QUAT_90_Z = {"x": 0.0, "y": 0.0, "z": 0.7071067811865476, "w": 0.7071067811865476}
+
+
+class _Body(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class QuaternionXYZW(_Body):
+    """A quaternion by named fields (the order is never guessed)."""
+
+    x: float
+    y: float
+    z: float
+    w: float
+
+
+class Euler(_Body):
+    seq: str = Field(description="3 axes; lowercase extrinsic, uppercase intrinsic (scipy).",
+                     examples=["ZYX"])
+    angles: list[float] = Field(min_length=3, max_length=3)
+
+
+class AxisAngle(_Body):
+    axis: list[float] = Field(min_length=3, max_length=3)
+    angle: float
+
+
+class Rotation(_Body):
+    """Exactly one rotation form."""
+
+    quaternion: QuaternionXYZW | None = None
+    rpy: list[float] | None = Field(None, min_length=3, max_length=3,
+                                    description="[roll, pitch, yaw]: Rz(yaw) Ry(pitch) Rx(roll)")
+    euler: Euler | None = None
+    axis_angle: AxisAngle | None = None
+    rotvec: list[float] | None = Field(None, min_length=3, max_length=3)
+    matrix: list[list[float]] | None = Field(None, description="3x3 rotation matrix rows")
+
+    @model_validator(mode="after")
+    def _exactly_one(self):
+        given = [k for k in type(self).model_fields if getattr(self, k) is not None]
+        if len(given) != 1:
+            raise ValueError("rotation needs exactly one of quaternion, rpy, euler, axis_angle, "
+                             f"rotvec, matrix; got {given or 'none'}")
+        return self
+
+
+class Intrinsics(_Body):
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    skew: float = 0.0
+
+
+Kind = Literal["rigid", "similarity", "affine", "projective", "projection"]
+
+
+class TransformIn(_Body):
+    """One edge ``parent -> child`` holding ``T_parent_child``."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+        {"parent": "world", "child": "camera", "translation": [0.5, 0.0, 1.2],
+         "rotation": {"quaternion": _QUAT_90_Z}},
+        {"parent": "robot1/base_link", "child": "robot1/arm", "translation": [0, 0, 0.3],
+         "rotation": {"rpy": [0, 0, 90]}, "degrees": True, "stamp": 12.5},
+        {"parent": "image", "child": "camera",
+         "intrinsics": {"fx": 500, "fy": 500, "cx": 320, "cy": 240}},
+    ]})
+
+    parent: str = Field(description="Parent frame (the edge maps child coordinates into it).")
+    child: str = Field(description="Child frame.")
+    matrix: Rows | None = Field(None, description="4x4 homogeneous matrix (3x4: projection).")
+    translation: list[float] | None = Field(None, min_length=3, max_length=3)
+    rotation: Rotation | None = None
+    intrinsics: Intrinsics | None = None
+    degrees: bool = False
+    scale: float | None = Field(None, gt=0)
+    kind: Kind | None = Field(None, description="Declared kind, verified against the matrix.")
+    stamp: float | None = Field(None, description="Seconds; makes the edge dynamic.")
+    ttl: float | None = Field(None, gt=0, description="Time-to-live of a dynamic edge (s).")
+    reparent: bool = Field(False, description="Remove the child's other parent edges first.")
+
+
+class TransformBatch(_Body):
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"transforms": [
+        {"parent": "base", "child": "link1", "translation": [0, 0, 0.2],
+         "rotation": {"rpy": [0, 0, 0.5]}, "stamp": 1.0},
+        {"parent": "link1", "child": "link2", "translation": [0.3, 0, 0],
+         "rotation": {"rpy": [0, 0.2, 0]}, "stamp": 1.0}]}]})
+
+    transforms: list[TransformIn]
+
+
+class FrameIn(_Body):
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+        {"kind": "spatial", "description": "the lab table"}]})
+
+    kind: Literal["spatial", "image"] = "spatial"
+    description: str | None = Field(None, max_length=1000)
+
+
+class FrameOut(BaseModel):
+    name: str
+    kind: Literal["spatial", "image"]
+    parents: list[str]
+    children: list[str]
+    description: str | None = None
+
+
+class FramesOut(BaseModel):
+    frames: list[FrameOut]
+
+
+class EdgeOut(BaseModel):
+    parent: str
+    child: str
+    matrix: Rows
+    kind: Kind
+    static: bool
+    samples: int
+    first_stamp: float | None
+    last_stamp: float | None
+    ttl: float | None
+    age: float | None
+    stale: bool
+
+
+class EdgesOut(BaseModel):
+    transforms: list[EdgeOut]
+
+
+class BatchOut(BaseModel):
+    transforms: list[EdgeOut]
+    created: list[bool]
+
+
+class Health(BaseModel):
+    status: Literal["ok"]
+    frames: int
+    edges: int
+
+
+class LookupOut(BaseModel):
+    target: str
+    source: str
+    matrix: Rows
+    kind: Kind
+    path: list[str]
+    time: float | None
+    translation: list[float] | None = None
+    quaternion: QuaternionXYZW | None = None
+    rpy: list[float] | None = None
+
+
+class PointsIn(_Body):
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+        {"target": "world", "source": "camera", "points": [[0.1, 0.2, 1.0], [0, 0, 2]]}]})
+
+    target: str
+    source: str
+    points: Rows = Field(description="Rows of 3 (points) or 4 (homogeneous; h = 0: direction).")
+    time: float | None = None
+
+
+class VectorsIn(_Body):
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+        {"target": "world", "source": "camera", "vectors": [[0, 0, 1]]}]})
+
+    target: str
+    source: str
+    vectors: Rows
+    time: float | None = None
+
+
+class PlanesIn(_Body):
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+        {"target": "world", "source": "table", "planes": [[0, 0, 1, 0]]}]})
+
+    target: str
+    source: str
+    planes: Rows = Field(description="Rows [nx, ny, nz, d] with n . x + d = 0.")
+    time: float | None = None
+
+
+class PointsOut(BaseModel):
+    points: Rows
+    time: float | None
+
+
+class VectorsOut(BaseModel):
+    vectors: Rows
+    time: float | None
+
+
+class PlanesOut(BaseModel):
+    planes: Rows
+    time: float | None
+
+
+class ProjectIn(_Body):
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+        {"image": "image", "source": "world", "points": [[0.1, 0.0, 2.0]]}]})
+
+    image: str
+    source: str
+    points: Rows
+    time: float | None = None
+
+
+class ProjectOut(BaseModel):
+    pixels: list[list[float | None]] = Field(description="null where not in front.")
+    depth: list[float]
+    in_front: list[bool]
+    time: float | None
+
+
+class PlaneRef(_Body):
+    frame: str
+    plane: list[float] = Field(min_length=4, max_length=4)
+
+
+class BackprojectIn(_Body):
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+        {"image": "image", "target": "world", "pixels": [[320, 240]],
+         "plane": {"frame": "table", "plane": [0, 0, 1, 0]}}]})
+
+    image: str
+    target: str
+    pixels: Rows
+    plane: PlaneRef | None = None
+    time: float | None = None
+
+
+class BackprojectOut(BaseModel):
+    origins: Rows | None = None
+    directions: Rows | None = None
+    points: list[list[float | None]] | None = None
+    hit: list[bool] | None = None
+    time: float | None = None
+
+
+class LoopOut(BaseModel):
+    frames: list[str]
+    translation_error: float | None
+    rotation_error_deg: float | None
+    matrix_error: float | None
+    time: float | None
+    error: str | None
+
+
+class ConsistencyOut(BaseModel):
+    loops: list[LoopOut]
+
+
+# ---------------------------------------------------------------- ROS messages (rosbridge JSON)
+class RosTime(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    sec: int | None = None
+    nanosec: int | None = None
+    secs: int | None = None
+    nsecs: int | None = None
+
+
+class RosHeader(BaseModel):
+    model_config = ConfigDict(extra="allow")
+    stamp: RosTime | None = None
+    frame_id: str
+
+
+class RosVector3(BaseModel):
+    x: float
+    y: float
+    z: float
+
+
+class RosTransform(BaseModel):
+    translation: RosVector3
+    rotation: QuaternionXYZW
+
+
+class TransformStamped(BaseModel):
+    model_config = ConfigDict(extra="allow")
+    header: RosHeader
+    child_frame_id: str
+    transform: RosTransform
+
+
+class TFMessage(BaseModel):
+    model_config = ConfigDict(json_schema_extra={"examples": [{"transforms": [{
+        "header": {"stamp": {"sec": 12, "nanosec": 500000000}, "frame_id": "odom"},
+        "child_frame_id": "base_link",
+        "transform": {"translation": {"x": 1.0, "y": 0.0, "z": 0.0},
+                      "rotation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}}]}]})
+
+    transforms: list[TransformStamped]
+
+
+class ErrorBody(BaseModel):
+    model_config = ConfigDict(extra="allow")
+    code: str
+    message: str
+
+
+class ErrorOut(BaseModel):
+    error: ErrorBody

@@ -1,0 +1,43 @@
+"""Service settings, from ``FRAMEGRAPH_*`` environment variables or constructor arguments."""
+
+from __future__ import annotations
+
+from pydantic import Field, SecretStr
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+__all__ = ["Settings"]
+
+
+class Settings(BaseSettings):
+    """Every setting of the service; each is also ``FRAMEGRAPH_<NAME>`` in the environment.
+
+    Examples
+    --------
+    >>> Settings(store=":memory:").store
+    ':memory:'
+    """
+
+    model_config = SettingsConfigDict(env_prefix="FRAMEGRAPH_", extra="forbid")
+
+    host: str = Field("127.0.0.1", description="Address to bind (loopback unless told otherwise).")
+    port: int = Field(8000, ge=0, le=65535, description="TCP port.")
+    store: str = Field("framegraph.db", description="SQLite store file; ':memory:' keeps nothing.")
+    token: SecretStr | None = Field(None, description="Bearer token required for every write.")
+    read_token: SecretStr | None = Field(
+        None, description="Bearer token required for reads too (the write token also reads).")
+    cors_origins: list[str] = Field(default_factory=list,
+                                    description="Allowed CORS origins; empty turns CORS off.")
+    max_body_bytes: int = Field(256 * 1024 * 1024, gt=0,
+                                description="Largest request body accepted (413 beyond).")
+    max_rows: int = Field(2_000_000, gt=0,
+                          description="Most points, vectors, planes or pixels in one request.")
+    max_batch: int = Field(10_000, gt=0, description="Most transforms in one batch request.")
+    max_frames: int = Field(100_000, gt=0, description="Most frames in the graph.")
+    max_edges: int = Field(200_000, gt=0, description="Most edges in the graph.")
+    max_samples: int = Field(1000, gt=0, description="Most samples kept per dynamic edge.")
+    cache_duration: float = Field(10.0, gt=0,
+                                  description="Seconds of history kept per dynamic edge.")
+    default_ttl: float | None = Field(None, gt=0,
+                                      description="Default time-to-live of dynamic edges (s).")
+    max_wait: float = Field(30.0, ge=0, description="Longest 'wait' a lookup may ask for (s).")
+    demo: bool = Field(False, description="Load the course notes' example frames at start.")
