@@ -55,7 +55,7 @@ def require_write(request: Request) -> None:
 
 
 def require_read(request: Request) -> None:
-    """Reads need a token only when ``FRAMEGRAPH_READ_TOKEN`` is set (the write token also reads)."""
+    """Reads need a token only when ``FRAMEGRAPH_READ_TOKEN`` is set (the write token reads too)."""
     s: Settings = request.app.state.settings
     if s.read_token is None:
         return
