@@ -1,0 +1,173 @@
+"""tf2 side of ``bench/graph.py``: runs under the SYSTEM python (``/usr/bin/python3``).
+
+ROS's tf2 Python binding (Debian ``python3-tf2``, with ``python3-geometry-msgs`` and
+``python3-rospy`` for the message and time classes) is installed for the system
+interpreter only, so ``bench/graph.py`` runs this script in a subprocess::
+
+    /usr/bin/python3 bench/_tf2_worker.py < workload.json > timings.json
+
+It reads the workload (see ``bench/graph.py``: ``make_workload``) as JSON on stdin,
+times the same operations as the other libraries with ``time.perf_counter`` (warm-up
+passes, then ``repeats`` timed passes, then one pass timing every operation on its
+own), and prints the timings and the first results of each case as JSON on stdout.
+
+No numpy here: the system python need not have it.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import sys
+import time
+
+import rospy
+import tf2_py
+from geometry_msgs.msg import TransformStamped
+
+AUTHORITY = "bench"
+LATEST = rospy.Time(0)
+
+
+def stamp_of(ns):
+    return LATEST if ns is None else rospy.Time(ns // 1_000_000_000, ns % 1_000_000_000)
+
+
+def message(parent, child, q, t, stamp_ns=None):
+    m = TransformStamped()
+    m.header.frame_id = parent
+    m.child_frame_id = child
+    m.header.stamp = stamp_of(stamp_ns) if stamp_ns is not None else rospy.Time(0)
+    tr, rot = m.transform.translation, m.transform.rotation
+    tr.x, tr.y, tr.z = t
+    rot.x, rot.y, rot.z, rot.w = q
+    return m
+
+
+def result_of(msg):
+    tr, rot = msg.transform.translation, msg.transform.rotation
+    return [tr.x, tr.y, tr.z, rot.x, rot.y, rot.z, rot.w]
+
+
+def build(spec, cache_time):
+    buf = tf2_py.BufferCore(rospy.Duration.from_sec(cache_time))
+    for parent, child, q, t in spec.get("static", ()):
+        buf.set_transform_static(message(parent, child, q, t), AUTHORITY)
+    for parent, child, samples in spec.get("dynamic", ()):
+        for stamp_ns, q, t in samples:
+            buf.set_transform(message(parent, child, q, t, stamp_ns), AUTHORITY)
+    return buf
+
+
+def summarize(batch_seconds, per_op_seconds, n_ops):
+    """Median over passes of the mean per operation, and the median single operation (us)."""
+    return {
+        "mean_us": statistics.median(batch_seconds) / n_ops * 1e6,
+        "median_us": statistics.median(per_op_seconds) * 1e6,
+        "passes_us": [s / n_ops * 1e6 for s in batch_seconds],
+    }
+
+
+def run_lookup(case, passes, warmup, cache_time):
+    buf = build(case, cache_time)
+    lookup = buf.lookup_transform_core
+    query_sets = case["query_sets"]  # one list per pass (cold), or one list reused (warm)
+    prepared = [[(t, s, stamp_of(ns)) for t, s, ns in qs] for qs in query_sets]
+    batches, singles = [], []
+    for p in range(passes):
+        qs = prepared[p % len(prepared)]
+        if p == passes - 1:  # the last pass: every lookup timed on its own
+            clock = time.perf_counter
+            for target, source, stamp in qs:
+                t0 = clock()
+                lookup(target, source, stamp)
+                singles.append(clock() - t0)
+            continue
+        t0 = time.perf_counter()
+        for target, source, stamp in qs:
+            lookup(target, source, stamp)
+        elapsed = time.perf_counter() - t0
+        if p >= warmup:
+            batches.append(elapsed)
+    first = prepared[0][: case["check"]]
+    results = [result_of(lookup(t, s, stamp)) for t, s, stamp in first]
+    return summarize(batches, singles, len(prepared[0])), results
+
+
+def run_update_lookup(case, passes, warmup, cache_time):
+    buf = build(case, cache_time)
+    lookup, setter = buf.lookup_transform_core, buf.set_transform
+    parent, child = case["edge"]
+    target, source = case["pair"]
+    period = case["period_ns"]
+    batches, singles = [], []
+    res = None
+    for p in range(passes):
+        msgs = [message(parent, child, q, t, ns + p * period) for ns, q, t in case["updates"]]
+        if p == passes - 1:
+            clock = time.perf_counter
+            for m in msgs:
+                t0 = clock()
+                setter(m, AUTHORITY)
+                res = lookup(target, source, LATEST)
+                singles.append(clock() - t0)
+            continue
+        t0 = time.perf_counter()
+        for m in msgs:
+            setter(m, AUTHORITY)
+            res = lookup(target, source, LATEST)
+        elapsed = time.perf_counter() - t0
+        if p >= warmup:
+            batches.append(elapsed)
+    return summarize(batches, singles, len(case["updates"])), [result_of(res)]
+
+
+def run_insert(case, passes, warmup, cache_time):
+    buf = build(case, cache_time)
+    parent, child = case["edge"]
+    static = case["type"] == "insert_static"
+    setter = buf.set_transform_static if static else buf.set_transform
+    period = case.get("period_ns", 0)
+    batches, singles = [], []
+    for p in range(passes):
+        if static:
+            msgs = [message(parent, child, q, t) for _, q, t in case["values"]]
+        else:
+            msgs = [message(parent, child, q, t, ns + p * period) for ns, q, t in case["values"]]
+        if p == passes - 1:
+            clock = time.perf_counter
+            for m in msgs:
+                t0 = clock()
+                setter(m, AUTHORITY)
+                singles.append(clock() - t0)
+            continue
+        t0 = time.perf_counter()
+        for m in msgs:
+            setter(m, AUTHORITY)
+        elapsed = time.perf_counter() - t0
+        if p >= warmup:
+            batches.append(elapsed)
+    target, source = case["pair"]
+    return (summarize(batches, singles, len(case["values"])),
+            [result_of(buf.lookup_transform_core(target, source, LATEST))])
+
+
+RUNNERS = {"lookup": run_lookup, "update_lookup": run_update_lookup,
+           "insert_static": run_insert, "insert_dynamic": run_insert}
+
+
+def main() -> None:
+    spec = json.load(sys.stdin)
+    warmup, repeats = spec["warmup"], spec["repeats"]
+    passes = warmup + repeats + 1
+    out = {"python": sys.version.split()[0], "cases": {}}
+    for case in spec["cases"]:
+        if "tf2" in case.get("skip", ()):
+            continue
+        timing, results = RUNNERS[case["type"]](case, passes, warmup, spec["cache_time"])
+        out["cases"][case["name"]] = {"timing": timing, "results": results}
+    json.dump(out, sys.stdout)
+
+
+if __name__ == "__main__":
+    main()
