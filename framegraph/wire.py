@@ -211,10 +211,10 @@ def transform_stamped(res) -> dict[str, Any]:
             f"the lookup {res.target} <- {res.source} is {T.kind.value}; a TransformStamped "
             "carries only rigid transforms (use /lookup)", field="kind")
     parts = rigid_parts(T)
-    t = res.time or 0.0
-    sec = math.floor(t)
+    ns = round((res.time or 0.0) * 1e9)
+    sec, nanosec = divmod(ns, 1_000_000_000)
     x, y, z = parts["translation"]
-    return {"header": {"stamp": {"sec": int(sec), "nanosec": int(round((t - sec) * 1e9))},
+    return {"header": {"stamp": {"sec": int(sec), "nanosec": int(nanosec)},
                        "frame_id": res.target},
             "child_frame_id": res.source,
             "transform": {"translation": {"x": x, "y": y, "z": z},
