@@ -566,9 +566,16 @@ class FrameGraph:
                     new_frames[f] = k
                     changes.append(AddFrame(f, k.value))
             if reparent:
-                for old in (list(g.pred[child]) if child in g else []):
-                    if old != parent and (old, child) not in removed:
+                # the child's parents as of the items so far: the graph's, less those this
+                # batch removed, plus those it added
+                olds = [p for p in (g.pred[child] if child in g else ())
+                        if (p, child) not in removed]
+                olds += [p for (p, c) in seen_edges if c == child and p not in olds]
+                for old in olds:
+                    if old != parent:
                         removed.add((old, child))
+                        seen_edges.discard((old, child))
+                        pending_newest.pop((old, child), None)
                         changes.append(RemoveEdge(old, child))
                         new_edges -= 1
             key = (parent, child)
