@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import difflib
+import math
 import threading
 import time as _time
 from collections import deque
@@ -41,12 +42,16 @@ from .errors import (
     StaleTransformError,
 )
 from .history import EdgeHistory, Sample
+from .names import _CACHE as _names_cache
 from .names import normalize_frame_name
 from .transform import Transform, TransformKind
 
 __all__ = ["FrameGraph", "FrameKind", "FrameInfo", "EdgeInfo", "LookupResult"]
 
 _PROJ = TransformKind.PROJECTION
+_NAMES = _names_cache  # validated name -> normalized name (filled by normalize_frame_name)
+_EMPTY: dict = {}
+_isfinite = math.isfinite
 
 
 class FrameKind(StrEnum):
@@ -54,6 +59,9 @@ class FrameKind(StrEnum):
 
     SPATIAL = "spatial"
     IMAGE = "image"
+
+
+_SPATIAL, _IMAGE = FrameKind.SPATIAL, FrameKind.IMAGE
 
 
 @dataclass(frozen=True)
@@ -328,8 +336,69 @@ class FrameGraph:
         bool
             True when the edge is new.
         """
+        if self.journal is None:  # the common case: an update of an existing edge
+            done = self._set_existing(parent, child, transform, stamp, ttl, reparent)
+            if done is not None:
+                return done
         return self.set_transforms([(parent, child, transform, stamp, ttl)],
                                    reparent=reparent)[0]
+
+    def _set_existing(self, parent, child, transform, stamp, ttl, reparent):
+        """Fast path of :meth:`set_transform`: a new value (static -> static) or a new
+        sample (dynamic -> dynamic) of an edge that exists, with nothing to journal.
+
+        Returns False (not a new edge) when it applied the write, None when the write
+        is anything else (a new edge or frame, a change between static and dynamic, a
+        limit to check, an error to raise): :meth:`set_transforms` then does it.
+        """
+        try:
+            parent, child = _NAMES[parent], _NAMES[child]  # names validated before
+        except (KeyError, TypeError):
+            return None
+        if parent == child or self.max_frames is not None or self.max_edges is not None:
+            return None
+        T = transform if type(transform) is Transform else Transform(transform)
+        if stamp is not None:
+            if type(stamp) is not float and type(stamp) is not int:
+                return None
+            stamp = float(stamp)
+            if not _isfinite(stamp):
+                return None
+        if ttl is not None:
+            ttl = as_scalar(ttl, "ttl", positive=True)
+        g = self._g
+        with self._write_lock:
+            data = g._succ.get(parent, _EMPTY).get(child)  # networkx's adjacency dicts
+            if data is None:
+                return None
+            e = data["edge"]
+            if (stamp is None) is (e.static is None):
+                return None  # static <-> dynamic: plans change
+            if reparent and len(g._pred[child]) != 1:
+                return None
+            nodes = g._node
+            pk, ck = nodes[parent]["kind"], nodes[child]["kind"]
+            if ck is not _SPATIAL or pk is not (_IMAGE if T._kind is _PROJ else _SPATIAL):
+                return None  # the general path raises the error
+            if stamp is None:
+                with self._lock:
+                    e.static, e.ttl = T, None
+                    self._plans.clear()  # plans hold static products
+                    self._version += 1
+            else:
+                h = e.history
+                if stamp < h.stamps[-1] - self.cache_duration:
+                    return None  # too old: the general path raises
+                with self._lock:
+                    now = _time.monotonic()
+                    h.insert(Sample(stamp, T, now))
+                    e.last_arrival = now
+                    if ttl is not None:
+                        e.ttl = ttl
+                    self._version += 1
+            if self._listeners:
+                self._notify()
+        return False
 
     def set_transforms(self, items: Iterable, *, reparent: bool = False) -> list[bool]:
         """Apply many edge updates atomically: all of them, or (on any error) none.
