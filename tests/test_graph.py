@@ -1,4 +1,4 @@
-"""FrameGraph structure: tf2-style chains, graph rules, errors, journal, consistency, export.
+"""FrameGraph structure: tf2-style chains, graph rules, errors, journal, export.
 
 Expected values are computed here with numpy and ``scipy.spatial.transform`` from the
 edge matrices the tests put in, never read back from the implementation.
@@ -420,59 +420,6 @@ def test_a_failing_journal_leaves_the_graph_unchanged():
             call()
     assert g.to_dict() == before and g.version == version
     close(g.lookup("a", "b").matrix, rigid(t=[1, 0, 0]))
-
-
-# --------------------------------------------------------------------------- consistency
-def _loop_graph(perturb=None):
-    perturb = np.eye(4) if perturb is None else perturb
-    rng = np.random.default_rng(3)
-    A, B = random_rigid(rng), random_rigid(rng)
-    g = FrameGraph()
-    g.set_transform("robot", "arm", A)
-    g.set_transform("arm", "cam", B)
-    g.set_transform("robot", "cam", A @ B @ perturb)   # the redundant calibration
-    return g
-
-
-def test_a_consistent_loop_has_zero_residual():
-    reports = _loop_graph().check_consistency()
-    assert len(reports) == 1
-    r = reports[0]
-    assert set(r.frames) == {"robot", "arm", "cam"} and len(r.frames) == 3
-    assert r.error is None and r.time is None
-    assert r.translation_error < 1e-9 and r.rotation_error_deg < 1e-9
-
-
-@pytest.mark.parametrize("d, axis, angle", [
-    ([0.01, -0.02, 0.005], [0, 0, 1], 0.0),
-    ([0.0, 0.0, 0.0], [1, 2, 3], 2.5),
-    ([0.3, 0.1, 0.0], [0, 1, 0], 40.0),
-])
-def test_a_perturbed_loop_shows_the_perturbation(d, axis, angle):
-    axis = np.asarray(axis, float) / np.linalg.norm(axis)
-    delta = rigid(axis * angle, d, degrees=True)
-    r = _loop_graph(delta).check_consistency()[0]
-    assert r.rotation_error_deg == pytest.approx(angle, abs=1e-7)
-    if angle == 0.0:
-        # a pure translation anywhere on a rigid loop is conjugated by a rotation: |d| kept
-        assert r.translation_error == pytest.approx(np.linalg.norm(d), abs=1e-9)
-    assert r.matrix_error > 0 if (angle or any(d)) else r.matrix_error < 1e-9
-
-
-def test_two_independent_loops_give_two_reports():
-    g = _loop_graph()
-    g.set_transform("world", "table", rigid(t=[1, 0, 0]))
-    g.set_transform("table", "marker", rigid([0, 0, 0.3], [0, 1, 0]))
-    g.set_transform("world", "marker", rigid(t=[1, 0, 0]) @ rigid([0, 0, 0.3], [0, 1, 0])
-                    @ rigid(t=[0.5, 0, 0]))
-    reports = g.check_consistency()
-    assert len(reports) == 2
-    by_frames = {frozenset(r.frames): r for r in reports}
-    assert set(by_frames) == {frozenset({"robot", "arm", "cam"}),
-                              frozenset({"world", "table", "marker"})}
-    assert by_frames[frozenset({"robot", "arm", "cam"})].translation_error < 1e-9
-    assert by_frames[frozenset({"world", "table", "marker"})].translation_error == \
-        pytest.approx(0.5, abs=1e-9)
 
 
 # --------------------------------------------------------------------------- serialisation

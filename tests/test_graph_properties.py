@@ -1,0 +1,320 @@
+"""FrameGraph properties: lookups against explicit products along networkx paths, and
+loop consistency residuals.
+
+The hypothesis profile of ``tests/conftest.py`` applies (derandomised, no deadline).
+Expected paths come from networkx (fewest edges; among equals the lexicographically
+smallest frame sequence from the target) and expected values from multiplying the edge
+matrices along them here, inverting an edge walked backwards with ``numpy.linalg.inv``.
+"""
+
+from __future__ import annotations
+
+import networkx as nx
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
+from strategies import rigid_transforms, similarity_transforms, spatial_transforms
+
+from framegraph import FrameGraph, FrameNotFoundError, NoPathError
+
+
+def random_rigid(rng, scale=1.0) -> np.ndarray:
+    m = np.eye(4)
+    m[:3, :3] = Rotation.random(random_state=rng).as_matrix()
+    m[:3, 3] = rng.uniform(-scale, scale, 3)
+    return m
+
+
+def expected_path(edges, target, source):
+    und = nx.Graph()
+    und.add_nodes_from({f for e in edges for f in e})
+    und.add_edges_from(edges)
+    return tuple(min(nx.all_shortest_paths(und, target, source)))
+
+
+def product_along(edges, path) -> np.ndarray:
+    """``T_path[0]_path[-1]`` from the edge matrices ``edges[(parent, child)]``."""
+    m = np.eye(4)
+    for a, b in zip(path, path[1:], strict=False):
+        m = m @ (edges[a, b] if (a, b) in edges else np.linalg.inv(edges[b, a]))
+    return m
+
+
+def build(edges) -> FrameGraph:
+    g = FrameGraph()
+    g.set_transforms([(p, c, m) for (p, c), m in edges.items()])
+    return g
+
+
+def close(a, b, atol):
+    np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=atol, rtol=0)
+
+
+# --------------------------------------------------------------------------- big random trees
+def random_tree(n, seed, flip=0.3):
+    """A random tree of ``n`` frames; about ``flip`` of the edges point up the tree."""
+    rng = np.random.default_rng(seed)
+    edges = {}
+    for i in range(1, n):
+        p = int(rng.integers(0, i))
+        a, b = f"f{p:03d}", f"f{i:03d}"
+        if rng.random() < flip:
+            a, b = b, a
+        edges[a, b] = random_rigid(rng)
+    return edges, rng
+
+
+@pytest.mark.parametrize("flip", [0.0, 0.3])
+def test_every_lookup_in_a_500_frame_tree_is_the_product_along_its_path(flip):
+    edges, rng = random_tree(500, seed=11 + int(flip * 10), flip=flip)
+    g = build(edges)
+    assert len(g) == 500 and g.edge_count == 499
+    und = nx.Graph(list(edges))
+    names = sorted(und)
+    for _ in range(300):
+        target, source = rng.choice(names, 2)
+        path = tuple(nx.shortest_path(und, target, source))   # unique in a tree
+        res = g.lookup(target, source)
+        assert res.path == path
+        close(res.matrix, product_along(edges, path), atol=1e-9)
+    # one lookup from the root to every frame
+    for f in names[::7]:
+        close(g.lookup(names[0], f).matrix,
+              product_along(edges, nx.shortest_path(und, names[0], f)), atol=1e-9)
+
+
+def test_a_graph_with_many_loops_takes_the_fewest_edges_with_the_tie_break():
+    edges, rng = random_tree(300, seed=5)
+    names = sorted({f for e in edges for f in e})
+    while len(edges) < 360:  # extra parents make loops and equal-length routes
+        a, b = rng.choice(names, 2)
+        if a != b and (a, b) not in edges and (b, a) not in edges:
+            edges[a, b] = random_rigid(rng)
+    g = build(edges)
+    for _ in range(200):
+        target, source = rng.choice(names, 2)
+        path = expected_path(edges, target, source)
+        res = g.lookup(target, source)
+        assert res.path == path
+        close(res.matrix, product_along(edges, path), atol=1e-9)
+
+
+def test_paths_stay_right_through_edits():
+    """Removing frames and edges and re-parenting keep the path choice right."""
+    edges, rng = random_tree(60, seed=9)
+    names = sorted({f for e in edges for f in e})
+    g = build(edges)
+    alive = set(names)
+    for step in range(120):
+        op = rng.integers(0, 4)
+        a, b = (str(x) for x in rng.choice(sorted(alive), 2))
+        if a == b:
+            continue
+        if op == 0 and (a, b) not in edges and (b, a) not in edges:
+            edges[a, b] = random_rigid(rng)
+            g.set_transform(a, b, edges[a, b])
+        elif op == 1 and edges:
+            key = list(edges)[int(rng.integers(0, len(edges)))]
+            del edges[key]
+            g.remove_transform(*key)
+        elif op == 2 and step % 10 == 0 and len(alive) > 10:
+            alive.discard(a)
+            for key in [k for k in edges if a in k]:
+                del edges[key]
+            g.remove_frame(a)
+        elif op == 3 and (b, a) not in edges:
+            for key in [k for k in edges if k[1] == b]:
+                del edges[key]
+            edges[a, b] = random_rigid(rng)
+            g.set_transform(a, b, edges[a, b], reparent=True)
+        assert {(e.parent, e.child) for e in g.edges()} == set(edges)
+        und = nx.Graph()
+        und.add_nodes_from(alive)
+        und.add_edges_from(edges)
+        for _ in range(5):
+            t, s = (str(x) for x in rng.choice(sorted(alive), 2))
+            if nx.has_path(und, t, s):
+                path = tuple(min(nx.all_shortest_paths(und, t, s)))
+                res = g.lookup(t, s)
+                assert res.path == path, (step, t, s)
+                close(res.matrix, product_along(edges, path), atol=1e-9)
+            else:
+                with pytest.raises(NoPathError):
+                    g.lookup(t, s)
+    for gone in set(names) - alive:
+        with pytest.raises(FrameNotFoundError):
+            g.lookup(gone, sorted(alive)[0])
+
+
+def rigid(rotvec=(0.0, 0.0, 0.0), t=(0.0, 0.0, 0.0), degrees=False) -> np.ndarray:
+    m = np.eye(4)
+    m[:3, :3] = Rotation.from_rotvec(rotvec, degrees=degrees).as_matrix()
+    m[:3, 3] = t
+    return m
+
+
+# --------------------------------------------------------------------------- consistency
+def _loop_graph(perturb=None):
+    perturb = np.eye(4) if perturb is None else perturb
+    rng = np.random.default_rng(3)
+    A, B = random_rigid(rng, 2.0), random_rigid(rng, 2.0)
+    g = FrameGraph()
+    g.set_transform("robot", "arm", A)
+    g.set_transform("arm", "cam", B)
+    g.set_transform("robot", "cam", A @ B @ perturb)   # the redundant calibration
+    return g
+
+
+def test_a_consistent_loop_has_zero_residual():
+    reports = _loop_graph().check_consistency()
+    assert len(reports) == 1
+    r = reports[0]
+    assert set(r.frames) == {"robot", "arm", "cam"} and len(r.frames) == 3
+    assert r.error is None and r.time is None
+    assert r.translation_error < 1e-9 and r.rotation_error_deg < 1e-9
+
+
+@pytest.mark.parametrize("d, axis, angle", [
+    ([0.01, -0.02, 0.005], [0, 0, 1], 0.0),
+    ([0.0, 0.0, 0.0], [1, 2, 3], 2.5),
+    ([0.3, 0.1, 0.0], [0, 1, 0], 40.0),
+])
+def test_a_perturbed_loop_shows_the_perturbation(d, axis, angle):
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    delta = rigid(axis * angle, d, degrees=True)
+    r = _loop_graph(delta).check_consistency()[0]
+    assert r.rotation_error_deg == pytest.approx(angle, abs=1e-7)
+    if angle == 0.0:
+        # a pure translation anywhere on a rigid loop is conjugated by a rotation: |d| kept
+        assert r.translation_error == pytest.approx(np.linalg.norm(d), abs=1e-9)
+    assert r.matrix_error > 0 if (angle or any(d)) else r.matrix_error < 1e-9
+
+
+def test_two_independent_loops_give_two_reports():
+    g = _loop_graph()
+    g.set_transform("world", "table", rigid(t=[1, 0, 0]))
+    g.set_transform("table", "marker", rigid([0, 0, 0.3], [0, 1, 0]))
+    g.set_transform("world", "marker", rigid(t=[1, 0, 0]) @ rigid([0, 0, 0.3], [0, 1, 0])
+                    @ rigid(t=[0.5, 0, 0]))
+    reports = g.check_consistency()
+    assert len(reports) == 2
+    by_frames = {frozenset(r.frames): r for r in reports}
+    assert set(by_frames) == {frozenset({"robot", "arm", "cam"}),
+                              frozenset({"world", "table", "marker"})}
+    assert by_frames[frozenset({"robot", "arm", "cam"})].translation_error < 1e-9
+    assert by_frames[frozenset({"world", "table", "marker"})].translation_error == \
+        pytest.approx(0.5, abs=1e-9)
+
+
+def test_two_way_calibrations_are_a_loop_of_two():
+    g = FrameGraph()
+    A = rigid([0.1, 0.2, 0.3], [1, 2, 3])
+    d = np.array([0.0, 0.003, -0.004])
+    g.set_transform("robot", "cam", A)
+    g.set_transform("cam", "robot", np.linalg.inv(A @ rigid(t=d)))
+    reports = g.check_consistency()
+    assert [r.frames for r in reports] == [("cam", "robot")]
+    assert reports[0].translation_error == pytest.approx(0.005, abs=1e-12)
+    assert reports[0].rotation_error_deg < 1e-9
+
+
+# --------------------------------------------------------------------------- hypothesis
+@st.composite
+def chains(draw, transforms, min_size=1, max_size=5):
+    """Frames c0..cn in a line, each edge pointing either way."""
+    ts = draw(st.lists(transforms, min_size=min_size, max_size=max_size))
+    flips = draw(st.lists(st.booleans(), min_size=len(ts), max_size=len(ts)))
+    edges = {}
+    for i, (T, flip) in enumerate(zip(ts, flips, strict=True)):
+        key = (f"c{i + 1}", f"c{i}") if flip else (f"c{i}", f"c{i + 1}")
+        edges[key] = np.array(T.matrix)
+    return edges, len(ts)
+
+
+@st.composite
+def trees(draw, transforms, max_frames=10):
+    n = draw(st.integers(2, max_frames))
+    edges = {}
+    for i in range(1, n):
+        p = draw(st.integers(0, i - 1))
+        key = (f"t{i}", f"t{p}") if draw(st.booleans()) else (f"t{p}", f"t{i}")
+        edges[key] = np.array(draw(transforms).matrix)
+    return edges, n
+
+
+def _scale_of(edges) -> float:
+    return max(1.0, *(np.abs(m).max() for m in edges.values()))
+
+
+@given(chains(spatial_transforms(), max_size=4))
+def test_a_lookup_times_its_inverse_lookup_is_identity(data):
+    edges, n = data
+    g = build(edges)
+    a, e = "c0", f"c{n}"
+    fwd, back = g.lookup(a, e).matrix, g.lookup(e, a).matrix
+    close(fwd @ back, np.eye(4), atol=1e-6 * _scale_of(edges) ** 2)
+    close(back @ fwd, np.eye(4), atol=1e-6 * _scale_of(edges) ** 2)
+    close(fwd, product_along(edges, tuple(f"c{i}" for i in range(n + 1))),
+          atol=1e-6 * _scale_of(edges) ** n)
+
+
+@given(trees(st.one_of(rigid_transforms(), similarity_transforms())), st.data())
+def test_lookups_compose_through_any_connected_frame(tree, data):
+    edges, n = tree
+    g = build(edges)
+    a, b, c = (data.draw(st.integers(0, n - 1)) for _ in range(3))
+    A, B, C = f"t{a}", f"t{b}", f"t{c}"
+    lhs = g.lookup(A, C).matrix
+    rhs = g.lookup(A, B).matrix @ g.lookup(B, C).matrix
+    scale = _scale_of(edges) ** 3
+    close(lhs, rhs, atol=1e-7 * scale)
+
+
+@given(trees(rigid_transforms()), st.data())
+def test_a_lookup_is_the_product_along_its_path(tree, data):
+    edges, n = tree
+    # a few extra edges between existing frames make loops and equal-length routes
+    extra = data.draw(st.lists(st.tuples(st.integers(0, n - 1), st.integers(0, n - 1),
+                                         rigid_transforms()), max_size=3))
+    for i, j, T in extra:
+        key = (f"t{i}", f"t{j}")
+        if i != j and key not in edges and key[::-1] not in edges:
+            edges[key] = np.array(T.matrix)
+    g = build(edges)
+    target = f"t{data.draw(st.integers(0, n - 1))}"
+    source = f"t{data.draw(st.integers(0, n - 1))}"
+    path = expected_path(edges, target, source) if target != source else (target,)
+    res = g.lookup(target, source)
+    assert res.path == path
+    close(res.matrix, product_along(edges, path), atol=1e-8 * _scale_of(edges) ** 2)
+
+
+@given(chains(st.one_of(rigid_transforms(), similarity_transforms()), min_size=2,
+              max_size=6), st.booleans(), st.booleans())
+def test_a_loop_built_consistent_has_zero_residual(data, closing_flip, dynamic):
+    edges, n = data
+    # close the loop c0 .. cn -> c0 with the exact product, so it is consistent
+    path = tuple(f"c{i}" for i in range(n + 1))
+    T_0n = product_along(edges, path)
+    key = (f"c{n}", "c0") if closing_flip else ("c0", f"c{n}")
+    closing = np.linalg.inv(T_0n) if closing_flip else T_0n
+    # snap the closing edge's linear block to s R exactly, so it keeps its kind
+    U, S, Vt = np.linalg.svd(closing[:3, :3])
+    closing[:3, :3] = np.cbrt(np.prod(S)) * (U @ Vt)
+    g = build(edges)
+    if dynamic:
+        g.set_transform(*key, closing, 5.0)
+        g.set_transform(*key, closing, 6.0)
+    else:
+        g.set_transform(*key, closing)
+    reports = g.check_consistency()
+    assert len(reports) == 1
+    r = reports[0]
+    assert set(r.frames) == set(path) and len(r.frames) == n + 1
+    assert r.error is None
+    assert r.time == (6.0 if dynamic else None)
+    tol = 1e-9 * max(1.0, np.abs(T_0n[:3, 3]).max())
+    assert r.translation_error < tol
+    assert r.rotation_error_deg < 1e-9
