@@ -1,7 +1,7 @@
 """Frame names: 1 to 128 characters of letters, digits and ``_ . - /``.
 
-A single leading ``/`` is stripped (tf2's habit), so ``"/base_link"`` and
-``"base_link"`` name the same frame; ``"robot1/base_link"`` is one name.
+Leading ``/`` are stripped (tf2's habit), so ``"/base_link"`` and ``"base_link"``
+name the same frame; ``"robot1/base_link"`` is one name.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ _CACHE: dict[str, str] = {}  # validated names (lookups see the same few names a
 
 
 def normalize_frame_name(name, field: str = "frame") -> str:
-    """Validate a frame name and strip one leading ``/``.
+    """Validate a frame name and strip its leading ``/``.
 
     Examples
     --------
@@ -33,8 +33,8 @@ def normalize_frame_name(name, field: str = "frame") -> str:
     if cached is not None:
         return cached
     original = name
-    if isinstance(name, str) and name and name[0] == "/":
-        name = name[1:]
+    if isinstance(name, str) and name[:1] == "/":
+        name = name.lstrip("/")
     if not isinstance(name, str):
         raise InvalidFrameNameError(f"{field} must be a string; got {type(name).__name__}",
                                     field=field)
