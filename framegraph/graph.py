@@ -141,11 +141,12 @@ class _Edge:
 class _Plan:
     """A resolved path: runs of static edges pre-multiplied, dynamic edges left to evaluate."""
 
-    __slots__ = ("path", "steps", "dynamic", "matrix", "kind", "transform")
+    __slots__ = ("path", "steps", "dynamic", "matrix", "kind", "transform", "flat_steps")
 
     def __init__(self, path, steps):
         self.path = path
         self.steps = steps  # list of (matrix, kind) or (_Edge, inverted)
+        self.flat_steps = None  # built by FrameGraph._evaluate_flat on first use
         self.dynamic = [s[0] for s in steps if isinstance(s[0], _Edge)]
         if not self.dynamic:
             m, k = _multiply(steps)
@@ -160,8 +161,8 @@ def _multiply(parts) -> tuple[np.ndarray, TransformKind]:
         return np.eye(4), TransformKind.RIGID
     m, kind = parts[0]
     for m2, k2 in parts[1:]:
-        m = m @ m2
-        if k2.rank > kind.rank:
+        m = m.dot(m2)  # ndarray.dot: the same product as @, with less call overhead
+        if _RANK[k2] > _RANK[kind]:
             kind = k2
     return m, kind
 
@@ -907,6 +908,10 @@ class FrameGraph:
                         f"{e.history.last}, but another edge ends at {time}",
                         parent=e.parent, child=e.child, time=time,
                         available=[e.history.first, e.history.last])
+        if len(plan.dynamic) > 1:  # several interpolations: float math, one array
+            flat = self._evaluate_flat(plan, time)
+            if flat is not None:
+                return (*flat, time)
         parts = []
         for step in plan.steps:
             e = step[0]
@@ -929,6 +934,51 @@ class FrameGraph:
             m = np.array(m)
         return m, kind, time
 
+    def _evaluate_flat(self, plan: _Plan, time: float):
+        """:meth:`_evaluate`'s product in plain float math on the top three rows (no
+        4x4 array per edge: one at the end), for paths of rigid, similarity, affine and
+        projection steps. None when a step needs the general path (a projective matrix,
+        an inverted affine or projection edge); errors are the general path's.
+        """
+        flats = plan.flat_steps
+        if flats is None:
+            flats = plan.flat_steps = _flat_steps(plan.steps)
+        if flats is False:
+            return None
+        acc = None
+        kind = None
+        for step in flats:
+            f, k = step
+            if isinstance(f, _Edge):
+                h = f.history
+                stamps = h.stamps
+                if not (stamps[0] <= time <= stamps[-1]):
+                    return None  # the general path raises the extrapolation error
+                r = h.at_flat(time)
+                if r is None:
+                    return None
+                if k:  # walked against its direction
+                    r = _invert_flat(*r)
+                    if r is None:
+                        return None
+                f, k = r
+            if acc is None:
+                acc, kind = f, k
+                continue
+            if _RANK[k] > _RANK[kind]:
+                kind = k
+            a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11 = acc
+            b0, b1, b2, b3, b4, b5, b6, b7, b8, b9, b10, b11 = f
+            acc = (a0 * b0 + a1 * b4 + a2 * b8, a0 * b1 + a1 * b5 + a2 * b9,
+                   a0 * b2 + a1 * b6 + a2 * b10, a0 * b3 + a1 * b7 + a2 * b11 + a3,
+                   a4 * b0 + a5 * b4 + a6 * b8, a4 * b1 + a5 * b5 + a6 * b9,
+                   a4 * b2 + a5 * b6 + a6 * b10, a4 * b3 + a5 * b7 + a6 * b11 + a7,
+                   a8 * b0 + a9 * b4 + a10 * b8, a8 * b1 + a9 * b5 + a10 * b9,
+                   a8 * b2 + a9 * b6 + a10 * b10, a8 * b3 + a9 * b7 + a10 * b11 + a11)
+        if kind is _PROJ:
+            return np.array(acc).reshape(3, 4), kind
+        return np.array(acc + _LAST_ROW).reshape(4, 4), kind
+
     def _image_lookup(self, image: str, other: str, time) -> LookupResult:
         image = normalize_frame_name(image, "image")
         with self._lock:
@@ -942,6 +992,41 @@ class FrameGraph:
             raise InvalidInputError(f"the path from {other!r} to image {image!r} has no "
                                     "projection", frame=image, field="image")
         return res
+
+
+_LAST_ROW = (0.0, 0.0, 0.0, 1.0)
+_RANK = {k: k.rank for k in TransformKind}
+_RIGID, _SIMILARITY = TransformKind.RIGID, TransformKind.SIMILARITY
+
+
+def _flat_steps(steps):
+    """A plan's steps for :meth:`FrameGraph._evaluate_flat`: ``(12 floats, kind)`` per
+    static run, ``(edge, inverted)`` per dynamic edge; False if a run is projective."""
+    out = []
+    for step in steps:
+        if isinstance(step[0], _Edge):
+            out.append(step)
+        elif step[1] is TransformKind.PROJECTIVE:
+            return False
+        else:
+            out.append((tuple(step[0][:3].ravel().tolist()), step[1]))
+    return out
+
+
+def _invert_flat(f, kind):
+    """Closed-form inverse of a rigid or similarity 3x4 (12 floats); None otherwise."""
+    if kind is not _RIGID and kind is not _SIMILARITY:
+        return None
+    r0, r1, r2, tx, r3, r4, r5, ty, r6, r7, r8, tz = f
+    if kind is _SIMILARITY:  # A = s R: A^-1 = A^T / s^2, s = cbrt(det A)
+        det = (r0 * (r4 * r8 - r5 * r7) - r1 * (r3 * r8 - r5 * r6)
+               + r2 * (r3 * r7 - r4 * r6))
+        c = 1.0 / math.cbrt(det) ** 2
+        r0, r1, r2, r3, r4, r5, r6, r7, r8 = (r0 * c, r1 * c, r2 * c, r3 * c, r4 * c,
+                                              r5 * c, r6 * c, r7 * c, r8 * c)
+    return ((r0, r3, r6, -(r0 * tx + r3 * ty + r6 * tz),
+             r1, r4, r7, -(r1 * tx + r4 * ty + r7 * tz),
+             r2, r5, r8, -(r2 * tx + r5 * ty + r8 * tz)), kind)
 
 
 def _frame_kind(kind) -> FrameKind:

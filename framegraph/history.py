@@ -23,6 +23,8 @@ from .transform import Transform, TransformKind
 __all__ = ["EdgeHistory", "Sample"]
 
 _ROTATIONAL = (TransformKind.RIGID, TransformKind.SIMILARITY)
+_PROJECTIVE = TransformKind.PROJECTIVE
+_sin, _acos, _sqrt = math.sin, math.acos, math.sqrt
 
 
 class Sample:
@@ -32,13 +34,23 @@ class Sample:
     interpolation needs them, so a high-rate stream of samples costs little.
     """
 
-    __slots__ = ("stamp", "transform", "arrival", "_parts")
+    __slots__ = ("stamp", "transform", "arrival", "_parts", "_flat")
 
     def __init__(self, stamp: float, transform: Transform, arrival: float):
         self.stamp = stamp
         self.transform = transform
         self.arrival = arrival
         self._parts = None
+        self._flat = None
+
+    def flat(self) -> tuple[float, ...] | None:
+        """The top three rows as 12 floats (row-major), or None for a projective 4x4."""
+        f = self._flat
+        if f is None:
+            T = self.transform
+            f = False if T.kind is _PROJECTIVE else tuple(T.matrix[:3].ravel().tolist())
+            self._flat = f
+        return f or None
 
     def parts(self):
         """``(q, t, s)`` as float tuples for rigid/similarity samples, else None."""
@@ -148,6 +160,27 @@ class EdgeHistory:
         ma, mb = a.transform.matrix, b.transform.matrix
         return ma + u * (mb - ma), kind
 
+    def at_flat(self, t: float):
+        """:meth:`at` as ``(12 floats, kind)``: the top three rows, row-major (a 3x4
+        projection whole); None for projective samples. Plain float math, no arrays."""
+        stamps = self.stamps
+        i = bisect_left(stamps, t)
+        if stamps[i] == t:
+            s = self.samples[i]
+            f = s.flat()
+            return None if f is None else (f, s.transform.kind)
+        a, b = self.samples[i - 1], self.samples[i]
+        u = (t - a.stamp) / (b.stamp - a.stamp)
+        ka, kb = a.transform.kind, b.transform.kind
+        kind = ka if ka.rank >= kb.rank else kb
+        pa, pb = a.parts(), b.parts()
+        if pa is not None and pb is not None:
+            return _interpolate_rigid_flat(pa, pb, u), kind
+        fa, fb = a.flat(), b.flat()
+        if fa is None or fb is None:
+            return None
+        return tuple([x + u * (y - x) for x, y in zip(fa, fb)]), kind
+
 
 def _interpolate_rigid(a, b, u: float) -> np.ndarray:
     """Slerp (shortest arc) the rotations, lerp translation and scale; scalar math."""
@@ -172,9 +205,36 @@ def _interpolate_rigid(a, b, u: float) -> np.ndarray:
     xx, yy, zz = x * x, y * y, z * z
     xy, xz, yz = x * y, x * z, y * z
     wx, wy, wz = w * x, w * y, w * z
-    return np.array([
-        [s * (1 - 2 * (yy + zz)), s * 2 * (xy - wz), s * 2 * (xz + wy), tx],
-        [s * 2 * (xy + wz), s * (1 - 2 * (xx + zz)), s * 2 * (yz - wx), ty],
-        [s * 2 * (xz - wy), s * 2 * (yz + wx), s * (1 - 2 * (xx + yy)), tz],
-        [0.0, 0.0, 0.0, 1.0],
-    ])
+    return np.array((  # one flat tuple, reshaped: cheaper than nested lists
+        s * (1 - 2 * (yy + zz)), s * 2 * (xy - wz), s * 2 * (xz + wy), tx,
+        s * 2 * (xy + wz), s * (1 - 2 * (xx + zz)), s * 2 * (yz - wx), ty,
+        s * 2 * (xz - wy), s * 2 * (yz + wx), s * (1 - 2 * (xx + yy)), tz,
+        0.0, 0.0, 0.0, 1.0)).reshape(4, 4)
+
+
+def _interpolate_rigid_flat(a, b, u: float) -> tuple[float, ...]:
+    """:func:`_interpolate_rigid`'s top three rows as 12 floats (no array)."""
+    (ax, ay, az, aw), ta, sa = a
+    (bx, by, bz, bw), tb, sb = b
+    dot = ax * bx + ay * by + az * bz + aw * bw
+    if dot < 0.0:  # q and -q are one rotation: take the short way round
+        bx, by, bz, bw, dot = -bx, -by, -bz, -bw, -dot
+    if dot > 0.9999999:
+        wa, wb = 1.0 - u, u
+    else:
+        omega = _acos(min(dot, 1.0))
+        so = _sin(omega)
+        wa, wb = _sin((1.0 - u) * omega) / so, _sin(u * omega) / so
+    x, y, z, w = wa * ax + wb * bx, wa * ay + wb * by, wa * az + wb * bz, wa * aw + wb * bw
+    n = _sqrt(x * x + y * y + z * z + w * w)
+    x, y, z, w = x / n, y / n, z / n, w / n
+    s = sa + u * (sb - sa)
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz = x * y, x * z, y * z
+    wx, wy, wz = w * x, w * y, w * z
+    return (s * (1 - 2 * (yy + zz)), s * 2 * (xy - wz), s * 2 * (xz + wy),
+            ta[0] + u * (tb[0] - ta[0]),
+            s * 2 * (xy + wz), s * (1 - 2 * (xx + zz)), s * 2 * (yz - wx),
+            ta[1] + u * (tb[1] - ta[1]),
+            s * 2 * (xz - wy), s * 2 * (yz + wx), s * (1 - 2 * (xx + yy)),
+            ta[2] + u * (tb[2] - ta[2]))
