@@ -437,9 +437,18 @@ class FrameGraph:
         FrameNotFoundError, NoPathError, NotInvertibleError, ExtrapolationError,
         StaleTransformError
         """
-        target, source = self._names(target, source)
-        if time is not None:
+        try:
+            target, source = _NAMES[target], _NAMES[source]  # names validated before
+        except (KeyError, TypeError):
+            target, source = self._names(target, source)
+        if time is not None and (type(time) is not float or not _isfinite(time)):
             time = as_scalar(time, "time")
+        # The hot path: a plan of static edges holds its finished product. Plans are
+        # built and dropped under the lock and never changed, so one read without it
+        # sees the graph as it was before or after any write (never halfway through).
+        plan = self._plans.get((target, source))
+        if plan is not None and plan.transform is not None:
+            return LookupResult(plan.transform, target, source, plan.path, None)
         with self._lock:
             plan = self._plan(target, source)
             if plan.transform is not None:
