@@ -121,7 +121,7 @@ class LookupResult:
 
 
 class _Edge:
-    __slots__ = ("parent", "child", "static", "history", "ttl", "last_arrival")
+    __slots__ = ("parent", "child", "static", "history", "ttl", "last_arrival", "inverse")
 
     def __init__(self, parent: str, child: str):
         self.parent, self.child = parent, child
@@ -129,6 +129,7 @@ class _Edge:
         self.history: EdgeHistory | None = None
         self.ttl: float | None = None
         self.last_arrival = 0.0
+        self.inverse = None  # (static Transform, its inverse's matrix, kind), cached
 
     @property
     def name(self) -> str:
@@ -677,8 +678,10 @@ class FrameGraph:
                         available=[newest - self.cache_duration, newest])
                 pending_newest[key] = max(stamp, newest if newest is not None else stamp)
             changes.append(SetEdge(parent, child, T.matrix, T.kind.value, stamp, ttl))
-        self._check_limit("frames", len(g) + len(new_frames), self.max_frames)
-        self._check_limit("edges", g.number_of_edges() + new_edges, self.max_edges)
+        if self.max_frames is not None:
+            self._check_limit("frames", len(g) + len(new_frames), self.max_frames)
+        if self.max_edges is not None:  # networkx counts edges in O(frames)
+            self._check_limit("edges", g.number_of_edges() + new_edges, self.max_edges)
         return changes, created
 
     def _commit(self, changes: list[Change]) -> None:
@@ -777,12 +780,19 @@ class FrameGraph:
     def _build_plan(self, path: tuple[str, ...]) -> _Plan:
         steps: list = []
         run: list = []
+        succ = self._g._succ  # networkx's adjacency dicts: no view objects per hop
         for a, b in zip(path, path[1:], strict=False):
-            data = self._g.get_edge_data(a, b)
+            data = succ[a].get(b)
             inverted = data is None
-            e: _Edge = (self._g.get_edge_data(b, a) if inverted else data)["edge"]
+            e: _Edge = (succ[b][a] if inverted else data)["edge"]
             if e.static is not None:
-                run.append(self._edge_matrix(e, e.static, inverted))
+                if not inverted:
+                    run.append((e.static._matrix, e.static._kind))
+                    continue
+                inv = e.inverse
+                if inv is None or inv[0] is not e.static:  # cached per static value
+                    inv = e.inverse = (e.static, *self._edge_matrix(e, e.static, True))
+                run.append(inv[1:])
             else:
                 if e.history.newest.transform.kind is _PROJ and inverted:
                     self._edge_matrix(e, e.history.newest.transform, inverted)  # raises
@@ -817,7 +827,7 @@ class FrameGraph:
 
     def _tree_path(self, target: str, source: str):
         """Walk parents up from both ends to their common ancestor (every frame has <= 1 parent)."""
-        pred = self._g.pred
+        pred = self._g._pred  # networkx's dicts of parents: no view objects per hop
         up_source = {source: 0}
         chain = [source]
         node = source
@@ -840,8 +850,8 @@ class FrameGraph:
             up_target.append(node)
         meet = up_source[node]
         path = tuple(up_target) + tuple(reversed(chain[:meet]))
-        kinds = self._g.nodes
-        if any(kinds[n]["kind"] is FrameKind.IMAGE for n in path[1:-1]):
+        kinds = self._g._node
+        if any(kinds[n]["kind"] is _IMAGE for n in path[1:-1]):
             return None
         return path
 
