@@ -47,7 +47,8 @@ def as_float_array(value, name: str, *, last_dims: tuple[int, ...] | None = None
             want = "(..., " + ", ".join("N" if d == -1 else str(d) for d in last_dims) + ")"
             raise error(f"{name} must have shape {want}; got shape {arr.shape}",
                         field=name, shape=list(arr.shape))
-    if finite and arr.size and not np.isfinite(arr).all():
+    # one reduction first (cheap); the element-wise test only when something is off
+    if finite and arr.size and not np.isfinite(arr.sum()) and not np.isfinite(arr).all():
         bad = np.argwhere(~np.isfinite(arr))[0]
         raise error(
             f"{name} must contain only finite numbers; found {arr[tuple(bad)]} at index "

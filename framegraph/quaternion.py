@@ -57,29 +57,56 @@ def _out(q: np.ndarray, scalar_first: bool) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- kernels
+_BLOCK = 8192  # rows per block: the temporaries of a kernel stay in cache
+
+
+def _blocks(n: int):
+    for start in range(0, n, _BLOCK):
+        yield slice(start, min(start + _BLOCK, n))
+
+
 def _mul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Hamilton product of scalar-last arrays (trusted)."""
+    """Hamilton product of scalar-last arrays (trusted), in cache-sized blocks."""
+    shape = np.broadcast_shapes(p.shape, q.shape)
+    if len(shape) == 2 and shape[0] > _BLOCK:
+        p, q = np.broadcast_to(p, shape), np.broadcast_to(q, shape)
+        out = np.empty(shape)
+        for b in _blocks(shape[0]):
+            _mul_into(p[b], q[b], out[b])
+        return out
+    out = np.empty(shape)
+    _mul_into(p, q, out)
+    return out
+
+
+def _mul_into(p: np.ndarray, q: np.ndarray, out: np.ndarray) -> None:
     px, py, pz, pw = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
     qx, qy, qz, qw = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    out = np.empty(np.broadcast_shapes(p.shape, q.shape))
     # v3 = w1 v2 + w2 v1 + v1 x v2 ;  w3 = w1 w2 - v1 . v2
     out[..., 0] = pw * qx + qw * px + (py * qz - pz * qy)
     out[..., 1] = pw * qy + qw * py + (pz * qx - px * qz)
     out[..., 2] = pw * qz + qw * pz + (px * qy - py * qx)
     out[..., 3] = pw * qw - (px * qx + py * qy + pz * qz)
-    return out
 
 
 def _to_matrix(q: np.ndarray) -> np.ndarray:
     """Rotation matrix of scalar-last quaternions (any non-zero norm; trusted)."""
+    out = np.empty(q.shape[:-1] + (3, 3))
+    if q.ndim == 2 and len(q) > _BLOCK:
+        for b in _blocks(len(q)):
+            _to_matrix_into(q[b], out[b])
+    else:
+        _to_matrix_into(q, out)
+    return out
+
+
+def _to_matrix_into(q: np.ndarray, out: np.ndarray) -> None:
     x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    n2 = x * x + y * y + z * z + w * w
-    s = 2.0 / n2
+    s = 2.0 / (x * x + y * y + z * z + w * w)
     xs, ys, zs = x * s, y * s, z * s
     wx, wy, wz = w * xs, w * ys, w * zs
     xx, xy, xz = x * xs, x * ys, x * zs
     yy, yz, zz = y * ys, y * zs, z * zs
-    out = np.empty(q.shape[:-1] + (3, 3))
     out[..., 0, 0] = 1.0 - (yy + zz)
     out[..., 0, 1] = xy - wz
     out[..., 0, 2] = xz + wy
@@ -89,7 +116,6 @@ def _to_matrix(q: np.ndarray) -> np.ndarray:
     out[..., 2, 0] = xz - wy
     out[..., 2, 1] = yz + wx
     out[..., 2, 2] = 1.0 - (xx + yy)
-    return out
 
 
 def _to_matrix_symmetric(q: np.ndarray) -> np.ndarray:
@@ -105,34 +131,30 @@ def _to_matrix_symmetric(q: np.ndarray) -> np.ndarray:
 def _from_matrix(R: np.ndarray) -> np.ndarray:
     """Unit scalar-last quaternion of rotation matrices, Shepperd's method (trusted).
 
-    Picks the largest of ``w, x, y, z`` to divide by, so it is exact at 0 and pi.
+    Divides by the largest of ``w, x, y, z`` (picked per matrix), so it is exact at 0
+    and pi. All four candidates are formed and one is selected per row, in blocks.
     """
     R = np.asarray(R)
-    flat = R.reshape(-1, 3, 3)
-    n = flat.shape[0]
-    d0, d1, d2 = flat[:, 0, 0], flat[:, 1, 1], flat[:, 2, 2]
-    tr = d0 + d1 + d2
-    choice = np.argmax(np.stack([d0, d1, d2, tr], axis=1), axis=1)
-    q = np.empty((n, 4))
-    m = choice == 3
-    if m.any():
-        r = flat[m]
-        q[m, 0] = r[:, 2, 1] - r[:, 1, 2]
-        q[m, 1] = r[:, 0, 2] - r[:, 2, 0]
-        q[m, 2] = r[:, 1, 0] - r[:, 0, 1]
-        q[m, 3] = 1.0 + tr[m]
-    for i in range(3):
-        m = choice == i
-        if not m.any():
-            continue
-        j, k = (i + 1) % 3, (i + 2) % 3
-        r = flat[m]
-        q[m, i] = 1.0 - tr[m] + 2.0 * r[:, i, i]
-        q[m, j] = r[:, j, i] + r[:, i, j]
-        q[m, k] = r[:, k, i] + r[:, i, k]
-        q[m, 3] = r[:, k, j] - r[:, j, k]
-    q /= np.sqrt(np.einsum("ij,ij->i", q, q))[:, None]
+    flat = R.reshape(-1, 9)
+    q = np.empty((flat.shape[0], 4))
+    for b in _blocks(flat.shape[0]):
+        _from_matrix_into(flat[b], q[b])
     return q.reshape(R.shape[:-2] + (4,))
+
+
+def _from_matrix_into(r: np.ndarray, out: np.ndarray) -> None:
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = (r[:, i] for i in range(9))
+    tr = r00 + r11 + r22
+    choice = np.argmax(np.stack([r00, r11, r22, tr], axis=1), axis=1)
+    cx, cy, cz = choice == 0, choice == 1, choice == 2
+    s01, s02, s12 = r01 + r10, r02 + r20, r12 + r21
+    d21, d02, d10 = r21 - r12, r02 - r20, r10 - r01
+    # candidates, by the component that is largest: w (default), x, y, z
+    out[:, 0] = np.where(cx, 1.0 + r00 - r11 - r22, np.where(cy, s01, np.where(cz, s02, d21)))
+    out[:, 1] = np.where(cx, s01, np.where(cy, 1.0 - r00 + r11 - r22, np.where(cz, s12, d02)))
+    out[:, 2] = np.where(cx, s02, np.where(cy, s12, np.where(cz, 1.0 - r00 - r11 + r22, d10)))
+    out[:, 3] = np.where(cx, d21, np.where(cy, d02, np.where(cz, d10, 1.0 + tr)))
+    out /= np.sqrt(np.einsum("ij,ij->i", out, out))[:, None]
 
 
 def _canonical(q: np.ndarray) -> np.ndarray:

@@ -32,6 +32,7 @@ from .quaternion import (
     _from_matrix,
     _to_matrix,
     _unit_axis,
+    quat_normalize,
 )
 
 __all__ = [
@@ -177,8 +178,7 @@ def check_rotation(matrix, *, atol: float = DEFAULT_ATOL, name: str = "rotation"
     framegraph.errors.InvalidTransformError: rotation has determinant -1 (a reflection); ...
     """
     R = as_float_array(matrix, name, last_dims=(3, 3), error=error)
-    orth = np.max(np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(3)), axis=(-2, -1))
-    det = np.linalg.det(R)
+    orth, det = _orth_det(R)
     if np.any(orth > atol):
         k = np.unravel_index(np.argmax(orth), orth.shape) if orth.ndim else ()
         where = f" at index {tuple(int(i) for i in k)}" if orth.ndim else ""
@@ -194,6 +194,32 @@ def check_rotation(matrix, *, atol: float = DEFAULT_ATOL, name: str = "rotation"
         raise error(f"{name} has determinant {d:.6g}{what}{where}; expected +1 within "
                     f"{atol:g}", field=name, determinant=d, tolerance=atol)
     return R
+
+
+def _orth_det(R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``max |R^T R - I|`` and ``det R`` per matrix, in closed form and in blocks.
+
+    (A batched ``R^T @ R`` and ``np.linalg.det`` cost one tiny BLAS call and one LU
+    factorisation per matrix; this is a few vector operations per block.)
+    """
+    flat = R.reshape(-1, 9)
+    n = flat.shape[0]
+    orth, det = np.empty(n), np.empty(n)
+    for start in range(0, n, 8192):
+        b = slice(start, min(start + 8192, n))
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = (flat[b, i] for i in range(9))
+        res = np.abs(np.stack([
+            r00 * r00 + r10 * r10 + r20 * r20 - 1.0,
+            r01 * r01 + r11 * r11 + r21 * r21 - 1.0,
+            r02 * r02 + r12 * r12 + r22 * r22 - 1.0,
+            r00 * r01 + r10 * r11 + r20 * r21,
+            r00 * r02 + r10 * r12 + r20 * r22,
+            r01 * r02 + r11 * r12 + r21 * r22]))
+        orth[b] = res.max(axis=0)
+        det[b] = (r00 * (r11 * r22 - r12 * r21) - r01 * (r10 * r22 - r12 * r20)
+                  + r02 * (r10 * r21 - r11 * r20))
+    shape = R.shape[:-2]
+    return orth.reshape(shape), det.reshape(shape)
 
 
 def is_rotation(matrix, *, atol: float = DEFAULT_ATOL) -> bool:
@@ -308,7 +334,7 @@ def rotvec_from_quat(q, *, degrees: bool = False, scalar_first: bool = False):
     a = as_float_array(q, "q", last_dims=(4,))
     if scalar_first:
         a = a[..., [1, 2, 3, 0]]
-    a = _canonical(a / np.linalg.norm(a, axis=-1, keepdims=True))
+    a = _canonical(quat_normalize(a))
     axis, angle = _axis_angle(a)
     v = axis * angle[..., None]
     return np.rad2deg(v) if degrees else v
@@ -378,7 +404,7 @@ def euler_from_quat(seq: str, q, *, degrees: bool = False, scalar_first: bool = 
     a = as_float_array(q, "q", last_dims=(4,))
     if scalar_first:
         a = a[..., [1, 2, 3, 0]]
-    a = a / np.linalg.norm(a, axis=-1, keepdims=True)
+    a = quat_normalize(a)
     shape = a.shape[:-1]
     a = a.reshape(-1, 4)
     if not extrinsic:
