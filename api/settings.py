@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from pydantic import Field, SecretStr
+from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 __all__ = ["Settings"]
@@ -41,3 +41,12 @@ class Settings(BaseSettings):
                                       description="Default time-to-live of dynamic edges (s).")
     max_wait: float = Field(30.0, ge=0, description="Longest 'wait' a lookup may ask for (s).")
     demo: bool = Field(False, description="Load the course notes' example frames at start.")
+
+    @field_validator("token", "read_token")
+    @classmethod
+    def _not_blank(cls, value: SecretStr | None, info):
+        # an empty token would let 'Authorization: Bearer' (no credential) through
+        if value is not None and not value.get_secret_value().strip():
+            raise ValueError(f"{info.field_name} is empty; give a token, or unset "
+                             f"FRAMEGRAPH_{info.field_name.upper()} to run without one")
+        return value

@@ -56,10 +56,11 @@ class SQLiteStore:
         try:
             self._db = sqlite3.connect(self.path, check_same_thread=False,
                                        isolation_level=None, timeout=10.0)
-            self._db.execute("PRAGMA journal_mode=WAL")
-            self._db.execute("PRAGMA synchronous=FULL")
             self._db.execute("PRAGMA foreign_keys=ON")
             self._check_or_create()
+            # only once the file is known to be ours: WAL mode rewrites the file header
+            self._db.execute("PRAGMA journal_mode=WAL")
+            self._db.execute("PRAGMA synchronous=FULL")
         except sqlite3.Error as exc:
             raise StoreError(f"store file {self.path} cannot be used: {exc} (it is corrupt, "
                              "truncated or not a framegraph store; move it aside to start "
@@ -69,8 +70,12 @@ class SQLiteStore:
         db = self._db
         ok = db.execute("PRAGMA quick_check").fetchone()[0]
         if ok != "ok":
-            raise StoreError(f"store file {self.path} failed SQLite's integrity check ({ok})",
-                             path=self.path)
+            # SQLite's report spans lines ("*** in database main ***\n..."): keep one line
+            report = "; ".join(line.strip() for line in str(ok).splitlines()
+                               if line.strip() and not line.startswith("***"))
+            raise StoreError(f"store file {self.path} failed SQLite's integrity check "
+                             f"({report}); it is corrupt or truncated: move it aside to start "
+                             "empty, or restore a backup", path=self.path)
         tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
         if not tables:
             db.execute("BEGIN IMMEDIATE")  # schema and meta in one transaction
@@ -89,7 +94,11 @@ class SQLiteStore:
         if meta.get("application") != APPLICATION:
             raise StoreError(f"store file {self.path} is not a framegraph store "
                              f"(application {meta.get('application')!r})", path=self.path)
-        version = int(meta.get("schema_version", "0"))
+        try:
+            version = int(meta.get("schema_version", "0"))
+        except ValueError:
+            raise StoreError(f"store file {self.path} has an unreadable schema version "
+                             f"{meta.get('schema_version')!r}", path=self.path) from None
         if version > SCHEMA_VERSION:
             raise StoreError(f"store file {self.path} has schema version {version}, newer than "
                              f"this framegraph understands ({SCHEMA_VERSION}); upgrade "

@@ -1,0 +1,339 @@
+"""The container files name what the code really has: command, flags, port, health path,
+store path and settings.
+
+No Docker engine runs in CI, so the image is never built here; instead the Dockerfile,
+docker-compose.yml, .env.example and .dockerignore are read and checked against the CLI
+parser, the settings model, the app's routes and pyproject.toml. The health-check
+command itself is run against a real server.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fnmatch
+import json
+import os
+import posixpath
+import re
+import shlex
+import socket
+import subprocess
+import sys
+import time
+import tomllib
+import warnings
+from pathlib import Path
+from urllib.parse import urlsplit
+
+import httpx
+import pytest
+import yaml
+from fastapi.routing import APIRoute
+
+from api import Settings, create_app
+from framegraph.cli import build_parser, cmd_serve
+
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore")  # Starlette may ask for another httpx flavour
+    from starlette.testclient import TestClient
+
+REPO = Path(__file__).resolve().parent.parent
+ENV_PREFIX = Settings.model_config["env_prefix"]
+
+
+# ----------------------------------------------------------------------------- parsing
+def _dockerfile() -> list[tuple[str, str]]:
+    """``(INSTRUCTION, arguments)`` of the Dockerfile, continuation lines joined."""
+    out: list[tuple[str, str]] = []
+    pending = ""
+    for raw in (REPO / "Dockerfile").read_text().splitlines():
+        line = raw.strip()
+        if not pending and (not line or line.startswith("#")):
+            continue
+        if pending and line.startswith("#"):
+            continue  # comments inside a continued instruction
+        if line.endswith("\\"):
+            pending += line[:-1] + " "
+            continue
+        full = (pending + line).strip()
+        pending = ""
+        instruction, _, args = full.partition(" ")
+        out.append((instruction.upper(), args.strip()))
+    assert not pending, "the Dockerfile ends inside a continued line"
+    return out
+
+
+def _all(instruction: str) -> list[str]:
+    return [a for i, a in _dockerfile() if i == instruction]
+
+
+def _one(instruction: str) -> str:
+    found = _all(instruction)
+    assert len(found) == 1, f"expected one {instruction}, found {found}"
+    return found[0]
+
+
+def _exec_form(args: str) -> list[str]:
+    value = json.loads(args)
+    assert isinstance(value, list) and all(isinstance(v, str) for v in value), args
+    return value
+
+
+def _env_instructions() -> dict[str, str]:
+    env: dict[str, str] = {}
+    for args in _all("ENV"):
+        for token in shlex.split(args):
+            key, eq, value = token.partition("=")
+            assert eq, f"ENV {args!r}: use the KEY=value form"
+            env[key] = value
+    return env
+
+
+def _compose() -> dict:
+    return yaml.safe_load((REPO / "docker-compose.yml").read_text())
+
+
+def _service() -> dict:
+    services = _compose()["services"]
+    assert list(services) == ["framegraph"], services
+    return services["framegraph"]
+
+
+def _cmd() -> list[str]:
+    return _exec_form(_one("CMD"))
+
+
+def _serve_args():
+    cmd = _cmd()
+    try:
+        return build_parser().parse_args(cmd[1:])
+    except SystemExit:
+        pytest.fail(f"the Dockerfile's CMD {cmd} is not a valid framegraph command line")
+
+
+def _health_command() -> list[str]:
+    args = _one("HEALTHCHECK")
+    options, sep, command = args.partition("CMD ")
+    assert sep, f"HEALTHCHECK {args!r} has no CMD"
+    for opt in options.split():
+        assert re.fullmatch(r"--(interval|timeout|start-period|start-interval|retries)=\S+",
+                            opt), opt
+    return _exec_form(command)
+
+
+def _health_url(command: list[str]) -> str:
+    code = " ".join(command)
+    urls = re.findall(r"""['"](https?://[^'"]+)['"]""", code)
+    assert len(urls) == 1, command
+    return urls[0]
+
+
+def _routes(routes):
+    for r in routes:
+        inner = getattr(r, "original_router", None)  # newer FastAPI wraps included routers
+        if inner is not None:
+            yield from _routes(inner.routes)
+        elif isinstance(r, APIRoute):
+            yield r
+
+
+def _store_path() -> str:
+    return _env_instructions()["FRAMEGRAPH_STORE"]
+
+
+# ----------------------------------------------------------------------------- Dockerfile
+def test_base_image_is_slim_python_311():
+    base = _all("FROM")
+    assert base == ["python:3.11-slim"], base
+    requires = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["requires-python"]
+    assert requires.startswith(">=3.") and int(requires.split(".")[1]) <= 11, requires
+
+
+def test_the_project_is_pip_installed_into_a_venv():
+    steps = _dockerfile()
+    runs = [a for i, a in steps if i == "RUN"]
+    venvs = [r for r in runs if re.search(r"\bpython3? -m venv /opt/venv\b", r)]
+    assert venvs, runs
+    assert _env_instructions()["PATH"].startswith("/opt/venv/bin:"), _env_instructions()
+    installs = [i for i, (ins, a) in enumerate(steps)
+                if ins == "RUN" and re.search(r"\bpip install\b", a)]
+    assert len(installs) == 1, runs
+    at = installs[0]
+    tokens = shlex.split(steps[at][1])
+    targets = [t for t in tokens[tokens.index("install") + 1:] if not t.startswith("-")]
+    assert targets == ["."], f"the project itself, not an editable or extra install: {tokens}"
+    assert "-e" not in tokens and "--editable" not in tokens
+    # "." is the copied source: the last WORKDIR before the install is where it was copied
+    workdir = [a for ins, a in steps[:at] if ins == "WORKDIR"][-1]
+    copies = [shlex.split(a) for ins, a in steps[:at] if ins == "COPY"]
+    assert any(c[0] == "." and c[-1] in (".", "./", workdir, workdir + "/") for c in copies), \
+        copies
+    project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
+    assert project["name"] == "framegraph"
+    # the CMD's executable is the console script that install creates
+    assert project["scripts"][_cmd()[0]] == "framegraph.cli:main"
+
+
+def test_runs_as_a_non_root_user_after_the_install():
+    steps = _dockerfile()
+    users = [(i, a) for i, (ins, a) in enumerate(steps) if ins == "USER"]
+    assert users, "the image must not run as root"
+    index, user = users[-1]
+    assert user.split(":")[0] not in ("root", "0"), user
+    install = max(i for i, (ins, a) in enumerate(steps) if ins == "RUN" and "pip install" in a)
+    assert index > install
+
+
+def test_cmd_is_the_real_serve_command():
+    cmd = _cmd()
+    assert cmd[0] == "framegraph"
+    args = _serve_args()
+    assert args.command == "serve" and args.func is cmd_serve
+    assert args.host == "0.0.0.0"  # in the container; the host publishes it on loopback
+    assert args.port == 8000  # (argparse refused any flag serve does not have)
+
+
+def test_expose_matches_the_served_port():
+    assert _one("EXPOSE").split() == [str(_serve_args().port)]
+    assert Settings.model_fields["port"].default == _serve_args().port
+
+
+def test_store_is_in_the_volume():
+    store = _store_path()
+    volumes = _all("VOLUME")
+    assert len(volumes) == 1
+    paths = _exec_form(volumes[0]) if volumes[0].startswith("[") else volumes[0].split()
+    assert paths == [posixpath.dirname(store)] == ["/data"], (paths, store)
+    assert store == "/data/framegraph.db"
+    assert Settings(store=store).store == store  # a valid value of the setting
+
+
+def test_healthcheck_hits_a_real_route_on_the_served_port():
+    command = _health_command()
+    assert command[:2] == ["python", "-c"], command  # slim images have no curl
+    url = urlsplit(_health_url(command))
+    assert url.hostname == "127.0.0.1" and url.port == _serve_args().port, url
+    app = create_app(Settings(store=":memory:"))
+    gets = {r.path for r in _routes(app.routes) if "GET" in r.methods}
+    assert url.path in gets, (url.path, sorted(gets))
+    assert url.path == "/health"
+    # the health check needs no token, even with a read token set
+    app = create_app(Settings(store=":memory:", token="w", read_token="r"))
+    with TestClient(app) as c:
+        assert c.get(url.path).status_code == 200
+
+
+def test_every_framegraph_variable_is_a_setting():
+    texts = {name: (REPO / name).read_text()
+             for name in ("Dockerfile", "docker-compose.yml", ".env.example")}
+    used = {(name, v) for name, text in texts.items()
+            for v in re.findall(rf"\b{ENV_PREFIX}[A-Z0-9_]+\b", text)}
+    assert any(v == "FRAMEGRAPH_STORE" for _, v in used)
+    assert any(v == "FRAMEGRAPH_TOKEN" for _, v in used)
+    fields = set(Settings.model_fields)
+    unknown = sorted((name, v) for name, v in used
+                     if v[len(ENV_PREFIX):].lower() not in fields)
+    assert not unknown, f"variables that are no setting: {unknown}"
+
+
+# ----------------------------------------------------------------------------- compose
+def test_compose_service():
+    svc = _service()
+    assert svc["build"] == "."
+    assert svc["restart"] == "unless-stopped"
+    assert svc["env_file"] in (".env", [".env"])
+    env = svc.get("environment", {})
+    if isinstance(env, list):
+        env = dict(e.split("=", 1) for e in env)
+    assert env.get("FRAMEGRAPH_STORE", _store_path()) == _store_path()
+
+
+def test_compose_publishes_the_port_on_loopback():
+    ports = _service()["ports"]
+    assert len(ports) == 1
+    parts = str(ports[0]).split(":")
+    assert len(parts) == 3, f"publish with an explicit host address: {ports[0]}"
+    host_ip, host_port, container_port = parts
+    assert host_ip == "127.0.0.1" and host_port == "8000"
+    assert container_port == _one("EXPOSE") == str(_serve_args().port)
+
+
+def test_compose_mounts_the_named_volume_on_the_store_directory():
+    compose = _compose()
+    volumes = _service()["volumes"]
+    assert len(volumes) == 1
+    source, target = str(volumes[0]).split(":")[:2]
+    assert source == "framegraph-data" and source in compose["volumes"]
+    assert target == posixpath.dirname(_store_path())
+    assert target in _exec_form(_one("VOLUME"))
+
+
+def test_compose_healthcheck_is_the_images():
+    test = _service()["healthcheck"]["test"]
+    assert test[0] == "CMD" and test[1:] == _health_command(), test
+
+
+def test_env_example():
+    text = (REPO / ".env.example").read_text()
+    lines = [line.strip() for line in text.splitlines()]
+    assert "FRAMEGRAPH_TOKEN=change-me" in lines
+    assert not any(line.startswith("FRAMEGRAPH_READ_TOKEN") for line in lines), \
+        "the read token is documented commented out"
+    assert any(re.fullmatch(r"#\s*FRAMEGRAPH_READ_TOKEN=.*", line) for line in lines)
+
+
+def test_dockerignore_keeps_what_the_install_needs():
+    patterns = [p.strip() for p in (REPO / ".dockerignore").read_text().splitlines()
+                if p.strip() and not p.startswith("#")]
+    for needed in (".venv", ".git", "*.db", "__pycache__", ".hypothesis", ".pytest_cache"):
+        assert needed in patterns, needed
+    project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
+    for path in ("pyproject.toml", project["readme"], "framegraph/__init__.py",
+                 "framegraph/cli.py", "api/__init__.py", "api/app.py"):
+        assert (REPO / path).exists(), path
+        assert not any(fnmatch.fnmatch(path, p) or fnmatch.fnmatch(path.split("/")[0], p)
+                       for p in patterns), f"{path} is excluded from the build context"
+
+
+# ----------------------------------------------------------------------------- health check, run
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.server
+def test_healthcheck_command_works_against_a_real_server(tmp_path):
+    """The HEALTHCHECK's Python, on another port: exit 0 when healthy, non-zero when down."""
+    port = _free_port()
+    command = [sys.executable if c == "python" else c for c in _health_command()]
+    command = [c.replace(":8000/", f":{port}/") for c in command]
+    env = {k: v for k, v in os.environ.items() if not k.startswith(ENV_PREFIX)}
+    env["PYTHONPATH"] = str(REPO)
+    down = subprocess.run(command, capture_output=True, timeout=60, env=env)
+    assert down.returncode != 0
+    args = _serve_args()
+    cmd = [sys.executable, "-m", "framegraph", *_cmd()[1:]]
+    cmd[cmd.index("--port") + 1] = str(port)
+    cmd[cmd.index("--host") + 1] = "127.0.0.1"  # the test binds loopback only
+    assert args.host == "0.0.0.0"
+    env["FRAMEGRAPH_STORE"] = str(tmp_path / "framegraph.db")
+    with open(tmp_path / "stderr.txt", "wb") as err:
+        proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=err)
+        try:
+            deadline = time.monotonic() + 60
+            while True:
+                assert proc.poll() is None, (tmp_path / "stderr.txt").read_text()
+                with contextlib.suppress(httpx.TransportError):
+                    if httpx.get(f"http://127.0.0.1:{port}/health", timeout=2).is_success:
+                        break
+                assert time.monotonic() < deadline, "the server did not come up"
+                time.sleep(0.05)
+            up = subprocess.run(command, capture_output=True, timeout=60, env=env)
+            assert up.returncode == 0, up.stderr
+            # the store named by FRAMEGRAPH_STORE is the one in use
+            assert (tmp_path / "framegraph.db").exists()
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait(timeout=30)
