@@ -908,19 +908,29 @@ class FrameGraph:
 
     # -- time ----------------------------------------------------------------------
     def _evaluate(self, plan: _Plan, time: float | None):
-        now = _time.monotonic()
+        now = None
+        default_ttl = self.default_ttl
         for e in plan.dynamic:
-            ttl = e.ttl if e.ttl is not None else self.default_ttl
-            if ttl is not None and now - e.last_arrival > ttl:
+            ttl = e.ttl if e.ttl is not None else default_ttl
+            if ttl is None:
+                continue
+            if now is None:
+                now = _time.monotonic()
+            if now - e.last_arrival > ttl:
                 age = now - e.last_arrival
                 raise StaleTransformError(
                     f"edge {e.name} is stale: its last sample arrived {age:.3f} s ago, longer "
                     f"than its time-to-live of {ttl:g} s", parent=e.parent, child=e.child,
                     age=age, ttl=ttl)
         if time is None:
-            time = min(e.history.last for e in plan.dynamic)
-            for e in plan.dynamic:
-                if e.history.first > time:
+            dynamic = plan.dynamic
+            time = dynamic[0].history.stamps[-1]
+            for e in dynamic:
+                last = e.history.stamps[-1]
+                if last < time:
+                    time = last
+            for e in dynamic:
+                if e.history.stamps[0] > time:
                     raise ExtrapolationError(
                         f"edges on the path {' -> '.join(plan.path)} have no common time: "
                         f"edge {e.name} has data only from {e.history.first} to "
@@ -938,7 +948,7 @@ class FrameGraph:
                 parts.append(step)
                 continue
             h = e.history
-            if not h.covers(time):
+            if not (h.stamps and h.stamps[0] <= time <= h.stamps[-1]):
                 side = "past" if time < h.first else "future"
                 raise ExtrapolationError(
                     f"lookup at time {time} would require extrapolation into the {side} on "
