@@ -37,7 +37,12 @@ def cmd_serve(args) -> int:
             overrides[key] = value
     if args.demo:
         overrides["demo"] = True
-    settings = Settings(**overrides)
+    try:
+        settings = Settings(**overrides)
+    except ValueError as exc:  # pydantic's ValidationError: one line per problem, joined
+        problems = "; ".join(f"{'.'.join(map(str, e['loc'])) or 'settings'}: {e['msg']}"
+                             for e in getattr(exc, "errors", lambda: [])()) or str(exc)
+        raise InvalidInputError(f"invalid settings: {problems}") from None
     app = create_app(settings)
     where = "in memory (nothing kept)" if settings.store == ":memory:" else \
         os.path.abspath(settings.store)
