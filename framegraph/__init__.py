@@ -154,3 +154,7 @@ __all__ += [
     "Rays",
     "PlaneHits",
 ]
+
+from .client import AsyncClient, Client  # noqa: E402
+
+__all__ += ["Client", "AsyncClient"]
