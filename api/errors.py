@@ -80,7 +80,15 @@ async def _validation_error(request: Request, exc: RequestValidationError) -> JS
 async def _http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
     code = {404: "not_found", 405: "method_not_allowed", 413: "payload_too_large",
             401: "unauthorized"}.get(exc.status_code, "http_error")
+    if isinstance(exc.__cause__, FrameGraphError):
+        # FastAPI wraps whatever fails while it reads a body (our streaming body limit
+        # raises LimitExceededError there) in a 400; answer with the original error
+        return await _framegraph_error(request, exc.__cause__)
     message = exc.detail if isinstance(exc.detail, str) else str(exc.detail)
+    if exc.status_code == 400:
+        # FastAPI's "There was an error parsing the body" (undecodable or malformed JSON):
+        # bad input like any other, so the table's invalid_input status, not a bare 400
+        return error_response("invalid_input", f"body: {message}", field="body")
     if exc.status_code == 404 and message == "Not Found":
         message = f"no route {request.method} {request.url.path}"
     return error_response(code, message, exc.status_code)

@@ -45,7 +45,19 @@ def transform_from_wire(body: dict[str, Any]) -> Transform:
     ...                          "rotation": {"quaternion": {"x": 0, "y": 0, "z": 0, "w": 1}}})
     >>> T.translation
     array([1., 2., 3.])
+
+    Every problem with the body (a NaN, a quaternion off unit norm, a reflection given
+    as a rotation matrix, a bad shape) is an :class:`InvalidTransformError`.
     """
+    try:
+        return _transform_from_wire(body)
+    except InvalidTransformError:
+        raise
+    except InvalidInputError as exc:
+        raise InvalidTransformError(exc.message, **exc.details) from None
+
+
+def _transform_from_wire(body: dict[str, Any]) -> Transform:
     degrees = bool(body.get("degrees") or False)
     scale = body.get("scale")
     scale = 1.0 if scale is None else scale
@@ -138,9 +150,20 @@ def rigid_parts(T: Transform) -> dict[str, Any]:
             "rpy": rpy.tolist()}
 
 
+def _finite_lookup(res) -> Transform:
+    """The transform of a lookup result; an error if composing it overflowed float64."""
+    T = res.transform
+    if not np.isfinite(T.matrix).all():
+        raise InvalidTransformError(
+            f"the lookup {res.target} <- {res.source} along {' -> '.join(res.path)} is not "
+            "finite: composing its edges overflows float64 (some edge values are too large)",
+            field="matrix", target=res.target, source=res.source, path=list(res.path))
+    return T
+
+
 def lookup_to_wire(res) -> dict[str, Any]:
     """The ``GET /lookup`` answer for a :class:`~framegraph.graph.LookupResult`."""
-    T = res.transform
+    T = _finite_lookup(res)
     return {"target": res.target, "source": res.source, "matrix": T.matrix.tolist(),
             "kind": T.kind.value, "path": list(res.path), "time": res.time, **rigid_parts(T)}
 
@@ -167,8 +190,9 @@ def ros_stamp(stamp: dict | None) -> float | None:
     """
     if stamp is None:
         return None
-    sec = stamp.get("sec", stamp.get("secs", 0)) or 0
-    nsec = stamp.get("nanosec", stamp.get("nsecs", 0)) or 0
+    # a parsed message may carry both spellings with the unused pair as None
+    sec = next((stamp[k] for k in ("sec", "secs") if stamp.get(k) is not None), 0)
+    nsec = next((stamp[k] for k in ("nanosec", "nsecs") if stamp.get(k) is not None), 0)
     if sec == 0 and nsec == 0:
         return None
     return float(sec) + float(nsec) * 1e-9
@@ -205,7 +229,7 @@ def tf_message_items(msg: dict, *, static: bool) -> list[tuple]:
 
 def transform_stamped(res) -> dict[str, Any]:
     """A geometry_msgs/TransformStamped JSON for a rigid lookup result."""
-    T = res.transform
+    T = _finite_lookup(res)
     if T.kind is not TransformKind.RIGID:
         raise InvalidTransformError(
             f"the lookup {res.target} <- {res.source} is {T.kind.value}; a TransformStamped "
@@ -225,5 +249,9 @@ def as_points_array(value, name: str = "points", widths=(3, 4)) -> np.ndarray:
     """A float array ``(N, w)`` from JSON rows, with errors that name the field."""
     from ._validation import as_batch
 
-    arr, _ = as_batch(value if np.size(value) else np.zeros((0, widths[0])), name, widths)
+    try:
+        empty = np.size(value) == 0
+    except (TypeError, ValueError):  # ragged rows: as_batch names the field and the problem
+        empty = False
+    arr, _ = as_batch(np.zeros((0, widths[0])) if empty else value, name, widths)
     return arr

@@ -7,6 +7,8 @@ import json
 import numpy as np
 from fastapi.responses import Response
 
+from framegraph.errors import InvalidInputError
+
 from ..schemas import ErrorOut
 
 __all__ = ["json_response", "rows", "rows_nullable", "ERRORS"]
@@ -18,8 +20,15 @@ def json_response(content, status_code: int = 200) -> Response:
     return Response(body, status_code=status_code, media_type="application/json")
 
 
-def rows(arr: np.ndarray) -> list:
-    return np.asarray(arr, dtype=np.float64).tolist()
+def rows(arr: np.ndarray, field: str = "result") -> list:
+    """Nested rows of finite floats; a non-finite value (float64 overflow) is an error."""
+    a = np.asarray(arr, dtype=np.float64)
+    if not np.isfinite(a).all():
+        row = int(np.argwhere(~np.isfinite(a))[0][0])
+        raise InvalidInputError(f"{field} row {row} is not finite: the answer overflows float64 "
+                                "(the input values are too large for this transform)",
+                                field=field, index=row)
+    return a.tolist()
 
 
 def rows_nullable(arr: np.ndarray) -> list:

@@ -135,7 +135,7 @@ async def points(request: Request):
     if wants_npy(request):
         return npy_response(out, _time_header(res.time))
     return await run_in_threadpool(
-        lambda: json_response({"points": rows_nullable(out), "time": res.time}))
+        lambda: json_response({"points": rows(out, "points"), "time": res.time}))
 
 
 @router.post("/vectors", response_model=VectorsOut, summary="Directions of source, in target",
@@ -147,7 +147,7 @@ async def vectors(request: Request):
     out = await run_in_threadpool(res.transform.apply_vectors, arr)
     if wants_npy(request):
         return npy_response(out, _time_header(res.time))
-    return await run_in_threadpool(lambda: json_response({"vectors": rows(out),
+    return await run_in_threadpool(lambda: json_response({"vectors": rows(out, "vectors"),
                                                           "time": res.time}))
 
 
@@ -160,7 +160,7 @@ async def planes(request: Request):
     out = await run_in_threadpool(res.transform.apply_planes, arr)
     if wants_npy(request):
         return npy_response(out, _time_header(res.time))
-    return await run_in_threadpool(lambda: json_response({"planes": rows(out),
+    return await run_in_threadpool(lambda: json_response({"planes": rows(out, "planes"),
                                                           "time": res.time}))
 
 
@@ -176,7 +176,7 @@ async def project(request: Request):
         out = np.column_stack([p.pixels, p.depth, p.in_front.astype(np.float64)])
         return npy_response(out, _time_header(p.time))
     return await run_in_threadpool(lambda: json_response({
-        "pixels": rows_nullable(p.pixels), "depth": rows(p.depth),
+        "pixels": rows_nullable(p.pixels), "depth": rows(p.depth, "depth"),
         "in_front": p.in_front.tolist(), "time": p.time}))
 
 
@@ -197,7 +197,8 @@ async def backproject(request: Request):
             return npy_response(np.column_stack([r.origins, r.directions]),
                                 _time_header(r.time))
         return await run_in_threadpool(lambda: json_response({
-            "origins": rows(r.origins), "directions": rows(r.directions), "time": r.time}))
+            "origins": rows(r.origins, "origins"),
+            "directions": rows(r.directions, "directions"), "time": r.time}))
     if npy:
         return npy_response(np.column_stack([r.points, r.hit.astype(np.float64)]),
                             _time_header(r.time))
