@@ -220,6 +220,7 @@ class FrameGraph:
         self._lock = threading.Lock()
         self._plans: dict[tuple[str, str], _Plan] = {}
         self._multi_parent = 0  # frames with more than one parent (tree walk off if > 0)
+        self._edge_total = 0  # networkx counts edges in O(frames); limits need it per write
         self._version = 0
         self._listeners: list[Callable[[int], None]] = []
 
@@ -357,7 +358,7 @@ class FrameGraph:
             parent, child = _NAMES[parent], _NAMES[child]  # names validated before
         except (KeyError, TypeError):
             return None
-        if parent == child or self.max_frames is not None or self.max_edges is not None:
+        if parent == child:
             return None
         T = transform if type(transform) is Transform else Transform(transform)
         if stamp is not None:
@@ -373,6 +374,9 @@ class FrameGraph:
             data = g._succ.get(parent, _EMPTY).get(child)  # networkx's adjacency dicts
             if data is None:
                 return None
+            if ((self.max_frames is not None and len(g._node) > self.max_frames)
+                    or (self.max_edges is not None and self._edge_total > self.max_edges)):
+                return None  # over a limit already (it was lowered): the general path raises
             e = data["edge"]
             if (stamp is None) is (e.static is None):
                 return None  # static <-> dynamic: plans change
@@ -593,7 +597,8 @@ class FrameGraph:
     def _check_limit(self, what: str, count: int, limit: int | None) -> None:
         if limit is not None and count > limit:
             raise LimitExceededError(f"the graph may hold at most {limit} {what}; this write "
-                                     f"would make {count}", limit=what, maximum=limit)
+                                     f"would make {count} (setting max_{what})", limit=f"max_{what}",
+                                     maximum=limit)
 
     def _check_kind_change(self, name: str, kind: FrameKind) -> None:
         if self._g.pred[name] or self._g.succ[name]:
@@ -680,8 +685,8 @@ class FrameGraph:
             changes.append(SetEdge(parent, child, T.matrix, T.kind.value, stamp, ttl))
         if self.max_frames is not None:
             self._check_limit("frames", len(g) + len(new_frames), self.max_frames)
-        if self.max_edges is not None:  # networkx counts edges in O(frames)
-            self._check_limit("edges", g.number_of_edges() + new_edges, self.max_edges)
+        if self.max_edges is not None:
+            self._check_limit("edges", self._edge_total + new_edges, self.max_edges)
         return changes, created
 
     def _commit(self, changes: list[Change]) -> None:
@@ -709,6 +714,7 @@ class FrameGraph:
                             g.add_node(f, kind=kind, description=None)
                     e = _Edge(c.parent, c.child)
                     g.add_edge(c.parent, c.child, edge=e)
+                    self._edge_total += 1
                     if len(g.pred[c.child]) == 2:
                         self._multi_parent += 1
                     topology = True
@@ -745,6 +751,7 @@ class FrameGraph:
                 if len(g.pred[c.child]) == 2:
                     self._multi_parent -= 1
                 g.remove_edge(c.parent, c.child)
+                self._edge_total -= 1
                 topology = True
             elif isinstance(c, RemoveFrame) and c.name in g:
                 for child in list(g.succ[c.name]):
@@ -752,6 +759,7 @@ class FrameGraph:
                         self._multi_parent -= 1
                 if len(g.pred[c.name]) >= 2:
                     self._multi_parent -= 1
+                self._edge_total -= len(g._pred[c.name]) + len(g._succ[c.name])
                 g.remove_node(c.name)
                 topology = True
         if topology:

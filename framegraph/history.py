@@ -124,6 +124,17 @@ class EdgeHistory:
 
     def insert(self, sample: Sample) -> bool:
         """Insert (or replace at an equal stamp); prune by age and count. True if new stamp."""
+        stamps = self.stamps
+        stamp = sample.stamp
+        if stamps and stamp > stamps[-1]:  # the usual case: a newer sample, appended
+            stamps.append(stamp)
+            self.samples.append(sample)
+            if stamps[0] < stamp - self.cache_duration or len(stamps) > self.max_samples:
+                drop = max(bisect_left(stamps, stamp - self.cache_duration),
+                           len(stamps) - self.max_samples)
+                del stamps[:drop]
+                del self.samples[:drop]
+            return True
         i = bisect_left(self.stamps, sample.stamp)
         if i < len(self.stamps) and self.stamps[i] == sample.stamp:
             self.samples[i] = sample
