@@ -17,13 +17,19 @@ No numpy here: the system python need not have it.
 from __future__ import annotations
 
 import json
+import os
 import statistics
 import sys
 import time
 
-import rospy
-import tf2_py
-from geometry_msgs.msg import TransformStamped
+# bench/ holds modules named like the standard library's (bench/http.py): keep this
+# script's folder off the path so rospy's imports find the real ones
+sys.path[:] = [p for p in sys.path
+               if os.path.abspath(p or ".") != os.path.dirname(os.path.abspath(__file__))]
+
+import rospy  # noqa: E402
+import tf2_py  # noqa: E402
+from geometry_msgs.msg import TransformStamped  # noqa: E402
 
 AUTHORITY = "bench"
 LATEST = rospy.Time(0)

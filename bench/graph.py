@@ -52,6 +52,9 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+# bench/ may hold modules named like the standard library's (bench/http.py would shadow
+# http for httpx): drop this script's folder from the path, put the checkout first
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != ROOT / "bench"]
 sys.path.insert(0, str(ROOT))  # run from a checkout whether or not framegraph is installed
 import framegraph as fg  # noqa: E402
 from framegraph import FrameGraph, Transform  # noqa: E402
@@ -488,7 +491,7 @@ def numpy_run(case, passes, warmup):
 def tf2_run(workload):
     if not Path(SYSTEM_PYTHON).exists():
         return None, "no /usr/bin/python3"
-    proc = subprocess.run([SYSTEM_PYTHON, str(WORKER)], input=json.dumps(workload),
+    proc = subprocess.run([SYSTEM_PYTHON, "-P", str(WORKER)], input=json.dumps(workload),
                           capture_output=True, text=True, check=False)
     if proc.returncode != 0:
         return None, proc.stderr.strip().splitlines()[-1] if proc.stderr else "failed"
@@ -528,24 +531,24 @@ def main(argv=None) -> int:
     print(f"python {sys.version.split()[0]}, numpy {np.__version__}, pytransform3d "
           f"{pytransform3d.__version__}, {os.cpu_count()} CPUs", flush=True)
 
-    t0 = time.perf_counter()
-    tf2, tf2_error = tf2_run(workload)
-    if tf2 is None:
-        print(f"tf2: not run ({tf2_error})")
-    else:
-        print(f"tf2: tf2_py.BufferCore under {SYSTEM_PYTHON} (python {tf2['python']}), "
-              f"{time.perf_counter() - t0:.0f} s", flush=True)
-
     rows = []
+    tf2_python, tf2_error = None, None
     disagreements = []
     compared = {"tf2": 0, "pytransform3d": 0, "numpy": 0}
     for case in workload["cases"]:
         name = case["name"]
         print(f"  running {name} ...", file=sys.stderr, flush=True)
+        # one case at a time in every library, so a change of load on a shared machine
+        # hits all four alike (the tf2 worker is started once per case)
+        tf = None
+        if tf2_error is None:
+            tf2, tf2_error = tf2_run({**workload, "cases": [case]})
+            if tf2 is not None:
+                tf2_python = tf2["python"]
+                tf = tf2["cases"].get(name)
         ours, our_results = fg_run(case, passes, args.warmup)
         pt, pt_results = pt3d_run(case, passes, args.warmup)
         npy, np_results = numpy_run(case, passes, args.warmup)
-        tf = tf2["cases"].get(name) if tf2 else None
         # correctness: framegraph against each reference, before any timing is reported
         refs = [("pytransform3d", pt_results), ("numpy", np_results),
                 ("tf2", [matrix7(r) for r in tf["results"]] if tf else None)]
@@ -561,6 +564,8 @@ def main(argv=None) -> int:
                      "framegraph": ours, "tf2": tf["timing"] if tf else None,
                      "pytransform3d": pt, "numpy": npy})
 
+    print("tf2: " + (f"tf2_py.BufferCore under {SYSTEM_PYTHON} (python {tf2_python})"
+                     if tf2_error is None else f"not run ({tf2_error})"))
     print()
     for stat, title in (("mean_us", "mean per operation, us (median over passes)"),
                         ("median_us", "median single operation, us (last pass, each timed)")):
@@ -600,44 +605,55 @@ def main(argv=None) -> int:
     def mean(r, lib):
         return r[lib]["mean_us"] if r[lib] else None
 
+    def median(r, lib):
+        return r[lib]["median_us"] if r[lib] else None
+
     verdicts = []
 
-    def verdict(label, value, ok, goal):
+    def verdict(label, value, ok, goal, by_median=None):
         if value is None:
-            verdicts.append(("n/a ", label, "not measured", goal))
+            verdicts.append(("n/a ", label, "not measured", "", goal))
         else:
-            verdicts.append(("PASS" if ok(value) else "MISS", label, f"{value:.2f}x", goal))
+            alt = "" if by_median is None else f"{by_median:.2f}x"
+            verdicts.append(("PASS" if ok(value) else "MISS", label, f"{value:.2f}x", alt, goal))
 
     by_group = {r["group"]: r for r in rows}
     tree = by_group.get("tree1000")
     verdict("1,000-frame tree lookups (warm) vs tf2",
             ratio(mean(tree, "framegraph"), mean(tree, "tf2")) if tree else None,
-            lambda x: x <= TREE_VS_TF2, f"fg/tf2 <= {TREE_VS_TF2:g}")
+            lambda x: x <= TREE_VS_TF2, f"fg/tf2 <= {TREE_VS_TF2:g}",
+            ratio(median(tree, "framegraph"), median(tree, "tf2")) if tree else None)
     cold = by_group.get("tree1000-cold")
     verdict("1,000-frame tree lookups (cold) vs tf2",
             ratio(mean(cold, "framegraph"), mean(cold, "tf2")) if cold else None,
-            lambda x: x <= TREE_VS_TF2, f"fg/tf2 <= {TREE_VS_TF2:g}")
+            lambda x: x <= TREE_VS_TF2, f"fg/tf2 <= {TREE_VS_TF2:g}",
+            ratio(median(cold, "framegraph"), median(cold, "tf2")) if cold else None)
     it = by_group["interp"]
     verdict("interpolated lookups, 10-hop chain x 200 samples, vs tf2",
             ratio(mean(it, "framegraph"), mean(it, "tf2")),
-            lambda x: x <= INTERP_VS_TF2, f"fg/tf2 <= {INTERP_VS_TF2:g}")
+            lambda x: x <= INTERP_VS_TF2, f"fg/tf2 <= {INTERP_VS_TF2:g}",
+            ratio(median(it, "framegraph"), median(it, "tf2")))
     for r in rows:
         if r["group"] == "insert":
             verdict(f"{r['name']} vs tf2", ratio(mean(r, "framegraph"), mean(r, "tf2")),
-                    lambda x: x <= INSERT_VS_TF2, f"fg/tf2 <= {INSERT_VS_TF2:g}")
+                    lambda x: x <= INSERT_VS_TF2, f"fg/tf2 <= {INSERT_VS_TF2:g}",
+                    ratio(median(r, "framegraph"), median(r, "tf2")))
     for r in rows:
         if r["type"] in ("lookup", "update_lookup") and r["group"] != "interp":
             verdict(f"{r['name']} vs pytransform3d",
                     ratio(mean(r, "pytransform3d"), mean(r, "framegraph")),
-                    lambda x: x >= PT3D_FACTOR, f"pt3d/fg >= {PT3D_FACTOR:g}")
+                    lambda x: x >= PT3D_FACTOR, f"pt3d/fg >= {PT3D_FACTOR:g}",
+                    ratio(median(r, "pytransform3d"), median(r, "framegraph")))
     for r in rows:
         if r["group"] == "chain":
             verdict(f"cached lookup, {r['name']}, vs numpy",
                     ratio(mean(r, "framegraph"), mean(r, "numpy")),
-                    lambda x: x <= CACHED_VS_NUMPY, f"fg/numpy <= {CACHED_VS_NUMPY:g}")
-    print("targets")
-    for v, label, value, goal in verdicts:
-        print(f"  {v}  {label:<62} {value:>9}  ({goal})")
+                    lambda x: x <= CACHED_VS_NUMPY, f"fg/numpy <= {CACHED_VS_NUMPY:g}",
+                    ratio(median(r, "framegraph"), median(r, "numpy")))
+    print("targets (verdict on the ratio of means; the ratio of single-operation medians "
+          "beside it)")
+    for v, label, value, alt, goal in verdicts:
+        print(f"  {v}  {label:<62} {value:>9}  {alt:>8}  ({goal})")
     misses = sum(v == "MISS" for v, *_ in verdicts)
     print(f"{len(verdicts) - misses} of {len(verdicts)} targets met, {misses} missed")
 
