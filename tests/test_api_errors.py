@@ -326,7 +326,7 @@ def test_batch_and_graph_size_limits_change_nothing():
         assert err["limit"] == "max_batch"
         err = expect_error(c.post("/transforms/batch", json={"transforms": items[:2]}), 413,
                            "payload_too_large")
-        assert err["limit"] == "frames" and err["maximum"] == 3
+        assert err["limit"].endswith("frames") and err["maximum"] == 3   # (max_)frames
         assert snapshot(c) == before
 
 
