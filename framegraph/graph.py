@@ -221,6 +221,9 @@ class FrameGraph:
         self._plans: dict[tuple[str, str], _Plan] = {}
         self._multi_parent = 0  # frames with more than one parent (tree walk off if > 0)
         self._edge_total = 0  # networkx counts edges in O(frames); limits need it per write
+        # frame -> (parent, depth) while every frame has at most one parent, filled lazily
+        # by the tree walk; False for a frame above which parents form a cycle
+        self._tree_info: dict = {}
         self._version = 0
         self._listeners: list[Callable[[int], None]] = []
 
@@ -702,6 +705,7 @@ class FrameGraph:
     def _apply(self, changes: list[Change]) -> None:
         g = self._g
         topology = False
+        parents = False  # the parent structure changed (the tree walk's cache goes)
         now = _time.monotonic()
         for c in changes:
             if isinstance(c, SetEdge):
@@ -715,6 +719,7 @@ class FrameGraph:
                     e = _Edge(c.parent, c.child)
                     g.add_edge(c.parent, c.child, edge=e)
                     self._edge_total += 1
+                    parents = True
                     if len(g.pred[c.child]) == 2:
                         self._multi_parent += 1
                     topology = True
@@ -752,7 +757,7 @@ class FrameGraph:
                     self._multi_parent -= 1
                 g.remove_edge(c.parent, c.child)
                 self._edge_total -= 1
-                topology = True
+                topology = parents = True
             elif isinstance(c, RemoveFrame) and c.name in g:
                 for child in list(g.succ[c.name]):
                     if len(g.pred[child]) == 2:
@@ -761,9 +766,11 @@ class FrameGraph:
                     self._multi_parent -= 1
                 self._edge_total -= len(g._pred[c.name]) + len(g._succ[c.name])
                 g.remove_node(c.name)
-                topology = True
+                topology = parents = True
         if topology:
             self._plans.clear()
+        if parents:
+            self._tree_info.clear()
         self._version += 1
 
     def _notify(self) -> None:
@@ -834,34 +841,74 @@ class FrameGraph:
         return self._bfs_path(target, source)
 
     def _tree_path(self, target: str, source: str):
-        """Walk parents up from both ends to their common ancestor (every frame has <= 1 parent)."""
-        pred = self._g._pred  # networkx's dicts of parents: no view objects per hop
-        up_source = {source: 0}
-        chain = [source]
-        node = source
-        while pred[node]:
-            node = next(iter(pred[node]))
-            if node in up_source:
-                return None  # a cycle of parents: leave it to the general search
-            up_source[node] = len(chain)
-            chain.append(node)
-        up_target = [target]
-        node = target
-        seen = {target}
-        while node not in up_source:
-            if not pred[node]:
+        """Climb from the deeper end to the other's depth, then from both ends together
+        to their common ancestor (every frame has <= 1 parent); None leaves the search
+        to :meth:`_bfs_path` (separate trees, a cycle of parents, an image on the way)."""
+        info = self._tree_info
+        t = info.get(target)
+        if t is None:
+            t = self._tree_fill(target)
+        s = info.get(source)
+        if s is None:
+            s = self._tree_fill(source)
+        if t is False or s is False:
+            return None  # a cycle of parents: leave it to the general search
+        a, b = target, source
+        (pa, da), (pb, db) = t, s
+        up_target, up_source = [a], [b]
+        while da > db:
+            a = pa
+            up_target.append(a)
+            pa, da = info[a]
+        while db > da:
+            b = pb
+            up_source.append(b)
+            pb, db = info[b]
+        while a != b:
+            if pa is None:
                 return None  # separate trees: the general search explains it
-            node = next(iter(pred[node]))
-            if node in seen:
-                return None
-            seen.add(node)
-            up_target.append(node)
-        meet = up_source[node]
-        path = tuple(up_target) + tuple(reversed(chain[:meet]))
+            a, b = pa, pb
+            up_target.append(a)
+            up_source.append(b)
+            pa, pb = info[a][0], info[b][0]
+        up_source.pop()
+        up_source.reverse()
+        path = (*up_target, *up_source)
         kinds = self._g._node
         if any(kinds[n]["kind"] is _IMAGE for n in path[1:-1]):
             return None
         return path
+
+    def _tree_fill(self, node: str):
+        """``(parent, depth)`` of ``node`` and of its uncached ancestors, into the cache."""
+        info, pred = self._tree_info, self._g._pred
+        chain = []
+        on_chain = set()
+        n = node
+        while n not in info:
+            if n in on_chain:  # parents form a cycle
+                for m in chain:
+                    info[m] = False
+                return False
+            chain.append(n)
+            on_chain.add(n)
+            p = pred[n]
+            if not p:
+                info[n] = (None, 0)
+                chain.pop()
+                break
+            n = next(iter(p))
+        above = info[n]
+        if above is False:
+            for m in chain:
+                info[m] = False
+            return False
+        depth = above[1]
+        for m in reversed(chain):
+            depth += 1
+            info[m] = (n, depth)
+            n = m
+        return info[node]
 
     def _bfs_path(self, target: str, source: str) -> tuple[str, ...]:
         """Fewest edges; among equals, the lexicographically smallest frame sequence."""
