@@ -166,7 +166,7 @@ class LookupOut(BaseModel):
 
 class PointsIn(_Body):
     model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
-        {"target": "world", "source": "camera", "points": [[0.1, 0.2, 1.0], [0, 0, 2]]}]})
+        {"target": "A", "source": "camera", "points": [[0.1, 0.2, 1.0], [0, 0, 2]]}]})
 
     target: str
     source: str
@@ -176,7 +176,7 @@ class PointsIn(_Body):
 
 class VectorsIn(_Body):
     model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
-        {"target": "world", "source": "camera", "vectors": [[0, 0, 1]]}]})
+        {"target": "A", "source": "camera", "vectors": [[0, 0, 1]]}]})
 
     target: str
     source: str
@@ -186,7 +186,7 @@ class VectorsIn(_Body):
 
 class PlanesIn(_Body):
     model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
-        {"target": "world", "source": "table", "planes": [[0, 0, 1, 0]]}]})
+        {"target": "A", "source": "table", "planes": [[0, 0, 1, 0]]}]})
 
     target: str
     source: str
@@ -211,7 +211,7 @@ class PlanesOut(BaseModel):
 
 class ProjectIn(_Body):
     model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
-        {"image": "image", "source": "world", "points": [[0.1, 0.0, 2.0]]}]})
+        {"image": "image", "source": "table", "points": [[0.1, 0.0, 0.0]]}]})
 
     image: str
     source: str
@@ -233,7 +233,7 @@ class PlaneRef(_Body):
 
 class BackprojectIn(_Body):
     model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
-        {"image": "image", "target": "world", "pixels": [[320, 240]],
+        {"image": "image", "target": "A", "pixels": [[320, 240]],
          "plane": {"frame": "table", "plane": [0, 0, 1, 0]}}]})
 
     image: str

@@ -76,8 +76,11 @@ def check_consistency(graph, time: float | None = None) -> list[LoopReport]:
             except FrameGraphError as exc:
                 reports.append(LoopReport(cycle, None, None, None, time, exc.message))
                 continue
-            A = m[:3, :3]
-            R = nearest_rotation(A)
+            if not np.isfinite(m).all():
+                reports.append(LoopReport(cycle, None, None, None, used,
+                                          "the composed loop overflows float64"))
+                continue
+            R = nearest_rotation(m[:3, :3])
             _, angle = _axis_angle(_from_matrix(R))
             reports.append(LoopReport(
                 cycle, float(np.linalg.norm(m[:3, 3])), float(np.rad2deg(angle)),
