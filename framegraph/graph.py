@@ -121,7 +121,8 @@ class LookupResult:
 
 
 class _Edge:
-    __slots__ = ("parent", "child", "static", "history", "ttl", "last_arrival", "inverse")
+    __slots__ = ("parent", "child", "static", "history", "ttl", "last_arrival", "inverse",
+                 "plan_keys", "plan_gen")
 
     def __init__(self, parent: str, child: str):
         self.parent, self.child = parent, child
@@ -130,6 +131,8 @@ class _Edge:
         self.ttl: float | None = None
         self.last_arrival = 0.0
         self.inverse = None  # (static Transform, its inverse's matrix, kind), cached
+        self.plan_keys: set | None = None  # cached plans holding this static value...
+        self.plan_gen = -1  # ...as of this generation of the plan cache
 
     @property
     def name(self) -> str:
@@ -142,10 +145,12 @@ class _Edge:
 class _Plan:
     """A resolved path: runs of static edges pre-multiplied, dynamic edges left to evaluate."""
 
-    __slots__ = ("path", "steps", "dynamic", "matrix", "kind", "transform", "flat_steps")
+    __slots__ = ("path", "steps", "dynamic", "matrix", "kind", "transform", "flat_steps",
+                 "statics")
 
-    def __init__(self, path, steps):
+    def __init__(self, path, steps, statics=()):
         self.path = path
+        self.statics = statics  # the static edges whose values the steps hold
         self.steps = steps  # list of (matrix, kind) or (_Edge, inverted)
         self.flat_steps = None  # built by FrameGraph._evaluate_flat on first use
         self.dynamic = [s[0] for s in steps if isinstance(s[0], _Edge)]
@@ -219,6 +224,11 @@ class FrameGraph:
         self._write_lock = threading.Lock()
         self._lock = threading.Lock()
         self._plans: dict[tuple[str, str], _Plan] = {}
+        # Paths go only when the topology changes; a plan also goes when a static value
+        # on its path changes (edge.plan_keys), so a republished static transform
+        # recomputes the products through it and leaves every other plan alone.
+        self._paths: dict[tuple[str, str], tuple[str, ...]] = {}
+        self._plan_gen = 0  # bumped whenever every plan is dropped at once
         self._multi_parent = 0  # frames with more than one parent (tree walk off if > 0)
         self._edge_total = 0  # networkx counts edges in O(frames); limits need it per write
         # frame -> (parent, depth) while every frame has at most one parent, filled lazily
@@ -392,7 +402,7 @@ class FrameGraph:
             if stamp is None:
                 with self._lock:
                     e.static, e.ttl = T, None
-                    self._plans.clear()  # plans hold static products
+                    self._drop_plans_through(e)  # plans hold static products
                     self._version += 1
             else:
                 h = e.history
@@ -706,6 +716,7 @@ class FrameGraph:
         g = self._g
         topology = False
         parents = False  # the parent structure changed (the tree walk's cache goes)
+        values: list[_Edge] = []  # static edges with a new static value
         now = _time.monotonic()
         for c in changes:
             if isinstance(c, SetEdge):
@@ -733,8 +744,9 @@ class FrameGraph:
                 if c.stamp is None:
                     if e.static is None:
                         topology = True  # dynamic -> static changes the plans
+                    else:
+                        values.append(e)  # plans through it hold its old value
                     e.static, e.history, e.ttl = T, None, None
-                    topology = True  # plans hold static products
                 else:
                     if e.history is None:
                         e.history = EdgeHistory(self.cache_duration, self.max_samples)
@@ -769,6 +781,11 @@ class FrameGraph:
                 topology = parents = True
         if topology:
             self._plans.clear()
+            self._paths.clear()
+            self._plan_gen += 1
+        else:
+            for e in values:
+                self._drop_plans_through(e)
         if parents:
             self._tree_info.clear()
         self._version += 1
@@ -782,25 +799,48 @@ class FrameGraph:
 
     # -- paths and plans ----------------------------------------------------------
     def _plan(self, target: str, source: str) -> _Plan:
-        plan = self._plans.get((target, source))
+        key = (target, source)
+        plan = self._plans.get(key)
         if plan is None:
-            self._require_frame(target, "target")
-            self._require_frame(source, "source")
-            plan = self._build_plan(self._find_path(target, source))
+            path = self._paths.get(key)
+            if path is None:
+                self._require_frame(target, "target")
+                self._require_frame(source, "source")
+                path = self._find_path(target, source)
+                if len(self._paths) > 100_000:
+                    self._paths.clear()
+                self._paths[key] = path
+            plan = self._build_plan(path)
             if len(self._plans) > 100_000:
                 self._plans.clear()
-            self._plans[(target, source)] = plan
+                self._plan_gen += 1
+            self._plans[key] = plan
+            gen = self._plan_gen
+            for e in plan.statics:
+                if e.plan_gen != gen:
+                    e.plan_keys, e.plan_gen = set(), gen
+                e.plan_keys.add(key)
         return plan
+
+    def _drop_plans_through(self, e: _Edge) -> None:
+        """Drop the cached plans holding ``e``'s static value (caller holds the lock)."""
+        if e.plan_gen == self._plan_gen and e.plan_keys:
+            pop = self._plans.pop
+            for key in e.plan_keys:
+                pop(key, None)
+            e.plan_keys = set()
 
     def _build_plan(self, path: tuple[str, ...]) -> _Plan:
         steps: list = []
         run: list = []
+        statics: list = []
         succ = self._g._succ  # networkx's adjacency dicts: no view objects per hop
         for a, b in zip(path, path[1:], strict=False):
             data = succ[a].get(b)
             inverted = data is None
             e: _Edge = (succ[b][a] if inverted else data)["edge"]
             if e.static is not None:
+                statics.append(e)
                 if not inverted:
                     run.append((e.static._matrix, e.static._kind))
                     continue
@@ -817,7 +857,7 @@ class FrameGraph:
                 steps.append((e, inverted))
         if run or not steps:
             steps.append(_multiply(run))
-        return _Plan(path, steps)
+        return _Plan(path, steps, statics)
 
     @staticmethod
     def _edge_matrix(e: _Edge, T: Transform, inverted: bool) -> tuple[np.ndarray, TransformKind]:
