@@ -41,7 +41,7 @@ from .errors import (
     NotInvertibleError,
     StaleTransformError,
 )
-from .history import EdgeHistory, Sample
+from .history import EdgeHistory, Sample, _quat_of
 from .names import _CACHE as _names_cache
 from .names import normalize_frame_name
 from .transform import Transform, TransformKind
@@ -52,6 +52,7 @@ _PROJ = TransformKind.PROJECTION
 _NAMES = _names_cache  # validated name -> normalized name (filled by normalize_frame_name)
 _EMPTY: dict = {}
 _isfinite = math.isfinite
+_sqrt = math.sqrt
 
 
 class FrameKind(StrEnum):
@@ -146,13 +147,14 @@ class _Plan:
     """A resolved path: runs of static edges pre-multiplied, dynamic edges left to evaluate."""
 
     __slots__ = ("path", "steps", "dynamic", "matrix", "kind", "transform", "flat_steps",
-                 "statics")
+                 "quat_steps", "statics")
 
     def __init__(self, path, steps, statics=()):
         self.path = path
         self.statics = statics  # the static edges whose values the steps hold
         self.steps = steps  # list of (matrix, kind) or (_Edge, inverted)
         self.flat_steps = None  # built by FrameGraph._evaluate_flat on first use
+        self.quat_steps = None  # built by FrameGraph._evaluate_quat on first use
         self.dynamic = [s[0] for s in steps if isinstance(s[0], _Edge)]
         if not self.dynamic:
             m, k = _multiply(steps)
@@ -1033,7 +1035,9 @@ class FrameGraph:
                         parent=e.parent, child=e.child, time=time,
                         available=[e.history.first, e.history.last])
         if len(plan.dynamic) > 1:  # several interpolations: float math, one array
-            flat = self._evaluate_flat(plan, time)
+            flat = self._evaluate_quat(plan, time)
+            if flat is None:
+                flat = self._evaluate_flat(plan, time)
             if flat is not None:
                 return (*flat, time)
         parts = []
@@ -1057,6 +1061,58 @@ class FrameGraph:
         if m is parts[0][0]:
             m = np.array(m)
         return m, kind, time
+
+    def _evaluate_quat(self, plan: _Plan, time: float):
+        """:meth:`_evaluate`'s product for paths of rigid and similarity steps only, as
+        unit quaternion, translation and scale in float math (one matrix at the end);
+        None when a step is of another kind. Errors are the general path's."""
+        qsteps = plan.quat_steps
+        if qsteps is None:
+            qsteps = plan.quat_steps = _quat_steps(plan.steps)
+        if qsteps is False:
+            return None
+        qx = qy = qz = tx = ty = tz = 0.0
+        qw = sc = 1.0
+        kind = _RIGID
+        for step in qsteps:
+            e = step[0]
+            if e.__class__ is _Edge:
+                h = e.history
+                stamps = h.stamps
+                if not (stamps[0] <= time <= stamps[-1]):
+                    return None  # the general path raises the extrapolation error
+                r = h.at_qts(time)
+                if r is None:
+                    return None
+                x, y, z, w, vx, vy, vz, s, k = r
+                if step[1]:  # walked against its direction: q*, -R(q*) v / s, 1 / s
+                    cx, cy, cz = y * vz - z * vy, z * vx - x * vz, x * vy - y * vx
+                    s = 1.0 / s
+                    vx = -s * (vx - 2.0 * (w * cx - y * cz + z * cy))
+                    vy = -s * (vy - 2.0 * (w * cy - z * cx + x * cz))
+                    vz = -s * (vz - 2.0 * (w * cz - x * cy + y * cx))
+                    x, y, z = -x, -y, -z
+            else:
+                x, y, z, w, vx, vy, vz, s, k = step
+            if k is not kind and k is _SIMILARITY:
+                kind = k
+            # acc = acc o step: t += sc R(q) v, q = q q_step, sc = sc s
+            cx, cy, cz = qy * vz - qz * vy, qz * vx - qx * vz, qx * vy - qy * vx
+            tx += sc * (vx + 2.0 * (qw * cx + qy * cz - qz * cy))
+            ty += sc * (vy + 2.0 * (qw * cy + qz * cx - qx * cz))
+            tz += sc * (vz + 2.0 * (qw * cz + qx * cy - qy * cx))
+            qx, qy, qz, qw = (qw * x + qx * w + qy * z - qz * y, qw * y - qx * z + qy * w + qz * x,
+                              qw * z + qx * y - qy * x + qz * w, qw * w - qx * x - qy * y - qz * z)
+            sc *= s
+        n = 1.0 / _sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+        x, y, z, w = qx * n, qy * n, qz * n, qw * n
+        xx, yy, zz, xy, xz, yz = x * x, y * y, z * z, x * y, x * z, y * z
+        wx, wy, wz = w * x, w * y, w * z
+        return np.array((
+            sc * (1 - 2 * (yy + zz)), sc * 2 * (xy - wz), sc * 2 * (xz + wy), tx,
+            sc * 2 * (xy + wz), sc * (1 - 2 * (xx + zz)), sc * 2 * (yz - wx), ty,
+            sc * 2 * (xz - wy), sc * 2 * (yz + wx), sc * (1 - 2 * (xx + yy)), tz,
+            0.0, 0.0, 0.0, 1.0)).reshape(4, 4), kind
 
     def _evaluate_flat(self, plan: _Plan, time: float):
         """:meth:`_evaluate`'s product in plain float math on the top three rows (no
@@ -1134,6 +1190,24 @@ def _flat_steps(steps):
             return False
         else:
             out.append((tuple(step[0][:3].ravel().tolist()), step[1]))
+    return out
+
+
+def _quat_steps(steps):
+    """A plan's steps for :meth:`FrameGraph._evaluate_quat`: ``(x, y, z, w, tx, ty, tz,
+    s, kind)`` per static run, ``(edge, inverted)`` per dynamic edge; False if a static
+    run is neither rigid nor similarity."""
+    out = []
+    for step in steps:
+        if isinstance(step[0], _Edge):
+            out.append(step)
+            continue
+        m, k = step
+        if k is not _RIGID and k is not _SIMILARITY:
+            return False
+        s = Transform._trusted(np.array(m), k).scale if k is _SIMILARITY else 1.0
+        q = _quat_of(m[:3, :3].tolist(), s)
+        out.append((*q, *m[:3, 3].tolist(), s, k))
     return out
 
 

@@ -34,7 +34,7 @@ class Sample:
     interpolation needs them, so a high-rate stream of samples costs little.
     """
 
-    __slots__ = ("stamp", "transform", "arrival", "_parts", "_flat")
+    __slots__ = ("stamp", "transform", "arrival", "_parts", "_flat", "_next")
 
     def __init__(self, stamp: float, transform: Transform, arrival: float):
         self.stamp = stamp
@@ -42,6 +42,7 @@ class Sample:
         self.arrival = arrival
         self._parts = None
         self._flat = None
+        self._next = None  # (next sample, slerp constants of the interval up to it)
 
     def flat(self) -> tuple[float, ...] | None:
         """The top three rows as 12 floats (row-major), or None for a projective 4x4."""
@@ -171,6 +172,40 @@ class EdgeHistory:
         ma, mb = a.transform.matrix, b.transform.matrix
         return ma + u * (mb - ma), kind
 
+    def at_qts(self, t: float):
+        """:meth:`at` as ``(x, y, z, w, tx, ty, tz, s, kind)`` -- unit quaternion,
+        translation, scale -- for rigid and similarity samples; None otherwise. The
+        slerp constants of each interval are computed once and kept on its first sample.
+        """
+        stamps = self.stamps
+        i = bisect_left(stamps, t)
+        samples = self.samples
+        if stamps[i] == t:
+            smp = samples[i]
+            p = smp.parts()
+            if p is None:
+                return None
+            (x, y, z, w), (tx, ty, tz), sc = p
+            return x, y, z, w, tx, ty, tz, sc, smp.transform.kind
+        a, b = samples[i - 1], samples[i]
+        nxt = a._next
+        if nxt is None or nxt[0] is not b:
+            pa, pb = a.parts(), b.parts()
+            if pa is None or pb is None:
+                return None
+            nxt = a._next = (b, _interval(a, b, pa, pb))
+        (s0, inv_dt, ax, ay, az, aw, bx, by, bz, bw, omega, inv_so,
+         px, py, pz, dx, dy, dz, sa, ds, kind) = nxt[1]
+        u = (t - s0) * inv_dt
+        if omega is None:
+            wa, wb = 1.0 - u, u
+        else:
+            wa, wb = _sin((1.0 - u) * omega) * inv_so, _sin(u * omega) * inv_so
+        x, y, z, w = wa * ax + wb * bx, wa * ay + wb * by, wa * az + wb * bz, wa * aw + wb * bw
+        n = 1.0 / _sqrt(x * x + y * y + z * z + w * w)
+        return (x * n, y * n, z * n, w * n, px + u * dx, py + u * dy, pz + u * dz,
+                sa + u * ds, kind)
+
     def at_flat(self, t: float):
         """:meth:`at` as ``(12 floats, kind)``: the top three rows, row-major (a 3x4
         projection whole); None for projective samples. Plain float math, no arrays."""
@@ -249,3 +284,21 @@ def _interpolate_rigid_flat(a, b, u: float) -> tuple[float, ...]:
             ta[1] + u * (tb[1] - ta[1]),
             s * 2 * (xz - wy), s * 2 * (yz + wx), s * (1 - 2 * (xx + yy)),
             ta[2] + u * (tb[2] - ta[2]))
+
+
+def _interval(a: Sample, b: Sample, pa, pb) -> tuple:
+    """Slerp constants between two rigid/similarity samples (see :meth:`at_qts`)."""
+    (ax, ay, az, aw), ta, sa = pa
+    (bx, by, bz, bw), tb, sb = pb
+    dot = ax * bx + ay * by + az * bz + aw * bw
+    if dot < 0.0:  # q and -q are one rotation: take the short way round
+        bx, by, bz, bw, dot = -bx, -by, -bz, -bw, -dot
+    if dot > 0.9999999:
+        omega = inv_so = None
+    else:
+        omega = _acos(min(dot, 1.0))
+        inv_so = 1.0 / _sin(omega)
+    ka, kb = a.transform.kind, b.transform.kind
+    return (a.stamp, 1.0 / (b.stamp - a.stamp), ax, ay, az, aw, bx, by, bz, bw, omega, inv_so,
+            ta[0], ta[1], ta[2], tb[0] - ta[0], tb[1] - ta[1], tb[2] - ta[2], sa, sb - sa,
+            ka if ka.rank >= kb.rank else kb)
