@@ -56,9 +56,18 @@ def parse_npy(body: bytes, field: str, widths: tuple[int, ...], max_rows: int) -
 
 
 def npy_bytes(arr: np.ndarray) -> bytes:
-    buf = io.BytesIO()
-    np.save(buf, np.ascontiguousarray(arr), allow_pickle=False)
-    return buf.getvalue()
+    """The bytes ``np.save`` writes, with one copy of the data instead of three."""
+    arr = np.ascontiguousarray(arr)
+    head = io.BytesIO()
+    try:
+        if arr.dtype.hasobject:
+            raise ValueError("object arrays: let np.save refuse them")
+        np.lib.format.write_array_header_1_0(head, np.lib.format.header_data_from_array_1_0(arr))
+    except ValueError:  # and a header too long for format 1.0 (never our 2-D float arrays)
+        buf = io.BytesIO()
+        np.save(buf, arr, allow_pickle=False)
+        return buf.getvalue()
+    return b"".join((head.getvalue(), arr.reshape(-1).view(np.uint8)))
 
 
 def npy_response(arr: np.ndarray, headers: dict | None = None) -> Response:

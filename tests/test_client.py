@@ -345,6 +345,25 @@ def test_removals_parity(pair):
     same_lookup(remote.lookup("table", "camera"), local.lookup("table", "camera"))
 
 
+def test_static_lookup_answers_follow_edge_changes(client):
+    # the service keeps the JSON of static lookups; a changed edge must change the answer
+    g = FrameGraph()
+    for value in ([1, 0, 0], [2, 0, 0], [1, 0, 0]):
+        for h in (g, client):
+            h.set_transform("s0", "s1", Transform.from_translation(value))
+            h.set_transform("s1", "s2", Transform.from_translation([0, 0, 1]))
+        same_lookup(client.lookup("s0", "s2"), g.lookup("s0", "s2"))
+        same_lookup(client.lookup("/s2", "s0"), g.lookup("s2", "s0"))
+    for h in (g, client):  # same matrix, another path
+        h.set_transform("s0", "s2", Transform.from_translation([1, 0, 1]), reparent=True)
+    r = client.lookup("s0", "s2")
+    same_lookup(r, g.lookup("s0", "s2"))
+    assert r.path == ("s0", "s2")
+    for h in (g, client):  # dynamic now: a time, never a cached static answer
+        h.set_transform("s0", "s2", Transform.from_translation([5, 0, 1]), stamp=1.0)
+    same_lookup(client.lookup("s0", "s2"), g.lookup("s0", "s2"))
+
+
 # ----------------------------------------------------------------------------- errors
 ERROR_CASES = [
     (FrameNotFoundError, lambda g: g.lookup("world", "camra")),

@@ -3,18 +3,41 @@ from __future__ import annotations
 import asyncio
 import time as _time
 
-from fastapi import APIRouter, Depends, Query
+from fastapi import APIRouter, Depends, Query, Request
+from fastapi.responses import Response
 
 from framegraph.errors import ExtrapolationError, FrameNotFoundError, InvalidInputError, NoPathError
 from framegraph.wire import lookup_to_wire
 
-from ..deps import AppSettings, Graph, require_read
 from ..schemas import LookupOut
-from ._common import ERRORS, json_response
+from ._common import ERRORS, json_response, read_access
 
-router = APIRouter(tags=["lookup"], responses=ERRORS, dependencies=[Depends(require_read)])
+# The lookup routes take the graph and settings from ``request.app.state`` and check read
+# access in an async dependency: FastAPI runs sync dependencies (api.deps) in the thread
+# pool, three hand-offs per request that cost more than the lookup.
+router = APIRouter(tags=["lookup"], responses=ERRORS, dependencies=[Depends(read_access)])
 
 _NOT_YET = (FrameNotFoundError, NoPathError, ExtrapolationError)
+
+# JSON answers of static lookups (every edge on the path static, time None), keyed by the
+# exact matrix bytes: the same pair asked again is answered without recomputing the
+# quaternion and RPY (rigid_parts costs ~10x the lookup). A changed edge gives a new key.
+_STATIC_ANSWERS: dict[tuple, bytes] = {}
+_STATIC_ANSWERS_MAX = 4096
+
+
+def _answer(res) -> Response:
+    if res.time is not None:
+        return json_response(lookup_to_wire(res))
+    T = res.transform
+    key = (T.matrix.tobytes(), T.kind, res.target, res.source, res.path)
+    body = _STATIC_ANSWERS.get(key)
+    if body is None:
+        body = json_response(lookup_to_wire(res)).body
+        if len(_STATIC_ANSWERS) >= _STATIC_ANSWERS_MAX:
+            _STATIC_ANSWERS.clear()
+        _STATIC_ANSWERS[key] = body
+    return Response(body, media_type="application/json")
 
 
 async def _wait_for(graph, wait: float, attempt):
@@ -59,20 +82,22 @@ def _check_wait(wait: float, settings) -> float:
 
 
 @router.get("/lookup", response_model=LookupOut, summary="T_target_source, composed along a path")
-async def lookup(graph: Graph, settings: AppSettings,
+async def lookup(request: Request,
                  target: str = Query(..., description="Frame the answer maps into."),
                  source: str = Query(..., description="Frame the answer maps from."),
                  time: float | None = Query(None, description="Seconds; omitted: latest common"),
                  wait: float = Query(0.0, description="Seconds to wait for missing data")):
-    wait = _check_wait(wait, settings)
+    graph = request.app.state.graph
+    wait = _check_wait(wait, request.app.state.settings)
     res = await _wait_for(graph, wait, lambda: graph.lookup(target, source, time))
-    return json_response(lookup_to_wire(res))
+    return _answer(res)
 
 
 @router.get("/lookup_at", response_model=LookupOut,
             summary="The source at source_time seen from the target at target_time")
-async def lookup_at(graph: Graph, target: str = Query(...), target_time: float = Query(...),
-                    source: str = Query(...), source_time: float = Query(...),
+async def lookup_at(request: Request, target: str = Query(...),
+                    target_time: float = Query(...), source: str = Query(...),
+                    source_time: float = Query(...),
                     fixed: str = Query(..., description="A frame fixed over the interval")):
-    res = graph.lookup_at(target, target_time, source, source_time, fixed)
+    res = request.app.state.graph.lookup_at(target, target_time, source, source_time, fixed)
     return json_response(lookup_to_wire(res))
