@@ -147,11 +147,10 @@ class _Plan:
     """A resolved path: runs of static edges pre-multiplied, dynamic edges left to evaluate."""
 
     __slots__ = ("path", "steps", "dynamic", "matrix", "kind", "transform", "flat_steps",
-                 "quat_steps", "statics")
+                 "quat_steps")
 
-    def __init__(self, path, steps, statics=()):
+    def __init__(self, path, steps):
         self.path = path
-        self.statics = statics  # the static edges whose values the steps hold
         self.steps = steps  # list of (matrix, kind) or (_Edge, inverted)
         self.flat_steps = None  # built by FrameGraph._evaluate_flat on first use
         self.quat_steps = None  # built by FrameGraph._evaluate_quat on first use
@@ -812,16 +811,10 @@ class FrameGraph:
                 if len(self._paths) > 100_000:
                     self._paths.clear()
                 self._paths[key] = path
-            plan = self._build_plan(path)
             if len(self._plans) > 100_000:
                 self._plans.clear()
                 self._plan_gen += 1
-            self._plans[key] = plan
-            gen = self._plan_gen
-            for e in plan.statics:
-                if e.plan_gen != gen:
-                    e.plan_keys, e.plan_gen = set(), gen
-                e.plan_keys.add(key)
+            plan = self._plans[key] = self._build_plan(path, key)
         return plan
 
     def _drop_plans_through(self, e: _Edge) -> None:
@@ -832,17 +825,23 @@ class FrameGraph:
                 pop(key, None)
             e.plan_keys = set()
 
-    def _build_plan(self, path: tuple[str, ...]) -> _Plan:
+    def _build_plan(self, path: tuple[str, ...], key=None) -> _Plan:
+        """The plan along ``path``; registered as ``key`` on the static edges it holds."""
         steps: list = []
         run: list = []
-        statics: list = []
+        gen = self._plan_gen
         succ = self._g._succ  # networkx's adjacency dicts: no view objects per hop
         for a, b in zip(path, path[1:], strict=False):
             data = succ[a].get(b)
             inverted = data is None
             e: _Edge = (succ[b][a] if inverted else data)["edge"]
             if e.static is not None:
-                statics.append(e)
+                if key is None:
+                    pass  # not cached (check_consistency)
+                elif e.plan_gen == gen:
+                    e.plan_keys.add(key)
+                else:
+                    e.plan_keys, e.plan_gen = {key}, gen
                 if not inverted:
                     run.append((e.static._matrix, e.static._kind))
                     continue
@@ -859,7 +858,7 @@ class FrameGraph:
                 steps.append((e, inverted))
         if run or not steps:
             steps.append(_multiply(run))
-        return _Plan(path, steps, statics)
+        return _Plan(path, steps)
 
     @staticmethod
     def _edge_matrix(e: _Edge, T: Transform, inverted: bool) -> tuple[np.ndarray, TransformKind]:
@@ -917,8 +916,9 @@ class FrameGraph:
         up_source.reverse()
         path = (*up_target, *up_source)
         kinds = self._g._node
-        if any(kinds[n]["kind"] is _IMAGE for n in path[1:-1]):
-            return None
+        for n in path[1:-1]:
+            if kinds[n]["kind"] is _IMAGE:
+                return None
         return path
 
     def _tree_fill(self, node: str):
