@@ -63,7 +63,8 @@ def _location(loc) -> str:
 
 
 async def _framegraph_error(request: Request, exc: FrameGraphError) -> JSONResponse:
-    return error_response(exc.code, exc.message, **exc.details)
+    body = exc.to_dict()
+    return error_response(body.pop("code"), body.pop("message"), **body)
 
 
 async def _validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:

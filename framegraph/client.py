@@ -45,7 +45,7 @@ from urllib.parse import quote
 import httpx
 import numpy as np
 
-from ._validation import as_batch
+from ._validation import as_batch, as_scalar
 from .camera import PlaneHits, Projection, Rays
 from .consistency import LoopReport
 from .errors import (
@@ -102,15 +102,7 @@ def _params(**kw) -> dict[str, Any]:
 
 
 def _opt_float(value, name: str) -> float | None:
-    if value is None:
-        return None
-    try:
-        out = float(value)
-    except (TypeError, ValueError):
-        raise InvalidInputError(f"{name} must be a number; got {value!r}", field=name) from None
-    if not math.isfinite(out):
-        raise InvalidInputError(f"{name} must be finite; got {out}", field=name)
-    return out
+    return None if value is None else as_scalar(value, name)
 
 
 def _names(*pairs) -> list[str]:

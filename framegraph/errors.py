@@ -68,8 +68,13 @@ class FrameGraphError(Exception):
         self.details = details
 
     def to_dict(self) -> dict[str, Any]:
-        """The JSON error body ``{"code", "message", ...details}``."""
-        return {"code": self.code, "message": self.message, **self.details}
+        """The JSON error body ``{"code", "message", "type", ...details}``.
+
+        ``type`` is the exception class name, so a client can rebuild a subclass that
+        shares its code (``InvalidFrameNameError`` is an ``invalid_input``).
+        """
+        return {"code": self.code, "message": self.message, "type": type(self).__name__,
+                **self.details}
 
     def __reduce__(self):  # keep details through pickling (threads, multiprocessing)
         return (_rebuild, (type(self), self.message, self.details))
@@ -182,14 +187,27 @@ _BY_CODE: dict[str, type[FrameGraphError]] = {
 }
 
 
-def error_from_code(code: str, message: str, **details: Any) -> FrameGraphError:
-    """Rebuild the library exception for an API error ``code``.
+def _all_subclasses(cls):
+    for sub in cls.__subclasses__():
+        yield sub
+        yield from _all_subclasses(sub)
+
+
+def error_from_code(code: str, message: str, type: str | None = None,  # noqa: A002
+                    **details: Any) -> FrameGraphError:
+    """Rebuild the library exception for an API error ``code`` (and class name ``type``).
 
     Examples
     --------
     >>> err = error_from_code("no_path", "no path from 'a' to 'b'", target="a", source="b")
     >>> isinstance(err, NoPathError), err.details["target"]
     (True, 'a')
+    >>> type(error_from_code("invalid_input", "bad name", type="InvalidFrameNameError"))
+    <class 'framegraph.errors.InvalidFrameNameError'>
     """
     cls = _BY_CODE.get(code, FrameGraphError)
+    if type is not None:
+        sub = next((c for c in _all_subclasses(cls) if c.__name__ == type and c.code == code),
+                   None)
+        cls = sub or cls
     return cls(message, **details)
