@@ -1,4 +1,9 @@
-"""Request dependencies: the shared graph and the bearer-token checks."""
+"""Request dependencies: the shared graph and the bearer-token checks.
+
+All are ``async``: FastAPI runs a sync dependency in the thread pool, and for a small
+lookup that hand-off costs more than the lookup; these are a few attribute reads and
+string compares, so they run on the event loop.
+"""
 
 from __future__ import annotations
 
@@ -15,11 +20,11 @@ from .settings import Settings
 __all__ = ["get_graph", "Graph", "AppSettings", "require_read", "require_write"]
 
 
-def get_graph(request: Request) -> FrameGraph:
+async def get_graph(request: Request) -> FrameGraph:
     return request.app.state.graph
 
 
-def get_settings(request: Request) -> Settings:
+async def get_settings(request: Request) -> Settings:
     return request.app.state.settings
 
 
@@ -44,7 +49,7 @@ def _matches(given: str | None, *secrets) -> bool:
     return ok
 
 
-def require_write(request: Request) -> None:
+async def require_write(request: Request) -> None:
     """Mutating requests need ``Authorization: Bearer <FRAMEGRAPH_TOKEN>`` when it is set."""
     s: Settings = request.app.state.settings
     if s.token is None:
@@ -54,7 +59,7 @@ def require_write(request: Request) -> None:
                                 "'Authorization: Bearer <token>' with the service's write token")
 
 
-def require_read(request: Request) -> None:
+async def require_read(request: Request) -> None:
     """Reads need a token only when ``FRAMEGRAPH_READ_TOKEN`` is set (the write token reads too)."""
     s: Settings = request.app.state.settings
     if s.read_token is None:

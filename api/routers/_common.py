@@ -5,25 +5,13 @@ from __future__ import annotations
 import json
 
 import numpy as np
-from fastapi import Request
 from fastapi.responses import Response
 
 from framegraph.errors import InvalidInputError
 
-from ..deps import require_read
 from ..schemas import ErrorOut
 
-__all__ = ["json_response", "rows", "rows_nullable", "ERRORS", "read_access"]
-
-
-async def read_access(request: Request) -> None:
-    """:func:`~api.deps.require_read` as an async dependency, for the hot read routes.
-
-    FastAPI runs every sync dependency in the thread pool; for a small lookup those
-    hand-offs cost more than the lookup itself. The check is a few string compares, so it
-    runs on the event loop.
-    """
-    require_read(request)
+__all__ = ["json_response", "rows", "rows_nullable", "ERRORS"]
 
 
 def json_response(content, status_code: int = 200) -> Response:

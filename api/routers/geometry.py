@@ -17,6 +17,7 @@ from starlette.concurrency import run_in_threadpool
 from framegraph.errors import InvalidInputError, LimitExceededError
 from framegraph.wire import as_points_array
 
+from ..deps import require_read
 from ..npy import NPY, is_npy, npy_response, parse_npy, wants_npy
 from ..schemas import (
     BackprojectIn,
@@ -30,9 +31,9 @@ from ..schemas import (
     VectorsIn,
     VectorsOut,
 )
-from ._common import ERRORS, json_response, read_access, rows, rows_nullable
+from ._common import ERRORS, json_response, rows, rows_nullable
 
-router = APIRouter(tags=["geometry"], responses=ERRORS, dependencies=[Depends(read_access)])
+router = APIRouter(tags=["geometry"], responses=ERRORS, dependencies=[Depends(require_read)])
 
 
 def _inline(schema: dict) -> dict:

@@ -9,13 +9,14 @@ from fastapi.responses import Response
 from framegraph.errors import ExtrapolationError, FrameNotFoundError, InvalidInputError, NoPathError
 from framegraph.wire import lookup_to_wire
 
+from ..deps import require_read
 from ..schemas import LookupOut
-from ._common import ERRORS, json_response, read_access
+from ._common import ERRORS, json_response
 
 # The lookup routes take the graph and settings from ``request.app.state`` and check read
 # access in an async dependency: FastAPI runs sync dependencies (api.deps) in the thread
 # pool, three hand-offs per request that cost more than the lookup.
-router = APIRouter(tags=["lookup"], responses=ERRORS, dependencies=[Depends(read_access)])
+router = APIRouter(tags=["lookup"], responses=ERRORS, dependencies=[Depends(require_read)])
 
 _NOT_YET = (FrameNotFoundError, NoPathError, ExtrapolationError)
 
