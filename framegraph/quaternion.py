@@ -18,6 +18,7 @@ Conventions (stated once, visible at every interface)
 
 from __future__ import annotations
 
+import math
 from numbers import Real
 
 import numpy as np
@@ -135,11 +136,40 @@ def _from_matrix(R: np.ndarray) -> np.ndarray:
     and pi. All four candidates are formed and one is selected per row, in blocks.
     """
     R = np.asarray(R)
+    if R.shape == (3, 3):  # one matrix: scalar math beats a dozen tiny array operations
+        return np.array(_quat_from_rows(R.tolist()))
     flat = R.reshape(-1, 9)
     q = np.empty((flat.shape[0], 4))
     for b in _blocks(flat.shape[0]):
         _from_matrix_into(flat[b], q[b])
     return q.reshape(R.shape[:-2] + (4,))
+
+
+def _quat_from_rows(rows, s: float = 1.0) -> tuple[float, float, float, float]:
+    """Shepperd's method on one 3x3 given as nested lists (divided by ``s``), floats only.
+
+    Returns the unit quaternion with ``w >= 0``.
+    """
+    (a, b, c), (d, e, f), (g, h, i) = rows
+    if s != 1.0:
+        a, b, c, d, e, f, g, h, i = (v / s for v in (a, b, c, d, e, f, g, h, i))
+    tr = a + e + i
+    if tr >= a and tr >= e and tr >= i:
+        w4 = 2.0 * math.sqrt(1.0 + tr)
+        q = ((h - f) / w4, (c - g) / w4, (d - b) / w4, 0.25 * w4)
+    elif a >= e and a >= i:
+        x4 = 2.0 * math.sqrt(1.0 + a - e - i)
+        q = (0.25 * x4, (b + d) / x4, (c + g) / x4, (h - f) / x4)
+    elif e >= i:
+        y4 = 2.0 * math.sqrt(1.0 - a + e - i)
+        q = ((b + d) / y4, 0.25 * y4, (f + h) / y4, (c - g) / y4)
+    else:
+        z4 = 2.0 * math.sqrt(1.0 - a - e + i)
+        q = ((c + g) / z4, (f + h) / z4, 0.25 * z4, (d - b) / z4)
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    if q[3] < 0:
+        n = -n
+    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
 
 
 def _from_matrix_into(r: np.ndarray, out: np.ndarray) -> None:

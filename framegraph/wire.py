@@ -22,11 +22,13 @@ from typing import Any
 import numpy as np
 
 from .errors import InvalidInputError, InvalidTransformError
+from .rotations import euler_from_quat
 from .transform import Transform, TransformKind
 
 __all__ = ["transform_from_wire", "transform_to_wire", "lookup_to_wire", "edge_to_wire",
            "frame_to_wire", "tf_message_items", "transform_stamped", "ros_stamp"]
 
+_TRANSFORM_KEYS = {"matrix", "translation", "rotation", "intrinsics", "degrees", "scale", "kind"}
 _ROTATION_FORMS = ("quaternion", "rpy", "euler", "axis_angle", "rotvec", "matrix")
 
 
@@ -58,6 +60,11 @@ def transform_from_wire(body: dict[str, Any]) -> Transform:
 
 
 def _transform_from_wire(body: dict[str, Any]) -> Transform:
+    unknown = set(body) - _TRANSFORM_KEYS
+    if unknown:
+        raise InvalidTransformError(
+            f"unknown transform field(s) {', '.join(sorted(map(str, unknown)))}; a transform "
+            f"has {', '.join(sorted(_TRANSFORM_KEYS))}", field=sorted(map(str, unknown))[0])
     degrees = bool(body.get("degrees") or False)
     scale = body.get("scale")
     scale = 1.0 if scale is None else scale
@@ -139,11 +146,7 @@ def rigid_parts(T: Transform) -> dict[str, Any]:
     if T.kind is not TransformKind.RIGID:
         return {"translation": None, "quaternion": None, "rpy": None}
     q = T.as_quaternion()
-    import warnings
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        rpy = T.as_rpy()
+    rpy = euler_from_quat("xyz", q, warn=False)  # the same quaternion: converted once
     return {"translation": T.translation.tolist(),
             "quaternion": {"x": float(q[0]), "y": float(q[1]), "z": float(q[2]),
                            "w": float(q[3])},
