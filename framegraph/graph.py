@@ -149,7 +149,7 @@ class _Plan:
     __slots__ = ("path", "steps", "dynamic", "matrix", "kind", "transform", "flat_steps",
                  "quat_steps")
 
-    def __init__(self, path, steps):
+    def __init__(self, path, steps, fresh=False):
         self.path = path
         self.steps = steps  # list of (matrix, kind) or (_Edge, inverted)
         self.flat_steps = None  # built by FrameGraph._evaluate_flat on first use
@@ -157,7 +157,8 @@ class _Plan:
         self.dynamic = [s[0] for s in steps if isinstance(s[0], _Edge)]
         if not self.dynamic:
             m, k = _multiply(steps)
-            self.transform = Transform._trusted(np.array(m), k)
+            # a product of several edges is a new array; one edge's matrix is copied
+            self.transform = Transform._trusted(m if fresh and len(steps) == 1 else np.array(m), k)
             self.matrix, self.kind = self.transform.matrix, k
         else:
             self.matrix = self.kind = self.transform = None
@@ -828,9 +829,11 @@ class FrameGraph:
     def _build_plan(self, path: tuple[str, ...], key=None) -> _Plan:
         """The plan along ``path``; registered as ``key`` on the static edges it holds."""
         steps: list = []
-        run: list = []
+        m = mk = None  # the product of the current run of static edges, and its kind
+        fresh = False  # whether m is a new array (not an edge's own matrix)
         gen = self._plan_gen
         succ = self._g._succ  # networkx's adjacency dicts: no view objects per hop
+        rank = _RANK
         for a, b in zip(path, path[1:], strict=False):
             data = succ[a].get(b)
             inverted = data is None
@@ -842,23 +845,32 @@ class FrameGraph:
                     e.plan_keys.add(key)
                 else:
                     e.plan_keys, e.plan_gen = {key}, gen
-                if not inverted:
-                    run.append((e.static._matrix, e.static._kind))
-                    continue
-                inv = e.inverse
-                if inv is None or inv[0] is not e.static:  # cached per static value
-                    inv = e.inverse = (e.static, *self._edge_matrix(e, e.static, True))
-                run.append(inv[1:])
+                if inverted:
+                    inv = e.inverse
+                    if inv is None or inv[0] is not e.static:  # cached per static value
+                        inv = e.inverse = (e.static, *self._edge_matrix(e, e.static, True))
+                    _, m2, k2 = inv
+                else:
+                    m2, k2 = e.static._matrix, e.static._kind
+                if m is None:
+                    m, mk = m2, k2
+                else:  # left to right, as _multiply
+                    m, fresh = m.dot(m2), True
+                    if rank[k2] > rank[mk]:
+                        mk = k2
             else:
                 if e.history.newest.transform.kind is _PROJ and inverted:
                     self._edge_matrix(e, e.history.newest.transform, inverted)  # raises
-                if run:
-                    steps.append(_multiply(run))
-                    run = []
+                if m is not None:
+                    steps.append((m, mk))
+                    m, fresh = None, False
                 steps.append((e, inverted))
-        if run or not steps:
-            steps.append(_multiply(run))
-        return _Plan(path, steps)
+        if m is not None:
+            steps.append((m, mk))
+        elif not steps:
+            m, fresh = np.eye(4), True
+            steps.append((m, TransformKind.RIGID))
+        return _Plan(path, steps, fresh)
 
     @staticmethod
     def _edge_matrix(e: _Edge, T: Transform, inverted: bool) -> tuple[np.ndarray, TransformKind]:
