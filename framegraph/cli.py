@@ -164,8 +164,12 @@ def cmd_check(args) -> int:
 
 
 # ----------------------------------------------------------------------------- load / dump
-def _read_calibration(path: str) -> list[tuple]:
-    """``(parent, child, Transform)`` of a calibration file (YAML or JSON, see docs)."""
+def _read_calibration(path: str) -> tuple[list[tuple], list[dict]]:
+    """``(parent, child, Transform)`` items and frame entries of a calibration file.
+
+    YAML or JSON, see ``docs/calibration-file.md``. Everything is checked before anything
+    is applied; an error names the file and the entry.
+    """
     from .wire import transform_from_wire
 
     text = Path(path).read_text()
@@ -189,6 +193,9 @@ def _read_calibration(path: str) -> list[tuple]:
         if not isinstance(t, dict) or "parent" not in t or "child" not in t:
             raise InvalidInputError(f"{path}: transforms[{i}] needs 'parent' and 'child'",
                                     field=f"transforms[{i}]")
+        if "stamp" in t or "ttl" in t:
+            raise InvalidInputError(f"{path}: transforms[{i}] has a stamp or ttl; a calibration "
+                                    "file holds static transforms only", field=f"transforms[{i}]")
         body = {k: v for k, v in t.items() if k not in ("parent", "child")}
         try:
             items.append((t["parent"], t["child"], transform_from_wire(body)))
@@ -196,6 +203,15 @@ def _read_calibration(path: str) -> list[tuple]:
             raise type(exc)(f"{path}: transforms[{i}] ({t['parent']} -> {t['child']}): "
                             f"{exc.message}", **exc.details) from None
     frames = data.get("frames") or []
+    if not isinstance(frames, list):
+        raise InvalidInputError(f"{path}: 'frames' must be a list", field="frames")
+    for i, f in enumerate(frames):
+        if not isinstance(f, dict) or not isinstance(f.get("name"), str):
+            raise InvalidInputError(f"{path}: frames[{i}] needs a 'name'", field=f"frames[{i}]")
+        extra = set(f) - {"name", "kind", "description"}
+        if extra:
+            raise InvalidInputError(f"{path}: frames[{i}] has unknown keys {sorted(extra)}; a "
+                                    "frame has name, kind, description", field=f"frames[{i}]")
     return items, frames
 
 
