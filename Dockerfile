@@ -28,6 +28,9 @@ USER framegraph
 WORKDIR /data
 
 ENV FRAMEGRAPH_STORE=/data/framegraph.db
+# One BLAS thread per request: a server runs many requests at once, and multithreaded
+# OpenBLAS on a busy machine made a 10^6-point transform 40x slower (bench/http.py).
+ENV OPENBLAS_NUM_THREADS=1
 VOLUME ["/data"]
 EXPOSE 8000
 
