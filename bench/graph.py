@@ -153,7 +153,8 @@ def insert_cases(n_values, rng):
     step = 10_000_000
     dvalues = [[BASE_NS + (k + 1) * step, *random_rigid(rng)] for k in range(n_values)]
     dynamic = {"name": "set_transform, dynamic edge", "type": "insert_dynamic",
-               "group": "insert", "dynamic": [["ins_d0", "ins_d1", [[BASE_NS, *random_rigid(rng)]]]],
+               "group": "insert",
+               "dynamic": [["ins_d0", "ins_d1", [[BASE_NS, *random_rigid(rng)]]]],
                "edge": ["ins_d0", "ins_d1"], "values": dvalues,
                "period_ns": (n_values + 1) * step, "pair": ["ins_d0", "ins_d1"]}
     return [static, dynamic]

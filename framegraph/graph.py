@@ -42,14 +42,13 @@ from .errors import (
     StaleTransformError,
 )
 from .history import EdgeHistory, Sample, _quat_of
-from .names import _CACHE as _names_cache
+from .names import _CACHE as _NAMES  # validated name -> normalized name
 from .names import normalize_frame_name
 from .transform import Transform, TransformKind
 
 __all__ = ["FrameGraph", "FrameKind", "FrameInfo", "EdgeInfo", "LookupResult"]
 
 _PROJ = TransformKind.PROJECTION
-_NAMES = _names_cache  # validated name -> normalized name (filled by normalize_frame_name)
 _EMPTY: dict = {}
 _isfinite = math.isfinite
 _sqrt = math.sqrt

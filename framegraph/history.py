@@ -225,7 +225,7 @@ class EdgeHistory:
         fa, fb = a.flat(), b.flat()
         if fa is None or fb is None:
             return None
-        return tuple([x + u * (y - x) for x, y in zip(fa, fb)]), kind
+        return tuple([x + u * (y - x) for x, y in zip(fa, fb, strict=True)]), kind
 
 
 def _interpolate_rigid(a, b, u: float) -> np.ndarray:
