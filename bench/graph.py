@@ -2,7 +2,7 @@
 
 Run from the repository root::
 
-    .venv/bin/python bench/graph.py                  # the full run (about two minutes)
+    .venv/bin/python bench/graph.py                  # the full run (about four minutes)
     .venv/bin/python bench/graph.py --repeats 3 --pairs 500 --no-10k   # a quick look
 
 One run times the same workload in four implementations:
@@ -516,7 +516,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--pairs", type=int, default=2000,
                     help="lookups per pass and case (2000)")
-    ap.add_argument("--repeats", type=int, default=5, help="timed passes per case (5)")
+    ap.add_argument("--repeats", type=int, default=7, help="timed passes per case (7)")
     ap.add_argument("--warmup", type=int, default=1, help="untimed passes first (1)")
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--no-10k", action="store_true", help="skip the 10,000-frame tree")
