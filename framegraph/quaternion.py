@@ -382,6 +382,10 @@ def _slerp(a: np.ndarray, b: np.ndarray, t, shortest: bool = True) -> np.ndarray
     if shortest:
         b = np.where((dot < 0)[..., None], -b, b)
         dot = np.abs(dot)
+    elif np.any(dot < -1.0 + 1e-12):
+        raise InvalidInputError(
+            "slerp with shortest=False between opposite quaternions q and -q is undefined "
+            "(every great circle through them is as short); use shortest=True", field="q1")
     dot = np.clip(dot, -1.0, 1.0)
     omega = np.arccos(dot)
     so = np.sin(omega)

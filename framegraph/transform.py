@@ -364,7 +364,10 @@ class Transform:
     @property
     def is_perspective(self) -> bool:
         """A projection whose ``A`` block is non-singular (section M)."""
-        return self.is_projection and abs(np.linalg.det(self._matrix[:, :3])) > 1e-12
+        if not self.is_projection:
+            return False
+        cond = np.linalg.cond(self._matrix[:, :3])  # scale-free, unlike |det A| > eps
+        return bool(np.isfinite(cond) and cond < MAX_CONDITION)
 
     @property
     def translation(self) -> np.ndarray:
