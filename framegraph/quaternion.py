@@ -382,7 +382,7 @@ def _slerp(a: np.ndarray, b: np.ndarray, t, shortest: bool = True) -> np.ndarray
     if shortest:
         b = np.where((dot < 0)[..., None], -b, b)
         dot = np.abs(dot)
-    elif np.any(dot < -1.0 + 1e-12):
+    elif np.any((dot < -1.0 + 1e-12) & (np.asarray(t) > 0) & (np.asarray(t) < 1)):
         raise InvalidInputError(
             "slerp with shortest=False between opposite quaternions q and -q is undefined "
             "(every great circle through them is as short); use shortest=True", field="q1")

@@ -520,3 +520,10 @@ def test_wrong_shapes_name_expected_shape():
         quat_from_axis_angle([0, 0, 0], 1.0)
     with pytest.raises(InvalidInputError):
         Quaternion("a", 0, 0, 1)
+
+
+def test_slerp_the_long_way_between_opposite_quaternions_is_an_error():
+    q = np.array([0.0, 0.0, 0.6, 0.8])
+    with pytest.raises(InvalidInputError, match="opposite quaternions"):
+        quat_slerp(q, -q, 0.5, shortest=False)
+    assert_close(quat_slerp(q, -q, [0.0, 1.0], shortest=False), np.stack([q, -q]), atol=0)

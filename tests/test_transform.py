@@ -495,3 +495,9 @@ def test_from_scale_matches_notes_section_j(s):
     T = Transform.from_scale(*s)
     np.testing.assert_array_equal(T.matrix, np.diag([*s, 1.0]))
     assert_close(T.apply([1.0, 1.0, 1.0]), s, atol=0)
+
+
+def test_perspective_flag_is_scale_free():
+    assert Transform.from_intrinsics(1e-5, 1e-5, 0.0, 0.0).is_perspective
+    assert not Transform(np.zeros((3, 4))).is_perspective
+    assert not Transform.identity().is_perspective
