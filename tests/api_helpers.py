@@ -34,7 +34,8 @@ with warnings.catch_warnings():
 
 from api import Settings, create_app
 
-__all__ = ["REPO", "NPY", "make_client", "running_server", "expect_error", "npy_body",
+__all__ = ["REPO", "NPY", "make_client", "running_server", "server_process", "expect_error",
+           "npy_body",
            "npy_array", "free_port", "rigid_matrix", "quat_body", "interpolated", "tf_msg"]
 
 REPO = Path(__file__).resolve().parent.parent
@@ -136,13 +137,14 @@ def _wait_healthy(proc: subprocess.Popen, url: str, log: Path) -> bool:
 
 
 @contextlib.contextmanager
-def running_server(tmp_path: Path, *, store: str | Path | None = None,
-                   **settings) -> Iterator[str]:
-    """Run ``python -m framegraph serve`` on 127.0.0.1 and yield its base URL.
+def server_process(tmp_path: Path, *, store: str | Path | None = None,
+                   **settings) -> Iterator[tuple[subprocess.Popen, str]]:
+    """Run ``python -m framegraph serve`` on 127.0.0.1; yield ``(process, base_url)``.
 
     ``store`` defaults to ``tmp_path / "framegraph.db"``; ``demo=True`` passes ``--demo``;
     every other keyword becomes a ``FRAMEGRAPH_<NAME>`` environment variable. The server
-    is terminated (killed after a timeout) when the block ends, however it ends.
+    is terminated (killed after a timeout) when the block ends, however it ends; a test
+    may kill it itself first (SIGKILL for durability tests).
     """
     store = Path(store) if store is not None else Path(tmp_path) / "framegraph.db"
     demo = bool(settings.pop("demo", False))
@@ -150,6 +152,8 @@ def running_server(tmp_path: Path, *, store: str | Path | None = None,
     env.update({f"FRAMEGRAPH_{k.upper()}": _env_value(v) for k, v in settings.items()})
     env["PYTHONPATH"] = os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")]).rstrip(
         os.pathsep)
+    env["PYTHONUNBUFFERED"] = "1"
+    Path(tmp_path).mkdir(parents=True, exist_ok=True)
     log = Path(tmp_path) / f"server-{os.getpid()}-{time.monotonic_ns()}.log"
     for _attempt in range(3):  # a free port may be taken between the probe and the bind
         port = free_port()
@@ -170,11 +174,19 @@ def running_server(tmp_path: Path, *, store: str | Path | None = None,
                     continue
                 raise RuntimeError(f"the server exited with status {proc.returncode} "
                                    f"before answering /health; its log:\n{text}")
-            yield url
+            yield proc, url
             return
         finally:
             _stop(proc)
     raise RuntimeError("could not find a free port for the server in 3 attempts")
+
+
+@contextlib.contextmanager
+def running_server(tmp_path: Path, *, store: str | Path | None = None,
+                   **settings) -> Iterator[str]:
+    """:func:`server_process`, yielding only the base URL."""
+    with server_process(tmp_path, store=store, **settings) as (_proc, url):
+        yield url
 
 
 # ----------------------------------------------------------------------------- expected values

@@ -23,6 +23,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
+from api_helpers import free_port, running_server
 
 from framegraph import (
     EdgeNotFoundError,
@@ -51,65 +52,23 @@ THRESHOLD = 50  # small, so the tests exercise both the JSON and the .npy paths 
 
 
 # ----------------------------------------------------------------------------- server
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _env(**extra) -> dict[str, str]:
+def _env() -> dict[str, str]:
+    """The environment for CLI subprocesses: no FRAMEGRAPH_* settings, the repo importable."""
     env = {k: v for k, v in os.environ.items() if not k.startswith("FRAMEGRAPH_")}
     env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"]
                                      if env.get("PYTHONPATH") else "")
-    env.update(extra)
     return env
-
-
-@contextlib.contextmanager
-def _serve(tmp_path: Path, **env):
-    """Run ``python -m framegraph serve`` until the block ends; never outlives it."""
-    port = _free_port()
-    url = f"http://127.0.0.1:{port}"
-    log = open(tmp_path / "server.log", "wb")  # noqa: SIM115 - closed in finally
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "framegraph", "serve", "--host", "127.0.0.1", "--port",
-         str(port), "--store", str(tmp_path / "s.db")],
-        cwd=ROOT, env=_env(**env), stdout=log, stderr=subprocess.STDOUT)
-    try:
-        deadline = time.monotonic() + 30.0
-        while True:
-            if proc.poll() is not None:
-                raise RuntimeError("server exited with code "
-                                   f"{proc.returncode}:\n{(tmp_path / 'server.log').read_text()}")
-            try:
-                if httpx.get(f"{url}/health", timeout=0.5).status_code == 200:
-                    break
-            except httpx.TransportError:
-                pass
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"server did not answer /health within 30 s:\n"
-                                   f"{(tmp_path / 'server.log').read_text()}")
-            time.sleep(0.05)
-        yield url
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(10)
-        log.close()
 
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    with _serve(tmp_path_factory.mktemp("server")) as url:
+    with running_server(tmp_path_factory.mktemp("server")) as url:
         yield url
 
 
 @pytest.fixture(scope="module")
 def token_server(tmp_path_factory):
-    with _serve(tmp_path_factory.mktemp("token_server"), FRAMEGRAPH_TOKEN=TOKEN) as url:
+    with running_server(tmp_path_factory.mktemp("token_server"), token=TOKEN) as url:
         yield url
 
 
@@ -453,7 +412,7 @@ def test_token_protected_server(token_server):
 
 
 def test_dead_url_raises_service_unavailable():
-    url = f"http://127.0.0.1:{_free_port()}"
+    url = f"http://127.0.0.1:{free_port()}"
     with Client(url, timeout=2.0) as c, pytest.raises(ServiceUnavailableError) as exc:
         c.lookup("a", "b")
     assert url in str(exc.value) and isinstance(exc.value, ConnectionError)
@@ -683,7 +642,7 @@ def test_cli_error_is_one_line(demo, server, args, expect):
 
 
 def test_cli_dead_url_is_one_line():
-    url = f"http://127.0.0.1:{_free_port()}"
+    url = f"http://127.0.0.1:{free_port()}"
     proc = cli("tree", url=url, check=False, timeout=30)
     assert proc.returncode == 1
     lines = proc.stderr.strip().splitlines()

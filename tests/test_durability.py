@@ -21,7 +21,6 @@ import os
 import random
 import shutil
 import signal
-import socket
 import sqlite3
 import subprocess
 import sys
@@ -32,6 +31,7 @@ from pathlib import Path
 
 import httpx
 import pytest
+from api_helpers import free_port, server_process
 
 from framegraph.graph import FrameGraph
 from framegraph.store import SCHEMA_VERSION, SQLiteStore
@@ -56,12 +56,6 @@ def _env() -> dict[str, str]:
     return env
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _serve_cmd(store: Path, port: int) -> list[str]:
     return [sys.executable, "-m", "framegraph", "serve", "--host", "127.0.0.1",
             "--port", str(port), "--store", str(store)]
@@ -74,36 +68,9 @@ def _stop(proc: subprocess.Popen) -> None:
         proc.wait(timeout=30)
 
 
-@contextlib.contextmanager
 def _server(store: Path, logs: Path):
-    """Start the real server on ``store``; yield ``(proc, base_url)`` once /health answers."""
-    port = _free_port()
-    logs.mkdir(parents=True, exist_ok=True)
-    out = open(logs / "stdout.txt", "ab")  # noqa: SIM115 (closed in finally)
-    err = open(logs / "stderr.txt", "ab")  # noqa: SIM115
-    proc = subprocess.Popen(_serve_cmd(store, port), cwd=REPO, env=_env(), stdout=out,
-                            stderr=err, stdin=subprocess.DEVNULL)
-    try:
-        url = f"http://127.0.0.1:{port}"
-        deadline = time.monotonic() + START_TIMEOUT
-        while True:
-            if proc.poll() is not None:
-                err.flush()
-                pytest.fail(f"server exited with {proc.returncode} before answering /health:\n"
-                            f"{(logs / 'stderr.txt').read_text(errors='replace')[-3000:]}")
-            try:
-                if httpx.get(f"{url}/health", timeout=2.0).status_code == 200:
-                    break
-            except httpx.TransportError:
-                pass
-            if time.monotonic() > deadline:
-                pytest.fail(f"server did not answer /health within {START_TIMEOUT} s")
-            time.sleep(0.05)
-        yield proc, url
-    finally:
-        _stop(proc)
-        out.close()
-        err.close()
+    """The real server on ``store``: ``(proc, base_url)`` once /health answers."""
+    return server_process(logs, store=store)
 
 
 # ----------------------------------------------------------------------------- the model
@@ -406,7 +373,7 @@ def filled_store(tmp_path_factory) -> Path:
 def _refused(store: Path) -> str:
     """Run the server on ``store``; it must exit non-zero with one line naming the file."""
     before = store.read_bytes() if store.exists() else None
-    proc = subprocess.Popen(_serve_cmd(store, _free_port()), cwd=REPO, env=_env(),
+    proc = subprocess.Popen(_serve_cmd(store, free_port()), cwd=REPO, env=_env(),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             stdin=subprocess.DEVNULL, text=True)
     try:
