@@ -35,8 +35,8 @@ with warnings.catch_warnings():
 from api import Settings, create_app
 
 __all__ = ["REPO", "NPY", "make_client", "running_server", "server_process", "expect_error",
-           "npy_body",
-           "npy_array", "free_port", "rigid_matrix", "quat_body", "interpolated", "tf_msg"]
+           "npy_body", "npy_array", "free_port", "rigid_matrix", "quat_body", "interpolated",
+           "tf_msg"]
 
 REPO = Path(__file__).resolve().parent.parent
 NPY = "application/x-npy"
