@@ -610,9 +610,9 @@ class FrameGraph:
 
     def _check_limit(self, what: str, count: int, limit: int | None) -> None:
         if limit is not None and count > limit:
-            raise LimitExceededError(f"the graph may hold at most {limit} {what}; this write "
-                                     f"would make {count} (setting max_{what})", limit=f"max_{what}",
-                                     maximum=limit)
+            raise LimitExceededError(
+                f"the graph may hold at most {limit} {what}; this write would make {count} "
+                f"(setting max_{what})", limit=f"max_{what}", maximum=limit)
 
     def _check_kind_change(self, name: str, kind: FrameKind) -> None:
         if self._g.pred[name] or self._g.succ[name]:
@@ -671,7 +671,8 @@ class FrameGraph:
                         if (p, child) not in removed]
                 olds += [p for (p, c) in seen_edges if c == child and p not in olds]
                 for old in olds:
-                    if old != parent:
+                    # a camera's projection into its image is not a spatial parent: keep it
+                    if old != parent and kind_of(old) is not FrameKind.IMAGE:
                         removed.add((old, child))
                         seen_edges.discard((old, child))
                         pending_newest.pop((old, child), None)

@@ -483,3 +483,12 @@ def test_dot_names_every_frame_and_edge():
     for e in g.edges():
         assert f'"{e.parent}" -> "{e.child}"' in dot
     assert dot.count("->") == g.edge_count
+
+
+def test_reparenting_a_camera_keeps_its_projection():
+    g = FrameGraph()
+    g.set_transform("image", "cam", Transform.from_intrinsics(500, 500, 320, 240))
+    g.set_transform("robot", "cam", Transform.from_translation([0, 0, 1]), reparent=True)
+    g.set_transform("table", "cam", Transform.from_translation([0, 0, 2]), reparent=True)
+    assert g.frame("cam").parents == ("image", "table")
+    assert g.lookup("image", "table").path == ("image", "cam", "table")
