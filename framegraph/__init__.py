@@ -155,6 +155,13 @@ __all__ += [
     "PlaneHits",
 ]
 
-from .client import AsyncClient, Client  # noqa: E402
-
 __all__ += ["Client", "AsyncClient"]
+
+
+def __getattr__(name: str):
+    """``framegraph.Client`` / ``AsyncClient`` load httpx only when first used."""
+    if name in ("Client", "AsyncClient"):
+        from . import client
+
+        return getattr(client, name)
+    raise AttributeError(f"module 'framegraph' has no attribute {name!r}")
