@@ -35,7 +35,7 @@ def as_float_array(value, name: str, *, last_dims: tuple[int, ...] | None = None
     """
     try:
         arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:
         raise error(f"{name} must be numeric array_like; got {_describe(value)} ({exc})",
                     field=name) from None
     if last_dims is not None:
@@ -80,7 +80,7 @@ def as_scalar(value, name: str, *, error=InvalidInputError, positive: bool = Fal
     """A finite float (optionally > 0)."""
     try:
         x = float(value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise error(f"{name} must be a number; got {_describe(value)}", field=name) from None
     if not np.isfinite(x):
         raise error(f"{name} must be finite; got {x}", field=name)

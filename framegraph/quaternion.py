@@ -258,7 +258,13 @@ def quat_multiply(p, q, *, scalar_first: bool = False) -> np.ndarray:
     >>> quat_multiply(j, i)          # j i = -k: not commutative
     array([ 0.,  0., -1.,  0.])
     """
-    return _out(_mul(_in(p, scalar_first, "p"), _in(q, scalar_first, "q")), scalar_first)
+    a, b = _in(p, scalar_first, "p"), _in(q, scalar_first, "q")
+    try:
+        np.broadcast_shapes(a.shape, b.shape)
+    except ValueError:
+        raise InvalidInputError(f"p and q must broadcast together; got shapes {a.shape} and "
+                                f"{b.shape}", field="q") from None
+    return _out(_mul(a, b), scalar_first)
 
 
 def quat_conjugate(q, *, scalar_first: bool = False) -> np.ndarray:
@@ -397,8 +403,8 @@ def _slerp(a: np.ndarray, b: np.ndarray, t, shortest: bool = True) -> np.ndarray
     return out / np.linalg.norm(out, axis=-1, keepdims=True)
 
 
-def quat_angle(p, q, *, scalar_first: bool = False) -> np.ndarray:
-    """Angle in radians, in ``[0, pi]``, of the rotation taking ``p`` to ``q``.
+def quat_angle(p, q, *, degrees: bool = False, scalar_first: bool = False) -> np.ndarray:
+    """Angle, in ``[0, pi]`` (``[0, 180]`` with degrees), of the rotation taking ``p`` to ``q``.
 
     Sign-invariant: ``quat_angle(p, -p) == 0``.
     """
@@ -407,7 +413,8 @@ def quat_angle(p, q, *, scalar_first: bool = False) -> np.ndarray:
     d = np.abs(np.einsum("...i,...i->...", a, b))
     # 2 atan2(|p^-1 q|_v, |p . q|) is accurate near 0 unlike 2 acos(|p . q|)
     rel = _mul(np.concatenate([-a[..., :3], a[..., 3:]], axis=-1), b)
-    return 2.0 * np.arctan2(np.linalg.norm(rel[..., :3], axis=-1), d)
+    angle = 2.0 * np.arctan2(np.linalg.norm(rel[..., :3], axis=-1), d)
+    return np.rad2deg(angle) if degrees else angle
 
 
 def quat_from_matrix(matrix, *, scalar_first: bool = False, atol: float = DEFAULT_ATOL):

@@ -60,6 +60,8 @@ __all__ = [
     "rotvec_from_quat",
     "quat_from_euler",
     "euler_from_quat",
+    "quat_from_rpy",
+    "rpy_from_quat",
 ]
 
 
@@ -490,6 +492,18 @@ def rpy_from_matrix(matrix, *, degrees: bool = False, atol: float = DEFAULT_ATOL
                     warn: bool = True) -> np.ndarray:
     """``[roll, pitch, yaw]``, pitch in ``[-pi/2, pi/2]``; inverse of :func:`matrix_from_rpy`."""
     return euler_from_matrix("xyz", matrix, degrees=degrees, atol=atol, warn=warn)
+
+
+def quat_from_rpy(rpy, *, degrees: bool = False, scalar_first: bool = False) -> np.ndarray:
+    """Unit quaternion (``w >= 0``) of ``[roll, pitch, yaw]``: ``Rz(yaw) Ry(pitch) Rx(roll)``."""
+    return quat_from_euler("xyz", _named(rpy, "rpy"), degrees=degrees,
+                           scalar_first=scalar_first)
+
+
+def rpy_from_quat(q, *, degrees: bool = False, scalar_first: bool = False,
+                  warn: bool = True) -> np.ndarray:
+    """``[roll, pitch, yaw]`` of unit quaternions (gimbal lock: yaw 0, with a warning)."""
+    return euler_from_quat("xyz", q, degrees=degrees, scalar_first=scalar_first, warn=warn)
 
 
 def _named(values, name: str) -> np.ndarray:

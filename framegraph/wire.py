@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from ._validation import as_scalar
 from .errors import InvalidInputError, InvalidTransformError
 from .rotations import euler_from_quat
 from .transform import Transform, TransformKind
@@ -198,7 +199,7 @@ def ros_stamp(stamp: dict | None) -> float | None:
     nsec = next((stamp[k] for k in ("nanosec", "nsecs") if stamp.get(k) is not None), 0)
     if sec == 0 and nsec == 0:
         return None
-    return float(sec) + float(nsec) * 1e-9
+    return as_scalar(sec, "header.stamp.sec") + as_scalar(nsec, "header.stamp.nanosec") * 1e-9
 
 
 def tf_message_items(msg: dict, *, static: bool) -> list[tuple]:

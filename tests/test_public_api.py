@@ -15,7 +15,8 @@ EXPECTED = {
     "matrix_from_axis_angle", "axis_angle_from_matrix", "matrix_from_rotvec",
     "rotvec_from_matrix", "matrix_from_quat", "quat_from_matrix", "quat_from_axis_angle",
     "axis_angle_from_quat", "quat_from_rotvec", "rotvec_from_quat", "quat_from_euler",
-    "euler_from_quat", "check_rotation", "is_rotation", "nearest_rotation",
+    "euler_from_quat", "quat_from_rpy", "rpy_from_quat", "check_rotation", "is_rotation",
+    "nearest_rotation",
     "GimbalLockWarning",
     # quaternion batch functions
     "quat_multiply", "quat_conjugate", "quat_inverse", "quat_dot", "quat_norm",
