@@ -212,6 +212,16 @@ def _read_calibration(path: str) -> tuple[list[tuple], list[dict]]:
         if extra:
             raise InvalidInputError(f"{path}: frames[{i}] has unknown keys {sorted(extra)}; a "
                                     "frame has name, kind, description", field=f"frames[{i}]")
+    implied = {}  # the kind each transform gives its frames, checked before anything is sent
+    for parent, child, T in items:
+        implied[parent] = "image" if T.is_projection else "spatial"
+        implied.setdefault(child, "spatial")
+    for i, f in enumerate(frames):
+        kind = f.get("kind", "spatial")
+        if f["name"] in implied and implied[f["name"]] != kind:
+            raise InvalidInputError(
+                f"{path}: frames[{i}] declares {f['name']!r} {kind}, but its transforms make "
+                f"it {implied[f['name']]}", field=f"frames[{i}].kind")
     return items, frames
 
 
@@ -245,16 +255,16 @@ def cmd_load(args) -> int:
     if args.store:
         graph, store = _local_graph(args.store)
         try:
+            graph.set_transforms(items)
             for f in frames:
                 graph.add_frame(f["name"], f.get("kind", "spatial"), f.get("description"))
-            graph.set_transforms(items)
         finally:
             store.close()
     else:
         with _client(args) as c:
+            c.set_transforms(items)  # one atomic batch first: a refused file changes nothing
             for f in frames:
                 c.add_frame(f["name"], f.get("kind", "spatial"), f.get("description"))
-            c.set_transforms(items)
     print(f"loaded {len(items)} transforms and {len(frames)} frames from {args.file}")
     return 0
 
@@ -287,6 +297,16 @@ def _remote(p: argparse.ArgumentParser) -> None:
     p.add_argument("--timeout", type=float, default=10.0, help="seconds (default %(default)s)")
 
 
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0; got {text}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="framegraph", description="framegraph: a frame-graph "
                                      "(transform tree) service and its tools.")
@@ -313,7 +333,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("source")
     p.add_argument("--time", type=float, help="seconds (default: latest common time)")
     p.add_argument("--watch", action="store_true", help="repeat at --rate Hz")
-    p.add_argument("--rate", type=float, default=1.0, help="Hz for --watch (default 1)")
+    p.add_argument("--rate", type=_positive, default=1.0, help="Hz for --watch (default 1)")
     p.add_argument("--count", type=int, default=0, help="stop --watch after N lookups")
     _remote(p)
     p.set_defaults(func=cmd_lookup)

@@ -468,6 +468,12 @@ class _Operations:
                              "points")
 
     @_operation
+    def transform_homogeneous(self, target: str, source: str, points,
+                              time: float | None = None) -> np.ndarray:
+        """Homogeneous points ``(N, 4)``; rows with ``h = 0`` are directions."""
+        return self._mapping("/points", "points", target, source, points, time, 4, "points")
+
+    @_operation
     def transform_vectors(self, target: str, source: str, vectors, time: float | None = None
                           ) -> np.ndarray:
         """Direction vectors ``(N, 3)``: rotated (linear part), never translated."""
