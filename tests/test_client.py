@@ -196,6 +196,8 @@ def test_points_vectors_planes_parity(pair, n):
     hom = np.column_stack([pts, rng.integers(0, 2, n)])  # h = 0 rows are directions
     close(remote.transform_points("scaled", "camera", hom),
           local.transform_points("scaled", "camera", hom))
+    close(remote.transform_homogeneous("scaled", "camera", hom),
+          local.transform_homogeneous("scaled", "camera", hom))
     planes = np.column_stack([rng.normal(size=(n, 3)), rng.normal(size=n)])
     for target, source in (("world", "camera"), ("scaled", "arm"), ("camera", "scaled")):
         close(remote.transform_planes(target, source, planes),
