@@ -90,20 +90,26 @@ def _mul_into(p: np.ndarray, q: np.ndarray, out: np.ndarray) -> None:
     out[..., 3] = pw * qw - (px * qx + py * qy + pz * qz)
 
 
-def _to_matrix(q: np.ndarray) -> np.ndarray:
-    """Rotation matrix of scalar-last quaternions (any non-zero norm; trusted)."""
+def _to_matrix(q: np.ndarray, norm2: np.ndarray | None = None) -> np.ndarray:
+    """Rotation matrix of scalar-last quaternions (any non-zero norm; trusted).
+
+    ``norm2``, if given (shape ``q.shape[:-1]``), receives ``|q|^2``, computed anyway.
+    """
     out = np.empty(q.shape[:-1] + (3, 3))
+    if norm2 is None:
+        norm2 = np.empty(q.shape[:-1])
     if q.ndim == 2 and len(q) > _BLOCK:
         for b in _blocks(len(q)):
-            _to_matrix_into(q[b], out[b])
+            _to_matrix_into(q[b], out[b], norm2[b])
     else:
-        _to_matrix_into(q, out)
+        _to_matrix_into(q, out, norm2)
     return out
 
 
-def _to_matrix_into(q: np.ndarray, out: np.ndarray) -> None:
+def _to_matrix_into(q: np.ndarray, out: np.ndarray, norm2: np.ndarray) -> None:
     x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    s = 2.0 / (x * x + y * y + z * z + w * w)
+    norm2[...] = x * x + y * y + z * z + w * w
+    s = 2.0 / norm2
     xs, ys, zs = x * s, y * s, z * s
     wx, wy, wz = w * xs, w * ys, w * zs
     xx, xy, xz = x * xs, x * ys, x * zs
@@ -449,9 +455,16 @@ def matrix_from_quat(q, *, scalar_first: bool = False, form: str = "rodrigues",
            [ 0.,  0.,  1.]])
     """
     a = _in(q, scalar_first)
-    _check_unit(a, unit_atol)
     if form == "rodrigues":
-        return _to_matrix(a)
+        norm2 = np.empty(a.shape[:-1])
+        with np.errstate(divide="ignore", invalid="ignore"):  # |q| = 0 is refused below
+            out = _to_matrix(a, norm2)
+        # unit check on the |q|^2 the kernel computed: |q| in [1 - atol, 1 + atol]
+        if norm2.size and not ((1.0 - unit_atol) ** 2 <= norm2.min()
+                               and norm2.max() <= (1.0 + unit_atol) ** 2):
+            _check_unit(a, unit_atol)
+        return out
+    _check_unit(a, unit_atol)
     if form == "symmetric":
         return _to_matrix_symmetric(a / np.linalg.norm(a, axis=-1, keepdims=True))
     raise InvalidInputError(f"form must be 'rodrigues' or 'symmetric'; got {form!r}",
