@@ -12,6 +12,7 @@ import framegraph
 from framegraph.graph import FrameGraph
 from framegraph.store import open_store
 
+from .auth import OPEN_PATHS, AuthMiddleware
 from .errors import install_error_handlers
 from .limits import BodyLimitMiddleware
 from .routers import export, frames, geometry, health, lookup, ros, transforms
@@ -75,6 +76,10 @@ def create_app(settings: Settings | None = None, *, graph: FrameGraph | None = N
     for r in (health, frames, transforms, lookup, geometry, ros, export):
         app.include_router(r.router)
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
+    # outside the body limit: a caller without the token learns nothing, not even the limit
+    docs = (app.docs_url, app.swagger_ui_oauth2_redirect_url if app.docs_url else None,
+            app.redoc_url, app.openapi_url)
+    app.add_middleware(AuthMiddleware, open_paths=OPEN_PATHS | {p for p in docs if p})
     if settings.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins,
                            allow_methods=["*"], allow_headers=["*"])

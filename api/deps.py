@@ -1,4 +1,4 @@
-"""Request dependencies: the shared graph and the bearer-token checks.
+"""Request dependencies: the shared graph and the bearer-token check.
 
 All are ``async``: FastAPI runs a sync dependency in the thread pool, and for a small
 lookup that hand-off costs more than the lookup; these are a few attribute reads and
@@ -17,7 +17,8 @@ from framegraph.graph import FrameGraph
 
 from .settings import Settings
 
-__all__ = ["get_graph", "Graph", "AppSettings", "require_read", "require_write"]
+__all__ = ["get_graph", "Graph", "AppSettings", "require_read", "require_write", "check_token",
+           "bearer_token"]
 
 
 async def get_graph(request: Request) -> FrameGraph:
@@ -32,11 +33,17 @@ Graph = Annotated[FrameGraph, Depends(get_graph)]
 AppSettings = Annotated[Settings, Depends(get_settings)]
 
 
-def _bearer(request: Request) -> str | None:
-    header = request.headers.get("authorization")
-    if not header:
+WRITE_DENIED = ("this request changes the graph and needs the header "
+                "'Authorization: Bearer <token>' with the service's write token")
+READ_DENIED = ("reading this service needs the header 'Authorization: Bearer <token>' with "
+               "the read token")
+
+
+def bearer_token(authorization: str | None) -> str | None:
+    """The credential of an ``Authorization: Bearer <credential>`` header value, else None."""
+    if not authorization:
         return None
-    scheme, _, value = header.partition(" ")
+    scheme, _, value = authorization.partition(" ")
     return value.strip() if scheme.lower() == "bearer" else None
 
 
@@ -49,21 +56,28 @@ def _matches(given: str | None, *secrets) -> bool:
     return ok
 
 
+def check_token(settings: Settings, authorization: str | None, *, write: bool) -> None:
+    """Raise :class:`UnauthorizedError` unless ``authorization`` may read (or write).
+
+    The one token check of the service: :class:`api.auth.AuthMiddleware` calls it before
+    a request's body is read, and :func:`require_read` / :func:`require_write` call it as
+    route dependencies. Writes need ``FRAMEGRAPH_TOKEN`` when it is set; reads need
+    ``FRAMEGRAPH_READ_TOKEN`` (or the write token) when that is set.
+    """
+    if write:
+        if settings.token is not None and not _matches(bearer_token(authorization),
+                                                       settings.token):
+            raise UnauthorizedError(WRITE_DENIED)
+    elif settings.read_token is not None and not _matches(
+            bearer_token(authorization), settings.read_token, settings.token):
+        raise UnauthorizedError(READ_DENIED)
+
+
 async def require_write(request: Request) -> None:
     """Mutating requests need ``Authorization: Bearer <FRAMEGRAPH_TOKEN>`` when it is set."""
-    s: Settings = request.app.state.settings
-    if s.token is None:
-        return
-    if not _matches(_bearer(request), s.token):
-        raise UnauthorizedError("this request changes the graph and needs the header "
-                                "'Authorization: Bearer <token>' with the service's write token")
+    check_token(request.app.state.settings, request.headers.get("authorization"), write=True)
 
 
 async def require_read(request: Request) -> None:
     """Reads need a token only when ``FRAMEGRAPH_READ_TOKEN`` is set (the write token reads too)."""
-    s: Settings = request.app.state.settings
-    if s.read_token is None:
-        return
-    if not _matches(_bearer(request), s.read_token, s.token):
-        raise UnauthorizedError("reading this service needs the header "
-                                "'Authorization: Bearer <token>' with the read token")
+    check_token(request.app.state.settings, request.headers.get("authorization"), write=False)

@@ -17,7 +17,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from framegraph.errors import FrameGraphError
 
-__all__ = ["STATUS", "install_error_handlers", "error_response"]
+__all__ = ["STATUS", "install_error_handlers", "error_response", "framegraph_error_response"]
 
 log = logging.getLogger("framegraph.api")
 
@@ -33,6 +33,7 @@ STATUS: dict[str, int] = {
     "payload_too_large": 413,
     "unauthorized": 401,
     "unavailable": 503,
+    "store_error": 503,
 }
 
 
@@ -62,9 +63,14 @@ def _location(loc) -> str:
     return out or ".".join(str(p) for p in loc)
 
 
-async def _framegraph_error(request: Request, exc: FrameGraphError) -> JSONResponse:
+def framegraph_error_response(exc: FrameGraphError) -> JSONResponse:
+    """The response for a library error: its code's status, message and details."""
     body = exc.to_dict()
     return error_response(body.pop("code"), body.pop("message"), **body)
+
+
+async def _framegraph_error(request: Request, exc: FrameGraphError) -> JSONResponse:
+    return framegraph_error_response(exc)
 
 
 async def _validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:

@@ -107,8 +107,11 @@ class FrameIn(_Body):
     model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
         {"kind": "spatial", "description": "the lab table"}]})
 
-    kind: Literal["spatial", "image"] = "spatial"
-    description: str | None = Field(None, max_length=1000)
+    kind: Literal["spatial", "image"] | None = Field(
+        None, description="Omitted or null: the frame's kind if it exists, else spatial.")
+    description: str | None = Field(
+        None, max_length=1000,
+        description="Omitted or null: keep the frame's description; \"\" clears it.")
 
 
 class FrameOut(BaseModel):

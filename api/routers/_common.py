@@ -7,11 +7,11 @@ import json
 import numpy as np
 from fastapi.responses import Response
 
-from framegraph.errors import InvalidInputError
+from framegraph.errors import InvalidInputError, LimitExceededError
 
 from ..schemas import ErrorOut
 
-__all__ = ["json_response", "rows", "rows_nullable", "ERRORS"]
+__all__ = ["json_response", "rows", "rows_nullable", "check_batch", "ERRORS"]
 
 
 def json_response(content, status_code: int = 200) -> Response:
@@ -42,6 +42,14 @@ def rows_nullable(arr: np.ndarray) -> list:
     return obj.tolist()
 
 
+def check_batch(count: int, settings) -> None:
+    """413 ``payload_too_large`` when one request carries more than ``max_batch`` transforms."""
+    if count > settings.max_batch:
+        raise LimitExceededError(f"batch of {count} transforms exceeds the limit of "
+                                 f"{settings.max_batch} (setting max_batch)",
+                                 limit="max_batch", maximum=settings.max_batch)
+
+
 def _err(description: str) -> dict:
     return {"model": ErrorOut, "description": description}
 
@@ -52,4 +60,5 @@ ERRORS = {
     409: _err("no_path / not_invertible / extrapolation / stale"),
     413: _err("payload_too_large: a configured limit was hit"),
     422: _err("invalid_input / invalid_transform"),
+    503: _err("store_error: the store could not be written (nothing changed) / unavailable"),
 }

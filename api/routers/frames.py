@@ -4,6 +4,7 @@ from fastapi import APIRouter, Body, Depends
 from fastapi.responses import Response
 from starlette.concurrency import run_in_threadpool
 
+from framegraph.errors import FrameNotFoundError
 from framegraph.wire import frame_to_wire
 
 from ..deps import Graph, require_read, require_write
@@ -25,13 +26,28 @@ async def get_frame(name: str, graph: Graph):
     return json_response(frame_to_wire(graph.frame(name)))
 
 
+def _current(graph, name: str):
+    try:
+        return graph.frame(name)
+    except FrameNotFoundError:
+        return None
+
+
 @router.put("/frames/{name:path}", response_model=FrameOut, status_code=201,
             dependencies=[Depends(require_write)],
-            responses={200: {"model": FrameOut, "description": "replaced"}},
-            summary="Create (201) or replace (200) a frame")
+            responses={200: {"model": FrameOut, "description": "replaced, or unchanged"}},
+            summary="Create (201) or update (200) a frame",
+            description="Without a body: create a spatial frame if there is none by this "
+                        "name (201), else leave the frame as it is (200). With a body, an "
+                        "omitted or null field keeps the frame's value (a new frame: "
+                        "spatial, no description).")
 def put_frame(name: str, graph: Graph, body: FrameIn | None = Body(None)):
+    current = _current(graph, name)
+    if body is None and current is not None:
+        return json_response(frame_to_wire(current), 200)
     body = body or FrameIn()
-    created = graph.add_frame(name, body.kind, body.description)
+    kind = body.kind or (current.kind if current is not None else "spatial")
+    created = graph.add_frame(name, kind, body.description)
     return json_response(frame_to_wire(graph.frame(name)), 201 if created else 200)
 
 

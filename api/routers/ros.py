@@ -8,13 +8,14 @@ from framegraph.wire import tf_message_items, transform_stamped
 
 from ..deps import AppSettings, Graph, require_read, require_write
 from ..schemas import TFMessage, TransformStamped
-from ._common import ERRORS, json_response
+from ._common import ERRORS, check_batch, json_response
 from .lookup import _check_wait, _wait_for
 
 router = APIRouter(tags=["ros"], responses=ERRORS)
 
 
-def _apply(msg: TFMessage, graph, static: bool) -> dict:
+def _apply(msg: TFMessage, graph, settings, static: bool) -> dict:
+    check_batch(len(msg.transforms), settings)
     items = tf_message_items(msg.model_dump(), static=static)
     # ROS frames have one parent: a new parent re-parents the child, as tf2 does
     created = graph.set_transforms(items, reparent=True)
@@ -23,14 +24,14 @@ def _apply(msg: TFMessage, graph, static: bool) -> dict:
 
 @router.post("/tf", dependencies=[Depends(require_write)],
              summary="A tf2_msgs/TFMessage (rosbridge JSON): time-stamped samples")
-def post_tf(msg: TFMessage, graph: Graph):
-    return json_response(_apply(msg, graph, static=False))
+def post_tf(msg: TFMessage, graph: Graph, settings: AppSettings):
+    return json_response(_apply(msg, graph, settings, static=False))
 
 
 @router.post("/tf_static", dependencies=[Depends(require_write)],
              summary="A tf2_msgs/TFMessage of static transforms")
-def post_tf_static(msg: TFMessage, graph: Graph):
-    return json_response(_apply(msg, graph, static=True))
+def post_tf_static(msg: TFMessage, graph: Graph, settings: AppSettings):
+    return json_response(_apply(msg, graph, settings, static=True))
 
 
 @router.get("/tf", response_model=TransformStamped, dependencies=[Depends(require_read)],

@@ -4,12 +4,18 @@ from fastapi import APIRouter, Depends, Query
 from fastapi.responses import Response
 from starlette.concurrency import run_in_threadpool
 
-from framegraph.errors import FrameGraphError, InvalidInputError, LimitExceededError
+from framegraph.errors import (
+    EdgeNotFoundError,
+    FrameGraphError,
+    FrameNotFoundError,
+    InvalidInputError,
+)
+from framegraph.names import normalize_frame_name
 from framegraph.wire import edge_to_wire, transform_from_wire
 
 from ..deps import AppSettings, Graph, require_read, require_write
 from ..schemas import BatchOut, EdgeOut, EdgesOut, TransformBatch, TransformIn
-from ._common import ERRORS, json_response
+from ._common import ERRORS, check_batch, json_response
 
 router = APIRouter(tags=["transforms"], responses=ERRORS)
 
@@ -21,6 +27,27 @@ def _item(t: TransformIn) -> dict:
             "stamp": t.stamp, "ttl": t.ttl}
 
 
+def _echo(graph, item: dict) -> dict:
+    """The edge just written, as stored; what was written if it is gone already.
+
+    The write and this read are two calls: another client may remove the edge (or one
+    of its frames) in between, and a later item of the same batch may re-parent the
+    child away from it. The write succeeded either way, so its answer is no 404.
+    """
+    try:
+        return edge_to_wire(graph.edge(item["parent"], item["child"]))
+    except (EdgeNotFoundError, FrameNotFoundError):
+        pass
+    T, stamp = item["transform"], item["stamp"]
+    static = stamp is None
+    ttl = None if static else (item["ttl"] if item["ttl"] is not None else graph.default_ttl)
+    return {"parent": normalize_frame_name(item["parent"], "parent"),
+            "child": normalize_frame_name(item["child"], "child"),
+            "matrix": T.matrix.tolist(), "kind": T.kind.value, "static": static,
+            "samples": 0 if static else 1, "first_stamp": stamp, "last_stamp": stamp,
+            "ttl": ttl, "age": None if static else 0.0, "stale": False}
+
+
 @router.put("/transforms", response_model=EdgeOut, status_code=201,
             dependencies=[Depends(require_write)],
             responses={200: {"model": EdgeOut, "description": "replaced or sample added"}},
@@ -28,27 +55,22 @@ def _item(t: TransformIn) -> dict:
 def put_transform(body: TransformIn, graph: Graph):
     item = _item(body)
     created = graph.set_transforms([item], reparent=body.reparent)[0]
-    return json_response(edge_to_wire(graph.edge(body.parent, body.child)),
-                         201 if created else 200)
+    return json_response(_echo(graph, item), 201 if created else 200)
 
 
 @router.post("/transforms/batch", response_model=BatchOut, dependencies=[Depends(require_write)],
              summary="Set many edges atomically (all or none)")
 def post_batch(body: TransformBatch, graph: Graph, settings: AppSettings):
-    if len(body.transforms) > settings.max_batch:
-        raise LimitExceededError(f"batch of {len(body.transforms)} transforms exceeds the limit "
-                                 f"of {settings.max_batch} (setting max_batch)",
-                                 limit="max_batch", maximum=settings.max_batch)
+    check_batch(len(body.transforms), settings)
     items = []
     for i, t in enumerate(body.transforms):
         try:
             items.append(_item(t))
         except FrameGraphError as exc:
             raise type(exc)(f"transforms[{i}]: {exc.message}", **exc.details) from None
-    reparent = any(t.reparent for t in body.transforms)
-    created = graph.set_transforms(items, reparent=reparent)
-    edges = [edge_to_wire(graph.edge(t.parent, t.child)) for t in body.transforms]
-    return json_response({"transforms": edges, "created": created})
+    created = graph.set_transforms(items, reparent=any(t.reparent for t in body.transforms))
+    return json_response({"transforms": [_echo(graph, item) for item in items],
+                          "created": created})
 
 
 @router.get("/transforms", response_model=EdgesOut | EdgeOut,

@@ -1,0 +1,301 @@
+"""Review findings on the REST service, one regression test (or a few) each.
+
+1. the bearer token is checked before a body is read (an unauthenticated write with a
+   malformed or huge body is 401, not 422 / 413), by one check shared with the routes;
+2. ``store_error`` answers 503;
+3. each item of a batch carries its own ``reparent`` flag;
+4. ``/tf`` and ``/tf_static`` respect ``max_batch``;
+5. ``PUT /frames/{name}`` without a body leaves an existing frame alone, and omitted
+   fields keep the frame's values;
+6. ``/health`` counts without listing frames or edges;
+7. the echo of a write never 404s after the write succeeded.
+"""
+
+from __future__ import annotations
+
+import asyncio
+
+import numpy as np
+import pytest
+from api_helpers import expect_error, make_client, tf_msg
+from fastapi.routing import APIRoute
+
+from api import Settings, create_app
+from api.auth import access
+from api.deps import require_read, require_write
+from api.errors import STATUS
+from framegraph.errors import EdgeNotFoundError, StoreError
+from framegraph.graph import FrameGraph
+from framegraph.transform import Transform
+
+TOKEN = "w-token-review"
+READ_TOKEN = "r-token-review"
+RIGID = {"translation": [0.1, 0.2, 0.3], "rotation": {"rpy": [0.0, 0.0, 0.5]}}
+IDENTITY_Q = [0.0, 0.0, 0.0, 1.0]
+
+
+def _auth(token: str) -> dict:
+    return {"Authorization": f"Bearer {token}"}
+
+
+def _unauthorized(r) -> dict:
+    err = expect_error(r, 401, "unauthorized")
+    assert r.headers.get("www-authenticate", "").lower().startswith("bearer"), r.headers
+    return err
+
+
+def _edges(c, token: str = TOKEN) -> set[tuple[str, str]]:
+    r = c.get("/transforms", headers=_auth(token))
+    assert r.status_code == 200, r.text
+    return {(e["parent"], e["child"]) for e in r.json()["transforms"]}
+
+
+# ----------------------------------------------------------------------------- 1. auth first
+MALFORMED = b'{"parent": "world", "child": '  # cut short: not JSON
+WRITES_WITH_BODY = [("PUT", "/transforms"), ("POST", "/transforms/batch"), ("POST", "/tf"),
+                    ("POST", "/tf_static"), ("PUT", "/frames/bench")]
+
+
+@pytest.mark.parametrize("method,url", WRITES_WITH_BODY)
+@pytest.mark.parametrize("header", [None, f"Bearer {READ_TOKEN}", f"Bearer {TOKEN}x"],
+                         ids=["missing", "read-token", "wrong"])
+def test_an_unauthenticated_malformed_write_is_401_not_422(method, url, header):
+    with make_client(token=TOKEN, read_token=READ_TOKEN) as c:
+        headers = {"Content-Type": "application/json"}
+        if header is not None:
+            headers["Authorization"] = header
+        _unauthorized(c.request(method, url, content=MALFORMED, headers=headers))
+        # with the token, the same body is bad input as before
+        r = c.request(method, url, content=MALFORMED,
+                      headers={**headers, **_auth(TOKEN)})
+        expect_error(r, 422, "invalid_input")
+
+
+def test_an_unauthenticated_malformed_write_is_401_without_a_read_token():
+    with make_client(token=TOKEN) as c:
+        _unauthorized(c.put("/transforms", content=MALFORMED,
+                            headers={"Content-Type": "application/json"}))
+
+
+def _asgi(app, method: str, path: str, headers: list[tuple[bytes, bytes]]):
+    """Call the app directly; return (status, how many times the body was asked for)."""
+    received: list[int] = []
+    sent: list[dict] = []
+
+    async def receive():
+        received.append(1)
+        return {"type": "http.request", "body": b"", "more_body": False}
+
+    async def send(message):
+        sent.append(message)
+
+    scope = {"type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1",
+             "method": method, "scheme": "http", "path": path, "raw_path": path.encode(),
+             "root_path": "", "query_string": b"", "server": ("testserver", 80),
+             "client": ("127.0.0.1", 1234),
+             "headers": [(b"host", b"testserver"), (b"content-type", b"application/json"),
+                         *headers]}
+    asyncio.run(app(scope, receive, send))
+    start = next(m for m in sent if m["type"] == "http.response.start")
+    return start["status"], len(received)
+
+
+def test_an_unauthenticated_huge_write_is_refused_unread():
+    app = create_app(Settings(store=":memory:", token=TOKEN, max_body_bytes=2048))
+    for path in ("/transforms", "/transforms/batch", "/tf"):
+        method = "PUT" if path == "/transforms" else "POST"
+        status, reads = _asgi(app, method, path, [(b"content-length", str(10**12).encode())])
+        assert (status, reads) == (401, 0), path
+        # a small body, no token: still refused before its body is read
+        status, reads = _asgi(app, method, path, [(b"content-length", b"10")])
+        assert (status, reads) == (401, 0), path
+    # with the token the body limit answers, still without reading
+    status, reads = _asgi(app, "PUT", "/transforms", [
+        (b"content-length", str(10**12).encode()), (b"authorization", f"Bearer {TOKEN}".encode())])
+    assert (status, reads) == (413, 0)
+    assert len(app.state.graph) == 0
+
+
+def test_an_unauthenticated_read_is_refused_unread():
+    app = create_app(Settings(store=":memory:", token=TOKEN, read_token=READ_TOKEN))
+    for path in ("/points", "/vectors", "/planes", "/project", "/backproject"):
+        status, reads = _asgi(app, "POST", path, [(b"content-length", b"10")])
+        assert (status, reads) == (401, 0), path
+
+
+def test_open_paths_stay_open_with_both_tokens():
+    with make_client(token=TOKEN, read_token=READ_TOKEN) as c:
+        for url in ("/health", "/docs", "/docs/oauth2-redirect", "/openapi.json", "/redoc"):
+            r = c.get(url)
+            assert r.status_code == 200, (url, r.status_code, r.text)
+        assert c.get("/health", headers=_auth("nonsense")).status_code == 200
+        # an open path is open to reading only
+        _unauthorized(c.post("/health", json={}))
+
+
+def test_unknown_routes_need_a_token_too():
+    with make_client(token=TOKEN, read_token=READ_TOKEN) as c:
+        _unauthorized(c.get("/nowhere"))
+        _unauthorized(c.post("/nowhere", content=MALFORMED))
+        expect_error(c.get("/nowhere", headers=_auth(READ_TOKEN)), 404, "not_found")
+    with make_client() as c:  # no tokens: nothing changes
+        expect_error(c.get("/nowhere"), 404, "not_found")
+
+
+def test_a_trailing_slash_is_classified_like_the_route():
+    assert access("POST", "/points/") == access("POST", "/points") == "read"
+    assert access("GET", "/health/") == "open"
+    assert access("PUT", "/transforms/") == "write"
+
+
+def _flat_routes(routes):
+    for r in routes:
+        inner = getattr(r, "original_router", None)
+        if inner is not None:
+            yield from _flat_routes(inner.routes)
+        elif isinstance(r, APIRoute):
+            yield r
+
+
+def test_the_middleware_agrees_with_every_routes_dependency():
+    """One classification: the middleware's, checked against the routes' dependencies."""
+    app = create_app(Settings(store=":memory:"))
+    open_paths = {"/health", "/docs", "/docs/oauth2-redirect", "/redoc", "/openapi.json"}
+    seen = 0
+    for route in _flat_routes(app.routes):
+        deps = {d.dependency for d in route.dependencies}
+        deps |= {d.call for d in route.dependant.dependencies}
+        want = "write" if require_write in deps else "read" if require_read in deps else "open"
+        path = route.path.replace("{name:path}", "some/frame")
+        for method in route.methods - {"HEAD"}:
+            assert access(method, path, open_paths) == want, (method, route.path)
+            seen += 1
+    assert seen >= 20
+
+
+def test_the_write_token_still_reads_and_writes():
+    with make_client(token=TOKEN, read_token=READ_TOKEN) as c:
+        r = c.put("/transforms", json={"parent": "a", "child": "b", **RIGID},
+                  headers=_auth(TOKEN))
+        assert r.status_code == 201, r.text
+        assert c.get("/lookup", params={"target": "a", "source": "b"},
+                     headers=_auth(TOKEN)).status_code == 200
+        assert c.get("/lookup", params={"target": "a", "source": "b"},
+                     headers=_auth(READ_TOKEN)).status_code == 200
+        _unauthorized(c.get("/lookup", params={"target": "a", "source": "b"}))
+
+
+# ----------------------------------------------------------------------------- 2. store_error
+class _BrokenJournal:
+    def write(self, changes):
+        raise StoreError("could not write to store file test.db: disk I/O error; nothing "
+                         "was changed")
+
+
+def test_store_error_is_503():
+    assert STATUS["store_error"] == 503
+    graph = FrameGraph()
+    graph.journal = _BrokenJournal()
+    with make_client(graph=graph) as c:
+        r = c.put("/transforms", json={"parent": "a", "child": "b", **RIGID})
+        expect_error(r, 503, "store_error")
+        expect_error(c.put("/frames/x"), 503, "store_error")
+        assert c.get("/health").json()["frames"] == 0
+
+
+# ----------------------------------------------------------------------------- 4. /tf limit
+@pytest.mark.parametrize("url", ["/tf", "/tf_static"])
+def test_tf_respects_max_batch(url):
+    with make_client(max_batch=2) as c:
+        msgs = [tf_msg("odom", f"base{i}", [i, 0, 0], IDENTITY_Q, {"sec": 3, "nanosec": 0})
+                for i in range(3)]
+        err = expect_error(c.post(url, json={"transforms": msgs}), 413, "payload_too_large")
+        assert err["limit"] == "max_batch" and err["maximum"] == 2
+        assert "max_batch" in err["message"]
+        assert c.get("/health").json()["edges"] == 0
+        r = c.post(url, json={"transforms": msgs[:2]})
+        assert r.status_code == 200 and r.json()["applied"] == 2, r.text
+
+
+# ----------------------------------------------------------------------------- 5. PUT /frames
+def test_put_frame_without_a_body_leaves_an_existing_frame_alone():
+    with make_client(demo=True) as c:
+        before = c.get("/frames/image").json()
+        assert before["kind"] == "image"
+        r = c.put("/frames/image")
+        assert r.status_code == 200, r.text
+        assert r.json() == before
+        assert c.get("/frames/image").json() == before
+        r = c.put("/frames/brand/new")
+        assert r.status_code == 201
+        assert r.json()["kind"] == "spatial" and r.json()["description"] is None
+
+
+def test_put_frame_omitted_fields_keep_the_frames_values():
+    with make_client(demo=True) as c:
+        r = c.put("/frames/image", json={"description": "the left camera's image"})
+        assert r.status_code == 200, r.text
+        assert r.json()["kind"] == "image"
+        r = c.put("/frames/image", json={"kind": "image"})  # description omitted: kept
+        assert r.status_code == 200 and r.json()["description"] == "the left camera's image"
+        r = c.put("/frames/image", json={"kind": "image", "description": None})
+        assert r.json()["description"] == "the left camera's image"
+        r = c.put("/frames/image", json={"description": ""})  # cleared
+        assert r.status_code == 200 and not r.json()["description"]
+        assert c.get("/frames/image").json()["kind"] == "image"
+        r = c.put("/frames/bench", json={"description": "new"})
+        assert r.status_code == 201 and r.json()["kind"] == "spatial"
+
+
+# ----------------------------------------------------------------------------- 6. /health
+def test_health_lists_nothing():
+    graph = FrameGraph()
+    graph.set_transform("a", "b", Transform.from_translation([1, 0, 0]))
+    graph.set_transform("b", "c", Transform.from_translation([0, 1, 0]))
+
+    def listing():
+        raise AssertionError("/health listed the graph")
+
+    graph.frames = graph.edges = graph.to_dict = listing
+    with make_client(graph=graph) as c:
+        r = c.get("/health")
+        assert r.status_code == 200, r.text
+        assert r.json() == {"status": "ok", "frames": 3, "edges": 2}
+
+
+# ----------------------------------------------------------------------------- 7. echo
+def test_put_transform_echo_survives_a_removal_after_the_write():
+    graph = FrameGraph(default_ttl=5.0)
+
+    def gone(parent, child):  # another client removed the edge right after the write
+        raise EdgeNotFoundError(f"there is no edge {parent!r} -> {child!r}")
+
+    graph.edge = gone
+    with make_client(graph=graph) as c:
+        r = c.put("/transforms", json={"parent": "/world", "child": "camera", **RIGID})
+        assert r.status_code == 201, r.text
+        e = r.json()
+        expected = Transform.from_rpy([0.0, 0.0, 0.5], [0.1, 0.2, 0.3]).matrix
+        np.testing.assert_allclose(e["matrix"], expected, atol=1e-12)
+        assert (e["parent"], e["child"], e["kind"], e["static"]) == \
+            ("world", "camera", "rigid", True)
+        assert e["samples"] == 0 and e["ttl"] is None and e["stale"] is False
+        r = c.put("/transforms", json={"parent": "odom", "child": "base", "stamp": 2.5,
+                                       **RIGID})
+        assert r.status_code == 201, r.text
+        e = r.json()
+        assert (e["static"], e["samples"], e["first_stamp"], e["last_stamp"], e["ttl"]) == \
+            (False, 1, 2.5, 2.5, 5.0)
+
+
+def test_batch_echo_of_an_edge_a_later_item_reparented_away():
+    with make_client() as c:
+        r = c.post("/transforms/batch", json={"transforms": [
+            {"parent": "a", "child": "c", **RIGID},
+            {"parent": "b", "child": "c", "reparent": True, **RIGID}]})
+        assert r.status_code == 200, r.text
+        body = r.json()
+        assert body["created"] == [True, True]
+        assert [(e["parent"], e["child"]) for e in body["transforms"]] == [("a", "c"),
+                                                                           ("b", "c")]
+        assert _edges(c) == {("b", "c")}
