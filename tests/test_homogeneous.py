@@ -235,8 +235,9 @@ def test_intrinsics_projection_gives_pixels_and_depth(fx, fy, cx, cy, skew, xy, 
     uvs = P.apply(X)                                  # homogeneous pixels [u, v, s]
     assert_close(uvs[:, :2] / uvs[:, 2:], pix, rtol=1e-12, atol=1e-9)
     one_pix, one_depth = P.project(X[0])
-    assert_close(one_pix, pix[0])
-    assert one_depth == pytest.approx(depth[0])
+    # one row and a batch may round differently (BLAS): equal to rounding, not bit for bit
+    assert_close(one_pix, pix[0], rtol=1e-12, atol=1e-9)
+    assert one_depth == pytest.approx(depth[0], rel=1e-15)
 
 
 @given(rigid_transforms(), point_batches())
