@@ -255,7 +255,8 @@ class FrameGraph:
 
     @property
     def edge_count(self) -> int:
-        return self._g.number_of_edges()
+        """The number of edges (kept by every write: O(1))."""
+        return self._edge_total
 
     def frames(self) -> list[FrameInfo]:
         """Every frame, sorted by name."""
@@ -301,17 +302,33 @@ class FrameGraph:
     def add_frame(self, name: str, kind: str | FrameKind = FrameKind.SPATIAL,
                   description: str | None = None) -> bool:
         """Create a frame (True) or replace its kind and description (False)."""
-        name = normalize_frame_name(name)
-        kind = _frame_kind(kind)
-        if description is not None and not isinstance(description, str):
-            raise InvalidInputError("description must be a string", field="description")
+        return self._add_frames([(name, kind, description)])[0]
+
+    def _add_frames(self, frames) -> list[bool]:
+        """:meth:`add_frame` for many ``(name, kind, description)`` at once, atomically
+        (all are validated before any is written); per frame, whether it is new."""
+        parsed = []
+        for name, kind, description in frames:
+            name = normalize_frame_name(name)
+            kind = _frame_kind(kind)
+            if description is not None and not isinstance(description, str):
+                raise InvalidInputError(f"description of frame {name!r} must be a string",
+                                        field="description", frame=name)
+            parsed.append((name, kind, description))
         with self._write_lock:
-            created = name not in self._g
-            if not created and kind != self._g.nodes[name]["kind"]:
-                self._check_kind_change(name, kind)
-            if created:
-                self._check_limit("frames", len(self._g) + 1, self.max_frames)
-            self._commit([AddFrame(name, kind.value, description)])
+            g = self._g
+            created, new = [], set()
+            for name, kind, _ in parsed:
+                if name in g:
+                    if kind != g.nodes[name]["kind"]:
+                        self._check_kind_change(name, kind)
+                    created.append(False)
+                else:
+                    created.append(name not in new)
+                    new.add(name)
+            if new:
+                self._check_limit("frames", len(g) + len(new), self.max_frames)
+            self._commit([AddFrame(name, kind.value, d) for name, kind, d in parsed])
         return created
 
     def remove_frame(self, name: str) -> None:
@@ -424,11 +441,26 @@ class FrameGraph:
         """Apply many edge updates atomically: all of them, or (on any error) none.
 
         ``items`` are tuples ``(parent, child, transform[, stamp[, ttl]])`` or dicts with
-        those keys. Returns, per item, whether its edge is new.
+        those keys. A dict may also carry ``"reparent": True/False``, which overrides the
+        ``reparent`` keyword for that item (None or no key: the keyword); tuples follow the
+        keyword. Items apply in order. Returns, per item, whether its edge is new.
         """
-        parsed = [_parse_item(i, item) for i, item in enumerate(items)]
+        parsed, flags = [], []
+        for i, item in enumerate(items):
+            flag = reparent
+            if isinstance(item, dict) and "reparent" in item:
+                own = item["reparent"]
+                if own is not None:
+                    if not isinstance(own, (bool, np.bool_)):
+                        raise InvalidInputError(
+                            f"transforms[{i}].reparent must be true or false; got {own!r}",
+                            field=f"transforms[{i}].reparent")
+                    flag = bool(own)
+                item = {k: v for k, v in item.items() if k != "reparent"}
+            parsed.append(_parse_item(i, item))
+            flags.append(bool(flag))
         with self._write_lock:
-            changes, created = self._prepare_edges(parsed, reparent)
+            changes, created = self._prepare_edges(parsed, flags)
             self._commit(changes)
         return created
 
@@ -483,15 +515,29 @@ class FrameGraph:
         frame ``fixed`` that does not move over the interval (tf2's advanced lookup). The
         reported ``time`` is ``target_time``.
         """
+        target, source = self._names(target, source)
         fixed = normalize_frame_name(fixed, "fixed")
-        a = self.lookup(target, fixed, as_scalar(target_time, "target_time"))
-        b = self.lookup(fixed, source, as_scalar(source_time, "source_time"))
+        target_time = as_scalar(target_time, "target_time")
+        source_time = as_scalar(source_time, "source_time")
+        with self._lock:  # both halves from one state of the graph (no write between)
+            for name, field in ((target, "target"), (source, "source"), (fixed, "fixed")):
+                self._require_frame(name, field)
+            a = self._lookup_held(target, fixed, target_time)
+            b = self._lookup_held(fixed, source, source_time)
         if b.transform.is_projection:
             raise NotInvertibleError(f"fixed frame {fixed!r} is reached from the source only "
                                      "through a projection", frame=fixed)
         path = a.path + b.path[1:]
-        return LookupResult(a.transform @ b.transform, a.target, b.source, path,
-                            float(target_time))
+        return LookupResult(a.transform @ b.transform, a.target, b.source, path, target_time)
+
+    def _lookup_held(self, target: str, source: str, time: float | None) -> LookupResult:
+        """:meth:`lookup` of normalized names and a checked time, with the lock held (so
+        a caller composing several lookups reads one state of the graph)."""
+        plan = self._plan(target, source)
+        if plan.transform is not None:
+            return LookupResult(plan.transform, target, source, plan.path, None)
+        m, kind, used = self._evaluate(plan, time)
+        return LookupResult(Transform._trusted(m, kind), target, source, plan.path, used)
 
     def transform_points(self, target: str, source: str, points, time: float | None = None):
         """Points ``(N, 3)`` (or homogeneous ``(N, 4)``) of ``source`` expressed in ``target``."""
@@ -519,7 +565,10 @@ class FrameGraph:
         Returns a :class:`~framegraph.camera.Projection`: ``pixels (N, 2)`` (NaN where
         not in front), ``depth (N,)`` and ``in_front (N,)``.
         """
-        res = self._image_lookup(image, source, time)
+        source = normalize_frame_name(source, "source")
+        time = None if time is None else as_scalar(time, "time")
+        with self._lock:
+            res = self._image_lookup(image, source, "source", time)
         return camera.project(res.transform, points, res.time)
 
     def backproject(self, image: str, pixels, target: str, plane=None,
@@ -532,13 +581,21 @@ class FrameGraph:
         and ``hit`` False where the ray is parallel to the plane or meets it behind the
         camera (those points are NaN).
         """
-        res = self._image_lookup(image, target, time)
+        target = normalize_frame_name(target, "target")
+        time = None if time is None else as_scalar(time, "time")
+        if plane is not None:
+            if not isinstance(plane, (tuple, list)) or len(plane) != 2:
+                raise InvalidInputError("plane must be (frame, [nx, ny, nz, d])",
+                                        field="plane")
+            frame, coeffs = plane
+            frame = normalize_frame_name(frame, "plane.frame")
+        with self._lock:  # the camera and the plane from one state of the graph
+            res = self._image_lookup(image, target, "target", time)
+            if plane is not None:
+                self._require_frame(frame, "plane.frame")
+                plane_t = self._lookup_held(target, frame, res.time if time is None else time)
         if plane is None:
             return camera.backproject(res.transform, pixels, res.time)
-        if not isinstance(plane, (tuple, list)) or len(plane) != 2:
-            raise InvalidInputError("plane must be (frame, [nx, ny, nz, d])", field="plane")
-        frame, coeffs = plane
-        plane_t = self.lookup(target, frame, res.time if time is None else time)
         plane_in_target = plane_t.transform.apply_planes(coeffs)
         return camera.intersect(res.transform, pixels, plane_in_target, res.time)
 
@@ -557,7 +614,9 @@ class FrameGraph:
 
     @classmethod
     def from_dict(cls, data: dict, **kwargs) -> FrameGraph:
-        """Rebuild a graph from :meth:`to_dict` output."""
+        """Rebuild a graph from :meth:`to_dict` output, validated like ordinary writes
+        (frame names and kinds, transform kinds, the image rules): a snapshot they would
+        refuse raises, naming the frame or edge, and builds nothing."""
         from .serialize import graph_from_dict
 
         return graph_from_dict(data, cls, **kwargs)
@@ -580,7 +639,7 @@ class FrameGraph:
 
     def _require_frame(self, name: str, field: str = "frame") -> None:
         if name not in self._g:
-            close = difflib.get_close_matches(name, list(self._g), n=3, cutoff=0.6)
+            close = _close_names(name, self._g._node)
             hint = f"; did you mean {', '.join(repr(c) for c in close)}?" if close else ""
             raise FrameNotFoundError(f"frame {name!r} does not exist{hint}", frame=name,
                                      field=field, suggestions=close)
@@ -621,7 +680,8 @@ class FrameGraph:
                 f"{kind.value}", frame=name, field="kind")
 
     # -- writes ---------------------------------------------------------------
-    def _prepare_edges(self, parsed, reparent: bool):
+    def _prepare_edges(self, parsed, reparent: list[bool]):
+        """The changes for ``parsed`` items; ``reparent[i]`` is item i's reparent flag."""
         g = self._g
         new_frames: dict[str, FrameKind] = {}
         seen_edges: set[tuple[str, str]] = set()
@@ -664,7 +724,7 @@ class FrameGraph:
                 if f not in g and f not in new_frames:
                     new_frames[f] = k
                     changes.append(AddFrame(f, k.value))
-            if reparent:
+            if reparent[i]:
                 # the child's parents as of the items so far: the graph's, less those this
                 # batch removed, plus those it added
                 olds = [p for p in (g.pred[child] if child in g else ())
@@ -778,7 +838,8 @@ class FrameGraph:
                         self._multi_parent -= 1
                 if len(g.pred[c.name]) >= 2:
                     self._multi_parent -= 1
-                self._edge_total -= len(g._pred[c.name]) + len(g._succ[c.name])
+                succ = g._succ[c.name]  # a self-loop (only from replayed records) counts once
+                self._edge_total -= len(g._pred[c.name]) + len(succ) - (c.name in succ)
                 g.remove_node(c.name)
                 topology = parents = True
         if topology:
@@ -896,7 +957,8 @@ class FrameGraph:
     def _tree_path(self, target: str, source: str):
         """Climb from the deeper end to the other's depth, then from both ends together
         to their common ancestor (every frame has <= 1 parent); None leaves the search
-        to :meth:`_bfs_path` (separate trees, a cycle of parents, an image on the way)."""
+        to :meth:`_bfs_path` (a cycle of parents, an image on the way). Frames in separate
+        trees raise :class:`NoPathError` at once: no search can connect them."""
         info = self._tree_info
         t = info.get(target)
         if t is None:
@@ -918,8 +980,8 @@ class FrameGraph:
             up_source.append(b)
             pb, db = info[b]
         while a != b:
-            if pa is None:
-                return None  # separate trees: the general search explains it
+            if pa is None:  # two roots: separate trees (every frame has <= 1 parent)
+                raise self._no_path(target, source, ([a], [b]))
             a, b = pa, pb
             up_target.append(a)
             up_source.append(b)
@@ -998,22 +1060,65 @@ class FrameGraph:
             path.append(node)
         return tuple(path)
 
-    def _no_path(self, target: str, source: str) -> NoPathError:
-        und = self._g.to_undirected(as_view=True)
-        comp_t = nx.node_connected_component(und, target)
-        if source in comp_t:
-            return NoPathError(
-                f"no path from {target!r} to {source!r}: they are connected only through an "
-                "image frame, and a projection cannot be walked backwards", target=target,
-                source=source)
-        comp_s = nx.node_connected_component(und, source)
-        rt = sorted(m for m in comp_t if not self._g.pred[m])
-        rs = sorted(m for m in comp_s if not self._g.pred[m])
+    def _no_path(self, target: str, source: str, roots=None) -> NoPathError:
+        """The error for frames without a path between them, naming the roots above each
+        (the ancestors without parents: O(depth) in a tree, never the whole component).
+        ``roots`` may give them when the caller knows them already."""
+        if roots is None:
+            above_t, rt = self._ancestors(target)
+            above_s, rs = self._ancestors(source)
+            # A common ancestor connects them; the search failed, so only through an image
+            # frame. With several parents they may also meet below: search for that.
+            if not above_t.isdisjoint(above_s) or (self._multi_parent
+                                                   and self._connected(target, source)):
+                return NoPathError(
+                    f"no path from {target!r} to {source!r}: they are connected only through "
+                    "an image frame, and a projection cannot be walked backwards",
+                    target=target, source=source)
+        else:
+            rt, rs = roots
         return NoPathError(
             f"no path from {target!r} to {source!r}: they are in separate trees (roots "
             f"{', '.join(map(repr, rt[:5])) or 'none'} vs "
             f"{', '.join(map(repr, rs[:5])) or 'none'})",
             target=target, source=source, target_roots=rt, source_roots=rs)
+
+    def _ancestors(self, node: str) -> tuple[set, list]:
+        """``node`` and every frame above it, and those of them without parents (sorted)."""
+        pred = self._g._pred
+        seen = {node}
+        stack = [node]
+        roots = []
+        while stack:
+            n = stack.pop()
+            parents = pred[n]
+            if not parents:
+                roots.append(n)
+            for p in parents:
+                if p not in seen:
+                    seen.add(p)
+                    stack.append(p)
+        return seen, sorted(roots)
+
+    def _connected(self, a: str, b: str) -> bool:
+        """Whether ``a`` and ``b`` are in one component, edges taken either way: a search
+        from both ends in turns, so it ends once the smaller component is exhausted."""
+        pred, succ = self._g._pred, self._g._succ
+        seen = ({a}, {b})
+        stacks = ([a], [b])
+        side = 0
+        while stacks[0] and stacks[1]:
+            mine, other, stack = seen[side], seen[1 - side], stacks[side]
+            n = stack.pop()
+            for nbrs in (pred[n], succ[n]):
+                for m in nbrs:
+                    if m in other:
+                        return True
+                    if m not in mine:
+                        mine.add(m)
+                        stack.append(m)
+            side = 1 - side
+        return False
 
     # -- time ----------------------------------------------------------------------
     def _evaluate(self, plan: _Plan, time: float | None):
@@ -1171,15 +1276,17 @@ class FrameGraph:
             return np.array(acc).reshape(3, 4), kind
         return np.array(acc + _LAST_ROW).reshape(4, 4), kind
 
-    def _image_lookup(self, image: str, other: str, time) -> LookupResult:
+    def _image_lookup(self, image: str, other: str, other_field: str, time) -> LookupResult:
+        """``P_image_other`` for project / backproject (``other`` normalized, ``time``
+        checked; the caller holds the lock)."""
         image = normalize_frame_name(image, "image")
-        with self._lock:
-            self._require_frame(image, "image")
-            if self._g.nodes[image]["kind"] is not FrameKind.IMAGE:
-                raise InvalidInputError(f"frame {image!r} is a spatial frame; project and "
-                                        "backproject need an image frame", frame=image,
-                                        field="image")
-        res = self.lookup(image, other, time)
+        self._require_frame(image, "image")
+        if self._g.nodes[image]["kind"] is not FrameKind.IMAGE:
+            raise InvalidInputError(f"frame {image!r} is a spatial frame; project and "
+                                    "backproject need an image frame", frame=image,
+                                    field="image")
+        self._require_frame(other, other_field)
+        res = self._lookup_held(image, other, time)
         if not res.transform.is_projection:
             raise InvalidInputError(f"the path from {other!r} to image {image!r} has no "
                                     "projection", frame=image, field="image")
@@ -1237,6 +1344,45 @@ def _invert_flat(f, kind):
     return ((r0, r3, r6, -(r0 * tx + r3 * ty + r6 * tz),
              r1, r4, r7, -(r1 * tx + r4 * ty + r7 * tz),
              r2, r5, r8, -(r2 * tx + r5 * ty + r8 * tz)), kind)
+
+
+# FrameNotFoundError's suggestions: difflib compares the missing name with every frame
+# name up to _SUGGEST_ALL frames; in a larger graph only with the few (_SUGGEST_POOL per
+# side) that share the longest prefix or the longest suffix with it.
+_SUGGEST_ALL = 5000
+_SUGGEST_POOL = 100
+
+
+def _close_names(name: str, names) -> list[str]:
+    """Up to three frame names close to ``name`` (a missing frame), best first."""
+    if len(names) <= _SUGGEST_ALL:
+        return difflib.get_close_matches(name, list(names), n=3, cutoff=0.6)
+    pool = dict.fromkeys(_sharing(name, names, False))
+    pool.update(dict.fromkeys(_sharing(name, names, True)))
+    return difflib.get_close_matches(name, list(pool), n=3, cutoff=0.6)
+
+
+def _sharing(name: str, names, suffix: bool) -> list[str]:
+    """The names sharing the longest prefix (or suffix) with ``name``, at most
+    ``_SUGGEST_POOL`` of them; none when no name shares even its first (last) character.
+
+    A binary search on the length shared: each probe scans only the names that share the
+    length proven so far, so a large graph costs a few passes of ``str.startswith``.
+    """
+    lo, hi, best = 0, len(name), names
+    while lo < hi:
+        mid = (lo + hi + 1) // 2
+        if suffix:
+            part = name[-mid:]
+            found = [m for m in best if m.endswith(part)]
+        else:
+            part = name[:mid]
+            found = [m for m in best if m.startswith(part)]
+        if found:
+            lo, best = mid, found
+        else:
+            hi = mid - 1
+    return best[:_SUGGEST_POOL] if lo else []
 
 
 def _frame_kind(kind) -> FrameKind:

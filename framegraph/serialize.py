@@ -8,10 +8,15 @@ form is networkx's; the DOT text needs no Graphviz to produce.
 
 from __future__ import annotations
 
+import re
+
 import networkx as nx
 
-from .changes import AddFrame, SetEdge
-from .errors import InvalidInputError
+from ._validation import as_scalar
+from .errors import FrameGraphError, InvalidInputError
+from .graph import _frame_kind
+from .names import normalize_frame_name
+from .transform import Transform
 
 __all__ = ["graph_to_dict", "graph_from_dict", "graph_to_node_link", "graph_to_dot"]
 
@@ -39,6 +44,14 @@ def graph_to_dict(graph) -> dict:
 
 
 def graph_from_dict(data: dict, cls, **kwargs):
+    """Rebuild a graph from :func:`graph_to_dict` output, through the validating writes.
+
+    Frames go through ``add_frame``'s checks (names, kinds), edges through
+    ``set_transforms``' (names, transform kinds, the image and projection rules, stamps,
+    ttl), so a snapshot an ordinary write would refuse is refused here, with an error
+    naming the frame or edge, and nothing is built. A ``journal`` in ``kwargs`` is
+    attached to the finished graph; the snapshot itself is not written to it.
+    """
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise InvalidInputError(f"not a framegraph snapshot (expected format {FORMAT!r}, got "
                                 f"{data.get('format') if isinstance(data, dict) else data!r})",
@@ -47,27 +60,71 @@ def graph_from_dict(data: dict, cls, **kwargs):
         kwargs.setdefault(key, data.get(key))
     if kwargs["default_ttl"] is None:
         kwargs.pop("default_ttl")
+    journal = kwargs.pop("journal", None)
     graph = cls(**kwargs)
-    changes = []
     try:
-        for f in data["frames"]:
-            changes.append(AddFrame(f["name"], f["kind"], f.get("description")))
-        from .transform import Transform
-
-        for e in data["edges"]:
-            if e["static"]:
-                T = Transform.from_dict(e["transform"])
-                changes.append(SetEdge(e["parent"], e["child"], T.matrix, T.kind.value))
-            else:
-                for s in e["samples"]:
-                    T = Transform.from_dict(s)
-                    changes.append(SetEdge(e["parent"], e["child"], T.matrix, T.kind.value,
-                                           float(s["stamp"]), e.get("ttl")))
-    except (KeyError, TypeError) as exc:
+        frames = [_frame_spec(f) for f in data["frames"]]
+        items = [item for e in data["edges"] for item in _edge_items(e)]
+    except (KeyError, TypeError, AttributeError) as exc:
         raise InvalidInputError(f"malformed framegraph snapshot: {exc!r}",
                                 field="snapshot") from None
-    graph.apply_changes(changes)
+    except FrameGraphError as exc:
+        raise _refused(exc) from None
+    try:
+        graph._add_frames(frames)
+        graph.set_transforms(items)
+    except FrameGraphError as exc:
+        raise _refused(exc) from None
+    graph.journal = journal
     return graph
+
+
+_BATCH_ITEM = re.compile(r"^transforms\[\d+\] \(([^ ()]+) -> ([^ ()]+)\): ")
+
+
+def _refused(exc: FrameGraphError) -> FrameGraphError:
+    # set_transforms names an edge by its index in the batch of every sample: name it by
+    # its frames instead
+    message = _BATCH_ITEM.sub(r"edge '\1' -> '\2': ", exc.message)
+    return type(exc)(f"snapshot refused: {message}", **exc.details)
+
+
+def _frame_spec(f: dict) -> tuple:
+    """``(name, kind, description)`` of one snapshot frame, errors naming the frame."""
+    name, kind, description = f["name"], f["kind"], f.get("description")
+    try:
+        normalize_frame_name(name)
+        _frame_kind(kind)
+    except FrameGraphError as exc:
+        raise type(exc)(f"frame {name!r}: {exc.message}", **{"frame": name, **exc.details}
+                        ) from None
+    return name, kind, description
+
+
+def _edge_items(e: dict) -> list[dict]:
+    """The ``set_transforms`` items of one snapshot edge (its static value, or each of its
+    samples in order), with names and transforms checked and errors naming the edge."""
+    parent, child = e["parent"], e["child"]
+    try:
+        parent = normalize_frame_name(parent, "parent")
+        child = normalize_frame_name(child, "child")
+        if e["static"]:
+            return [{"parent": parent, "child": child,
+                     "transform": Transform.from_dict(e["transform"])}]
+        ttl = e.get("ttl")
+        if ttl is not None:
+            ttl = as_scalar(ttl, "ttl", positive=True)
+        return [{"parent": parent, "child": child, "transform": Transform.from_dict(s),
+                 "stamp": _stamp(s), "ttl": ttl} for s in e["samples"]]
+    except FrameGraphError as exc:
+        raise type(exc)(f"edge {parent!r} -> {child!r}: {exc.message}",
+                        **{"parent": parent, "child": child, **exc.details}) from None
+
+
+def _stamp(sample: dict) -> float:
+    if "stamp" not in sample:
+        raise InvalidInputError("a sample has no stamp", field="stamp")
+    return as_scalar(sample["stamp"], "stamp")
 
 
 def graph_to_node_link(graph) -> dict:
