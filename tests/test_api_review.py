@@ -203,6 +203,22 @@ def test_store_error_is_503():
         assert c.get("/health").json()["frames"] == 0
 
 
+# ----------------------------------------------------------------------------- 3. reparent
+def test_batch_reparent_is_per_item():
+    with make_client() as c:
+        for parent, child in (("b", "c"), ("w", "y")):
+            assert c.put("/transforms", json={"parent": parent, "child": child, **RIGID}
+                         ).status_code == 201
+        r = c.post("/transforms/batch", json={"transforms": [
+            {"parent": "a", "child": "c", "reparent": True, **RIGID},
+            {"parent": "x", "child": "y", **RIGID}]})  # reparent omitted: False
+        assert r.status_code == 200, r.text
+        assert r.json()["created"] == [True, True]
+        edges = {(e["parent"], e["child"]) for e in c.get("/transforms").json()["transforms"]}
+        assert ("b", "c") not in edges  # the first item re-parented c
+        assert {("a", "c"), ("w", "y"), ("x", "y")} <= edges  # y keeps both parents
+
+
 # ----------------------------------------------------------------------------- 4. /tf limit
 @pytest.mark.parametrize("url", ["/tf", "/tf_static"])
 def test_tf_respects_max_batch(url):

@@ -65,10 +65,10 @@ def post_batch(body: TransformBatch, graph: Graph, settings: AppSettings):
     items = []
     for i, t in enumerate(body.transforms):
         try:
-            items.append(_item(t))
+            items.append({**_item(t), "reparent": t.reparent})  # each item its own flag
         except FrameGraphError as exc:
             raise type(exc)(f"transforms[{i}]: {exc.message}", **exc.details) from None
-    created = graph.set_transforms(items, reparent=any(t.reparent for t in body.transforms))
+    created = graph.set_transforms(items)
     return json_response({"transforms": [_echo(graph, item) for item in items],
                           "created": created})
 
