@@ -54,7 +54,15 @@ from .errors import (
     ServiceUnavailableError,
     error_from_code,
 )
-from .graph import EdgeInfo, FrameInfo, FrameKind, LookupResult, _frame_kind, _parse_item
+from .graph import (
+    EdgeInfo,
+    FrameInfo,
+    FrameKind,
+    LookupResult,
+    _frame_kind,
+    _parse_item,
+    _parse_items,
+)
 from .names import normalize_frame_name
 from .transform import Transform, TransformKind
 from .wire import transform_to_wire
@@ -322,7 +330,8 @@ class _Operations:
         """Apply many edge updates atomically (all or none) in one request.
 
         ``items`` are what :meth:`FrameGraph.set_transforms` accepts: tuples ``(parent,
-        child, transform[, stamp[, ttl]])`` or dicts with those keys. Returns, per item,
+        child, transform[, stamp[, ttl]])`` or dicts with those keys (a dict's
+        ``"reparent"`` overrides the keyword for that item). Returns, per item,
         whether its edge is new. The service refuses batches above its ``max_batch``.
 
         Examples
@@ -331,10 +340,11 @@ class _Operations:
         ... # doctest: +SKIP
         [True, True]
         """
-        parsed = [_parse_item(i, item) for i, item in enumerate(items)]
+        parsed, flags = _parse_items(items, reparent)
         body = {"transforms": [
             {"parent": p, "child": ch, **transform_to_wire(T), "stamp": stamp, "ttl": ttl,
-             "reparent": bool(reparent)} for p, ch, T, stamp, ttl in parsed]}
+             "reparent": flag} for (p, ch, T, stamp, ttl), flag in zip(parsed, flags,
+                                                                         strict=True)]}
         return self._send(_Request(
             "POST", "/transforms/batch", lambda r: [bool(c) for c in _json(r)["created"]],
             body=_json_body(body), content_type=_JSON))

@@ -445,20 +445,7 @@ class FrameGraph:
         ``reparent`` keyword for that item (None or no key: the keyword); tuples follow the
         keyword. Items apply in order. Returns, per item, whether its edge is new.
         """
-        parsed, flags = [], []
-        for i, item in enumerate(items):
-            flag = reparent
-            if isinstance(item, dict) and "reparent" in item:
-                own = item["reparent"]
-                if own is not None:
-                    if not isinstance(own, (bool, np.bool_)):
-                        raise InvalidInputError(
-                            f"transforms[{i}].reparent must be true or false; got {own!r}",
-                            field=f"transforms[{i}].reparent")
-                    flag = bool(own)
-                item = {k: v for k, v in item.items() if k != "reparent"}
-            parsed.append(_parse_item(i, item))
-            flags.append(bool(flag))
+        parsed, flags = _parse_items(items, reparent)
         with self._write_lock:
             changes, created = self._prepare_edges(parsed, flags)
             self._commit(changes)
@@ -1391,6 +1378,29 @@ def _frame_kind(kind) -> FrameKind:
     except ValueError:
         raise InvalidInputError(f"frame kind must be 'spatial' or 'image'; got {kind!r}",
                                 field="kind", value=str(kind)) from None
+
+
+def _parse_items(items: Iterable, reparent: bool) -> tuple[list[tuple], list[bool]]:
+    """Parsed ``(parent, child, T, stamp, ttl)`` items and each item's reparent flag.
+
+    A dict item's ``"reparent"`` (True/False) overrides the keyword; None or no key, and
+    tuples, follow it.
+    """
+    parsed, flags = [], []
+    for i, item in enumerate(items):
+        flag = reparent
+        if isinstance(item, dict) and "reparent" in item:
+            own = item["reparent"]
+            if own is not None:
+                if not isinstance(own, (bool, np.bool_)):
+                    raise InvalidInputError(
+                        f"transforms[{i}].reparent must be true or false; got {own!r}",
+                        field=f"transforms[{i}].reparent")
+                flag = bool(own)
+            item = {k: v for k, v in item.items() if k != "reparent"}
+        parsed.append(_parse_item(i, item))
+        flags.append(bool(flag))
+    return parsed, flags
 
 
 def _parse_item(i: int, item):

@@ -649,3 +649,13 @@ def test_cli_dead_url_is_one_line():
     assert proc.returncode == 1
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and url in lines[0] and "unavailable" in lines[0]
+
+
+def test_batch_reparent_flags_are_per_item(client):
+    T = Transform.from_translation([0, 0, 1])
+    client.set_transforms([("A", "q", T), ("B", "q", T)])
+    client.set_transforms([{"parent": "A", "child": "q", "transform": T},
+                           {"parent": "x", "child": "y", "transform": T, "reparent": True}])
+    assert client.frame("q").parents == ("A", "B")
+    client.set_transforms([{"parent": "C", "child": "q", "transform": T, "reparent": True}])
+    assert client.frame("q").parents == ("C",)
