@@ -98,12 +98,44 @@ def _to_matrix(q: np.ndarray, norm2: np.ndarray | None = None) -> np.ndarray:
     out = np.empty(q.shape[:-1] + (3, 3))
     if norm2 is None:
         norm2 = np.empty(q.shape[:-1])
-    if q.ndim == 2 and len(q) > _BLOCK:
+    if q.ndim == 2 and len(q) > 64:
+        # per block: x, y, z, w as contiguous rows, the 9 entries as contiguous rows of
+        # a buffer, one transposing copy into the output (no strided arithmetic)
+        flat = out.reshape(-1, 9)
+        buf = np.empty((9, min(len(q), _BLOCK)))
         for b in _blocks(len(q)):
-            _to_matrix_into(q[b], out[b], norm2[b])
+            rows = buf[:, : b.stop - b.start]
+            _to_matrix_rows(q[b].T.copy(), rows, norm2[b])
+            flat[b] = rows.T
     else:
         _to_matrix_into(q, out, norm2)
     return out
+
+
+def _to_matrix_rows(c: np.ndarray, r: np.ndarray, norm2: np.ndarray) -> None:
+    """``r[k]`` = entry k (row-major) of the matrices of quaternions ``c = [x, y, z, w]``."""
+    x, y, z, w = c
+    np.multiply(x, x, out=norm2)
+    norm2 += y * y
+    norm2 += z * z
+    norm2 += w * w
+    s = 2.0 / norm2
+    xs, ys, zs = x * s, y * s, z * s
+    wx, wy, wz = w * xs, w * ys, w * zs
+    xx, xy, xz = x * xs, x * ys, x * zs
+    yy, yz, zz = y * ys, y * zs, z * zs
+    np.add(yy, zz, out=r[0])
+    np.subtract(1.0, r[0], out=r[0])
+    np.subtract(xy, wz, out=r[1])
+    np.add(xz, wy, out=r[2])
+    np.add(xy, wz, out=r[3])
+    np.add(xx, zz, out=r[4])
+    np.subtract(1.0, r[4], out=r[4])
+    np.subtract(yz, wx, out=r[5])
+    np.subtract(xz, wy, out=r[6])
+    np.add(yz, wx, out=r[7])
+    np.add(xx, yy, out=r[8])
+    np.subtract(1.0, r[8], out=r[8])
 
 
 def _to_matrix_into(q: np.ndarray, out: np.ndarray, norm2: np.ndarray) -> None:
@@ -454,16 +486,20 @@ def matrix_from_quat(q, *, scalar_first: bool = False, form: str = "rodrigues",
            [ 1.,  0.,  0.],
            [ 0.,  0.,  1.]])
     """
-    a = _in(q, scalar_first)
     if form == "rodrigues":
+        # NaN and inf show in |q|^2, which the kernel computes anyway: check that instead
+        # of making a pass of its own, and on failure give the detailed error
+        a = as_float_array(q, "q", last_dims=(4,), finite=False)
+        a = a[..., [1, 2, 3, 0]] if scalar_first else a
         norm2 = np.empty(a.shape[:-1])
-        with np.errstate(divide="ignore", invalid="ignore"):  # |q| = 0 is refused below
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             out = _to_matrix(a, norm2)
         # unit check on the |q|^2 the kernel computed: |q| in [1 - atol, 1 + atol]
         if norm2.size and not ((1.0 - unit_atol) ** 2 <= norm2.min()
                                and norm2.max() <= (1.0 + unit_atol) ** 2):
-            _check_unit(a, unit_atol)
+            _check_unit(as_float_array(a, "q"), unit_atol)
         return out
+    a = _in(q, scalar_first)
     _check_unit(a, unit_atol)
     if form == "symmetric":
         return _to_matrix_symmetric(a / np.linalg.norm(a, axis=-1, keepdims=True))
