@@ -18,6 +18,7 @@ from bisect import bisect_left
 
 import numpy as np
 
+from .quaternion import _quat_from_rows as _quat_of  # Shepperd on one 3x3, float math
 from .transform import Transform, TransformKind
 
 __all__ = ["EdgeHistory", "Sample"]
@@ -64,29 +65,6 @@ class Sample:
             else:
                 self._parts = False
         return self._parts or None
-
-
-def _quat_of(r, s: float) -> tuple[float, float, float, float]:
-    """Shepperd's method on one 3x3 (nested lists, scaled by ``s``), scalar math."""
-    (a, b, c), (d, e, f), (g, h, i) = r
-    if s != 1.0:
-        a, b, c, d, e, f, g, h, i = (v / s for v in (a, b, c, d, e, f, g, h, i))
-    tr = a + e + i
-    if tr >= a and tr >= e and tr >= i:
-        w4 = 2.0 * math.sqrt(1.0 + tr)
-        q = ((h - f) / w4, (c - g) / w4, (d - b) / w4, 0.25 * w4)
-    elif a >= e and a >= i:
-        x4 = 2.0 * math.sqrt(1.0 + a - e - i)
-        q = (0.25 * x4, (b + d) / x4, (c + g) / x4, (h - f) / x4)
-    elif e >= i:
-        y4 = 2.0 * math.sqrt(1.0 - a + e - i)
-        q = ((b + d) / y4, 0.25 * y4, (f + h) / y4, (c - g) / y4)
-    else:
-        z4 = 2.0 * math.sqrt(1.0 - a - e + i)
-        q = ((c + g) / z4, (f + h) / z4, 0.25 * z4, (d - b) / z4)
-    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-    sign = -1.0 if q[3] < 0 else 1.0
-    return (sign * q[0] / n, sign * q[1] / n, sign * q[2] / n, sign * q[3] / n)
 
 
 class EdgeHistory:
