@@ -124,44 +124,37 @@ def _time_header(t) -> dict:
     return {"X-Framegraph-Time": "" if t is None else repr(float(t))}
 
 
+async def _map(request: Request, model: type[BaseModel], field: str, widths: tuple[int, ...],
+               action: str):
+    """Parse, look ``T_target_source`` up, apply ``Transform.<action>`` off the loop, answer."""
+    meta, arr = await _parse(request, model, field, widths, ("target", "source"))
+    res = request.app.state.graph.lookup(meta.target, meta.source, meta.time)
+    out = await run_in_threadpool(getattr(res.transform, action), arr)
+    if wants_npy(request):
+        return npy_response(out, _time_header(res.time))
+    return await run_in_threadpool(
+        lambda: json_response({field: rows(out, field), "time": res.time}))
+
+
 @router.post("/points", response_model=PointsOut, summary="Points of source, in target",
              openapi_extra=_openapi(PointsIn, "points", ("target", "source")),
              responses=_npy_out("(N, 3) or (N, 4) float64 when Accept: application/x-npy"))
 async def points(request: Request):
-    meta, arr = await _parse(request, PointsIn, "points", (3, 4), ("target", "source"))
-    graph = request.app.state.graph
-    res = graph.lookup(meta.target, meta.source, meta.time)
-    out = await run_in_threadpool(res.transform.apply, arr)
-    if wants_npy(request):
-        return npy_response(out, _time_header(res.time))
-    return await run_in_threadpool(
-        lambda: json_response({"points": rows(out, "points"), "time": res.time}))
+    return await _map(request, PointsIn, "points", (3, 4), "apply")
 
 
 @router.post("/vectors", response_model=VectorsOut, summary="Directions of source, in target",
              openapi_extra=_openapi(VectorsIn, "vectors", ("target", "source")),
              responses=_npy_out("(N, 3) float64 when Accept: application/x-npy"))
 async def vectors(request: Request):
-    meta, arr = await _parse(request, VectorsIn, "vectors", (3,), ("target", "source"))
-    res = request.app.state.graph.lookup(meta.target, meta.source, meta.time)
-    out = await run_in_threadpool(res.transform.apply_vectors, arr)
-    if wants_npy(request):
-        return npy_response(out, _time_header(res.time))
-    return await run_in_threadpool(lambda: json_response({"vectors": rows(out, "vectors"),
-                                                          "time": res.time}))
+    return await _map(request, VectorsIn, "vectors", (3,), "apply_vectors")
 
 
 @router.post("/planes", response_model=PlanesOut, summary="Planes of source, in target",
              openapi_extra=_openapi(PlanesIn, "planes", ("target", "source")),
              responses=_npy_out("(N, 4) float64 when Accept: application/x-npy"))
 async def planes(request: Request):
-    meta, arr = await _parse(request, PlanesIn, "planes", (4,), ("target", "source"))
-    res = request.app.state.graph.lookup(meta.target, meta.source, meta.time)
-    out = await run_in_threadpool(res.transform.apply_planes, arr)
-    if wants_npy(request):
-        return npy_response(out, _time_header(res.time))
-    return await run_in_threadpool(lambda: json_response({"planes": rows(out, "planes"),
-                                                          "time": res.time}))
+    return await _map(request, PlanesIn, "planes", (4,), "apply_planes")
 
 
 @router.post("/project", response_model=ProjectOut, summary="Pixels and depth of points",
