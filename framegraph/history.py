@@ -207,37 +207,15 @@ class EdgeHistory:
 
 
 def _interpolate_rigid(a, b, u: float) -> np.ndarray:
-    """Slerp (shortest arc) the rotations, lerp translation and scale; scalar math."""
-    (ax, ay, az, aw), ta, sa = a
-    (bx, by, bz, bw), tb, sb = b
-    dot = ax * bx + ay * by + az * bz + aw * bw
-    if dot < 0.0:  # q and -q are one rotation: take the short way round
-        bx, by, bz, bw, dot = -bx, -by, -bz, -bw, -dot
-    if dot > 0.9999999:
-        wa, wb = 1.0 - u, u
-    else:
-        omega = math.acos(min(dot, 1.0))
-        so = math.sin(omega)
-        wa, wb = math.sin((1.0 - u) * omega) / so, math.sin(u * omega) / so
-    x, y, z, w = wa * ax + wb * bx, wa * ay + wb * by, wa * az + wb * bz, wa * aw + wb * bw
-    n = math.sqrt(x * x + y * y + z * z + w * w)
-    x, y, z, w = x / n, y / n, z / n, w / n
-    s = sa + u * (sb - sa)
-    tx = ta[0] + u * (tb[0] - ta[0])
-    ty = ta[1] + u * (tb[1] - ta[1])
-    tz = ta[2] + u * (tb[2] - ta[2])
-    xx, yy, zz = x * x, y * y, z * z
-    xy, xz, yz = x * y, x * z, y * z
-    wx, wy, wz = w * x, w * y, w * z
-    return np.array((  # one flat tuple, reshaped: cheaper than nested lists
-        s * (1 - 2 * (yy + zz)), s * 2 * (xy - wz), s * 2 * (xz + wy), tx,
-        s * 2 * (xy + wz), s * (1 - 2 * (xx + zz)), s * 2 * (yz - wx), ty,
-        s * 2 * (xz - wy), s * 2 * (yz + wx), s * (1 - 2 * (xx + yy)), tz,
-        0.0, 0.0, 0.0, 1.0)).reshape(4, 4)
+    """Slerp (shortest arc) the rotations, lerp translation and scale: the 4x4 matrix."""
+    return np.array((*_interpolate_rigid_flat(a, b, u), 0.0, 0.0, 0.0, 1.0)).reshape(4, 4)
 
 
 def _interpolate_rigid_flat(a, b, u: float) -> tuple[float, ...]:
-    """:func:`_interpolate_rigid`'s top three rows as 12 floats (no array)."""
+    """Slerp (shortest arc) the rotations, lerp translation and scale; scalar math.
+
+    The top three rows of the interpolated matrix as 12 floats (no array).
+    """
     (ax, ay, az, aw), ta, sa = a
     (bx, by, bz, bw), tb, sb = b
     dot = ax * bx + ay * by + az * bz + aw * bw
