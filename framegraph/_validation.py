@@ -47,14 +47,23 @@ def as_float_array(value, name: str, *, last_dims: tuple[int, ...] | None = None
             want = "(..., " + ", ".join("N" if d == -1 else str(d) for d in last_dims) + ")"
             raise error(f"{name} must have shape {want}; got shape {arr.shape}",
                         field=name, shape=list(arr.shape))
-    # one reduction first (cheap); the element-wise test only when something is off
-    if finite and arr.size and not np.isfinite(arr.sum()) and not np.isfinite(arr).all():
+    if finite and arr.size and not _all_finite(arr):
         bad = np.argwhere(~np.isfinite(arr))[0]
         raise error(
             f"{name} must contain only finite numbers; found {arr[tuple(bad)]} at index "
             f"{tuple(int(i) for i in bad)}",
             field=name, index=[int(i) for i in bad])
     return arr
+
+
+def _all_finite(arr: np.ndarray) -> bool:
+    """Whether every entry is finite; on large arrays one reduction first (a sum is finite
+    only if every entry is, unless it overflows), the element-wise test only after that."""
+    if arr.size < 4096:
+        return bool(np.isfinite(arr).all())
+    with np.errstate(over="ignore", invalid="ignore"):
+        total = arr.sum()
+    return bool(np.isfinite(total)) or bool(np.isfinite(arr).all())
 
 
 def as_batch(value, name: str, width: int | tuple[int, ...], *,

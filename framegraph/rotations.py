@@ -312,7 +312,11 @@ def rotvec_from_matrix(matrix, *, degrees: bool = False, atol: float = DEFAULT_A
 
 
 def _quat_from_rotvec(v: np.ndarray) -> np.ndarray:
-    theta = np.linalg.norm(v, axis=-1)
+    with np.errstate(over="ignore"):
+        theta = np.linalg.norm(v, axis=-1)
+    if not np.isfinite(theta).all():
+        raise InvalidInputError("rotvec is too large: its norm (the angle) overflows float64",
+                                field="rotvec")
     # sin(theta/2)/theta, with its Taylor series near 0 (no division by zero)
     small = theta < 1e-4
     t2 = theta * theta

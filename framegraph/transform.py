@@ -233,6 +233,11 @@ class Transform:
         m = np.eye(4)
         m[:3, :3] = s * R
         m[:3, 3] = t
+        if not np.isfinite(m).all():  # e.g. a rotation vector whose norm overflows
+            raise InvalidTransformError(
+                "the rotation (or scale) is not finite: an angle or rotation vector too large "
+                f"to represent (rotation block {np.round(m[:3, :3], 6).tolist()})",
+                field="rotation")
         inferred = TransformKind.RIGID if s == 1.0 else TransformKind.SIMILARITY
         k = _parse_kind(kind)
         if k is not None and k.rank < inferred.rank:

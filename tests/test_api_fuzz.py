@@ -8,6 +8,7 @@ deterministically, for demo frame names so lookups, projections and writes also 
 
 from __future__ import annotations
 
+import os
 import zlib
 
 import schemathesis
@@ -31,9 +32,11 @@ NAME_FIELDS = {"target", "source", "image", "parent", "child", "frame", "fixed"}
 # which must be a 422, never a 500)
 schemathesis.serializer.alias("application/x-npy", "application/octet-stream")
 
+# FUZZ_EXAMPLES / FUZZ_SEED widen a run by hand (e.g. FUZZ_EXAMPLES=300); CI keeps the default
 CONFIG = SchemathesisConfig.from_dict({
-    "seed": 20240611,
-    "generation": {"max-examples": 30, "deterministic": True},
+    "seed": int(os.environ.get("FUZZ_SEED", "20240611")),
+    "generation": {"max-examples": int(os.environ.get("FUZZ_EXAMPLES", "30")),
+                   "deterministic": True},
 })
 schema = schemathesis.openapi.from_asgi("/openapi.json", APP, config=CONFIG)
 

@@ -38,3 +38,10 @@ def test_quat_multiply_shape_mismatch_names_both_shapes():
 def test_integers_too_large_for_a_float_are_a_clear_value_error(build):
     with pytest.raises(fg.InvalidInputError, match="must be"):
         build()
+
+
+def test_a_rotation_vector_whose_norm_overflows_is_refused_not_nan():
+    with pytest.raises(fg.InvalidInputError, match="rotvec is too large"):
+        fg.Transform.from_rotvec([1e308, 1e308, 0.0])
+    with pytest.raises(fg.InvalidInputError, match="rotvec is too large"):
+        fg.matrix_from_rotvec([1e308, 1e308, 0.0])
