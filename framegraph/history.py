@@ -133,17 +133,21 @@ class EdgeHistory:
     def covers(self, t: float) -> bool:
         return bool(self.stamps) and self.stamps[0] <= t <= self.stamps[-1]
 
+    def _bracket(self, t: float):
+        """``(sample, None, 0.0)`` at an exact stamp, else ``(a, b, u)``: the samples around
+        ``t`` and its fraction of the way from ``a`` to ``b`` (caller checked ``covers(t)``)."""
+        i = bisect_left(self.stamps, t)
+        if self.stamps[i] == t:
+            return self.samples[i], None, 0.0
+        a, b = self.samples[i - 1], self.samples[i]
+        return a, b, (t - a.stamp) / (b.stamp - a.stamp)
+
     def at(self, t: float) -> tuple[np.ndarray, TransformKind]:
         """The interpolated matrix and kind at time ``t`` (caller checked ``covers(t)``)."""
-        stamps = self.stamps
-        i = bisect_left(stamps, t)
-        if stamps[i] == t:
-            s = self.samples[i]
-            return s.transform.matrix, s.transform.kind
-        a, b = self.samples[i - 1], self.samples[i]
-        u = (t - a.stamp) / (b.stamp - a.stamp)
-        ka, kb = a.transform.kind, b.transform.kind
-        kind = ka if ka.rank >= kb.rank else kb
+        a, b, u = self._bracket(t)
+        if b is None:
+            return a.transform.matrix, a.transform.kind
+        kind = _wider(a.transform.kind, b.transform.kind)
         pa, pb = a.parts(), b.parts()
         if pa is not None and pb is not None:
             return _interpolate_rigid(pa, pb, u), kind
@@ -187,16 +191,11 @@ class EdgeHistory:
     def at_flat(self, t: float):
         """:meth:`at` as ``(12 floats, kind)``: the top three rows, row-major (a 3x4
         projection whole); None for projective samples. Plain float math, no arrays."""
-        stamps = self.stamps
-        i = bisect_left(stamps, t)
-        if stamps[i] == t:
-            s = self.samples[i]
-            f = s.flat()
-            return None if f is None else (f, s.transform.kind)
-        a, b = self.samples[i - 1], self.samples[i]
-        u = (t - a.stamp) / (b.stamp - a.stamp)
-        ka, kb = a.transform.kind, b.transform.kind
-        kind = ka if ka.rank >= kb.rank else kb
+        a, b, u = self._bracket(t)
+        if b is None:
+            f = a.flat()
+            return None if f is None else (f, a.transform.kind)
+        kind = _wider(a.transform.kind, b.transform.kind)
         pa, pb = a.parts(), b.parts()
         if pa is not None and pb is not None:
             return _interpolate_rigid_flat(pa, pb, u), kind
@@ -204,6 +203,11 @@ class EdgeHistory:
         if fa is None or fb is None:
             return None
         return tuple([x + u * (y - x) for x, y in zip(fa, fb, strict=True)]), kind
+
+
+def _wider(ka: TransformKind, kb: TransformKind) -> TransformKind:
+    """The more general of two kinds (the kind of an interpolation between them)."""
+    return ka if ka.rank >= kb.rank else kb
 
 
 def _interpolate_rigid(a, b, u: float) -> np.ndarray:
