@@ -23,6 +23,7 @@ from collections import deque
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from enum import StrEnum
+from operator import itemgetter as _itemgetter
 
 import networkx as nx
 import numpy as np
@@ -51,6 +52,7 @@ __all__ = ["FrameGraph", "FrameKind", "FrameInfo", "EdgeInfo", "LookupResult"]
 _PROJ = TransformKind.PROJECTION
 _EMPTY: dict = {}
 _isfinite = math.isfinite
+_tuple_new = tuple.__new__
 _sqrt = math.sqrt
 
 
@@ -91,21 +93,28 @@ class EdgeInfo:
     stale: bool
 
 
-class LookupResult:
+class LookupResult(tuple):
     """``T_target_source``, the path it was composed along, and the time it used.
 
-    ``time`` is ``None`` when every edge on the path is static.
+    ``time`` is ``None`` when every edge on the path is static. An immutable record (a
+    tuple ``(transform, target, source, path, time)`` underneath, as a named tuple): a
+    repeated lookup of a static path may return the same object again.
     """
 
-    __slots__ = ("transform", "target", "source", "path", "time")
+    __slots__ = ()
 
-    def __init__(self, transform: Transform, target: str, source: str,
-                 path: tuple[str, ...], time: float | None):
-        self.transform = transform
-        self.target = target
-        self.source = source
-        self.path = path
-        self.time = time
+    def __new__(cls, transform: Transform, target: str, source: str,
+                path: tuple[str, ...], time: float | None):
+        return _tuple_new(cls, (transform, target, source, path, time))
+
+    def __getnewargs__(self):
+        return tuple(self)
+
+    transform = property(_itemgetter(0), doc="The transform ``T_target_source``.")
+    target = property(_itemgetter(1), doc="The target frame (normalized name).")
+    source = property(_itemgetter(2), doc="The source frame (normalized name).")
+    path = property(_itemgetter(3), doc="The frames walked, from target to source.")
+    time = property(_itemgetter(4), doc="The time used; None for an all-static path.")
 
     @property
     def matrix(self) -> np.ndarray:
@@ -145,8 +154,8 @@ class _Edge:
 class _Plan:
     """A resolved path: runs of static edges pre-multiplied, dynamic edges left to evaluate."""
 
-    __slots__ = ("path", "steps", "dynamic", "matrix", "kind", "transform", "flat_steps",
-                 "quat_steps")
+    __slots__ = ("path", "steps", "dynamic", "matrix", "kind", "transform", "result",
+                 "flat_steps", "quat_steps")
 
     def __init__(self, path, steps, fresh=False):
         self.path = path
@@ -157,10 +166,25 @@ class _Plan:
         if not self.dynamic:
             m, k = _multiply(steps)
             # a product of several edges is a new array; one edge's matrix is copied
-            self.transform = Transform._trusted(m if fresh and len(steps) == 1 else np.array(m), k)
-            self.matrix, self.kind = self.transform.matrix, k
+            self._finish(m if fresh and len(steps) == 1 else np.array(m), k)
         else:
-            self.matrix = self.kind = self.transform = None
+            self.matrix = self.kind = self.transform = self.result = None
+
+    def _finish(self, m: np.ndarray, kind: TransformKind) -> None:
+        """Hold the finished product ``m`` (owned) and the answer every lookup returns."""
+        self.transform = Transform._trusted(m, kind)
+        self.matrix, self.kind = m, kind
+        path = self.path
+        self.result = LookupResult(self.transform, path[0], path[-1], path, None)
+
+    @classmethod
+    def product(cls, path, m: np.ndarray, kind: TransformKind) -> _Plan:
+        """A static plan whose product ``m`` (owned) was computed another way."""
+        plan = cls.__new__(cls)
+        plan.path, plan.steps, plan.dynamic = path, [(m, kind)], []
+        plan.flat_steps = plan.quat_steps = None
+        plan._finish(m, kind)
+        return plan
 
 
 def _multiply(parts) -> tuple[np.ndarray, TransformKind]:
@@ -235,6 +259,12 @@ class FrameGraph:
         # frame -> (parent, depth) while every frame has at most one parent, filled lazily
         # by the tree walk; False for a frame above which parents form a cycle
         self._tree_info: dict = {}
+        # frame -> (anchor, W, W^-1, reach) while every frame has at most one parent: W =
+        # T_anchor_frame along a run of static rigid edges (None: the anchor itself), so
+        # a new pair below one anchor costs one product (see _anchor_product). Dropped
+        # whole on any change of a static value or of the parents; samples keep it.
+        self._anchors: dict = {}
+        self._anchor_plans: set = set()  # keys of the plans made from anchors
         self._version = 0
         self._listeners: list[Callable[[int], None]] = []
 
@@ -421,6 +451,7 @@ class FrameGraph:
                 with self._lock:
                     e.static, e.ttl = T, None
                     self._drop_plans_through(e)  # plans hold static products
+                    self._drop_anchors()
                     self._version += 1
             else:
                 h = e.history
@@ -475,22 +506,27 @@ class FrameGraph:
         FrameNotFoundError, NoPathError, NotInvertibleError, ExtrapolationError,
         StaleTransformError
         """
+        # The hot path: a plan of static edges holds its finished answer. Plans are
+        # built and dropped under the lock and never changed, so one read without it
+        # sees the graph as it was before or after any write (never halfway through).
+        # Plans are keyed by normalized names: a hit proves the names valid.
+        if time is None or (type(time) is float and _isfinite(time)):
+            try:
+                plan = self._plans.get((target, source))
+            except TypeError:  # an unhashable name: the checks below explain it
+                plan = None
+            if plan is not None and plan.result is not None:
+                return plan.result
         try:
             target, source = _NAMES[target], _NAMES[source]  # names validated before
         except (KeyError, TypeError):
             target, source = self._names(target, source)
         if time is not None and (type(time) is not float or not _isfinite(time)):
             time = as_scalar(time, "time")
-        # The hot path: a plan of static edges holds its finished product. Plans are
-        # built and dropped under the lock and never changed, so one read without it
-        # sees the graph as it was before or after any write (never halfway through).
-        plan = self._plans.get((target, source))
-        if plan is not None and plan.transform is not None:
-            return LookupResult(plan.transform, target, source, plan.path, None)
         with self._lock:
             plan = self._plan(target, source)
-            if plan.transform is not None:
-                return LookupResult(plan.transform, target, source, plan.path, None)
+            if plan.result is not None:
+                return plan.result
             m, kind, used = self._evaluate(plan, time)
         return LookupResult(Transform._trusted(m, kind), target, source, plan.path, used)
 
@@ -521,8 +557,8 @@ class FrameGraph:
         """:meth:`lookup` of normalized names and a checked time, with the lock held (so
         a caller composing several lookups reads one state of the graph)."""
         plan = self._plan(target, source)
-        if plan.transform is not None:
-            return LookupResult(plan.transform, target, source, plan.path, None)
+        if plan.result is not None:
+            return plan.result
         m, kind, used = self._evaluate(plan, time)
         return LookupResult(Transform._trusted(m, kind), target, source, plan.path, used)
 
@@ -831,11 +867,14 @@ class FrameGraph:
                 topology = parents = True
         if topology:
             self._plans.clear()
+            self._anchor_plans.clear()
             self._paths.clear()
             self._plan_gen += 1
         else:
             for e in values:
                 self._drop_plans_through(e)
+        if topology or parents or values:
+            self._drop_anchors()
         if parents:
             self._tree_info.clear()
         self._version += 1
@@ -851,20 +890,94 @@ class FrameGraph:
     def _plan(self, target: str, source: str) -> _Plan:
         key = (target, source)
         plan = self._plans.get(key)
-        if plan is None:
-            path = self._paths.get(key)
-            if path is None:
-                self._require_frame(target, "target")
-                self._require_frame(source, "source")
-                path = self._find_path(target, source)
-                if len(self._paths) > 100_000:
-                    self._paths.clear()
-                self._paths[key] = path
-            if len(self._plans) > 100_000:
-                self._plans.clear()
-                self._plan_gen += 1
-            plan = self._plans[key] = self._build_plan(path, key)
+        if plan is not None:
+            return plan
+        if len(self._plans) > 100_000:
+            self._plans.clear()
+            self._anchor_plans.clear()
+            self._plan_gen += 1
+        path = self._paths.get(key)
+        if path is None:
+            self._require_frame(target, "target")
+            self._require_frame(source, "source")
+            if self._multi_parent == 0 and target != source:
+                # a new pair below one anchor: one product, and the tree walk for the path
+                m = self._anchor_product(target, source)
+                if m is not None:
+                    path = self._tree_path(target, source, images=False)
+                    plan = self._plans[key] = _Plan.product(path, m, _RIGID)
+                    self._anchor_plans.add(key)
+                    return plan
+            path = self._find_path(target, source)
+            if len(self._paths) > 100_000:
+                self._paths.clear()
+            self._paths[key] = path
+        plan = self._plans[key] = self._build_plan(path, key)
         return plan
+
+    def _anchor_product(self, target: str, source: str):
+        """``T_target_source`` as ``W_target^-1 W_source`` when both frames hang below
+        one anchor by static rigid edges (so the tree path between them has only such
+        edges), else None. Used only while both reaches stay within ``_ANCHOR_REACH``
+        (frame units): composing through the anchor adds a rounding error of about
+        ``eps * (|t_target| + |t_source|)``, which that keeps below ~1e-12; farther out
+        (a map frame kilometres away) the path product is used instead."""
+        anchors = self._anchors
+        a = anchors.get(target) or self._fill_anchor(target)
+        b = anchors.get(source) or self._fill_anchor(source)
+        if a is None or b is None or a[0] != b[0] or a[3] + b[3] > _ANCHOR_REACH:
+            return None
+        if a[1] is None:  # the target is the anchor
+            return np.array(b[1])
+        if b[1] is None:
+            return np.array(a[2])
+        return a[2].dot(b[1])
+
+    def _fill_anchor(self, node: str):
+        """The anchor entry of ``node`` and of its ancestors up to a cached one; None
+        when the parents above it form a cycle (caller holds the lock)."""
+        anchors, info = self._anchors, self._tree_info
+        succ, nodes = self._g._succ, self._g._node
+        chain = []
+        n = node
+        while True:
+            a = anchors.get(n)
+            if a is not None:
+                break
+            t = info.get(n)
+            if t is None:
+                t = self._tree_fill(n)
+            if t is False:
+                return None
+            p = t[0]
+            T = None if p is None else succ[p][n]["edge"].static
+            if (T is None or T._kind is not _RIGID or nodes[p]["kind"] is not _SPATIAL
+                    or nodes[n]["kind"] is not _SPATIAL):
+                a = anchors[n] = (n, None, None, 0.0)  # an anchor: W is the identity
+                break
+            chain.append((n, T._matrix))
+            n = p
+        anchor, W = a[0], a[1]
+        for n, m in reversed(chain):
+            W = m if W is None else W.dot(m)
+            R, t = W[:3, :3], W[:3, 3]
+            inv = np.empty((4, 4))
+            inv[:3, :3] = R.T
+            inv[:3, 3] = -R.T.dot(t)
+            inv[3] = _LAST_ROW
+            x, y, z = t.tolist()
+            a = anchors[n] = (anchor, W, inv, abs(x) + abs(y) + abs(z))
+        return a
+
+    def _drop_anchors(self) -> None:
+        """Forget every anchor and the plans made from them (caller holds the lock)."""
+        if self._anchors:
+            self._anchors = {}
+        if self._anchor_plans:
+            pop = self._plans.pop
+            for key in self._anchor_plans:
+                pop(key, None)
+            self._anchor_plans = set()
 
     def _drop_plans_through(self, e: _Edge) -> None:
         """Drop the cached plans holding ``e``'s static value (caller holds the lock)."""
@@ -941,7 +1054,7 @@ class FrameGraph:
                 return path
         return self._bfs_path(target, source)
 
-    def _tree_path(self, target: str, source: str):
+    def _tree_path(self, target: str, source: str, images: bool = True):
         """Climb from the deeper end to the other's depth, then from both ends together
         to their common ancestor (every frame has <= 1 parent); None leaves the search
         to :meth:`_bfs_path` (a cycle of parents, an image on the way). Frames in separate
@@ -976,10 +1089,11 @@ class FrameGraph:
         up_source.pop()
         up_source.reverse()
         path = (*up_target, *up_source)
-        kinds = self._g._node
-        for n in path[1:-1]:
-            if kinds[n]["kind"] is _IMAGE:
-                return None
+        if images:  # (the caller may know that none is on the way)
+            kinds = self._g._node
+            for n in path[1:-1]:
+                if kinds[n]["kind"] is _IMAGE:
+                    return None
         return path
 
     def _tree_fill(self, node: str):
@@ -1281,6 +1395,7 @@ class FrameGraph:
 
 
 _LAST_ROW = (0.0, 0.0, 0.0, 1.0)
+_ANCHOR_REACH = 1e4  # see FrameGraph._anchor_product
 _RANK = {k: k.rank for k in TransformKind}
 _RIGID, _SIMILARITY = TransformKind.RIGID, TransformKind.SIMILARITY
 

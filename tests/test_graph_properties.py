@@ -318,3 +318,72 @@ def test_a_loop_built_consistent_has_zero_residual(data, closing_flip, dynamic):
     tol = 1e-9 * max(1.0, np.abs(T_0n[:3, 3]).max())
     assert r.translation_error < tol
     assert r.rotation_error_deg < 1e-9
+
+
+# --------------------------------------------------------------------------- anchors
+def test_lookups_follow_republished_static_values():
+    """New pairs in a tree of static rigid edges are composed from cached transforms to
+    a common anchor; every way a static value changes must reach them."""
+    edges, rng = random_tree(80, seed=21, flip=0.0)
+    names = sorted({f for e in edges for f in e})
+    g = build(edges)
+    stamp = 1.0
+    for step in range(150):
+        how = step % 5
+        if how != 3:  # 3 turns the edge made dynamic by 2 back into a static one
+            key = list(edges)[int(rng.integers(0, len(edges)))]
+        value = random_rigid(rng)
+        if how == 0:
+            g.set_transform(*key, value)  # the fast path for an existing edge
+        elif how == 1:
+            g.set_transforms([(*key, value)])  # the general path
+        elif how == 2:
+            g.set_transform(*key, value, stamp=stamp)  # static -> dynamic ...
+            stamp += 1.0
+        elif how == 3:
+            g.set_transform(*key, value)  # ... and back
+        else:
+            g.set_transform(*key, value, reparent=True)
+        edges[key] = value  # a dynamic edge's one sample is its value at the latest time
+        for _ in range(4):
+            t, s = (str(x) for x in rng.choice(names, 2))
+            res = g.lookup(t, s)
+            path = tuple(nx.shortest_path(nx.Graph(list(edges)), t, s))
+            assert res.path == path
+            close(res.matrix, product_along(edges, path), atol=1e-9)
+
+
+@pytest.mark.parametrize("offset", [1e6, 1e8])
+def test_frames_far_from_their_anchor_keep_full_precision(offset):
+    """A map frame far away (GPS, UTM) must not cost precision between frames near each
+    other: composing through it would lose about eps * offset."""
+    rng = np.random.default_rng(4)
+    edges = {("earth", "map"): random_rigid(rng)}
+    edges["earth", "map"][:3, 3] = [offset, -offset / 3, offset / 7]
+    edges["map", "base"] = random_rigid(rng)
+    for i in range(6):
+        edges["base", f"arm{i}"] = random_rigid(rng, 0.5)
+        edges[f"arm{i}", f"tool{i}"] = random_rigid(rng, 0.2)
+    g = build(edges)
+    und = nx.Graph(list(edges))
+    for i in range(6):
+        for j in range(6):
+            if i != j:
+                path = tuple(nx.shortest_path(und, f"tool{i}", f"tool{j}"))
+                res = g.lookup(f"tool{i}", f"tool{j}")
+                assert res.path == path
+                close(res.matrix, product_along(edges, path), atol=1e-13)
+
+
+def test_a_lookup_result_is_immutable_and_pickles():
+    import pickle
+
+    g = build({("a", "b"): np.eye(4), ("b", "c"): np.eye(4)})
+    r = g.lookup("a", "c")
+    with pytest.raises(AttributeError):
+        r.time = 1.0
+    with pytest.raises(AttributeError):
+        r.path = ("x",)
+    assert g.lookup("a", "c") is r  # the cached answer, shared safely
+    back = pickle.loads(pickle.dumps(r))
+    assert back.path == r.path and back.transform == r.transform and back.time is None
