@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import difflib
+import functools
 import math
 import threading
 import time as _time
@@ -47,12 +48,18 @@ from .names import _CACHE as _NAMES  # validated name -> normalized name
 from .names import normalize_frame_name
 from .transform import Transform, TransformKind
 
+try:  # optional C build of _evaluate_quat's loop; the Python loop is the same float math
+    from ._speedups import compose_quat as _compose_quat
+except ImportError:  # pragma: no cover - built without a C compiler
+    _compose_quat = None
+
 __all__ = ["FrameGraph", "FrameKind", "FrameInfo", "EdgeInfo", "LookupResult"]
 
 _PROJ = TransformKind.PROJECTION
 _EMPTY: dict = {}
 _isfinite = math.isfinite
 _tuple_new = tuple.__new__
+_empty44 = functools.partial(np.empty, (4, 4))
 _sqrt = math.sqrt
 
 
@@ -1289,6 +1296,11 @@ class FrameGraph:
             qsteps = plan.quat_steps = _quat_steps(plan.steps)
         if qsteps is False:
             return None
+        if _compose_quat is not None:  # the loop below, in C (framegraph/_speedups.c)
+            out = _empty44()
+            kind = _compose_quat(qsteps, time, out, _SIMILARITY, _RIGID)
+            if kind is not None:
+                return out, kind
         qx = qy = qz = tx = ty = tz = 0.0
         qw = sc = 1.0
         kind = _RIGID

@@ -159,7 +159,16 @@ def test_the_project_is_pip_installed_into_a_venv():
                 if ins == "RUN" and re.search(r"\bpip install\b", a)]
     assert len(installs) == 1, runs
     at = installs[0]
-    tokens = shlex.split(steps[at][1])
+    words = shlex.split(steps[at][1])
+    commands, current = [], []  # the RUN's commands, split at &&
+    for w in words:
+        if w == "&&":
+            commands.append(current)
+            current = []
+        else:
+            current.append(w)
+    commands.append(current)
+    [tokens] = [c for c in commands if c[:2] == ["pip", "install"]]
     targets = [t for t in tokens[tokens.index("install") + 1:] if not t.startswith("-")]
     assert targets == ["."], f"the project itself, not an editable or extra install: {tokens}"
     assert "-e" not in tokens and "--editable" not in tokens

@@ -1,0 +1,329 @@
+/* framegraph._speedups: the quaternion evaluator of a path plan, in C.
+ *
+ * One function, compose_quat(steps, time, out, similarity, rigid): the same float
+ * operations, in the same order, as the pure-Python loop of
+ * FrameGraph._evaluate_quat (framegraph/graph.py), which stays the reference and the
+ * fallback. It reads the plan's quaternion steps and the edges' histories as they are
+ * (Python lists, tuples and floats; nothing is copied or converted up front):
+ *
+ *   steps  list; per static run a 9-tuple (x, y, z, w, tx, ty, tz, s, kind), per
+ *          dynamic edge a 2-tuple (edge, inverted)
+ *   time   seconds
+ *   out    a writable C-contiguous buffer of 16 doubles (a 4x4 float64 array): the
+ *          product T = [s R(q) | t; 0 0 0 1], row-major
+ *
+ * It returns the product's kind (`similarity` if any step is one, else `rigid`), or
+ * None whenever the Python loop must run instead: a time outside a history, slerp
+ * constants of an interval not computed yet, a sample without a quaternion, anything
+ * unexpected. None never means an error; the Python path raises the errors.
+ *
+ * Built with -ffp-contract=off (see setup.py) so that no multiply-add is fused: the
+ * results are those of the Python loop, bit for bit (tests/test_speedups.py).
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+
+static PyObject *s_history, *s_stamps, *s_samples, *s_next, *s_parts, *s_transform, *s_kind;
+
+/* Item i of a tuple as a double; -1 with an exception set on failure. */
+static int item_double(PyObject *tup, Py_ssize_t i, double *out)
+{
+    PyObject *o = PyTuple_GET_ITEM(tup, i);
+    if (PyFloat_CheckExact(o)) {
+        *out = PyFloat_AS_DOUBLE(o);
+        return 0;
+    }
+    *out = PyFloat_AsDouble(o);
+    return (*out == -1.0 && PyErr_Occurred()) ? -1 : 0;
+}
+
+static int list_double(PyObject *list, Py_ssize_t i, double *out)
+{
+    PyObject *o = PyList_GET_ITEM(list, i);
+    if (PyFloat_CheckExact(o)) {
+        *out = PyFloat_AS_DOUBLE(o);
+        return 0;
+    }
+    *out = PyFloat_AsDouble(o);
+    return (*out == -1.0 && PyErr_Occurred()) ? -1 : 0;
+}
+
+/* One dynamic edge at time t as unit quaternion, translation, scale and kind (a
+ * borrowed reference, kept alive by the history). 1: done, 0: fall back, -1: error. */
+static int edge_at(PyObject *edge, double t, double *q, double *v, double *s,
+                   PyObject **kind)
+{
+    int rc = 0;
+    PyObject *h = NULL, *stamps = NULL, *samples = NULL, *a = NULL, *nxt = NULL;
+    h = PyObject_GetAttr(edge, s_history);
+    if (h == NULL)
+        return -1;
+    if (h == Py_None)
+        goto done;
+    stamps = PyObject_GetAttr(h, s_stamps);
+    samples = PyObject_GetAttr(h, s_samples);
+    if (stamps == NULL || samples == NULL) {
+        rc = -1;
+        goto done;
+    }
+    if (!PyList_CheckExact(stamps) || !PyList_CheckExact(samples))
+        goto done;
+    Py_ssize_t n = PyList_GET_SIZE(stamps);
+    if (n == 0 || PyList_GET_SIZE(samples) != n)
+        goto done;
+    double first, last, si;
+    if (list_double(stamps, 0, &first) < 0 || list_double(stamps, n - 1, &last) < 0) {
+        rc = -1;
+        goto done;
+    }
+    if (!(first <= t && t <= last))
+        goto done;  /* the Python path raises the extrapolation error */
+    Py_ssize_t lo = 0, hi = n;  /* bisect_left */
+    while (lo < hi) {
+        Py_ssize_t mid = (lo + hi) / 2;
+        double m;
+        if (list_double(stamps, mid, &m) < 0) {
+            rc = -1;
+            goto done;
+        }
+        if (m < t)
+            lo = mid + 1;
+        else
+            hi = mid;
+    }
+    if (list_double(stamps, lo, &si) < 0) {
+        rc = -1;
+        goto done;
+    }
+    if (si == t) {  /* exactly at a sample: its own parts ((x, y, z, w), (tx, ty, tz), s) */
+        PyObject *smp = PyList_GET_ITEM(samples, lo);
+        PyObject *parts = PyObject_GetAttr(smp, s_parts);
+        if (parts == NULL) {
+            rc = -1;
+            goto done;
+        }
+        if (!PyTuple_CheckExact(parts) || PyTuple_GET_SIZE(parts) != 3) {
+            Py_DECREF(parts);
+            goto done;  /* not decomposed yet, or not rigid/similarity */
+        }
+        PyObject *pq = PyTuple_GET_ITEM(parts, 0), *pt = PyTuple_GET_ITEM(parts, 1);
+        PyObject *ps = PyTuple_GET_ITEM(parts, 2);
+        int bad = !PyTuple_CheckExact(pq) || PyTuple_GET_SIZE(pq) != 4 ||
+                  !PyTuple_CheckExact(pt) || PyTuple_GET_SIZE(pt) != 3;
+        if (!bad) {
+            for (int k = 0; k < 4 && !bad; k++)
+                bad = item_double(pq, k, &q[k]) < 0;
+            for (int k = 0; k < 3 && !bad; k++)
+                bad = item_double(pt, k, &v[k]) < 0;
+            if (!bad) {
+                *s = PyFloat_AsDouble(ps);
+                bad = (*s == -1.0 && PyErr_Occurred());
+            }
+        }
+        Py_DECREF(parts);
+        if (bad) {
+            rc = PyErr_Occurred() ? -1 : 0;
+            goto done;
+        }
+        PyObject *T = PyObject_GetAttr(smp, s_transform);
+        if (T == NULL) {
+            rc = -1;
+            goto done;
+        }
+        PyObject *k = PyObject_GetAttr(T, s_kind);
+        Py_DECREF(T);
+        if (k == NULL) {
+            rc = -1;
+            goto done;
+        }
+        *kind = k;  /* an enum member: immortal for our purposes */
+        Py_DECREF(k);
+        rc = 1;
+        goto done;
+    }
+    /* between samples lo - 1 and lo: the interval's slerp constants, kept on its first
+     * sample as (next sample, constants) by history._interval */
+    a = PyList_GET_ITEM(samples, lo - 1);
+    Py_INCREF(a);
+    nxt = PyObject_GetAttr(a, s_next);
+    if (nxt == NULL) {
+        rc = -1;
+        goto done;
+    }
+    if (!PyTuple_CheckExact(nxt) || PyTuple_GET_SIZE(nxt) != 2 ||
+        PyTuple_GET_ITEM(nxt, 0) != PyList_GET_ITEM(samples, lo))
+        goto done;  /* not computed yet (or stale): the Python path computes them */
+    PyObject *c = PyTuple_GET_ITEM(nxt, 1);
+    if (!PyTuple_CheckExact(c) || PyTuple_GET_SIZE(c) != 21)
+        goto done;
+    double d[20];
+    for (int k = 0; k < 20; k++) {
+        if (k == 10 || k == 11) {  /* omega, 1 / sin(omega): None when nearly equal */
+            if (PyTuple_GET_ITEM(c, k) == Py_None) {
+                d[k] = NAN;
+                continue;
+            }
+        }
+        if (item_double(c, k, &d[k]) < 0) {
+            rc = -1;
+            goto done;
+        }
+    }
+    /* (s0, inv_dt, ax, ay, az, aw, bx, by, bz, bw, omega, inv_so,
+     *  px, py, pz, dx, dy, dz, sa, ds, kind) */
+    double u = (t - d[0]) * d[1];
+    double wa, wb;
+    if (PyTuple_GET_ITEM(c, 10) == Py_None) {
+        wa = 1.0 - u;
+        wb = u;
+    }
+    else {
+        wa = sin((1.0 - u) * d[10]) * d[11];
+        wb = sin(u * d[10]) * d[11];
+    }
+    double x = wa * d[2] + wb * d[6], y = wa * d[3] + wb * d[7];
+    double z = wa * d[4] + wb * d[8], w = wa * d[5] + wb * d[9];
+    double nrm = 1.0 / sqrt(x * x + y * y + z * z + w * w);
+    q[0] = x * nrm;
+    q[1] = y * nrm;
+    q[2] = z * nrm;
+    q[3] = w * nrm;
+    v[0] = d[12] + u * d[15];
+    v[1] = d[13] + u * d[16];
+    v[2] = d[14] + u * d[17];
+    *s = d[18] + u * d[19];
+    *kind = PyTuple_GET_ITEM(c, 20);
+    rc = 1;
+done:
+    if (rc < 0)
+        PyErr_Clear();  /* never raise from here: the Python path explains */
+    if (rc < 0)
+        rc = 0;
+    Py_XDECREF(h);
+    Py_XDECREF(stamps);
+    Py_XDECREF(samples);
+    Py_XDECREF(a);
+    Py_XDECREF(nxt);
+    return rc;
+}
+
+static PyObject *compose_quat(PyObject *Py_UNUSED(self), PyObject *args)
+{
+    PyObject *steps, *out, *similarity, *rigid;
+    double t;
+    if (!PyArg_ParseTuple(args, "O!dOOO:compose_quat", &PyList_Type, &steps, &t, &out,
+                          &similarity, &rigid))
+        return NULL;
+    double qx = 0.0, qy = 0.0, qz = 0.0, qw = 1.0, tx = 0.0, ty = 0.0, tz = 0.0, sc = 1.0;
+    int similar = 0;
+    Py_ssize_t n = PyList_GET_SIZE(steps);
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *step = PyList_GET_ITEM(steps, i);
+        double x, y, z, w, vx, vy, vz, s;
+        PyObject *kind;
+        if (!PyTuple_CheckExact(step))
+            Py_RETURN_NONE;
+        Py_ssize_t len = PyTuple_GET_SIZE(step);
+        if (len == 9) {  /* a static run */
+            double p[8];
+            for (int k = 0; k < 8; k++) {
+                if (item_double(step, k, &p[k]) < 0) {
+                    PyErr_Clear();
+                    Py_RETURN_NONE;
+                }
+            }
+            x = p[0]; y = p[1]; z = p[2]; w = p[3];
+            vx = p[4]; vy = p[5]; vz = p[6]; s = p[7];
+            kind = PyTuple_GET_ITEM(step, 8);
+        }
+        else if (len == 2) {  /* a dynamic edge, maybe walked against its direction */
+            double q[4], v[3];
+            int r = edge_at(PyTuple_GET_ITEM(step, 0), t, q, v, &s, &kind);
+            if (r <= 0)
+                Py_RETURN_NONE;
+            x = q[0]; y = q[1]; z = q[2]; w = q[3];
+            vx = v[0]; vy = v[1]; vz = v[2];
+            int inverted = PyObject_IsTrue(PyTuple_GET_ITEM(step, 1));
+            if (inverted < 0) {
+                PyErr_Clear();
+                Py_RETURN_NONE;
+            }
+            if (inverted) {  /* q*, -R(q*) v / s, 1 / s */
+                double cx = y * vz - z * vy, cy = z * vx - x * vz, cz = x * vy - y * vx;
+                s = 1.0 / s;
+                vx = -s * (vx - 2.0 * (w * cx - y * cz + z * cy));
+                vy = -s * (vy - 2.0 * (w * cy - z * cx + x * cz));
+                vz = -s * (vz - 2.0 * (w * cz - x * cy + y * cx));
+                x = -x; y = -y; z = -z;
+            }
+        }
+        else
+            Py_RETURN_NONE;
+        if (kind == similarity)
+            similar = 1;
+        else if (kind != rigid)
+            Py_RETURN_NONE;
+        /* acc = acc o step: t += sc R(q) v, q = q q_step, sc = sc s */
+        double cx = qy * vz - qz * vy, cy = qz * vx - qx * vz, cz = qx * vy - qy * vx;
+        tx += sc * (vx + 2.0 * (qw * cx + qy * cz - qz * cy));
+        ty += sc * (vy + 2.0 * (qw * cy + qz * cx - qx * cz));
+        tz += sc * (vz + 2.0 * (qw * cz + qx * cy - qy * cx));
+        double nx = qw * x + qx * w + qy * z - qz * y, ny = qw * y - qx * z + qy * w + qz * x;
+        double nz = qw * z + qx * y - qy * x + qz * w, nw = qw * w - qx * x - qy * y - qz * z;
+        qx = nx; qy = ny; qz = nz; qw = nw;
+        sc *= s;
+    }
+    double nrm = 1.0 / sqrt(qx * qx + qy * qy + qz * qz + qw * qw);
+    double x = qx * nrm, y = qy * nrm, z = qz * nrm, w = qw * nrm;
+    double xx = x * x, yy = y * y, zz = z * z, xy = x * y, xz = x * z, yz = y * z;
+    double wx = w * x, wy = w * y, wz = w * z;
+    Py_buffer view;
+    if (PyObject_GetBuffer(out, &view, PyBUF_WRITABLE | PyBUF_C_CONTIGUOUS) < 0)
+        return NULL;
+    if (view.len != 16 * (Py_ssize_t)sizeof(double) || view.itemsize != sizeof(double)) {
+        PyBuffer_Release(&view);
+        PyErr_SetString(PyExc_ValueError, "out must hold 16 float64 values (a 4x4 array)");
+        return NULL;
+    }
+    double *m = (double *)view.buf;
+    m[0] = sc * (1 - 2 * (yy + zz)); m[1] = sc * 2 * (xy - wz); m[2] = sc * 2 * (xz + wy);
+    m[3] = tx;
+    m[4] = sc * 2 * (xy + wz); m[5] = sc * (1 - 2 * (xx + zz)); m[6] = sc * 2 * (yz - wx);
+    m[7] = ty;
+    m[8] = sc * 2 * (xz - wy); m[9] = sc * 2 * (yz + wx); m[10] = sc * (1 - 2 * (xx + yy));
+    m[11] = tz;
+    m[12] = 0.0; m[13] = 0.0; m[14] = 0.0; m[15] = 1.0;
+    PyBuffer_Release(&view);
+    PyObject *res = similar ? similarity : rigid;
+    Py_INCREF(res);
+    return res;
+}
+
+static PyMethodDef methods[] = {
+    {"compose_quat", compose_quat, METH_VARARGS,
+     "compose_quat(steps, time, out, similarity, rigid) -> kind or None\n\n"
+     "FrameGraph._evaluate_quat's loop in C (see the module source)."},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "framegraph._speedups",
+    "The quaternion path evaluator in C (optional; framegraph works without it).", -1,
+    methods, NULL, NULL, NULL, NULL,
+};
+
+PyMODINIT_FUNC PyInit__speedups(void)
+{
+    s_history = PyUnicode_InternFromString("history");
+    s_stamps = PyUnicode_InternFromString("stamps");
+    s_samples = PyUnicode_InternFromString("samples");
+    s_next = PyUnicode_InternFromString("_next");
+    s_parts = PyUnicode_InternFromString("_parts");
+    s_transform = PyUnicode_InternFromString("transform");
+    s_kind = PyUnicode_InternFromString("kind");
+    if (!s_history || !s_stamps || !s_samples || !s_next || !s_parts || !s_transform ||
+        !s_kind)
+        return NULL;
+    return PyModule_Create(&module);
+}
