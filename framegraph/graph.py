@@ -187,8 +187,8 @@ class _Plan:
     @classmethod
     def product(cls, path, m: np.ndarray, kind: TransformKind) -> _Plan:
         """A static plan whose product ``m`` (owned) was computed another way."""
-        plan = cls.__new__(cls)
-        plan.path, plan.steps, plan.dynamic = path, [(m, kind)], []
+        plan = cls.__new__(cls)  # no steps: a static plan is never evaluated (and few
+        plan.path, plan.steps, plan.dynamic = path, None, ()  # objects for the GC to scan)
         plan.flat_steps = plan.quat_steps = None
         plan._finish(m, kind)
         return plan
@@ -266,12 +266,14 @@ class FrameGraph:
         # frame -> (parent, depth) while every frame has at most one parent, filled lazily
         # by the tree walk; False for a frame above which parents form a cycle
         self._tree_info: dict = {}
-        # frame -> (anchor, W, W^-1, reach) while every frame has at most one parent: W =
-        # T_anchor_frame along a run of static rigid edges (None: the anchor itself), so
+        # frame -> (anchor, W, W^-1, reach, chain) while every frame has at most one
+        # parent: W = T_anchor_frame along a run of static rigid edges (None: the anchor
+        # itself), chain = (frame, parent, ..., anchor) (None past _CHAIN_MAX frames), so
         # a new pair below one anchor costs one product (see _anchor_product). Dropped
         # whole on any change of a static value or of the parents; samples keep it.
         self._anchors: dict = {}
         self._anchor_plans: set = set()  # keys of the plans made from anchors
+        self._seen_once: set = set()  # pairs looked up once (see _plan)
         self._version = 0
         self._listeners: list[Callable[[int], None]] = []
 
@@ -909,11 +911,23 @@ class FrameGraph:
             self._require_frame(source, "source")
             if self._multi_parent == 0 and target != source:
                 # a new pair below one anchor: one product, and the tree walk for the path
-                m = self._anchor_product(target, source)
-                if m is not None:
-                    path = self._tree_path(target, source, images=False)
-                    plan = self._plans[key] = _Plan.product(path, m, _RIGID)
-                    self._anchor_plans.add(key)
+                r = self._anchor_product(target, source)
+                if r is not None:
+                    m, path = r
+                    if path is None:
+                        path = self._tree_path(target, source, images=False)
+                    plan = _Plan.product(path, m, _RIGID)
+                    # cached from a pair's second lookup on: one-off pairs in a big tree
+                    # would fill the cache, and the garbage collector's scans with it
+                    seen = self._seen_once
+                    if key in seen:
+                        seen.discard(key)
+                        self._plans[key] = plan
+                        self._anchor_plans.add(key)
+                    else:
+                        if len(seen) > 100_000:
+                            seen.clear()
+                        seen.add(key)
                     return plan
             path = self._find_path(target, source)
             if len(self._paths) > 100_000:
@@ -923,22 +937,36 @@ class FrameGraph:
         return plan
 
     def _anchor_product(self, target: str, source: str):
-        """``T_target_source`` as ``W_target^-1 W_source`` when both frames hang below
-        one anchor by static rigid edges (so the tree path between them has only such
-        edges), else None. Used only while both reaches stay within ``_ANCHOR_REACH``
-        (frame units): composing through the anchor adds a rounding error of about
-        ``eps * (|t_target| + |t_source|)``, which that keeps below ~1e-12; farther out
-        (a map frame kilometres away) the path product is used instead."""
+        """``(T_target_source, path)`` when both frames hang below one anchor by static
+        rigid edges (so the tree path between them has only such edges), else None.
+
+        The product is ``W_target^-1 W_source``; the path comes from the frames' chains
+        up to the anchor (None for chains too deep to keep: the caller walks the tree).
+        Used only while both reaches stay within ``_ANCHOR_REACH`` (frame units):
+        composing through the anchor adds a rounding error of about ``eps * (|t_target|
+        + |t_source|)``, which that keeps below ~1e-12; farther out (a map frame
+        kilometres away) the path product is used instead.
+        """
         anchors = self._anchors
         a = anchors.get(target) or self._fill_anchor(target)
         b = anchors.get(source) or self._fill_anchor(source)
         if a is None or b is None or a[0] != b[0] or a[3] + b[3] > _ANCHOR_REACH:
             return None
         if a[1] is None:  # the target is the anchor
-            return np.array(b[1])
-        if b[1] is None:
-            return np.array(a[2])
-        return a[2].dot(b[1])
+            m = np.array(b[1])
+        elif b[1] is None:
+            m = np.array(a[2])
+        else:
+            m = a[2].dot(b[1])
+        ca, cb = a[4], b[4]
+        if ca is None or cb is None:
+            return m, None
+        # (frame, parent, ..., anchor) each: the path runs up to the last common frame
+        j = 1
+        n = min(len(ca), len(cb))
+        while j < n and ca[-1 - j] == cb[-1 - j]:
+            j += 1
+        return m, ca[:len(ca) - j + 1] + cb[:len(cb) - j][::-1]
 
     def _fill_anchor(self, node: str):
         """The anchor entry of ``node`` and of its ancestors up to a cached one; None
@@ -960,20 +988,20 @@ class FrameGraph:
             T = None if p is None else succ[p][n]["edge"].static
             if (T is None or T._kind is not _RIGID or nodes[p]["kind"] is not _SPATIAL
                     or nodes[n]["kind"] is not _SPATIAL):
-                a = anchors[n] = (n, None, None, 0.0)  # an anchor: W is the identity
+                a = anchors[n] = (n, None, None, 0.0, (n,))  # an anchor: W is the identity
                 break
             chain.append((n, T._matrix))
             n = p
-        anchor, W = a[0], a[1]
+        anchor, W, names = a[0], a[1], a[4]
         for n, m in reversed(chain):
             W = m if W is None else W.dot(m)
-            R, t = W[:3, :3], W[:3, 3]
-            inv = np.empty((4, 4))
-            inv[:3, :3] = R.T
-            inv[:3, 3] = -R.T.dot(t)
-            inv[3] = _LAST_ROW
-            x, y, z = t.tolist()
-            a = anchors[n] = (anchor, W, inv, abs(x) + abs(y) + abs(z))
+            r0, r1, r2, x, r4, r5, r6, y, r8, r9, r10, z = W[:3].ravel().tolist()
+            inv = np.array((r0, r4, r8, -(r0 * x + r4 * y + r8 * z),  # [R^T, -R^T t]
+                            r1, r5, r9, -(r1 * x + r5 * y + r9 * z),
+                            r2, r6, r10, -(r2 * x + r6 * y + r10 * z),
+                            0.0, 0.0, 0.0, 1.0)).reshape(4, 4)
+            names = None if names is None or len(names) >= _CHAIN_MAX else (n, *names)
+            a = anchors[n] = (anchor, W, inv, abs(x) + abs(y) + abs(z), names)
         return a
 
     def _drop_anchors(self) -> None:
@@ -1408,6 +1436,7 @@ class FrameGraph:
 
 _LAST_ROW = (0.0, 0.0, 0.0, 1.0)
 _ANCHOR_REACH = 1e4  # see FrameGraph._anchor_product
+_CHAIN_MAX = 64  # frames kept per anchor chain (deeper: the tree walk finds the path)
 _RANK = {k: k.rank for k in TransformKind}
 _RIGID, _SIMILARITY = TransformKind.RIGID, TransformKind.SIMILARITY
 

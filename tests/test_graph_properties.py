@@ -384,6 +384,20 @@ def test_a_lookup_result_is_immutable_and_pickles():
         r.time = 1.0
     with pytest.raises(AttributeError):
         r.path = ("x",)
-    assert g.lookup("a", "c") is r  # the cached answer, shared safely
+    again = g.lookup("a", "c")  # a pair is cached from its second lookup on...
+    assert again == r and g.lookup("a", "c") is again  # ...and its answer shared safely
     back = pickle.loads(pickle.dumps(r))
     assert back.path == r.path and back.transform == r.transform and back.time is None
+
+
+def test_one_off_pairs_do_not_fill_the_plan_cache():
+    edges, rng = random_tree(300, seed=8, flip=0.0)
+    g = build(edges)
+    names = sorted({f for e in edges for f in e})
+    pairs = {(str(a), str(b)) for a, b in rng.choice(names, (400, 2)) if a != b}
+    for t, s in pairs:
+        g.lookup(t, s)
+    assert len(g._plans) < 50  # edges' own plans at most; no one-off pair stays
+    for t, s in pairs:
+        g.lookup(t, s)
+    assert len(g._plans) >= len(pairs)  # looked up again: now they are kept
