@@ -521,7 +521,14 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--no-10k", action="store_true", help="skip the 10,000-frame tree")
     ap.add_argument("--json", help="also write every timing to this file")
+    ap.add_argument("--pure-python", action="store_true",
+                    help="run framegraph without its optional C speedups")
     args = ap.parse_args(argv)
+    import framegraph.graph as fg_graph
+
+    if args.pure_python:
+        fg_graph._compose_quat = None
+    speedups = "on" if fg_graph._compose_quat is not None else "off (pure Python)"
     passes = args.warmup + args.repeats + 1
 
     import pytransform3d
@@ -530,7 +537,8 @@ def main(argv=None) -> int:
     print(f"framegraph {fg.__version__} graph bench: median of {args.repeats} passes "
           f"({args.warmup} warm-up), {args.pairs} lookups per pass, seed {args.seed}")
     print(f"python {sys.version.split()[0]}, numpy {np.__version__}, pytransform3d "
-          f"{pytransform3d.__version__}, {os.cpu_count()} CPUs", flush=True)
+          f"{pytransform3d.__version__}, {os.cpu_count()} CPUs; framegraph C speedups "
+          f"{speedups}", flush=True)
 
     rows = []
     tf2_python, tf2_error = None, None
