@@ -524,11 +524,11 @@ def main(argv=None) -> int:
     ap.add_argument("--pure-python", action="store_true",
                     help="run framegraph without its optional C speedups")
     args = ap.parse_args(argv)
-    import framegraph.graph as fg_graph
+    import framegraph._plan as fg_plan
 
     if args.pure_python:
-        fg_graph._compose_quat = None
-    speedups = "on" if fg_graph._compose_quat is not None else "off (pure Python)"
+        fg_plan._compose_quat = None
+    speedups = "on" if fg_plan._compose_quat is not None else "off (pure Python)"
     passes = args.warmup + args.repeats + 1
 
     import pytransform3d

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import networkx as nx
 import numpy as np
 
+from ._plan import build_plan, evaluate
 from .errors import FrameGraphError
 from .quaternion import _axis_angle, _from_matrix
 from .rotations import nearest_rotation
@@ -68,11 +69,11 @@ def check_consistency(graph, time: float | None = None) -> list[LoopReport]:
         for cycle in _loops(graph):
             path = cycle + (cycle[0],)
             try:
-                plan = graph._build_plan(path)
+                plan = build_plan(graph._g._succ, path)  # not cached
                 if plan.matrix is not None:
                     m, used = plan.matrix, None
                 else:
-                    m, _, used = graph._evaluate(plan, time)
+                    m, _, used = evaluate(plan, time, graph.default_ttl)
             except FrameGraphError as exc:
                 reports.append(LoopReport(cycle, None, None, None, time, exc.message))
                 continue

@@ -15,8 +15,6 @@ reports how well such loops close.
 from __future__ import annotations
 
 import contextlib
-import difflib
-import functools
 import math
 import threading
 import time as _time
@@ -30,6 +28,7 @@ import networkx as nx
 import numpy as np
 
 from . import camera
+from ._plan import Edge, Plan, build_plan, evaluate
 from ._validation import as_scalar
 from .changes import AddFrame, Change, Journal, RemoveEdge, RemoveFrame, SetEdge
 from .errors import (
@@ -41,17 +40,11 @@ from .errors import (
     LimitExceededError,
     NoPathError,
     NotInvertibleError,
-    StaleTransformError,
 )
-from .history import EdgeHistory, Sample, _quat_of
+from .history import EdgeHistory, Sample
 from .names import _CACHE as _NAMES  # validated name -> normalized name
-from .names import normalize_frame_name
+from .names import close_names, normalize_frame_name
 from .transform import Transform, TransformKind
-
-try:  # optional C build of _evaluate_quat's loop; the Python loop is the same float math
-    from ._speedups import compose_quat as _compose_quat
-except ImportError:  # pragma: no cover - built without a C compiler
-    _compose_quat = None
 
 __all__ = ["FrameGraph", "FrameKind", "FrameInfo", "EdgeInfo", "LookupResult"]
 
@@ -59,8 +52,6 @@ _PROJ = TransformKind.PROJECTION
 _EMPTY: dict = {}
 _isfinite = math.isfinite
 _tuple_new = tuple.__new__
-_empty44 = functools.partial(np.empty, (4, 4))
-_sqrt = math.sqrt
 
 
 class FrameKind(StrEnum):
@@ -136,75 +127,6 @@ class LookupResult(tuple):
                 f"path={self.path!r}, time={self.time!r}, transform={self.transform!r})")
 
 
-class _Edge:
-    __slots__ = ("parent", "child", "static", "history", "ttl", "last_arrival", "inverse",
-                 "plan_keys", "plan_gen")
-
-    def __init__(self, parent: str, child: str):
-        self.parent, self.child = parent, child
-        self.static: Transform | None = None
-        self.history: EdgeHistory | None = None
-        self.ttl: float | None = None
-        self.last_arrival = 0.0
-        self.inverse = None  # (static Transform, its inverse's matrix, kind), cached
-        self.plan_keys: set | None = None  # cached plans holding this static value...
-        self.plan_gen = -1  # ...as of this generation of the plan cache
-
-    @property
-    def name(self) -> str:
-        return f"{self.parent} -> {self.child}"
-
-    def value(self) -> Transform:
-        return self.static if self.static is not None else self.history.newest.transform
-
-
-class _Plan:
-    """A resolved path: runs of static edges pre-multiplied, dynamic edges left to evaluate."""
-
-    __slots__ = ("path", "steps", "dynamic", "matrix", "kind", "transform", "result",
-                 "flat_steps", "quat_steps")
-
-    def __init__(self, path, steps, fresh=False):
-        self.path = path
-        self.steps = steps  # list of (matrix, kind) or (_Edge, inverted)
-        self.flat_steps = None  # built by FrameGraph._evaluate_flat on first use
-        self.quat_steps = None  # built by FrameGraph._evaluate_quat on first use
-        self.dynamic = [s[0] for s in steps if isinstance(s[0], _Edge)]
-        if not self.dynamic:
-            m, k = _multiply(steps)
-            # a product of several edges is a new array; one edge's matrix is copied
-            self._finish(m if fresh and len(steps) == 1 else np.array(m), k)
-        else:
-            self.matrix = self.kind = self.transform = self.result = None
-
-    def _finish(self, m: np.ndarray, kind: TransformKind) -> None:
-        """Hold the finished product ``m`` (owned) and the answer every lookup returns."""
-        self.transform = Transform._trusted(m, kind)
-        self.matrix, self.kind = m, kind
-        path = self.path
-        self.result = LookupResult(self.transform, path[0], path[-1], path, None)
-
-    @classmethod
-    def product(cls, path, m: np.ndarray, kind: TransformKind) -> _Plan:
-        """A static plan whose product ``m`` (owned) was computed another way."""
-        plan = cls.__new__(cls)  # no steps: a static plan is never evaluated (and few
-        plan.path, plan.steps, plan.dynamic = path, None, ()  # objects for the GC to scan)
-        plan.flat_steps = plan.quat_steps = None
-        plan._finish(m, kind)
-        return plan
-
-
-def _multiply(parts) -> tuple[np.ndarray, TransformKind]:
-    if not parts:
-        return np.eye(4), TransformKind.RIGID
-    m, kind = parts[0]
-    for m2, k2 in parts[1:]:
-        m = m.dot(m2)  # ndarray.dot: the same product as @, with less call overhead
-        if _RANK[k2] > _RANK[kind]:
-            kind = k2
-    return m, kind
-
-
 class FrameGraph:
     """A thread-safe graph of named frames whose edges hold homogeneous transforms.
 
@@ -255,7 +177,7 @@ class FrameGraph:
         # in-memory state only while a write is applied, so readers never wait on I/O.
         self._write_lock = threading.Lock()
         self._lock = threading.Lock()
-        self._plans: dict[tuple[str, str], _Plan] = {}
+        self._plans: dict[tuple[str, str], Plan] = {}
         # Paths go only when the topology changes; a plan also goes when a static value
         # on its path changes (edge.plan_keys), so a republished static transform
         # recomputes the products through it and leaves every other plan alone.
@@ -536,7 +458,7 @@ class FrameGraph:
             plan = self._plan(target, source)
             if plan.result is not None:
                 return plan.result
-            m, kind, used = self._evaluate(plan, time)
+            m, kind, used = evaluate(plan, time, self.default_ttl)
         return LookupResult(Transform._trusted(m, kind), target, source, plan.path, used)
 
     def lookup_at(self, target: str, target_time: float, source: str, source_time: float,
@@ -568,7 +490,7 @@ class FrameGraph:
         plan = self._plan(target, source)
         if plan.result is not None:
             return plan.result
-        m, kind, used = self._evaluate(plan, time)
+        m, kind, used = evaluate(plan, time, self.default_ttl)
         return LookupResult(Transform._trusted(m, kind), target, source, plan.path, used)
 
     def transform_points(self, target: str, source: str, points, time: float | None = None):
@@ -671,12 +593,12 @@ class FrameGraph:
 
     def _require_frame(self, name: str, field: str = "frame") -> None:
         if name not in self._g:
-            close = _close_names(name, self._g._node)
+            close = close_names(name, self._g._node)
             hint = f"; did you mean {', '.join(repr(c) for c in close)}?" if close else ""
             raise FrameNotFoundError(f"frame {name!r} does not exist{hint}", frame=name,
                                      field=field, suggestions=close)
 
-    def _require_edge(self, parent: str, child: str) -> _Edge:
+    def _require_edge(self, parent: str, child: str) -> Edge:
         data = self._g.get_edge_data(parent, child)
         if data is None:
             for f, field in ((parent, "parent"), (child, "child")):
@@ -690,7 +612,7 @@ class FrameGraph:
         return FrameInfo(name, node["kind"], tuple(sorted(self._g.pred[name])),
                          tuple(sorted(self._g.succ[name])), node.get("description"))
 
-    def _edge_info(self, e: _Edge, now: float) -> EdgeInfo:
+    def _edge_info(self, e: Edge, now: float) -> EdgeInfo:
         if e.static is not None:
             return EdgeInfo(e.parent, e.child, e.static, True, 0, None, None, None, None, False)
         h = e.history
@@ -810,7 +732,7 @@ class FrameGraph:
         g = self._g
         topology = False
         parents = False  # the parent structure changed (the tree walk's cache goes)
-        values: list[_Edge] = []  # static edges with a new static value
+        values: list[Edge] = []  # static edges with a new static value
         now = _time.monotonic()
         for c in changes:
             if isinstance(c, SetEdge):
@@ -821,7 +743,7 @@ class FrameGraph:
                             kind = FrameKind.IMAGE if (f == c.parent and c.kind == "projection") \
                                 else FrameKind.SPATIAL
                             g.add_node(f, kind=kind, description=None)
-                    e = _Edge(c.parent, c.child)
+                    e = Edge(c.parent, c.child)
                     g.add_edge(c.parent, c.child, edge=e)
                     self._edge_total += 1
                     parents = True
@@ -896,7 +818,7 @@ class FrameGraph:
                 listener(version)
 
     # -- paths and plans ----------------------------------------------------------
-    def _plan(self, target: str, source: str) -> _Plan:
+    def _plan(self, target: str, source: str) -> Plan:
         key = (target, source)
         plan = self._plans.get(key)
         if plan is not None:
@@ -916,7 +838,7 @@ class FrameGraph:
                     m, path = r
                     if path is None:
                         path = self._tree_path(target, source, images=False)
-                    plan = _Plan.product(path, m, _RIGID)
+                    plan = _answered(Plan.product(path, m, _RIGID))
                     # cached from a pair's second lookup on: one-off pairs in a big tree
                     # would fill the cache, and the garbage collector's scans with it
                     seen = self._seen_once
@@ -933,7 +855,7 @@ class FrameGraph:
             if len(self._paths) > 100_000:
                 self._paths.clear()
             self._paths[key] = path
-        plan = self._plans[key] = self._build_plan(path, key)
+        plan = self._plans[key] = _answered(build_plan(self._g._succ, path, key, self._plan_gen))
         return plan
 
     def _anchor_product(self, target: str, source: str):
@@ -1014,71 +936,13 @@ class FrameGraph:
                 pop(key, None)
             self._anchor_plans = set()
 
-    def _drop_plans_through(self, e: _Edge) -> None:
+    def _drop_plans_through(self, e: Edge) -> None:
         """Drop the cached plans holding ``e``'s static value (caller holds the lock)."""
         if e.plan_gen == self._plan_gen and e.plan_keys:
             pop = self._plans.pop
             for key in e.plan_keys:
                 pop(key, None)
             e.plan_keys = set()
-
-    def _build_plan(self, path: tuple[str, ...], key=None) -> _Plan:
-        """The plan along ``path``; registered as ``key`` on the static edges it holds."""
-        steps: list = []
-        m = mk = None  # the product of the current run of static edges, and its kind
-        fresh = False  # whether m is a new array (not an edge's own matrix)
-        gen = self._plan_gen
-        succ = self._g._succ  # networkx's adjacency dicts: no view objects per hop
-        rank = _RANK
-        for a, b in zip(path, path[1:], strict=False):
-            data = succ[a].get(b)
-            inverted = data is None
-            e: _Edge = (succ[b][a] if inverted else data)["edge"]
-            if e.static is not None:
-                if key is None:
-                    pass  # not cached (check_consistency)
-                elif e.plan_gen == gen:
-                    e.plan_keys.add(key)
-                else:
-                    e.plan_keys, e.plan_gen = {key}, gen
-                if inverted:
-                    inv = e.inverse
-                    if inv is None or inv[0] is not e.static:  # cached per static value
-                        inv = e.inverse = (e.static, *self._edge_matrix(e, e.static, True))
-                    _, m2, k2 = inv
-                else:
-                    m2, k2 = e.static._matrix, e.static._kind
-                if m is None:
-                    m, mk = m2, k2
-                else:  # left to right, as _multiply
-                    m, fresh = m.dot(m2), True
-                    if rank[k2] > rank[mk]:
-                        mk = k2
-            else:
-                if e.history.newest.transform.kind is _PROJ and inverted:
-                    self._edge_matrix(e, e.history.newest.transform, inverted)  # raises
-                if m is not None:
-                    steps.append((m, mk))
-                    m, fresh = None, False
-                steps.append((e, inverted))
-        if m is not None:
-            steps.append((m, mk))
-        elif not steps:
-            m, fresh = np.eye(4), True
-            steps.append((m, TransformKind.RIGID))
-        return _Plan(path, steps, fresh)
-
-    @staticmethod
-    def _edge_matrix(e: _Edge, T: Transform, inverted: bool) -> tuple[np.ndarray, TransformKind]:
-        if not inverted:
-            return T.matrix, T.kind
-        try:
-            inv = T.inverse()
-        except NotInvertibleError as exc:
-            raise NotInvertibleError(
-                f"the path needs the inverse of edge {e.name} ({T.kind.value}), which has none: "
-                f"{exc.message}", parent=e.parent, child=e.child, kind=T.kind.value) from None
-        return inv.matrix, inv.kind
 
     def _find_path(self, target: str, source: str) -> tuple[str, ...]:
         if target == source:
@@ -1257,166 +1121,6 @@ class FrameGraph:
         return False
 
     # -- time ----------------------------------------------------------------------
-    def _evaluate(self, plan: _Plan, time: float | None):
-        now = None
-        default_ttl = self.default_ttl
-        for e in plan.dynamic:
-            ttl = e.ttl if e.ttl is not None else default_ttl
-            if ttl is None:
-                continue
-            if now is None:
-                now = _time.monotonic()
-            if now - e.last_arrival > ttl:
-                age = now - e.last_arrival
-                raise StaleTransformError(
-                    f"edge {e.name} is stale: its last sample arrived {age:.3f} s ago, longer "
-                    f"than its time-to-live of {ttl:g} s", parent=e.parent, child=e.child,
-                    age=age, ttl=ttl)
-        if time is None:
-            dynamic = plan.dynamic
-            time = dynamic[0].history.stamps[-1]
-            for e in dynamic:
-                last = e.history.stamps[-1]
-                if last < time:
-                    time = last
-            for e in dynamic:
-                if e.history.stamps[0] > time:
-                    raise ExtrapolationError(
-                        f"edges on the path {' -> '.join(plan.path)} have no common time: "
-                        f"edge {e.name} has data only from {e.history.first} to "
-                        f"{e.history.last}, but another edge ends at {time}",
-                        parent=e.parent, child=e.child, time=time,
-                        available=[e.history.first, e.history.last])
-        if len(plan.dynamic) > 1:  # several interpolations: float math, one array
-            flat = self._evaluate_quat(plan, time)
-            if flat is None:
-                flat = self._evaluate_flat(plan, time)
-            if flat is not None:
-                return (*flat, time)
-        parts = []
-        for step in plan.steps:
-            e = step[0]
-            if not isinstance(e, _Edge):
-                parts.append(step)
-                continue
-            h = e.history
-            if not (h.stamps and h.stamps[0] <= time <= h.stamps[-1]):
-                side = "past" if time < h.first else "future"
-                raise ExtrapolationError(
-                    f"lookup at time {time} would require extrapolation into the {side} on "
-                    f"edge {e.name}: its samples span [{h.first}, {h.last}]",
-                    parent=e.parent, child=e.child, time=time, available=[h.first, h.last])
-            m, k = h.at(time)
-            if step[1]:
-                m, k = self._edge_matrix(e, Transform._trusted(np.array(m), k), True)
-            parts.append((m, k))
-        m, kind = _multiply(parts)
-        if m is parts[0][0]:
-            m = np.array(m)
-        return m, kind, time
-
-    def _evaluate_quat(self, plan: _Plan, time: float):
-        """:meth:`_evaluate`'s product for paths of rigid and similarity steps only, as
-        unit quaternion, translation and scale in float math (one matrix at the end);
-        None when a step is of another kind. Errors are the general path's."""
-        qsteps = plan.quat_steps
-        if qsteps is None:
-            qsteps = plan.quat_steps = _quat_steps(plan.steps)
-        if qsteps is False:
-            return None
-        if _compose_quat is not None:  # the loop below, in C (framegraph/_speedups.c)
-            out = _empty44()
-            kind = _compose_quat(qsteps, time, out, _SIMILARITY, _RIGID)
-            if kind is not None:
-                return out, kind
-        qx = qy = qz = tx = ty = tz = 0.0
-        qw = sc = 1.0
-        kind = _RIGID
-        for step in qsteps:
-            e = step[0]
-            if e.__class__ is _Edge:
-                h = e.history
-                stamps = h.stamps
-                if not (stamps[0] <= time <= stamps[-1]):
-                    return None  # the general path raises the extrapolation error
-                r = h.at_qts(time)
-                if r is None:
-                    return None
-                x, y, z, w, vx, vy, vz, s, k = r
-                if step[1]:  # walked against its direction: q*, -R(q*) v / s, 1 / s
-                    cx, cy, cz = y * vz - z * vy, z * vx - x * vz, x * vy - y * vx
-                    s = 1.0 / s
-                    vx = -s * (vx - 2.0 * (w * cx - y * cz + z * cy))
-                    vy = -s * (vy - 2.0 * (w * cy - z * cx + x * cz))
-                    vz = -s * (vz - 2.0 * (w * cz - x * cy + y * cx))
-                    x, y, z = -x, -y, -z
-            else:
-                x, y, z, w, vx, vy, vz, s, k = step
-            if k is not kind and k is _SIMILARITY:
-                kind = k
-            # acc = acc o step: t += sc R(q) v, q = q q_step, sc = sc s
-            cx, cy, cz = qy * vz - qz * vy, qz * vx - qx * vz, qx * vy - qy * vx
-            tx += sc * (vx + 2.0 * (qw * cx + qy * cz - qz * cy))
-            ty += sc * (vy + 2.0 * (qw * cy + qz * cx - qx * cz))
-            tz += sc * (vz + 2.0 * (qw * cz + qx * cy - qy * cx))
-            qx, qy, qz, qw = (qw * x + qx * w + qy * z - qz * y, qw * y - qx * z + qy * w + qz * x,
-                              qw * z + qx * y - qy * x + qz * w, qw * w - qx * x - qy * y - qz * z)
-            sc *= s
-        n = 1.0 / _sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
-        x, y, z, w = qx * n, qy * n, qz * n, qw * n
-        xx, yy, zz, xy, xz, yz = x * x, y * y, z * z, x * y, x * z, y * z
-        wx, wy, wz = w * x, w * y, w * z
-        return np.array((
-            sc * (1 - 2 * (yy + zz)), sc * 2 * (xy - wz), sc * 2 * (xz + wy), tx,
-            sc * 2 * (xy + wz), sc * (1 - 2 * (xx + zz)), sc * 2 * (yz - wx), ty,
-            sc * 2 * (xz - wy), sc * 2 * (yz + wx), sc * (1 - 2 * (xx + yy)), tz,
-            0.0, 0.0, 0.0, 1.0)).reshape(4, 4), kind
-
-    def _evaluate_flat(self, plan: _Plan, time: float):
-        """:meth:`_evaluate`'s product in plain float math on the top three rows (no
-        4x4 array per edge: one at the end), for paths of rigid, similarity, affine and
-        projection steps. None when a step needs the general path (a projective matrix,
-        an inverted affine or projection edge); errors are the general path's.
-        """
-        flats = plan.flat_steps
-        if flats is None:
-            flats = plan.flat_steps = _flat_steps(plan.steps)
-        if flats is False:
-            return None
-        acc = None
-        kind = None
-        for step in flats:
-            f, k = step
-            if isinstance(f, _Edge):
-                h = f.history
-                stamps = h.stamps
-                if not (stamps[0] <= time <= stamps[-1]):
-                    return None  # the general path raises the extrapolation error
-                r = h.at_flat(time)
-                if r is None:
-                    return None
-                if k:  # walked against its direction
-                    r = _invert_flat(*r)
-                    if r is None:
-                        return None
-                f, k = r
-            if acc is None:
-                acc, kind = f, k
-                continue
-            if _RANK[k] > _RANK[kind]:
-                kind = k
-            a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11 = acc
-            b0, b1, b2, b3, b4, b5, b6, b7, b8, b9, b10, b11 = f
-            acc = (a0 * b0 + a1 * b4 + a2 * b8, a0 * b1 + a1 * b5 + a2 * b9,
-                   a0 * b2 + a1 * b6 + a2 * b10, a0 * b3 + a1 * b7 + a2 * b11 + a3,
-                   a4 * b0 + a5 * b4 + a6 * b8, a4 * b1 + a5 * b5 + a6 * b9,
-                   a4 * b2 + a5 * b6 + a6 * b10, a4 * b3 + a5 * b7 + a6 * b11 + a7,
-                   a8 * b0 + a9 * b4 + a10 * b8, a8 * b1 + a9 * b5 + a10 * b9,
-                   a8 * b2 + a9 * b6 + a10 * b10, a8 * b3 + a9 * b7 + a10 * b11 + a11)
-        if kind is _PROJ:
-            return np.array(acc).reshape(3, 4), kind
-        return np.array(acc + _LAST_ROW).reshape(4, 4), kind
-
     def _image_lookup(self, image: str, other: str, other_field: str, time) -> LookupResult:
         """``P_image_other`` for project / backproject (``other`` normalized, ``time``
         checked; the caller holds the lock)."""
@@ -1434,98 +1138,17 @@ class FrameGraph:
         return res
 
 
-_LAST_ROW = (0.0, 0.0, 0.0, 1.0)
+def _answered(plan: Plan) -> Plan:
+    """``plan`` with the answer every lookup of it returns, when all its edges are static."""
+    if plan.transform is not None:
+        path = plan.path
+        plan.result = LookupResult(plan.transform, path[0], path[-1], path, None)
+    return plan
+
+
 _ANCHOR_REACH = 1e4  # see FrameGraph._anchor_product
 _CHAIN_MAX = 64  # frames kept per anchor chain (deeper: the tree walk finds the path)
-_RANK = {k: k.rank for k in TransformKind}
-_RIGID, _SIMILARITY = TransformKind.RIGID, TransformKind.SIMILARITY
-
-
-def _flat_steps(steps):
-    """A plan's steps for :meth:`FrameGraph._evaluate_flat`: ``(12 floats, kind)`` per
-    static run, ``(edge, inverted)`` per dynamic edge; False if a run is projective."""
-    out = []
-    for step in steps:
-        if isinstance(step[0], _Edge):
-            out.append(step)
-        elif step[1] is TransformKind.PROJECTIVE:
-            return False
-        else:
-            out.append((tuple(step[0][:3].ravel().tolist()), step[1]))
-    return out
-
-
-def _quat_steps(steps):
-    """A plan's steps for :meth:`FrameGraph._evaluate_quat`: ``(x, y, z, w, tx, ty, tz,
-    s, kind)`` per static run, ``(edge, inverted)`` per dynamic edge; False if a static
-    run is neither rigid nor similarity."""
-    out = []
-    for step in steps:
-        if isinstance(step[0], _Edge):
-            out.append(step)
-            continue
-        m, k = step
-        if k is not _RIGID and k is not _SIMILARITY:
-            return False
-        s = Transform._trusted(np.array(m), k).scale if k is _SIMILARITY else 1.0
-        q = _quat_of(m[:3, :3].tolist(), s)
-        out.append((*q, *m[:3, 3].tolist(), s, k))
-    return out
-
-
-def _invert_flat(f, kind):
-    """Closed-form inverse of a rigid or similarity 3x4 (12 floats); None otherwise."""
-    if kind is not _RIGID and kind is not _SIMILARITY:
-        return None
-    r0, r1, r2, tx, r3, r4, r5, ty, r6, r7, r8, tz = f
-    if kind is _SIMILARITY:  # A = s R: A^-1 = A^T / s^2, s = cbrt(det A)
-        det = (r0 * (r4 * r8 - r5 * r7) - r1 * (r3 * r8 - r5 * r6)
-               + r2 * (r3 * r7 - r4 * r6))
-        c = 1.0 / math.cbrt(det) ** 2
-        r0, r1, r2, r3, r4, r5, r6, r7, r8 = (r0 * c, r1 * c, r2 * c, r3 * c, r4 * c,
-                                              r5 * c, r6 * c, r7 * c, r8 * c)
-    return ((r0, r3, r6, -(r0 * tx + r3 * ty + r6 * tz),
-             r1, r4, r7, -(r1 * tx + r4 * ty + r7 * tz),
-             r2, r5, r8, -(r2 * tx + r5 * ty + r8 * tz)), kind)
-
-
-# FrameNotFoundError's suggestions: difflib compares the missing name with every frame
-# name up to _SUGGEST_ALL frames; in a larger graph only with the few (_SUGGEST_POOL per
-# side) that share the longest prefix or the longest suffix with it.
-_SUGGEST_ALL = 5000
-_SUGGEST_POOL = 100
-
-
-def _close_names(name: str, names) -> list[str]:
-    """Up to three frame names close to ``name`` (a missing frame), best first."""
-    if len(names) <= _SUGGEST_ALL:
-        return difflib.get_close_matches(name, list(names), n=3, cutoff=0.6)
-    pool = dict.fromkeys(_sharing(name, names, False))
-    pool.update(dict.fromkeys(_sharing(name, names, True)))
-    return difflib.get_close_matches(name, list(pool), n=3, cutoff=0.6)
-
-
-def _sharing(name: str, names, suffix: bool) -> list[str]:
-    """The names sharing the longest prefix (or suffix) with ``name``, at most
-    ``_SUGGEST_POOL`` of them; none when no name shares even its first (last) character.
-
-    A binary search on the length shared: each probe scans only the names that share the
-    length proven so far, so a large graph costs a few passes of ``str.startswith``.
-    """
-    lo, hi, best = 0, len(name), names
-    while lo < hi:
-        mid = (lo + hi + 1) // 2
-        if suffix:
-            part = name[-mid:]
-            found = [m for m in best if m.endswith(part)]
-        else:
-            part = name[:mid]
-            found = [m for m in best if m.startswith(part)]
-        if found:
-            lo, best = mid, found
-        else:
-            hi = mid - 1
-    return best[:_SUGGEST_POOL] if lo else []
+_RIGID = TransformKind.RIGID
 
 
 def _frame_kind(kind) -> FrameKind:

@@ -6,6 +6,7 @@ name the same frame; ``"robot1/base_link"`` is one name.
 
 from __future__ import annotations
 
+import difflib
 import re
 
 from .errors import InvalidFrameNameError
@@ -53,3 +54,42 @@ def normalize_frame_name(name, field: str = "frame") -> str:
         _CACHE.clear()
     _CACHE[original] = name
     return name
+
+
+# FrameNotFoundError's suggestions: difflib compares the missing name with every frame
+# name up to _SUGGEST_ALL frames; in a larger graph only with the few (_SUGGEST_POOL per
+# side) that share the longest prefix or the longest suffix with it.
+_SUGGEST_ALL = 5000
+_SUGGEST_POOL = 100
+
+
+def close_names(name: str, names) -> list[str]:
+    """Up to three frame names close to ``name`` (a missing frame), best first."""
+    if len(names) <= _SUGGEST_ALL:
+        return difflib.get_close_matches(name, list(names), n=3, cutoff=0.6)
+    pool = dict.fromkeys(_sharing(name, names, False))
+    pool.update(dict.fromkeys(_sharing(name, names, True)))
+    return difflib.get_close_matches(name, list(pool), n=3, cutoff=0.6)
+
+
+def _sharing(name: str, names, suffix: bool) -> list[str]:
+    """The names sharing the longest prefix (or suffix) with ``name``, at most
+    ``_SUGGEST_POOL`` of them; none when no name shares even its first (last) character.
+
+    A binary search on the length shared: each probe scans only the names that share the
+    length proven so far, so a large graph costs a few passes of ``str.startswith``.
+    """
+    lo, hi, best = 0, len(name), names
+    while lo < hi:
+        mid = (lo + hi + 1) // 2
+        if suffix:
+            part = name[-mid:]
+            found = [m for m in best if m.endswith(part)]
+        else:
+            part = name[:mid]
+            found = [m for m in best if m.startswith(part)]
+        if found:
+            lo, best = mid, found
+        else:
+            hi = mid - 1
+    return best[:_SUGGEST_POOL] if lo else []

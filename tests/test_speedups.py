@@ -15,7 +15,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-import framegraph.graph as graph_module
+import framegraph._plan as graph_module
 from framegraph import ExtrapolationError, FrameGraph, Transform
 
 pytest.importorskip("framegraph._speedups", reason="built without a C compiler")
