@@ -18,7 +18,6 @@ import contextlib
 import math
 import threading
 import time as _time
-from collections import deque
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from enum import StrEnum
@@ -28,6 +27,7 @@ import networkx as nx
 import numpy as np
 
 from . import camera
+from ._paths import bfs_path, no_path, tree_fill, tree_path
 from ._plan import Edge, Plan, build_plan, evaluate
 from ._validation import as_scalar
 from .changes import AddFrame, Change, Journal, RemoveEdge, RemoveFrame, SetEdge
@@ -954,173 +954,18 @@ class FrameGraph:
         return self._bfs_path(target, source)
 
     def _tree_path(self, target: str, source: str, images: bool = True):
-        """Climb from the deeper end to the other's depth, then from both ends together
-        to their common ancestor (every frame has <= 1 parent); None leaves the search
-        to :meth:`_bfs_path` (a cycle of parents, an image on the way). Frames in separate
-        trees raise :class:`NoPathError` at once: no search can connect them."""
-        info = self._tree_info
-        t = info.get(target)
-        if t is None:
-            t = self._tree_fill(target)
-        s = info.get(source)
-        if s is None:
-            s = self._tree_fill(source)
-        if t is False or s is False:
-            return None  # a cycle of parents: leave it to the general search
-        a, b = target, source
-        (pa, da), (pb, db) = t, s
-        up_target, up_source = [a], [b]
-        while da > db:
-            a = pa
-            up_target.append(a)
-            pa, da = info[a]
-        while db > da:
-            b = pb
-            up_source.append(b)
-            pb, db = info[b]
-        while a != b:
-            if pa is None:  # two roots: separate trees (every frame has <= 1 parent)
-                raise self._no_path(target, source, ([a], [b]))
-            a, b = pa, pb
-            up_target.append(a)
-            up_source.append(b)
-            pa, pb = info[a][0], info[b][0]
-        up_source.pop()
-        up_source.reverse()
-        path = (*up_target, *up_source)
-        if images:  # (the caller may know that none is on the way)
-            kinds = self._g._node
-            for n in path[1:-1]:
-                if kinds[n]["kind"] is _IMAGE:
-                    return None
-        return path
+        return tree_path(self._g, self._tree_info, target, source, images)
 
     def _tree_fill(self, node: str):
-        """``(parent, depth)`` of ``node`` and of its uncached ancestors, into the cache."""
-        info, pred = self._tree_info, self._g._pred
-        chain = []
-        on_chain = set()
-        n = node
-        while n not in info:
-            if n in on_chain:  # parents form a cycle
-                for m in chain:
-                    info[m] = False
-                return False
-            chain.append(n)
-            on_chain.add(n)
-            p = pred[n]
-            if not p:
-                info[n] = (None, 0)
-                chain.pop()
-                break
-            n = next(iter(p))
-        above = info[n]
-        if above is False:
-            for m in chain:
-                info[m] = False
-            return False
-        depth = above[1]
-        for m in reversed(chain):
-            depth += 1
-            info[m] = (n, depth)
-            n = m
-        return info[node]
+        return tree_fill(self._g, self._tree_info, node)
 
     def _bfs_path(self, target: str, source: str) -> tuple[str, ...]:
-        """Fewest edges; among equals, the lexicographically smallest frame sequence."""
-        g = self._g
-        nodes = g.nodes
-
-        def neighbours(n):
-            return set(g.pred[n]) | set(g.succ[n])
-
-        dist = {source: 0}
-        frontier = deque([source])
-        found = False
-        while frontier and not found:
-            nxt = deque()
-            for n in frontier:
-                if n != source and nodes[n]["kind"] is FrameKind.IMAGE:
-                    continue  # pixels are a dead end: no edge leaves an image backwards
-                for m in neighbours(n):
-                    if m not in dist:
-                        dist[m] = dist[n] + 1
-                        if m == target:
-                            found = True
-                        nxt.append(m)
-            frontier = nxt
-        if not found:
-            raise self._no_path(target, source)
-        path = [target]
-        node = target
-        while node != source:
-            d = dist[node] - 1
-            node = min(m for m in neighbours(node) if dist.get(m) == d and
-                       (m == source or nodes[m]["kind"] is not FrameKind.IMAGE))
-            path.append(node)
-        return tuple(path)
+        return bfs_path(self._g, target, source, self._multi_parent)
 
     def _no_path(self, target: str, source: str, roots=None) -> NoPathError:
-        """The error for frames without a path between them, naming the roots above each
-        (the ancestors without parents: O(depth) in a tree, never the whole component).
-        ``roots`` may give them when the caller knows them already."""
-        if roots is None:
-            above_t, rt = self._ancestors(target)
-            above_s, rs = self._ancestors(source)
-            # A common ancestor connects them; the search failed, so only through an image
-            # frame. With several parents they may also meet below: search for that.
-            if not above_t.isdisjoint(above_s) or (self._multi_parent
-                                                   and self._connected(target, source)):
-                return NoPathError(
-                    f"no path from {target!r} to {source!r}: they are connected only through "
-                    "an image frame, and a projection cannot be walked backwards",
-                    target=target, source=source)
-        else:
-            rt, rs = roots
-        return NoPathError(
-            f"no path from {target!r} to {source!r}: they are in separate trees (roots "
-            f"{', '.join(map(repr, rt[:5])) or 'none'} vs "
-            f"{', '.join(map(repr, rs[:5])) or 'none'})",
-            target=target, source=source, target_roots=rt, source_roots=rs)
+        return no_path(self._g, target, source, self._multi_parent, roots)
 
-    def _ancestors(self, node: str) -> tuple[set, list]:
-        """``node`` and every frame above it, and those of them without parents (sorted)."""
-        pred = self._g._pred
-        seen = {node}
-        stack = [node]
-        roots = []
-        while stack:
-            n = stack.pop()
-            parents = pred[n]
-            if not parents:
-                roots.append(n)
-            for p in parents:
-                if p not in seen:
-                    seen.add(p)
-                    stack.append(p)
-        return seen, sorted(roots)
-
-    def _connected(self, a: str, b: str) -> bool:
-        """Whether ``a`` and ``b`` are in one component, edges taken either way: a search
-        from both ends in turns, so it ends once the smaller component is exhausted."""
-        pred, succ = self._g._pred, self._g._succ
-        seen = ({a}, {b})
-        stacks = ([a], [b])
-        side = 0
-        while stacks[0] and stacks[1]:
-            mine, other, stack = seen[side], seen[1 - side], stacks[side]
-            n = stack.pop()
-            for nbrs in (pred[n], succ[n]):
-                for m in nbrs:
-                    if m in other:
-                        return True
-                    if m not in mine:
-                        mine.add(m)
-                        stack.append(m)
-            side = 1 - side
-        return False
-
-    # -- time ----------------------------------------------------------------------
+    # -- images --------------------------------------------------------------------
     def _image_lookup(self, image: str, other: str, other_field: str, time) -> LookupResult:
         """``P_image_other`` for project / backproject (``other`` normalized, ``time``
         checked; the caller holds the lock)."""
