@@ -18,14 +18,17 @@ from .errors import NoPathError
 __all__ = ["bfs_path", "no_path", "tree_fill", "tree_path"]
 
 
-def tree_path(g: nx.DiGraph, info: dict, target: str, source: str, images: bool = True):
+def tree_path(g: nx.DiGraph, info: dict, target: str, source: str, images: bool = True,
+              projections: int = 0):
     """The path from ``target`` to ``source`` while every frame has <= 1 parent.
 
     Climbs from the deeper end to the other's depth, then from both ends together to
     their common ancestor, with ``info`` caching ``(parent, depth)`` per frame (see
     :func:`tree_fill`). None leaves the search to :func:`bfs_path` (a cycle of parents,
     or, when ``images``, an image frame on the way). Frames in separate trees raise
-    :class:`NoPathError` at once: no search can connect them.
+    :class:`NoPathError` at once: no search can connect them (``projections``, the
+    number of edges out of image frames, says whether an image may link the trees; the
+    error then says so).
     """
     t = info.get(target)
     if t is None:
@@ -48,7 +51,7 @@ def tree_path(g: nx.DiGraph, info: dict, target: str, source: str, images: bool 
         pb, db = info[b]
     while a != b:
         if pa is None:  # two roots: separate trees (every frame has <= 1 parent)
-            raise no_path(g, target, source, 0, ([a], [b]))
+            raise no_path(g, target, source, 0, None if projections else ([a], [b]), projections)
         a, b = pa, pb
         up_target.append(a)
         up_source.append(b)
@@ -65,8 +68,10 @@ def tree_path(g: nx.DiGraph, info: dict, target: str, source: str, images: bool 
 
 def tree_fill(g: nx.DiGraph, info: dict, node: str):
     """``(parent, depth)`` of ``node`` and of its uncached ancestors, into ``info``;
-    False (for each of them) when the parents above ``node`` form a cycle."""
-    pred = g._pred
+    False (for each of them) when the parents above ``node`` form a cycle. A frame's
+    parent is its spatial one: an image frame above a camera (the projection's parent)
+    is not on any path between spatial frames."""
+    pred, nodes = g._pred, g._node
     chain = []
     on_chain = set()
     n = node
@@ -77,12 +82,16 @@ def tree_fill(g: nx.DiGraph, info: dict, node: str):
             return False
         chain.append(n)
         on_chain.add(n)
-        p = pred[n]
-        if not p:
+        parent = None
+        for p in pred[n]:
+            if nodes[p]["kind"] != "image":
+                parent = p
+                break
+        if parent is None:
             info[n] = (None, 0)
             chain.pop()
             break
-        n = next(iter(p))
+        n = parent
     above = info[n]
     if above is False:
         for m in chain:
@@ -134,18 +143,19 @@ def bfs_path(g: nx.DiGraph, target: str, source: str, multi_parent: int) -> tupl
     return tuple(path)
 
 def no_path(g: nx.DiGraph, target: str, source: str, multi_parent: int,
-            roots=None) -> NoPathError:
+            roots=None, projections: int = 0) -> NoPathError:
     """The error for frames without a path between them, naming the roots above each
     (the ancestors without parents: O(depth) in a tree, never the whole component).
-    ``roots`` may give them when the caller knows them already; ``multi_parent`` is the
-    number of frames with several parents (with none, frames below no common ancestor
-    are in separate trees)."""
+    ``roots`` may give them when the caller knows them already. ``multi_parent`` (frames
+    with several spatial parents) and ``projections`` (edges out of image frames) say
+    whether frames below no common ancestor may still be linked, below them or through
+    an image: only then is there a search, ending with the smaller component."""
     if roots is None:
         above_t, rt = _ancestors(g._pred, target)
         above_s, rs = _ancestors(g._pred, source)
         # A common ancestor connects them; the search failed, so only through an image
         # frame. With several parents they may also meet below: search for that.
-        if not above_t.isdisjoint(above_s) or (multi_parent
+        if not above_t.isdisjoint(above_s) or ((multi_parent or projections)
                                                and _connected(g, target, source)):
             return NoPathError(
                 f"no path from {target!r} to {source!r}: they are connected only through "

@@ -183,7 +183,10 @@ class FrameGraph:
         # recomputes the products through it and leaves every other plan alone.
         self._paths: dict[tuple[str, str], tuple[str, ...]] = {}
         self._plan_gen = 0  # bumped whenever every plan is dropped at once
-        self._multi_parent = 0  # frames with more than one parent (tree walk off if > 0)
+        # frames with more than one spatial parent (the tree walk is off while > 0); an
+        # image frame, the parent of a projection into its camera, does not count
+        self._multi_parent = 0
+        self._projections = 0  # edges out of image frames (they may link separate trees)
         self._edge_total = 0  # networkx counts edges in O(frames); limits need it per write
         # frame -> (parent, depth) while every frame has at most one parent, filled lazily
         # by the tree walk; False for a frame above which parents form a cycle
@@ -194,7 +197,6 @@ class FrameGraph:
         # a new pair below one anchor costs one product (see _anchor_product). Dropped
         # whole on any change of a static value or of the parents; samples keep it.
         self._anchors: dict = {}
-        self._anchor_plans: set = set()  # keys of the plans made from anchors
         self._seen_once: set = set()  # pairs looked up once (see _plan)
         self._version = 0
         self._listeners: list[Callable[[int], None]] = []
@@ -382,7 +384,7 @@ class FrameGraph:
                 with self._lock:
                     e.static, e.ttl = T, None
                     self._drop_plans_through(e)  # plans hold static products
-                    self._drop_anchors()
+                    self._drop_anchors_below(child)
                     self._version += 1
             else:
                 h = e.history
@@ -747,8 +749,11 @@ class FrameGraph:
                     g.add_edge(c.parent, c.child, edge=e)
                     self._edge_total += 1
                     parents = True
-                    if len(g.pred[c.child]) == 2:
-                        self._multi_parent += 1
+                    if g._node[c.parent]["kind"] is _SPATIAL:
+                        if self._spatial_parents(c.child) == 2:
+                            self._multi_parent += 1
+                    else:
+                        self._projections += 1
                     topology = True
                 else:
                     e = data["edge"]
@@ -781,31 +786,34 @@ class FrameGraph:
                     g.add_node(c.name, kind=FrameKind(c.kind), description=c.description)
                 topology = True
             elif isinstance(c, RemoveEdge) and g.has_edge(c.parent, c.child):
-                if len(g.pred[c.child]) == 2:
-                    self._multi_parent -= 1
+                self._forget_parent(c.parent, c.child)
                 g.remove_edge(c.parent, c.child)
                 self._edge_total -= 1
                 topology = parents = True
             elif isinstance(c, RemoveFrame) and c.name in g:
                 for child in list(g.succ[c.name]):
-                    if len(g.pred[child]) == 2:
-                        self._multi_parent -= 1
-                if len(g.pred[c.name]) >= 2:
+                    if child != c.name:  # a self-loop (replayed records) is counted below
+                        self._forget_parent(c.name, child)
+                if self._spatial_parents(c.name) >= 2:
                     self._multi_parent -= 1
+                if g._node[c.name]["kind"] is not _SPATIAL:
+                    self._projections -= len(g._succ[c.name])
                 succ = g._succ[c.name]  # a self-loop (only from replayed records) counts once
                 self._edge_total -= len(g._pred[c.name]) + len(succ) - (c.name in succ)
                 g.remove_node(c.name)
                 topology = parents = True
         if topology:
             self._plans.clear()
-            self._anchor_plans.clear()
             self._paths.clear()
             self._plan_gen += 1
         else:
             for e in values:
                 self._drop_plans_through(e)
-        if topology or parents or values:
-            self._drop_anchors()
+        if topology or parents:
+            self._anchors = {}
+        else:
+            for e in values:
+                self._drop_anchors_below(e.child)
         if parents:
             self._tree_info.clear()
         self._version += 1
@@ -825,13 +833,14 @@ class FrameGraph:
             return plan
         if len(self._plans) > 100_000:
             self._plans.clear()
-            self._anchor_plans.clear()
             self._plan_gen += 1
         path = self._paths.get(key)
         if path is None:
             self._require_frame(target, "target")
             self._require_frame(source, "source")
-            if self._multi_parent == 0 and target != source:
+            succ = self._g._succ
+            if (self._multi_parent == 0 and target != source and source not in succ[target]
+                    and target not in succ[source]):  # (one edge: its own matrix, exactly)
                 # a new pair below one anchor: one product, and the tree walk for the path
                 r = self._anchor_product(target, source)
                 if r is not None:
@@ -845,7 +854,7 @@ class FrameGraph:
                     if key in seen:
                         seen.discard(key)
                         self._plans[key] = plan
-                        self._anchor_plans.add(key)
+                        self._register(key, path)
                     else:
                         if len(seen) > 100_000:
                             seen.clear()
@@ -872,8 +881,8 @@ class FrameGraph:
         anchors = self._anchors
         a = anchors.get(target) or self._fill_anchor(target)
         b = anchors.get(source) or self._fill_anchor(source)
-        if a is None or b is None or a[0] != b[0] or a[3] + b[3] > _ANCHOR_REACH:
-            return None
+        if a is None or b is None or a[0] != b[0] or not a[3] + b[3] <= _ANCHOR_REACH:
+            return None  # (not <=: a NaN reach, from an overflow, is no shortcut either)
         if a[1] is None:  # the target is the anchor
             m = np.array(b[1])
         elif b[1] is None:
@@ -909,7 +918,7 @@ class FrameGraph:
             p = t[0]
             T = None if p is None else succ[p][n]["edge"].static
             if (T is None or T._kind is not _RIGID or nodes[p]["kind"] is not _SPATIAL
-                    or nodes[n]["kind"] is not _SPATIAL):
+                    or nodes[n]["kind"] is not _SPATIAL or not _orthonormal(T._matrix)):
                 a = anchors[n] = (n, None, None, 0.0, (n,))  # an anchor: W is the identity
                 break
             chain.append((n, T._matrix))
@@ -926,15 +935,43 @@ class FrameGraph:
             a = anchors[n] = (anchor, W, inv, abs(x) + abs(y) + abs(z), names)
         return a
 
-    def _drop_anchors(self) -> None:
-        """Forget every anchor and the plans made from them (caller holds the lock)."""
-        if self._anchors:
-            self._anchors = {}
-        if self._anchor_plans:
-            pop = self._plans.pop
-            for key in self._anchor_plans:
-                pop(key, None)
-            self._anchor_plans = set()
+    def _drop_anchors_below(self, child: str) -> None:
+        """Forget the anchor entries that may hold the value of an edge into ``child``:
+        those of ``child`` and of the frames below it that have one (an entry implies
+        one for each frame above it, up to its anchor). Caller holds the lock."""
+        anchors = self._anchors
+        if not anchors:
+            return
+        succ = self._g._succ
+        stack = [child]
+        while stack:
+            n = stack.pop()
+            if anchors.pop(n, None) is not None:
+                stack.extend(succ[n])
+
+    def _register(self, key, path) -> None:
+        """Register the cached plan ``key`` on the static edges of ``path`` (so that a new
+        value of any of them drops it, as for the plans of :func:`build_plan`)."""
+        succ, gen = self._g._succ, self._plan_gen
+        for a, b in zip(path, path[1:], strict=False):
+            data = succ[a].get(b)
+            e = (succ[b][a] if data is None else data)["edge"]
+            if e.plan_gen == gen:
+                e.plan_keys.add(key)
+            else:
+                e.plan_keys, e.plan_gen = {key}, gen
+
+    def _spatial_parents(self, name: str) -> int:
+        nodes = self._g._node
+        return sum(1 for p in self._g._pred[name] if nodes[p]["kind"] is _SPATIAL)
+
+    def _forget_parent(self, parent: str, child: str) -> None:
+        """Update the counters for the edge ``parent -> child`` about to go."""
+        if self._g._node[parent]["kind"] is _SPATIAL:
+            if self._spatial_parents(child) == 2:
+                self._multi_parent -= 1
+        else:
+            self._projections -= 1
 
     def _drop_plans_through(self, e: Edge) -> None:
         """Drop the cached plans holding ``e``'s static value (caller holds the lock)."""
@@ -948,13 +985,22 @@ class FrameGraph:
         if target == source:
             return (target,)
         if self._multi_parent == 0:
-            path = self._tree_path(target, source)
-            if path is not None:
-                return path
+            kinds = self._g._node
+            if kinds[target]["kind"] is _IMAGE:  # the image of one camera: through it
+                cameras = self._g._succ[target]
+                if len(cameras) == 1 and kinds[source]["kind"] is _SPATIAL:
+                    (camera,) = cameras
+                    path = self._tree_path(camera, source)
+                    if path is not None:
+                        return (target, *path)
+            elif kinds[source]["kind"] is _SPATIAL:
+                path = self._tree_path(target, source)
+                if path is not None:
+                    return path
         return self._bfs_path(target, source)
 
     def _tree_path(self, target: str, source: str, images: bool = True):
-        return tree_path(self._g, self._tree_info, target, source, images)
+        return tree_path(self._g, self._tree_info, target, source, images, self._projections)
 
     def _tree_fill(self, node: str):
         return tree_fill(self._g, self._tree_info, node)
@@ -963,7 +1009,7 @@ class FrameGraph:
         return bfs_path(self._g, target, source, self._multi_parent)
 
     def _no_path(self, target: str, source: str, roots=None) -> NoPathError:
-        return no_path(self._g, target, source, self._multi_parent, roots)
+        return no_path(self._g, target, source, self._multi_parent, roots, self._projections)
 
     # -- images --------------------------------------------------------------------
     def _image_lookup(self, image: str, other: str, other_field: str, time) -> LookupResult:
@@ -989,6 +1035,17 @@ def _answered(plan: Plan) -> Plan:
         path = plan.path
         plan.result = LookupResult(plan.transform, path[0], path[-1], path, None)
     return plan
+
+
+def _orthonormal(m: np.ndarray) -> bool:
+    """Whether the rotation of a rigid matrix is orthonormal to rounding (|R^T R - I| <=
+    1e-13). A rigid edge may be off by up to 1e-6 (calibration data); inverting W by its
+    transpose would spread that error to every pair below it, so such an edge ends an
+    anchor's run instead."""
+    a, b, c, _, d, e, f, _, g, h, i, _ = m[:3].ravel().tolist()
+    return (abs(a * a + d * d + g * g - 1.0) <= 1e-13 and abs(b * b + e * e + h * h - 1.0) <= 1e-13
+            and abs(c * c + f * f + i * i - 1.0) <= 1e-13 and abs(a * b + d * e + g * h) <= 1e-13
+            and abs(a * c + d * f + g * i) <= 1e-13 and abs(b * c + e * f + h * i) <= 1e-13)
 
 
 _ANCHOR_REACH = 1e4  # see FrameGraph._anchor_product

@@ -401,3 +401,75 @@ def test_one_off_pairs_do_not_fill_the_plan_cache():
     for t, s in pairs:
         g.lookup(t, s)
     assert len(g._plans) >= len(pairs)  # looked up again: now they are kept
+
+
+def test_an_imprecise_rigid_edge_does_not_spread_to_the_pairs_below_it():
+    """A rigid edge may be off orthonormal by up to 1e-6 (7-digit calibration data).
+    Pairs below it whose own path does not hold it must not see that error."""
+    rng = np.random.default_rng(12)
+    off = random_rigid(rng)
+    off[0, 1] += 4e-7  # not orthonormal, but still rigid within the 1e-6 tolerance
+    edges = {("map", "A"): off, ("A", "C"): random_rigid(rng), ("A", "D"): random_rigid(rng),
+             ("D", "E"): random_rigid(rng)}
+    g = build(edges)
+    assert g.edge("map", "A").transform.kind.value == "rigid"
+    und = nx.Graph(list(edges))
+    for t, s in [("C", "D"), ("C", "E"), ("E", "C"), ("A", "E"), ("map", "E"), ("E", "map")]:
+        path = tuple(nx.shortest_path(und, t, s))
+        for _ in range(2):  # computed, then cached
+            res = g.lookup(t, s)
+            assert res.path == path
+            close(res.matrix, product_along(edges, path), atol=1e-12 if "map" not in path
+                  else 1e-6)
+
+
+def test_a_lookup_of_one_edge_is_its_matrix_exactly():
+    edges, rng = random_tree(40, seed=13, flip=0.0)
+    g = build(edges)
+    g.lookup("f000", "f020")  # anchors filled
+    for (p, c), m in list(edges.items())[::3]:
+        assert np.array_equal(g.lookup(p, c).matrix, m)
+
+
+def test_an_overflowing_anchor_does_not_poison_the_pairs_below_it():
+    c = s = np.sqrt(0.5)
+    A = np.eye(4)
+    A[0, 3] = -1e308
+    B = np.eye(4)
+    B[:2, :2] = [[c, -s], [s, c]]
+    B[0, 3] = -1e308  # W_B overflows ...
+    C = np.eye(4)
+    C[:2, 3] = [1.5e308, -1.5e308]  # ... and W_C is inf - inf
+    D = np.eye(4)
+    D[:2, 3] = [1.5e308, -1.5e308 + 1e293]
+    edges = {("root", "A"): A, ("A", "B"): B, ("B", "C"): C, ("B", "D"): D}
+    g = build(edges)
+    with np.errstate(all="ignore"):
+        res = g.lookup("C", "D")
+        want = product_along(edges, ("C", "B", "D"))
+    assert np.isfinite(res.matrix).all()
+    np.testing.assert_array_equal(res.matrix, want)
+
+
+def test_a_static_write_keeps_the_cached_answers_that_do_not_hold_it():
+    edges, rng = random_tree(300, seed=14, flip=0.0)
+    g = build(edges)
+    und = nx.Graph(list(edges))
+    names = sorted(und)
+    pairs = [(str(a), str(b)) for a, b in rng.choice(names, (60, 2)) if a != b]
+    first = {p: (g.lookup(*p), g.lookup(*p))[1] for p in pairs}  # cached from the 2nd on
+    key = list(edges)[int(rng.integers(0, len(edges)))]
+    edges[key] = random_rigid(rng)
+    g.set_transform(*key, edges[key])  # one static edge, republished
+    kept = 0
+    for p, before in first.items():
+        path = tuple(nx.shortest_path(und, *p))
+        res = g.lookup(*p)
+        close(res.matrix, product_along(edges, path), atol=1e-9)
+        held = any({a, b} == set(key) for a, b in zip(path, path[1:], strict=False))
+        if not held:
+            assert res is before  # untouched: still the cached answer
+            kept += 1
+        else:
+            assert res is not before
+    assert kept > 0

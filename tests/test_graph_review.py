@@ -23,6 +23,7 @@ from framegraph import (
     InvalidInputError,
     InvalidTransformError,
     NoPathError,
+    NotInvertibleError,
     Transform,
 )
 
@@ -566,3 +567,44 @@ def test_backproject_onto_a_known_plane_still_hits_it(camera_graph):
                                     plane=("world", [0, 0, 1, 0]))
     assert hits.hit.all()
     close(hits.points[:, 2], [0.0])
+
+
+def test_a_camera_projection_keeps_the_tree_walk(monkeypatch):
+    """An image frame is the parent of its camera (the projection edge), but not a parent
+    on any path between spatial frames: one camera must not switch the tree walk off."""
+    g = FrameGraph()
+    for i in range(1, 60):
+        g.set_transform(f"f{(i - 1) // 2}", f"f{i}", rigid(t=[0.1 * i, 0, 0]))
+    g.set_transform("f10_image", "f10", K_matrix())
+    g.set_transform("f11_image", "f11", K_matrix())
+
+    def no_bfs(target, source):
+        raise AssertionError(f"searched for {target} -> {source}")
+
+    monkeypatch.setattr(g, "_bfs_path", no_bfs)
+    und = nx.Graph([(e.parent, e.child) for e in g.edges()])
+    for t, s in [("f40", "f55"), ("f10", "f3"), ("f10_image", "f41"), ("f11_image", "f11")]:
+        res = g.lookup(t, s)
+        assert res.path == tuple(nx.shortest_path(und, t, s))
+    monkeypatch.undo()
+    with pytest.raises((NoPathError, NotInvertibleError), match="projection"):
+        g.lookup("f41", "f10_image")  # into the camera from its pixels: no inverse
+    with pytest.raises(NotInvertibleError, match="f11_image -> f11 .projection."):
+        g.lookup("f10_image", "f11_image")  # pixels of one camera from another's
+
+
+def test_removing_a_frame_with_a_replayed_self_loop_keeps_the_parent_count():
+    from framegraph.changes import RemoveFrame, SetEdge
+
+    g = FrameGraph()
+    g.set_transform("p", "x", rigid(t=[1, 0, 0]))
+    g.apply_changes([SetEdge("x", "x", np.eye(4), "rigid")])  # only from replayed records
+    g.apply_changes([RemoveFrame("x")])
+    # a frame with two parents: the fewest edges, not a walk up one parent
+    g.set_transform("w", "a", rigid(t=[1, 0, 0]))
+    g.set_transform("a", "m", rigid(t=[0, 1, 0]))
+    g.set_transform("w", "b", rigid(t=[0, 0, 1]))
+    g.set_transform("b", "m", rigid(t=[2, 0, 0]))
+    g.set_transform("m", "z", rigid(t=[0, 3, 0]))
+    assert g.lookup("z", "b").path == ("z", "m", "b")
+    assert g.lookup("b", "z").path == ("b", "m", "z")
