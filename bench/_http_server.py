@@ -11,7 +11,11 @@ frames A..E, table, camera, image) and adds, to that same app and process:
 * ``POST /bench/echo``: the request body as is, with its Content-Type (the floor for a
   large body: reading it and writing it back).
 
-These routes exist only here; the service (``api/``) has none. ``--profile FILE``
+It also adds one dynamic edge ``E -> robot`` to that app's graph (:func:`add_dynamic_edge`:
+101 samples at 0.0, 0.1, ..., 10.0 s of a rigid motion), so that ``GET
+/lookup?target=A&source=robot&time=t`` is a 5-edge path, the last one interpolated.
+
+These routes and the edge exist only here; the service (``api/``) has none. ``--profile FILE``
 runs the server under cProfile and writes the stats to FILE when it stops (SIGTERM or
 SIGINT); ``bench/http.py --profile`` uses it.
 """
@@ -20,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import cProfile
+import math
 import signal
 import sys
 from pathlib import Path
@@ -37,13 +42,24 @@ from fastapi.responses import Response  # noqa: E402
 
 from api import Settings, create_app  # noqa: E402
 from api.routers._common import json_response  # noqa: E402
+from framegraph.transform import Transform  # noqa: E402
 from framegraph.wire import lookup_to_wire  # noqa: E402
 
 LOOKUP = ("A", "E")
 
 
+def add_dynamic_edge(graph) -> None:
+    """``E -> robot``: 101 samples, every 0.1 s from 0 to 10 s (the default
+    ``cache_duration`` keeps them all), of a turning and moving rigid body."""
+    for k in range(101):
+        t = k / 10
+        T = Transform.from_rpy([0.3 * t, 0.2 * math.sin(t), 0.5 * t], [t, 0.5 * t, 1.0])
+        graph.set_transform("E", "robot", T, t)
+
+
 def build_app():
     app = create_app(Settings(store=":memory:", demo=True))
+    add_dynamic_edge(app.state.graph)
     # the same bytes the lookup endpoint would send, computed once
     answer = json_response(lookup_to_wire(app.state.graph.lookup(*LOOKUP))).body
     constant = b"{" + b" " * (len(answer) - 2) + b"}"

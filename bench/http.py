@@ -15,6 +15,13 @@ measures, in one run:
    /bench/constant``, which answers a precomputed body of the same length from the same
    process. Requests per second, p50 and p99 latency; the figure is the ratio
    lookup / constant. Target: lookup >= 50% of the bare endpoint's throughput.
+   With them, in the same rounds and with the same connections, **dynamic** lookups
+   ``GET /lookup?target=A&source=robot&time=t`` (the 4 static edges plus the server's
+   interpolated edge ``E -> robot``), ``t`` cycling through 1,000 distinct times, so
+   every answer is computed (a static answer is served from a cached JSON body).
+   Target: a dynamic lookup within 1.3x of a static one (requests/s static / dynamic).
+   The table also gives the server process's CPU time per request (user + system, from
+   ``/proc`` on Linux): the server is the bottleneck when its ratios match requests/s.
 2. **10^6 points**: ``POST /points`` with a .npy body (and ``Accept: application/x-npy``)
    against ``POST /bench/echo`` of the same bytes, both sent and received as
    pre-built bytes with one ``httpx.Client``; also ``Client.transform_points`` end to end
@@ -68,6 +75,10 @@ SERVER = Path(__file__).with_name("_http_server.py")
 NPY = "application/x-npy"
 LOOKUP_PATH = "/lookup?target=A&source=E"
 CONSTANT_PATH = "/bench/constant"
+# the bench server's dynamic edge E -> robot has samples from 0 to 10 s
+DYNAMIC_PATHS = [f"/lookup?target=A&source=robot&time={0.05 + k * 0.0099:.4f}"
+                 for k in range(1000)]
+DYNAMIC_TARGET = 1.3  # a dynamic lookup within 1.3x of a static one
 
 
 # ----------------------------------------------------------------------------- server
@@ -97,7 +108,7 @@ def serve(profile: str | None = None):
             if time.monotonic() > deadline:
                 raise SystemExit("bench server did not answer /health within 30 s")
             time.sleep(0.05)
-        yield url, port
+        yield url, port, proc.pid
     finally:
         proc.terminate()
         try:
@@ -108,11 +119,13 @@ def serve(profile: str | None = None):
 
 
 # ----------------------------------------------------------------------------- load
-async def _raw_worker(port: int, request: bytes, remaining: list[int], lat: list[float]):
+async def _raw_worker(port: int, requests: list[bytes], remaining: list[int],
+                      lat: list[float]):
     reader, writer = await asyncio.open_connection("127.0.0.1", port)
     try:
         while remaining[0] > 0:
             remaining[0] -= 1
+            request = requests[remaining[0] % len(requests)]
             t0 = time.perf_counter()
             writer.write(request)
             head = await reader.readuntil(b"\r\n\r\n")
@@ -127,28 +140,31 @@ async def _raw_worker(port: int, request: bytes, remaining: list[int], lat: list
         writer.close()
 
 
-async def _httpx_worker(client: httpx.AsyncClient, path: str, remaining: list[int],
+async def _httpx_worker(client: httpx.AsyncClient, paths: list[str], remaining: list[int],
                         lat: list[float]):
     while remaining[0] > 0:
         remaining[0] -= 1
+        path = paths[remaining[0] % len(paths)]
         t0 = time.perf_counter()
         r = await client.get(path)
         lat.append(time.perf_counter() - t0)
         r.raise_for_status()
 
 
-async def _load(port: int, path: str, conc: int, total: int, kind: str) -> dict:
+async def _load(port: int, path: str | list[str], conc: int, total: int, kind: str) -> dict:
+    """Send ``total`` GETs over ``conc`` connections; a list of paths is cycled through."""
+    paths = [path] if isinstance(path, str) else path
     remaining = [total]
     lat: list[float] = []
     t0 = time.perf_counter()
     if kind == "raw":
-        req = f"GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n".encode()
-        await asyncio.gather(*(_raw_worker(port, req, remaining, lat) for _ in range(conc)))
+        reqs = [f"GET {p} HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n".encode() for p in paths]
+        await asyncio.gather(*(_raw_worker(port, reqs, remaining, lat) for _ in range(conc)))
     else:
         limits = httpx.Limits(max_connections=conc, max_keepalive_connections=conc)
         async with httpx.AsyncClient(base_url=f"http://127.0.0.1:{port}",
                                      limits=limits) as c:
-            await asyncio.gather(*(_httpx_worker(c, path, remaining, lat)
+            await asyncio.gather(*(_httpx_worker(c, paths, remaining, lat)
                                    for _ in range(conc)))
     wall = time.perf_counter() - t0
     lat.sort()
@@ -156,23 +172,72 @@ async def _load(port: int, path: str, conc: int, total: int, kind: str) -> dict:
             "p99": lat[min(len(lat) - 1, int(len(lat) * 0.99))] * 1e3}
 
 
-def bench_lookups(port: int, args) -> list[dict]:
+_ENDPOINTS = {"lookup": LOOKUP_PATH, "dynamic": DYNAMIC_PATHS, "constant": CONSTANT_PATH}
+
+
+def _cpu_seconds(pid: int) -> float | None:
+    """User + system CPU seconds of process ``pid`` so far (Linux ``/proc``; else None)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def bench_lookups(port: int, pid: int, args) -> list[dict]:
     rows = []
+    names = list(_ENDPOINTS)
     for conc in args.concurrency:
-        runs = {"lookup": [], "constant": []}
-        asyncio.run(_load(port, LOOKUP_PATH, conc, 300, args.client))     # warm-up
-        asyncio.run(_load(port, CONSTANT_PATH, conc, 300, args.client))
+        runs = {name: [] for name in names}
+        for path in _ENDPOINTS.values():  # warm-up
+            asyncio.run(_load(port, path, conc, 300, args.client))
         for r in range(args.rounds):
-            order = ("lookup", "constant") if r % 2 == 0 else ("constant", "lookup")
+            # rotate the order, so that a change of load hits every endpoint alike
+            order = names[r % len(names):] + names[:r % len(names)]
             for name in order:
-                path = LOOKUP_PATH if name == "lookup" else CONSTANT_PATH
-                runs[name].append(asyncio.run(_load(port, path, conc, args.requests,
-                                                    args.client)))
-        med = {name: {k: statistics.median(x[k] for x in rs) for k in ("rps", "p50", "p99")}
+                cpu0 = _cpu_seconds(pid)
+                run = asyncio.run(_load(port, _ENDPOINTS[name], conc, args.requests,
+                                        args.client))
+                cpu1 = _cpu_seconds(pid)
+                # the server's CPU time per request (where the difference between
+                # the endpoints is, if its ratios match those of requests/s)
+                run["cpu"] = None if cpu0 is None else (cpu1 - cpu0) / args.requests * 1e6
+                runs[name].append(run)
+        med = {name: {k: (None if rs[0][k] is None else statistics.median(x[k] for x in rs))
+                      for k in ("rps", "p50", "p99", "cpu")}
                for name, rs in runs.items()}
         rows.append({"conc": conc, **med,
-                     "ratio": med["lookup"]["rps"] / med["constant"]["rps"]})
+                     "ratio": med["lookup"]["rps"] / med["constant"]["rps"],
+                     "dyn_ratio": med["lookup"]["rps"] / med["dynamic"]["rps"],
+                     "dyn_p50_ratio": med["dynamic"]["p50"] / med["lookup"]["p50"]})
     return rows
+
+
+def check_dynamic(url: str) -> int:
+    """Check dynamic answers against the batch kernels; return the answers' mean size.
+
+    The rigid parts (quaternion, RPY) a dynamic answer carries are computed in float math
+    by ``framegraph.wire``; here they are recomputed from the answer's matrix with
+    ``Transform.as_quaternion`` and ``euler_from_quat`` (numpy) and must agree to 1e-12.
+    """
+    from framegraph.rotations import euler_from_quat
+    from framegraph.transform import Transform
+
+    sizes = []
+    with httpx.Client(base_url=url) as h:
+        for path in DYNAMIC_PATHS[::50]:
+            r = h.get(path)
+            r.raise_for_status()
+            sizes.append(len(r.content))
+            a = r.json()
+            T = Transform(a["matrix"], "rigid")
+            q = T.as_quaternion()
+            want = [*T.translation, *q, *euler_from_quat("xyz", q, warn=False)]
+            got = [*a["translation"], *(a["quaternion"][k] for k in "xyzw"), *a["rpy"]]
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-12, err_msg=path)
+            assert a["time"] == float(path.rsplit("=", 1)[1]) and a["path"][-1] == "robot"
+    return round(statistics.mean(sizes))
 
 
 # ----------------------------------------------------------------------------- points
@@ -242,22 +307,26 @@ def bench_points(url: str, args) -> dict:
 
 
 # ----------------------------------------------------------------------------- report
-def print_report(url: str, lookups: list[dict], pts: dict, args, lookup_bytes: int) -> bool:
+def print_report(url: str, lookups: list[dict], pts: dict, args, lookup_bytes: int,
+                 dynamic_bytes: int) -> bool:
     print(f"framegraph HTTP bench: {SERVER.name} at {url} (uvicorn, 1 worker, h11), "
           f"client {args.client}; {os.cpu_count()} CPUs, load average "
           f"{os.getloadavg()[0]:.2f}, OPENBLAS_NUM_THREADS="
           f"{os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}")
     print()
     print(f"Lookups: GET {LOOKUP_PATH} vs GET {CONSTANT_PATH} (both {lookup_bytes} bytes), "
-          f"{args.requests} requests per run, median of {args.rounds} runs")
+          f"{args.requests} requests per run, median of {args.rounds} runs; dynamic: GET "
+          f"/lookup?target=A&source=robot&time=t, {len(DYNAMIC_PATHS):,} distinct t in turn "
+          f"(~{dynamic_bytes} bytes), in the same rounds")
     print()
-    print("| endpoint | connections | requests/s | p50 ms | p99 ms |")
-    print("|---|---:|---:|---:|---:|")
+    print("| endpoint | connections | requests/s | p50 ms | p99 ms | server CPU us/request |")
+    print("|---|---:|---:|---:|---:|---:|")
     for row in lookups:
-        for name in ("lookup", "constant"):
+        for name in ("lookup", "dynamic", "constant"):
             m = row[name]
+            cpu = "-" if m["cpu"] is None else f"{m['cpu']:.0f}"
             print(f"| {name} | {row['conc']} | {m['rps']:,.0f} | {m['p50']:.2f} | "
-                  f"{m['p99']:.2f} |")
+                  f"{m['p99']:.2f} | {cpu} |")
     print()
     n = pts["n"]
     print(f"{n:,} points, (N, 3) float64: .npy {pts['npy_mb']:.1f} MB, JSON "
@@ -281,11 +350,24 @@ def print_report(url: str, lookups: list[dict], pts: dict, args, lookup_bytes: i
         print(f"{'PASS' if hit else 'MISS'}  lookup >= 50% of bare endpoint throughput at "
               f"{row['conc']} connections: {row['ratio']:.0%} "
               f"({row['lookup']['rps']:,.0f} vs {row['constant']['rps']:,.0f} req/s)")
+    for row in lookups:
+        hit = row["dyn_ratio"] <= DYNAMIC_TARGET
+        ok &= hit
+        print(f"{'PASS' if hit else 'MISS'}  dynamic lookup within {DYNAMIC_TARGET}x of a static "
+              f"one at {row['conc']} connections: {row['dyn_ratio']:.2f}x requests/s "
+              f"({row['dynamic']['rps']:,.0f} vs {row['lookup']['rps']:,.0f}), p50 "
+              f"{row['dyn_p50_ratio']:.2f}x ({row['dynamic']['p50']:.2f} vs "
+              f"{row['lookup']['p50']:.2f} ms)" + _cpu_ratio(row))
     r = pts["points_npy"] / pts["echo_npy"]
     ok &= r < 3
     print(f"{'PASS' if r < 3 else 'MISS'}  {n:,} points as .npy < 3x a bare echo of the same "
           f"bytes: {r:.2f}x ({pts['points_npy']:.3f} s vs {pts['echo_npy']:.3f} s)")
     return ok
+
+
+def _cpu_ratio(row: dict) -> str:
+    d, s = row["dynamic"]["cpu"], row["lookup"]["cpu"]
+    return "" if d is None or not s else f", server CPU {d / s:.2f}x ({d:.0f} vs {s:.0f} us)"
 
 
 def profile(args) -> None:
@@ -296,7 +378,7 @@ def profile(args) -> None:
     """
     with tempfile.TemporaryDirectory() as tmp:
         stats_file = os.path.join(tmp, "server.prof")
-        with serve(stats_file) as (url, port):
+        with serve(stats_file) as (url, port, _pid):
             asyncio.run(_load(port, LOOKUP_PATH, 8, 300, "raw"))  # warm-up
             asyncio.run(_load(port, LOOKUP_PATH, 8, args.requests, "raw"))
         print()
@@ -376,13 +458,14 @@ def main() -> int:
         if "numpy" in sys.modules:  # this process: re-exec so the setting applies here too
             os.execv(sys.executable, [sys.executable, *sys.argv[:1],
                                       *_without_blas_flag(sys.argv[1:])])
-    with serve() as (url, port):
+    with serve() as (url, port, pid):
         a = httpx.get(url + LOOKUP_PATH).content
         b = httpx.get(url + CONSTANT_PATH).content
         assert len(a) == len(b), (len(a), len(b))
-        lookups = bench_lookups(port, args)
+        dynamic_bytes = check_dynamic(url)
+        lookups = bench_lookups(port, pid, args)
         pts = bench_points(url, args)
-    ok = print_report(url, lookups, pts, args, len(a))
+    ok = print_report(url, lookups, pts, args, len(a), dynamic_bytes)
     if args.profile:
         profile(args)
     return 0 if ok else 1

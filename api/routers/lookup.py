@@ -22,7 +22,7 @@ _NOT_YET = (FrameNotFoundError, NoPathError, ExtrapolationError)
 
 # JSON answers of static lookups (every edge on the path static, time None), keyed by the
 # exact matrix bytes: the same pair asked again is answered without recomputing the
-# quaternion and RPY (rigid_parts costs ~10x the lookup). A changed edge gives a new key.
+# quaternion, RPY and JSON (~25 us; the lookup ~0.2 us). A changed edge gives a new key.
 _STATIC_ANSWERS: dict[tuple, bytes] = {}
 _STATIC_ANSWERS_MAX = 4096
 
