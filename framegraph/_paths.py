@@ -104,12 +104,13 @@ def tree_fill(g: nx.DiGraph, info: dict, node: str):
         n = m
     return info[node]
 
-def bfs_path(g: nx.DiGraph, target: str, source: str, multi_parent: int) -> tuple[str, ...]:
+def bfs_path(g: nx.DiGraph, target: str, source: str, multi_parent: int,
+             projections: int = 0) -> tuple[str, ...]:
     """Fewest edges; among equals, the lexicographically smallest frame sequence.
 
     Edges are walked either way, but never out of an image frame (a projection cannot
-    be walked backwards). ``multi_parent`` (frames with several parents) goes to
-    :func:`no_path` when the search fails.
+    be walked backwards). ``multi_parent`` and ``projections`` go to :func:`no_path`
+    when the search fails.
     """
     nodes, pred, succ = g._node, g._pred, g._succ  # adjacency dicts: no view objects
 
@@ -132,7 +133,7 @@ def bfs_path(g: nx.DiGraph, target: str, source: str, multi_parent: int) -> tupl
                     nxt.append(m)
         frontier = nxt
     if not found:
-        raise no_path(g, target, source, multi_parent)
+        raise no_path(g, target, source, multi_parent, None, projections)
     path = [target]
     node = target
     while node != source:

@@ -735,6 +735,7 @@ class FrameGraph:
         topology = False
         parents = False  # the parent structure changed (the tree walk's cache goes)
         values: list[Edge] = []  # static edges with a new static value
+        recount = False
         now = _time.monotonic()
         for c in changes:
             if isinstance(c, SetEdge):
@@ -779,6 +780,9 @@ class FrameGraph:
                         e.ttl = c.ttl
             elif isinstance(c, AddFrame):
                 if c.name in g:
+                    if (g._node[c.name]["kind"] is not FrameKind(c.kind)
+                            and (g._pred[c.name] or g._succ[c.name])):
+                        recount = parents = True  # only replayed records get here
                     g.nodes[c.name]["kind"] = FrameKind(c.kind)
                     if c.description is not None:
                         g.nodes[c.name]["description"] = c.description
@@ -796,12 +800,16 @@ class FrameGraph:
                         self._forget_parent(c.name, child)
                 if self._spatial_parents(c.name) >= 2:
                     self._multi_parent -= 1
-                if g._node[c.name]["kind"] is not _SPATIAL:
-                    self._projections -= len(g._succ[c.name])
+                nodes = g._node
+                self._projections -= sum(1 for p in g._pred[c.name]  # projections into it
+                                         if nodes[p]["kind"] is not _SPATIAL)
                 succ = g._succ[c.name]  # a self-loop (only from replayed records) counts once
                 self._edge_total -= len(g._pred[c.name]) + len(succ) - (c.name in succ)
                 g.remove_node(c.name)
                 topology = parents = True
+        if recount:  # a frame with edges changed kind: count both again, from scratch
+            self._multi_parent = sum(self._spatial_parents(n) >= 2 for n in g._node)
+            self._projections = sum(1 for a, _ in g.edges() if g._node[a]["kind"] is not _SPATIAL)
         if topology:
             self._plans.clear()
             self._paths.clear()
@@ -990,7 +998,10 @@ class FrameGraph:
                 cameras = self._g._succ[target]
                 if len(cameras) == 1 and kinds[source]["kind"] is _SPATIAL:
                     (camera,) = cameras
-                    path = self._tree_path(camera, source)
+                    try:
+                        path = self._tree_path(camera, source)
+                    except NoPathError:
+                        raise self._no_path(target, source) from None  # (names the image)
                     if path is not None:
                         return (target, *path)
             elif kinds[source]["kind"] is _SPATIAL:
@@ -1006,7 +1017,7 @@ class FrameGraph:
         return tree_fill(self._g, self._tree_info, node)
 
     def _bfs_path(self, target: str, source: str) -> tuple[str, ...]:
-        return bfs_path(self._g, target, source, self._multi_parent)
+        return bfs_path(self._g, target, source, self._multi_parent, self._projections)
 
     def _no_path(self, target: str, source: str, roots=None) -> NoPathError:
         return no_path(self._g, target, source, self._multi_parent, roots, self._projections)

@@ -608,3 +608,58 @@ def test_removing_a_frame_with_a_replayed_self_loop_keeps_the_parent_count():
     g.set_transform("m", "z", rigid(t=[0, 3, 0]))
     assert g.lookup("z", "b").path == ("z", "m", "b")
     assert g.lookup("b", "z").path == ("b", "m", "z")
+
+
+def _recount(g):
+    nodes = g._g._node
+    spatial_parents = {n: sum(nodes[p]["kind"] == "spatial" for p in g._g._pred[n])
+                       for n in nodes}
+    return (sum(c >= 2 for c in spatial_parents.values()),
+            sum(nodes[a]["kind"] == "image" for a, _ in g._g.edges()))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_parent_and_projection_counts_survive_every_write(seed):
+    """The tree walk is on while no frame has two spatial parents, and the "linked through
+    an image" check while there are projections: both counts are kept per write."""
+    rng = np.random.default_rng(seed)
+    g = FrameGraph()
+    spatial = [f"s{i}" for i in range(12)]
+    images = [f"img{i}" for i in range(3)]
+    for step in range(250):
+        op = int(rng.integers(0, 7))
+        a, b = (str(x) for x in rng.choice(spatial, 2, replace=False))
+        if op in (0, 1):
+            g.set_transform(a, b, rigid(t=rng.normal(size=3)), reparent=bool(op))
+        elif op == 2:
+            g.set_transform(str(rng.choice(images)), b, K_matrix())
+        elif op == 3 and g.edge_count:
+            e = g.edges()[int(rng.integers(0, g.edge_count))]
+            g.remove_transform(e.parent, e.child)
+        elif op == 4:
+            victim = str(rng.choice(spatial + images))
+            if victim in g:
+                g.remove_frame(victim)
+        elif op == 5:
+            g.set_transforms([(a, b, rigid(t=[1, 0, 0])), (str(rng.choice(images)), a,
+                                                           K_matrix())], reparent=True)
+        elif step % 50 == 49:
+            g.clear()
+        assert (g._multi_parent, g._projections) == _recount(g), step
+
+
+def test_no_path_errors_name_the_image_and_its_links():
+    g = FrameGraph()
+    g.set_transform("robot", "camA", rigid(t=[1, 0, 0]))
+    g.set_transform("table", "camB", rigid(t=[0, 1, 0]))
+    g.set_transform("stereo", "camA", K_matrix())  # one image frame seeing both cameras
+    g.set_transform("stereo", "camB", K_matrix())
+    g.set_transform("imgB", "camB", K_matrix())
+    g.set_transform("dock", "charger", rigid(t=[0, 0, 1]))
+    g.set_transform("imgC", "charger", K_matrix())
+    with pytest.raises(NoPathError, match="'imgC' to 'table': they are in separate trees") as ei:
+        g.lookup("imgC", "table")  # the image of one camera: the error names the image
+    assert ei.value.details["target"] == "imgC"
+    for t, s in (("camA", "imgB"), ("robot", "table"), ("camA", "camB")):
+        with pytest.raises(NoPathError, match="only through an image frame"):
+            g.lookup(t, s)
