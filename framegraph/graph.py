@@ -191,7 +191,7 @@ class FrameGraph:
         # frame -> (parent, depth) while every frame has at most one parent, filled lazily
         # by the tree walk; False for a frame above which parents form a cycle
         self._tree_info: dict = {}
-        # frame -> (anchor, W, W^-1, reach, chain) while every frame has at most one
+        # frame -> (anchor, W, W^-1 or None, reach, chain) while every frame has at most one
         # parent: W = T_anchor_frame along a run of static rigid edges (None: the anchor
         # itself), chain = (frame, parent, ..., anchor) (None past _CHAIN_MAX frames), so
         # a new pair below one anchor costs one product (see _anchor_product). Dropped
@@ -891,12 +891,19 @@ class FrameGraph:
         b = anchors.get(source) or self._fill_anchor(source)
         if a is None or b is None or a[0] != b[0] or not a[3] + b[3] <= _ANCHOR_REACH:
             return None  # (not <=: a NaN reach, from an overflow, is no shortcut either)
-        if a[1] is None:  # the target is the anchor
+        W = a[1]
+        if W is None:  # the target is the anchor
             m = np.array(b[1])
-        elif b[1] is None:
-            m = np.array(a[2])
         else:
-            m = a[2].dot(b[1])
+            inv = a[2]
+            if inv is None:  # W^-1 = [R^T, -R^T t], once per frame used as a target
+                r0, r1, r2, x, r4, r5, r6, y, r8, r9, r10, z = W[:3].ravel().tolist()
+                inv = np.array((r0, r4, r8, -(r0 * x + r4 * y + r8 * z),
+                                r1, r5, r9, -(r1 * x + r5 * y + r9 * z),
+                                r2, r6, r10, -(r2 * x + r6 * y + r10 * z),
+                                0.0, 0.0, 0.0, 1.0)).reshape(4, 4)
+                anchors[target] = (a[0], W, inv, a[3], a[4])
+            m = np.array(inv) if b[1] is None else inv.dot(b[1])
         ca, cb = a[4], b[4]
         if ca is None or cb is None:
             return m, None
@@ -934,13 +941,10 @@ class FrameGraph:
         anchor, W, names = a[0], a[1], a[4]
         for n, m in reversed(chain):
             W = m if W is None else W.dot(m)
-            r0, r1, r2, x, r4, r5, r6, y, r8, r9, r10, z = W[:3].ravel().tolist()
-            inv = np.array((r0, r4, r8, -(r0 * x + r4 * y + r8 * z),  # [R^T, -R^T t]
-                            r1, r5, r9, -(r1 * x + r5 * y + r9 * z),
-                            r2, r6, r10, -(r2 * x + r6 * y + r10 * z),
-                            0.0, 0.0, 0.0, 1.0)).reshape(4, 4)
+            x, y, z = W[:3, 3].tolist()
             names = None if names is None or len(names) >= _CHAIN_MAX else (n, *names)
-            a = anchors[n] = (anchor, W, inv, abs(x) + abs(y) + abs(z), names)
+            # W^-1 (None): computed by _anchor_product when the frame is first a target
+            a = anchors[n] = (anchor, W, None, abs(x) + abs(y) + abs(z), names)
         return a
 
     def _drop_anchors_below(self, child: str) -> None:
