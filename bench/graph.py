@@ -31,6 +31,11 @@ random times inside their common range; 1,000 updates of a dynamic edge, each fo
 by a lookup through it at the latest time; ``set_transform`` of a static and of a
 dynamic edge.
 
+Before each case the bench's own objects (the whole workload) are frozen out of the
+garbage collector's scans (``gc.freeze``): the tf2 worker holds one case only, and a
+full scan of this process would otherwise tax the Python libraries for data that is
+not theirs.
+
 Timing: ``time.perf_counter``; per case one warm-up pass, ``--repeats`` timed passes
 (the table shows the median over passes of the mean per operation), then one pass in
 which every operation is timed on its own (their median is the second table). Results
@@ -41,6 +46,7 @@ table is printed.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import statistics
@@ -555,7 +561,13 @@ def main(argv=None) -> int:
             if tf2 is not None:
                 tf2_python = tf2["python"]
                 tf = tf2["cases"].get(name)
+        # the workload of every case (10^4-edge lists) lives in this process, while the
+        # tf2 worker gets one case: freeze it, so that the garbage collector's full scans
+        # cost framegraph and pytransform3d only their own objects, as they cost tf2
+        gc.collect()
+        gc.freeze()
         ours, our_results = fg_run(case, passes, args.warmup)
+        gc.collect()
         pt, pt_results = pt3d_run(case, passes, args.warmup)
         npy, np_results = numpy_run(case, passes, args.warmup)
         # correctness: framegraph against each reference, before any timing is reported
