@@ -27,7 +27,7 @@ try:  # optional C build of evaluate_quat's loop; the Python loop is the same fl
 except ImportError:  # pragma: no cover - built without a C compiler
     _compose_quat = None
 
-__all__ = ["Edge", "Plan", "build_plan", "edge_matrix", "evaluate", "multiply"]
+__all__ = ["Edge", "Plan", "build_plan", "edge_matrix", "evaluate", "invert_flat", "multiply"]
 
 _PROJ = TransformKind.PROJECTION
 _RIGID, _SIMILARITY = TransformKind.RIGID, TransformKind.SIMILARITY
@@ -57,6 +57,14 @@ class Edge:
 
     def value(self) -> Transform:
         return self.static if self.static is not None else self.history.newest.transform
+
+    def hold(self, key, gen: int) -> None:
+        """Note that the cached plan ``key`` (plan-cache generation ``gen``) holds this
+        edge's static value, so that a new value drops it."""
+        if self.plan_gen == gen:
+            self.plan_keys.add(key)
+        else:
+            self.plan_keys, self.plan_gen = {key}, gen
 
 
 class Plan:
@@ -119,12 +127,8 @@ def build_plan(succ, path: tuple[str, ...], key=None, gen: int = 0) -> Plan:
         inverted = data is None
         e: Edge = (succ[b][a] if inverted else data)["edge"]
         if e.static is not None:
-            if key is None:
-                pass  # not cached (check_consistency)
-            elif e.plan_gen == gen:
-                e.plan_keys.add(key)
-            else:
-                e.plan_keys, e.plan_gen = {key}, gen
+            if key is not None:  # (None: not cached, for check_consistency)
+                e.hold(key, gen)
             if inverted:
                 inv = e.inverse
                 if inv is None or inv[0] is not e.static:  # cached per static value
@@ -305,7 +309,7 @@ def evaluate_flat(plan: Plan, time: float):
             if r is None:
                 return None
             if k:  # walked against its direction
-                r = _invert_flat(*r)
+                r = invert_flat(*r)
                 if r is None:
                     return None
             f, k = r
@@ -359,7 +363,7 @@ def _quat_steps(steps):
     return out
 
 
-def _invert_flat(f, kind):
+def invert_flat(f, kind):
     """Closed-form inverse of a rigid or similarity 3x4 (12 floats); None otherwise."""
     if kind is not _RIGID and kind is not _SIMILARITY:
         return None

@@ -28,7 +28,7 @@ import numpy as np
 
 from . import camera
 from ._paths import bfs_path, no_path, tree_fill, tree_path
-from ._plan import Edge, Plan, build_plan, evaluate
+from ._plan import LAST_ROW, Edge, Plan, build_plan, evaluate, invert_flat
 from ._validation import as_scalar
 from .changes import AddFrame, Change, Journal, RemoveEdge, RemoveFrame, SetEdge
 from .errors import (
@@ -897,11 +897,8 @@ class FrameGraph:
         else:
             inv = a[2]
             if inv is None:  # W^-1 = [R^T, -R^T t], once per frame used as a target
-                r0, r1, r2, x, r4, r5, r6, y, r8, r9, r10, z = W[:3].ravel().tolist()
-                inv = np.array((r0, r4, r8, -(r0 * x + r4 * y + r8 * z),
-                                r1, r5, r9, -(r1 * x + r5 * y + r9 * z),
-                                r2, r6, r10, -(r2 * x + r6 * y + r10 * z),
-                                0.0, 0.0, 0.0, 1.0)).reshape(4, 4)
+                flat, _ = invert_flat(W[:3].ravel().tolist(), _RIGID)
+                inv = np.array(flat + LAST_ROW).reshape(4, 4)
                 anchors[target] = (a[0], W, inv, a[3], a[4])
             m = np.array(inv) if b[1] is None else inv.dot(b[1])
         ca, cb = a[4], b[4]
@@ -967,11 +964,7 @@ class FrameGraph:
         succ, gen = self._g._succ, self._plan_gen
         for a, b in zip(path, path[1:], strict=False):
             data = succ[a].get(b)
-            e = (succ[b][a] if data is None else data)["edge"]
-            if e.plan_gen == gen:
-                e.plan_keys.add(key)
-            else:
-                e.plan_keys, e.plan_gen = {key}, gen
+            (succ[b][a] if data is None else data)["edge"].hold(key, gen)
 
     def _spatial_parents(self, name: str) -> int:
         nodes = self._g._node
