@@ -2,7 +2,7 @@
  *
  * One function, compose_quat(steps, time, out, similarity, rigid): the same float
  * operations, in the same order, as the pure-Python loop of
- * FrameGraph._evaluate_quat (framegraph/graph.py), which stays the reference and the
+ * evaluate_quat (framegraph/_plan.py), which stays the reference and the
  * fallback. It reads the plan's quaternion steps and the edges' histories as they are
  * (Python lists, tuples and floats; nothing is copied or converted up front):
  *
@@ -303,7 +303,7 @@ static PyObject *compose_quat(PyObject *Py_UNUSED(self), PyObject *args)
 static PyMethodDef methods[] = {
     {"compose_quat", compose_quat, METH_VARARGS,
      "compose_quat(steps, time, out, similarity, rigid) -> kind or None\n\n"
-     "FrameGraph._evaluate_quat's loop in C (see the module source)."},
+     "framegraph._plan.evaluate_quat's loop in C (see the module source)."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -1,6 +1,6 @@
 """The optional C evaluator (framegraph/_speedups.c) against the Python loop it mirrors.
 
-``FrameGraph._evaluate_quat`` runs the C build of its loop when it is there and the
+``framegraph._plan.evaluate_quat`` runs the C build of its loop when it is there and the
 Python loop otherwise; the two must agree bit for bit (the C code does the same float
 operations in the same order, built without fused multiply-adds), fall back to Python
 in the same cases, and leave the errors to the Python path. Skipped when the package
