@@ -25,6 +25,7 @@ from pathlib import Path
 
 import httpx
 import numpy as np
+from fastapi.routing import APIRoute
 from scipy.spatial.transform import Rotation, Slerp
 
 with warnings.catch_warnings():
@@ -36,7 +37,7 @@ from api import Settings, create_app
 
 __all__ = ["REPO", "NPY", "make_client", "running_server", "server_process", "expect_error",
            "npy_body", "npy_array", "free_port", "rigid_matrix", "quat_body", "interpolated",
-           "tf_msg"]
+           "tf_msg", "flat_routes"]
 
 REPO = Path(__file__).resolve().parent.parent
 NPY = "application/x-npy"
@@ -216,3 +217,13 @@ def tf_msg(parent: str, child: str, t, q, stamp: dict) -> dict:
     return {"header": {"stamp": stamp, "frame_id": parent}, "child_frame_id": child,
             "transform": {"translation": dict(zip("xyz", map(float, t), strict=True)),
                           "rotation": quat_body(q)}}
+
+
+def flat_routes(routes) -> Iterator[APIRoute]:
+    """APIRoutes of an app, also through the wrappers newer FastAPI puts round routers."""
+    for r in routes:
+        inner = getattr(r, "original_router", None)
+        if inner is not None:
+            yield from flat_routes(inner.routes)
+        elif isinstance(r, APIRoute):
+            yield r

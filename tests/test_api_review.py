@@ -17,8 +17,7 @@ import asyncio
 
 import numpy as np
 import pytest
-from api_helpers import expect_error, make_client, tf_msg
-from fastapi.routing import APIRoute
+from api_helpers import expect_error, flat_routes, make_client, tf_msg
 
 from api import Settings, create_app
 from api.auth import access
@@ -148,21 +147,12 @@ def test_a_trailing_slash_is_classified_like_the_route():
     assert access("PUT", "/transforms/") == "write"
 
 
-def _flat_routes(routes):
-    for r in routes:
-        inner = getattr(r, "original_router", None)
-        if inner is not None:
-            yield from _flat_routes(inner.routes)
-        elif isinstance(r, APIRoute):
-            yield r
-
-
 def test_the_middleware_agrees_with_every_routes_dependency():
     """One classification: the middleware's, checked against the routes' dependencies."""
     app = create_app(Settings(store=":memory:"))
     open_paths = {"/health", "/docs", "/docs/oauth2-redirect", "/redoc", "/openapi.json"}
     seen = 0
-    for route in _flat_routes(app.routes):
+    for route in flat_routes(app.routes):
         deps = {d.dependency for d in route.dependencies}
         deps |= {d.call for d in route.dependant.dependencies}
         want = "write" if require_write in deps else "read" if require_read in deps else "open"

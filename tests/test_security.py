@@ -19,7 +19,7 @@ import warnings
 
 import numpy as np
 import pytest
-from fastapi.routing import APIRoute
+from api_helpers import flat_routes
 
 from api import Settings, create_app
 from framegraph.cli import build_parser
@@ -38,19 +38,9 @@ RIGID = {"translation": [0.1, 0.2, 0.3], "rotation": {"rpy": [0.0, 0.0, 0.5]}}
 
 
 # ----------------------------------------------------------------------------- helpers
-def _flat_routes(routes):
-    """APIRoutes of an app, also through the wrappers newer FastAPI puts round routers."""
-    for r in routes:
-        inner = getattr(r, "original_router", None)
-        if inner is not None:
-            yield from _flat_routes(inner.routes)
-        elif isinstance(r, APIRoute):
-            yield r
-
-
 def _endpoints(app) -> set[tuple[str, str]]:
     """Every (method, path template) the app serves, checked against its OpenAPI paths."""
-    found = {(m, r.path) for r in _flat_routes(app.routes) for m in r.methods if m != "HEAD"}
+    found = {(m, r.path) for r in flat_routes(app.routes) for m in r.methods if m != "HEAD"}
     documented = {(m.upper(), p) for p, ops in app.openapi()["paths"].items() for m in ops}
     # the OpenAPI document writes {name:path} as {name}
     assert {(m, p.replace(":path", "")) for m, p in found} == documented
