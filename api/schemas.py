@@ -65,6 +65,17 @@ class Intrinsics(_Body):
 
 
 Kind = Literal["rigid", "similarity", "affine", "projective", "projection"]
+Role = Literal["tree", "redundant"]
+
+
+class StampIn(_Body):
+    """An exact stamp: whole seconds and nanoseconds (ROS 2's builtin_interfaces/Time)."""
+
+    sec: int
+    nanosec: int = Field(0, ge=0, lt=1_000_000_000)
+
+
+Stamp = float | StampIn
 
 
 class TransformIn(_Body):
@@ -88,9 +99,19 @@ class TransformIn(_Body):
     degrees: bool = False
     scale: float | None = Field(None, gt=0)
     kind: Kind | None = Field(None, description="Declared kind, verified against the matrix.")
-    stamp: float | None = Field(None, description="Seconds; makes the edge dynamic.")
+    stamp: Stamp | None = Field(
+        None, description="Seconds, or {sec, nanosec} (exact); makes the edge dynamic.")
     ttl: float | None = Field(None, gt=0, description="Time-to-live of a dynamic edge (s).")
-    reparent: bool = Field(False, description="Remove the child's other parent edges first.")
+    reparent: bool = Field(False, description=(
+        "When the child has another tree parent, move it under this parent (removing the "
+        "old tree edge) instead of answering 409 parent_conflict."))
+    role: Role | None = Field(None, description=(
+        "A new edge's role: 'tree' (default; lookups walk it) or 'redundant' (a second "
+        "measurement: never changes a lookup, reported by /consistency). An existing edge "
+        "keeps its role."))
+    replace: bool = Field(False, description=(
+        "Replace the edge whatever its kind (static/dynamic) or role, dropping its history, "
+        "instead of answering 409 edge_kind_conflict."))
 
 
 class TransformBatch(_Body):
@@ -117,8 +138,9 @@ class FrameIn(_Body):
 class FrameOut(BaseModel):
     name: str
     kind: Literal["spatial", "image"]
-    parents: list[str]
-    children: list[str]
+    parent: str | None = Field(None, description="The tree parent (None for a root).")
+    parents: list[str] = Field(description="Every frame with an edge into this one.")
+    children: list[str] = Field(description="Every frame this one has an edge into.")
     description: str | None = None
 
 
@@ -129,12 +151,15 @@ class FramesOut(BaseModel):
 class EdgeOut(BaseModel):
     parent: str
     child: str
-    matrix: Rows
-    kind: Kind
+    role: Role
+    matrix: Rows | None = Field(description="Null for a dynamic edge whose history was cleared.")
+    kind: Kind | None
     static: bool
     samples: int
     first_stamp: float | None
     last_stamp: float | None
+    first_stamp_ns: int | None
+    last_stamp_ns: int | None
     ttl: float | None
     age: float | None
     stale: bool
@@ -161,7 +186,8 @@ class LookupOut(BaseModel):
     matrix: Rows
     kind: Kind
     path: list[str]
-    time: float | None
+    time: float | None = Field(description="Seconds; null when every edge is static.")
+    time_ns: int | None = Field(description="The same time, exactly, in nanoseconds.")
     translation: list[float] | None = None
     quaternion: QuaternionXYZW | None = None
     rpy: list[float] | None = None
@@ -174,7 +200,9 @@ class PointsIn(_Body):
     target: str
     source: str
     points: Rows = Field(description="Rows of 3 (points) or 4 (homogeneous; h = 0: direction).")
-    time: float | None = None
+    time: Stamp | None = Field(None, description="Seconds or {sec, nanosec}; omitted: latest.")
+    path: list[str] | None = Field(None, description=(
+        "Walk exactly these frames, target (or image) first, over edges of any role."))
 
 
 class VectorsIn(_Body):
@@ -184,7 +212,9 @@ class VectorsIn(_Body):
     target: str
     source: str
     vectors: Rows
-    time: float | None = None
+    time: Stamp | None = Field(None, description="Seconds or {sec, nanosec}; omitted: latest.")
+    path: list[str] | None = Field(None, description=(
+        "Walk exactly these frames, target (or image) first, over edges of any role."))
 
 
 class PlanesIn(_Body):
@@ -194,7 +224,9 @@ class PlanesIn(_Body):
     target: str
     source: str
     planes: Rows = Field(description="Rows [nx, ny, nz, d] with n . x + d = 0.")
-    time: float | None = None
+    time: Stamp | None = Field(None, description="Seconds or {sec, nanosec}; omitted: latest.")
+    path: list[str] | None = Field(None, description=(
+        "Walk exactly these frames, target (or image) first, over edges of any role."))
 
 
 class PointsOut(BaseModel):
@@ -219,7 +251,9 @@ class ProjectIn(_Body):
     image: str
     source: str
     points: Rows
-    time: float | None = None
+    time: Stamp | None = Field(None, description="Seconds or {sec, nanosec}; omitted: latest.")
+    path: list[str] | None = Field(None, description=(
+        "Walk exactly these frames, target (or image) first, over edges of any role."))
 
 
 class ProjectOut(BaseModel):
@@ -243,7 +277,9 @@ class BackprojectIn(_Body):
     target: str
     pixels: Rows
     plane: PlaneRef | None = None
-    time: float | None = None
+    time: Stamp | None = Field(None, description="Seconds or {sec, nanosec}; omitted: latest.")
+    path: list[str] | None = Field(None, description=(
+        "Walk exactly these frames, target (or image) first, over edges of any role."))
 
 
 class BackprojectOut(BaseModel):
@@ -255,11 +291,16 @@ class BackprojectOut(BaseModel):
 
 
 class LoopOut(BaseModel):
-    frames: list[str]
-    translation_error: float | None
-    rotation_error_deg: float | None
+    parent: str = Field(description="The redundant edge's parent.")
+    child: str = Field(description="The redundant edge's child.")
+    role: Literal["redundant"] = "redundant"
+    frames: list[str] = Field(description="The loop: child, up the tree to parent, back.")
+    tree_path: list[str] | None = Field(description="The tree path from parent to child.")
+    translation_error: float | None = Field(description="|t| of the residual (frame units).")
+    rotation_error_deg: float | None = Field(description="Angle of the residual (degrees).")
     matrix_error: float | None
     time: float | None
+    time_ns: int | None
     error: str | None
 
 

@@ -34,7 +34,9 @@ class Settings(BaseSettings):
     max_batch: int = Field(10_000, gt=0, description="Most transforms in one batch request.")
     max_frames: int = Field(100_000, gt=0, description="Most frames in the graph.")
     max_edges: int = Field(200_000, gt=0, description="Most edges in the graph.")
-    max_samples: int = Field(1000, gt=0, description="Most samples kept per dynamic edge.")
+    max_samples: int = Field(12_000, gt=0, description=(
+        "Most samples kept per dynamic edge, a cap on memory only (cache_duration bounds "
+        "a history): the default holds 10 s at up to 1.2 kHz."))
     cache_duration: float = Field(10.0, gt=0,
                                   description="Seconds of history kept per dynamic edge.")
     default_ttl: float | None = Field(None, gt=0,

@@ -7,6 +7,9 @@ paths compose by post-multiplication: ``T_a_c = T_a_b @ T_b_c``. Quaternions are
 """
 
 from .errors import (
+    ConflictError,
+    CycleError,
+    EdgeKindConflictError,
     EdgeNotFoundError,
     ExtrapolationError,
     FrameGraphError,
@@ -17,9 +20,11 @@ from .errors import (
     LimitExceededError,
     NoPathError,
     NotInvertibleError,
+    ParentConflictError,
     PointAtInfinityError,
     ServiceUnavailableError,
     StaleTransformError,
+    StampTooOldError,
     UnauthorizedError,
 )
 from .homogeneous import from_homogeneous, to_homogeneous, transform_points_2d
@@ -138,18 +143,26 @@ __all__ = [
     "NotInvertibleError",
     "ExtrapolationError",
     "StaleTransformError",
+    "ConflictError",
+    "ParentConflictError",
+    "CycleError",
+    "EdgeKindConflictError",
+    "StampTooOldError",
     "LimitExceededError",
     "UnauthorizedError",
     "ServiceUnavailableError",
 ]
 
+from ._evaluate import speedups_enabled  # noqa: E402
 from .camera import PlaneHits, Projection, Rays  # noqa: E402
 from .consistency import LoopReport  # noqa: E402
-from .graph import EdgeInfo, FrameGraph, FrameInfo, FrameKind, LookupResult  # noqa: E402
+from .graph import FrameGraph  # noqa: E402
+from .records import EdgeInfo, EdgeRole, FrameInfo, FrameKind, LookupResult  # noqa: E402
 
 __all__ += [
     "FrameGraph",
     "FrameKind",
+    "EdgeRole",
     "FrameInfo",
     "EdgeInfo",
     "LookupResult",
@@ -157,6 +170,7 @@ __all__ += [
     "Projection",
     "Rays",
     "PlaneHits",
+    "speedups_enabled",
 ]
 
 __all__ += ["Client", "AsyncClient"]

@@ -1,14 +1,15 @@
 /* framegraph._speedups: the quaternion evaluator of a path plan, in C.
  *
  * One function, compose_quat(steps, time, out, similarity, rigid): the same float
- * operations, in the same order, as the pure-Python loop of
- * evaluate_quat (framegraph/_plan.py), which stays the reference and the
- * fallback. It reads the plan's quaternion steps and the edges' histories as they are
- * (Python lists, tuples and floats; nothing is copied or converted up front):
+ * operations, in the same order, as the pure-Python loop of compose_quat
+ * (framegraph/_evaluate.py), which stays the reference and the fallback. It reads the
+ * plan's quaternion steps and the edges' histories in the layout documented at the top
+ * of framegraph/history.py (Python lists, tuples, ints and floats; nothing is copied or
+ * converted up front):
  *
  *   steps  list; per static run a 9-tuple (x, y, z, w, tx, ty, tz, s, kind), per
- *          dynamic edge a 2-tuple (edge, inverted)
- *   time   seconds
+ *          dynamic edge a 2-tuple (edge, inverted); edge.history is an EdgeHistory
+ *   time   integer nanoseconds (history stamps are int nanoseconds too)
  *   out    a writable C-contiguous buffer of 16 doubles (a 4x4 float64 array): the
  *          product T = [s R(q) | t; 0 0 0 1], row-major
  *
@@ -38,20 +39,25 @@ static int item_double(PyObject *tup, Py_ssize_t i, double *out)
     return (*out == -1.0 && PyErr_Occurred()) ? -1 : 0;
 }
 
-static int list_double(PyObject *list, Py_ssize_t i, double *out)
+/* Item i of a list (or tuple) of ints as a long long; -1 with an exception set. */
+static int item_ll(PyObject *o, long long *out)
 {
-    PyObject *o = PyList_GET_ITEM(list, i);
-    if (PyFloat_CheckExact(o)) {
-        *out = PyFloat_AS_DOUBLE(o);
-        return 0;
+    if (!PyLong_CheckExact(o)) {
+        PyErr_SetString(PyExc_TypeError, "stamps must be int nanoseconds");
+        return -1;
     }
-    *out = PyFloat_AsDouble(o);
-    return (*out == -1.0 && PyErr_Occurred()) ? -1 : 0;
+    *out = PyLong_AsLongLong(o);
+    return (*out == -1 && PyErr_Occurred()) ? -1 : 0;
+}
+
+static int list_ll(PyObject *list, Py_ssize_t i, long long *out)
+{
+    return item_ll(PyList_GET_ITEM(list, i), out);
 }
 
 /* One dynamic edge at time t as unit quaternion, translation, scale and kind (a
  * borrowed reference, kept alive by the history). 1: done, 0: fall back, -1: error. */
-static int edge_at(PyObject *edge, double t, double *q, double *v, double *s,
+static int edge_at(PyObject *edge, long long t, double *q, double *v, double *s,
                    PyObject **kind)
 {
     int rc = 0;
@@ -72,8 +78,8 @@ static int edge_at(PyObject *edge, double t, double *q, double *v, double *s,
     Py_ssize_t n = PyList_GET_SIZE(stamps);
     if (n == 0 || PyList_GET_SIZE(samples) != n)
         goto done;
-    double first, last, si;
-    if (list_double(stamps, 0, &first) < 0 || list_double(stamps, n - 1, &last) < 0) {
+    long long first, last, si;
+    if (list_ll(stamps, 0, &first) < 0 || list_ll(stamps, n - 1, &last) < 0) {
         rc = -1;
         goto done;
     }
@@ -82,8 +88,8 @@ static int edge_at(PyObject *edge, double t, double *q, double *v, double *s,
     Py_ssize_t lo = 0, hi = n;  /* bisect_left */
     while (lo < hi) {
         Py_ssize_t mid = (lo + hi) / 2;
-        double m;
-        if (list_double(stamps, mid, &m) < 0) {
+        long long m;
+        if (list_ll(stamps, mid, &m) < 0) {
             rc = -1;
             goto done;
         }
@@ -92,7 +98,7 @@ static int edge_at(PyObject *edge, double t, double *q, double *v, double *s,
         else
             hi = mid;
     }
-    if (list_double(stamps, lo, &si) < 0) {
+    if (list_ll(stamps, lo, &si) < 0) {
         rc = -1;
         goto done;
     }
@@ -158,7 +164,13 @@ static int edge_at(PyObject *edge, double t, double *q, double *v, double *s,
     if (!PyTuple_CheckExact(c) || PyTuple_GET_SIZE(c) != 21)
         goto done;
     double d[20];
-    for (int k = 0; k < 20; k++) {
+    long long s0;
+    if (item_ll(PyTuple_GET_ITEM(c, 0), &s0) < 0) {
+        rc = -1;
+        goto done;
+    }
+    d[0] = 0.0;
+    for (int k = 1; k < 20; k++) {
         if (k == 10 || k == 11) {  /* omega, 1 / sin(omega): None when nearly equal */
             if (PyTuple_GET_ITEM(c, k) == Py_None) {
                 d[k] = NAN;
@@ -172,7 +184,7 @@ static int edge_at(PyObject *edge, double t, double *q, double *v, double *s,
     }
     /* (s0, inv_dt, ax, ay, az, aw, bx, by, bz, bw, omega, inv_so,
      *  px, py, pz, dx, dy, dz, sa, ds, kind) */
-    double u = (t - d[0]) * d[1];
+    double u = (double)(t - s0) * d[1];
     double wa, wb;
     if (PyTuple_GET_ITEM(c, 10) == Py_None) {
         wa = 1.0 - u;
@@ -211,8 +223,8 @@ done:
 static PyObject *compose_quat(PyObject *Py_UNUSED(self), PyObject *args)
 {
     PyObject *steps, *out, *similarity, *rigid;
-    double t;
-    if (!PyArg_ParseTuple(args, "O!dOOO:compose_quat", &PyList_Type, &steps, &t, &out,
+    long long t;
+    if (!PyArg_ParseTuple(args, "O!LOOO:compose_quat", &PyList_Type, &steps, &t, &out,
                           &similarity, &rigid))
         return NULL;
     double qx = 0.0, qy = 0.0, qz = 0.0, qw = 1.0, tx = 0.0, ty = 0.0, tz = 0.0, sc = 1.0;
@@ -303,7 +315,7 @@ static PyObject *compose_quat(PyObject *Py_UNUSED(self), PyObject *args)
 static PyMethodDef methods[] = {
     {"compose_quat", compose_quat, METH_VARARGS,
      "compose_quat(steps, time, out, similarity, rigid) -> kind or None\n\n"
-     "framegraph._plan.evaluate_quat's loop in C (see the module source)."},
+     "framegraph._evaluate.compose_quat's loop in C (see the module source)."},
     {NULL, NULL, 0, NULL},
 };
 

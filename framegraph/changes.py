@@ -13,7 +13,8 @@ from typing import Protocol
 
 import numpy as np
 
-__all__ = ["AddFrame", "RemoveFrame", "SetEdge", "RemoveEdge", "Change", "Journal"]
+__all__ = ["AddFrame", "RemoveFrame", "SetEdge", "RemoveEdge", "ClearDynamic", "Change",
+           "Journal"]
 
 
 @dataclass(frozen=True)
@@ -34,14 +35,27 @@ class RemoveFrame:
 
 @dataclass(frozen=True)
 class SetEdge:
-    """Set the static value of ``parent -> child`` (``stamp is None``) or add a sample."""
+    """Set the static value of ``parent -> child`` (``stamp_ns is None``) or add a sample.
+
+    ``stamp_ns``: the sample's stamp in integer nanoseconds; ``role``: ``"tree"`` or
+    ``"redundant"`` (the edge's role when the record creates it); ``arrival``: the
+    wall-clock time (seconds since the epoch) the sample arrived, so ages survive a
+    restart.
+    """
 
     parent: str
     child: str
     matrix: np.ndarray
     kind: str
-    stamp: float | None = None
+    stamp_ns: int | None = None
     ttl: float | None = None
+    role: str = "tree"
+    arrival: float | None = None
+
+    @property
+    def stamp(self) -> float | None:
+        """The stamp in seconds (None for a static value)."""
+        return None if self.stamp_ns is None else self.stamp_ns / 1_000_000_000
 
 
 @dataclass(frozen=True)
@@ -52,7 +66,15 @@ class RemoveEdge:
     child: str
 
 
-Change = AddFrame | RemoveFrame | SetEdge | RemoveEdge
+@dataclass(frozen=True)
+class ClearDynamic:
+    """Empty the history of every dynamic edge, or of the ``(parent, child)`` edges given
+    (the edges stay, dynamic, without samples)."""
+
+    edges: tuple[tuple[str, str], ...] | None = None
+
+
+Change = AddFrame | RemoveFrame | SetEdge | RemoveEdge | ClearDynamic
 
 
 class Journal(Protocol):

@@ -46,6 +46,7 @@ import httpx
 import numpy as np
 
 from ._validation import as_batch, as_scalar
+from ._writes import Item, parse_items
 from .camera import PlaneHits, Projection, Rays
 from .consistency import LoopReport
 from .errors import (
@@ -54,16 +55,10 @@ from .errors import (
     ServiceUnavailableError,
     error_from_code,
 )
-from .graph import (
-    EdgeInfo,
-    FrameInfo,
-    FrameKind,
-    LookupResult,
-    _frame_kind,
-    _parse_item,
-    _parse_items,
-)
+from .graph import frame_kind as _frame_kind
 from .names import normalize_frame_name
+from .records import EdgeInfo, EdgeRole, FrameInfo, FrameKind, LookupResult
+from .stamps import ros_time, to_ns
 from .transform import Transform, TransformKind
 from .wire import transform_to_wire
 
@@ -162,26 +157,45 @@ def _transform(matrix, kind) -> Transform:
     return Transform._trusted(m, TransformKind(kind))
 
 
+def _time_ns(d: dict, key: str = "time"):
+    """The exact ``<key>_ns`` of an answer (its float twin if an older service sent none)."""
+    ns = d.get(f"{key}_ns")
+    if ns is None and d.get(key) is not None:
+        ns = to_ns(d[key])
+    return ns
+
+
 def _lookup(d: dict) -> LookupResult:
     return LookupResult(_transform(d["matrix"], d["kind"]), d["target"], d["source"],
-                        tuple(d["path"]), d["time"])
+                        tuple(d["path"]), _time_ns(d))
 
 
 def _frame(d: dict) -> FrameInfo:
     return FrameInfo(d["name"], FrameKind(d["kind"]), tuple(d["parents"]),
-                     tuple(d["children"]), d.get("description"))
+                     tuple(d["children"]), d.get("description"), d.get("parent"))
 
 
 def _edge(d: dict) -> EdgeInfo:
-    return EdgeInfo(d["parent"], d["child"], _transform(d["matrix"], d["kind"]), d["static"],
-                    d["samples"], d["first_stamp"], d["last_stamp"], d["ttl"],
-                    math.inf if d["age"] is None and not d["static"] else d["age"],
-                    d["stale"])
+    T = None if d.get("matrix") is None else _transform(d["matrix"], d["kind"])
+    return EdgeInfo(d["parent"], d["child"], T, d["static"], d["samples"],
+                    _time_ns(d, "first_stamp"), _time_ns(d, "last_stamp"), d["ttl"],
+                    math.inf if d["age"] is None and not d["static"] and T is not None
+                    else d["age"], d["stale"], EdgeRole(d.get("role") or "tree"))
 
 
 def _loop(d: dict) -> LoopReport:
-    return LoopReport(tuple(d["frames"]), d["translation_error"], d["rotation_error_deg"],
-                      d["matrix_error"], d["time"], d["error"])
+    return LoopReport(d["parent"], d["child"], tuple(d["frames"]),
+                      None if d.get("tree_path") is None else tuple(d["tree_path"]),
+                      d["translation_error"], d["rotation_error_deg"], d["matrix_error"],
+                      _time_ns(d), d["error"])
+
+
+def _item_body(it: Item) -> dict:
+    """One parsed edge write as the service's JSON (stamps exact, as ``{sec, nanosec}``)."""
+    return {"parent": it.parent, "child": it.child, **transform_to_wire(it.T),
+            "stamp": None if it.stamp_ns is None else ros_time(it.stamp_ns), "ttl": it.ttl,
+            "reparent": bool(it.reparent), "replace": bool(it.replace),
+            "role": None if it.role is None else it.role.value}
 
 
 def _created(resp: httpx.Response) -> bool:
@@ -291,8 +305,9 @@ class _Operations:
 
     # -- writes --------------------------------------------------------------------------
     @_operation
-    def set_transform(self, parent: str, child: str, transform, stamp: float | None = None, *,
-                      ttl: float | None = None, reparent: bool = False) -> bool:
+    def set_transform(self, parent: str, child: str, transform, stamp=None, *,
+                      ttl: float | None = None, reparent: bool = False, role=None,
+                      replace: bool = False, stamp_ns: int | None = None) -> bool:
         """Set ``T_parent_child``: static when ``stamp`` is None, else add a sample.
 
         Parameters
@@ -301,12 +316,13 @@ class _Operations:
             Frame names (created by the service if unknown).
         transform : Transform or array_like (4, 4) / (3, 4)
             Maps child coordinates to parent coordinates; sent as ``{"matrix", "kind"}``.
-        stamp : float, optional
-            Seconds; given, the edge is dynamic and this is one sample of it.
+        stamp : float or dict, optional
+            Seconds (or ``{"sec", "nanosec"}``; ``stamp_ns``: integer nanoseconds); given,
+            the edge is dynamic and this is one sample of it. Sent exactly.
         ttl : float, optional
             Time-to-live of a dynamic edge (seconds on the service clock).
-        reparent : bool
-            Remove the child's other parent edges first.
+        reparent, role, replace
+            As :meth:`FrameGraph.set_transform`.
 
         Returns
         -------
@@ -319,14 +335,15 @@ class _Operations:
         ... # doctest: +SKIP
         True
         """
-        p, ch, T, stamp, ttl = _parse_item(0, (parent, child, transform, stamp, ttl))
-        body = {"parent": p, "child": ch, **transform_to_wire(T), "stamp": stamp, "ttl": ttl,
-                "reparent": bool(reparent)}
-        return self._send(_Request("PUT", "/transforms", _created, body=_json_body(body),
-                                   content_type=_JSON))
+        (it,) = parse_items([{"parent": parent, "child": child, "transform": transform,
+                              "stamp": stamp, "stamp_ns": stamp_ns, "ttl": ttl, "role": role}],
+                            reparent, replace)
+        return self._send(_Request("PUT", "/transforms", _created,
+                                   body=_json_body(_item_body(it)), content_type=_JSON))
 
     @_operation
-    def set_transforms(self, items: Iterable, *, reparent: bool = False) -> list[bool]:
+    def set_transforms(self, items: Iterable, *, reparent: bool = False,
+                       replace: bool = False) -> list[bool]:
         """Apply many edge updates atomically (all or none) in one request.
 
         ``items`` are what :meth:`FrameGraph.set_transforms` accepts: tuples ``(parent,
@@ -340,14 +357,16 @@ class _Operations:
         ... # doctest: +SKIP
         [True, True]
         """
-        parsed, flags = _parse_items(items, reparent)
-        body = {"transforms": [
-            {"parent": p, "child": ch, **transform_to_wire(T), "stamp": stamp, "ttl": ttl,
-             "reparent": flag} for (p, ch, T, stamp, ttl), flag in zip(parsed, flags,
-                                                                         strict=True)]}
+        body = {"transforms": [_item_body(it) for it in parse_items(items, reparent, replace)]}
         return self._send(_Request(
             "POST", "/transforms/batch", lambda r: [bool(c) for c in _json(r)["created"]],
             body=_json_body(body), content_type=_JSON))
+
+    @_operation
+    def clear_dynamic(self) -> None:
+        """Empty every dynamic edge's history (``DELETE /transforms?dynamic=true``)."""
+        return self._send(_Request("DELETE", "/transforms", _none,
+                                   params={"dynamic": "true"}))
 
     @_operation
     def remove_transform(self, parent: str, child: str) -> None:
@@ -425,7 +444,8 @@ class _Operations:
     # -- lookups -------------------------------------------------------------------------
     @_operation
     def lookup(self, target: str, source: str, time: float | None = None, *,
-               wait: float | None = None) -> LookupResult:
+               wait: float | None = None, path=None, time_ns: int | None = None
+               ) -> LookupResult:
         """``T_target_source`` at ``time`` (None: the latest common time of the path).
 
         Parameters
@@ -437,6 +457,10 @@ class _Operations:
         wait : float, optional
             Seconds the service waits for missing frames or data before answering (the
             request timeout is extended by as much).
+        path : sequence of str, optional
+            Walk exactly these frames (see :meth:`FrameGraph.lookup`).
+        time_ns : int, optional
+            The time as integer nanoseconds, exactly.
 
         Examples
         --------
@@ -446,10 +470,16 @@ class _Operations:
         """
         target, source = _names((target, "target"), (source, "source"))
         wait = _opt_float(wait, "wait")
+        if time is not None and time_ns is None:
+            time_ns = to_ns(time, "time")
+        if path is not None:
+            if isinstance(path, str):
+                raise InvalidInputError("path must be a list of frame names", field="path")
+            path = ",".join(_names(*((n, f"path[{i}]") for i, n in enumerate(path))))
         return self._send(_Request(
             "GET", "/lookup", lambda r: _lookup(_json(r)),
-            params=_params(target=target, source=source, time=_opt_float(time, "time"),
-                           wait=wait), extra_timeout=max(wait or 0.0, 0.0)))
+            params=_params(target=target, source=source, time_ns=time_ns, wait=wait,
+                           path=path), extra_timeout=max(wait or 0.0, 0.0)))
 
     @_operation
     def lookup_at(self, target: str, target_time: float, source: str, source_time: float,

@@ -1,89 +1,104 @@
-"""Loop consistency: how well redundant calibrations agree (tf2 forbids loops; we report).
+"""Loop consistency: how well each redundant edge agrees with the tree.
 
-For a graph with loops (a camera calibrated to both the robot and the table), every
-independent loop of a cycle basis is composed all the way round, ``T_a_a = T_a_b T_b_c
-... T_z_a``, which is the identity when the calibrations agree. The residual is reported
-as a translation error (the length of its translation, in the frames' units) and a
-rotation error (the angle of its rotation, in degrees).
+A redundant edge ``P -> C`` (a hand-eye calibration, a second calibration of a camera)
+measures a relation the tree already holds: the tree path from ``P`` to ``C``. Its loop
+``C -> ... -> P -> C`` (up the tree, then back along the redundant edge) composes to
+
+    T_res = T_C_P(tree) @ T_P_C(redundant)
+
+which is the identity when they agree: the pose of ``C`` according to the redundant
+edge, seen from its pose according to the tree. The residual is reported as a
+translation error (``|t_res|``, in the frames' units) and a rotation error (the angle
+of ``R_res``, in degrees), at the latest time every dynamic edge of the loop has data
+for, or at a given time.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-import networkx as nx
 import numpy as np
 
-from ._plan import build_plan, evaluate
+from ._evaluate import build_plan, evaluate
 from .errors import FrameGraphError
 from .quaternion import _axis_angle, _from_matrix
 from .rotations import nearest_rotation
+from .stamps import seconds_or_none, to_ns
 
 __all__ = ["LoopReport", "check_consistency"]
 
 
 @dataclass(frozen=True)
 class LoopReport:
-    """One independent loop: its frames (first repeated implicitly) and its residual.
+    """The loop of one redundant edge: the edge, the tree path that closes it, the
+    residual.
 
-    ``error`` is set (and the residuals are None) when the loop could not be composed,
-    e.g. dynamic edges without a common time.
+    ``frames``: the loop's frames ``(C, ..., P)`` (``C`` again implicitly);
+    ``tree_path``: the tree path from ``P`` to ``C``. ``error`` is set (and the
+    residuals are None) when the loop could not be composed (no tree path, no common
+    time).
     """
 
+    parent: str
+    child: str
     frames: tuple[str, ...]
+    tree_path: tuple[str, ...] | None
     translation_error: float | None
     rotation_error_deg: float | None
     matrix_error: float | None
-    time: float | None
+    time_ns: int | None
     error: str | None = None
 
+    @property
+    def edge(self) -> tuple[str, str]:
+        return (self.parent, self.child)
+
+    @property
+    def time(self) -> float | None:
+        return seconds_or_none(self.time_ns)
+
     def to_dict(self) -> dict:
-        return {"frames": list(self.frames), "translation_error": self.translation_error,
+        return {"parent": self.parent, "child": self.child, "role": "redundant",
+                "frames": list(self.frames),
+                "tree_path": None if self.tree_path is None else list(self.tree_path),
+                "translation_error": self.translation_error,
                 "rotation_error_deg": self.rotation_error_deg,
-                "matrix_error": self.matrix_error, "time": self.time, "error": self.error}
+                "matrix_error": self.matrix_error, "time": self.time, "time_ns": self.time_ns,
+                "error": self.error}
 
 
-def _canonical_cycle(cycle: list[str]) -> tuple[str, ...]:
-    i = cycle.index(min(cycle))
-    c = cycle[i:] + cycle[:i]
-    if len(c) > 2 and c[-1] < c[1]:
-        c = [c[0]] + c[1:][::-1]
-    return tuple(c)
-
-
-def _loops(graph) -> list[tuple[str, ...]]:
-    g = graph._g
-    spatial = [n for n, d in g.nodes(data=True) if d["kind"] == "spatial"]
-    und = nx.Graph(g.subgraph(spatial).to_undirected())
-    loops = {_canonical_cycle(c) for c in nx.cycle_basis(und)}
-    for a, b in g.edges():  # two-way edges a -> b and b -> a are a loop of two
-        if a < b and g.has_edge(b, a):
-            loops.add((a, b))
-    return sorted(loops, key=lambda c: (len(c), c))
-
-
-def check_consistency(graph, time: float | None = None) -> list[LoopReport]:
-    """One :class:`LoopReport` per independent loop of ``graph``, shortest loops first."""
+def check_consistency(graph, time=None) -> list[LoopReport]:
+    """One :class:`LoopReport` per redundant edge of ``graph``, sorted by edge."""
+    t = None if time is None else to_ns(time, "time")
     reports = []
     with graph._lock:
-        for cycle in _loops(graph):
-            path = cycle + (cycle[0],)
+        resolver = graph._resolver
+        edges = sorted(graph._topo.redundant_edges(), key=lambda e: (e.parent, e.child))
+        for e in edges:
+            P, C = e.parent, e.child
             try:
-                plan = build_plan(graph._g._succ, path)  # not cached
+                path, hops = resolver.hops(C, P)
+            except FrameGraphError as exc:
+                reports.append(LoopReport(P, C, (C, P), None, None, None, None, t, exc.message))
+                continue
+            tree_path = tuple(reversed(path))
+            try:
+                plan = build_plan((*path, C), [*hops, (e, False)])  # not cached
                 if plan.matrix is not None:
                     m, used = plan.matrix, None
                 else:
-                    m, _, used = evaluate(plan, time, graph.default_ttl)
+                    m, _, used = evaluate(plan, t, graph.default_ttl)
             except FrameGraphError as exc:
-                reports.append(LoopReport(cycle, None, None, None, time, exc.message))
+                reports.append(LoopReport(P, C, path, tree_path, None, None, None, t,
+                                          exc.message))
                 continue
             if not np.isfinite(m).all():
-                reports.append(LoopReport(cycle, None, None, None, used,
+                reports.append(LoopReport(P, C, path, tree_path, None, None, None, used,
                                           "the composed loop overflows float64"))
                 continue
             R = nearest_rotation(m[:3, :3])
             _, angle = _axis_angle(_from_matrix(R))
             reports.append(LoopReport(
-                cycle, float(np.linalg.norm(m[:3, 3])), float(np.rad2deg(angle)),
-                float(np.max(np.abs(m - np.eye(4)))), used))
+                P, C, path, tree_path, float(np.linalg.norm(m[:3, 3])),
+                float(np.rad2deg(angle)), float(np.max(np.abs(m - np.eye(4)))), used))
     return reports

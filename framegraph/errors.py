@@ -14,6 +14,11 @@ where they fit, so ``except ValueError`` and ``except LookupError`` still work::
     ├── EdgeNotFoundError (LookupError)           code "edge_not_found"
     ├── NoPathError (LookupError)                 code "no_path"
     ├── NotInvertibleError (ValueError)           code "not_invertible"
+    ├── ConflictError                             (a write that contradicts the graph)
+    │   ├── ParentConflictError                   code "parent_conflict"
+    │   ├── CycleError                            code "cycle"
+    │   ├── EdgeKindConflictError                 code "edge_kind_conflict"
+    │   └── StampTooOldError                      code "stamp_too_old"
     ├── ExtrapolationError (LookupError)          code "extrapolation"
     │   └── StaleTransformError                   code "stale"
     ├── LimitExceededError                        code "payload_too_large"
@@ -41,6 +46,11 @@ __all__ = [
     "NotInvertibleError",
     "ExtrapolationError",
     "StaleTransformError",
+    "ConflictError",
+    "ParentConflictError",
+    "CycleError",
+    "EdgeKindConflictError",
+    "StampTooOldError",
     "LimitExceededError",
     "UnauthorizedError",
     "ServiceUnavailableError",
@@ -144,6 +154,42 @@ class StaleTransformError(ExtrapolationError):
     code = "stale"
 
 
+class ConflictError(FrameGraphError):
+    """A write that contradicts what the graph holds; nothing was changed."""
+
+    code = "conflict"
+
+
+class ParentConflictError(ConflictError):
+    """A tree edge into a frame that already has another tree parent.
+
+    ``details``: ``child``, ``current_parent``, ``parent`` (the one asked for).
+    """
+
+    code = "parent_conflict"
+
+
+class CycleError(ConflictError):
+    """A tree edge that would close a cycle of tree edges (``details["frames"]``)."""
+
+    code = "cycle"
+
+
+class EdgeKindConflictError(ConflictError):
+    """A write that would turn an edge into another kind (static <-> dynamic, tree <->
+    redundant) without ``replace``; ``details``: ``parent``, ``child``, ``edge`` (what it
+    is), ``sent`` (what the write asked for)."""
+
+    code = "edge_kind_conflict"
+
+
+class StampTooOldError(ConflictError):
+    """A sample older than the edge's newest minus ``cache_duration`` (tf2 drops such
+    data with a warning; framegraph refuses it)."""
+
+    code = "stamp_too_old"
+
+
 class LimitExceededError(FrameGraphError):
     """A configured limit (body size, rows, frames, edges, samples) was hit."""
 
@@ -179,6 +225,11 @@ _BY_CODE: dict[str, type[FrameGraphError]] = {
         NotInvertibleError,
         ExtrapolationError,
         StaleTransformError,
+        ConflictError,
+        ParentConflictError,
+        CycleError,
+        EdgeKindConflictError,
+        StampTooOldError,
         LimitExceededError,
         UnauthorizedError,
         ServiceUnavailableError,

@@ -6,6 +6,7 @@ name the same frame; ``"robot1/base_link"`` is one name.
 
 from __future__ import annotations
 
+import bisect
 import difflib
 import re
 
@@ -57,39 +58,61 @@ def normalize_frame_name(name, field: str = "frame") -> str:
 
 
 # FrameNotFoundError's suggestions: difflib compares the missing name with every frame
-# name up to _SUGGEST_ALL frames; in a larger graph only with the few (_SUGGEST_POOL per
-# side) that share the longest prefix or the longest suffix with it.
-_SUGGEST_ALL = 5000
-_SUGGEST_POOL = 100
+# name in a small graph; in a larger one only with the few names next to it in sorted
+# order, by prefix and by suffix (case folded), from an index kept by NameIndex.
+_SUGGEST_ALL = 200
+_NEIGHBOURS = 3  # names taken on each side of the missing one, per ordering
+_RECENT_MAX = 64  # names added or removed since the index was sorted, before a re-sort
 
 
 def close_names(name: str, names) -> list[str]:
     """Up to three frame names close to ``name`` (a missing frame), best first."""
-    if len(names) <= _SUGGEST_ALL:
-        return difflib.get_close_matches(name, list(names), n=3, cutoff=0.6)
-    pool = dict.fromkeys(_sharing(name, names, False))
-    pool.update(dict.fromkeys(_sharing(name, names, True)))
-    return difflib.get_close_matches(name, list(pool), n=3, cutoff=0.6)
+    index = NameIndex()
+    for n in names:
+        index.add(n)
+    return index.close(name)
 
 
-def _sharing(name: str, names, suffix: bool) -> list[str]:
-    """The names sharing the longest prefix (or suffix) with ``name``, at most
-    ``_SUGGEST_POOL`` of them; none when no name shares even its first (last) character.
+class NameIndex:
+    """The frame names, kept for suggestions that cost little however many there are.
 
-    A binary search on the length shared: each probe scans only the names that share the
-    length proven so far, so a large graph costs a few passes of ``str.startswith``.
+    Two sorted lists (by the case-folded name and by its reverse) are rebuilt lazily,
+    when a suggestion is asked for and more than a few names changed since; the names
+    next to a missing one in either order are the candidates difflib ranks.
     """
-    lo, hi, best = 0, len(name), names
-    while lo < hi:
-        mid = (lo + hi + 1) // 2
-        if suffix:
-            part = name[-mid:]
-            found = [m for m in best if m.endswith(part)]
-        else:
-            part = name[:mid]
-            found = [m for m in best if m.startswith(part)]
-        if found:
-            lo, best = mid, found
-        else:
-            hi = mid - 1
-    return best[:_SUGGEST_POOL] if lo else []
+
+    __slots__ = ("_names", "_by_prefix", "_by_suffix", "_changed")
+
+    def __init__(self):
+        self._names: set[str] = set()
+        self._by_prefix: list[tuple[str, str]] = []
+        self._by_suffix: list[tuple[str, str]] = []
+        self._changed: set[str] = set()
+
+    def __len__(self) -> int:
+        return len(self._names)
+
+    def add(self, name: str) -> None:
+        self._names.add(name)
+        self._changed.add(name)
+
+    def remove(self, name: str) -> None:
+        self._names.discard(name)
+        self._changed.add(name)
+
+    def close(self, name: str) -> list[str]:
+        names = self._names
+        if len(names) <= _SUGGEST_ALL:
+            return difflib.get_close_matches(name, sorted(names), n=3, cutoff=0.6)
+        if len(self._changed) > _RECENT_MAX or not self._by_prefix:
+            self._by_prefix = sorted((n.casefold(), n) for n in names)
+            self._by_suffix = sorted((n.casefold()[::-1], n) for n in names)
+            self._changed = set()
+        folded = name.casefold()
+        pool = {n for n in self._changed if n in names}
+        for ordered, key in ((self._by_prefix, folded), (self._by_suffix, folded[::-1])):
+            i = bisect.bisect_left(ordered, (key, ""))
+            for _, n in ordered[max(0, i - _NEIGHBOURS):i + _NEIGHBOURS]:
+                if n in names:
+                    pool.add(n)
+        return difflib.get_close_matches(name, sorted(pool), n=3, cutoff=0.6)

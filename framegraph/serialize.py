@@ -1,58 +1,58 @@
 """Snapshots and exports of a :class:`~framegraph.graph.FrameGraph`.
 
 ``graph_to_dict`` / ``graph_from_dict`` round-trip exactly (floats are written with
-``repr``-precision by any JSON encoder): frames with kinds and descriptions, static edge
-values, and the full history of dynamic edges with their time-to-live. The node-link
-form is networkx's; the DOT text needs no Graphviz to produce.
+``repr``-precision by any JSON encoder; stamps as integer nanoseconds): frames with kinds
+and descriptions, edges with their roles, static edge values, and the full history of
+dynamic edges with their time-to-live. The node-link form is networkx's; the DOT text
+needs no Graphviz to produce (redundant edges dashed, dynamic ones bold).
 """
 
 from __future__ import annotations
 
 import re
 
-import networkx as nx
-
 from ._validation import as_scalar
 from .errors import FrameGraphError, InvalidInputError
-from .graph import _frame_kind
+from .graph import frame_kind as _frame_kind
 from .names import normalize_frame_name
+from .stamps import to_ns
 from .transform import Transform
 
 __all__ = ["graph_to_dict", "graph_from_dict", "graph_to_node_link", "graph_to_dot"]
 
-FORMAT = "framegraph/1"
+FORMAT = "framegraph/2"
+_FORMATS = ("framegraph/1", FORMAT)  # /1: float-second stamps, no roles
 
 
 def graph_to_dict(graph) -> dict:
-    with graph._lock:
-        g = graph._g
-        frames = [{"name": n, "kind": str(d["kind"]), "description": d.get("description")}
-                  for n, d in sorted(g.nodes(data=True))]
-        edges = []
-        for p, c in sorted(g.edges()):
-            e = g.edges[p, c]["edge"]
-            item = {"parent": p, "child": c}
-            if e.static is not None:
-                item.update(static=True, transform=e.static.to_dict())
-            else:
-                item.update(static=False, ttl=e.ttl, samples=[
-                    {"stamp": s.stamp, **s.transform.to_dict()} for s in e.history.samples])
-            edges.append(item)
+    frames, edges, samples = graph._snapshot()
+    out_edges = []
+    for e in edges:
+        item = {"parent": e.parent, "child": e.child, "role": e.role.value}
+        if e.static:
+            item.update(static=True, transform=e.transform.to_dict())
+        else:
+            item.update(static=False, ttl=e.ttl, samples=[
+                {"stamp_ns": ns, "stamp": ns / 1e9, **T.to_dict()}
+                for ns, T in samples[(e.parent, e.child)]])
+        out_edges.append(item)
     return {"format": FORMAT, "cache_duration": graph.cache_duration,
             "max_samples": graph.max_samples, "default_ttl": graph.default_ttl,
-            "frames": frames, "edges": edges}
+            "frames": [{"name": f.name, "kind": str(f.kind), "description": f.description}
+                       for f in frames],
+            "edges": out_edges}
 
 
 def graph_from_dict(data: dict, cls, **kwargs):
     """Rebuild a graph from :func:`graph_to_dict` output, through the validating writes.
 
     Frames go through ``add_frame``'s checks (names, kinds), edges through
-    ``set_transforms``' (names, transform kinds, the image and projection rules, stamps,
+    ``set_transforms``' (names, transform kinds, roles, the tree and image rules, stamps,
     ttl), so a snapshot an ordinary write would refuse is refused here, with an error
     naming the frame or edge, and nothing is built. A ``journal`` in ``kwargs`` is
     attached to the finished graph; the snapshot itself is not written to it.
     """
-    if not isinstance(data, dict) or data.get("format") != FORMAT:
+    if not isinstance(data, dict) or data.get("format") not in _FORMATS:
         raise InvalidInputError(f"not a framegraph snapshot (expected format {FORMAT!r}, got "
                                 f"{data.get('format') if isinstance(data, dict) else data!r})",
                                 field="format")
@@ -108,36 +108,42 @@ def _edge_items(e: dict) -> list[dict]:
     try:
         parent = normalize_frame_name(parent, "parent")
         child = normalize_frame_name(child, "child")
+        role = e.get("role")
         if e["static"]:
-            return [{"parent": parent, "child": child,
+            return [{"parent": parent, "child": child, "role": role,
                      "transform": Transform.from_dict(e["transform"])}]
         ttl = e.get("ttl")
         if ttl is not None:
             ttl = as_scalar(ttl, "ttl", positive=True)
         return [{"parent": parent, "child": child, "transform": Transform.from_dict(s),
-                 "stamp": _stamp(s), "ttl": ttl} for s in e["samples"]]
+                 "stamp_ns": _stamp_ns(s), "ttl": ttl, "role": role} for s in e["samples"]]
     except FrameGraphError as exc:
         raise type(exc)(f"edge {parent!r} -> {child!r}: {exc.message}",
                         **{"parent": parent, "child": child, **exc.details}) from None
 
 
-def _stamp(sample: dict) -> float:
+def _stamp_ns(sample: dict) -> int:
+    if sample.get("stamp_ns") is not None:
+        ns = sample["stamp_ns"]
+        if isinstance(ns, bool) or not isinstance(ns, int):
+            raise InvalidInputError(f"stamp_ns must be an integer; got {ns!r}", field="stamp_ns")
+        return ns
     if "stamp" not in sample:
         raise InvalidInputError("a sample has no stamp", field="stamp")
-    return as_scalar(sample["stamp"], "stamp")
+    return to_ns(as_scalar(sample["stamp"], "stamp"))
 
 
 def graph_to_node_link(graph) -> dict:
-    with graph._lock:
-        h = nx.DiGraph()
-        for n, d in graph._g.nodes(data=True):
-            h.add_node(n, kind=str(d["kind"]), description=d.get("description"))
-        for p, c, d in graph._g.edges(data=True):
-            e = d["edge"]
-            T = e.value()
-            h.add_edge(p, c, static=e.static is not None, kind=T.kind.value,
-                       matrix=T.matrix.tolist())
-    return nx.node_link_data(h, edges="edges")
+    """networkx's node-link JSON (``nodes``, ``edges``) of the frames and edges."""
+    frames, edges, _ = graph._snapshot()
+    return {"directed": True, "multigraph": False, "graph": {},
+            "nodes": [{"id": f.name, "kind": str(f.kind), "description": f.description,
+                       "parent": f.parent} for f in frames],
+            "edges": [{"source": e.parent, "target": e.child, "role": e.role.value,
+                       "static": e.static,
+                       "kind": None if e.transform is None else e.transform.kind.value,
+                       "matrix": None if e.transform is None else e.transform.matrix.tolist()}
+                      for e in edges]}
 
 
 def _q(name: str) -> str:
@@ -145,16 +151,18 @@ def _q(name: str) -> str:
 
 
 def graph_to_dot(graph) -> str:
+    frames, edges, _ = graph._snapshot()
     lines = ["digraph framegraph {", "  rankdir=TB;"]
-    with graph._lock:
-        for n, d in sorted(graph._g.nodes(data=True)):
-            shape = "box" if str(d["kind"]) == "image" else "ellipse"
-            lines.append(f"  {_q(n)} [shape={shape}];")
-        for p, c, d in sorted(graph._g.edges(data=True), key=lambda x: x[:2]):
-            e = d["edge"]
-            label = e.value().kind.value + ("" if e.static is not None
-                                            else f", dynamic ({len(e.history)} samples)")
-            style = "solid" if e.static is not None else "dashed"
-            lines.append(f"  {_q(p)} -> {_q(c)} [label={_q(label)}, style={style}];")
+    for f in frames:
+        shape = "box" if str(f.kind) == "image" else "ellipse"
+        lines.append(f"  {_q(f.name)} [shape={shape}];")
+    for e in edges:
+        kind = "cleared" if e.transform is None else e.transform.kind.value
+        label = kind + ("" if e.static else f", dynamic ({e.samples} samples)")
+        style = "solid" if e.static else "bold"
+        if e.role.value == "redundant":
+            label += ", redundant"
+            style = "dashed"
+        lines.append(f"  {_q(e.parent)} -> {_q(e.child)} [label={_q(label)}, style={style}];")
     lines.append("}")
     return "\n".join(lines) + "\n"

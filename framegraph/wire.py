@@ -21,10 +21,10 @@ from typing import Any
 
 import numpy as np
 
-from ._validation import as_scalar
 from .errors import InvalidInputError, InvalidTransformError
 from .quaternion import _quat_from_rows
 from .rotations import euler_from_quat
+from .stamps import ros_time, to_ns
 from .transform import Transform, TransformKind
 
 __all__ = ["transform_from_wire", "transform_to_wire", "lookup_to_wire", "edge_to_wire",
@@ -72,10 +72,16 @@ def _transform_from_wire(body: dict[str, Any]) -> Transform:
     scale = 1.0 if scale is None else scale
     kind = body.get("kind")
     given = [k for k in ("matrix", "rotation", "intrinsics") if body.get(k) is not None]
+    if not given and body.get("translation") is not None:
+        # a translation alone: the identity rotation (the most common calibration edge)
+        return Transform.from_quaternion([0.0, 0.0, 0.0, 1.0], body["translation"],
+                                         scale=scale, kind=kind)
     if len(given) != 1:
+        found = sorted(k for k, v in body.items() if v is not None)
         raise InvalidTransformError(
-            "a transform needs exactly one of 'matrix', 'translation' + 'rotation', or "
-            f"'intrinsics'; got {given or 'none of them'}", field="transform")
+            "a transform needs one of 'matrix', 'translation' and/or 'rotation', or "
+            f"'intrinsics'; got {' and '.join(map(repr, given)) if given else 'none of them'}"
+            f" (fields found: {', '.join(found) or 'none'})", field="transform")
     if "matrix" in given:
         if body.get("translation") is not None:
             raise InvalidTransformError("give either 'matrix' or 'translation' + 'rotation', "
@@ -237,41 +243,44 @@ def lookup_to_wire(res) -> dict[str, Any]:
     parts = (_rigid_parts_of_rows(rows, T) if T.kind is TransformKind.RIGID
              else {"translation": None, "quaternion": None, "rpy": None})
     return {"target": res.target, "source": res.source, "matrix": rows,
-            "kind": T.kind.value, "path": list(res.path), "time": res.time, **parts}
+            "kind": T.kind.value, "path": list(res.path), "time": res.time,
+            "time_ns": res.time_ns, **parts}
 
 
 def edge_to_wire(e) -> dict[str, Any]:
-    """An :class:`~framegraph.graph.EdgeInfo` as JSON."""
-    return {"parent": e.parent, "child": e.child, "matrix": e.transform.matrix.tolist(),
-            "kind": e.transform.kind.value, "static": e.static, "samples": e.samples,
-            "first_stamp": e.first_stamp, "last_stamp": e.last_stamp, "ttl": e.ttl,
-            "age": _finite_or_none(e.age), "stale": e.stale}
+    """An :class:`~framegraph.records.EdgeInfo` as JSON."""
+    T = e.transform
+    return {"parent": e.parent, "child": e.child, "role": e.role.value,
+            "matrix": None if T is None else T.matrix.tolist(),
+            "kind": None if T is None else T.kind.value, "static": e.static,
+            "samples": e.samples, "first_stamp": e.first_stamp, "last_stamp": e.last_stamp,
+            "first_stamp_ns": e.first_stamp_ns, "last_stamp_ns": e.last_stamp_ns,
+            "ttl": e.ttl, "age": _finite_or_none(e.age), "stale": e.stale}
 
 
 def frame_to_wire(f) -> dict[str, Any]:
-    """A :class:`~framegraph.graph.FrameInfo` as JSON."""
-    return {"name": f.name, "kind": str(f.kind), "parents": list(f.parents),
-            "children": list(f.children), "description": f.description}
+    """A :class:`~framegraph.records.FrameInfo` as JSON."""
+    return {"name": f.name, "kind": str(f.kind), "parent": f.parent,
+            "parents": list(f.parents), "children": list(f.children),
+            "description": f.description}
 
 
 # ----------------------------------------------------------------------------- ROS
-def ros_stamp(stamp: dict | None) -> float | None:
-    """Seconds from a ROS 2 ``{sec, nanosec}`` or ROS 1 ``{secs, nsecs}`` stamp.
-
-    A zero stamp (``0, 0``) means "no time" in ROS and gives None.
+def ros_stamp(stamp: dict | None, field: str = "header.stamp") -> int | None:
+    """Integer nanoseconds from a ROS 2 ``{sec, nanosec}`` or ROS 1 ``{secs, nsecs}``
+    stamp, exactly. A zero stamp (``0, 0``) means "no time" in ROS and gives None.
     """
     if stamp is None:
         return None
     # a parsed message may carry both spellings with the unused pair as None
     sec = next((stamp[k] for k in ("sec", "secs") if stamp.get(k) is not None), 0)
     nsec = next((stamp[k] for k in ("nanosec", "nsecs") if stamp.get(k) is not None), 0)
-    if sec == 0 and nsec == 0:
-        return None
-    return as_scalar(sec, "header.stamp.sec") + as_scalar(nsec, "header.stamp.nanosec") * 1e-9
+    ns = to_ns({"sec": sec, "nanosec": nsec}, field)
+    return None if ns == 0 else ns
 
 
-def tf_message_items(msg: dict, *, static: bool) -> list[tuple]:
-    """``(parent, child, Transform, stamp)`` items of a tf2_msgs/TFMessage (rosbridge JSON).
+def tf_message_items(msg: dict, *, static: bool) -> list[dict]:
+    """``set_transforms`` items of a tf2_msgs/TFMessage (rosbridge JSON), stamps exact.
 
     ``static=True`` (``/tf_static``) ignores stamps; otherwise a message with a zero stamp
     is an error, since a dynamic sample needs a time.
@@ -289,13 +298,14 @@ def tf_message_items(msg: dict, *, static: bool) -> list[tuple]:
         except KeyError as exc:
             raise InvalidInputError(f"{where}.transform is missing {exc.args[0]!r}",
                                     field=f"{where}.transform") from None
-        stamp = None if static else ros_stamp(header.get("stamp"))
+        stamp = None if static else ros_stamp(header.get("stamp"), f"{where}.header.stamp")
         if not static and stamp is None:
             raise InvalidInputError(f"{where}.header.stamp is zero or missing; /tf samples "
                                     "need a time (use /tf_static for static transforms)",
                                     field=f"{where}.header.stamp")
-        items.append((header.get("frame_id"), ts.get("child_frame_id"),
-                      Transform.from_quaternion(q, translation), stamp))
+        items.append({"parent": header.get("frame_id"), "child": ts.get("child_frame_id"),
+                      "transform": Transform.from_quaternion(q, translation),
+                      "stamp_ns": stamp})
     return items
 
 
@@ -307,11 +317,8 @@ def transform_stamped(res) -> dict[str, Any]:
             f"the lookup {res.target} <- {res.source} is {T.kind.value}; a TransformStamped "
             "carries only rigid transforms (use /lookup)", field="kind")
     parts = rigid_parts(T)
-    ns = round((res.time or 0.0) * 1e9)
-    sec, nanosec = divmod(ns, 1_000_000_000)
     x, y, z = parts["translation"]
-    return {"header": {"stamp": {"sec": int(sec), "nanosec": int(nanosec)},
-                       "frame_id": res.target},
+    return {"header": {"stamp": ros_time(res.time_ns or 0), "frame_id": res.target},
             "child_frame_id": res.source,
             "transform": {"translation": {"x": x, "y": y, "z": z},
                           "rotation": parts["quaternion"]}}

@@ -36,6 +36,7 @@ from framegraph import (
     InvalidTransformError,
     NoPathError,
     NotInvertibleError,
+    ParentConflictError,
     ServiceUnavailableError,
     Transform,
     UnauthorizedError,
@@ -105,7 +106,8 @@ def build(g) -> None:
         ("arm", "camera", T_arm_camera),
         ("image", "camera", Transform.from_intrinsics(500.0, 510.0, 320.0, 240.0, 0.5)),
         ("world", "table", T_world_table),
-        {"parent": "table", "child": "camera", "transform": T_table_camera},
+        {"parent": "table", "child": "camera", "transform": T_table_camera,
+         "role": "redundant"},
         ("world", "scaled", Transform.from_rpy([0.1, 0.2, 0.3], [1, 1, 1], scale=2.0)),
         ("other", "island", Transform.from_translation([0, 0, 1])),
     ]) == [True] * 8
@@ -578,7 +580,8 @@ def test_cli_check(demo, server):
     assert cli("check", url=server).stdout.startswith("no loops")
     # calibrate the camera to B as well, 2 mm off: one loop, beyond the default 1 mm
     T = local.lookup("B", "camera").transform
-    client.set_transform("B", "camera", Transform.from_translation([0.002, 0, 0]) @ T)
+    client.set_transform("B", "camera", Transform.from_translation([0.002, 0, 0]) @ T,
+                         role="redundant")
     proc = cli("check", url=server, check=False)
     assert proc.returncode == 1
     assert "EXCEEDS TOLERANCE" in proc.stdout and "translation error 0.002" in proc.stdout
@@ -653,9 +656,11 @@ def test_cli_dead_url_is_one_line():
 
 def test_batch_reparent_flags_are_per_item(client):
     T = Transform.from_translation([0, 0, 1])
-    client.set_transforms([("A", "q", T), ("B", "q", T)])
-    client.set_transforms([{"parent": "A", "child": "q", "transform": T},
-                           {"parent": "x", "child": "y", "transform": T, "reparent": True}])
-    assert client.frame("q").parents == ("A", "B")
-    client.set_transforms([{"parent": "C", "child": "q", "transform": T, "reparent": True}])
-    assert client.frame("q").parents == ("C",)
+    client.set_transforms([("A", "q", T), ("x", "y", T)])
+    with pytest.raises(ParentConflictError, match="'q' already has the tree parent 'A'"):
+        client.set_transforms([{"parent": "B", "child": "q", "transform": T},
+                               {"parent": "z", "child": "y", "transform": T, "reparent": True}])
+    assert client.frame("q").parent == "A" and client.frame("y").parent == "x"
+    client.set_transforms([{"parent": "B", "child": "q", "transform": T, "reparent": True},
+                           {"parent": "z", "child": "y", "transform": T}], reparent=True)
+    assert client.frame("q").parents == ("B",) and client.frame("y").parents == ("z",)

@@ -11,7 +11,21 @@ from framegraph.errors import InvalidInputError, LimitExceededError
 
 from ..schemas import ErrorOut
 
-__all__ = ["json_response", "rows", "rows_nullable", "check_batch", "ERRORS"]
+__all__ = ["json_response", "rows", "rows_nullable", "check_batch", "ERRORS", "stamp_value",
+           "split_path"]
+
+
+def stamp_value(value):
+    """A body's stamp for the library: float seconds as they are, ``{sec, nanosec}`` as a
+    dict (exact), None for latest."""
+    return value.model_dump() if hasattr(value, "model_dump") else value
+
+
+def split_path(text: str | None) -> list[str] | None:
+    """A ``path=A,B,C`` query parameter as frame names (None when absent)."""
+    if text is None:
+        return None
+    return [p.strip() for p in text.split(",")]
 
 
 def json_response(content, status_code: int = 200) -> Response:
@@ -57,7 +71,8 @@ def _err(description: str) -> dict:
 ERRORS = {
     401: _err("unauthorized: a bearer token is required"),
     404: _err("frame_not_found / edge_not_found"),
-    409: _err("no_path / not_invertible / extrapolation / stale"),
+    409: _err("no_path / not_invertible / extrapolation / stale / parent_conflict / cycle / "
+              "edge_kind_conflict / stamp_too_old"),
     413: _err("payload_too_large: a configured limit was hit"),
     422: _err("invalid_input / invalid_transform"),
     503: _err("store_error: the store could not be written (nothing changed) / unavailable"),

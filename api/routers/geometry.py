@@ -31,7 +31,7 @@ from ..schemas import (
     VectorsIn,
     VectorsOut,
 )
-from ._common import ERRORS, json_response, rows, rows_nullable
+from ._common import ERRORS, json_response, rows, rows_nullable, split_path, stamp_value
 
 router = APIRouter(tags=["geometry"], responses=ERRORS, dependencies=[Depends(require_read)])
 
@@ -58,6 +58,9 @@ def _openapi(model: type[BaseModel], array_field: str, names: tuple[str, ...]) -
               for n in names]
     params.append({"name": "time", "in": "query", "required": False,
                    "schema": {"type": "number"}, "description": "for .npy bodies"})
+    params.append({"name": "path", "in": "query", "required": False,
+                   "schema": {"type": "string"},
+                   "description": "for .npy bodies: frames to walk, comma-separated"})
     return {
         "parameters": params,
         "requestBody": {"required": True, "content": {
@@ -95,6 +98,8 @@ async def _parse(request: Request, model: type[BaseModel], field: str,
         obj = {n: q.get(n) for n in names if q.get(n) is not None}
         if q.get("time") is not None:
             obj["time"] = q.get("time")
+        if q.get("path") is not None:
+            obj["path"] = split_path(q.get("path"))
         meta = meta_from(obj)
         arr = await run_in_threadpool(parse_npy, raw, field, widths, settings.max_rows)
         return meta, arr
@@ -128,7 +133,8 @@ async def _map(request: Request, model: type[BaseModel], field: str, widths: tup
                action: str):
     """Parse, look ``T_target_source`` up, apply ``Transform.<action>`` off the loop, answer."""
     meta, arr = await _parse(request, model, field, widths, ("target", "source"))
-    res = request.app.state.graph.lookup(meta.target, meta.source, meta.time)
+    res = request.app.state.graph.lookup(meta.target, meta.source, stamp_value(meta.time),
+                                         path=meta.path)
     out = await run_in_threadpool(getattr(res.transform, action), arr)
     if wants_npy(request):
         return npy_response(out, _time_header(res.time))
@@ -164,7 +170,8 @@ async def planes(request: Request):
 async def project(request: Request):
     meta, arr = await _parse(request, ProjectIn, "points", (3,), ("image", "source"))
     graph = request.app.state.graph
-    p = await run_in_threadpool(graph.project, meta.image, meta.source, arr, meta.time)
+    p = await run_in_threadpool(lambda: graph.project(meta.image, meta.source, arr,
+                                                      stamp_value(meta.time), path=meta.path))
     if wants_npy(request):
         out = np.column_stack([p.pixels, p.depth, p.in_front.astype(np.float64)])
         return npy_response(out, _time_header(p.time))
@@ -182,8 +189,8 @@ async def backproject(request: Request):
     meta, arr = await _parse(request, BackprojectIn, "pixels", (2,), ("image", "target"))
     graph = request.app.state.graph
     plane = None if meta.plane is None else (meta.plane.frame, meta.plane.plane)
-    r = await run_in_threadpool(graph.backproject, meta.image, arr, meta.target, plane,
-                                meta.time)
+    r = await run_in_threadpool(lambda: graph.backproject(
+        meta.image, arr, meta.target, plane, stamp_value(meta.time), path=meta.path))
     npy = wants_npy(request)
     if plane is None:
         if npy:

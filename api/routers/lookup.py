@@ -11,7 +11,7 @@ from framegraph.wire import lookup_to_wire
 
 from ..deps import require_read
 from ..schemas import LookupOut
-from ._common import ERRORS, json_response
+from ._common import ERRORS, json_response, split_path
 
 # The lookup routes take the graph and settings from ``request.app.state`` and check read
 # access in an async dependency: FastAPI runs sync dependencies (api.deps) in the thread
@@ -31,7 +31,7 @@ def _answer(res) -> Response:
     if res.time is not None:
         return json_response(lookup_to_wire(res))
     T = res.transform
-    key = (T.matrix.tobytes(), T.kind, res.target, res.source, res.path)
+    key = (T.matrix.tobytes(), T.kind, res.target, res.source, res.path)  # (path: its frames)
     body = _STATIC_ANSWERS.get(key)
     if body is None:
         body = json_response(lookup_to_wire(res)).body
@@ -87,10 +87,18 @@ async def lookup(request: Request,
                  target: str = Query(..., description="Frame the answer maps into."),
                  source: str = Query(..., description="Frame the answer maps from."),
                  time: float | None = Query(None, description="Seconds; omitted: latest common"),
-                 wait: float = Query(0.0, description="Seconds to wait for missing data")):
+                 time_ns: int | None = Query(None, description="The time in integer ns (exact)"),
+                 wait: float = Query(0.0, description="Seconds to wait for missing data"),
+                 path: str | None = Query(None, description=(
+                     "Walk exactly these frames, comma-separated, target first and source "
+                     "last, over edges of any role (e.g. path=world,table,camera)"))):
     graph = request.app.state.graph
     wait = _check_wait(wait, request.app.state.settings)
-    res = await _wait_for(graph, wait, lambda: graph.lookup(target, source, time))
+    frames = split_path(path)
+    if time is not None and time_ns is not None:
+        raise InvalidInputError("give time or time_ns, not both", field="time")
+    res = await _wait_for(graph, wait, lambda: graph.lookup(target, source, time, path=frames,
+                                                            time_ns=time_ns))
     return _answer(res)
 
 

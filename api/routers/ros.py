@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Depends, Query
 
+from framegraph.errors import FrameGraphError
+from framegraph.names import normalize_frame_name
 from framegraph.wire import tf_message_items, transform_stamped
 
 from ..deps import AppSettings, Graph, require_read, require_write
@@ -17,9 +19,34 @@ router = APIRouter(tags=["ros"], responses=ERRORS)
 def _apply(msg: TFMessage, graph, settings, static: bool) -> dict:
     check_batch(len(msg.transforms), settings)
     items = tf_message_items(msg.model_dump(), static=static)
-    # ROS frames have one parent: a new parent re-parents the child, as tf2 does
+    # ROS frames have one parent: a new parent re-parents the child, as tf2 does (and the
+    # answer says so)
+    moved = reparented(graph, items)
     created = graph.set_transforms(items, reparent=True)
-    return {"applied": len(items), "created": sum(created)}
+    return {"applied": len(items), "created": sum(created), "reparented": moved}
+
+
+def reparented(graph, items: list[dict]) -> list[dict]:
+    """The children these tf items move to a new tree parent: ``{child, old_parent,
+    new_parent}`` each (as the graph stands before the write)."""
+    moved, parents = [], {}
+    for it in items:
+        try:
+            child = normalize_frame_name(it["child"], "child")
+            parent = normalize_frame_name(it["parent"], "parent")
+        except FrameGraphError:
+            continue  # the write itself reports the bad name
+        if child in parents:
+            old = parents[child]
+        else:
+            try:
+                old = graph.frame(child).parent
+            except FrameGraphError:
+                old = None
+        if old is not None and old != parent:
+            moved.append({"child": child, "old_parent": old, "new_parent": parent})
+        parents[child] = parent
+    return moved
 
 
 @router.post("/tf", dependencies=[Depends(require_write)],
@@ -37,8 +64,12 @@ def post_tf_static(msg: TFMessage, graph: Graph, settings: AppSettings):
 @router.get("/tf", response_model=TransformStamped, dependencies=[Depends(require_read)],
             summary="geometry_msgs/TransformStamped of T_target_source")
 async def get_tf(graph: Graph, settings: AppSettings, target: str = Query(...),
-                 source: str = Query(...), time: float | None = Query(None),
+                 source: str = Query(...),
+                 time: float | None = Query(None, description=(
+                     "Seconds; 0 or omitted: the latest common time (tf2's Time(0))")),
                  wait: float = Query(0.0)):
     wait = _check_wait(wait, settings)
+    if time == 0:
+        time = None  # tf2: time 0 means the latest common time
     res = await _wait_for(graph, wait, lambda: graph.lookup(target, source, time))
     return json_response(transform_stamped(res))

@@ -9,22 +9,34 @@ from framegraph.errors import (
     FrameGraphError,
     FrameNotFoundError,
     InvalidInputError,
+    InvalidTransformError,
 )
 from framegraph.names import normalize_frame_name
+from framegraph.stamps import seconds_or_none, to_ns
 from framegraph.wire import edge_to_wire, transform_from_wire
 
 from ..deps import AppSettings, Graph, require_read, require_write
 from ..schemas import BatchOut, EdgeOut, EdgesOut, TransformBatch, TransformIn
-from ._common import ERRORS, check_batch, json_response
+from ._common import ERRORS, check_batch, json_response, stamp_value
 
 router = APIRouter(tags=["transforms"], responses=ERRORS)
 
 
 def _item(t: TransformIn) -> dict:
-    body = t.model_dump(exclude={"parent", "child", "stamp", "ttl", "reparent"},
-                        exclude_none=True)
-    return {"parent": t.parent, "child": t.child, "transform": transform_from_wire(body),
-            "stamp": t.stamp, "ttl": t.ttl}
+    body = t.model_dump(exclude={"parent", "child", "stamp", "ttl", "reparent", "role",
+                                 "replace"}, exclude_none=True, exclude_unset=True)
+    try:
+        T = transform_from_wire(body)
+    except InvalidTransformError as exc:
+        if exc.details.get("field") != "transform":
+            raise
+        sent = ", ".join(sorted(t.model_fields_set)) or "nothing"
+        raise InvalidTransformError(
+            f"{exc.message.split(' (fields found')[0]}; the body has: {sent}",
+            **exc.details) from None
+    return {"parent": t.parent, "child": t.child, "transform": T,
+            "stamp": stamp_value(t.stamp), "ttl": t.ttl, "role": t.role,
+            "reparent": t.reparent, "replace": t.replace}
 
 
 def _echo(graph, item: dict) -> dict:
@@ -38,13 +50,16 @@ def _echo(graph, item: dict) -> dict:
         return edge_to_wire(graph.edge(item["parent"], item["child"]))
     except (EdgeNotFoundError, FrameNotFoundError):
         pass
-    T, stamp = item["transform"], item["stamp"]
-    static = stamp is None
+    T = item["transform"]
+    ns = None if item["stamp"] is None else to_ns(item["stamp"])
+    static = ns is None
     ttl = None if static else (item["ttl"] if item["ttl"] is not None else graph.default_ttl)
     return {"parent": normalize_frame_name(item["parent"], "parent"),
             "child": normalize_frame_name(item["child"], "child"),
+            "role": item["role"] or "tree",
             "matrix": T.matrix.tolist(), "kind": T.kind.value, "static": static,
-            "samples": 0 if static else 1, "first_stamp": stamp, "last_stamp": stamp,
+            "samples": 0 if static else 1, "first_stamp": seconds_or_none(ns),
+            "last_stamp": seconds_or_none(ns), "first_stamp_ns": ns, "last_stamp_ns": ns,
             "ttl": ttl, "age": None if static else 0.0, "stale": False}
 
 
@@ -54,7 +69,7 @@ def _echo(graph, item: dict) -> dict:
             summary="Set one edge parent -> child (T_parent_child)")
 def put_transform(body: TransformIn, graph: Graph):
     item = _item(body)
-    created = graph.set_transforms([item], reparent=body.reparent)[0]
+    created = graph.set_transforms([item])[0]
     return json_response(_echo(graph, item), 201 if created else 200)
 
 
@@ -65,7 +80,7 @@ def post_batch(body: TransformBatch, graph: Graph, settings: AppSettings):
     items = []
     for i, t in enumerate(body.transforms):
         try:
-            items.append({**_item(t), "reparent": t.reparent})  # each item its own flag
+            items.append(_item(t))  # each item its own reparent / replace / role
         except FrameGraphError as exc:
             raise type(exc)(f"transforms[{i}]: {exc.message}", **exc.details) from None
     created = graph.set_transforms(items)
@@ -87,7 +102,21 @@ async def get_transforms(graph: Graph, parent: str | None = Query(None),
 
 
 @router.delete("/transforms", status_code=204, dependencies=[Depends(require_write)],
-               summary="Remove the edge parent -> child")
-async def delete_transform(graph: Graph, parent: str = Query(...), child: str = Query(...)):
+               summary="Remove the edge parent -> child, or (dynamic=true) empty every history")
+async def delete_transform(graph: Graph, parent: str | None = Query(None),
+                           child: str | None = Query(None),
+                           dynamic: bool = Query(False, description=(
+                               "Empty the history of every dynamic edge at once (the edges "
+                               "stay): for bag replays and clock jumps. Takes no parent/child."))):
+    if dynamic:
+        if parent is not None or child is not None:
+            raise InvalidInputError("dynamic=true empties every dynamic history; it takes no "
+                                    "parent or child", field="dynamic")
+        await run_in_threadpool(graph.clear_dynamic)
+        return Response(status_code=204)
+    if parent is None or child is None:
+        raise InvalidInputError("give 'parent' and 'child' to remove one edge (or "
+                                "dynamic=true to empty every dynamic history)",
+                                field="parent" if parent is None else "child")
     await run_in_threadpool(graph.remove_transform, parent, child)
     return Response(status_code=204)

@@ -1,8 +1,10 @@
 """The embedded default store: SQLite (standard library), WAL mode, ``synchronous=FULL``.
 
-What is kept: every frame (kind, description), every static edge, and the newest sample
-of each dynamic edge (with its time-to-live). Older samples are transient by design, as
-in tf2. Each :meth:`SQLiteStore.write` is one transaction, committed (fsync'd) before it
+What is kept: every frame (kind, description), every edge with its role, every static
+edge's value, and the newest sample of each dynamic edge (its stamp in integer
+nanoseconds, its time-to-live, and the wall-clock time it arrived, so that ages are true
+after a restart). Older samples are transient by design, as in tf2. Each
+:meth:`SQLiteStore.write` is one transaction, committed (fsync'd) before it
 returns, so a write the service acknowledged survives a crash, a kill or a power cut.
 """
 
@@ -15,13 +17,13 @@ import threading
 
 import numpy as np
 
-from ..changes import AddFrame, Change, RemoveEdge, RemoveFrame, SetEdge
+from ..changes import AddFrame, Change, ClearDynamic, RemoveEdge, RemoveFrame, SetEdge
 from ..errors import StoreError
 from ..transform import Transform
 
 __all__ = ["SQLiteStore", "SCHEMA_VERSION"]
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 APPLICATION = "framegraph"
 
 _SCHEMA = """
@@ -38,8 +40,25 @@ CREATE TABLE edges (
     kind TEXT NOT NULL,
     stamp REAL,
     ttl REAL,
+    stamp_ns INTEGER,
+    role TEXT NOT NULL DEFAULT 'tree' CHECK (role IN ('tree', 'redundant')),
+    dynamic INTEGER NOT NULL DEFAULT 0,
+    arrival REAL,
     PRIMARY KEY (parent, child)
 );
+"""
+
+# version 1 -> 2: roles (every old edge is a tree edge; the graph keeps an old second
+# parent or loop as redundant when it loads), exact stamps, arrival times
+_MIGRATE_1 = """
+ALTER TABLE edges ADD COLUMN stamp_ns INTEGER;
+ALTER TABLE edges ADD COLUMN role TEXT NOT NULL DEFAULT 'tree';
+ALTER TABLE edges ADD COLUMN dynamic INTEGER NOT NULL DEFAULT 0;
+ALTER TABLE edges ADD COLUMN arrival REAL;
+UPDATE edges SET dynamic = (stamp IS NOT NULL),
+                 stamp_ns = CASE WHEN stamp IS NULL THEN NULL
+                            ELSE CAST(round(stamp * 1000000000.0) AS INTEGER) END;
+UPDATE meta SET value = '2' WHERE key = 'schema_version'
 """
 
 
@@ -108,8 +127,19 @@ class SQLiteStore:
             self._migrate(version)
 
     def _migrate(self, version: int) -> None:
-        # No older schema has been released; a future version adds its steps here,
-        # one transaction per step, each ending with the new schema_version.
+        """Each step one transaction, ending with the new schema_version."""
+        if version == 1:
+            db = self._db
+            db.execute("BEGIN IMMEDIATE")
+            try:
+                for statement in _MIGRATE_1.split(";"):
+                    if statement.strip():
+                        db.execute(statement)
+                db.execute("COMMIT")
+            except sqlite3.Error:
+                db.execute("ROLLBACK")
+                raise
+            return
         raise StoreError(f"store file {self.path} has schema version {version}, which this "
                          f"framegraph cannot migrate to {SCHEMA_VERSION}", path=self.path,
                          schema_version=version)
@@ -139,15 +169,26 @@ class SQLiteStore:
                        (c.name, c.kind, c.description))
         elif isinstance(c, SetEdge):
             matrix = json.dumps(np.asarray(c.matrix).tolist())
+            dynamic = c.stamp_ns is not None
             db.execute(
-                "INSERT INTO edges (parent, child, matrix, kind, stamp, ttl) "
-                "VALUES (?, ?, ?, ?, ?, ?) ON CONFLICT(parent, child) DO UPDATE SET "
+                "INSERT INTO edges (parent, child, matrix, kind, stamp, ttl, stamp_ns, role, "
+                "dynamic, arrival) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?) "
+                "ON CONFLICT(parent, child) DO UPDATE SET "
                 "matrix = excluded.matrix, kind = excluded.kind, stamp = excluded.stamp, "
-                "ttl = CASE WHEN excluded.stamp IS NULL THEN NULL "
+                "stamp_ns = excluded.stamp_ns, dynamic = excluded.dynamic, "
+                "arrival = excluded.arrival, "
+                "ttl = CASE WHEN excluded.dynamic = 0 THEN NULL "
                 "           ELSE COALESCE(excluded.ttl, edges.ttl) END "
-                "WHERE excluded.stamp IS NULL OR edges.stamp IS NULL "
-                "   OR excluded.stamp >= edges.stamp",
-                (c.parent, c.child, matrix, c.kind, c.stamp, c.ttl))
+                "WHERE excluded.dynamic = 0 OR edges.stamp_ns IS NULL "
+                "   OR excluded.stamp_ns >= edges.stamp_ns",
+                (c.parent, c.child, matrix, c.kind, c.stamp, c.ttl, c.stamp_ns, c.role,
+                 int(dynamic), c.arrival))
+        elif isinstance(c, ClearDynamic):
+            if c.edges is None:
+                db.execute("UPDATE edges SET stamp_ns = NULL, stamp = NULL WHERE dynamic = 1")
+            else:
+                db.executemany("UPDATE edges SET stamp_ns = NULL, stamp = NULL "
+                               "WHERE dynamic = 1 AND parent = ? AND child = ?", c.edges)
         elif isinstance(c, RemoveEdge):
             db.execute("DELETE FROM edges WHERE parent = ? AND child = ?", (c.parent, c.child))
         elif isinstance(c, RemoveFrame):
@@ -161,19 +202,27 @@ class SQLiteStore:
                 frames = self._db.execute(
                     "SELECT name, kind, description FROM frames ORDER BY name").fetchall()
                 edges = self._db.execute(
-                    "SELECT parent, child, matrix, kind, stamp, ttl FROM edges "
-                    "ORDER BY parent, child").fetchall()
+                    "SELECT parent, child, matrix, kind, stamp_ns, ttl, role, dynamic, arrival "
+                    "FROM edges ORDER BY (role = 'redundant'), parent, child").fetchall()
             except sqlite3.Error as exc:
                 raise StoreError(f"could not read store file {self.path}: {exc}",
                                  path=self.path) from None
         out: list[Change] = [AddFrame(n, k, d) for n, k, d in frames]
-        for parent, child, matrix, kind, stamp, ttl in edges:
+        cleared = []
+        for parent, child, matrix, kind, stamp_ns, ttl, role, dynamic, arrival in edges:
             try:
                 T = Transform(json.loads(matrix), kind)
             except (ValueError, TypeError) as exc:
                 raise StoreError(f"store file {self.path} holds an unreadable transform for edge "
                                  f"{parent} -> {child}: {exc}", path=self.path) from None
-            out.append(SetEdge(parent, child, T.matrix, T.kind.value, stamp, ttl))
+            if dynamic and stamp_ns is None:  # a cleared history: an edge without samples
+                cleared.append((parent, child))
+                stamp_ns = 0
+            out.append(SetEdge(parent, child, T.matrix, T.kind.value,
+                               stamp_ns if dynamic else None, ttl if dynamic else None, role,
+                               arrival))
+        if cleared:
+            out.append(ClearDynamic(tuple(cleared)))
         return out
 
     def close(self) -> None:
