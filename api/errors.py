@@ -17,7 +17,8 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from framegraph.errors import FrameGraphError
 
-__all__ = ["STATUS", "install_error_handlers", "error_response", "framegraph_error_response"]
+__all__ = ["STATUS", "install_error_handlers", "error_response", "framegraph_error_response",
+           "location"]
 
 log = logging.getLogger("framegraph.api")
 
@@ -60,8 +61,15 @@ def error_response(code: str, message: str, status: int | None = None, **details
     return JSONResponse(body, status_code=status or STATUS.get(code, 400), headers=headers)
 
 
-def _location(loc) -> str:
-    parts = [str(p) for p in loc if p not in ("body", "query", "path")]
+# the member names pydantic puts in the location of an error inside a union field
+# (``stamp.float``, ``stamp.StampIn.sec``): the field is what the client wrote
+_UNION_TAGS = {"float", "int", "str", "bool", "StampIn", "list[float]"}
+
+
+def location(loc) -> str:
+    """A pydantic error location as the field the client wrote (``a.b[2].c``)."""
+    parts = [str(p) for p in loc if p not in ("body", "query", "path")
+             and str(p) not in _UNION_TAGS]
     out = ""
     for p in parts:
         out += f"[{p}]" if p.isdigit() else (("." if out else "") + p)
@@ -81,9 +89,9 @@ async def _framegraph_error(request: Request, exc: FrameGraphError) -> JSONRespo
 async def _validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
     errors = exc.errors()
     first = errors[0] if errors else {"loc": (), "msg": "invalid request"}
-    field = _location(first.get("loc", ()))
+    field = location(first.get("loc", ()))
     msg = first.get("msg", "invalid value")
-    details = [{"field": _location(e.get("loc", ())), "message": e.get("msg", "")}
+    details = [{"field": location(e.get("loc", ())), "message": e.get("msg", "")}
                for e in errors[:20]]
     return error_response("invalid_input", f"{field}: {msg}" if field else msg, field=field,
                           errors=details)

@@ -72,11 +72,12 @@ class Resolver:
         t, s = frames[target], frames[source]
         if s.kind is _IMAGE and t is not s:
             cam = s.camera
+            edge = f"edge {source} -> {cam.name} (projection)" if cam else "its projection"
             raise NotInvertibleError(
-                f"no lookup from image frame {source!r}: the path would need the inverse of "
-                f"its projection{f' (edge {source} -> {cam.name})' if cam else ''}, and a "
-                "3x4 projection has none (a pixel is a ray, not a point; use backproject)",
-                frame=source, source=source, target=target)
+                f"the path needs the inverse of {edge}, which has none: a lookup from image "
+                f"frame {source!r} would map pixels back to points, but a pixel is a ray "
+                "(use backproject)", frame=source, source=source, target=target,
+                parent=source, child=None if cam is None else cam.name, kind="projection")
         head = []
         if t.kind is _IMAGE and t is not s:
             cam = t.camera

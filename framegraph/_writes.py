@@ -248,7 +248,7 @@ def prepare_edges(topo, items: list[Item], cache_duration_ns: int
         if cur is None:
             role = role or _TREE
             if role is _TREE:
-                _tree_rules(ov, changes, where, it, P, C, pk)
+                new_edges -= _tree_rules(ov, changes, where, it, P, C, pk)
             elif proj or pk is not _SPATIAL or ck is not _SPATIAL:
                 raise InvalidInputError(f"{where}: a redundant edge links two spatial frames "
                                         "(a second measurement of a rigid relation)",
@@ -280,8 +280,9 @@ def prepare_edges(topo, items: list[Item], cache_duration_ns: int
     return changes, created, new_edges
 
 
-def _tree_rules(ov: _Overlay, changes: list, where: str, it: Item, P: str, C: str, pk) -> None:
-    """One tree parent per frame (one camera per image), and no cycle of tree edges."""
+def _tree_rules(ov: _Overlay, changes: list, where: str, it: Item, P: str, C: str, pk) -> int:
+    """One tree parent per frame (one camera per image), and no cycle of tree edges; the
+    number of edges a reparent removes."""
     if pk is _IMAGE:
         cam = ov.camera(P)
         if cam is not None and cam != C:
@@ -293,9 +294,13 @@ def _tree_rules(ov: _Overlay, changes: list, where: str, it: Item, P: str, C: st
                     image=P, current_camera=cam)
             changes.append(RemoveEdge(P, cam))
             ov.edges[(P, cam)] = None
+            removed = 1
+        else:
+            removed = 0
         ov.cameras[P] = C
-        return
+        return removed
     q = ov.parent(C)
+    removed = 0
     if q is not None and q != P:
         if not it.reparent:
             raise ParentConflictError(
@@ -307,6 +312,7 @@ def _tree_rules(ov: _Overlay, changes: list, where: str, it: Item, P: str, C: st
         ov.edges[(q, C)] = None
         ov.newest.pop((q, C), None)
         ov.parents[C] = None
+        removed = 1
     if ov.may_have_children(C):
         chain = [P]
         x = ov.parent(P)
@@ -322,6 +328,7 @@ def _tree_rules(ov: _Overlay, changes: list, where: str, it: Item, P: str, C: st
             x = ov.parent(x)
     ov.parents[C] = P
     ov.new_parents.add(P)
+    return removed
 
 
 def _kind_conflict(where, P, C, cur_role, cur_dynamic, role, dynamic) -> EdgeKindConflictError:

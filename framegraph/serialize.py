@@ -4,7 +4,8 @@
 ``repr``-precision by any JSON encoder; stamps as integer nanoseconds): frames with kinds
 and descriptions, edges with their roles, static edge values, and the full history of
 dynamic edges with their time-to-live. The node-link form is networkx's; the DOT text
-needs no Graphviz to produce (redundant edges dashed, dynamic ones bold).
+needs no Graphviz to produce (dynamic and redundant edges dashed, redundant ones
+grey).
 """
 
 from __future__ import annotations
@@ -159,10 +160,12 @@ def graph_to_dot(graph) -> str:
     for e in edges:
         kind = "cleared" if e.transform is None else e.transform.kind.value
         label = kind + ("" if e.static else f", dynamic ({e.samples} samples)")
-        style = "solid" if e.static else "bold"
+        style = "solid" if e.static else "dashed"
+        extra = ""
         if e.role.value == "redundant":
             label += ", redundant"
-            style = "dashed"
-        lines.append(f"  {_q(e.parent)} -> {_q(e.child)} [label={_q(label)}, style={style}];")
+            style, extra = "dashed", ", color=gray40, constraint=false"
+        lines.append(f"  {_q(e.parent)} -> {_q(e.child)} [label={_q(label)}, style={style}"
+                     f"{extra}];")
     lines.append("}")
     return "\n".join(lines) + "\n"

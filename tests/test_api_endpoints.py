@@ -50,8 +50,8 @@ def test_health_counts_frames_and_edges(client):
 def test_frames_with_a_slash_in_the_name(client):
     r = client.put("/frames/robot1/base_link", json={"description": "the base"})
     assert r.status_code == 201
-    assert r.json() == {"name": "robot1/base_link", "kind": "spatial", "parents": [],
-                        "children": [], "description": "the base"}
+    assert r.json() == {"name": "robot1/base_link", "kind": "spatial", "parent": None,
+                        "parents": [], "children": [], "description": "the base"}
     r = client.put("/frames/robot1/base_link", json={"kind": "spatial", "description": "new"})
     assert r.status_code == 200 and r.json()["description"] == "new"
     assert client.put("/frames/robot1/cam", json={"kind": "image"}).status_code == 201
@@ -431,15 +431,15 @@ def test_tf_ros2_and_ros1_stamps_static_and_transform_stamped(client):
     q0, q1 = Rotation.identity(), Rotation.from_rotvec([0, 0, 0.5])
     r = client.post("/tf", json={"transforms": [
         tf_msg("odom", "base", [0, 0, 0], q0.as_quat(), {"sec": 10, "nanosec": 250_000_000})]})
-    assert r.status_code == 200 and r.json() == {"applied": 1, "created": 1}
+    assert r.status_code == 200 and r.json() == {"applied": 1, "created": 1, "reparented": []}
     r = client.post("/tf", json={"transforms": [
         tf_msg("odom", "base", [1, 0, 0], q1.as_quat(), {"secs": 11, "nsecs": 500_000_000})]})
-    assert r.json() == {"applied": 1, "created": 0}
+    assert r.json() == {"applied": 1, "created": 0, "reparented": []}
     e = client.get("/transforms", params={"parent": "odom", "child": "base"}).json()
     assert (e["samples"], e["first_stamp"], e["last_stamp"]) == (2, 10.25, 11.5)
     r = client.post("/tf_static", json={"transforms": [
         tf_msg("base", "laser", [0, 0, 0.3], q0.as_quat(), {"sec": 0, "nanosec": 0})]})
-    assert r.json() == {"applied": 1, "created": 1}
+    assert r.json() == {"applied": 1, "created": 1, "reparented": []}
     assert client.get("/transforms", params={"parent": "base", "child": "laser"}).json()[
         "static"]
 
@@ -483,12 +483,14 @@ def test_consistency_reports_the_loop_residual(client):
     delta = np.array([0.003, -0.004, 0.0])        # ... then 5 mm off
     T_tc[:3, 3] += T_tc[:3, :3] @ delta           # T_tc @ translation(delta)
     for p, c, m in (("world", "robot", T_wr), ("robot", "camera", T_rc),
-                    ("world", "table", T_wt), ("table", "camera", T_tc)):
+                    ("world", "table", T_wt)):
         put(client, p, c, matrix=m.tolist())
+    put(client, "table", "camera", matrix=T_tc.tolist(), role="redundant")
     loops = client.get("/consistency").json()["loops"]
     assert len(loops) == 1
     loop = loops[0]
     assert set(loop["frames"]) == {"world", "robot", "camera", "table"}
+    assert (loop["parent"], loop["child"]) == ("table", "camera")
     assert loop["error"] is None
     assert loop["translation_error"] == pytest.approx(np.linalg.norm(delta), abs=1e-9)
     assert loop["rotation_error_deg"] == pytest.approx(0.0, abs=1e-6)

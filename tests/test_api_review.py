@@ -202,11 +202,18 @@ def test_batch_reparent_is_per_item():
         r = c.post("/transforms/batch", json={"transforms": [
             {"parent": "a", "child": "c", "reparent": True, **RIGID},
             {"parent": "x", "child": "y", **RIGID}]})  # reparent omitted: False
+        err = expect_error(r, 409, "parent_conflict")  # the whole batch refused...
+        assert err["child"] == "y" and err["current_parent"] == "w"
+        edges = {(e["parent"], e["child"]) for e in c.get("/transforms").json()["transforms"]}
+        assert edges == {("b", "c"), ("w", "y")}  # ... the first item included
+        r = c.post("/transforms/batch", json={"transforms": [
+            {"parent": "a", "child": "c", "reparent": True, **RIGID},
+            {"parent": "x", "child": "y", "role": "redundant", **RIGID}]})
         assert r.status_code == 200, r.text
         assert r.json()["created"] == [True, True]
         edges = {(e["parent"], e["child"]) for e in c.get("/transforms").json()["transforms"]}
         assert ("b", "c") not in edges  # the first item re-parented c
-        assert {("a", "c"), ("w", "y"), ("x", "y")} <= edges  # y keeps both parents
+        assert {("a", "c"), ("w", "y"), ("x", "y")} <= edges  # y: a tree parent, a measurement
 
 
 # ----------------------------------------------------------------------------- 4. /tf limit

@@ -477,7 +477,8 @@ def test_async_client_parity(server, pair):
                     errors.append(exc)
             assert await ac.add_frame("async_frame") is True
             assert await ac.set_transforms([("async_frame", "af2", np.eye(4))]) == [True]
-            assert await ac.set_transform("async_frame", "af2", np.eye(4), 4.0) is False
+            assert await ac.set_transform("async_frame", "af2", np.eye(4), 4.0,
+                                          replace=True) is True
             await ac.remove_transform("async_frame", "af2")
             await ac.remove_frame("async_frame")
             await ac.remove_frame("af2")

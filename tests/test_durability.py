@@ -89,12 +89,16 @@ class State:
     def touch(self, name: str) -> None:
         self.frames.setdefault(name, ("spatial", None))
 
-    def set_edge(self, parent: str, child: str, matrix: tuple, stamp: float | None) -> None:
+    def set_edge(self, parent: str, child: str, matrix: tuple, stamp: float | None,
+                 replace: bool = False) -> None:
         self.touch(parent)
         self.touch(child)
         key = (parent, child)
         old = self.edges.get(key)
-        if stamp is None:
+        if replace:  # the edge written anew, history dropped
+            self.edges[key] = ("static", matrix) if stamp is None else \
+                ("dynamic", stamp, matrix)
+        elif stamp is None:
             self.edges[key] = ("static", matrix)
         elif old is not None and old[0] == "dynamic" and stamp < old[1]:
             pass  # an older sample: the newest stays the newest
@@ -107,7 +111,8 @@ class State:
 
 
 def _expected_matrix(item: dict) -> tuple:
-    body = {k: v for k, v in item.items() if k not in ("parent", "child", "stamp", "ttl")}
+    body = {k: v for k, v in item.items()
+            if k not in ("parent", "child", "stamp", "ttl", "replace")}
     return _freeze(transform_from_wire(body).matrix)
 
 
@@ -123,7 +128,8 @@ class Op:
 
     def apply(self, state: State) -> None:
         for it in self.items:
-            state.set_edge(it["parent"], it["child"], _expected_matrix(it), it.get("stamp"))
+            state.set_edge(it["parent"], it["child"], _expected_matrix(it), it.get("stamp"),
+                           it.get("replace", False))
         if self.frame is not None:
             name, kind, description = self.frame
             state.frames[name] = (kind, description)
@@ -161,18 +167,20 @@ class Workload:
 
     def _static_item(self) -> dict:
         child = f"s{self.rng.randrange(6)}"
+        # (replace: the edge may have turned dynamic; a kind change must be asked for)
         if self.rng.random() < 0.5:
             m = Transform.from_rpy(self._vec(3.0), self._vec()).matrix.tolist()
-            return {"parent": "world", "child": child, "matrix": m}
+            return {"parent": "world", "child": child, "matrix": m, "replace": True}
         return {"parent": "world", "child": child, "translation": self._vec(),
-                "rotation": {"rpy": self._vec(3.0)}}
+                "rotation": {"rpy": self._vec(3.0)}, "replace": True}
 
     def _dynamic_item(self, state: State, key=None) -> dict:
         if key is None:
             key = ("odom", f"d{self.rng.randrange(4)}") if self.rng.random() < 0.85 else \
                 ("world", f"s{self.rng.randrange(6)}")  # a static edge turning dynamic
+        turning = key[0] == "world"  # a static edge turning dynamic: replace, asked for
         newest = state.newest_stamp(key)
-        if newest is not None and self.rng.random() < 0.25:
+        if newest is not None and not turning and self.rng.random() < 0.25:
             stamp = newest - 0.5  # out of order, inside the cache window: not the newest
         else:
             self.clock += 0.01
@@ -180,9 +188,12 @@ class Workload:
         q = [self.rng.gauss(0, 1) for _ in range(4)]
         norm = sum(v * v for v in q) ** 0.5
         q = [v / norm for v in q]
-        return {"parent": key[0], "child": key[1], "translation": self._vec(),
+        item = {"parent": key[0], "child": key[1], "translation": self._vec(),
                 "rotation": {"quaternion": dict(zip("xyzw", q, strict=True))},
                 "stamp": stamp}
+        if turning:
+            item["replace"] = True
+        return item
 
     def next(self, state: State) -> Op:
         if self.first_round:

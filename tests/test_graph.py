@@ -15,7 +15,6 @@ from scipy.spatial.transform import Rotation
 
 from framegraph import (
     EdgeNotFoundError,
-    ExtrapolationError,
     FrameGraph,
     FrameGraphError,
     FrameKind,
@@ -26,6 +25,8 @@ from framegraph import (
     LimitExceededError,
     NoPathError,
     NotInvertibleError,
+    ParentConflictError,
+    StampTooOldError,
     Transform,
     TransformKind,
 )
@@ -168,50 +169,34 @@ def test_image_frames_only_take_projection_edges(parent, child, make, culprit):
     assert g.to_dict() == before
 
 
-def test_several_parents_are_allowed(chain):
+def test_a_second_parent_is_refused_or_recorded_as_redundant(chain):
     g, m = chain
     T = rigid([0.1, 0.2, 0.3], [1, 2, 3])
-    g.set_transform("table", "arm", Transform(T, "rigid"))
+    with pytest.raises(ParentConflictError):
+        g.set_transform("table", "arm", Transform(T, "rigid"))
+    g.set_transform("table", "arm", Transform(T, "rigid"), role="redundant")
     assert g.edge("table", "arm").transform.kind is TransformKind.RIGID
-    assert g.frame("arm").parents == ("base", "table")
-    assert g.path("table", "arm") == ["table", "arm"]
-    close(g.lookup("table", "arm").matrix, T)
+    assert g.frame("arm").parents == ("base", "table") and g.frame("arm").parent == "base"
+    assert g.path("table", "arm") == ["table", "world", "base", "arm"]  # the tree path
+    close(g.lookup("table", "arm", path=["table", "arm"]).matrix, T)
 
 
-def _diamond(order):
-    """a -> b -> d and a -> c -> d, two equal-length routes that disagree."""
+def test_a_diamond_keeps_its_tree_path_whatever_the_order():
+    """a -> b -> d and a -> c -> d: the second edge into d is refused as a tree edge;
+    as a redundant one it never changes a lookup."""
     mats = {("a", "b"): rigid(t=[1, 0, 0]), ("b", "d"): rigid(t=[0, 1, 0]),
             ("a", "c"): rigid(t=[5, 0, 0]), ("c", "d"): rigid([0, 0, 0.5], [0, 0, 7])}
     g = FrameGraph()
-    for key in order:
+    for key in (("a", "b"), ("b", "d"), ("a", "c")):
         g.set_transform(*key, mats[key])
-    return g, mats
-
-
-@pytest.mark.parametrize("order", [
-    [("a", "b"), ("b", "d"), ("a", "c"), ("c", "d")],
-    [("c", "d"), ("a", "c"), ("b", "d"), ("a", "b")],
-])
-def test_equal_length_routes_are_broken_deterministically(order):
-    g, m = _diamond(order)
-    und = nx.Graph([("a", "b"), ("b", "d"), ("a", "c"), ("c", "d")])
-    for target, source in (("a", "d"), ("d", "a"), ("b", "c"), ("c", "b")):
-        expected = min(nx.all_shortest_paths(und, target, source))
-        paths = {g.lookup(target, source).path for _ in range(5)}
-        assert paths == {tuple(expected)}
-        assert g.path(target, source) == expected
-    close(g.lookup("a", "d").matrix, m["a", "b"] @ m["b", "d"])
-    close(g.lookup("d", "a").matrix, np.linalg.inv(m["a", "b"] @ m["b", "d"]))
-
-
-def test_fewest_edges_beat_a_longer_route():
-    g = FrameGraph()
-    for p, c in (("a", "b"), ("b", "c"), ("c", "d"), ("d", "e")):
-        g.set_transform(p, c, rigid(t=[1, 0, 0]))
-    g.set_transform("z", "e", rigid(t=[0, 0, 3]))
-    g.set_transform("a", "z", rigid(t=[0, 2, 0]))
-    assert g.lookup("a", "e").path == ("a", "z", "e")
-    close(g.lookup("a", "e").matrix, rigid(t=[0, 2, 3]))
+    with pytest.raises(ParentConflictError):
+        g.set_transform("c", "d", mats["c", "d"])
+    g.set_transform("c", "d", mats["c", "d"], role="redundant")
+    assert g.lookup("a", "d").path == ("a", "b", "d")
+    assert g.lookup("c", "b").path == ("c", "a", "b")
+    close(g.lookup("a", "d").matrix, mats["a", "b"] @ mats["b", "d"])
+    close(g.lookup("d", "a").matrix, np.linalg.inv(mats["a", "b"] @ mats["b", "d"]))
+    close(g.lookup("a", "d", path=["a", "c", "d"]).matrix, mats["a", "c"] @ mats["c", "d"])
 
 
 def test_walking_a_projection_backwards_names_the_edge():
@@ -276,12 +261,13 @@ def test_reparent_replaces_the_old_parent_edge(chain):
     assert g.frame("arm").parents == ("table",)
     assert ("base", "arm") not in {(e.parent, e.child) for e in g.edges()}
     close(g.lookup("world", "hand").matrix, m["world", "table"] @ T @ m["arm", "hand"])
-    # without reparent the child keeps both parents
-    g.set_transform("base", "arm", m["base", "arm"])
-    assert g.frame("arm").parents == ("base", "table")
+    # without reparent a second tree parent is refused, and nothing changes
+    with pytest.raises(ParentConflictError, match="reparent"):
+        g.set_transform("base", "arm", m["base", "arm"])
+    assert g.frame("arm").parents == ("table",)
 
 
-@pytest.mark.parametrize("existing", [[("x", "c")], [("x", "c"), ("a", "c")], [("a", "c")]])
+@pytest.mark.parametrize("existing", [[("x", "c")], [("a", "c")], []])
 @pytest.mark.parametrize("batch", [[("a", "c"), ("b", "c")], [("b", "c"), ("a", "c")],
                                    [("a", "c"), ("b", "c"), ("a", "c")]])
 def test_a_reparenting_batch_leaves_one_parent_like_the_items_in_order(existing, batch):
@@ -342,7 +328,7 @@ def test_set_transforms_is_atomic(last):
               "stamp": 1.0}, last]
     with pytest.raises(FrameGraphError) as ei:
         g.set_transforms(batch)
-    assert isinstance(ei.value, (InvalidInputError, ExtrapolationError))
+    assert isinstance(ei.value, (InvalidInputError, StampTooOldError))
     assert g.to_dict() == before and g.version == version
     assert "a" not in g
     # the same batch without its bad last item goes through, all of it
@@ -360,9 +346,11 @@ def test_limits_refuse_and_change_nothing():
     with pytest.raises(LimitExceededError):
         g.set_transform("c", "d", rigid())
     with pytest.raises(LimitExceededError):   # no new frame, but a third edge
-        g.set_transform("a", "c", rigid())
+        g.set_transform("a", "c", rigid(), role="redundant")
     with pytest.raises(LimitExceededError):   # the batch as a whole is too big
-        g.set_transforms([("a", "b", rigid(t=[1, 0, 0])), ("c", "a", rigid())])
+        g.set_transforms([("a", "b", rigid(t=[1, 0, 0])),
+                          {"parent": "c", "child": "a", "transform": rigid(),
+                           "role": "redundant"}])
     assert g.to_dict() == before
     # replacing values and re-parenting within the limits are fine
     assert g.set_transform("a", "c", rigid(t=[0, 1, 0]), reparent=True) is True

@@ -6,7 +6,16 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from framegraph import FrameGraph, InvalidInputError, NotInvertibleError, Transform
+from framegraph import (
+    FrameGraph,
+    FrameNotFoundError,
+    InvalidFrameNameError,
+    InvalidInputError,
+    NoPathError,
+    NotInvertibleError,
+    ParentConflictError,
+    Transform,
+)
 
 FX, FY, CX, CY = 600.0, 580.0, 320.0, 240.0
 K = np.array([[FX, 0.0, CX], [0.0, FY, CY], [0.0, 0.0, 1.0]])
@@ -207,3 +216,84 @@ def test_a_dynamic_projection_interpolates_element_wise():
     close(proj.pixels, uvs[:, :2] / uvs[:, 2:3], atol=1e-7)
     assert proj.time == 0.5
     assert g.project("img", "world", pts).time == 2.0
+
+
+def K_matrix(fx=500.0, fy=520.0, cx=320.0, cy=240.0) -> np.ndarray:
+    P = np.zeros((3, 4))
+    P[:, :3] = [[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]]
+    return P
+
+
+# --------------------------------------------------------------------------- 5. backproject
+@pytest.fixture
+def camera_graph():
+    g = FrameGraph()
+    g.set_transform("world", "robot", rigid([0, 0, 0.4], [2, 1, 0]))
+    g.set_transform("robot", "cam", rigid([np.pi, 0, 0], [0.1, 0, 1.2]))  # looking down
+    g.set_transform("cam_image", "cam", K_matrix())
+    return g
+
+
+def test_backproject_onto_a_plane_of_an_unknown_frame_names_the_plane(camera_graph):
+    with pytest.raises(FrameNotFoundError) as ei:
+        camera_graph.backproject("cam_image", [[320.0, 240.0]], "world",
+                                 plane=("florr", [0, 0, 1, 0]))
+    d = ei.value.details
+    assert (d["field"], d["frame"]) == ("plane.frame", "florr")
+    assert "'florr'" in str(ei.value)
+    with pytest.raises(InvalidFrameNameError) as ei:
+        camera_graph.backproject("cam_image", [[320.0, 240.0]], "world",
+                                 plane=("a b", [0, 0, 1, 0]))
+    assert ei.value.details["field"] == "plane.frame"
+
+
+def test_backproject_into_an_unknown_target_names_the_target(camera_graph):
+    for plane in (None, ("world", [0, 0, 1, 0])):
+        with pytest.raises(FrameNotFoundError) as ei:
+            camera_graph.backproject("cam_image", [[320.0, 240.0]], "wrld", plane=plane)
+        assert (ei.value.details["field"], ei.value.details["frame"]) == ("target", "wrld")
+    with pytest.raises(FrameNotFoundError) as ei:
+        camera_graph.project("cam_image", "wrld", [[0.0, 0.0, 1.0]])
+    assert ei.value.details["field"] == "source"
+    with pytest.raises(FrameNotFoundError) as ei:
+        camera_graph.backproject("cam_imag", [[320.0, 240.0]], "world")
+    assert ei.value.details["field"] == "image"
+
+
+def test_backproject_onto_a_known_plane_still_hits_it(camera_graph):
+    hits = camera_graph.backproject("cam_image", [[320.0, 240.0]], "world",
+                                    plane=("world", [0, 0, 1, 0]))
+    assert hits.hit.all()
+    close(hits.points[:, 2], [0.0])
+
+
+
+
+def test_images_reach_their_camera_through_the_tree_and_never_go_backwards():
+    g = FrameGraph()
+    for i in range(1, 60):
+        g.set_transform(f"f{(i - 1) // 2}", f"f{i}", rigid(t=[0.1 * i, 0, 0]))
+    g.set_transform("f10_image", "f10", K_matrix())
+    g.set_transform("f11_image", "f11", K_matrix())
+    assert g.frame("f10").parent == "f4"  # the image frame is not the camera's parent
+    assert g.lookup("f10_image", "f41").path == ("f10_image", "f10", "f4", "f9", "f20",
+                                                  "f41")
+    with pytest.raises(NotInvertibleError, match="f10_image -> f10 .projection."):
+        g.lookup("f41", "f10_image")  # into the camera from its pixels: no inverse
+    with pytest.raises(NotInvertibleError, match="f11_image -> f11 .projection."):
+        g.lookup("f10_image", "f11_image")  # pixels of one camera from another's
+
+
+def test_no_path_errors_name_the_image_and_both_roots():
+    g = FrameGraph()
+    g.set_transform("robot", "camA", rigid(t=[1, 0, 0]))
+    g.set_transform("stereo", "camA", K_matrix())
+    with pytest.raises(ParentConflictError, match="one camera"):  # an image: one camera
+        g.set_transform("stereo", "camB", K_matrix())
+    g.set_transform("dock", "charger", rigid(t=[0, 0, 1]))
+    g.set_transform("imgC", "charger", K_matrix())
+    with pytest.raises(NoPathError, match="'imgC' to 'robot': they are in separate trees") as ei:
+        g.lookup("imgC", "robot")  # the image of one camera: the error names the image
+    assert ei.value.details["target"] == "imgC"
+    assert ei.value.details["target_roots"] == ["dock"]
+    assert ei.value.details["source_roots"] == ["robot"]

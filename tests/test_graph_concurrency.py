@@ -53,7 +53,7 @@ def run_threads(targets):
 def test_readers_only_ever_see_consistent_states():
     g = FrameGraph(cache_duration=1e6, max_samples=64)
     g.set_transforms([("a", "b", np.eye(4)), ("b", "c", np.eye(4))])
-    g.set_transform("a", "c", np.eye(4))                   # a static loop closure
+    g.set_transform("a", "c", np.eye(4), role="redundant")  # a static loop closure
     g.set_transforms([("d", "e", np.eye(4), 0.0), ("e", "f", np.eye(4), 0.0)])
     g.set_transform("world", "a", np.eye(4))
     g.set_transform("world", "d", np.eye(4))
@@ -141,7 +141,7 @@ def test_frames_come_and_go_while_others_look_up():
     def churn(rng):
         for i in range(300):
             g.set_transform("world", "tmp", tmp)
-            g.set_transform("base", "tmp", second)          # a second parent
+            g.set_transform("base", "tmp", second, role="redundant")  # a second measurement
             if i % 2:
                 g.remove_transform("base", "tmp")
             g.remove_frame("tmp")

@@ -17,7 +17,13 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 from strategies import rigid_transforms, similarity_transforms, spatial_transforms
 
-from framegraph import FrameGraph, FrameNotFoundError, NoPathError
+from framegraph import (
+    CycleError,
+    FrameGraph,
+    FrameNotFoundError,
+    NoPathError,
+    ParentConflictError,
+)
 
 
 def random_rigid(rng, scale=1.0) -> np.ndarray:
@@ -54,14 +60,17 @@ def close(a, b, atol):
 
 # --------------------------------------------------------------------------- big random trees
 def random_tree(n, seed, flip=0.3):
-    """A random tree of ``n`` frames; about ``flip`` of the edges point up the tree."""
+    """A random tree of ``n`` frames; about ``flip`` of the frames are the tree parent of
+    the frame they hang from (the edge points up the generating tree), as long as that
+    keeps one tree parent per frame."""
     rng = np.random.default_rng(seed)
-    edges = {}
+    edges, has_parent = {}, set()
     for i in range(1, n):
         p = int(rng.integers(0, i))
         a, b = f"f{p:03d}", f"f{i:03d}"
-        if rng.random() < flip:
+        if rng.random() < flip and a not in has_parent:
             a, b = b, a
+        has_parent.add(b)
         edges[a, b] = random_rigid(rng)
     return edges, rng
 
@@ -85,24 +94,30 @@ def test_every_lookup_in_a_500_frame_tree_is_the_product_along_its_path(flip):
               product_along(edges, nx.shortest_path(und, names[0], f)), atol=1e-9)
 
 
-def test_a_graph_with_many_loops_takes_the_fewest_edges_with_the_tie_break():
+def test_many_redundant_edges_never_change_a_tree_path():
     edges, rng = random_tree(300, seed=5)
     names = sorted({f for e in edges for f in e})
-    while len(edges) < 360:  # extra parents make loops and equal-length routes
-        a, b = rng.choice(names, 2)
-        if a != b and (a, b) not in edges and (b, a) not in edges:
-            edges[a, b] = random_rigid(rng)
     g = build(edges)
+    tree = nx.Graph(list(edges))
+    extra = {}
+    while len(extra) < 60:  # second measurements: loops and shortcuts, none walked
+        a, b = rng.choice(names, 2)
+        if a != b and (a, b) not in edges and (b, a) not in edges and (a, b) not in extra:
+            extra[a, b] = random_rigid(rng)
+    g.set_transforms([{"parent": a, "child": b, "transform": m, "role": "redundant"}
+                      for (a, b), m in extra.items()])
     for _ in range(200):
         target, source = rng.choice(names, 2)
-        path = expected_path(edges, target, source)
+        path = tuple(nx.shortest_path(tree, target, source))
         res = g.lookup(target, source)
         assert res.path == path
         close(res.matrix, product_along(edges, path), atol=1e-9)
+    assert len(g.check_consistency()) == len(extra)
 
 
 def test_paths_stay_right_through_edits():
-    """Removing frames and edges and re-parenting keep the path choice right."""
+    """Adding, removing and re-parenting keep the forest and every tree path right; a
+    write that would give a frame two parents or close a cycle is refused."""
     edges, rng = random_tree(60, seed=9)
     names = sorted({f for e in edges for f in e})
     g = build(edges)
@@ -113,8 +128,12 @@ def test_paths_stay_right_through_edits():
         if a == b:
             continue
         if op == 0 and (a, b) not in edges and (b, a) not in edges:
-            edges[a, b] = random_rigid(rng)
-            g.set_transform(a, b, edges[a, b])
+            try:
+                g.set_transform(a, b, m := random_rigid(rng))
+            except (ParentConflictError, CycleError):
+                assert any(k[1] == b for k in edges) or nx.has_path(nx.Graph(list(edges)), a, b)
+            else:
+                edges[a, b] = m
         elif op == 1 and edges:
             key = list(edges)[int(rng.integers(0, len(edges)))]
             del edges[key]
@@ -125,18 +144,23 @@ def test_paths_stay_right_through_edits():
                 del edges[key]
             g.remove_frame(a)
         elif op == 3 and (b, a) not in edges:
+            m = random_rigid(rng)
+            try:
+                g.set_transform(a, b, m, reparent=True)
+            except CycleError:
+                continue
             for key in [k for k in edges if k[1] == b]:
                 del edges[key]
-            edges[a, b] = random_rigid(rng)
-            g.set_transform(a, b, edges[a, b], reparent=True)
+            edges[a, b] = m
         assert {(e.parent, e.child) for e in g.edges()} == set(edges)
         und = nx.Graph()
         und.add_nodes_from(alive)
         und.add_edges_from(edges)
+        assert nx.is_forest(und)
         for _ in range(5):
             t, s = (str(x) for x in rng.choice(sorted(alive), 2))
             if nx.has_path(und, t, s):
-                path = tuple(min(nx.all_shortest_paths(und, t, s)))
+                path = tuple(nx.shortest_path(und, t, s))
                 res = g.lookup(t, s)
                 assert res.path == path, (step, t, s)
                 close(res.matrix, product_along(edges, path), atol=1e-9)
@@ -148,6 +172,7 @@ def test_paths_stay_right_through_edits():
             g.lookup(gone, sorted(alive)[0])
 
 
+# --------------------------------------------------------------------------- loops
 def rigid(rotvec=(0.0, 0.0, 0.0), t=(0.0, 0.0, 0.0), degrees=False) -> np.ndarray:
     m = np.eye(4)
     m[:3, :3] = Rotation.from_rotvec(rotvec, degrees=degrees).as_matrix()
@@ -163,7 +188,7 @@ def _loop_graph(perturb=None):
     g = FrameGraph()
     g.set_transform("robot", "arm", A)
     g.set_transform("arm", "cam", B)
-    g.set_transform("robot", "cam", A @ B @ perturb)   # the redundant calibration
+    g.set_transform("robot", "cam", A @ B @ perturb, role="redundant")  # the calibration
     return g
 
 
@@ -197,7 +222,7 @@ def test_two_independent_loops_give_two_reports():
     g.set_transform("world", "table", rigid(t=[1, 0, 0]))
     g.set_transform("table", "marker", rigid([0, 0, 0.3], [0, 1, 0]))
     g.set_transform("world", "marker", rigid(t=[1, 0, 0]) @ rigid([0, 0, 0.3], [0, 1, 0])
-                    @ rigid(t=[0.5, 0, 0]))
+                    @ rigid(t=[0.5, 0, 0]), role="redundant")
     reports = g.check_consistency()
     assert len(reports) == 2
     by_frames = {frozenset(r.frames): r for r in reports}
@@ -213,9 +238,10 @@ def test_two_way_calibrations_are_a_loop_of_two():
     A = rigid([0.1, 0.2, 0.3], [1, 2, 3])
     d = np.array([0.0, 0.003, -0.004])
     g.set_transform("robot", "cam", A)
-    g.set_transform("cam", "robot", np.linalg.inv(A @ rigid(t=d)))
+    g.set_transform("cam", "robot", np.linalg.inv(A @ rigid(t=d)), role="redundant")
     reports = g.check_consistency()
-    assert [r.frames for r in reports] == [("cam", "robot")]
+    assert [r.frames for r in reports] == [("robot", "cam")]
+    assert reports[0].edge == ("cam", "robot") and reports[0].tree_path == ("cam", "robot")
     assert reports[0].translation_error == pytest.approx(0.005, abs=1e-12)
     assert reports[0].rotation_error_deg < 1e-9
 
@@ -223,12 +249,13 @@ def test_two_way_calibrations_are_a_loop_of_two():
 # --------------------------------------------------------------------------- hypothesis
 @st.composite
 def chains(draw, transforms, min_size=1, max_size=5):
-    """Frames c0..cn in a line, each edge pointing either way."""
+    """Frames c0..cn in a line, their root anywhere on it: the edges before it point
+    back along the line, the others forward (one tree parent per frame)."""
     ts = draw(st.lists(transforms, min_size=min_size, max_size=max_size))
-    flips = draw(st.lists(st.booleans(), min_size=len(ts), max_size=len(ts)))
+    root = draw(st.integers(0, len(ts)))
     edges = {}
-    for i, (T, flip) in enumerate(zip(ts, flips, strict=True)):
-        key = (f"c{i + 1}", f"c{i}") if flip else (f"c{i}", f"c{i + 1}")
+    for i, T in enumerate(ts):
+        key = (f"c{i + 1}", f"c{i}") if i < root else (f"c{i}", f"c{i + 1}")
         edges[key] = np.array(T.matrix)
     return edges, len(ts)
 
@@ -237,9 +264,12 @@ def chains(draw, transforms, min_size=1, max_size=5):
 def trees(draw, transforms, max_frames=10):
     n = draw(st.integers(2, max_frames))
     edges = {}
+    has_parent = set()
     for i in range(1, n):
         p = draw(st.integers(0, i - 1))
-        key = (f"t{i}", f"t{p}") if draw(st.booleans()) else (f"t{p}", f"t{i}")
+        flip = draw(st.booleans()) and f"t{p}" not in has_parent
+        key = (f"t{i}", f"t{p}") if flip else (f"t{p}", f"t{i}")
+        has_parent.add(key[1])
         edges[key] = np.array(draw(transforms).matrix)
     return edges, n
 
@@ -275,14 +305,14 @@ def test_lookups_compose_through_any_connected_frame(tree, data):
 @given(trees(rigid_transforms()), st.data())
 def test_a_lookup_is_the_product_along_its_path(tree, data):
     edges, n = tree
-    # a few extra edges between existing frames make loops and equal-length routes
+    g = build(edges)
+    # a few redundant edges between existing frames make loops a lookup never walks
     extra = data.draw(st.lists(st.tuples(st.integers(0, n - 1), st.integers(0, n - 1),
                                          rigid_transforms()), max_size=3))
     for i, j, T in extra:
         key = (f"t{i}", f"t{j}")
         if i != j and key not in edges and key[::-1] not in edges:
-            edges[key] = np.array(T.matrix)
-    g = build(edges)
+            g.set_transform(*key, T, role="redundant")
     target = f"t{data.draw(st.integers(0, n - 1))}"
     source = f"t{data.draw(st.integers(0, n - 1))}"
     path = expected_path(edges, target, source) if target != source else (target,)
@@ -305,10 +335,10 @@ def test_a_loop_built_consistent_has_zero_residual(data, closing_flip, dynamic):
     closing[:3, :3] = np.cbrt(np.prod(S)) * (U @ Vt)
     g = build(edges)
     if dynamic:
-        g.set_transform(*key, closing, 5.0)
+        g.set_transform(*key, closing, 5.0, role="redundant")
         g.set_transform(*key, closing, 6.0)
     else:
-        g.set_transform(*key, closing)
+        g.set_transform(*key, closing, role="redundant")
     reports = g.check_consistency()
     assert len(reports) == 1
     r = reports[0]
@@ -338,10 +368,10 @@ def test_lookups_follow_republished_static_values():
         elif how == 1:
             g.set_transforms([(*key, value)])  # the general path
         elif how == 2:
-            g.set_transform(*key, value, stamp=stamp)  # static -> dynamic ...
+            g.set_transform(*key, value, stamp=stamp, replace=True)  # static -> dynamic ...
             stamp += 1.0
         elif how == 3:
-            g.set_transform(*key, value)  # ... and back
+            g.set_transform(*key, value, replace=True)  # ... and back
         else:
             g.set_transform(*key, value, reparent=True)
         edges[key] = value  # a dynamic edge's one sample is its value at the latest time
@@ -397,10 +427,10 @@ def test_one_off_pairs_do_not_fill_the_plan_cache():
     pairs = {(str(a), str(b)) for a, b in rng.choice(names, (400, 2)) if a != b}
     for t, s in pairs:
         g.lookup(t, s)
-    assert len(g._plans) < 50  # edges' own plans at most; no one-off pair stays
+    assert len(g._resolver.cache) < 50  # edges' own plans at most; no one-off pair stays
     for t, s in pairs:
         g.lookup(t, s)
-    assert len(g._plans) >= len(pairs)  # looked up again: now they are kept
+    assert len(g._resolver.cache) >= len(pairs)  # looked up again: now they are kept
 
 
 def test_an_imprecise_rigid_edge_does_not_spread_to_the_pairs_below_it():

@@ -14,7 +14,14 @@ from hypothesis import assume, given
 from scipy.spatial.transform import Rotation, Slerp
 from strategies import floats, rigid_transforms
 
-from framegraph import ExtrapolationError, FrameGraph, StaleTransformError
+from framegraph import (
+    EdgeKindConflictError,
+    ExtrapolationError,
+    FrameGraph,
+    StaleTransformError,
+    StampTooOldError,
+)
+from framegraph.stamps import to_ns
 
 
 def rigid(rotvec=(0.0, 0.0, 0.0), t=(0.0, 0.0, 0.0)) -> np.ndarray:
@@ -73,7 +80,9 @@ def test_interpolation_matches_scipy_for_any_pair(A, B, u, span):
     g.set_transform("w", "r", b, 3.0 + span)
     t = 3.0 + u * span
     assume(3.0 <= t <= 3.0 + span)
-    close(g.lookup("w", "r", t).matrix, oracle([3.0, 3.0 + span], [a, b], t), atol=1e-8)
+    # stamps are whole nanoseconds (as in tf2): the oracle sees the same rounded times
+    t0, t1, tt = (to_ns(x) / 1e9 for x in (3.0, 3.0 + span, t))
+    close(g.lookup("w", "r", t).matrix, oracle([t0, t1], [a, b], tt), atol=1e-8)
 
 
 def test_interpolation_takes_the_short_arc():
@@ -209,10 +218,10 @@ def test_a_stamp_too_old_for_the_cache_window_is_rejected():
     g.set_transform("w", "r", M0, 100.0)
     g.set_transform("w", "r", M1, 101.0)
     before, version = g.to_dict(), g.version
-    with pytest.raises(ExtrapolationError) as ei:
+    with pytest.raises(StampTooOldError) as ei:
         g.set_transform("w", "r", M1, 90.0)
     msg = str(ei.value)
-    assert "w -> r" in msg and "90.0" in msg and "91.0" in msg and "101.0" in msg
+    assert "w -> r" in msg and "90.0" in msg and "101.0" in msg and "cache_duration" in msg
     assert g.to_dict() == before and g.version == version
     # exactly at the window's edge is kept
     g.set_transform("w", "r", M1, 91.0)
@@ -223,12 +232,16 @@ def test_static_and_dynamic_switch():
     g = FrameGraph()
     g.set_transform("w", "r", M0)
     assert g.lookup("w", "r", 5.0).time is None
-    g.set_transform("w", "r", M1, 1.0)      # becomes dynamic
+    with pytest.raises(EdgeKindConflictError):  # never silently
+        g.set_transform("w", "r", M1, 1.0)
+    g.set_transform("w", "r", M1, 1.0, replace=True)      # becomes dynamic
     e = g.edge("w", "r")
     assert not e.static and e.samples == 1
     with pytest.raises(ExtrapolationError):
         g.lookup("w", "r", 5.0)
-    g.set_transform("w", "r", M0)           # static again, history forgotten
+    with pytest.raises(EdgeKindConflictError):
+        g.set_transform("w", "r", M0)
+    g.set_transform("w", "r", M0, replace=True)           # static again, history forgotten
     assert g.edge("w", "r").static
     close(g.lookup("w", "r", 5.0).matrix, M0)
 

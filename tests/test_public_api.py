@@ -5,8 +5,8 @@ import framegraph
 EXPECTED = {
     # value types and the graph
     "Transform", "TransformKind", "Quaternion", "FrameGraph", "FrameKind", "FrameInfo",
-    "EdgeInfo", "LookupResult", "LoopReport", "Projection", "Rays", "PlaneHits",
-    "Client", "AsyncClient",
+    "EdgeInfo", "EdgeRole", "LookupResult", "LoopReport", "Projection", "Rays", "PlaneHits",
+    "Client", "AsyncClient", "speedups_enabled",
     # homogeneous coordinates
     "to_homogeneous", "from_homogeneous", "transform_points_2d",
     # rotation constructors and conversions
@@ -26,7 +26,8 @@ EXPECTED = {
     "FrameGraphError", "InvalidInputError", "InvalidTransformError", "InvalidFrameNameError",
     "PointAtInfinityError", "FrameNotFoundError", "EdgeNotFoundError", "NoPathError",
     "NotInvertibleError", "ExtrapolationError", "StaleTransformError", "LimitExceededError",
-    "UnauthorizedError", "ServiceUnavailableError",
+    "UnauthorizedError", "ServiceUnavailableError", "ConflictError", "ParentConflictError",
+    "CycleError", "EdgeKindConflictError", "StampTooOldError",
 }
 
 

@@ -36,7 +36,7 @@ def test_quat_multiply_shape_mismatch_names_both_shapes():
     lambda: ros_stamp({"sec": 10**400, "nanosec": 0}),
 ])
 def test_integers_too_large_for_a_float_are_a_clear_value_error(build):
-    with pytest.raises(fg.InvalidInputError, match="must be"):
+    with pytest.raises(fg.InvalidInputError, match="must be|outside the int64"):
         build()
 
 

@@ -168,8 +168,9 @@ def test_lookup_to_wire_of_a_dynamic_lookup():
         res = g.lookup("world", "arm", time)
         T = res.transform
         got = lookup_to_wire(res)
-        assert list(got) == ["target", "source", "matrix", "kind", "path", "time",
+        assert list(got) == ["target", "source", "matrix", "kind", "path", "time", "time_ns",
                              "translation", "quaternion", "rpy"]
+        assert got["time_ns"] == res.time_ns
         assert got["matrix"] == T.matrix.tolist()
         assert got["time"] == time and got["path"] == ["world", "base", "arm"]
         parts = {k: got[k] for k in ("translation", "quaternion", "rpy")}
@@ -187,9 +188,9 @@ def test_dynamic_lookup_over_the_api():
             res = g.lookup("world", "arm", time)
             want = {"target": "world", "source": "arm", "matrix": res.transform.matrix.tolist(),
                     "kind": "rigid", "path": ["world", "base", "arm"], "time": time,
-                    **reference(res.transform)}
+                    "time_ns": res.time_ns, **reference(res.transform)}
             assert list(got) == list(want)
-            for key in ("target", "source", "matrix", "kind", "path", "time"):
+            for key in ("target", "source", "matrix", "kind", "path", "time", "time_ns"):
                 assert got[key] == want[key]
             flat = [*got["translation"], *got["quaternion"].values(), *got["rpy"]]
             flat_want = [*want["translation"], *want["quaternion"].values(), *want["rpy"]]

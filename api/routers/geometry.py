@@ -18,6 +18,7 @@ from framegraph.errors import InvalidInputError, LimitExceededError
 from framegraph.wire import as_points_array
 
 from ..deps import require_read
+from ..errors import location
 from ..npy import NPY, is_npy, npy_response, parse_npy, wants_npy
 from ..schemas import (
     BackprojectIn,
@@ -77,7 +78,7 @@ def _npy_out(description: str) -> dict:
 
 def _validation_message(exc: ValidationError) -> tuple[str, str]:
     e = exc.errors()[0]
-    field = ".".join(str(p) for p in e.get("loc", ())) or "body"
+    field = location(e.get("loc", ())) or "body"
     return field, f"{field}: {e.get('msg', 'invalid value')}"
 
 

@@ -1,0 +1,100 @@
+"""Frame-name suggestions: close names for a missing frame, cheap in any graph."""
+
+from __future__ import annotations
+
+import difflib
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from framegraph import (
+    FrameGraph,
+    FrameNotFoundError,
+    Transform,
+)
+
+
+def rigid(rotvec=(0.0, 0.0, 0.0), t=(0.0, 0.0, 0.0)) -> np.ndarray:
+    m = np.eye(4)
+    m[:3, :3] = Rotation.from_rotvec(rotvec).as_matrix()
+    m[:3, 3] = t
+    return m
+
+
+def K_matrix(fx=500.0, fy=520.0, cx=320.0, cy=240.0) -> np.ndarray:
+    P = np.zeros((3, 4))
+    P[:, :3] = [[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]]
+    return P
+
+
+def close(a, b, atol=1e-9):
+    np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=atol, rtol=0)
+
+
+def item(parent, child, t, **extra):
+    return {"parent": parent, "child": child, "transform": rigid(t=t), **extra}
+
+
+# --------------------------------------------------------------------------- 2a. suggestions
+def _record_difflib(monkeypatch):
+    seen = []
+    real = difflib.get_close_matches
+
+    def spy(word, possibilities, *args, **kwargs):
+        possibilities = list(possibilities)
+        seen.append(len(possibilities))
+        return real(word, possibilities, *args, **kwargs)
+
+    monkeypatch.setattr(difflib, "get_close_matches", spy)
+    return seen
+
+
+@pytest.fixture(scope="module")
+def big_graph():
+    g = FrameGraph()
+    T = Transform.from_translation([0.1, 0, 0])
+    names = [f"link_{i:05d}" for i in range(6000)]
+    items = [("world", n, T) for n in names[:100]]
+    items += [(names[i // 60], n, T) for i, n in enumerate(names[100:], start=100)]
+    items += [("world", "robot7/camera_left", T), ("robot7/camera_left", "gripper", T)]
+    g.set_transforms(items)
+    return g
+
+
+@pytest.mark.parametrize("typo, expected", [
+    ("robot7/camera_lef", "robot7/camera_left"),
+    ("robot7/camra_left", "robot7/camera_left"),
+    ("Robot7/camera_left", "robot7/camera_left"),
+    ("gripperr", "gripper"),
+    ("link_0123x", "link_01234"),
+    ("xink_04321", "link_04321"),
+])
+def test_suggestions_in_a_large_graph_look_at_few_names(big_graph, monkeypatch, typo, expected):
+    seen = _record_difflib(monkeypatch)
+    with pytest.raises(FrameNotFoundError) as ei:
+        big_graph.lookup("world", typo)
+    assert len(big_graph) > 6000
+    assert seen and max(seen) <= 500, seen  # never every one of the 6000 names
+    suggestions = ei.value.details["suggestions"]
+    assert 1 <= len(suggestions) <= 3
+    assert expected in suggestions or any(s.startswith(expected[:-1]) for s in suggestions), \
+        suggestions
+    assert ei.value.details["field"] == "source"
+
+
+def test_suggestions_in_a_small_graph_still_consider_every_name():
+    g = FrameGraph()
+    for p, c in (("world", "base_link"), ("base_link", "camera_left"), ("world", "table")):
+        g.set_transform(p, c, rigid(t=[1, 0, 0]))
+    with pytest.raises(FrameNotFoundError) as ei:
+        g.lookup("world", "camera_lefft")
+    assert ei.value.details["suggestions"] == ["camera_left"]
+    with pytest.raises(FrameNotFoundError) as ei:
+        g.frame("tabel")
+    assert ei.value.details["suggestions"] == ["table"]
+    with pytest.raises(FrameNotFoundError) as ei:
+        g.frame("zzzzzz")
+    assert ei.value.details["suggestions"] == [] and "did you mean" not in str(ei.value)
+
+
