@@ -16,6 +16,7 @@ No numpy here: the system python need not have it.
 
 from __future__ import annotations
 
+import gc
 import json
 import os
 import statistics
@@ -158,8 +159,139 @@ def run_insert(case, passes, warmup, cache_time):
             [result_of(buf.lookup_transform_core(target, source, LATEST))])
 
 
+# ---------------------------------------------------------------------- issue 10 cases
+# (built by bench/_graph_robot.py; each timed with the same one-call-per-operation loop
+# as framegraph's side there)
+def time_steps(passes, warmup, make_ops, step):
+    clock = time.perf_counter
+    batches, singles = [], []
+    for p in range(passes):
+        ops = make_ops(p)
+        if p == passes - 1:
+            for op in ops:
+                t0 = clock()
+                step(op)
+                singles.append(clock() - t0)
+            continue
+        t0 = clock()
+        for op in ops:
+            step(op)
+        elapsed = clock() - t0
+        if p >= warmup:
+            batches.append(elapsed)
+    return batches, singles
+
+
+def run_arm(case, passes, warmup, cache_time):
+    buf = build(case, cache_time)
+    setter, lookup = buf.set_transform, buf.lookup_transform_core
+    base, tool = case["pair"]
+    joints, steps = case["joints"], case["steps"]
+    n, base_ns, step_ns = len(steps), case["base_ns"], case["step_ns"]
+
+    def make(p):
+        return [[message(parent, child, q, t, base_ns + (p * n + k + 1) * step_ns)
+                 for (parent, child), (q, t) in zip(joints, values, strict=True)]
+                for k, values in enumerate(steps)]
+
+    def step(msgs):
+        for m in msgs:
+            setter(m, AUTHORITY)
+        lookup(base, tool, LATEST)
+
+    b, s = time_steps(passes, warmup, make, step)
+    return summarize(b, s, n), [result_of(lookup(base, tool, LATEST))], {}
+
+
+def run_add_leaf(case, passes, warmup, cache_time):
+    buf = build(case, cache_time)
+    setter, lookup = buf.set_transform_static, buf.lookup_transform_core
+    leaves = case["leaves"]
+
+    def make(p):
+        return [(message(parent, leaf, q, t), a, b) for parent, leaf, q, t, a, b in leaves[p]]
+
+    def step(op):
+        m, a, b = op
+        setter(m, AUTHORITY)
+        lookup(a, b, LATEST)
+
+    b, s = time_steps(passes, warmup, make, step)
+    last = leaves[-1][-1]
+    results = [result_of(lookup(last[-2], last[-1], LATEST)),
+               result_of(lookup(case["root"], last[1], LATEST))]
+    return summarize(b, s, len(leaves[0])), results, {}
+
+
+def run_build(case, passes, warmup, cache_time):
+    msgs = [message(parent, child, q, t) for parent, child, q, t in case["edges"]]
+    held = []
+
+    def make(p):
+        held[:] = [tf2_py.BufferCore(rospy.Duration.from_sec(cache_time))]
+        setter = held[0].set_transform_static
+        return [(setter, m) for m in msgs]
+
+    def step(op):
+        setter, m = op
+        setter(m, AUTHORITY)
+
+    b, s = time_steps(passes, warmup, make, step)
+    target, source = case["pair"]
+    return (summarize(b, s, len(msgs)),
+            [result_of(held[0].lookup_transform_core(target, source, LATEST))], {})
+
+
+def run_missing(case, passes, warmup, cache_time):
+    buf = build(case, cache_time)
+    lookup = buf.lookup_transform_core
+    queries = case["queries"]
+
+    def step(op):
+        try:  # noqa: SIM105 - contextlib.suppress costs more than the try it replaces
+            lookup(op[0], op[1], LATEST)
+        except tf2_py.TransformException:
+            pass
+
+    b, s = time_steps(passes, warmup, lambda p: queries[p], step)
+    raised = {}
+    for a, name in queries[0][:5]:
+        try:
+            lookup(a, name, LATEST)
+            kind = "no error"
+        except Exception as e:  # noqa: BLE001 - reported
+            kind = type(e).__name__
+        raised[kind] = raised.get(kind, 0) + 1
+    return summarize(b, s, len(queries[0])), [], {"raised": raised}
+
+
+def rss_mb():
+    with open("/proc/self/statm") as fh:
+        return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def run_memory(case, passes, warmup, cache_time):
+    buf = build(case, cache_time)
+    lookup = buf.lookup_transform_core
+    pairs = case["pairs"]
+    gc.collect()
+    before = rss_mb()
+    t0 = time.perf_counter()
+    for a, b in pairs:
+        lookup(a, b, LATEST)
+    elapsed = time.perf_counter() - t0
+    gc.collect()
+    after = rss_mb()
+    results = [result_of(lookup(a, b, LATEST)) for a, b in pairs[:case["check"]]]
+    us = elapsed / len(pairs) * 1e6
+    return ({"mean_us": us, "median_us": None, "passes_us": [us]}, results,
+            {"rss_before_mb": before, "rss_growth_mb": after - before})
+
+
 RUNNERS = {"lookup": run_lookup, "update_lookup": run_update_lookup,
-           "insert_static": run_insert, "insert_dynamic": run_insert}
+           "insert_static": run_insert, "insert_dynamic": run_insert,
+           "arm": run_arm, "add_leaf": run_add_leaf, "build": run_build,
+           "missing": run_missing, "memory": run_memory}
 
 
 def main() -> None:
@@ -170,8 +302,10 @@ def main() -> None:
     for case in spec["cases"]:
         if "tf2" in case.get("skip", ()):
             continue
-        timing, results = RUNNERS[case["type"]](case, passes, warmup, spec["cache_time"])
-        out["cases"][case["name"]] = {"timing": timing, "results": results}
+        cache_time = case.get("cache_time", spec["cache_time"])
+        timing, results, *extra = RUNNERS[case["type"]](case, passes, warmup, cache_time)
+        out["cases"][case["name"]] = {"timing": timing, "results": results,
+                                      "extra": extra[0] if extra else {}}
     json.dump(out, sys.stdout)
 
 

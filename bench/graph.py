@@ -49,7 +49,6 @@ import argparse
 import gc
 import json
 import os
-import statistics
 import subprocess
 import sys
 import time
@@ -62,14 +61,26 @@ ROOT = Path(__file__).resolve().parents[1]
 # http for httpx): drop this script's folder from the path, put the checkout first
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != ROOT / "bench"]
 sys.path.insert(0, str(ROOT))  # run from a checkout whether or not framegraph is installed
+sys.path.append(str(ROOT / "bench"))  # last, after the standard library: our _graph_*.py
+import _graph_robot as robot  # noqa: E402
+from _graph_common import (  # noqa: E402
+    BASE_NS,
+    NS,
+    fg_transform,
+    matrix7,
+    random_rigid,
+    run_passes,
+    same_matrix,
+    sec,
+    summarize,
+)
+
 import framegraph as fg  # noqa: E402
 from framegraph import FrameGraph, Transform  # noqa: E402
 
 SYSTEM_PYTHON = "/usr/bin/python3"
 WORKER = Path(__file__).with_name("_tf2_worker.py")
 CACHE_TIME = 1000.0  # seconds: both tf2 and framegraph keep every sample of the workload
-NS = 1_000_000_000
-BASE_NS = 100 * NS  # first stamp of the dynamic workloads
 
 # targets
 TREE_VS_TF2 = 1.0  # 1,000-frame tree lookups: no slower than tf2
@@ -80,12 +91,6 @@ CACHED_VS_NUMPY = 2.0  # cached lookups (same pair again): within 2x of the nump
 
 
 # ---------------------------------------------------------------------- workload
-def random_rigid(rng):
-    q = rng.normal(size=4)
-    q /= np.linalg.norm(q)
-    return [float(v) for v in q], [float(v) for v in rng.uniform(-2.0, 2.0, 3)]
-
-
 def random_pairs(rng, frames, n):
     out = []
     while len(out) < n:
@@ -175,50 +180,21 @@ def make_workload(args):
     cases.append(interp_case(10, 200, args.pairs, rng))
     cases.append(update_case(1000, rng))
     cases += insert_cases(1000, rng)
+    if args.quick:  # pytransform3d's 10,000-frame all-pairs table: ~30 s and ~1.2 GB
+        for c in cases:
+            if c["group"].startswith("tree10000"):
+                c["skip"] = [*c.get("skip", ()), "pytransform3d"]
+    if not args.no_issue10:  # after the others: their seeded data stays as it was
+        cases += robot.make_cases(args, passes, rng)
     return {"warmup": args.warmup, "repeats": args.repeats, "cache_time": CACHE_TIME,
             "cases": cases}
 
 
 # ---------------------------------------------------------------------- helpers
-def sec(ns):
-    return None if ns is None else ns / NS
-
-
-def fg_transform(q, t):
-    return Transform.from_quaternion(q, t)
-
-
-def summarize(batches, singles, n_ops):
-    return {"mean_us": statistics.median(batches) / n_ops * 1e6,
-            "median_us": statistics.median(singles) * 1e6,
-            "passes_us": [s / n_ops * 1e6 for s in batches]}
-
-
-def run_passes(passes, warmup, make_ops, batch, single):
-    """``make_ops(p)`` -> the operations of pass ``p`` (built untimed); ``batch(ops)`` runs
-    them in one timed loop; ``single(ops)`` times each on its own (the last pass)."""
-    batches, singles = [], []
-    for p in range(passes):
-        ops = make_ops(p)
-        if p == passes - 1:
-            singles = single(ops)
-            continue
-        t0 = time.perf_counter()
-        batch(ops)
-        elapsed = time.perf_counter() - t0
-        if p >= warmup:
-            batches.append(elapsed)
-    return batches, singles
-
-
 def result7(m):
     """``[tx, ty, tz, qx, qy, qz, qw]`` of a 4x4 rigid matrix."""
     T = Transform(np.asarray(m), "rigid", atol=1e-6)
     return [*T.translation.tolist(), *T.as_quaternion().tolist()]
-
-
-def matrix7(r):
-    return Transform.from_quaternion(r[3:], r[:3]).matrix
 
 
 # ---------------------------------------------------------------------- framegraph
@@ -506,8 +482,20 @@ def tf2_run(workload):
 
 
 # ---------------------------------------------------------------------- report
-def same_matrix(a, b, atol=1e-9):
-    return bool(np.allclose(np.asarray(a), np.asarray(b), rtol=0, atol=atol))
+def speedups_state(pure_python):
+    """The header's 'C speedups' text; ``--pure-python`` turns them off where it can."""
+    try:
+        import framegraph._plan as fg_plan
+    except ImportError:
+        fg_plan = None
+    hook = fg_plan is not None and hasattr(fg_plan, "_compose_quat")
+    if pure_python and hook:
+        fg_plan._compose_quat = None
+    if pure_python and not hook:
+        return "(--pure-python: no _plan._compose_quat in this core, not applied)"
+    if hasattr(fg, "speedups_enabled") and not pure_python:
+        return "on" if fg.speedups_enabled() else "off (pure Python)"
+    return "on" if hook and fg_plan._compose_quat is not None else "off (pure Python)"
 
 
 def fmt(v, width=10, digits=2):
@@ -520,8 +508,8 @@ def ratio(a, b):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--pairs", type=int, default=2000,
-                    help="lookups per pass and case (2000)")
+    ap.add_argument("--pairs", type=int, default=None,
+                    help="lookups per pass and case (2000; 500 with --quick)")
     ap.add_argument("--repeats", type=int, default=7, help="timed passes per case (7)")
     ap.add_argument("--warmup", type=int, default=1, help="untimed passes first (1)")
     ap.add_argument("--seed", type=int, default=7)
@@ -529,12 +517,32 @@ def main(argv=None) -> int:
     ap.add_argument("--json", help="also write every timing to this file")
     ap.add_argument("--pure-python", action="store_true",
                     help="run framegraph without its optional C speedups")
+    ap.add_argument("--quick", action="store_true",
+                    help="fewer operations per pass (see the defaults below) and no "
+                         "pytransform3d on the 10,000-frame tree; sizes unchanged")
+    ap.add_argument("--no-issue10", action="store_true",
+                    help="skip issue 10's workloads (arm, leaf, build, missing, memory, points)")
+    ap.add_argument("--arm-steps", type=int, help="6-joint arm steps per pass (1000; quick 300)")
+    ap.add_argument("--leaf-ops", type=int,
+                    help="leaves added (each + a lookup) per pass (200; quick 100)")
+    ap.add_argument("--missing-frames", type=int, default=100_000,
+                    help="frames of the tree for the missing-frame lookups (100000)")
+    ap.add_argument("--missing-ops", type=int,
+                    help="missing-frame lookups per pass (50; quick 10)")
+    ap.add_argument("--memory-depth", type=int, default=1000, help="memory chain depth (1000)")
+    ap.add_argument("--memory-pairs", type=int, default=58_000,
+                    help="distinct pairs looked up in the memory chain (58000)")
+    ap.add_argument("--cache-bytes", type=int, default=robot.DEFAULT_CACHE_BYTES,
+                    help="FrameGraph(cache_bytes=) for the memory row, when the signature "
+                         "has it; also that row's target (64 MiB)")
+    ap.add_argument("--points", type=int, default=10**6, help="points of the points row (10^6)")
     args = ap.parse_args(argv)
-    import framegraph._plan as fg_plan
-
-    if args.pure_python:
-        fg_plan._compose_quat = None
-    speedups = "on" if fg_plan._compose_quat is not None else "off (pure Python)"
+    for name, full, quick in (("pairs", 2000, 500), ("arm_steps", 1000, 300),
+                              ("leaf_ops", 200, 100), ("missing_ops", 50, 10)):
+        if getattr(args, name) is None:
+            setattr(args, name, quick if args.quick else full)
+    speedups = speedups_state(args.pure_python)
+    feats = robot.features()
     passes = args.warmup + args.repeats + 1
 
     import pytransform3d
@@ -545,8 +553,13 @@ def main(argv=None) -> int:
     print(f"python {sys.version.split()[0]}, numpy {np.__version__}, pytransform3d "
           f"{pytransform3d.__version__}, {os.cpu_count()} CPUs; framegraph C speedups "
           f"{speedups}", flush=True)
+    print("framegraph signature: set_transform(stamp_ns=) "
+          f"{'yes: stamps as int ns' if feats['stamp_ns'] else 'no: stamps as float s'}, "
+          f"FrameGraph(cache_bytes=) "
+          f"{f'yes: {args.cache_bytes:,} on the memory row' if feats['cache_bytes'] else 'no'}",
+          flush=True)
 
-    rows = []
+    rows, live = [], []  # live: issue 10's cases (their own table)
     tf2_python, tf2_error = None, None
     disagreements = []
     compared = {"tf2": 0, "pytransform3d": 0, "numpy": 0}
@@ -566,10 +579,17 @@ def main(argv=None) -> int:
         # cost framegraph and pytransform3d only their own objects, as they cost tf2
         gc.collect()
         gc.freeze()
-        ours, our_results = fg_run(case, passes, args.warmup)
-        gc.collect()
-        pt, pt_results = pt3d_run(case, passes, args.warmup)
-        npy, np_results = numpy_run(case, passes, args.warmup)
+        if case["type"] in robot.TYPES:
+            ours, our_results, extra = robot.fg_run(case, passes, args.warmup, feats,
+                                                    args.cache_bytes)
+            disagreements += extra.pop("problems", [])
+            pt = pt_results = npy = np_results = None
+        else:
+            ours, our_results = fg_run(case, passes, args.warmup)
+            gc.collect()
+            pt, pt_results = (pt3d_run(case, passes, args.warmup)
+                              if "pytransform3d" not in case.get("skip", ()) else (None, None))
+            npy, np_results = numpy_run(case, passes, args.warmup)
         # correctness: framegraph against each reference, before any timing is reported
         refs = [("pytransform3d", pt_results), ("numpy", np_results),
                 ("tf2", [matrix7(r) for r in tf["results"]] if tf else None)]
@@ -581,9 +601,23 @@ def main(argv=None) -> int:
                 if not same_matrix(a, b):
                     disagreements.append(f"{name} #{k}: framegraph vs {lib}: max |diff| "
                                          f"{np.max(np.abs(np.asarray(a) - np.asarray(b))):.3g}")
+        if case["type"] in robot.TYPES:
+            live.append({"name": name, "group": case["group"], "type": case["type"],
+                         "framegraph": ours, "tf2": tf["timing"] if tf else None,
+                         "fg_extra": extra, "tf2_extra": tf["extra"] if tf else {}})
+            continue
         rows.append({"name": name, "group": case["group"], "type": case["type"],
                      "framegraph": ours, "tf2": tf["timing"] if tf else None,
                      "pytransform3d": pt, "numpy": npy})
+    gc.unfreeze()
+    points = None
+    if not args.no_issue10:
+        print("  running points ...", file=sys.stderr, flush=True)
+        points = robot.points_bench(args.points, max(3 * args.repeats, 5),
+                                    np.random.default_rng(args.seed))
+        if not points["ok"]:
+            disagreements.append("points: Transform.apply / transform_points differ from "
+                                 "numpy's pts @ R.T + t")
 
     print("tf2: " + (f"tf2_py.BufferCore under {SYSTEM_PYTHON} (python {tf2_python})"
                      if tf2_error is None else f"not run ({tf2_error})"))
@@ -677,9 +711,16 @@ def main(argv=None) -> int:
         print(f"  {v}  {label:<62} {value:>9}  {alt:>8}  ({goal})")
     misses = sum(v == "MISS" for v, *_ in verdicts)
     print(f"{len(verdicts) - misses} of {len(verdicts)} targets met, {misses} missed")
+    issue10 = []
+    if not args.no_issue10:
+        print()
+        issue10 = robot.report(rows, live, points, args.cache_bytes)
 
     if args.json:
-        Path(args.json).write_text(json.dumps({"rows": rows, "verdicts": verdicts}, indent=1))
+        Path(args.json).write_text(json.dumps({"rows": rows, "verdicts": verdicts,
+                                               "issue10": {"rows": live, "points": points,
+                                                           "verdicts": issue10}},
+                                              indent=1))
     return 1 if disagreements else 0
 
 
