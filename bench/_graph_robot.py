@@ -19,8 +19,9 @@ and prints their own table with the issue's targets:
 * ``missing``: a lookup from an existing frame to a frame name that does not exist
   (a new name each time), in a 100,000-frame static tree; framegraph must raise
   ``FrameNotFoundError``.
-* ``memory``: distinct random pairs (58,000) looked up once each in a 1,000-deep static
-  chain, in a fresh process (framegraph: this script, tf2: its worker); the process's
+* ``memory``: distinct random pairs (58,000) looked up once each (at the latest time) in
+  a 1,000-deep chain, of static edges and of dynamic edges (one stamped sample each), in
+  a fresh process (framegraph: this script, tf2: its worker); the process's
   resident set (``/proc/self/statm``) before and after, with framegraph's cache bound
   ``cache_bytes=`` passed when ``FrameGraph`` has it.
 * ``points``: 10^6 points ``(N, 3)`` by one rigid transform, ``Transform.apply`` and
@@ -152,9 +153,13 @@ def missing_case(n_frames, ops, passes, rng):
             "group": "missing", "static": static, "queries": queries}
 
 
-def memory_case(depth, n_pairs, rng):
-    f = [f"deep_{i}" for i in range(depth)]
-    static = [[f[i], f[i + 1], *random_rigid(rng)] for i in range(depth - 1)]
+def memory_case(depth, n_pairs, kind, rng):
+    f = [f"deep{kind[0]}_{i}" for i in range(depth)]
+    edges = [[f[i], f[i + 1], *random_rigid(rng)] for i in range(depth - 1)]
+    if kind == "dynamic":  # one stamped sample per edge; lookups at the latest time
+        where = {"dynamic": [[p, c, [[BASE_NS, q, t]]] for p, c, q, t in edges]}
+    else:
+        where = {"static": edges}
     n_pairs = min(n_pairs, depth * (depth - 1))
     pairs, seen = [], set()
     while len(pairs) < n_pairs:
@@ -162,8 +167,8 @@ def memory_case(depth, n_pairs, rng):
         if a != b and (a, b) not in seen:
             seen.add((a, b))
             pairs.append([f[a], f[b]])
-    return {"name": f"{n_pairs:,} distinct pairs, {depth:,}-deep chain: RSS growth",
-            "type": "memory", "group": "memory", "static": static, "pairs": pairs, "check": 20}
+    return {"name": f"{n_pairs:,} distinct pairs, {depth:,}-deep {kind} chain: RSS growth",
+            "type": "memory", "group": f"memory-{kind}", **where, "pairs": pairs, "check": 20}
 
 
 def make_cases(args, passes, rng) -> list[dict]:
@@ -172,7 +177,8 @@ def make_cases(args, passes, rng) -> list[dict]:
         cases.append(add_leaf_case(n, args.leaf_ops, passes, rng))
     cases.append(build_case(1000, rng))
     cases.append(missing_case(args.missing_frames, args.missing_ops, passes, rng))
-    cases.append(memory_case(args.memory_depth, args.memory_pairs, rng))
+    for kind in ("static", "dynamic"):
+        cases.append(memory_case(args.memory_depth, args.memory_pairs, kind, rng))
     return cases
 
 
@@ -423,8 +429,8 @@ def report(classic, live, points, cache_bytes) -> list[tuple]:
         lines.append((miss["name"], "us/op", us, miss["tf2"]["mean_us"] if miss["tf2"] else None,
                       "tf2", _ratio(us, miss["tf2"]["mean_us"] if miss["tf2"] else None),
                       None, f"<= {MISSING_US:g} us", us <= MISSING_US))
-    mem = by_group.get("memory")
-    if mem:
+    mems = [by_group[g] for g in ("memory-static", "memory-dynamic") if g in by_group]
+    for mem in mems:
         grow = mem["fg_extra"]["rss_growth_mb"]
         tf_grow = mem["tf2_extra"].get("rss_growth_mb")
         bound = cache_bytes / 2**20
@@ -457,13 +463,13 @@ def report(classic, live, points, cache_bytes) -> list[tuple]:
     if miss:
         notes.append(f"missing frame: framegraph raised {miss['fg_extra'].get('raised')}, "
                      f"tf2 {miss['tf2_extra'].get('raised')}")
-    if mem:
+    for mem in mems:
         fe, te = mem["fg_extra"], mem["tf2_extra"]
         passed = (f"cache_bytes={fe['cache_bytes']:,} passed" if fe.get("cache_bytes")
                   else "no cache_bytes= in this FrameGraph: nothing passed")
         tf_t = mem["tf2"]["mean_us"] if mem["tf2"] else None
-        notes.append(f"memory: {passed}; RSS before {fe['rss_before_mb']:.0f} MiB (framegraph), "
-                     f"{_num(te.get('rss_before_mb'), 0)} MiB (tf2); lookup "
+        notes.append(f"{mem['group']}: {passed}; RSS before {fe['rss_before_mb']:.0f} MiB "
+                     f"(framegraph), {_num(te.get('rss_before_mb'), 0)} MiB (tf2); lookup "
                      f"{mem['framegraph']['mean_us']:.1f} us (framegraph) vs {_num(tf_t, 1)} us "
                      f"(tf2) per new pair; framegraph peak RSS {fe['peak_mb']:.0f} MiB")
     if points:

@@ -530,15 +530,16 @@ def main(argv=None) -> int:
     ap.add_argument("--missing-ops", type=int,
                     help="missing-frame lookups per pass (50; quick 10)")
     ap.add_argument("--memory-depth", type=int, default=1000, help="memory chain depth (1000)")
-    ap.add_argument("--memory-pairs", type=int, default=58_000,
-                    help="distinct pairs looked up in the memory chain (58000)")
+    ap.add_argument("--memory-pairs", type=int,
+                    help="distinct pairs looked up in each memory chain (58000; quick 10000)")
     ap.add_argument("--cache-bytes", type=int, default=robot.DEFAULT_CACHE_BYTES,
                     help="FrameGraph(cache_bytes=) for the memory row, when the signature "
                          "has it; also that row's target (64 MiB)")
     ap.add_argument("--points", type=int, default=10**6, help="points of the points row (10^6)")
     args = ap.parse_args(argv)
     for name, full, quick in (("pairs", 2000, 500), ("arm_steps", 1000, 300),
-                              ("leaf_ops", 200, 100), ("missing_ops", 50, 10)):
+                              ("leaf_ops", 200, 100), ("missing_ops", 50, 10),
+                              ("memory_pairs", 58_000, 10_000)):
         if getattr(args, name) is None:
             setattr(args, name, quick if args.quick else full)
     speedups = speedups_state(args.pure_python)
