@@ -1,6 +1,6 @@
 """The server of ``bench/http.py``: the real app plus two bare endpoints, bench only.
 
-    python bench/_http_server.py PORT [--profile FILE]
+    python bench/_http_server.py PORT [--profile FILE] [--frames N]
 
 Builds ``api.create_app(Settings(store=":memory:", demo=True))`` (the course notes' demo
 frames A..E, table, camera, image) and adds, to that same app and process:
@@ -15,7 +15,11 @@ It also adds one dynamic edge ``E -> robot`` to that app's graph (:func:`add_dyn
 101 samples at 0.0, 0.1, ..., 10.0 s of a rigid motion), so that ``GET
 /lookup?target=A&source=robot&time=t`` is a 5-edge path, the last one interpolated.
 
-These routes and the edge exist only here; the service (``api/``) has none. ``--profile FILE``
+``--frames N`` also adds a random static tree of N frames under ``A`` (``wt_0`` ...,
+seeded), so that a lookup of a missing frame searches a large graph (``bench/http.py
+--wait``).
+
+These routes and the edges exist only here; the service (``api/``) has none. ``--profile FILE``
 runs the server under cProfile and writes the stats to FILE when it stops (SIGTERM or
 SIGINT); ``bench/http.py --profile`` uses it.
 """
@@ -25,6 +29,7 @@ from __future__ import annotations
 import argparse
 import cProfile
 import math
+import random
 import signal
 import sys
 from pathlib import Path
@@ -57,9 +62,24 @@ def add_dynamic_edge(graph) -> None:
         graph.set_transform("E", "robot", T, t)
 
 
-def build_app():
+def add_tree(graph, n: int, seed: int = 0) -> None:
+    """A random static tree of ``n`` frames ``wt_i`` under ``A``, in batches of 1,000."""
+    rng = random.Random(seed)
+    names = ["A"] + [f"wt_{i}" for i in range(n)]
+    items = []
+    for i in range(1, n + 1):
+        T = Transform.from_rpy([rng.uniform(-3, 3) for _ in range(3)],
+                               [rng.uniform(-2, 2) for _ in range(3)])
+        items.append({"parent": names[rng.randrange(i)], "child": names[i], "transform": T})
+    for k in range(0, n, 1000):
+        graph.set_transforms(items[k:k + 1000])
+
+
+def build_app(frames: int = 0):
     app = create_app(Settings(store=":memory:", demo=True))
     add_dynamic_edge(app.state.graph)
+    if frames:
+        add_tree(app.state.graph, frames)
     # the same bytes the lookup endpoint would send, computed once
     answer = json_response(lookup_to_wire(app.state.graph.lookup(*LOOKUP))).body
     constant = b"{" + b" " * (len(answer) - 2) + b"}"
@@ -81,8 +101,9 @@ def main() -> int:
     p = argparse.ArgumentParser()
     p.add_argument("port", type=int)
     p.add_argument("--profile", help="write cProfile stats here when the server stops")
+    p.add_argument("--frames", type=int, default=0, help="a random static tree of N frames")
     args = p.parse_args()
-    app = build_app()
+    app = build_app(args.frames)
     config = uvicorn.Config(app, host="127.0.0.1", port=args.port, log_level="warning",
                             access_log=False)
     server = uvicorn.Server(config)

@@ -11,7 +11,9 @@ times the same operations as the other libraries with ``time.perf_counter`` (war
 passes, then ``repeats`` timed passes, then one pass timing every operation on its
 own), and prints the timings and the first results of each case as JSON on stdout.
 
-No numpy here: the system python need not have it.
+The issue 10 cases (``arm``, ``add_leaf``, ``build``, ``missing``, ``memory``; built by
+``bench/_graph_robot.py``) are timed with the same one-call-per-operation loop as
+framegraph's side there. No numpy here: the system python need not have it.
 """
 
 from __future__ import annotations

@@ -4,6 +4,7 @@ Run from the repository root::
 
     .venv/bin/python bench/graph.py                  # the full run (about four minutes)
     .venv/bin/python bench/graph.py --repeats 3 --pairs 500 --no-10k   # a quick look
+    .venv/bin/python bench/graph.py --repeats 3 --quick   # every row, fewer ops (~3 min)
 
 One run times the same workload in four implementations:
 
@@ -29,7 +30,10 @@ pairs every pass, so paths cached by a library stay cached) and ``cold`` (new pa
 pass); interpolated lookups on a 10-hop chain whose edges have 200 samples each, at
 random times inside their common range; 1,000 updates of a dynamic edge, each followed
 by a lookup through it at the latest time; ``set_transform`` of a static and of a
-dynamic edge.
+dynamic edge. Then issue 10's workloads (``bench/_graph_robot.py``, against tf2 only:
+a 6-joint arm step, adding a leaf to a 1,000- and a 10,000-frame tree, building a tree,
+a missing frame among 100,000, memory of 58,000 distinct pairs in a 1,000-deep chain,
+10^6 points against a copy) with their own table and the issue's targets.
 
 Before each case the bench's own objects (the whole workload) are frozen out of the
 garbage collector's scans (``gc.freeze``): the tf2 worker holds one case only, and a

@@ -5,6 +5,7 @@ Run from the repository root::
     .venv/bin/python bench/http.py                      # the full run (about a minute)
     .venv/bin/python bench/http.py --requests 2000 --rounds 1 --points 200000  # quick
     .venv/bin/python bench/http.py --profile            # and profile the server side
+    .venv/bin/python bench/http.py --wait               # wait lookups: /health latency
 
 It starts ``bench/_http_server.py`` (the real app on the demo graph, plus the bench-only
 routes ``/bench/constant`` and ``/bench/echo``) as a subprocess on 127.0.0.1 and
@@ -61,12 +62,15 @@ from pathlib import Path
 # the file would shadow the standard library's ``http`` package (httpx, uvicorn need it).
 _BENCH = Path(__file__).resolve().parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _BENCH]
+sys.path.append(str(_BENCH))  # last, after the standard library: our _http_wait.py
 
 import httpx  # noqa: E402
 import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from _http_wait import bench_wait, print_wait  # noqa: E402
+
 from framegraph.client import Client  # noqa: E402
 from framegraph.demo import load_demo  # noqa: E402
 from framegraph.graph import FrameGraph  # noqa: E402
@@ -89,14 +93,15 @@ def _free_port() -> int:
 
 
 @contextlib.contextmanager
-def serve(profile: str | None = None):
+def serve(profile: str | None = None, frames: int = 0):
     port = _free_port()
     cmd = [sys.executable, str(SERVER), str(port)] + (["--profile", profile] if profile else [])
+    cmd += ["--frames", str(frames)] if frames else []
     env = {k: v for k, v in os.environ.items() if not k.startswith("FRAMEGRAPH_")}
     proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL)
     url = f"http://127.0.0.1:{port}"
     try:
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + 30 + frames / 1000  # a tree takes a while to build
         while True:
             if proc.poll() is not None:
                 raise SystemExit(f"bench server exited with code {proc.returncode}")
@@ -452,7 +457,17 @@ def main() -> int:
     p.add_argument("--profile", action="store_true", help="then profile the server side")
     p.add_argument("--openblas-threads", type=int,
                    help="OPENBLAS_NUM_THREADS for the server (and the in-process timings)")
+    p.add_argument("--wait", action="store_true",
+                   help="only the wait workload (bench/_http_wait.py): /health under waiters")
+    p.add_argument("--wait-frames", type=int, default=10_000, help="tree of the server (10000)")
+    p.add_argument("--waiters", type=int, default=20)
+    p.add_argument("--writes-per-s", type=float, default=5.0)
+    p.add_argument("--wait-seconds", type=float, default=10.0, help="loaded phase (10 s)")
     args = p.parse_args()
+    if args.wait:
+        with serve(frames=args.wait_frames) as (url, _port, _pid):
+            res = bench_wait(url, args.waiters, args.writes_per_s, args.wait_seconds)
+        return 0 if print_wait(res) else 1
     if args.openblas_threads is not None:  # before numpy loads OpenBLAS in a new process
         os.environ["OPENBLAS_NUM_THREADS"] = str(args.openblas_threads)
         if "numpy" in sys.modules:  # this process: re-exec so the setting applies here too
