@@ -34,7 +34,7 @@ PERIOD = 0.1  # s between /health requests
 
 def _edge(child: str, x: float) -> dict:
     return {"parent": "A", "child": child, "translation": [x, 0.0, 0.0],
-            "rotation": {"quaternion": [0.0, 0.0, 0.0, 1.0]}}
+            "rotation": {"quaternion": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}}
 
 
 def _stats(ms: list[float]) -> dict:
@@ -78,18 +78,23 @@ async def _run(url: str, waiters: int, rate: float, seconds: float) -> dict:
         idle = await _health(client, seconds / 2)
         pending = [asyncio.create_task(client.get("/lookup", params={
             "target": "A", "source": f"nowhere_{k}", "wait": wait})) for k in range(waiters)]
-        await asyncio.sleep(1.0)  # the waiters are in: each has failed once and now waits
-        stop, writes = asyncio.Event(), []
-        t0 = time.monotonic()
-        writer = asyncio.create_task(_writer(client, stop, rate, writes))
-        loaded = await _health(client, seconds)
-        stop.set()
-        await writer
-        elapsed = time.monotonic() - t0
-        for k in range(waiters):  # now each waiter's frame appears
-            r = await client.put("/transforms", json=_edge(f"nowhere_{k}", 1.0 + k))
-            r.raise_for_status()
-        answers = await asyncio.gather(*pending)
+        try:
+            await asyncio.sleep(1.0)  # the waiters are in: each has failed once and now waits
+            stop, writes = asyncio.Event(), []
+            t0 = time.monotonic()
+            writer = asyncio.create_task(_writer(client, stop, rate, writes))
+            loaded = await _health(client, seconds)
+            stop.set()
+            await writer
+            elapsed = time.monotonic() - t0
+            for k in range(waiters):  # now each waiter's frame appears
+                r = await client.put("/transforms", json=_edge(f"nowhere_{k}", 1.0 + k))
+                r.raise_for_status()
+            answers = await asyncio.gather(*pending)
+        finally:  # on an error: no waiter left behind
+            for task in pending:
+                task.cancel()
+            await asyncio.gather(*pending, return_exceptions=True)
     answered = sum(r.status_code == 200 and r.json()["source"] == f"nowhere_{k}"
                    for k, r in enumerate(answers))
     return {"frames": frames, "waiters": waiters, "answered": answered,
