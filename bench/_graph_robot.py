@@ -396,8 +396,12 @@ def _num(v, digits=2):
     return "-" if v is None else f"{v:,.{digits}f}"
 
 
-def report(classic, live, points, cache_bytes) -> list[tuple]:
-    """Print issue 10's table; return its verdicts ``(verdict, workload, value, goal)``."""
+def report(classic, live, points, cache_bytes, on="mean") -> list[tuple]:
+    """Print issue 10's table; return its verdicts ``(verdict, workload, value, goal)``.
+
+    ``on="median"``: the timed rows' verdicts use the ratio of single-operation medians
+    (steadier than the means when other processes take the CPU), else the ratio of means.
+    """
     by_group = {r["group"]: r for r in [*classic, *live]}
     lines = []  # workload, unit, framegraph, reference, ref name, ratio, ratio of medians,
     #             goal, ok (None: not measured)
@@ -409,9 +413,10 @@ def report(classic, live, points, cache_bytes) -> list[tuple]:
         fg_t, tf_t = r["framegraph"], r["tf2"]
         mean = _ratio(fg_t["mean_us"], tf_t["mean_us"] if tf_t else None)
         med = _ratio(fg_t["median_us"], tf_t["median_us"] if tf_t else None)
+        judged = med if on == "median" and med is not None else mean
         lines.append((label or r["name"], "us/op", fg_t["mean_us"],
                       tf_t["mean_us"] if tf_t else None, "tf2", mean, med,
-                      f"<= {limit:g}x tf2", None if mean is None else mean <= limit))
+                      f"<= {limit:g}x tf2", None if judged is None else judged <= limit))
 
     timed("arm-links", None, ARM_VS_TF2)
     timed("arm-joints", None, ARM_VS_TF2)
@@ -446,7 +451,8 @@ def report(classic, live, points, cache_bytes) -> list[tuple]:
                           r <= POINTS_VS_COPY))
 
     print("issue 10 workloads (same data for framegraph and tf2, one run; ratio = framegraph "
-          "/ reference; 'med' = ratio of single-operation medians)")
+          "/ reference, of the means per operation; 'med' = ratio of single-operation "
+          f"medians; verdict on the {'medians' if on == 'median' else 'means'})")
     head = (f"{'workload':<62} {'unit':>6} {'framegraph':>11} {'reference':>10} {'ref':>4} "
             f"{'ratio':>7} {'med':>6}  {'target':<14} verdict")
     print(head)
@@ -455,7 +461,8 @@ def report(classic, live, points, cache_bytes) -> list[tuple]:
     for label, unit, ours, ref, ref_name, r, med, goal, ok in lines:
         verdict = "n/a " if ok is None else ("PASS" if ok else "MISS")
         absolute = goal.endswith(("us", "MiB"))  # a bound on the value, not on a ratio
-        verdicts.append((verdict, label, ours if absolute else r, goal))
+        verdicts.append((verdict, label, ours if absolute else (
+            med if on == "median" and med is not None else r), goal))
         print(f"{label:<62} {unit:>6} {_num(ours):>11} {_num(ref):>10} {ref_name:>4} "
               f"{'-' if r is None else f'{r:.2f}x':>7} {'-' if med is None else f'{med:.2f}x':>6}"
               f"  {goal:<14} {verdict}")

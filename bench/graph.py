@@ -540,6 +540,9 @@ def main(argv=None) -> int:
                     help="FrameGraph(cache_bytes=) for the memory row, when the signature "
                          "has it; also that row's target (64 MiB)")
     ap.add_argument("--points", type=int, default=10**6, help="points of the points row (10^6)")
+    ap.add_argument("--verdict-on", choices=["mean", "median"], default="mean",
+                    help="issue 10 verdicts on the ratio of means (default) or of "
+                         "single-operation medians (steadier on a loaded machine)")
     args = ap.parse_args(argv)
     for name, full, quick in (("pairs", 2000, 500), ("arm_steps", 1000, 300),
                               ("leaf_ops", 200, 100), ("missing_ops", 50, 10),
@@ -719,7 +722,7 @@ def main(argv=None) -> int:
     issue10 = []
     if not args.no_issue10:
         print()
-        issue10 = robot.report(rows, live, points, args.cache_bytes)
+        issue10 = robot.report(rows, live, points, args.cache_bytes, args.verdict_on)
 
     if args.json:
         Path(args.json).write_text(json.dumps({"rows": rows, "verdicts": verdicts,
