@@ -2,9 +2,9 @@
 
 Run from the repository root::
 
-    .venv/bin/python bench/graph.py                  # the full run (about four minutes)
+    .venv/bin/python bench/graph.py                  # the full run (about 10 minutes)
     .venv/bin/python bench/graph.py --repeats 3 --pairs 500 --no-10k   # a quick look
-    .venv/bin/python bench/graph.py --repeats 3 --quick   # every row, fewer ops (~3 min)
+    .venv/bin/python bench/graph.py --repeats 3 --quick   # every row, fewer ops (3-6 min)
 
 One run times the same workload in four implementations:
 
