@@ -67,6 +67,7 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != ROOT / "bench"
 sys.path.insert(0, str(ROOT))  # run from a checkout whether or not framegraph is installed
 sys.path.append(str(ROOT / "bench"))  # last, after the standard library: our _graph_*.py
 import _graph_robot as robot  # noqa: E402
+import _graph_robot_report as robot_report  # noqa: E402
 from _graph_common import (  # noqa: E402
     BASE_NS,
     NS,
@@ -722,7 +723,7 @@ def main(argv=None) -> int:
     issue10 = []
     if not args.no_issue10:
         print()
-        issue10 = robot.report(rows, live, points, args.cache_bytes, args.verdict_on)
+        issue10 = robot_report.report(rows, live, points, args.cache_bytes, args.verdict_on)
 
     if args.json:
         Path(args.json).write_text(json.dumps({"rows": rows, "verdicts": verdicts,
