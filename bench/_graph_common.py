@@ -7,12 +7,18 @@ system python without numpy and keeps its own copy of :func:`summarize`.
 
 from __future__ import annotations
 
+import os
 import statistics
 import time
 
 import numpy as np
 
 from framegraph import Transform
+
+# FG_BENCH_CLOCK=cpu (bench/graph.py --cpu-time): time by this process's CPU time, steadier
+# than wall time on a machine shared with other work; the default is wall time.
+_clock = time.process_time if os.environ.get("FG_BENCH_CLOCK") == "cpu" else time.perf_counter
+
 
 NS = 1_000_000_000
 BASE_NS = 100 * NS  # first stamp of the dynamic workloads
@@ -50,9 +56,9 @@ def run_passes(passes, warmup, make_ops, batch, single):
         if p == passes - 1:
             singles = single(ops)
             continue
-        t0 = time.perf_counter()
+        t0 = _clock()
         batch(ops)
-        elapsed = time.perf_counter() - t0
+        elapsed = _clock() - t0
         if p >= warmup:
             batches.append(elapsed)
     return batches, singles

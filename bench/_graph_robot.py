@@ -63,6 +63,11 @@ from _graph_common import (  # noqa: E402
 from framegraph import FrameGraph  # noqa: E402
 from framegraph.errors import FrameNotFoundError  # noqa: E402
 
+# FG_BENCH_CLOCK=cpu (bench/graph.py --cpu-time): time by this process's CPU time, steadier
+# than wall time on a machine shared with other work; the default is wall time.
+_clock = time.process_time if os.environ.get("FG_BENCH_CLOCK") == "cpu" else time.perf_counter
+
+
 STEP_NS = 10_000_000  # 100 Hz
 ARM_CACHE_TIME = 10.0  # seconds: tf2's default buffer length, framegraph's default too
 CACHE_TIME = 1000.0  # the other cases keep everything
@@ -177,7 +182,7 @@ def make_cases(args, passes, rng) -> list[dict]:
 def time_steps(passes, warmup, make_ops, step):
     """``run_passes`` with one ``step(op)`` call per operation (the tf2 worker has the
     same loop, so both pay the same call per operation)."""
-    clock = time.perf_counter
+    clock = _clock
 
     def batch(ops):
         for op in ops:
@@ -318,10 +323,10 @@ def fg_memory_here(case, cache_bytes, feats):
     pairs = [tuple(p) for p in case["pairs"]]
     gc.collect()
     before = rss_mb()
-    t0 = time.perf_counter()
+    t0 = _clock()
     for a, b in pairs:
         lookup(a, b)
-    elapsed = time.perf_counter() - t0
+    elapsed = _clock() - t0
     gc.collect()
     after = rss_mb()
     results = [lookup(a, b).matrix.tolist() for a, b in pairs[:case["check"]]]
@@ -371,9 +376,9 @@ def points_bench(n, rounds, rng) -> dict:
     names = list(fns)
     for r in range(rounds):
         for k in names[r % 3:] + names[:r % 3]:
-            t0 = time.perf_counter()
+            t0 = _clock()
             fns[k]()
-            times[k].append(time.perf_counter() - t0)
+            times[k].append(_clock() - t0)
     return {"n": n, "ok": bool(ok), "rounds": rounds,
             "ms": {k: float(np.median(v)) * 1e3 for k, v in times.items()}}
 

@@ -34,6 +34,11 @@ import rospy  # noqa: E402
 import tf2_py  # noqa: E402
 from geometry_msgs.msg import TransformStamped  # noqa: E402
 
+# FG_BENCH_CLOCK=cpu (bench/graph.py --cpu-time): time by this process's CPU time, steadier
+# than wall time on a machine shared with other work; the default is wall time.
+_clock = time.process_time if os.environ.get("FG_BENCH_CLOCK") == "cpu" else time.perf_counter
+
+
 AUTHORITY = "bench"
 LATEST = rospy.Time(0)
 
@@ -86,16 +91,16 @@ def run_lookup(case, passes, warmup, cache_time):
     for p in range(passes):
         qs = prepared[p % len(prepared)]
         if p == passes - 1:  # the last pass: every lookup timed on its own
-            clock = time.perf_counter
+            clock = _clock
             for target, source, stamp in qs:
                 t0 = clock()
                 lookup(target, source, stamp)
                 singles.append(clock() - t0)
             continue
-        t0 = time.perf_counter()
+        t0 = _clock()
         for target, source, stamp in qs:
             lookup(target, source, stamp)
-        elapsed = time.perf_counter() - t0
+        elapsed = _clock() - t0
         if p >= warmup:
             batches.append(elapsed)
     first = prepared[0][: case["check"]]
@@ -114,18 +119,18 @@ def run_update_lookup(case, passes, warmup, cache_time):
     for p in range(passes):
         msgs = [message(parent, child, q, t, ns + p * period) for ns, q, t in case["updates"]]
         if p == passes - 1:
-            clock = time.perf_counter
+            clock = _clock
             for m in msgs:
                 t0 = clock()
                 setter(m, AUTHORITY)
                 res = lookup(target, source, LATEST)
                 singles.append(clock() - t0)
             continue
-        t0 = time.perf_counter()
+        t0 = _clock()
         for m in msgs:
             setter(m, AUTHORITY)
             res = lookup(target, source, LATEST)
-        elapsed = time.perf_counter() - t0
+        elapsed = _clock() - t0
         if p >= warmup:
             batches.append(elapsed)
     return summarize(batches, singles, len(case["updates"])), [result_of(res)]
@@ -144,16 +149,16 @@ def run_insert(case, passes, warmup, cache_time):
         else:
             msgs = [message(parent, child, q, t, ns + p * period) for ns, q, t in case["values"]]
         if p == passes - 1:
-            clock = time.perf_counter
+            clock = _clock
             for m in msgs:
                 t0 = clock()
                 setter(m, AUTHORITY)
                 singles.append(clock() - t0)
             continue
-        t0 = time.perf_counter()
+        t0 = _clock()
         for m in msgs:
             setter(m, AUTHORITY)
-        elapsed = time.perf_counter() - t0
+        elapsed = _clock() - t0
         if p >= warmup:
             batches.append(elapsed)
     target, source = case["pair"]
@@ -165,7 +170,7 @@ def run_insert(case, passes, warmup, cache_time):
 # (built by bench/_graph_robot.py; each timed with the same one-call-per-operation loop
 # as framegraph's side there)
 def time_steps(passes, warmup, make_ops, step):
-    clock = time.perf_counter
+    clock = _clock
     batches, singles = [], []
     for p in range(passes):
         ops = make_ops(p)
@@ -278,10 +283,10 @@ def run_memory(case, passes, warmup, cache_time):
     pairs = case["pairs"]
     gc.collect()
     before = rss_mb()
-    t0 = time.perf_counter()
+    t0 = _clock()
     for a, b in pairs:
         lookup(a, b, LATEST)
-    elapsed = time.perf_counter() - t0
+    elapsed = _clock() - t0
     gc.collect()
     after = rss_mb()
     results = [result_of(lookup(a, b, LATEST)) for a, b in pairs[:case["check"]]]

@@ -488,19 +488,13 @@ def tf2_run(workload):
 
 # ---------------------------------------------------------------------- report
 def speedups_state(pure_python):
-    """The header's 'C speedups' text; ``--pure-python`` turns them off where it can."""
-    try:
-        import framegraph._plan as fg_plan
-    except ImportError:
-        fg_plan = None
-    hook = fg_plan is not None and hasattr(fg_plan, "_compose_quat")
-    if pure_python and hook:
-        fg_plan._compose_quat = None
-    if pure_python and not hook:
-        return "(--pure-python: no _plan._compose_quat in this core, not applied)"
-    if hasattr(fg, "speedups_enabled") and not pure_python:
-        return "on" if fg.speedups_enabled() else "off (pure Python)"
-    return "on" if hook and fg_plan._compose_quat is not None else "off (pure Python)"
+    """The header's 'C speedups' text; ``--pure-python`` turns them off."""
+    import framegraph._evaluate as fg_evaluate
+
+    if pure_python:
+        fg_evaluate._compose_quat_c = None
+        return "off (--pure-python)"
+    return "on" if fg.speedups_enabled() else "off (pure Python: built without a compiler)"
 
 
 def fmt(v, width=10, digits=2):
@@ -557,8 +551,12 @@ def main(argv=None) -> int:
     import pytransform3d
 
     workload = make_workload(args)
+    clock = ("CPU time of each process (FG_BENCH_CLOCK=cpu)"
+             if os.environ.get("FG_BENCH_CLOCK") == "cpu"
+             else "wall time (FG_BENCH_CLOCK=cpu for CPU time)")
     print(f"framegraph {fg.__version__} graph bench: median of {args.repeats} passes "
-          f"({args.warmup} warm-up), {args.pairs} lookups per pass, seed {args.seed}")
+          f"({args.warmup} warm-up), {args.pairs} lookups per pass, seed {args.seed}; "
+          f"clock: {clock}")
     print(f"python {sys.version.split()[0]}, numpy {np.__version__}, pytransform3d "
           f"{pytransform3d.__version__}, {os.cpu_count()} CPUs; framegraph C speedups "
           f"{speedups}", flush=True)

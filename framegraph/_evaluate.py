@@ -144,9 +144,12 @@ def evaluate(plan: Plan, t: int | None, default_ttl: float | None):
     exact = True  # whether every dynamic edge has a sample exactly at t
     if t is None:
         for e in dynamic:
-            if not e.history.stamps:
+            stamps = e.history.stamps
+            if not stamps:
                 raise _cleared(e)
-        t = min(e.history.stamps[-1] for e in dynamic)
+            last = stamps[-1]
+            if t is None or last < t:
+                t = last
         for e in dynamic:
             h = e.history
             if h.stamps[0] > t:
@@ -167,7 +170,9 @@ def evaluate(plan: Plan, t: int | None, default_ttl: float | None):
                 raise _outside(e, t)
             if stamps[-1] != t and stamps[bisect_left(stamps, t)] != t:
                 exact = False
-    if not exact:
+    if not exact or _compose_quat_c is not None:
+        # interpolated edges: the quaternion loop (C, else Python); every sample exact:
+        # the C loop if built (it reads fresh samples from their matrices), else products
         r = compose_quat(plan, t)
         if r is not None:
             return r[0], r[1], t

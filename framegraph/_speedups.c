@@ -13,6 +13,10 @@
  *   out    a writable C-contiguous buffer of 16 doubles (a 4x4 float64 array): the
  *          product T = [s R(q) | t; 0 0 0 1], row-major
  *
+ * An exact sample not decomposed yet (Sample._parts None) is read from its own matrix when
+ * it is rigid (Transform._matrix, a 4x4 float64 buffer), by the same Shepperd steps that
+ * Sample.parts() runs in Python.
+ *
  * It returns the product's kind (`similarity` if any step is one, else `rigid`), or
  * None whenever the Python loop must run instead: a time outside a history, slerp
  * constants of an interval not computed yet, a sample without a quaternion, anything
@@ -25,7 +29,71 @@
 #include <Python.h>
 #include <math.h>
 
-static PyObject *s_history, *s_stamps, *s_samples, *s_next, *s_parts, *s_transform, *s_kind;
+static PyObject *s_history, *s_stamps, *s_samples, *s_next, *s_parts, *s_transform, *s_kind,
+    *s_matrix;
+static PyObject *k_rigid;  /* the `rigid` kind of the call in progress (borrowed) */
+
+/* A rigid sample's own quaternion and translation, from its 4x4 matrix: Shepperd's method,
+ * the same operations in the same order as quaternion._quat_from_rows (scale 1), which
+ * Sample.parts() would use. 1: done, 0: fall back (not rigid, not a 4x4 float64). */
+static int rigid_parts(PyObject *smp, double *q, double *v, PyObject **kind)
+{
+    PyObject *T = PyObject_GetAttr(smp, s_transform);
+    if (T == NULL)
+        return -1;
+    PyObject *k = PyObject_GetAttr(T, s_kind);
+    if (k == NULL) {
+        Py_DECREF(T);
+        return -1;
+    }
+    Py_DECREF(k);  /* an enum member: immortal for our purposes */
+    if (k != k_rigid) {
+        Py_DECREF(T);
+        return 0;
+    }
+    PyObject *mat = PyObject_GetAttr(T, s_matrix);
+    Py_DECREF(T);
+    if (mat == NULL)
+        return -1;
+    Py_buffer view;
+    if (PyObject_GetBuffer(mat, &view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) {
+        Py_DECREF(mat);
+        return -1;
+    }
+    int ok = view.len == 16 * (Py_ssize_t)sizeof(double) && view.format != NULL &&
+             view.format[0] == 'd' && view.format[1] == 0;
+    if (ok) {
+        const double *m = (const double *)view.buf;
+        double a = m[0], b = m[1], c = m[2], d = m[4], e = m[5], f = m[6];
+        double g = m[8], h = m[9], i = m[10];
+        double tr = a + e + i, x, y, z, w;
+        if (tr >= a && tr >= e && tr >= i) {
+            double w4 = 2.0 * sqrt(1.0 + tr);
+            x = (h - f) / w4; y = (c - g) / w4; z = (d - b) / w4; w = 0.25 * w4;
+        }
+        else if (a >= e && a >= i) {
+            double x4 = 2.0 * sqrt(1.0 + a - e - i);
+            x = 0.25 * x4; y = (b + d) / x4; z = (c + g) / x4; w = (h - f) / x4;
+        }
+        else if (e >= i) {
+            double y4 = 2.0 * sqrt(1.0 - a + e - i);
+            x = (b + d) / y4; y = 0.25 * y4; z = (f + h) / y4; w = (c - g) / y4;
+        }
+        else {
+            double z4 = 2.0 * sqrt(1.0 - a - e + i);
+            x = (c + g) / z4; y = (f + h) / z4; z = 0.25 * z4; w = (d - b) / z4;
+        }
+        double n = sqrt(x * x + y * y + z * z + w * w);
+        if (w < 0)
+            n = -n;
+        q[0] = x / n; q[1] = y / n; q[2] = z / n; q[3] = w / n;
+        v[0] = m[3]; v[1] = m[7]; v[2] = m[11];
+        *kind = k_rigid;
+    }
+    PyBuffer_Release(&view);
+    Py_DECREF(mat);
+    return ok;
+}
 
 /* Item i of a tuple as a double; -1 with an exception set on failure. */
 static int item_double(PyObject *tup, Py_ssize_t i, double *out)
@@ -110,8 +178,10 @@ static int edge_at(PyObject *edge, long long t, double *q, double *v, double *s,
             goto done;
         }
         if (!PyTuple_CheckExact(parts) || PyTuple_GET_SIZE(parts) != 3) {
-            Py_DECREF(parts);
-            goto done;  /* not decomposed yet, or not rigid/similarity */
+            Py_DECREF(parts);  /* not decomposed yet: from the matrix, if rigid */
+            rc = rigid_parts(smp, q, v, kind);
+            *s = 1.0;
+            goto done;
         }
         PyObject *pq = PyTuple_GET_ITEM(parts, 0), *pt = PyTuple_GET_ITEM(parts, 1);
         PyObject *ps = PyTuple_GET_ITEM(parts, 2);
@@ -227,6 +297,7 @@ static PyObject *compose_quat(PyObject *Py_UNUSED(self), PyObject *args)
     if (!PyArg_ParseTuple(args, "O!LOOO:compose_quat", &PyList_Type, &steps, &t, &out,
                           &similarity, &rigid))
         return NULL;
+    k_rigid = rigid;
     double qx = 0.0, qy = 0.0, qz = 0.0, qw = 1.0, tx = 0.0, ty = 0.0, tz = 0.0, sc = 1.0;
     int similar = 0;
     Py_ssize_t n = PyList_GET_SIZE(steps);
@@ -334,8 +405,9 @@ PyMODINIT_FUNC PyInit__speedups(void)
     s_parts = PyUnicode_InternFromString("_parts");
     s_transform = PyUnicode_InternFromString("transform");
     s_kind = PyUnicode_InternFromString("kind");
+    s_matrix = PyUnicode_InternFromString("_matrix");
     if (!s_history || !s_stamps || !s_samples || !s_next || !s_parts || !s_transform ||
-        !s_kind)
+        !s_kind || !s_matrix)
         return NULL;
     return PyModule_Create(&module);
 }

@@ -55,9 +55,9 @@ from .errors import (
     ServiceUnavailableError,
     error_from_code,
 )
-from .graph import frame_kind as _frame_kind
 from .names import normalize_frame_name
 from .records import EdgeInfo, EdgeRole, FrameInfo, FrameKind, LookupResult
+from .records import frame_kind as _frame_kind
 from .stamps import ros_time, to_ns
 from .transform import Transform, TransformKind
 from .wire import transform_to_wire

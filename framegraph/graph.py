@@ -27,6 +27,7 @@ import time as _time
 from collections.abc import Callable, Iterable
 
 from . import camera
+from ._evaluate import evaluate
 from ._resolver import Resolver
 from ._topology import Topology
 from ._validation import as_scalar
@@ -42,7 +43,7 @@ from .errors import (
 from .history import EdgeHistory, Sample
 from .names import _CACHE as _NAMES  # validated name -> normalized name
 from .names import NameIndex, normalize_frame_name
-from .records import EdgeInfo, EdgeRole, FrameInfo, FrameKind, LookupResult
+from .records import EdgeInfo, EdgeRole, FrameInfo, FrameKind, LookupResult, frame_kind
 from .stamps import duration_ns, seconds_to_ns, to_ns
 from .transform import Transform, TransformKind
 
@@ -53,6 +54,10 @@ _SPATIAL, _IMAGE = FrameKind.SPATIAL, FrameKind.IMAGE
 _TREE, _REDUNDANT = EdgeRole.TREE, EdgeRole.REDUNDANT
 _monotonic, _wall = _time.monotonic, _time.time
 DEFAULT_CACHE_BYTES = 64 * 1024 * 1024
+# enum members by value (a dict lookup: an enum call costs ~10x more on the write path)
+_TKIND = {k.value: k for k in TransformKind}
+_FKIND = {k.value: k for k in FrameKind}
+_ROLES = {k.value: k for k in EdgeRole}
 
 
 class FrameGraph:
@@ -304,6 +309,8 @@ class FrameGraph:
         if (self.journal is None and ttl is None and role is None and not replace
                 and type(transform) is Transform):
             done = self._set_existing(parent, child, transform, stamp, stamp_ns)
+            if done is None:
+                done = self._add_leaf(parent, child, transform, stamp, stamp_ns)
             if done is not None:
                 return done
         item = {"parent": parent, "child": child, "transform": transform, "stamp": stamp,
@@ -314,17 +321,19 @@ class FrameGraph:
         """Fast path of :meth:`set_transform`: a new value (static -> static) or a new
         sample (dynamic -> dynamic) of an existing edge, with nothing to journal. False
         when it applied the write; None when the general path must (anything else)."""
+        key = (parent, child)
+        edges = self._topo.edges
         try:
-            e = self._topo.edges.get((parent, child))  # keys are normalized names
-        except TypeError:
+            e = edges[key]  # keys are normalized names: a hit proves the names valid
+        except (KeyError, TypeError):
             return None
-        if e is None or (T._kind is _PROJ) is not e.projection:
+        if (T._kind is _PROJ) is not e.projection:
             return None
         if stamp is None and stamp_ns is None:
             if e.static is None:
                 return None
             with self._lock:
-                if self._topo.edges.get((parent, child)) is not e:
+                if edges.get(key) is not e:
                     return None
                 self._resolver.edge_changed(e)
                 e.static = T
@@ -334,23 +343,21 @@ class FrameGraph:
             h = e.history
             if h is None:
                 return None
-            if stamp_ns is not None:
-                if stamp is not None or type(stamp_ns) is not int:
-                    return None
+            if stamp is None and type(stamp_ns) is int:
                 ns = stamp_ns
-            elif type(stamp) is float:
+                if not -0x8000000000000000 <= ns <= 0x7FFFFFFFFFFFFFFF:
+                    return None
+            elif stamp_ns is None and type(stamp) is float:
                 try:
                     ns = seconds_to_ns(stamp)
                 except InvalidInputError:
                     return None
             else:
                 return None
-            stamps = h.stamps
-            if stamps and ns < stamps[-1] - self._cache_ns or not -2**63 <= ns < 2**63:
-                return None
             with self._lock:
-                if self._topo.edges.get((parent, child)) is not e:
-                    return None
+                stamps = h.stamps
+                if (stamps and ns < stamps[-1] - self._cache_ns) or edges.get(key) is not e:
+                    return None  # too old, or removed meanwhile: the general path explains
                 h.insert(Sample(ns, T))
                 e.last_arrival = _monotonic()
                 e.arrival_wall = None
@@ -363,6 +370,63 @@ class FrameGraph:
         elif self._listeners:
             self._notify(version, None)
         return False
+
+    def _add_leaf(self, parent, child, T: Transform, stamp, stamp_ns):
+        """Fast path of :meth:`set_transform`: a new frame ``child`` under a spatial
+        ``parent`` (new or not), with nothing to journal: no rule can refuse it (a new
+        frame has no parent and no child). True when it applied the write; None when the
+        general path must."""
+        names = _NAMES
+        try:
+            parent, child = names[parent], names[child]  # names validated before
+        except (KeyError, TypeError):
+            try:
+                parent = normalize_frame_name(parent, "parent")
+                child = normalize_frame_name(child, "child")
+            except InvalidInputError:
+                return None
+        frames = self._topo.frames
+        if child in frames or parent == child or T._kind is _PROJ:
+            return None
+        ns = None
+        if stamp_ns is not None or stamp is not None:
+            try:
+                ns = parse_stamp(stamp, stamp_ns)
+            except InvalidInputError:
+                return None
+        p = frames.get(parent)
+        if p is not None and p.kind is not _SPATIAL:
+            return None
+        if ((self.max_frames is not None and len(frames) + 1 + (p is None) > self.max_frames)
+                or (self.max_edges is not None and len(self._topo.edges) >= self.max_edges)):
+            return None
+        with self._write_lock, self._lock:
+            if child in frames or frames.get(parent) is not p:
+                return None
+            topo = self._topo
+            if p is None:
+                topo.add_frame(parent, _SPATIAL, None)
+                self._names.add(parent)
+            topo.add_frame(child, _SPATIAL, None)
+            self._names.add(child)
+            e = topo.add_edge(parent, child, _TREE)
+            if ns is None:
+                e.static = T
+            else:
+                e.history = EdgeHistory(self._cache_ns, self.max_samples)
+                e.history.insert(Sample(ns, T))
+                e.last_arrival = _monotonic()
+            self._version += 1
+            version = self._version
+        if self._change_listeners:
+            changes = [AddFrame(parent, "spatial")] if p is None else []
+            changes += [AddFrame(child, "spatial"),
+                        SetEdge(parent, child, T._matrix, T._kind.value, ns, None, "tree",
+                                None if ns is None else _wall())]
+            self._notify(version, changes)
+        elif self._listeners:
+            self._notify(version, None)
+        return True
 
     def set_transforms(self, items: Iterable, *, reparent: bool = False,
                        replace: bool = False) -> list[bool]:
@@ -444,6 +508,12 @@ class FrameGraph:
                 r = plan.result
                 if r is not None:
                     return r
+                if time is None and time_ns is None:  # a dynamic plan at the latest time
+                    with self._lock:
+                        if self._cache.get((target, source)) is plan:  # (still current)
+                            m, kind, used = evaluate(plan, None, self.default_ttl)
+                            return LookupResult(Transform._trusted(m, kind), target, source,
+                                                plan.path, used)
         try:
             target, source = _NAMES[target], _NAMES[source]  # names validated before
         except (KeyError, TypeError):
@@ -656,7 +726,7 @@ class FrameGraph:
                 e = topo.edges.get(key)
                 if e is None:
                     e = self._new_edge(c, replay)
-                T = Transform._trusted(_readonly(c.matrix), TransformKind(c.kind))
+                T = Transform._trusted(_readonly(c.matrix), _TKIND[c.kind])
                 if c.stamp_ns is None:
                     if e.static is not None:
                         resolver.edge_changed(e)  # answers through it hold the old value
@@ -677,7 +747,7 @@ class FrameGraph:
                         e.ttl = c.ttl
             elif cls is AddFrame:
                 f = topo.frames.get(c.name)
-                kind = FrameKind(c.kind)
+                kind = _FKIND[c.kind]
                 if f is None:
                     topo.add_frame(c.name, kind, c.description)
                     self._names.add(c.name)
@@ -717,7 +787,7 @@ class FrameGraph:
                 kind = _IMAGE if name == c.parent and c.kind == "projection" else _SPATIAL
                 topo.add_frame(name, kind, None)
                 self._names.add(name)
-        role = EdgeRole(c.role)
+        role = _ROLES[c.role]
         p, ch = topo.frames[c.parent], topo.frames[c.child]
         # a store from before roles: a second parent, or a loop, becomes redundant
         if (role is _TREE and replay and p.kind is _SPATIAL
@@ -784,14 +854,6 @@ def _time_arg(time, time_ns) -> int | None:
     if type(time) is float:
         return seconds_to_ns(time, "time")
     return to_ns(time, "time")
-
-
-def frame_kind(kind) -> FrameKind:
-    try:
-        return FrameKind(str(kind.value if isinstance(kind, FrameKind) else kind).lower())
-    except ValueError:
-        raise InvalidInputError(f"frame kind must be 'spatial' or 'image'; got {kind!r}",
-                                field="kind", value=str(kind)) from None
 
 
 _frame_kind = frame_kind  # (the name serialize.py imported before)

@@ -125,6 +125,15 @@ class EdgeHistory:
         if not stamps or stamp > stamps[-1]:  # the usual case: a newer sample, appended
             stamps.append(stamp)
             self.samples.append(sample)
+            horizon = stamp - self.cache_duration_ns
+            if stamps[0] < horizon and stamps[1] >= horizon and len(stamps) <= self.max_samples:
+                # a stream at a steady rate: the oldest sample leaves as this one arrives
+                self.dropped_by, self.dropped_until = "cache_duration", stamps[0]
+                if self.dropped_from is None:
+                    self.dropped_from = stamps[0]
+                del stamps[0]
+                del self.samples[0]
+                return
         else:
             i = bisect_left(stamps, stamp)
             if stamps[i] == stamp:

@@ -12,10 +12,11 @@ from enum import StrEnum
 
 import numpy as np
 
+from .errors import InvalidInputError
 from .stamps import NS_PER_S
 from .transform import Transform, TransformKind
 
-__all__ = ["FrameKind", "EdgeRole", "FrameInfo", "EdgeInfo", "LookupResult"]
+__all__ = ["FrameKind", "EdgeRole", "FrameInfo", "EdgeInfo", "LookupResult", "frame_kind"]
 
 
 class FrameKind(StrEnum):
@@ -23,6 +24,15 @@ class FrameKind(StrEnum):
 
     SPATIAL = "spatial"
     IMAGE = "image"
+
+
+def frame_kind(kind) -> FrameKind:
+    """A frame kind from its name (any case) or member; InvalidInputError otherwise."""
+    try:
+        return FrameKind(str(kind.value if isinstance(kind, FrameKind) else kind).lower())
+    except ValueError:
+        raise InvalidInputError(f"frame kind must be 'spatial' or 'image'; got {kind!r}",
+                                field="kind", value=str(kind)) from None
 
 
 class EdgeRole(StrEnum):

@@ -14,8 +14,8 @@ import re
 
 from ._validation import as_scalar
 from .errors import FrameGraphError, InvalidInputError
-from .graph import frame_kind as _frame_kind
 from .names import normalize_frame_name
+from .records import frame_kind as _frame_kind
 from .stamps import to_ns
 from .transform import Transform
 

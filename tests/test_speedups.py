@@ -58,13 +58,21 @@ def _chain(seed: int, hops: int, samples: int, similarity: bool):
     return g, names, rng
 
 
+class _Result:
+    def __init__(self, m, kind):
+        self.matrix, self.kind = m, kind
+
+
 def _both(g, path, t, monkeypatch):
-    """The lookup along ``path`` with the C loop, then with the Python loop."""
-    with_c = g.lookup(path[0], path[-1], time_ns=t, path=path)
+    """The quaternion loop along ``path`` at ``t`` in C, then in Python (fresh plans: no
+    sample decomposed by the other; the lookup first, so its errors come out)."""
+    g.lookup(path[0], path[-1], time_ns=t, path=path)
+    with_c = graph_module.compose_quat(_plan(g, path), t)
     with monkeypatch.context() as m:
         m.setattr(graph_module, "_compose_quat_c", None)
-        with_py = g.lookup(path[0], path[-1], time_ns=t, path=path)
-    return with_c, with_py
+        with_py = graph_module.compose_quat(_plan(g, path), t)
+    assert with_c is not None and with_py is not None
+    return _Result(*with_c), _Result(*with_py)
 
 
 def _plan(g, names):
