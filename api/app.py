@@ -35,7 +35,7 @@ def build_graph(settings: Settings) -> tuple[FrameGraph, object]:
     store = open_store(settings.store)
     graph = FrameGraph(cache_duration=settings.cache_duration, max_samples=settings.max_samples,
                        default_ttl=settings.default_ttl, max_frames=settings.max_frames,
-                       max_edges=settings.max_edges)
+                       max_edges=settings.max_edges, cache_bytes=settings.cache_bytes)
     if store is not None:
         graph.apply_changes(store.load())
         graph.journal = store

@@ -37,6 +37,9 @@ class Settings(BaseSettings):
     max_samples: int = Field(12_000, gt=0, description=(
         "Most samples kept per dynamic edge, a cap on memory only (cache_duration bounds "
         "a history): the default holds 10 s at up to 1.2 kHz."))
+    cache_bytes: int = Field(64 * 1024 * 1024, ge=0, description=(
+        "Bound, in bytes, of the graph's cache of resolved lookups (oldest answers go "
+        "first)."))
     cache_duration: float = Field(10.0, gt=0,
                                   description="Seconds of history kept per dynamic edge.")
     default_ttl: float | None = Field(None, gt=0,

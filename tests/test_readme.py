@@ -27,6 +27,29 @@ def test_library_example_runs_and_its_comments_hold():
     np.testing.assert_allclose(hits.points, [[1.0, 0.0, 0.0]], atol=1e-9)
 
 
+def test_moving_lab_example_runs_and_its_comments_hold():
+    import framegraph as fg
+
+    block = next(b for b in _python_blocks() if "lab = fg.FrameGraph()" in b)
+    lines = block.splitlines()
+    # the first statements, up to the reparent, then the comments' claims
+    scope: dict = {"fg": fg}
+    cut = next(i for i, line in enumerate(lines) if "reparent=True" in line)
+    exec(compile("\n".join(lines[:cut]), "README.md", "exec"), scope)  # noqa: S102
+    lab = scope["lab"]
+    assert lab.lookup("world", "camera").path == ("world", "base", "tool", "camera")
+    assert lab.lookup("world", "camera").time_ns == 1_700_000_000_123_456_789
+    (loop,) = lab.check_consistency()
+    assert loop.edge == ("table", "camera") and loop.translation_error < 1e-12
+    try:
+        lab.set_transform("table", "tool", fg.Transform.identity())
+        raise AssertionError("expected a parent conflict")
+    except fg.ParentConflictError as exc:
+        assert "'base'" in exc.message
+    exec(compile("\n".join(lines[cut:]), "README.md", "exec"), scope)  # noqa: S102
+    assert lab.frame("tool").parent == "table" and not lab.edge("world", "table").static
+
+
 def test_quick_start_has_exactly_two_commands_and_ci_runs_the_test_one():
     text = README.read_text()
     quick = text.split("## Quick start", 1)[1].split("\n## ", 1)[0]

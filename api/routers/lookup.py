@@ -41,11 +41,13 @@ def _answer(res) -> Response:
     return Response(body, media_type="application/json")
 
 
-async def _wait_for(graph, wait: float, attempt):
+async def _wait_for(graph, wait: float, attempt, frames: tuple = ()):
     """Retry ``attempt`` after each graph change until it succeeds or ``wait`` runs out.
 
     Waits on an asyncio event set from the graph's change listener: no worker thread is
-    held while waiting.
+    held while waiting. While one of ``frames`` is still missing a change is not a reason
+    to try again (a failed lookup of a missing frame computes name suggestions): the
+    next try waits until they all exist, or for the last one at the deadline.
     """
     try:
         return attempt()
@@ -59,12 +61,14 @@ async def _wait_for(graph, wait: float, attempt):
     try:
         while True:
             changed.clear()
-            try:
+            if all(f in graph for f in frames):
+                try:
+                    return attempt()
+                except _NOT_YET:
+                    pass
+            remaining = deadline - _time.monotonic()
+            if remaining <= 0:
                 return attempt()
-            except _NOT_YET:
-                remaining = deadline - _time.monotonic()
-                if remaining <= 0:
-                    raise
             try:
                 await asyncio.wait_for(changed.wait(), remaining)
             except TimeoutError:
@@ -98,7 +102,7 @@ async def lookup(request: Request,
     if time is not None and time_ns is not None:
         raise InvalidInputError("give time or time_ns, not both", field="time")
     res = await _wait_for(graph, wait, lambda: graph.lookup(target, source, time, path=frames,
-                                                            time_ns=time_ns))
+                                                            time_ns=time_ns), (target, source))
     return _answer(res)
 
 

@@ -71,5 +71,6 @@ async def get_tf(graph: Graph, settings: AppSettings, target: str = Query(...),
     wait = _check_wait(wait, settings)
     if time == 0:
         time = None  # tf2: time 0 means the latest common time
-    res = await _wait_for(graph, wait, lambda: graph.lookup(target, source, time))
+    res = await _wait_for(graph, wait, lambda: graph.lookup(target, source, time),
+                          (target, source))
     return json_response(transform_stamped(res))
