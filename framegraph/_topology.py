@@ -14,7 +14,7 @@ parent, no cycle, the image rules) before it reaches here. It raises nothing.
 from __future__ import annotations
 
 from .history import EdgeHistory
-from .records import EdgeRole, FrameKind
+from .records import EdgeInfo, EdgeRole, FrameInfo, FrameKind
 from .transform import Transform
 
 __all__ = ["Frame", "Edge", "Topology"]
@@ -54,6 +54,21 @@ class Edge:
     def dynamic(self) -> bool:
         return self.static is None
 
+    def info(self, now: float, default_ttl: float | None) -> EdgeInfo:
+        """The edge as an :class:`EdgeInfo` record (``now``: the monotonic clock)."""
+        if self.static is not None:
+            return EdgeInfo(self.parent, self.child, self.static, True, 0, None, None, None,
+                            None, False, self.role)
+        h = self.history
+        ttl = self.ttl if self.ttl is not None else default_ttl
+        if not h.stamps:
+            return EdgeInfo(self.parent, self.child, None, False, 0, None, None, ttl, None,
+                            False, self.role)
+        age = now - self.last_arrival
+        return EdgeInfo(self.parent, self.child, h.samples[-1].transform, False, len(h),
+                        h.stamps[0], h.stamps[-1], ttl, age, ttl is not None and age > ttl,
+                        self.role)
+
 
 class Frame:
     """A frame: kind, description, its tree links and every edge touching it."""
@@ -70,6 +85,11 @@ class Frame:
         self.inc: dict[str, Edge] = {}  # parent name -> edge, every role
         self.camera: Frame | None = None  # an image frame's camera (its tree projection)
         self.anchor = None  # the resolver's cached transform to its anchor
+
+    def info(self) -> FrameInfo:
+        """The frame as a :class:`FrameInfo` record."""
+        return FrameInfo(self.name, self.kind, tuple(sorted(self.inc)), tuple(sorted(self.out)),
+                         self.description, None if self.parent is None else self.parent.name)
 
 
 class Topology:

@@ -27,12 +27,13 @@ import time as _time
 from collections.abc import Callable, Iterable
 
 from . import camera
+from ._apply import add_leaf, apply, set_existing
 from ._evaluate import evaluate
 from ._resolver import Resolver
 from ._topology import Topology
 from ._validation import as_scalar
 from ._writes import parse_items, parse_stamp, prepare_edges
-from .changes import AddFrame, Change, ClearDynamic, Journal, RemoveEdge, RemoveFrame, SetEdge
+from .changes import AddFrame, Change, ClearDynamic, Journal, RemoveEdge, RemoveFrame
 from .errors import (
     EdgeNotFoundError,
     FrameNotFoundError,
@@ -40,7 +41,6 @@ from .errors import (
     LimitExceededError,
     NotInvertibleError,
 )
-from .history import EdgeHistory, Sample
 from .names import _CACHE as _NAMES  # validated name -> normalized name
 from .names import NameIndex, normalize_frame_name
 from .records import EdgeInfo, EdgeRole, FrameInfo, FrameKind, LookupResult, frame_kind
@@ -308,125 +308,14 @@ class FrameGraph:
         """
         if (self.journal is None and ttl is None and role is None and not replace
                 and type(transform) is Transform):
-            done = self._set_existing(parent, child, transform, stamp, stamp_ns)
+            done = set_existing(self, parent, child, transform, stamp, stamp_ns)
             if done is None:
-                done = self._add_leaf(parent, child, transform, stamp, stamp_ns)
+                done = add_leaf(self, parent, child, transform, stamp, stamp_ns)
             if done is not None:
                 return done
         item = {"parent": parent, "child": child, "transform": transform, "stamp": stamp,
                 "stamp_ns": stamp_ns, "ttl": ttl, "role": role}
         return self.set_transforms([item], reparent=reparent, replace=replace)[0]
-
-    def _set_existing(self, parent, child, T: Transform, stamp, stamp_ns):
-        """Fast path of :meth:`set_transform`: a new value (static -> static) or a new
-        sample (dynamic -> dynamic) of an existing edge, with nothing to journal. False
-        when it applied the write; None when the general path must (anything else)."""
-        key = (parent, child)
-        edges = self._topo.edges
-        try:
-            e = edges[key]  # keys are normalized names: a hit proves the names valid
-        except (KeyError, TypeError):
-            return None
-        if (T._kind is _PROJ) is not e.projection:
-            return None
-        if stamp is None and stamp_ns is None:
-            if e.static is None:
-                return None
-            with self._lock:
-                if edges.get(key) is not e:
-                    return None
-                self._resolver.edge_changed(e)
-                e.static = T
-                self._version += 1
-                version = self._version
-        else:
-            h = e.history
-            if h is None:
-                return None
-            if stamp is None and type(stamp_ns) is int:
-                ns = stamp_ns
-                if not -0x8000000000000000 <= ns <= 0x7FFFFFFFFFFFFFFF:
-                    return None
-            elif stamp_ns is None and type(stamp) is float:
-                try:
-                    ns = seconds_to_ns(stamp)
-                except InvalidInputError:
-                    return None
-            else:
-                return None
-            with self._lock:
-                stamps = h.stamps
-                if (stamps and ns < stamps[-1] - self._cache_ns) or edges.get(key) is not e:
-                    return None  # too old, or removed meanwhile: the general path explains
-                h.insert(Sample(ns, T))
-                e.last_arrival = _monotonic()
-                e.arrival_wall = None
-                self._version += 1
-                version = self._version
-        if self._change_listeners:
-            ns = None if e.static is not None else ns
-            self._notify(version, [SetEdge(parent, child, T._matrix, T._kind.value, ns, None,
-                                           e.role.value, _wall() if ns is not None else None)])
-        elif self._listeners:
-            self._notify(version, None)
-        return False
-
-    def _add_leaf(self, parent, child, T: Transform, stamp, stamp_ns):
-        """Fast path of :meth:`set_transform`: a new frame ``child`` under a spatial
-        ``parent`` (new or not), with nothing to journal: no rule can refuse it (a new
-        frame has no parent and no child). True when it applied the write; None when the
-        general path must."""
-        names = _NAMES
-        try:
-            parent, child = names[parent], names[child]  # names validated before
-        except (KeyError, TypeError):
-            try:
-                parent = normalize_frame_name(parent, "parent")
-                child = normalize_frame_name(child, "child")
-            except InvalidInputError:
-                return None
-        frames = self._topo.frames
-        if child in frames or parent == child or T._kind is _PROJ:
-            return None
-        ns = None
-        if stamp_ns is not None or stamp is not None:
-            try:
-                ns = parse_stamp(stamp, stamp_ns)
-            except InvalidInputError:
-                return None
-        p = frames.get(parent)
-        if p is not None and p.kind is not _SPATIAL:
-            return None
-        if ((self.max_frames is not None and len(frames) + 1 + (p is None) > self.max_frames)
-                or (self.max_edges is not None and len(self._topo.edges) >= self.max_edges)):
-            return None
-        with self._write_lock, self._lock:
-            if child in frames or frames.get(parent) is not p:
-                return None
-            topo = self._topo
-            if p is None:
-                topo.add_frame(parent, _SPATIAL, None)
-                self._names.add(parent)
-            topo.add_frame(child, _SPATIAL, None)
-            self._names.add(child)
-            e = topo.add_edge(parent, child, _TREE)
-            if ns is None:
-                e.static = T
-            else:
-                e.history = EdgeHistory(self._cache_ns, self.max_samples)
-                e.history.insert(Sample(ns, T))
-                e.last_arrival = _monotonic()
-            self._version += 1
-            version = self._version
-        if self._change_listeners:
-            changes = [AddFrame(parent, "spatial")] if p is None else []
-            changes += [AddFrame(child, "spatial"),
-                        SetEdge(parent, child, T._matrix, T._kind.value, ns, None, "tree",
-                                None if ns is None else _wall())]
-            self._notify(version, changes)
-        elif self._listeners:
-            self._notify(version, None)
-        return True
 
     def set_transforms(self, items: Iterable, *, reparent: bool = False,
                        replace: bool = False) -> list[bool]:
@@ -470,7 +359,7 @@ class FrameGraph:
                 self._commit(changes)
             else:
                 with self._lock:
-                    self._apply(changes, replay=True)
+                    apply(self, changes, replay=True)
                     version = self._version
                 self._notify(version, changes)
 
@@ -683,21 +572,10 @@ class FrameGraph:
         return e
 
     def _frame_info(self, f) -> FrameInfo:
-        return FrameInfo(f.name, f.kind, tuple(sorted(f.inc)), tuple(sorted(f.out)),
-                         f.description, None if f.parent is None else f.parent.name)
+        return f.info()
 
     def _edge_info(self, e, now: float) -> EdgeInfo:
-        if e.static is not None:
-            return EdgeInfo(e.parent, e.child, e.static, True, 0, None, None, None, None, False,
-                            e.role)
-        h = e.history
-        ttl = e.ttl if e.ttl is not None else self.default_ttl
-        if not h.stamps:
-            return EdgeInfo(e.parent, e.child, None, False, 0, None, None, ttl, None, False,
-                            e.role)
-        age = now - e.last_arrival
-        return EdgeInfo(e.parent, e.child, h.newest.transform, False, len(h), h.stamps[0],
-                        h.stamps[-1], ttl, age, ttl is not None and age > ttl, e.role)
+        return e.info(now, self.default_ttl)
 
     def _check_limit(self, what: str, count: int, limit: int | None) -> None:
         if limit is not None and count > limit:
@@ -712,91 +590,9 @@ class FrameGraph:
         if self.journal is not None:
             self.journal.write(changes)  # slow I/O: readers keep going meanwhile
         with self._lock:
-            self._apply(changes)
+            apply(self, changes)
             version = self._version
         self._notify(version, changes)
-
-    def _apply(self, changes: list[Change], replay: bool = False) -> None:
-        topo, resolver = self._topo, self._resolver
-        mono, wall = _monotonic(), _wall()
-        for c in changes:
-            cls = c.__class__
-            if cls is SetEdge:
-                key = (c.parent, c.child)
-                e = topo.edges.get(key)
-                if e is None:
-                    e = self._new_edge(c, replay)
-                T = Transform._trusted(_readonly(c.matrix), _TKIND[c.kind])
-                if c.stamp_ns is None:
-                    if e.static is not None:
-                        resolver.edge_changed(e)  # answers through it hold the old value
-                    elif e.history is not None:  # (only replayed records)
-                        resolver.edge_changed(e)
-                    e.static, e.history, e.ttl = T, None, None
-                else:
-                    if e.history is None:
-                        if e.static is not None:  # (only replayed records)
-                            resolver.edge_changed(e)
-                        e.history = EdgeHistory(self._cache_ns, self.max_samples)
-                        e.static = None
-                    e.history.insert(Sample(int(c.stamp_ns), T))
-                    arrival = c.arrival
-                    e.arrival_wall = arrival
-                    e.last_arrival = mono if arrival is None else mono - max(0.0, wall - arrival)
-                    if c.ttl is not None:
-                        e.ttl = c.ttl
-            elif cls is AddFrame:
-                f = topo.frames.get(c.name)
-                kind = _FKIND[c.kind]
-                if f is None:
-                    topo.add_frame(c.name, kind, c.description)
-                    self._names.add(c.name)
-                else:
-                    if kind is not f.kind and (f.inc or f.out):  # (only replayed records)
-                        for e in [*f.inc.values(), *f.out.values()]:
-                            resolver.edge_changed(e)
-                            topo.remove_edge(e.parent, e.child)
-                    f.kind = kind
-                    if c.description is not None:
-                        f.description = c.description
-            elif cls is RemoveEdge:
-                e = topo.edges.get((c.parent, c.child))
-                if e is not None:
-                    resolver.edge_changed(e)
-                    topo.remove_edge(c.parent, c.child)
-            elif cls is RemoveFrame:
-                f = topo.frames.get(c.name)
-                if f is not None:
-                    for e in [*f.inc.values(), *f.out.values()]:
-                        resolver.edge_changed(e)
-                    topo.remove_frame(c.name)
-                    self._names.remove(c.name)
-            elif cls is ClearDynamic:
-                chosen = (topo.edges.values() if c.edges is None
-                          else [topo.edges[k] for k in c.edges if k in topo.edges])
-                for e in chosen:
-                    if e.history is not None:
-                        e.history.clear()
-        self._version += 1
-
-    def _new_edge(self, c: SetEdge, replay: bool):
-        """The edge a SetEdge record creates (its frames too, for replayed records)."""
-        topo = self._topo
-        for name in (c.parent, c.child):
-            if name not in topo.frames:
-                kind = _IMAGE if name == c.parent and c.kind == "projection" else _SPATIAL
-                topo.add_frame(name, kind, None)
-                self._names.add(name)
-        role = _ROLES[c.role]
-        p, ch = topo.frames[c.parent], topo.frames[c.child]
-        # a store from before roles: a second parent, or a loop, becomes redundant
-        if (role is _TREE and replay and p.kind is _SPATIAL
-                and (ch.parent is not None or c.child in topo.ancestors(c.parent))):
-            role = _REDUNDANT
-        e = topo.add_edge(c.parent, c.child, role)
-        if role is _TREE and ch.children and ch.parent is p:
-            self._resolver.drop_anchors_below(ch)  # its subtree hangs below a new anchor
-        return e
 
     def _notify(self, version: int, changes) -> None:
         """Tell listeners about the new version (outside the locks, so they may read)."""
@@ -834,16 +630,6 @@ def _subscribe(listeners: list, listener) -> Callable[[], None]:
             listeners.remove(listener)
 
     return unsubscribe
-
-
-def _readonly(m):
-    import numpy as np
-
-    if isinstance(m, np.ndarray) and not m.flags.writeable and m.dtype == np.float64:
-        return m
-    out = np.array(m, dtype=np.float64)
-    out.flags.writeable = False
-    return out
 
 
 def _time_arg(time, time_ns) -> int | None:
