@@ -16,7 +16,9 @@ from .auth import OPEN_PATHS, AuthMiddleware
 from .errors import install_error_handlers
 from .limits import BodyLimitMiddleware
 from .routers import export, frames, geometry, health, lookup, ros, transforms
+from .routers import metrics as metrics_router
 from .settings import Settings
+from .tags import API_PREFIX, TAGS
 
 __all__ = ["create_app", "build_graph"]
 
@@ -40,10 +42,24 @@ def build_graph(settings: Settings) -> tuple[FrameGraph, object]:
         graph.apply_changes(store.load())
         graph.journal = store
     if settings.demo and len(graph) == 0:
-        from framegraph.demo import load_demo
+        if settings.demo == "lab":
+            from framegraph.lab import load_lab
 
-        load_demo(graph)
+            load_lab(graph)
+        else:
+            from framegraph.demo import load_demo
+
+            load_demo(graph)
     return graph, store
+
+
+def _lab_player(settings: Settings, graph: FrameGraph):
+    """The lab demo's joint playback thread (started by the lifespan), or None."""
+    if settings.demo != "lab" or not settings.demo_motion:
+        return None
+    from framegraph.lab import JointPlayer
+
+    return JointPlayer(graph)
 
 
 def create_app(settings: Settings | None = None, *, graph: FrameGraph | None = None) -> FastAPI:
@@ -61,26 +77,48 @@ def create_app(settings: Settings | None = None, *, graph: FrameGraph | None = N
     if graph is None:
         graph, store = build_graph(settings)
 
+    from .metrics import ServiceMetrics, TimedJournal
+    from .observe import ObserveMiddleware
+
+    metrics = ServiceMetrics(graph, store_path=settings.store if store is not None else None,
+                             max_edges=settings.metrics_max_edges)
+    if getattr(graph, "journal", None) is not None and not isinstance(graph.journal,
+                                                                      TimedJournal):
+        graph.journal = TimedJournal(graph.journal, metrics)
+    player = _lab_player(settings, graph)
+
     @asynccontextmanager
     async def lifespan(app: FastAPI):
+        if player is not None:
+            player.start()
         yield
+        if player is not None:
+            player.stop()
         if store is not None:
             store.close()
 
     app = FastAPI(title="framegraph", version=framegraph.__version__, description=DESCRIPTION,
-                  lifespan=lifespan)
+                  lifespan=lifespan, openapi_tags=TAGS)
     app.state.settings = settings
+    app.state.metrics = metrics
+    metrics.app_state = app.state
     app.state.graph = graph
     app.state.store = store
     install_error_handlers(app)
-    for r in (health, frames, transforms, lookup, geometry, ros, export):
-        app.include_router(r.router)
+    for r in (health, frames, transforms, lookup, geometry, ros, export, metrics_router):
+        # the versioned paths are the documented ones; the unversioned stay as aliases
+        app.include_router(r.router, prefix=API_PREFIX)
+        app.include_router(r.router, include_in_schema=False)
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
     # outside the body limit: a caller without the token learns nothing, not even the limit
     docs = (app.docs_url, app.swagger_ui_oauth2_redirect_url if app.docs_url else None,
             app.redoc_url, app.openapi_url)
-    app.add_middleware(AuthMiddleware, open_paths=OPEN_PATHS | {p for p in docs if p})
+    # /metrics checks its own token (FRAMEGRAPH_METRICS_TOKEN or the read token)
+    app.add_middleware(AuthMiddleware, open_paths=OPEN_PATHS | {p for p in docs if p}
+                       | {"/metrics"})
     if settings.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins,
                            allow_methods=["*"], allow_headers=["*"])
+    # outermost: the request id, the log line and the request metrics see every answer
+    app.add_middleware(ObserveMiddleware, metrics=metrics)
     return app

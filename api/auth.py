@@ -40,6 +40,8 @@ def _route_path(scope) -> str:
     root = scope.get("root_path", "")
     if root and path.startswith(root):
         path = path[len(root):]
+    if path == "/v1" or path.startswith("/v1/"):  # the versioned paths: classified the same
+        path = path[3:] or "/"
     # "/points/" is redirected to "/points": classify it the same
     return path.rstrip("/") or "/"
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
@@ -40,9 +42,34 @@ class Settings(BaseSettings):
     default_ttl: float | None = Field(None, gt=0,
                                       description="Default time-to-live of dynamic edges (s).")
     max_wait: float = Field(30.0, ge=0, description="Longest 'wait' a lookup may ask for (s).")
-    demo: bool = Field(False, description="Load the course notes' example frames at start.")
+    demo: Literal["notes", "lab"] | None = Field(
+        None, description="Demo frames loaded into an empty graph at start: 'notes' (the course "
+        "notes' example; also 'true') or 'lab' (an arm, cameras, a table, joint motion).")
+    demo_motion: bool = Field(True, description="With demo 'lab': play joint motion back "
+                              "(50 Hz of stamped samples) while serving.")
+    log_level: Literal["critical", "error", "warning", "info", "debug"] = Field(
+        "info", description="Level of the service's log (one line per request at info).")
+    log_format: Literal["text", "json"] = Field(
+        "text", description="Log lines as text, or one JSON object per line.")
+    metrics_token: SecretStr | None = Field(
+        None, description="Bearer token that reads GET /metrics (and nothing else); the read "
+        "and write tokens read it too. Unset: /metrics needs what every read needs.")
+    metrics_max_edges: int = Field(1000, ge=0, description="Most dynamic edges given per-edge "
+                                   "series in GET /metrics (the rest are counted only).")
 
-    @field_validator("token", "read_token")
+    @field_validator("demo", mode="before")
+    @classmethod
+    def _demo_name(cls, value):
+        # the old boolean setting: true means the notes demo, false none
+        if isinstance(value, bool):
+            return "notes" if value else None
+        if isinstance(value, str) and value.strip().lower() in ("true", "1", "yes", "on"):
+            return "notes"
+        if isinstance(value, str) and value.strip().lower() in ("false", "0", "no", "off", ""):
+            return None
+        return value
+
+    @field_validator("token", "read_token", "metrics_token")
     @classmethod
     def _not_blank(cls, value: SecretStr | None, info):
         # an empty token would let 'Authorization: Bearer' (no credential) through

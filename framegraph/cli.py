@@ -29,27 +29,32 @@ def cmd_serve(args) -> int:
     import uvicorn
 
     from api import Settings, create_app
+    from api.logs import configure_logging
 
     overrides = {}
-    for key in ("host", "port", "store", "token"):
-        value = getattr(args, key)
+    for key in ("host", "port", "store", "token", "log_level", "log_format"):
+        value = getattr(args, key, None)
         if value is not None:
             overrides[key] = value
     if args.demo:
-        overrides["demo"] = True
+        overrides["demo"] = args.demo
+    if getattr(args, "no_motion", False):
+        overrides["demo_motion"] = False
     try:
         settings = Settings(**overrides)
     except ValueError as exc:  # pydantic's ValidationError: one line per problem, joined
         problems = "; ".join(f"{'.'.join(map(str, e['loc'])) or 'settings'}: {e['msg']}"
                              for e in getattr(exc, "errors", lambda: [])()) or str(exc)
         raise InvalidInputError(f"invalid settings: {problems}") from None
+    configure_logging(settings.log_level, settings.log_format)
     app = create_app(settings)
     where = "in memory (nothing kept)" if settings.store == ":memory:" else \
         os.path.abspath(settings.store)
     print(f"framegraph {app.version}: serving on http://{settings.host}:{settings.port} "
           f"(store: {where}; docs at /docs)", file=sys.stderr, flush=True)
-    uvicorn.run(app, host=settings.host, port=settings.port, log_level=args.log_level,
-                access_log=False)
+    # log_config=None: uvicorn keeps the logging configure_logging set up
+    uvicorn.run(app, host=settings.host, port=settings.port, log_level=settings.log_level,
+                access_log=False, log_config=None)
     return 0
 
 
@@ -101,33 +106,49 @@ def cmd_lookup(args) -> int:
             time.sleep(1.0 / args.rate)
 
 
+_MAX_INDENT = 64  # deeper lines keep this indentation and say their depth
+
+
+def _edge_desc(e: dict) -> str:
+    kind = e.get("kind", "?")
+    if e.get("static"):
+        desc = f"{kind}, static"
+    else:
+        desc = f"{kind}, dynamic, {e.get('samples', 0)} samples" + \
+            (", STALE" if e.get("stale") else "")
+    return desc + (", redundant" if e.get("role") == "redundant" else "")
+
+
 def _tree_lines(frames: list[dict], edges: dict) -> list[str]:
+    """The indented tree, walked with an explicit stack (any depth, no recursion)."""
     by_name = {f["name"]: f for f in frames}
     roots = [f["name"] for f in frames if not f["parents"]]
     lines: list[str] = []
     shown: set[str] = set()
 
-    def walk(name: str, depth: int, via: str | None):
-        f = by_name[name]
-        tag = f" [{f['kind']}]" if f["kind"] != "spatial" else ""
-        edge = f"  ({via})" if via else ""
-        again = name in shown
-        lines.append("  " * depth + name + tag + edge + ("  (see above)" if again else ""))
-        if again:
-            return
-        shown.add(name)
-        for child in f["children"]:
-            e = edges.get((name, child), {})
-            kind = e.get("kind", "?")
-            desc = f"{kind}, static" if e.get("static") else f"{kind}, dynamic, " \
-                f"{e.get('samples', 0)} samples" + (", STALE" if e.get("stale") else "")
-            walk(child, depth + 1, desc)
+    def walk(root: str) -> None:
+        stack: list[tuple[str, int, str | None]] = [(root, 0, None)]
+        while stack:
+            name, depth, via = stack.pop()
+            f = by_name[name]
+            tag = f" [{f['kind']}]" if f["kind"] != "spatial" else ""
+            edge = f"  ({via})" if via else ""
+            again = name in shown
+            indent = "  " * min(depth, _MAX_INDENT)
+            if depth > _MAX_INDENT:
+                indent += f"[depth {depth}] "
+            lines.append(indent + name + tag + edge + ("  (see above)" if again else ""))
+            if again:
+                continue
+            shown.add(name)
+            for child in reversed(f["children"]):  # popped in the listed order
+                stack.append((child, depth + 1, _edge_desc(edges.get((name, child), {}))))
 
     for r in sorted(roots):
-        walk(r, 0, None)
+        walk(r)
     for f in frames:  # frames only on loops of parents
         if f["name"] not in shown:
-            walk(f["name"], 0, None)
+            walk(f["name"])
     return lines
 
 
@@ -307,9 +328,16 @@ def _positive(text: str) -> float:
     return value
 
 
+def _version() -> str:
+    from . import __version__
+
+    return __version__
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="framegraph", description="framegraph: a frame-graph "
                                      "(transform tree) service and its tools.")
+    parser.add_argument("--version", action="version", version=f"framegraph {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("serve", help="run the REST service (the main job)",
@@ -319,10 +347,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--port", type=int, help="TCP port (default 8000)")
     p.add_argument("--store", help="SQLite store file, or :memory: (default framegraph.db)")
     p.add_argument("--token", help="bearer token required for writes")
-    p.add_argument("--demo", action="store_true",
-                   help="load the course notes' example frames into an empty store")
-    p.add_argument("--log-level", default="info",
-                   choices=["critical", "error", "warning", "info", "debug"])
+    p.add_argument("--demo", nargs="?", const="notes", choices=["notes", "lab"],
+                   help="load demo frames into an empty store: 'notes' (the course notes' "
+                   "example; the default of a bare --demo) or 'lab' (an arm with a hand "
+                   "camera, a table, a table camera, a redundant calibration, joint motion)")
+    p.add_argument("--no-motion", action="store_true",
+                   help="with --demo lab: do not play joint motion back")
+    p.add_argument("--log-level", choices=["critical", "error", "warning", "info", "debug"],
+                   help="log level (default $FRAMEGRAPH_LOG_LEVEL or info: one line per "
+                   "request)")
+    p.add_argument("--log-format", choices=["text", "json"],
+                   help="log lines as text or one JSON object per line (default "
+                   "$FRAMEGRAPH_LOG_FORMAT or text)")
     p.set_defaults(func=cmd_serve)
 
     p = sub.add_parser("demo", help="print the course notes' worked example (no server)")
@@ -365,10 +401,22 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _quiet_broken_pipe() -> int:
+    """stdout's reader went away (``framegraph lookup ... | head``): end without a word."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # the interpreter's final flush goes nowhere
+    except (OSError, ValueError):
+        pass
+    return 141  # 128 + SIGPIPE, what a shell reports for a tool killed by the signal
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
+    except BrokenPipeError:
+        return _quiet_broken_pipe()
     except FrameGraphError as exc:
         print(f"framegraph {args.command}: error: {exc.message}", file=sys.stderr)
         return 1

@@ -1,0 +1,303 @@
+"""The service's Prometheus metrics: one :class:`ServiceMetrics` per application.
+
+``GET /metrics`` (:mod:`api.routers.metrics`) renders the application's registry in the
+Prometheus text format. What is measured:
+
+* requests: ``framegraph_http_requests_total{method, route, status}`` and the latency
+  histogram ``framegraph_http_request_duration_seconds{method, route}`` (``route`` is the
+  route's path template, e.g. ``/frames/{name:path}``, so frame names never become labels),
+  counted by :class:`api.observe.ObserveMiddleware`;
+* open connections ``framegraph_open_connections{type}`` (HTTP requests in flight and open
+  WebSockets, as the ASGI application sees them) and subscriptions
+  ``framegraph_subscriptions{kind}`` (lookups waiting with ``wait``, and whatever else calls
+  :func:`subscription`);
+* the graph, read at scrape time: ``framegraph_frames``, ``framegraph_edges``,
+  ``framegraph_dynamic_edges``, ``framegraph_stale_edges``, ``framegraph_robots``,
+  ``framegraph_graph_version``, and per dynamic edge (at most ``metrics_max_edges`` of them)
+  ``framegraph_edge_rate_hz``, ``framegraph_edge_age_seconds``, ``framegraph_edge_stale`` and
+  ``framegraph_edge_delay_seconds`` (arrival wall clock minus the sample's stamp);
+* the store: ``framegraph_store_commit_seconds`` (histogram of journal commits),
+  ``framegraph_store_commit_failures_total`` and ``framegraph_store_size_bytes``.
+
+Other parts of the service report to it with the functions here: :func:`note_write` after a
+write (frame names for the request's log line, arrival delays for the edge metrics) and
+:func:`subscription` around a subscription's lifetime.
+
+One process: the registry lives in the process that serves (``framegraph serve`` runs one);
+prometheus-client's multiprocess mode is not used.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import contextvars
+import os
+import threading
+import time
+from collections.abc import Iterable, Iterator
+from typing import Any
+
+from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, disable_created_metrics
+from prometheus_client.core import GaugeMetricFamily
+
+from framegraph.names import normalize_frame_name
+
+__all__ = ["ServiceMetrics", "metrics_of", "note_write", "subscription", "request_frames",
+           "TimedJournal", "MAX_TRACKED_EDGES"]
+
+disable_created_metrics()  # no *_created series: scrapes stay small
+
+MAX_TRACKED_EDGES = 10_000   # arrival records kept (oldest dropped first)
+_LATENCY_BUCKETS = (0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0,
+                    2.5, 5.0, 10.0, 30.0)
+
+# the frame names the current request wrote; set by ObserveMiddleware, appended by note_write
+request_frames: contextvars.ContextVar[list[str] | None] = contextvars.ContextVar(
+    "framegraph_request_frames", default=None)
+
+
+def _names(item) -> tuple[str, str, Any, Any]:
+    """``(parent, child, stamp, stamp_ns)`` of a write item (dict or tuple, as set_transforms)."""
+    if isinstance(item, dict):
+        return item["parent"], item["child"], item.get("stamp"), item.get("stamp_ns")
+    parent, child = item[0], item[1]
+    return parent, child, item[3] if len(item) > 3 else None, None
+
+
+class _Arrivals:
+    """Per edge: when its newest sample arrived, that sample's delay, and the worst delay."""
+
+    def __init__(self, limit: int = MAX_TRACKED_EDGES):
+        self._lock = threading.Lock()
+        self._edges: dict[tuple[str, str], list[float]] = {}
+        self.limit = limit
+
+    def record(self, parent: str, child: str, stamp: float, now: float) -> None:
+        key = (parent, child)
+        delay = now - stamp
+        with self._lock:
+            rec = self._edges.pop(key, None)  # re-inserted: the dict stays in recency order
+            if rec is None:
+                rec = [now, delay, delay]
+            else:
+                rec[0], rec[1], rec[2] = now, delay, max(rec[2], delay)
+            self._edges[key] = rec
+            while len(self._edges) > self.limit:
+                self._edges.pop(next(iter(self._edges)))
+
+    def get(self, parent: str, child: str) -> list[float] | None:
+        with self._lock:
+            rec = self._edges.get((parent, child))
+            return None if rec is None else list(rec)
+
+
+class TimedJournal:
+    """A journal wrapper that times each commit into the metrics (everything else forwarded)."""
+
+    def __init__(self, journal, metrics: ServiceMetrics):
+        self._journal = journal
+        self._metrics = metrics
+
+    def write(self, changes) -> None:
+        start = time.perf_counter()
+        try:
+            self._journal.write(changes)
+        except Exception:
+            self._metrics.store_failures.inc()
+            raise
+        finally:
+            self._metrics.store_commit.observe(time.perf_counter() - start)
+
+    def __getattr__(self, name):
+        return getattr(self._journal, name)
+
+
+class _GraphCollector:
+    """Graph-derived gauges, computed when Prometheus scrapes."""
+
+    def __init__(self, owner: ServiceMetrics):
+        self.owner = owner
+
+    def describe(self):
+        return []  # computed at scrape time: nothing to check at registration
+
+    def collect(self):
+        owner = self.owner
+        graph = owner.graph
+        if graph is None:
+            return
+        edges = graph.edges()
+        dynamic = [e for e in edges if not e.static]
+        stale = sum(1 for e in dynamic if e.stale)
+        yield _gauge("framegraph_frames", "Frames in the graph.", len(graph))
+        yield _gauge("framegraph_edges", "Edges in the graph.", len(edges))
+        yield _gauge("framegraph_dynamic_edges", "Edges with time-stamped samples.", len(dynamic))
+        yield _gauge("framegraph_stale_edges", "Dynamic edges older than their ttl.", stale)
+        yield _gauge("framegraph_robots", "Robots loaded (from the robot registry, if any).",
+                     owner.robot_count())
+        yield _gauge("framegraph_graph_version", "The graph's version (one per applied write).",
+                     graph.version)
+        labels = ["parent", "child"]
+        rate = GaugeMetricFamily("framegraph_edge_rate_hz", "Samples per second of a dynamic "
+                                 "edge, over the history it keeps.", labels=labels)
+        age = GaugeMetricFamily("framegraph_edge_age_seconds", "Seconds since the newest "
+                                "sample's stamp of a dynamic edge.", labels=labels)
+        is_stale = GaugeMetricFamily("framegraph_edge_stale", "1 if the dynamic edge is older "
+                                     "than its ttl.", labels=labels)
+        delay = GaugeMetricFamily("framegraph_edge_delay_seconds", "Arrival wall clock minus "
+                                  "the stamp of the edge's newest sample.", labels=labels)
+        shown = dynamic[:owner.max_edges]
+        for e in shown:
+            key = [e.parent, e.child]
+            if e.samples > 1 and e.last_stamp is not None and e.first_stamp is not None \
+                    and e.last_stamp > e.first_stamp:
+                rate.add_metric(key, (e.samples - 1) / (e.last_stamp - e.first_stamp))
+            if e.age is not None:
+                age.add_metric(key, e.age)
+            is_stale.add_metric(key, 1.0 if e.stale else 0.0)
+            rec = owner.arrivals.get(e.parent, e.child)
+            if rec is not None:
+                delay.add_metric(key, rec[1])
+        yield from (rate, age, is_stale, delay)
+        yield _gauge("framegraph_edge_series_omitted", "Dynamic edges left out of the per-edge "
+                     "metrics (setting metrics_max_edges).", len(dynamic) - len(shown))
+        size = owner.store_size()
+        if size is not None:
+            yield _gauge("framegraph_store_size_bytes", "Bytes of the store's files on disk.",
+                         size)
+
+
+def _gauge(name: str, doc: str, value: float) -> GaugeMetricFamily:
+    return GaugeMetricFamily(name, doc, value=value)
+
+
+class ServiceMetrics:
+    """The metrics of one application (its own registry, so apps never share counters).
+
+    Examples
+    --------
+    >>> m = ServiceMetrics()
+    >>> m.observe_request("GET", "/health", 200, 0.001)
+    >>> b"framegraph_http_requests_total" in m.render()
+    True
+    """
+
+    def __init__(self, graph=None, *, store_path: str | None = None, max_edges: int = 1000,
+                 app_state=None):
+        self.registry = CollectorRegistry(auto_describe=False)
+        self.graph = graph
+        self.store_path = store_path
+        self.max_edges = max_edges
+        self.app_state = app_state
+        self.arrivals = _Arrivals()
+        r = self.registry
+        self.requests = Counter("framegraph_http_requests", "HTTP requests answered.",
+                                ["method", "route", "status"], registry=r)
+        self.latency = Histogram("framegraph_http_request_duration_seconds",
+                                 "Time from a request's start to its response's end.",
+                                 ["method", "route"], buckets=_LATENCY_BUCKETS, registry=r)
+        self.connections = Gauge("framegraph_open_connections", "Open HTTP requests and "
+                                 "WebSockets.", ["type"], registry=r)
+        self.subscriptions = Gauge("framegraph_subscriptions", "Open subscriptions to graph "
+                                   "changes.", ["kind"], registry=r)
+        self.auth_failures = Counter("framegraph_auth_failures", "Requests refused for a "
+                                     "missing or wrong token.", registry=r)
+        self.store_commit = Histogram("framegraph_store_commit_seconds", "Time of one store "
+                                      "commit (journal write).", buckets=_LATENCY_BUCKETS,
+                                      registry=r)
+        self.store_failures = Counter("framegraph_store_commit_failures", "Store commits that "
+                                      "failed (the write was refused).", registry=r)
+        for t in ("http", "websocket"):
+            self.connections.labels(t)
+        self.subscriptions.labels("lookup_wait")
+        r.register(_GraphCollector(self))
+
+    # ------------------------------------------------------------------ reporting
+    def observe_request(self, method: str, route: str, status: int, seconds: float) -> None:
+        self.requests.labels(method, route, str(status)).inc()
+        self.latency.labels(method, route).observe(seconds)
+        if status == 401:
+            self.auth_failures.inc()
+
+    def record_arrivals(self, items: Iterable, now: float | None = None) -> None:
+        now = time.time() if now is None else now
+        for item in items:
+            parent, child, stamp, stamp_ns = _names(item)
+            if stamp_ns is not None:
+                stamp = stamp_ns / 1e9
+            if stamp is None:
+                continue
+            try:
+                self.arrivals.record(normalize_frame_name(parent), normalize_frame_name(child),
+                                     float(stamp), now)
+            except Exception:  # a metric never fails a write that succeeded
+                continue
+
+    def robot_count(self) -> int:
+        robots = getattr(self.app_state, "robots", None) if self.app_state is not None else None
+        if robots is None and self.graph is not None and callable(getattr(self.graph, "robots",
+                                                                          None)):
+            robots = self.graph.robots()
+        try:
+            return len(robots) if robots is not None else 0
+        except TypeError:
+            return 0
+
+    def store_size(self) -> int | None:
+        path = self.store_path
+        if not path or path == ":memory:" or "://" in path:
+            return None
+        total, seen = 0, False
+        for suffix in ("", "-wal", "-shm"):
+            with contextlib.suppress(OSError):
+                total += os.path.getsize(path + suffix)
+                seen = True
+        return total if seen else None
+
+    def render(self) -> bytes:
+        from prometheus_client import generate_latest
+
+        return generate_latest(self.registry)
+
+
+# ---------------------------------------------------------------------- the functions
+def metrics_of(app_or_request) -> ServiceMetrics | None:
+    """The :class:`ServiceMetrics` of an application (or of a request's application)."""
+    app = getattr(app_or_request, "app", app_or_request)
+    state = getattr(app, "state", None)
+    return getattr(state, "metrics", None)
+
+
+def note_write(app_or_request, items: Iterable) -> None:
+    """Report a write that succeeded: its frames go into the request's log line, its
+    stamped samples into the edge delay metrics.
+
+    ``items`` are what :meth:`~framegraph.FrameGraph.set_transforms` takes (dicts or
+    tuples); frame names alone (strings) are logged only.
+    """
+    items = list(items)
+    names = request_frames.get()
+    if names is not None:
+        for item in items:
+            if isinstance(item, str):
+                names.append(item)
+            else:
+                parent, child = _names(item)[:2]
+                names.append(f"{parent}->{child}")
+    m = metrics_of(app_or_request)
+    if m is not None:
+        m.record_arrivals([i for i in items if not isinstance(i, str)])
+
+
+@contextlib.contextmanager
+def subscription(app_or_request, kind: str) -> Iterator[None]:
+    """Count a subscription (``framegraph_subscriptions{kind}``) while the block runs."""
+    m = metrics_of(app_or_request)
+    gauge = m.subscriptions.labels(kind) if m is not None else None
+    if gauge is not None:
+        gauge.inc()
+    try:
+        yield
+    finally:
+        if gauge is not None:
+            gauge.dec()
