@@ -1,4 +1,5 @@
-"""The ``framegraph`` command line: serve, demo, lookup, tree, check, load, dump.
+"""The ``framegraph`` command line: serve, demo, lookup, tree, monitor, static, check, load,
+dump.
 
 Every command prints one clear line and exits non-zero on error; ``--help`` works on
 each. Commands that talk to a running service take ``--url`` (default
@@ -10,12 +11,11 @@ each. Commands that talk to a running service take ``--url`` (default
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
-from pathlib import Path
 
+from .cli_tools import add_monitor_parser, add_static_parser, cmd_monitor, cmd_static
 from .errors import FrameGraphError, InvalidInputError
 
 __all__ = ["main"]
@@ -185,81 +185,6 @@ def cmd_check(args) -> int:
 
 
 # ----------------------------------------------------------------------------- load / dump
-def _read_calibration(path: str) -> tuple[list[tuple], list[dict]]:
-    """``(parent, child, Transform)`` items and frame entries of a calibration file.
-
-    YAML or JSON, see ``docs/calibration-file.md``. Everything is checked before anything
-    is applied; an error names the file and the entry.
-    """
-    from .wire import transform_from_wire
-
-    text = Path(path).read_text()
-    if path.endswith((".yaml", ".yml")):
-        import yaml
-
-        try:
-            data = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            raise InvalidInputError(f"{path}: not valid YAML: {exc}", field="file") from None
-    else:
-        try:
-            data = json.loads(text)
-        except ValueError as exc:
-            raise InvalidInputError(f"{path}: not valid JSON: {exc}", field="file") from None
-    if not isinstance(data, dict) or not isinstance(data.get("transforms"), list):
-        raise InvalidInputError(f"{path}: a calibration file is a mapping with a list "
-                                "'transforms' (see docs/calibration-file.md)", field="file")
-    items = []
-    for i, t in enumerate(data["transforms"]):
-        if not isinstance(t, dict) or "parent" not in t or "child" not in t:
-            raise InvalidInputError(f"{path}: transforms[{i}] needs 'parent' and 'child'",
-                                    field=f"transforms[{i}]")
-        if "stamp" in t or "ttl" in t:
-            raise InvalidInputError(f"{path}: transforms[{i}] has a stamp or ttl; a calibration "
-                                    "file holds static transforms only", field=f"transforms[{i}]")
-        body = {k: v for k, v in t.items() if k not in ("parent", "child")}
-        try:
-            items.append((t["parent"], t["child"], transform_from_wire(body)))
-        except FrameGraphError as exc:
-            raise type(exc)(f"{path}: transforms[{i}] ({t['parent']} -> {t['child']}): "
-                            f"{exc.message}", **exc.details) from None
-    frames = data.get("frames") or []
-    if not isinstance(frames, list):
-        raise InvalidInputError(f"{path}: 'frames' must be a list", field="frames")
-    for i, f in enumerate(frames):
-        if not isinstance(f, dict) or not isinstance(f.get("name"), str):
-            raise InvalidInputError(f"{path}: frames[{i}] needs a 'name'", field=f"frames[{i}]")
-        extra = set(f) - {"name", "kind", "description"}
-        if extra:
-            raise InvalidInputError(f"{path}: frames[{i}] has unknown keys {sorted(extra)}; a "
-                                    "frame has name, kind, description", field=f"frames[{i}]")
-    implied = {}  # the kind each transform gives its frames, checked before anything is sent
-    for parent, child, T in items:
-        implied[parent] = "image" if T.is_projection else "spatial"
-        implied.setdefault(child, "spatial")
-    for i, f in enumerate(frames):
-        kind = f.get("kind", "spatial")
-        if f["name"] in implied and implied[f["name"]] != kind:
-            raise InvalidInputError(
-                f"{path}: frames[{i}] declares {f['name']!r} {kind}, but its transforms make "
-                f"it {implied[f['name']]}", field=f"frames[{i}].kind")
-    return items, frames
-
-
-def _write_calibration(edges, frames, fmt: str) -> str:
-    data = {"format": CALIBRATION_FORMAT,
-            "frames": [{"name": f["name"], "kind": f["kind"],
-                        **({"description": f["description"]} if f.get("description") else {})}
-                       for f in frames],
-            "transforms": [{"parent": e["parent"], "child": e["child"], "matrix": e["matrix"],
-                            "kind": e["kind"]} for e in edges if e["static"]]}
-    if fmt == "yaml":
-        import yaml
-
-        return yaml.safe_dump(data, sort_keys=False)
-    return json.dumps(data, indent=2) + "\n"
-
-
 def _local_graph(store_path: str):
     from .graph import FrameGraph
     from .store import SQLiteStore
@@ -272,41 +197,21 @@ def _local_graph(store_path: str):
 
 
 def cmd_load(args) -> int:
-    items, frames = _read_calibration(args.file)
-    if args.store:
-        graph, store = _local_graph(args.store)
-        try:
-            graph.set_transforms(items)
-            for f in frames:
-                graph.add_frame(f["name"], f.get("kind", "spatial"), f.get("description"))
-        finally:
-            store.close()
-    else:
-        with _client(args) as c:
-            c.set_transforms(items)  # one atomic batch first: a refused file changes nothing
-            for f in frames:
-                c.add_frame(f["name"], f.get("kind", "spatial"), f.get("description"))
-    print(f"loaded {len(items)} transforms and {len(frames)} frames from {args.file}")
-    return 0
+    from .cli_load import cmd_load as run
+
+    return run(args, _client, _local_graph)
 
 
 def cmd_dump(args) -> int:
-    from .wire import edge_to_wire, frame_to_wire
+    from .cli_load import cmd_dump as run
 
-    if args.store:
-        graph, store = _local_graph(args.store)
-        store.close()
-        frames = [frame_to_wire(f) for f in graph.frames()]
-        edges = [edge_to_wire(e) for e in graph.edges()]
-    else:
-        with _client(args) as c:
-            frames, edges = c.frames_raw(), c.edges_raw()
-    text = _write_calibration(edges, frames, args.format)
-    if args.output:
-        Path(args.output).write_text(text)
-    else:
-        sys.stdout.write(text)
-    return 0
+    return run(args, _client, _local_graph)
+
+
+def _read_calibration(path: str, progress=None) -> tuple[list[tuple], list[dict]]:
+    from .cli_load import read_calibration
+
+    return read_calibration(path, progress)
 
 
 # ----------------------------------------------------------------------------- parser
@@ -365,8 +270,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("lookup", help="print T_target_source, like tf2_echo")
-    p.add_argument("target")
-    p.add_argument("source")
+    p.add_argument("target", help="the frame the answer maps into (T_target_source)")
+    p.add_argument("source", help="the frame the answer maps from")
     p.add_argument("--time", type=float, help="seconds (default: latest common time)")
     p.add_argument("--watch", action="store_true", help="repeat at --rate Hz")
     p.add_argument("--rate", type=_positive, default=1.0, help="Hz for --watch (default 1)")
@@ -378,6 +283,12 @@ def build_parser() -> argparse.ArgumentParser:
     _remote(p)
     p.set_defaults(func=cmd_tree)
 
+    p = add_monitor_parser(sub, _remote, _positive)
+    p.set_defaults(func=lambda a: cmd_monitor(a, _client))
+
+    p = add_static_parser(sub, _remote)
+    p.set_defaults(func=lambda a: cmd_static(a, _client, _local_graph))
+
     p = sub.add_parser("check", help="print the loop consistency report")
     p.add_argument("--max-translation", type=float, default=1e-3,
                    help="tolerated translation residual (default %(default)s)")
@@ -387,8 +298,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_check)
 
     p = sub.add_parser("load", help="load static frames from a calibration file (YAML/JSON)")
-    p.add_argument("file")
+    p.add_argument("file", help="the calibration file, .yaml/.yml or .json "
+                   "(docs/calibration-file.md)")
     p.add_argument("--store", help="write to this store file instead of a running service")
+    p.add_argument("--dry-run", action="store_true",
+                   help="print what would change (edges added, changed, unchanged; frames "
+                   "added, changed) and change nothing")
+    p.add_argument("--progress", action="store_true",
+                   help="show a progress bar on stderr (default: only on a terminal, for "
+                   "long files)")
     _remote(p)
     p.set_defaults(func=cmd_load)
 
@@ -396,6 +314,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", choices=["yaml", "json"], default="yaml")
     p.add_argument("-o", "--output", help="file to write (default: standard output)")
     p.add_argument("--store", help="read this store file instead of a running service")
+    p.add_argument("--progress", action="store_true",
+                   help="show a progress bar on stderr (default: only on a terminal)")
     _remote(p)
     p.set_defaults(func=cmd_dump)
     return parser

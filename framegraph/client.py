@@ -422,6 +422,11 @@ class _Operations:
         """
         return self._send(_Request("GET", "/health", _json))
 
+    @_operation
+    def metrics(self) -> str:
+        """The service's Prometheus metrics (``GET /metrics``), as the exposition text."""
+        return self._send(_Request("GET", "/metrics", lambda r: r.text, accept="text/plain"))
+
     # -- lookups -------------------------------------------------------------------------
     @_operation
     def lookup(self, target: str, source: str, time: float | None = None, *,

@@ -1,0 +1,347 @@
+"""``framegraph load`` and ``framegraph dump``: calibration files in and out.
+
+* YAML is parsed with libyaml's ``CSafeLoader`` when PyYAML has it (several times faster
+  than the pure-Python ``SafeLoader``, the fallback) and written with ``CSafeDumper``.
+* A progress bar goes to standard error on long loads and dumps, when standard error is a
+  terminal or ``--progress`` is given.
+* ``--dry-run`` reads the file and the current graph and prints what would change (edges
+  added, changed, unchanged; frames added, changed) without changing anything.
+* Atomicity: into a store (``--store``) every transform of the file is one
+  ``set_transforms`` call on the local graph, i.e. one store transaction, whatever its
+  size. Into a service the file is one ``POST /transforms/batch`` when it fits; when the
+  service refuses it for its ``max_batch`` limit (413 ``payload_too_large``), the file is
+  sent in chunks of ``max_batch``, and if a chunk fails, the chunks already applied are
+  undone (the edges they created removed, the edges they replaced restored, frames they
+  created removed) before the error is reported. Readers of the service may see the
+  partial state while the chunks go in: the service has no transaction across requests.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .errors import FrameGraphError, InvalidInputError, LimitExceededError
+
+__all__ = ["read_calibration", "write_calibration", "yaml_loader", "Progress", "diff",
+           "cmd_load", "cmd_dump", "CALIBRATION_FORMAT"]
+
+CALIBRATION_FORMAT = "framegraph-calibration/1"
+PROGRESS_MIN = 500   # fewer items than this: no bar unless --progress
+
+
+def yaml_loader():
+    """libyaml's ``CSafeLoader`` when PyYAML was built with it, else ``SafeLoader``.
+
+    Examples
+    --------
+    >>> yaml_loader().__name__ in ("CSafeLoader", "SafeLoader")
+    True
+    """
+    import yaml
+
+    return getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+def _yaml_dumper():
+    import yaml
+
+    return getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+
+
+class Progress:
+    """A one-line progress bar on standard error (or nothing, when not ``enabled``).
+
+    Examples
+    --------
+    >>> with Progress(10, "loading", enabled=False) as p:
+    ...     p.update(10)
+    >>> p.done
+    10
+    """
+
+    def __init__(self, total: int, label: str, *, enabled: bool, stream=None, width: int = 30):
+        self.total, self.label, self.enabled = max(int(total), 0), label, enabled
+        self.stream = stream if stream is not None else sys.stderr
+        self.width = width
+        self.done = 0
+        self._shown = -1
+
+    def update(self, n: int = 1) -> None:
+        self.done = min(self.done + n, self.total)
+        if not self.enabled or not self.total:
+            return
+        percent = self.done * 100 // self.total
+        if percent == self._shown:
+            return
+        self._shown = percent
+        filled = self.width * self.done // self.total
+        bar = "#" * filled + "." * (self.width - filled)
+        self.stream.write(f"\r{self.label} [{bar}] {self.done}/{self.total} {percent:3d}%")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.enabled and self.total and self._shown >= 0:
+            self.stream.write("\n")
+            self.stream.flush()
+
+    def __enter__(self) -> Progress:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _progress(args, total: int, label: str) -> Progress:
+    wanted = getattr(args, "progress", False)
+    enabled = wanted or (total >= PROGRESS_MIN and sys.stderr.isatty())
+    return Progress(total, label, enabled=enabled)
+
+
+# ----------------------------------------------------------------------------- reading
+def _parse(path: str, text: str):
+    if path.endswith((".yaml", ".yml")):
+        import yaml
+
+        try:
+            return yaml.load(text, Loader=yaml_loader())  # noqa: S506 - a safe loader
+        except yaml.YAMLError as exc:
+            raise InvalidInputError(f"{path}: not valid YAML: {exc}", field="file") from None
+    try:
+        return json.loads(text)
+    except ValueError as exc:
+        raise InvalidInputError(f"{path}: not valid JSON: {exc}", field="file") from None
+
+
+def read_calibration(path: str, progress_for=None) -> tuple[list[tuple], list[dict]]:
+    """``(parent, child, Transform)`` items and frame entries of a calibration file.
+
+    YAML or JSON, see ``docs/calibration-file.md``. Everything is checked before anything
+    is applied; an error names the file and the entry. ``progress_for(total)`` may give
+    a :class:`Progress` for the conversion of the entries.
+    """
+    from .wire import transform_from_wire
+
+    data = _parse(path, Path(path).read_text())
+    if not isinstance(data, dict) or not isinstance(data.get("transforms"), list):
+        raise InvalidInputError(f"{path}: a calibration file is a mapping with a list "
+                                "'transforms' (see docs/calibration-file.md)", field="file")
+    entries = data["transforms"]
+    bar = progress_for(len(entries)) if progress_for else Progress(0, "", enabled=False)
+    items = []
+    with bar:
+        for i, t in enumerate(entries):
+            if not isinstance(t, dict) or "parent" not in t or "child" not in t:
+                raise InvalidInputError(f"{path}: transforms[{i}] needs 'parent' and 'child'",
+                                        field=f"transforms[{i}]")
+            if "stamp" in t or "ttl" in t:
+                raise InvalidInputError(f"{path}: transforms[{i}] has a stamp or ttl; a "
+                                        "calibration file holds static transforms only",
+                                        field=f"transforms[{i}]")
+            body = {k: v for k, v in t.items() if k not in ("parent", "child")}
+            try:
+                items.append((t["parent"], t["child"], transform_from_wire(body)))
+            except FrameGraphError as exc:
+                raise type(exc)(f"{path}: transforms[{i}] ({t['parent']} -> {t['child']}): "
+                                f"{exc.message}", **exc.details) from None
+            bar.update()
+    frames = data.get("frames") or []
+    if not isinstance(frames, list):
+        raise InvalidInputError(f"{path}: 'frames' must be a list", field="frames")
+    for i, f in enumerate(frames):
+        if not isinstance(f, dict) or not isinstance(f.get("name"), str):
+            raise InvalidInputError(f"{path}: frames[{i}] needs a 'name'", field=f"frames[{i}]")
+        extra = set(f) - {"name", "kind", "description"}
+        if extra:
+            raise InvalidInputError(f"{path}: frames[{i}] has unknown keys {sorted(extra)}; a "
+                                    "frame has name, kind, description", field=f"frames[{i}]")
+    implied = {}  # the kind each transform gives its frames, checked before anything is sent
+    for parent, child, T in items:
+        implied[parent] = "image" if T.is_projection else "spatial"
+        implied.setdefault(child, "spatial")
+    for i, f in enumerate(frames):
+        kind = f.get("kind", "spatial")
+        if f["name"] in implied and implied[f["name"]] != kind:
+            raise InvalidInputError(
+                f"{path}: frames[{i}] declares {f['name']!r} {kind}, but its transforms make "
+                f"it {implied[f['name']]}", field=f"frames[{i}].kind")
+    return items, frames
+
+
+def write_calibration(edges, frames, fmt: str, progress: Progress | None = None) -> str:
+    """The calibration file (``yaml`` or ``json``) of the static ``edges`` and ``frames``."""
+    entries = []
+    bar = progress or Progress(0, "", enabled=False)
+    with bar:
+        for e in edges:
+            if e["static"]:
+                entries.append({"parent": e["parent"], "child": e["child"],
+                                "matrix": e["matrix"], "kind": e["kind"]})
+            bar.update()
+    data = {"format": CALIBRATION_FORMAT,
+            "frames": [{"name": f["name"], "kind": f["kind"],
+                        **({"description": f["description"]} if f.get("description") else {})}
+                       for f in frames],
+            "transforms": entries}
+    if fmt == "yaml":
+        import yaml
+
+        return yaml.dump(data, Dumper=_yaml_dumper(), sort_keys=False)
+    return json.dumps(data, indent=2) + "\n"
+
+
+# ----------------------------------------------------------------------------- dry run
+def _normalized(name: str) -> str:
+    from .names import normalize_frame_name
+
+    return normalize_frame_name(name)
+
+
+def diff(items: list[tuple], frames: list[dict], current_edges: list[dict],
+         current_frames: list[dict]) -> dict[str, list]:
+    """What loading ``items``/``frames`` would change in a graph of ``current_*`` (wire dicts).
+
+    Returns lists ``added``, ``changed``, ``unchanged`` of ``(parent, child)`` and
+    ``frames_added``, ``frames_changed`` of names.
+
+    Examples
+    --------
+    >>> from framegraph import Transform
+    >>> d = diff([("a", "b", Transform.from_translation([1, 0, 0]))], [], [], [])
+    >>> d["added"]
+    [('a', 'b')]
+    """
+    edges = {(e["parent"], e["child"]): e for e in current_edges}
+    known = {f["name"]: f for f in current_frames}
+    out: dict[str, list] = {"added": [], "changed": [], "unchanged": [], "frames_added": [],
+                            "frames_changed": []}
+    for parent, child, T in items:
+        key = (_normalized(parent), _normalized(child))
+        e = edges.get(key)
+        if e is None:
+            out["added"].append(key)
+        elif (e["static"] and e["kind"] == T.kind.value
+              and np.allclose(np.asarray(e["matrix"], dtype=float), T.matrix, rtol=0,
+                              atol=1e-12)):
+            out["unchanged"].append(key)
+        else:
+            out["changed"].append(key)
+    implied = {n for key in out["added"] for n in key}
+    for f in frames:
+        name = _normalized(f["name"])
+        cur = known.get(name)
+        if cur is None:
+            if name not in implied:
+                out["frames_added"].append(name)
+        elif (f.get("kind", cur["kind"]) != cur["kind"]
+              or ("description" in f and f["description"] != cur.get("description"))):
+            out["frames_changed"].append(name)
+    for parent, child in out["added"]:
+        for name in (parent, child):
+            if name not in known and name not in out["frames_added"]:
+                out["frames_added"].append(name)
+    return out
+
+
+def format_diff(d: dict[str, list]) -> str:
+    lines = [f"would add {len(d['added'])} edges, change {len(d['changed'])}, leave "
+             f"{len(d['unchanged'])} unchanged; add {len(d['frames_added'])} frames, change "
+             f"{len(d['frames_changed'])}"]
+    for label, sign in (("added", "+"), ("changed", "~"), ("unchanged", "=")):
+        lines += [f"  {sign} {p} -> {c}" for p, c in d[label]]
+    lines += [f"  + frame {n}" for n in d["frames_added"]]
+    lines += [f"  ~ frame {n}" for n in d["frames_changed"]]
+    return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------- load
+def _load_remote(c, items: list[tuple], frames: list[dict], args) -> None:
+    try:
+        c.set_transforms(items)  # one atomic batch first: a refused file changes nothing
+    except LimitExceededError as exc:
+        chunk = exc.details.get("maximum")
+        if exc.details.get("limit") != "max_batch" or not isinstance(chunk, int) or chunk < 1:
+            raise
+        _load_chunked(c, items, chunk, args)
+    for f in frames:
+        c.add_frame(f["name"], f.get("kind", "spatial"), f.get("description"))
+
+
+def _load_chunked(c, items: list[tuple], chunk: int, args) -> None:
+    """Send ``items`` in chunks; undo the applied chunks if one fails, then re-raise."""
+    from .transform import Transform
+
+    before_edges = {(e["parent"], e["child"]): e for e in c.edges_raw()}
+    before_frames = {f["name"] for f in c.frames_raw()}
+    done = 0
+    with _progress(args, len(items), "loading") as bar:
+        try:
+            for start in range(0, len(items), chunk):
+                part = items[start:start + chunk]
+                c.set_transforms(part)
+                done = start + len(part)
+                bar.update(len(part))
+        except BaseException:
+            undo = []
+            for parent, child, _T in items[:done]:
+                key = (_normalized(parent), _normalized(child))
+                old = before_edges.get(key)
+                if old is None:
+                    c.remove_transform(*key)
+                elif old["static"]:
+                    undo.append((key[0], key[1], Transform.from_matrix(old["matrix"],
+                                                                       old["kind"])))
+            for start in range(0, len(undo), chunk):
+                c.set_transforms(undo[start:start + chunk])
+            for f in c.frames_raw():
+                if f["name"] not in before_frames:
+                    c.remove_frame(f["name"])
+            raise
+
+
+def cmd_load(args, client_factory, local_graph) -> int:
+    items, frames = read_calibration(args.file, lambda n: _progress(args, n, "reading"))
+    if args.store:
+        graph, store = local_graph(args.store)
+        try:
+            if args.dry_run:
+                from .wire import edge_to_wire, frame_to_wire
+
+                print(format_diff(diff(items, frames, [edge_to_wire(e) for e in graph.edges()],
+                                       [frame_to_wire(f) for f in graph.frames()])))
+                return 0
+            graph.set_transforms(items)  # one call: one store transaction, any size
+            for f in frames:
+                graph.add_frame(f["name"], f.get("kind", "spatial"), f.get("description"))
+        finally:
+            store.close()
+    else:
+        with client_factory(args) as c:
+            if args.dry_run:
+                print(format_diff(diff(items, frames, c.edges_raw(), c.frames_raw())))
+                return 0
+            _load_remote(c, items, frames, args)
+    print(f"loaded {len(items)} transforms and {len(frames)} frames from {args.file}")
+    return 0
+
+
+def cmd_dump(args, client_factory, local_graph) -> int:
+    from .wire import edge_to_wire, frame_to_wire
+
+    if args.store:
+        graph, store = local_graph(args.store)
+        store.close()
+        frames = [frame_to_wire(f) for f in graph.frames()]
+        edges = [edge_to_wire(e) for e in graph.edges()]
+    else:
+        with client_factory(args) as c:
+            frames, edges = c.frames_raw(), c.edges_raw()
+    text = write_calibration(edges, frames, args.format, _progress(args, len(edges), "dumping"))
+    if args.output:
+        Path(args.output).write_text(text)
+    else:
+        sys.stdout.write(text)
+    return 0
