@@ -141,9 +141,9 @@ class _GraphCollector:
         rate = GaugeMetricFamily("framegraph_edge_rate_hz", "Samples per second of a dynamic "
                                  "edge, over the history it keeps.", labels=labels)
         age = GaugeMetricFamily("framegraph_edge_age_seconds", "Seconds since the newest "
-                                "sample's stamp of a dynamic edge.", labels=labels)
-        is_stale = GaugeMetricFamily("framegraph_edge_stale", "1 if the dynamic edge is older "
-                                     "than its ttl.", labels=labels)
+                                "sample of a dynamic edge arrived.", labels=labels)
+        is_stale = GaugeMetricFamily("framegraph_edge_stale", "1 if the dynamic edge heard "
+                                     "nothing for longer than its ttl.", labels=labels)
         delay = GaugeMetricFamily("framegraph_edge_delay_seconds", "Arrival wall clock minus "
                                   "the stamp of the edge's newest sample.", labels=labels)
         shown = dynamic[:owner.max_edges]

@@ -139,11 +139,14 @@ def _wait_healthy(proc: subprocess.Popen, url: str, log: Path) -> bool:
 
 @contextlib.contextmanager
 def server_process(tmp_path: Path, *, store: str | Path | None = None,
+                   args: tuple[str, ...] = (), log_level: str = "warning",
                    **settings) -> Iterator[tuple[subprocess.Popen, str]]:
     """Run ``python -m framegraph serve`` on 127.0.0.1; yield ``(process, base_url)``.
 
     ``store`` defaults to ``tmp_path / "framegraph.db"``; ``demo=True`` passes ``--demo``;
-    every other keyword becomes a ``FRAMEGRAPH_<NAME>`` environment variable. The server
+    ``args`` are more ``serve`` arguments (e.g. ``("--demo", "lab")``), ``log_level`` its
+    ``--log-level``; every other keyword becomes a ``FRAMEGRAPH_<NAME>`` environment
+    variable. The server
     is terminated (killed after a timeout) when the block ends, however it ends; a test
     may kill it itself first (SIGKILL for durability tests).
     """
@@ -159,9 +162,10 @@ def server_process(tmp_path: Path, *, store: str | Path | None = None,
     for _attempt in range(3):  # a free port may be taken between the probe and the bind
         port = free_port()
         cmd = [sys.executable, "-m", "framegraph", "serve", "--host", "127.0.0.1",
-               "--port", str(port), "--store", str(store), "--log-level", "warning"]
+               "--port", str(port), "--store", str(store), "--log-level", log_level]
         if demo:
             cmd.append("--demo")
+        cmd += list(args)
         url = f"http://127.0.0.1:{port}"
         with open(log, "wb") as out:
             proc = subprocess.Popen(
@@ -184,9 +188,11 @@ def server_process(tmp_path: Path, *, store: str | Path | None = None,
 
 @contextlib.contextmanager
 def running_server(tmp_path: Path, *, store: str | Path | None = None,
+                   args: tuple[str, ...] = (), log_level: str = "warning",
                    **settings) -> Iterator[str]:
     """:func:`server_process`, yielding only the base URL."""
-    with server_process(tmp_path, store=store, **settings) as (_proc, url):
+    with server_process(tmp_path, store=store, args=args, log_level=log_level,
+                        **settings) as (_proc, url):
         yield url
 
 

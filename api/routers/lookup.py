@@ -10,6 +10,7 @@ from framegraph.errors import ExtrapolationError, FrameNotFoundError, InvalidInp
 from framegraph.wire import lookup_to_wire
 
 from ..deps import require_read
+from ..metrics import subscription
 from ..schemas import LookupOut
 from ._common import ERRORS, json_response
 
@@ -41,7 +42,7 @@ def _answer(res) -> Response:
     return Response(body, media_type="application/json")
 
 
-async def _wait_for(graph, wait: float, attempt):
+async def _wait_for(graph, wait: float, attempt, app=None):
     """Retry ``attempt`` after each graph change until it succeeds or ``wait`` runs out.
 
     Waits on an asyncio event set from the graph's change listener: no worker thread is
@@ -56,6 +57,8 @@ async def _wait_for(graph, wait: float, attempt):
     changed = asyncio.Event()
     unsubscribe = graph.subscribe(lambda _v: loop.call_soon_threadsafe(changed.set))
     deadline = _time.monotonic() + wait
+    counted = subscription(app, "lookup_wait")  # framegraph_subscriptions while waiting
+    counted.__enter__()
     try:
         while True:
             changed.clear()
@@ -71,6 +74,7 @@ async def _wait_for(graph, wait: float, attempt):
                 return attempt()
     finally:
         unsubscribe()
+        counted.__exit__(None, None, None)
 
 
 def _check_wait(wait: float, settings) -> float:
@@ -90,7 +94,7 @@ async def lookup(request: Request,
                  wait: float = Query(0.0, description="Seconds to wait for missing data")):
     graph = request.app.state.graph
     wait = _check_wait(wait, request.app.state.settings)
-    res = await _wait_for(graph, wait, lambda: graph.lookup(target, source, time))
+    res = await _wait_for(graph, wait, lambda: graph.lookup(target, source, time), request.app)
     return _answer(res)
 
 

@@ -1,6 +1,6 @@
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends, Query
+from fastapi import APIRouter, Depends, Query, Request
 from fastapi.responses import Response
 from starlette.concurrency import run_in_threadpool
 
@@ -14,6 +14,7 @@ from framegraph.names import normalize_frame_name
 from framegraph.wire import edge_to_wire, transform_from_wire
 
 from ..deps import AppSettings, Graph, require_read, require_write
+from ..metrics import note_write
 from ..schemas import BatchOut, EdgeOut, EdgesOut, TransformBatch, TransformIn
 from ._common import ERRORS, check_batch, json_response
 
@@ -52,15 +53,16 @@ def _echo(graph, item: dict) -> dict:
             dependencies=[Depends(require_write)],
             responses={200: {"model": EdgeOut, "description": "replaced or sample added"}},
             summary="Set one edge parent -> child (T_parent_child)")
-def put_transform(body: TransformIn, graph: Graph):
+def put_transform(body: TransformIn, graph: Graph, request: Request):
     item = _item(body)
     created = graph.set_transforms([item], reparent=body.reparent)[0]
+    note_write(request, [item])
     return json_response(_echo(graph, item), 201 if created else 200)
 
 
 @router.post("/transforms/batch", response_model=BatchOut, dependencies=[Depends(require_write)],
              summary="Set many edges atomically (all or none)")
-def post_batch(body: TransformBatch, graph: Graph, settings: AppSettings):
+def post_batch(body: TransformBatch, graph: Graph, settings: AppSettings, request: Request):
     check_batch(len(body.transforms), settings)
     items = []
     for i, t in enumerate(body.transforms):
@@ -69,6 +71,7 @@ def post_batch(body: TransformBatch, graph: Graph, settings: AppSettings):
         except FrameGraphError as exc:
             raise type(exc)(f"transforms[{i}]: {exc.message}", **exc.details) from None
     created = graph.set_transforms(items)
+    note_write(request, items)
     return json_response({"transforms": [_echo(graph, item) for item in items],
                           "created": created})
 
@@ -90,4 +93,5 @@ async def get_transforms(graph: Graph, parent: str | None = Query(None),
                summary="Remove the edge parent -> child")
 async def delete_transform(graph: Graph, parent: str = Query(...), child: str = Query(...)):
     await run_in_threadpool(graph.remove_transform, parent, child)
+    # the frames are in the query: the request's log line names them already
     return Response(status_code=204)
