@@ -114,8 +114,9 @@ def test_store_commits_and_size(tmp_path):
 
     with TestClient(app) as c:
         for i in range(3):
-            assert c.put("/transforms", json={"parent": "a", "child": f"b{i}",
-                                              "translation": [i, 0, 0], "rotation": {"rpy": [0, 0, 0]}}).status_code == 201
+            body = {"parent": "a", "child": f"b{i}", "translation": [i, 0, 0],
+                    "rotation": {"rpy": [0, 0, 0]}}
+            assert c.put("/transforms", json=body).status_code == 201
         text = c.get("/metrics").text
         size = sum(os.path.getsize(str(db) + s) for s in ("", "-wal", "-shm")
                    if os.path.exists(str(db) + s))
