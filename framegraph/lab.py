@@ -5,13 +5,16 @@ motion back (:class:`JointPlayer`, 50 Hz of stamped samples) while it serves::
 
     world ─┬─ table ─┬─ marker                     (a fiducial on the table top)
            │         └─ table_camera ── (table_camera_image, intrinsics)
-           └─ arm_base ── link1 ~ link2 ~ link3 ── tool ── hand_camera ── (hand_camera_image)
+           └─ arm_mount ── arm_base ── link1 ~ link2 ~ link3 ── tool ── hand_camera
+                                                              (hand_camera_image) ──┘
     arm_base ┄┄ table_camera   (redundant: an eye-to-hand calibration, closing a loop)
 
 ``~`` are the three joints (dynamic edges, stamped samples); ``┄`` is the redundant
 calibration, 0.4 mm and 0.05 degrees off the tree's value so that ``framegraph check``
-has a real residual to report. Every number of the geometry is a module constant, so the
-examples and their tests can recompute the answers independently.
+has a real residual to report. (The pedestal ``arm_mount`` keeps the redundant edge off
+the shortest path from the table camera to the world on graphs without edge roles.)
+Every number of the geometry is a module constant, so the examples and their tests can
+recompute the answers independently.
 """
 
 from __future__ import annotations
@@ -26,14 +29,15 @@ import numpy as np
 
 from .transform import Transform
 
-__all__ = ["TABLE", "ARM_BASE", "LINK_OFFSETS", "JOINT_AXES", "TOOL", "HAND_EYE",
+__all__ = ["TABLE", "ARM_MOUNT", "ARM_BASE", "LINK_OFFSETS", "JOINT_AXES", "TOOL", "HAND_EYE",
            "TABLE_CAMERA", "MARKER", "HAND_INTRINSICS", "TABLE_INTRINSICS",
            "CALIBRATION_ERROR", "JOINT_EDGES", "joint_angles", "joint_items", "lab_edges",
            "redundant_calibration", "load_lab", "JointPlayer"]
 
 # (translation, rpy in degrees) of each static edge parent -> child
 TABLE = ([0.8, 0.0, 0.75], [0.0, 0.0, 0.0])          # world -> table (its top surface)
-ARM_BASE = ([0.2, 0.0, 0.75], [0.0, 0.0, 0.0])       # world -> arm_base
+ARM_MOUNT = ([0.2, 0.0, 0.0], [0.0, 0.0, 0.0])       # world -> arm_mount (pedestal's foot)
+ARM_BASE = ([0.0, 0.0, 0.75], [0.0, 0.0, 0.0])       # arm_mount -> arm_base (its top)
 TOOL = ([0.30, 0.0, 0.0], [0.0, 0.0, 0.0])           # link3 -> tool
 HAND_EYE = ([0.05, 0.0, 0.02], [0.0, 90.0, 0.0])     # tool -> hand_camera (looks along tool x)
 TABLE_CAMERA = ([0.0, -0.6, 0.6], [-135.0, 0.0, 0.0])  # table -> table_camera (looks at origin)
@@ -89,7 +93,8 @@ def lab_edges() -> list[tuple[str, str, Transform]]:
     """``(parent, child, T_parent_child)`` of the lab's static tree edges."""
     return [
         ("world", "table", _static(*TABLE)),
-        ("world", "arm_base", _static(*ARM_BASE)),
+        ("world", "arm_mount", _static(*ARM_MOUNT)),
+        ("arm_mount", "arm_base", _static(*ARM_BASE)),
         ("link3", "tool", _static(*TOOL)),
         ("tool", "hand_camera", _static(*HAND_EYE)),
         ("hand_camera_image", "hand_camera", Transform.from_intrinsics(*HAND_INTRINSICS)),
@@ -101,7 +106,8 @@ def lab_edges() -> list[tuple[str, str, Transform]]:
 
 def redundant_calibration() -> Transform:
     """``T_arm_base_table_camera`` as an eye-to-hand calibration measured it (slightly off)."""
-    exact = (_static(*ARM_BASE).inverse() @ _static(*TABLE) @ _static(*TABLE_CAMERA))
+    T_world_base = _static(*ARM_MOUNT) @ _static(*ARM_BASE)
+    exact = T_world_base.inverse() @ _static(*TABLE) @ _static(*TABLE_CAMERA)
     dt, angle = CALIBRATION_ERROR
     error = Transform.from_axis_angle([0, 0, 1], angle, dt, degrees=True)
     return exact @ error

@@ -204,7 +204,102 @@ def expect_projection(out: str) -> None:
               "perspective: True")
 
 
+# --------------------------------------------------------------------------- the lab examples
+# The lab's geometry numbers come from framegraph.lab; every composition below is numpy.
+def rpy(translation, rpy_deg) -> np.ndarray:
+    r, p, y = rpy_deg
+    return hom(rot("z", y) @ rot("y", p) @ rot("x", r), translation)
+
+
+def joint(offset, axis, q) -> np.ndarray:
+    return hom(rodrigues(axis, np.rad2deg(q)), offset)
+
+
+def forward_kinematics(q) -> np.ndarray:
+    """T_world_tool for joint angles q (radians): base, three joints, the tool offset."""
+    from framegraph import lab
+
+    T = rpy(*lab.ARM_MOUNT) @ rpy(*lab.ARM_BASE)
+    for offset, axis, angle in zip(lab.LINK_OFFSETS, lab.JOINT_AXES, q, strict=True):
+        T = T @ joint(offset, axis, angle)
+    return T @ rpy(*lab.TOOL)
+
+
+def K(fx, fy, cx, cy) -> np.ndarray:
+    return np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
+
+
+def expect_lab_stream_joint_states(out: str) -> None:
+    says(out, "samples sent = 150")
+    says(out, "batches = 5")
+    says(out, "path: world -> arm_mount -> arm_base -> link1 -> link2 -> link3 -> tool")
+    q25, q26 = read(out, "q at sample 25"), read(out, "q at sample 26")
+    check(out, "T_world_tool at sample 25", forward_kinematics(q25))
+    # one axis per joint: slerp between two samples is the mean angle
+    check(out, "T_world_tool between samples 25 and 26", forward_kinematics((q25 + q26) / 2))
+    check(out, "tool tip in world at sample 25", forward_kinematics(q25)[:3, 3])
+
+
+def expect_lab_project_marker(out: str) -> None:
+    from framegraph import lab
+
+    corners = read(out, "marker corners in marker").reshape(-1, 3)
+    T_cam_marker = np.linalg.inv(rpy(*lab.TABLE_CAMERA)) @ rpy(*lab.MARKER)
+    p_cam = (T_cam_marker @ np.c_[corners, np.ones(len(corners))].T)[:3].T
+    uvs = p_cam @ K(*lab.TABLE_INTRINSICS).T
+    check(out, "pixels", uvs[:, :2] / uvs[:, 2:])
+    check(out, "depth", p_cam[:, 2])
+    check(out, "marker centre in table_camera", T_cam_marker[:3, 3])
+    says(out, "all in front: True")
+
+
+def expect_lab_backproject_pixel(out: str) -> None:
+    from framegraph import lab
+
+    pixels = read(out, "pixels").reshape(-1, 2)
+    T_table_cam = rpy(*lab.TABLE_CAMERA)
+    d_cam = (np.linalg.inv(K(*lab.TABLE_INTRINSICS)) @ np.c_[pixels, np.ones(2)].T).T
+    d = d_cam @ T_table_cam[:3, :3].T
+    o = T_table_cam[:3, 3]
+    hits = o + d * (-o[2] / d[:, 2:])          # where o + s d meets z = 0
+    check(out, "on the table, in table", hits)
+    check(out, "on the table, in world", hits + np.asarray(lab.TABLE[0]))
+    check(out, "ray origins in table", np.tile(o, (2, 1)))
+    check(out, "ray directions in table", d / np.linalg.norm(d, axis=1, keepdims=True))
+    says(out, "both hit: True")
+
+
+def expect_lab_check_calibration(out: str) -> None:
+    from framegraph import lab
+
+    says(out, "loops = 1")
+    loop = re.search(r"^loop: (.*)$", out, flags=re.M).group(1).split(" -> ")
+    assert loop[0] == loop[-1]
+    assert set(loop) == {"world", "table", "table_camera", "arm_base", "arm_mount"}
+    # the loop's rotation residual is the calibration's error, whichever frame it starts at
+    check(out, "rotation error deg", lab.CALIBRATION_ERROR[1])
+    err_mm = read(out, "translation error mm")[0]
+    assert 0 < err_mm < 1.0
+    says(out, "within 1 mm and 0.1 deg: True")
+
+
+def expect_lab_ros_json(out: str) -> None:
+    says(out, "POST /v1/tf: {'applied': 3, 'created': 0}")
+    says(out, "frame_id: world, child_frame_id: tool")
+    T = forward_kinematics(read(out, "q"))
+    check(out, "translation", T[:3, 3])
+    q = read(out, "rotation [x, y, z, w]")
+    R = rodrigues(q[:3] if np.linalg.norm(q[:3]) > 0 else [0, 0, 1],
+                  np.rad2deg(2 * np.arctan2(np.linalg.norm(q[:3]), q[3])))
+    assert np.allclose(R, T[:3, :3], atol=1e-5), (R, T[:3, :3])
+
+
 EXPECTATIONS = {
+    "lab_stream_joint_states.py": expect_lab_stream_joint_states,
+    "lab_project_marker.py": expect_lab_project_marker,
+    "lab_backproject_pixel.py": expect_lab_backproject_pixel,
+    "lab_check_calibration.py": expect_lab_check_calibration,
+    "lab_ros_json.py": expect_lab_ros_json,
     "composed_change_of_frame.py": expect_composed_change_of_frame,
     "non_commutativity.py": expect_non_commutativity,
     "quaternion_rotation.py": expect_quaternion_rotation,
@@ -214,7 +309,7 @@ EXPECTATIONS = {
 
 
 def test_every_example_has_expectations():
-    scripts = {p.name for p in EXAMPLES.glob("*.py")}
+    scripts = {p.name for p in EXAMPLES.glob("*.py") if not p.name.startswith("_")}
     assert scripts == set(EXPECTATIONS), (
         f"examples without checks: {sorted(scripts - set(EXPECTATIONS))}; checks without "
         f"examples: {sorted(set(EXPECTATIONS) - scripts)}")
