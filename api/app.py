@@ -53,13 +53,13 @@ def build_graph(settings: Settings) -> tuple[FrameGraph, object]:
     return graph, store
 
 
-def _lab_player(settings: Settings, graph: FrameGraph):
+def _lab_player(settings: Settings, graph: FrameGraph, on_publish=None):
     """The lab demo's joint playback thread (started by the lifespan), or None."""
     if settings.demo != "lab" or not settings.demo_motion:
         return None
     from framegraph.lab import JointPlayer
 
-    return JointPlayer(graph)
+    return JointPlayer(graph, on_publish=on_publish)
 
 
 def create_app(settings: Settings | None = None, *, graph: FrameGraph | None = None) -> FastAPI:
@@ -85,7 +85,7 @@ def create_app(settings: Settings | None = None, *, graph: FrameGraph | None = N
     if getattr(graph, "journal", None) is not None and not isinstance(graph.journal,
                                                                       TimedJournal):
         graph.journal = TimedJournal(graph.journal, metrics)
-    player = _lab_player(settings, graph)
+    player = _lab_player(settings, graph, metrics.record_arrivals)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):

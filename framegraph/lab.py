@@ -143,8 +143,9 @@ class JointPlayer:
     """Publish :func:`joint_angles` of the wall clock to ``graph`` at ``rate`` Hz in a thread.
 
     Each tick is one ``set_transforms`` batch of the three joints, stamped with the wall
-    clock; ``ttl`` (default 1 s) makes the joints stale soon after the player stops. A
-    failed tick (e.g. a joint edge removed by a client) is skipped; the player keeps going.
+    clock (and handed to ``on_publish``, e.g. the service's delay metrics); ``ttl``
+    (default 1 s) makes the joints stale soon after the player stops. A failed tick (e.g.
+    a joint edge removed by a client) is skipped; the player keeps going.
 
     Examples
     --------
@@ -156,10 +157,11 @@ class JointPlayer:
     True
     """
 
-    def __init__(self, graph, rate: float = 50.0, ttl: float | None = 1.0):
+    def __init__(self, graph, rate: float = 50.0, ttl: float | None = 1.0, on_publish=None):
         if not rate > 0:
             raise ValueError(f"rate must be > 0 Hz; got {rate}")
         self.graph, self.rate, self.ttl = graph, rate, ttl
+        self.on_publish = on_publish  # called with each tick's items after they are applied
         self.ticks = 0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -176,8 +178,11 @@ class JointPlayer:
         while not self._stop.is_set():
             now = time.time()
             try:
-                self.graph.set_transforms(joint_items(joint_angles(now), now, self.ttl))
+                items = joint_items(joint_angles(now), now, self.ttl)
+                self.graph.set_transforms(items)
                 self.ticks += 1
+                if self.on_publish is not None:
+                    self.on_publish(items)
             except Exception:  # noqa: BLE001 - a refused tick is skipped, the next one tried
                 pass
             next_tick += period
