@@ -109,6 +109,9 @@ def create_app(settings: Settings | None = None, *, graph: FrameGraph | None = N
         # the versioned paths are the documented ones; the unversioned stay as aliases
         app.include_router(r.router, prefix=API_PREFIX)
         app.include_router(r.router, include_in_schema=False)
+    from .openapi import install_openapi
+
+    install_openapi(app)
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
     # outside the body limit: a caller without the token learns nothing, not even the limit
     docs = (app.docs_url, app.swagger_ui_oauth2_redirect_url if app.docs_url else None,
