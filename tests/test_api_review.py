@@ -23,6 +23,7 @@ from api import Settings, create_app
 from api.auth import access
 from api.deps import require_read, require_write
 from api.errors import STATUS
+from api.routers.metrics import require_metrics
 from framegraph.errors import EdgeNotFoundError, StoreError
 from framegraph.graph import FrameGraph
 from framegraph.transform import Transform
@@ -155,7 +156,8 @@ def test_the_middleware_agrees_with_every_routes_dependency():
     for route in flat_routes(app.routes):
         deps = {d.dependency for d in route.dependencies}
         deps |= {d.call for d in route.dependant.dependencies}
-        want = "write" if require_write in deps else "read" if require_read in deps else "open"
+        reads = require_read in deps or require_metrics in deps  # /metrics: its own tokens
+        want = "write" if require_write in deps else "read" if reads else "open"
         path = route.path.replace("{name:path}", "some/frame")
         for method in route.methods - {"HEAD"}:
             assert access(method, path, open_paths) == want, (method, route.path)

@@ -41,7 +41,9 @@ RIGID = {"translation": [0.1, 0.2, 0.3], "rotation": {"rpy": [0.0, 0.0, 0.5]}}
 def _endpoints(app) -> set[tuple[str, str]]:
     """Every (method, path template) the app serves, checked against its OpenAPI paths."""
     found = {(m, r.path) for r in flat_routes(app.routes) for m in r.methods if m != "HEAD"}
-    documented = {(m.upper(), p) for p, ops in app.openapi()["paths"].items() for m in ops}
+    # the OpenAPI document has the /v1 paths (the unversioned ones are their aliases)
+    documented = {(m.upper(), p.removeprefix("/v1")) for p, ops in app.openapi()["paths"].items()
+                  for m in ops}
     # the OpenAPI document writes {name:path} as {name}
     assert {(m, p.replace(":path", "")) for m, p in found} == documented
     return found
@@ -129,6 +131,7 @@ READS: dict[tuple[str, str], dict] = {
     ("GET", "/graph"): {"url": "/graph"},
     ("GET", "/graph.dot"): {"url": "/graph.dot"},
     ("GET", "/consistency"): {"url": "/consistency"},
+    ("GET", "/metrics"): {"url": "/metrics"},
     ("POST", "/points"): {"url": "/points", "json": {
         "target": "world", "source": "camera", "points": [[0.0, 0.0, 1.0]]}},
     ("POST", "/vectors"): {"url": "/vectors", "json": {

@@ -7,7 +7,7 @@ is set, else nothing). So a Prometheus scraper can hold a token that reads metri
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Request
+from fastapi import APIRouter, Depends, Request
 from fastapi.responses import Response
 from starlette.concurrency import run_in_threadpool
 
@@ -32,7 +32,17 @@ def check_metrics_token(settings, authorization: str | None) -> None:
         raise UnauthorizedError(METRICS_DENIED)
 
 
-@router.get("/metrics", response_class=Response, summary="Prometheus metrics",
+async def require_metrics(request: Request) -> None:
+    """The route dependency: the metrics, read or write token (see the module's docstring).
+
+    The auth middleware lets ``/metrics`` through (it knows only the read and write
+    tokens); this dependency is the check.
+    """
+    check_metrics_token(request.app.state.settings, request.headers.get("authorization"))
+
+
+@router.get("/metrics", response_class=Response, dependencies=[Depends(require_metrics)],
+            summary="Prometheus metrics",
             description="Requests by route and status, latency histograms, graph size, "
             "per-edge rate, age, delay and staleness, store commit latency and size, open "
             "connections and subscriptions, in the Prometheus text format.",
@@ -42,6 +52,5 @@ def check_metrics_token(settings, authorization: str | None) -> None:
                        401: {"model": ErrorOut, "description": "unauthorized: the metrics, "
                              "read or write token is required"}})
 async def metrics(request: Request):
-    check_metrics_token(request.app.state.settings, request.headers.get("authorization"))
     body = await run_in_threadpool(request.app.state.metrics.render)
     return Response(body, media_type=CONTENT_TYPE)
