@@ -122,7 +122,13 @@ def _health_command() -> list[str]:
 
 
 def _health_url(command: list[str]) -> str:
+    """The URL the health check opens, ``{port}`` where it reads FRAMEGRAPH_PORT."""
     code = " ".join(command)
+    m = re.search(r"""['"](https?://[^'"]+:)['"] \+ os\.environ\.get\('FRAMEGRAPH_PORT', """
+                  r"""'(\d+)'\) \+ ['"](/[^'"]*)['"]""", code)
+    if m:  # the port the service was given, default the setting's
+        assert int(m.group(2)) == Settings.model_fields["port"].default
+        return m.group(1) + "{port}" + m.group(3)
     urls = re.findall(r"""['"](https?://[^'"]+)['"]""", code)
     assert len(urls) == 1, command
     return urls[0]
@@ -149,29 +155,39 @@ def test_base_image_is_slim_python_311():
     assert requires.startswith(">=3.") and int(requires.split(".")[1]) <= 11, requires
 
 
-def test_the_project_is_pip_installed_into_a_venv():
-    steps = _dockerfile()
-    runs = [a for i, a in steps if i == "RUN"]
-    venvs = [r for r in runs if re.search(r"\bpython3? -m venv /opt/venv\b", r)]
-    assert venvs, runs
-    assert _env_instructions()["PATH"].startswith("/opt/venv/bin:"), _env_instructions()
-    installs = [i for i, (ins, a) in enumerate(steps)
-                if ins == "RUN" and re.search(r"\bpip install\b", a)]
-    assert len(installs) == 1, runs
-    at = installs[0]
-    words = shlex.split(steps[at][1])
-    commands, current = [], []  # the RUN's commands, split at &&
-    for w in words:
+def _commands(run: str) -> list[list[str]]:
+    """The commands of a RUN, split at ``&&``."""
+    commands, current = [], []
+    for w in shlex.split(run):
         if w == "&&":
             commands.append(current)
             current = []
         else:
             current.append(w)
     commands.append(current)
-    [tokens] = [c for c in commands if c[:2] == ["pip", "install"]]
-    targets = [t for t in tokens[tokens.index("install") + 1:] if not t.startswith("-")]
+    return commands
+
+
+def _pip_installs() -> list[tuple[int, list[str]]]:
+    """``(step index, tokens)`` of every ``pip install`` command of the Dockerfile."""
+    return [(i, c) for i, (ins, a) in enumerate(_dockerfile()) if ins == "RUN"
+            for c in _commands(a) if c[:2] == ["pip", "install"]]
+
+
+def test_the_project_is_pip_installed_into_a_venv():
+    steps = _dockerfile()
+    runs = [a for i, a in steps if i == "RUN"]
+    venvs = [r for r in runs if re.search(r"\bpython3? -m venv /opt/venv\b", r)]
+    assert venvs, runs
+    assert _env_instructions()["PATH"].startswith("/opt/venv/bin:"), _env_instructions()
+    installs = _pip_installs()
+    assert len(installs) == 2, installs  # the pinned dependencies, then the project
+    at, tokens = installs[-1]
+    targets = [t for t in tokens[2:] if not t.startswith("-")
+               and tokens[tokens.index(t) - 1] not in ("-c", "--constraint")]
     assert targets == ["."], f"the project itself, not an editable or extra install: {tokens}"
     assert "-e" not in tokens and "--editable" not in tokens
+    assert tokens[tokens.index("-c") + 1] == "constraints.txt"  # pinned versions only
     # "." is the copied source: the last WORKDIR before the install is where it was copied
     workdir = [a for ins, a in steps[:at] if ins == "WORKDIR"][-1]
     copies = [shlex.split(a) for ins, a in steps[:at] if ins == "COPY"]
@@ -181,6 +197,51 @@ def test_the_project_is_pip_installed_into_a_venv():
     assert project["name"] == "framegraph"
     # the CMD's executable is the console script that install creates
     assert project["scripts"][_cmd()[0]] == "framegraph.cli:main"
+
+
+def test_dependencies_are_installed_in_a_layer_before_the_source_is_copied():
+    steps = _dockerfile()
+    (deps_at, deps), (project_at, _) = _pip_installs()
+    source_copy = next(i for i, (ins, a) in enumerate(steps)
+                       if ins == "COPY" and shlex.split(a)[0] == ".")
+    assert deps_at < source_copy < project_at
+    # only the pins are copied before the dependency layer, so source edits keep it cached
+    early = [shlex.split(a) for ins, a in steps[:deps_at] if ins == "COPY"]
+    assert early == [["constraints.txt", "./"]], early
+    assert deps[deps.index("-r") + 1] == "constraints.txt" and "--no-deps" in deps
+
+
+def _pins() -> dict[str, str]:
+    pins = {}
+    for line in (REPO / "constraints.txt").read_text().splitlines():
+        line = line.split("#")[0].strip()
+        if line:
+            name, eq, version = line.partition("==")
+            assert eq, f"constraints.txt pins exact versions: {line!r}"
+            pins[re.sub(r"[-_.]+", "-", name).lower()] = version
+    return pins
+
+
+def test_constraints_pin_every_runtime_dependency_within_its_range():
+    from packaging.requirements import Requirement
+
+    pins = _pins()
+    project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
+    for spec in project["dependencies"]:
+        req = Requirement(spec)
+        name = re.sub(r"[-_.]+", "-", req.name).lower()
+        assert name in pins, f"{req.name} is not pinned in constraints.txt"
+        assert req.specifier.contains(pins[name]), (spec, pins[name])
+    assert "framegraph" not in pins
+    # no test-only tool in the image's pins
+    for tool in ("pytest", "hypothesis", "ruff", "mypy", "schemathesis"):
+        assert tool not in pins, tool
+
+
+def test_constraints_is_in_the_build_context():
+    patterns = [p.strip() for p in (REPO / ".dockerignore").read_text().splitlines()
+                if p.strip() and not p.startswith("#")]
+    assert not any(fnmatch.fnmatch("constraints.txt", p) for p in patterns)
 
 
 def test_runs_as_a_non_root_user_after_the_install():
@@ -198,13 +259,46 @@ def test_cmd_is_the_real_serve_command():
     assert cmd[0] == "framegraph"
     args = _serve_args()
     assert args.command == "serve" and args.func is cmd_serve
-    assert args.host == "0.0.0.0"  # in the container; the host publishes it on loopback
-    assert args.port == 8000  # (argparse refused any flag serve does not have)
+    # no flags: FRAMEGRAPH_HOST / FRAMEGRAPH_PORT decide, so `docker run -e` can change them
+    assert args.host is None and args.port is None, cmd
+    settings = _image_settings()
+    assert settings.host == "0.0.0.0"  # in the container; the host publishes it on loopback
+    assert settings.port == 8000
+
+
+def _image_settings() -> Settings:
+    """The Settings the image's ENV gives (the FRAMEGRAPH_* variables of the Dockerfile)."""
+    env = _env_instructions()
+    fields = {k[len(ENV_PREFIX):].lower(): v for k, v in env.items()
+              if k.startswith(ENV_PREFIX)}
+    return Settings(**fields)
+
+
+def test_no_token_is_baked_into_the_image_or_the_compose_file():
+    assert not any(k in ("FRAMEGRAPH_TOKEN", "FRAMEGRAPH_READ_TOKEN")
+                   for k in _env_instructions())
+    dockerfile = (REPO / "Dockerfile").read_text()
+    compose = (REPO / "docker-compose.yml").read_text()
+    for text in (dockerfile, compose):
+        assert "change-me" not in text
+    # compose passes the token of .env and refuses to start without one
+    env = _service()["environment"]
+    assert re.fullmatch(r"\$\{FRAMEGRAPH_TOKEN:\?[^}]+\}", env["FRAMEGRAPH_TOKEN"]), env
+
+
+def test_the_user_has_fixed_ids_and_owns_the_data_directory():
+    args = {a.split("=")[0]: a.split("=")[1] for a in _all("ARG")}
+    assert args.get("UID") == args.get("GID") == "10001", args
+    run = next(a for i, a in _dockerfile() if i == "RUN" and "useradd" in a)
+    assert '--uid "$UID"' in run and '--gid "$GID"' in run
+    assert "chown framegraph:framegraph /data" in run
+    readme = (REPO / "README.md").read_text()
+    assert "10001" in readme and "bind" in readme.lower()
 
 
 def test_expose_matches_the_served_port():
-    assert _one("EXPOSE").split() == [str(_serve_args().port)]
-    assert Settings.model_fields["port"].default == _serve_args().port
+    assert _one("EXPOSE").split() == [str(_image_settings().port)]
+    assert Settings.model_fields["port"].default == _image_settings().port
 
 
 def test_store_is_in_the_volume():
@@ -220,8 +314,8 @@ def test_store_is_in_the_volume():
 def test_healthcheck_hits_a_real_route_on_the_served_port():
     command = _health_command()
     assert command[:2] == ["python", "-c"], command  # slim images have no curl
-    url = urlsplit(_health_url(command))
-    assert url.hostname == "127.0.0.1" and url.port == _serve_args().port, url
+    url = urlsplit(_health_url(command).replace("{port}", str(_image_settings().port)))
+    assert url.hostname == "127.0.0.1" and url.port == _image_settings().port, url
     app = create_app(Settings(store=":memory:"))
     gets = {r.path for r in _routes(app.routes) if "GET" in r.methods}
     assert url.path in gets, (url.path, sorted(gets))
@@ -264,7 +358,15 @@ def test_compose_publishes_the_port_on_loopback():
     assert len(parts) == 3, f"publish with an explicit host address: {ports[0]}"
     host_ip, host_port, container_port = parts
     assert host_ip == "127.0.0.1" and host_port == "8000"
-    assert container_port == _one("EXPOSE") == str(_serve_args().port)
+    assert container_port == _one("EXPOSE") == str(_image_settings().port)
+
+
+def test_the_optional_viewer_port_maps_to_the_service():
+    viewer = yaml.safe_load((REPO / "docker-compose.viewer.yml").read_text())
+    assert list(viewer["services"]) == ["framegraph"]
+    (port,) = viewer["services"]["framegraph"]["ports"]
+    assert str(port).rsplit(":", 1)[1] == str(_image_settings().port)
+    assert "docker-compose.viewer.yml" in (REPO / "docker-compose.yml").read_text()
 
 
 def test_compose_mounts_the_named_volume_on_the_store_directory():
@@ -312,21 +414,21 @@ def _free_port() -> int:
 
 
 @pytest.mark.server
-def test_healthcheck_command_works_against_a_real_server(tmp_path):
-    """The HEALTHCHECK's Python, on another port: exit 0 when healthy, non-zero when down."""
+def test_the_image_command_honours_host_and_port_and_passes_the_health_check(tmp_path):
+    """The CMD under the image's ENV, with FRAMEGRAPH_HOST/PORT changed as `docker run -e`
+    would: it serves there, and the HEALTHCHECK's Python (same variables) passes; down, fails.
+    """
     port = _free_port()
     command = [sys.executable if c == "python" else c for c in _health_command()]
-    command = [c.replace(":8000/", f":{port}/") for c in command]
     env = {k: v for k, v in os.environ.items() if not k.startswith(ENV_PREFIX)}
+    env.update({k: v for k, v in _env_instructions().items() if k.startswith(ENV_PREFIX)})
+    env["FRAMEGRAPH_HOST"] = "127.0.0.1"  # the test binds loopback only
+    env["FRAMEGRAPH_PORT"] = str(port)
+    env["FRAMEGRAPH_STORE"] = str(tmp_path / "framegraph.db")
     env["PYTHONPATH"] = str(REPO)
     down = subprocess.run(command, capture_output=True, timeout=60, env=env)
     assert down.returncode != 0
-    args = _serve_args()
     cmd = [sys.executable, "-m", "framegraph", *_cmd()[1:]]
-    cmd[cmd.index("--port") + 1] = str(port)
-    cmd[cmd.index("--host") + 1] = "127.0.0.1"  # the test binds loopback only
-    assert args.host == "0.0.0.0"
-    env["FRAMEGRAPH_STORE"] = str(tmp_path / "framegraph.db")
     with open(tmp_path / "stderr.txt", "wb") as err:
         proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=err)
         try:
