@@ -426,7 +426,7 @@ def euler_from_quat(seq: str, q, *, degrees: bool = False, scalar_first: bool = 
     else:
         qa, qb = w - a[:, j], a[:, i] + a[:, k] * sign
         qc, qd = a[:, j] + w, a[:, k] * sign - a[:, i]
-    out = np.empty((a.shape[0], 3))
+    out: np.ndarray = np.empty((a.shape[0], 3))
     out[:, 1] = 2.0 * np.arctan2(np.hypot(qc, qd), np.hypot(qa, qb))
     eps = 1e-7
     lock0 = np.abs(out[:, 1]) <= eps

@@ -183,6 +183,8 @@ class Transform:
     """
 
     __slots__ = ("_matrix", "_kind", "__weakref__")
+    _matrix: np.ndarray     # declared for type checkers (the slots hold them)
+    _kind: TransformKind
     __array_priority__ = 100  # so ndarray @ Transform defers to us
     __array_ufunc__ = None    # (numpy's matmul ufunc ignores the priority without this)
 

@@ -1,0 +1,571 @@
+"""The requests of the framegraph clients, written once (:mod:`framegraph.client` has the
+clients and the full story).
+
+Every method of :class:`_Operations` only *describes* its request (a :class:`_Request`:
+method, path, query, body and the function that turns the answer into the result); the
+sync :class:`~framegraph.client.Client` and the async
+:class:`~framegraph.client.AsyncClient` send the description, so the two share all request
+building and response parsing.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from typing import Any
+from urllib.parse import quote
+
+import httpx
+import numpy as np
+
+from ._validation import as_batch, as_scalar
+from .camera import PlaneHits, Projection, Rays
+from .consistency import LoopReport
+from .errors import (
+    FrameGraphError,
+    InvalidInputError,
+    ServiceUnavailableError,
+    error_from_code,
+)
+from .graph import (
+    EdgeInfo,
+    FrameInfo,
+    FrameKind,
+    LookupResult,
+    _frame_kind,
+    _parse_item,
+    _parse_items,
+)
+from .names import normalize_frame_name
+from .transform import Transform, TransformKind
+from .wire import transform_to_wire
+
+__all__ = ["NPY", "_Operations", "_Request", "_OPERATIONS"]
+
+NPY = "application/x-npy"
+_JSON = "application/json"
+_TIME_HEADER = "x-framegraph-time"
+
+
+# ============================================================================ requests
+@dataclass(frozen=True, slots=True)
+class _Request:
+    """What to send and how to read the answer (shared by the sync and async executors)."""
+
+    method: str
+    path: str
+    parse: Callable[[httpx.Response], Any]
+    params: dict[str, Any] | None = None
+    body: bytes | None = None
+    content_type: str | None = None
+    accept: str = _JSON
+    extra_timeout: float = 0.0   # a lookup with ``wait`` may legitimately take that long
+
+
+def _json_body(obj) -> bytes:
+    try:
+        return json.dumps(obj, allow_nan=False, separators=(",", ":")).encode()
+    except ValueError as exc:  # NaN or inf slipped through
+        raise InvalidInputError(f"request body is not JSON-safe: {exc}", field="body") from None
+
+
+def _npy_bytes(arr: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    np.lib.format.write_array(buf, np.ascontiguousarray(arr, dtype=np.float64),
+                              allow_pickle=False)
+    return buf.getvalue()
+
+
+def _params(**kw) -> dict[str, Any]:
+    """Query parameters without the None ones (floats keep every digit: ``repr``)."""
+    return {k: (repr(float(v)) if isinstance(v, float) else v)
+            for k, v in kw.items() if v is not None}
+
+
+def _opt_float(value, name: str) -> float | None:
+    return None if value is None else as_scalar(value, name)
+
+
+def _names(*pairs) -> list[str]:
+    """Validate frame names here, so a bad one raises InvalidFrameNameError as locally."""
+    return [normalize_frame_name(name, field) for name, field in pairs]
+
+
+def _frame_path(prefix: str, name) -> str:
+    """``/frames/<name>`` with each segment quoted (``.`` and ``..`` too: never resolved)."""
+    name = normalize_frame_name(name)
+    segments = ["%2E" * len(s) if s in (".", "..") else quote(s, safe="")
+                for s in name.split("/")]
+    return prefix + "/".join(segments)
+
+
+# ============================================================================ answers
+def _json(resp: httpx.Response):
+    try:
+        return resp.json()
+    except ValueError:
+        raise ServiceUnavailableError(
+            f"{resp.request.url} answered HTTP {resp.status_code} with a body that is not "
+            "JSON: is this a framegraph service?", url=str(resp.request.url)) from None
+
+
+def _npy(resp: httpx.Response) -> np.ndarray:
+    if resp.headers.get("content-type", "").split(";")[0].strip().lower() != NPY:
+        raise ServiceUnavailableError(f"{resp.request.url} did not answer with a .npy array",
+                                      url=str(resp.request.url))
+    return np.load(io.BytesIO(resp.content), allow_pickle=False)
+
+
+def _header_time(resp: httpx.Response) -> float | None:
+    t = resp.headers.get(_TIME_HEADER, "")
+    return float(t) if t else None
+
+
+def _rows(data, width: int) -> np.ndarray:
+    """JSON rows as float64 (null becomes NaN); an empty list keeps its width."""
+    a = np.array(data, dtype=np.float64)
+    return a.reshape(0, width) if a.size == 0 else a
+
+
+def _transform(matrix, kind) -> Transform:
+    m = np.array(matrix, dtype=np.float64)
+    if m.shape not in ((4, 4), (3, 4)):
+        raise ServiceUnavailableError(f"the service sent a matrix of shape {m.shape}")
+    # exactly what the service computed (it validated and composed it): no re-inference
+    return Transform._trusted(m, TransformKind(kind))
+
+
+def _lookup(d: dict) -> LookupResult:
+    return LookupResult(_transform(d["matrix"], d["kind"]), d["target"], d["source"],
+                        tuple(d["path"]), d["time"])
+
+
+def _frame(d: dict) -> FrameInfo:
+    return FrameInfo(d["name"], FrameKind(d["kind"]), tuple(d["parents"]),
+                     tuple(d["children"]), d.get("description"))
+
+
+def _edge(d: dict) -> EdgeInfo:
+    return EdgeInfo(d["parent"], d["child"], _transform(d["matrix"], d["kind"]), d["static"],
+                    d["samples"], d["first_stamp"], d["last_stamp"], d["ttl"],
+                    math.inf if d["age"] is None and not d["static"] else d["age"],
+                    d["stale"])
+
+
+def _loop(d: dict) -> LoopReport:
+    return LoopReport(tuple(d["frames"]), d["translation_error"], d["rotation_error_deg"],
+                      d["matrix_error"], d["time"], d["error"])
+
+
+def _created(resp: httpx.Response) -> bool:
+    return resp.status_code == 201
+
+
+def _none(resp: httpx.Response) -> None:
+    return None
+
+
+def _error(resp: httpx.Response) -> FrameGraphError:
+    """The library exception for an error answer (or a plain one if it is not ours)."""
+    url = str(resp.request.url)
+    try:
+        err = resp.json()["error"]
+        code, message = str(err["code"]), str(err["message"])
+    except (ValueError, KeyError, TypeError):
+        text = resp.text[:200].strip()
+        if resp.status_code in (502, 503, 504):
+            return ServiceUnavailableError(
+                f"{url} answered HTTP {resp.status_code}: the framegraph service is not "
+                f"available ({text or 'no body'})", url=url, status=resp.status_code)
+        return FrameGraphError(f"{resp.request.method} {url} failed with HTTP "
+                               f"{resp.status_code}: {text or 'no body'}",
+                               status=resp.status_code, url=url)
+    details = {k: v for k, v in err.items() if k not in ("code", "message")}
+    exc = error_from_code(code, message, **details)
+    if type(exc) is FrameGraphError:
+        exc.code = code  # a code the library has no class for ("not_found", "internal")
+    return exc
+
+
+# ============================================================================ operations
+_OPERATIONS: list[str] = []
+
+
+def _operation(fn):
+    """Register a public method: it builds a :class:`_Request` and hands it to ``_send``."""
+    _OPERATIONS.append(fn.__name__)
+    return fn
+
+
+class _Operations:
+    """The methods, written once: each builds a request; ``_send`` runs it (sync or async)."""
+
+    def __init__(self, base_url: str, token: str | None, timeout: float,
+                 npy_threshold: int):
+        self.base_url = str(base_url).rstrip("/")
+        self.timeout = float(timeout)
+        self.npy_threshold = int(npy_threshold)
+        self._headers = {"User-Agent": "framegraph-client", "Accept": _JSON}
+        if token:
+            self._headers["Authorization"] = f"Bearer {token}"
+
+    def _send(self, req: _Request):  # pragma: no cover - provided by the executors
+        raise NotImplementedError
+
+    # -- executor helpers --------------------------------------------------------------
+    def _request_kwargs(self, req: _Request) -> dict[str, Any]:
+        headers = {"Accept": req.accept}
+        if req.content_type is not None:
+            headers["Content-Type"] = req.content_type
+        kw: dict[str, Any] = {"params": req.params, "headers": headers}
+        if req.body is not None:
+            kw["content"] = req.body
+        if req.extra_timeout:
+            kw["timeout"] = self.timeout + req.extra_timeout
+        return kw
+
+    def _finish(self, req: _Request, resp: httpx.Response):
+        if resp.status_code >= 400:
+            raise _error(resp)
+        return req.parse(resp)
+
+    def _unavailable(self, req: _Request, exc: Exception) -> ServiceUnavailableError:
+        url = f"{self.base_url}{req.path}"
+        what = (f"timed out after {self.timeout + req.extra_timeout:g} s"
+                if isinstance(exc, httpx.TimeoutException) else "could not connect")
+        return ServiceUnavailableError(
+            f"framegraph service at {self.base_url} is unavailable: {req.method} {url} "
+            f"{what} ({type(exc).__name__}: {exc})", url=url)
+
+    # -- array bodies --------------------------------------------------------------------
+    def _array_request(self, path: str, field: str, arr: np.ndarray, names: dict[str, Any],
+                       time, parse_json, parse_npy) -> _Request:
+        """JSON, or .npy (names in the query) when ``arr`` has more than the threshold rows."""
+        if len(arr) > self.npy_threshold:
+            return _Request("POST", path, parse_npy, params=_params(**names, time=time),
+                            body=_npy_bytes(arr), content_type=NPY, accept=NPY)
+        body = {**names, field: arr.tolist(), "time": time}
+        return _Request("POST", path, parse_json, body=_json_body(body), content_type=_JSON)
+
+    def _mapping(self, path, field, target, source, values, time, widths, out_field,
+                 names=("target", "source")):
+        target, source = _names((target, names[0]), (source, names[1]))
+        arr, single = as_batch(values, field, widths)
+        time = _opt_float(time, "time")
+        width = arr.shape[1]
+
+        def finish(out: np.ndarray):
+            return out[0] if single else out
+
+        return self._send(self._array_request(
+            path, field, arr, dict(zip(names, (target, source), strict=True)), time,
+            lambda r: finish(_rows(_json(r)[out_field], width)),
+            lambda r: finish(_npy(r))))
+
+    # -- writes --------------------------------------------------------------------------
+    @_operation
+    def set_transform(self, parent: str, child: str, transform, stamp: float | None = None, *,
+                      ttl: float | None = None, reparent: bool = False) -> bool:
+        """Set ``T_parent_child``: static when ``stamp`` is None, else add a sample.
+
+        Parameters
+        ----------
+        parent, child : str
+            Frame names (created by the service if unknown).
+        transform : Transform or array_like (4, 4) / (3, 4)
+            Maps child coordinates to parent coordinates; sent as ``{"matrix", "kind"}``.
+        stamp : float, optional
+            Seconds; given, the edge is dynamic and this is one sample of it.
+        ttl : float, optional
+            Time-to-live of a dynamic edge (seconds on the service clock).
+        reparent : bool
+            Remove the child's other parent edges first.
+
+        Returns
+        -------
+        bool
+            True when the edge is new (HTTP 201), False when replaced (200).
+
+        Examples
+        --------
+        >>> c.set_transform("world", "robot", Transform.from_translation([1, 0, 0]))
+        ... # doctest: +SKIP
+        True
+        """
+        p, ch, T, stamp, ttl = _parse_item(0, (parent, child, transform, stamp, ttl))
+        body = {"parent": p, "child": ch, **transform_to_wire(T), "stamp": stamp, "ttl": ttl,
+                "reparent": bool(reparent)}
+        return self._send(_Request("PUT", "/transforms", _created, body=_json_body(body),
+                                   content_type=_JSON))
+
+    @_operation
+    def set_transforms(self, items: Iterable, *, reparent: bool = False) -> list[bool]:
+        """Apply many edge updates atomically (all or none) in one request.
+
+        ``items`` are what :meth:`FrameGraph.set_transforms` accepts: tuples ``(parent,
+        child, transform[, stamp[, ttl]])`` or dicts with those keys (a dict's
+        ``"reparent"`` overrides the keyword for that item). Returns, per item,
+        whether its edge is new. The service refuses batches above its ``max_batch``.
+
+        Examples
+        --------
+        >>> c.set_transforms([("world", "a", np.eye(4)), ("a", "b", np.eye(4), 1.5)])
+        ... # doctest: +SKIP
+        [True, True]
+        """
+        parsed, flags = _parse_items(items, reparent)
+        body = {"transforms": [
+            {"parent": p, "child": ch, **transform_to_wire(T), "stamp": stamp, "ttl": ttl,
+             "reparent": flag} for (p, ch, T, stamp, ttl), flag in zip(parsed, flags,
+                                                                         strict=True)]}
+        return self._send(_Request(
+            "POST", "/transforms/batch", lambda r: [bool(c) for c in _json(r)["created"]],
+            body=_json_body(body), content_type=_JSON))
+
+    @_operation
+    def remove_transform(self, parent: str, child: str) -> None:
+        """Remove the edge ``parent -> child`` (:class:`EdgeNotFoundError` if absent)."""
+        parent, child = _names((parent, "parent"), (child, "child"))
+        return self._send(_Request("DELETE", "/transforms", _none,
+                                   params=_params(parent=parent, child=child)))
+
+    @_operation
+    def add_frame(self, name: str, kind: str | FrameKind = FrameKind.SPATIAL,
+                  description: str | None = None) -> bool:
+        """Create a frame (True) or replace its kind and description (False).
+
+        Examples
+        --------
+        >>> c.add_frame("cam0/image", "image", "the left camera")   # doctest: +SKIP
+        True
+        """
+        body = {"kind": _frame_kind(kind).value, "description": description}
+        return self._send(_Request("PUT", _frame_path("/frames/", name), _created,
+                                   body=_json_body(body), content_type=_JSON))
+
+    @_operation
+    def remove_frame(self, name: str) -> None:
+        """Remove a frame and every edge touching it."""
+        return self._send(_Request("DELETE", _frame_path("/frames/", name), _none))
+
+    # -- inspection ----------------------------------------------------------------------
+    @_operation
+    def frames(self) -> list[FrameInfo]:
+        """Every frame, sorted by name."""
+        return self._send(_Request("GET", "/frames",
+                                   lambda r: [_frame(f) for f in _json(r)["frames"]]))
+
+    @_operation
+    def frame(self, name: str) -> FrameInfo:
+        """One frame (:class:`FrameNotFoundError` if unknown)."""
+        return self._send(_Request("GET", _frame_path("/frames/", name),
+                                   lambda r: _frame(_json(r))))
+
+    @_operation
+    def frames_raw(self) -> list[dict]:
+        """Every frame as the service's JSON objects (``name, kind, parents, ...``)."""
+        return self._send(_Request("GET", "/frames", lambda r: _json(r)["frames"]))
+
+    @_operation
+    def edges(self) -> list[EdgeInfo]:
+        """Every edge, sorted by ``(parent, child)``; ``age`` is on the service clock."""
+        return self._send(_Request("GET", "/transforms",
+                                   lambda r: [_edge(e) for e in _json(r)["transforms"]]))
+
+    @_operation
+    def edge(self, parent: str, child: str) -> EdgeInfo:
+        """One edge (:class:`EdgeNotFoundError` if there is none)."""
+        parent, child = _names((parent, "parent"), (child, "child"))
+        return self._send(_Request("GET", "/transforms", lambda r: _edge(_json(r)),
+                                   params=_params(parent=parent, child=child)))
+
+    @_operation
+    def edges_raw(self) -> list[dict]:
+        """Every edge as the service's JSON objects (``parent, child, matrix, kind, ...``)."""
+        return self._send(_Request("GET", "/transforms", lambda r: _json(r)["transforms"]))
+
+    @_operation
+    def health(self) -> dict:
+        """``{"status": "ok", "frames": n, "edges": m}``.
+
+        Examples
+        --------
+        >>> Client("http://127.0.0.1:8000").health()       # doctest: +SKIP
+        {'status': 'ok', 'frames': 8, 'edges': 7}
+        """
+        return self._send(_Request("GET", "/health", _json))
+
+    @_operation
+    def metrics(self) -> str:
+        """The service's Prometheus metrics (``GET /metrics``), as the exposition text."""
+        return self._send(_Request("GET", "/metrics", lambda r: r.text, accept="text/plain"))
+
+    # -- lookups -------------------------------------------------------------------------
+    @_operation
+    def lookup(self, target: str, source: str, time: float | None = None, *,
+               wait: float | None = None) -> LookupResult:
+        """``T_target_source`` at ``time`` (None: the latest common time of the path).
+
+        Parameters
+        ----------
+        target, source : str
+            The answer maps coordinates in ``source`` to ``target``.
+        time : float, optional
+            Seconds.
+        wait : float, optional
+            Seconds the service waits for missing frames or data before answering (the
+            request timeout is extended by as much).
+
+        Examples
+        --------
+        >>> res = c.lookup("A", "E")                          # doctest: +SKIP
+        >>> res.path, res.transform.kind.value               # doctest: +SKIP
+        (('A', 'B', 'C', 'D', 'E'), 'rigid')
+        """
+        target, source = _names((target, "target"), (source, "source"))
+        wait = _opt_float(wait, "wait")
+        return self._send(_Request(
+            "GET", "/lookup", lambda r: _lookup(_json(r)),
+            params=_params(target=target, source=source, time=_opt_float(time, "time"),
+                           wait=wait), extra_timeout=max(wait or 0.0, 0.0)))
+
+    @_operation
+    def lookup_at(self, target: str, target_time: float, source: str, source_time: float,
+                  fixed: str) -> LookupResult:
+        """The source at ``source_time`` seen from the target at ``target_time``, via ``fixed``."""
+        fixed, target, source = _names((fixed, "fixed"), (target, "target"),
+                                       (source, "source"))
+        return self._send(_Request(
+            "GET", "/lookup_at", lambda r: _lookup(_json(r)),
+            params=_params(target=target, target_time=_opt_float(target_time, "target_time"),
+                           source=source, source_time=_opt_float(source_time, "source_time"),
+                           fixed=fixed)))
+
+    # -- geometry ------------------------------------------------------------------------
+    @_operation
+    def transform_points(self, target: str, source: str, points, time: float | None = None
+                         ) -> np.ndarray:
+        """Points ``(N, 3)`` (or homogeneous ``(N, 4)``) of ``source`` in ``target``.
+
+        Examples
+        --------
+        >>> c.transform_points("world", "camera", [[1.0, 0.0, 0.0]])   # doctest: +SKIP
+        array([[1., 1., 0.]])
+        """
+        return self._mapping("/points", "points", target, source, points, time, (3, 4),
+                             "points")
+
+    @_operation
+    def transform_homogeneous(self, target: str, source: str, points,
+                              time: float | None = None) -> np.ndarray:
+        """Homogeneous points ``(N, 4)``; rows with ``h = 0`` are directions."""
+        return self._mapping("/points", "points", target, source, points, time, 4, "points")
+
+    @_operation
+    def transform_vectors(self, target: str, source: str, vectors, time: float | None = None
+                          ) -> np.ndarray:
+        """Direction vectors ``(N, 3)``: rotated (linear part), never translated."""
+        return self._mapping("/vectors", "vectors", target, source, vectors, time, 3,
+                             "vectors")
+
+    @_operation
+    def transform_planes(self, target: str, source: str, planes, time: float | None = None
+                         ) -> np.ndarray:
+        """Planes ``[nx, ny, nz, d]`` (``n . x + d = 0``) of ``source`` in ``target``."""
+        return self._mapping("/planes", "planes", target, source, planes, time, 4, "planes")
+
+    @_operation
+    def project(self, image: str, source: str, points, time: float | None = None
+                ) -> Projection:
+        """Pixels and depth of points of ``source`` in the image frame ``image``.
+
+        Examples
+        --------
+        >>> p = c.project("image", "table", [[0.0, 0.0, 0.0]])   # doctest: +SKIP
+        >>> p.pixels, p.in_front                                  # doctest: +SKIP
+        (array([[320., 240.]]), array([ True]))
+        """
+        image, source = _names((image, "image"), (source, "source"))
+        arr, _ = as_batch(points, "points", 3)
+        time = _opt_float(time, "time")
+
+        def from_json(r):
+            d = _json(r)
+            return Projection(_rows(d["pixels"], 2), np.array(d["depth"], dtype=np.float64),
+                              np.array(d["in_front"], dtype=bool).reshape(-1), d["time"])
+
+        def from_npy(r):
+            a = _npy(r)
+            return Projection(np.ascontiguousarray(a[:, :2]), np.ascontiguousarray(a[:, 2]),
+                              a[:, 3] != 0, _header_time(r))
+
+        return self._send(self._array_request("/project", "points", arr,
+                                              {"image": image, "source": source}, time,
+                                              from_json, from_npy))
+
+    @_operation
+    def backproject(self, image: str, pixels, target: str, plane=None,
+                    time: float | None = None) -> Rays | PlaneHits:
+        """Rays (or, with ``plane = (frame, [nx, ny, nz, d])``, plane hits) in ``target``.
+
+        Without a plane, large pixel arrays travel as .npy both ways; with a plane the
+        request is JSON (the plane has no query form) and a large answer comes back as .npy.
+
+        Examples
+        --------
+        >>> hits = c.backproject("image", [[320, 240]], "table", ("table", [0, 0, 1, 0]))
+        ... # doctest: +SKIP
+        >>> hits.points.round(12), hits.hit                       # doctest: +SKIP
+        (array([[0., 0., 0.]]), array([ True]))
+        """
+        image, target = _names((image, "image"), (target, "target"))
+        arr, _ = as_batch(pixels, "pixels", 2)
+        time = _opt_float(time, "time")
+        names = {"image": image, "target": target}
+        if plane is None:
+            def rays_json(r):
+                d = _json(r)
+                return Rays(_rows(d["origins"], 3), _rows(d["directions"], 3), d["time"])
+
+            def rays_npy(r):
+                a = _npy(r)
+                return Rays(np.ascontiguousarray(a[:, :3]), np.ascontiguousarray(a[:, 3:]),
+                            _header_time(r))
+
+            return self._send(self._array_request("/backproject", "pixels", arr, names, time,
+                                                  rays_json, rays_npy))
+        if not isinstance(plane, (tuple, list)) or len(plane) != 2:
+            raise InvalidInputError("plane must be (frame, [nx, ny, nz, d])", field="plane")
+        frame, coeffs = plane
+        (frame,) = _names((frame, "plane.frame"))
+        coeffs = np.asarray(coeffs, dtype=np.float64).reshape(-1).tolist()
+        big = len(arr) > self.npy_threshold
+
+        def hits(r):
+            if big:
+                a = _npy(r)
+                return PlaneHits(np.ascontiguousarray(a[:, :3]), a[:, 3] != 0, _header_time(r))
+            d = _json(r)
+            return PlaneHits(_rows(d["points"], 3), np.array(d["hit"], dtype=bool).reshape(-1),
+                             d["time"])
+
+        body = {**names, "pixels": arr.tolist(), "plane": {"frame": frame, "plane": coeffs},
+                "time": time}
+        return self._send(_Request("POST", "/backproject", hits, body=_json_body(body),
+                                   content_type=_JSON, accept=NPY if big else _JSON))
+
+    @_operation
+    def check_consistency(self, time: float | None = None) -> list[LoopReport]:
+        """Residuals of every independent loop (see :mod:`framegraph.consistency`).
+
+        Examples
+        --------
+        >>> [r.translation_error for r in c.check_consistency()]   # doctest: +SKIP
+        [0.0012]
+        """
+        return self._send(_Request("GET", "/consistency",
+                                   lambda r: [_loop(d) for d in _json(r)["loops"]],
+                                   params=_params(time=_opt_float(time, "time"))))
