@@ -29,6 +29,7 @@ prometheus-client's multiprocess mode is not used.
 
 from __future__ import annotations
 
+import bisect
 import contextlib
 import contextvars
 import os
@@ -89,6 +90,71 @@ class _Arrivals:
         with self._lock:
             rec = self._edges.get((parent, child))
             return None if rec is None else list(rec)
+
+
+class _RequestStats:
+    """Request counts, latency histograms, open connections and auth failures.
+
+    Updated by :class:`api.observe.ObserveMiddleware` on the event loop (one thread, so
+    plain ``+=`` suffices); read by the scrape in another thread from snapshots
+    (``list(d.items())`` is one step under the GIL).
+    """
+
+    MAX_SERIES = 10_000   # bounded: routes are templates, but methods and statuses vary
+
+    def __init__(self):
+        self.counts: dict[tuple[str, str, int], int] = {}
+        self.latency: dict[tuple[str, str], list] = {}   # [bucket counts..., sum, count]
+        self.open = {"http": 0, "websocket": 0}
+        self.auth_failures = 0
+
+    def observe(self, method: str, route: str, status: int, seconds: float) -> None:
+        key = (method, route, status)
+        n = self.counts.get(key)
+        if n is None and len(self.counts) >= self.MAX_SERIES:
+            key = (method, "<other>", status)
+            n = self.counts.get(key)
+        self.counts[key] = (n or 0) + 1
+        hkey = (method, key[1])
+        h = self.latency.get(hkey)
+        if h is None:
+            h = self.latency[hkey] = [0] * (len(_LATENCY_BUCKETS) + 1) + [0.0, 0]
+        h[bisect.bisect_left(_LATENCY_BUCKETS, seconds)] += 1
+        h[-2] += seconds
+        h[-1] += 1
+        if status == 401:
+            self.auth_failures += 1
+
+    def describe(self):
+        return []
+
+    def collect(self):
+        from prometheus_client.core import CounterMetricFamily, HistogramMetricFamily
+
+        requests = CounterMetricFamily("framegraph_http_requests", "HTTP requests answered.",
+                                       labels=["method", "route", "status"])
+        for (method, route, status), n in list(self.counts.items()):
+            requests.add_metric([method, route, str(status)], n)
+        yield requests
+        latency = HistogramMetricFamily("framegraph_http_request_duration_seconds",
+                                        "Time from a request's start to its response's end.",
+                                        labels=["method", "route"])
+        for (method, route), h in list(self.latency.items()):
+            h = list(h)
+            cumulative, buckets = 0, []
+            for bound, n in zip((*_LATENCY_BUCKETS, float("inf")), h[:-2], strict=True):
+                cumulative += n
+                buckets.append(("+Inf" if bound == float("inf") else repr(float(bound)),
+                                cumulative))
+            latency.add_metric([method, route], buckets, h[-2])
+        yield latency
+        conns = GaugeMetricFamily("framegraph_open_connections", "Open HTTP requests and "
+                                  "WebSockets.", labels=["type"])
+        for kind, n in list(self.open.items()):
+            conns.add_metric([kind], n)
+        yield conns
+        yield CounterMetricFamily("framegraph_auth_failures", "Requests refused for a "
+                                  "missing or wrong token.", value=self.auth_failures)
 
 
 class TimedJournal:
@@ -191,33 +257,25 @@ class ServiceMetrics:
         self.app_state = app_state
         self.arrivals = _Arrivals()
         r = self.registry
-        self.requests = Counter("framegraph_http_requests", "HTTP requests answered.",
-                                ["method", "route", "status"], registry=r)
-        self.latency = Histogram("framegraph_http_request_duration_seconds",
-                                 "Time from a request's start to its response's end.",
-                                 ["method", "route"], buckets=_LATENCY_BUCKETS, registry=r)
-        self.connections = Gauge("framegraph_open_connections", "Open HTTP requests and "
-                                 "WebSockets.", ["type"], registry=r)
+        # the per-request figures are plain numbers updated on the event loop (the only
+        # writer) and turned into metric families at scrape time: a few dict operations per
+        # request instead of five locked prometheus-client increments
+        self.http = _RequestStats()
         self.subscriptions = Gauge("framegraph_subscriptions", "Open subscriptions to graph "
                                    "changes.", ["kind"], registry=r)
-        self.auth_failures = Counter("framegraph_auth_failures", "Requests refused for a "
-                                     "missing or wrong token.", registry=r)
         self.store_commit = Histogram("framegraph_store_commit_seconds", "Time of one store "
                                       "commit (journal write).", buckets=_LATENCY_BUCKETS,
                                       registry=r)
         self.store_failures = Counter("framegraph_store_commit_failures", "Store commits that "
                                       "failed (the write was refused).", registry=r)
-        for t in ("http", "websocket"):
-            self.connections.labels(t)
         self.subscriptions.labels("lookup_wait")
+        r.register(self.http)
         r.register(_GraphCollector(self))
 
     # ------------------------------------------------------------------ reporting
     def observe_request(self, method: str, route: str, status: int, seconds: float) -> None:
-        self.requests.labels(method, route, str(status)).inc()
-        self.latency.labels(method, route).observe(seconds)
-        if status == 401:
-            self.auth_failures.inc()
+        """Count one answered request (call from the event loop only)."""
+        self.http.observe(method, route, status, seconds)
 
     def record_arrivals(self, items: Iterable, now: float | None = None) -> None:
         now = time.time() if now is None else now

@@ -18,9 +18,9 @@ characters without spaces), else a new random one; the response carries it back.
 from __future__ import annotations
 
 import logging
+import os
 import re
 import time
-import uuid
 from urllib.parse import parse_qsl, unquote
 
 from .metrics import ServiceMetrics, request_frames
@@ -43,7 +43,7 @@ def request_id_of(headers: list[tuple[bytes, bytes]]) -> str:
             if _ID.fullmatch(text):
                 return text
             break
-    return uuid.uuid4().hex
+    return os.urandom(16).hex()
 
 
 def _clean(name: str) -> str:
@@ -91,8 +91,8 @@ class ObserveMiddleware:
         written: list[str] = []
         token = request_frames.set(written)
         status = 0
-        conns = self.metrics.connections.labels(kind)
-        conns.inc()
+        stats = self.metrics.http
+        stats.open[kind] += 1
 
         async def send_with_id(message):
             nonlocal status
@@ -114,7 +114,7 @@ class ObserveMiddleware:
             status = status or 500
             raise
         finally:
-            conns.dec()
+            stats.open[kind] -= 1
             request_frames.reset(token)
             seconds = time.perf_counter() - start
             method = scope.get("method", "WS")
