@@ -11,9 +11,15 @@ import tempfile
 import time
 from pathlib import Path
 
-import yaml
+# bench/ holds http.py: run as a script, bench/ would come first on sys.path and shadow
+# the standard library's ``http``; import this checkout's packages instead
+_BENCH = Path(__file__).resolve().parent
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _BENCH]
+sys.path.insert(0, str(_BENCH.parent))
 
-from framegraph.cli import main
+import yaml  # noqa: E402
+
+from framegraph.cli import main  # noqa: E402
 
 
 def calibration(n: int) -> str:
