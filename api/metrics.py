@@ -251,7 +251,7 @@ class ServiceMetrics:
     def __init__(self, graph=None, *, store_path: str | None = None, max_edges: int = 1000,
                  app_state=None):
         self.registry = CollectorRegistry(auto_describe=False)
-        self.graph = graph
+        self._graph = graph
         self.store_path = store_path
         self.max_edges = max_edges
         self.app_state = app_state
@@ -271,6 +271,12 @@ class ServiceMetrics:
         self.subscriptions.labels("lookup_wait")
         r.register(self.http)
         r.register(_GraphCollector(self))
+
+    @property
+    def graph(self):
+        """The graph the application serves now (``app.state.graph`` once attached)."""
+        state = self.app_state
+        return getattr(state, "graph", self._graph) if state is not None else self._graph
 
     # ------------------------------------------------------------------ reporting
     def observe_request(self, method: str, route: str, status: int, seconds: float) -> None:
