@@ -6,7 +6,7 @@ motion back (:class:`JointPlayer`, 50 Hz of stamped samples) while it serves::
     world ─┬─ table ─┬─ marker                     (a fiducial on the table top)
            │         └─ table_camera ── (table_camera_image, intrinsics)
            └─ arm_mount ── arm_base ── link1 ~ link2 ~ link3 ── tool ── hand_camera
-                                                              (hand_camera_image) ──┘
+                                                       (hand_camera_image, intrinsics) ──┘
     arm_base ┄┄ table_camera   (redundant: an eye-to-hand calibration, closing a loop)
 
 ``~`` are the three joints (dynamic edges, stamped samples); ``┄`` is the redundant
