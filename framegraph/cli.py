@@ -1,4 +1,5 @@
-"""The ``framegraph`` command line: serve, demo, lookup, tree, check, load, dump.
+"""The ``framegraph`` command line: serve, demo, lookup, tree, monitor, static, check, load,
+dump.
 
 Every command prints one clear line and exits non-zero on error; ``--help`` works on
 each. Commands that talk to a running service take ``--url`` (default
@@ -10,12 +11,11 @@ each. Commands that talk to a running service take ``--url`` (default
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
-from pathlib import Path
 
+from .cli_tools import add_monitor_parser, add_static_parser, cmd_monitor, cmd_static
 from .errors import FrameGraphError, InvalidInputError
 
 __all__ = ["main"]
@@ -29,27 +29,32 @@ def cmd_serve(args) -> int:
     import uvicorn
 
     from api import Settings, create_app
+    from api.logs import configure_logging
 
     overrides = {}
-    for key in ("host", "port", "store", "token"):
-        value = getattr(args, key)
+    for key in ("host", "port", "store", "token", "log_level", "log_format"):
+        value = getattr(args, key, None)
         if value is not None:
             overrides[key] = value
     if args.demo:
-        overrides["demo"] = True
+        overrides["demo"] = args.demo
+    if getattr(args, "no_motion", False):
+        overrides["demo_motion"] = False
     try:
         settings = Settings(**overrides)
     except ValueError as exc:  # pydantic's ValidationError: one line per problem, joined
         problems = "; ".join(f"{'.'.join(map(str, e['loc'])) or 'settings'}: {e['msg']}"
                              for e in getattr(exc, "errors", lambda: [])()) or str(exc)
         raise InvalidInputError(f"invalid settings: {problems}") from None
+    configure_logging(settings.log_level, settings.log_format)
     app = create_app(settings)
     where = "in memory (nothing kept)" if settings.store == ":memory:" else \
         os.path.abspath(settings.store)
     print(f"framegraph {app.version}: serving on http://{settings.host}:{settings.port} "
           f"(store: {where}; docs at /docs)", file=sys.stderr, flush=True)
-    uvicorn.run(app, host=settings.host, port=settings.port, log_level=args.log_level,
-                access_log=False)
+    # log_config=None: uvicorn keeps the logging configure_logging set up
+    uvicorn.run(app, host=settings.host, port=settings.port, log_level=settings.log_level,
+                access_log=False, log_config=None)
     return 0
 
 
@@ -101,33 +106,49 @@ def cmd_lookup(args) -> int:
             time.sleep(1.0 / args.rate)
 
 
+_MAX_INDENT = 64  # deeper lines keep this indentation and say their depth
+
+
+def _edge_desc(e: dict) -> str:
+    kind = e.get("kind", "?")
+    if e.get("static"):
+        desc = f"{kind}, static"
+    else:
+        desc = f"{kind}, dynamic, {e.get('samples', 0)} samples" + \
+            (", STALE" if e.get("stale") else "")
+    return desc + (", redundant" if e.get("role") == "redundant" else "")
+
+
 def _tree_lines(frames: list[dict], edges: dict) -> list[str]:
+    """The indented tree, walked with an explicit stack (any depth, no recursion)."""
     by_name = {f["name"]: f for f in frames}
     roots = [f["name"] for f in frames if not f["parents"]]
     lines: list[str] = []
     shown: set[str] = set()
 
-    def walk(name: str, depth: int, via: str | None):
-        f = by_name[name]
-        tag = f" [{f['kind']}]" if f["kind"] != "spatial" else ""
-        edge = f"  ({via})" if via else ""
-        again = name in shown
-        lines.append("  " * depth + name + tag + edge + ("  (see above)" if again else ""))
-        if again:
-            return
-        shown.add(name)
-        for child in f["children"]:
-            e = edges.get((name, child), {})
-            kind = e.get("kind", "?")
-            desc = f"{kind}, static" if e.get("static") else f"{kind}, dynamic, " \
-                f"{e.get('samples', 0)} samples" + (", STALE" if e.get("stale") else "")
-            walk(child, depth + 1, desc)
+    def walk(root: str) -> None:
+        stack: list[tuple[str, int, str | None]] = [(root, 0, None)]
+        while stack:
+            name, depth, via = stack.pop()
+            f = by_name[name]
+            tag = f" [{f['kind']}]" if f["kind"] != "spatial" else ""
+            edge = f"  ({via})" if via else ""
+            again = name in shown
+            indent = "  " * min(depth, _MAX_INDENT)
+            if depth > _MAX_INDENT:
+                indent += f"[depth {depth}] "
+            lines.append(indent + name + tag + edge + ("  (see above)" if again else ""))
+            if again:
+                continue
+            shown.add(name)
+            for child in reversed(f["children"]):  # popped in the listed order
+                stack.append((child, depth + 1, _edge_desc(edges.get((name, child), {}))))
 
     for r in sorted(roots):
-        walk(r, 0, None)
+        walk(r)
     for f in frames:  # frames only on loops of parents
         if f["name"] not in shown:
-            walk(f["name"], 0, None)
+            walk(f["name"])
     return lines
 
 
@@ -164,81 +185,6 @@ def cmd_check(args) -> int:
 
 
 # ----------------------------------------------------------------------------- load / dump
-def _read_calibration(path: str) -> tuple[list[tuple], list[dict]]:
-    """``(parent, child, Transform)`` items and frame entries of a calibration file.
-
-    YAML or JSON, see ``docs/calibration-file.md``. Everything is checked before anything
-    is applied; an error names the file and the entry.
-    """
-    from .wire import transform_from_wire
-
-    text = Path(path).read_text()
-    if path.endswith((".yaml", ".yml")):
-        import yaml
-
-        try:
-            data = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            raise InvalidInputError(f"{path}: not valid YAML: {exc}", field="file") from None
-    else:
-        try:
-            data = json.loads(text)
-        except ValueError as exc:
-            raise InvalidInputError(f"{path}: not valid JSON: {exc}", field="file") from None
-    if not isinstance(data, dict) or not isinstance(data.get("transforms"), list):
-        raise InvalidInputError(f"{path}: a calibration file is a mapping with a list "
-                                "'transforms' (see docs/calibration-file.md)", field="file")
-    items = []
-    for i, t in enumerate(data["transforms"]):
-        if not isinstance(t, dict) or "parent" not in t or "child" not in t:
-            raise InvalidInputError(f"{path}: transforms[{i}] needs 'parent' and 'child'",
-                                    field=f"transforms[{i}]")
-        if "stamp" in t or "ttl" in t:
-            raise InvalidInputError(f"{path}: transforms[{i}] has a stamp or ttl; a calibration "
-                                    "file holds static transforms only", field=f"transforms[{i}]")
-        body = {k: v for k, v in t.items() if k not in ("parent", "child")}
-        try:
-            items.append((t["parent"], t["child"], transform_from_wire(body)))
-        except FrameGraphError as exc:
-            raise type(exc)(f"{path}: transforms[{i}] ({t['parent']} -> {t['child']}): "
-                            f"{exc.message}", **exc.details) from None
-    frames = data.get("frames") or []
-    if not isinstance(frames, list):
-        raise InvalidInputError(f"{path}: 'frames' must be a list", field="frames")
-    for i, f in enumerate(frames):
-        if not isinstance(f, dict) or not isinstance(f.get("name"), str):
-            raise InvalidInputError(f"{path}: frames[{i}] needs a 'name'", field=f"frames[{i}]")
-        extra = set(f) - {"name", "kind", "description"}
-        if extra:
-            raise InvalidInputError(f"{path}: frames[{i}] has unknown keys {sorted(extra)}; a "
-                                    "frame has name, kind, description", field=f"frames[{i}]")
-    implied = {}  # the kind each transform gives its frames, checked before anything is sent
-    for parent, child, T in items:
-        implied[parent] = "image" if T.is_projection else "spatial"
-        implied.setdefault(child, "spatial")
-    for i, f in enumerate(frames):
-        kind = f.get("kind", "spatial")
-        if f["name"] in implied and implied[f["name"]] != kind:
-            raise InvalidInputError(
-                f"{path}: frames[{i}] declares {f['name']!r} {kind}, but its transforms make "
-                f"it {implied[f['name']]}", field=f"frames[{i}].kind")
-    return items, frames
-
-
-def _write_calibration(edges, frames, fmt: str) -> str:
-    data = {"format": CALIBRATION_FORMAT,
-            "frames": [{"name": f["name"], "kind": f["kind"],
-                        **({"description": f["description"]} if f.get("description") else {})}
-                       for f in frames],
-            "transforms": [{"parent": e["parent"], "child": e["child"], "matrix": e["matrix"],
-                            "kind": e["kind"]} for e in edges if e["static"]]}
-    if fmt == "yaml":
-        import yaml
-
-        return yaml.safe_dump(data, sort_keys=False)
-    return json.dumps(data, indent=2) + "\n"
-
-
 def _local_graph(store_path: str):
     from .graph import FrameGraph
     from .store import SQLiteStore
@@ -251,41 +197,21 @@ def _local_graph(store_path: str):
 
 
 def cmd_load(args) -> int:
-    items, frames = _read_calibration(args.file)
-    if args.store:
-        graph, store = _local_graph(args.store)
-        try:
-            graph.set_transforms(items)
-            for f in frames:
-                graph.add_frame(f["name"], f.get("kind", "spatial"), f.get("description"))
-        finally:
-            store.close()
-    else:
-        with _client(args) as c:
-            c.set_transforms(items)  # one atomic batch first: a refused file changes nothing
-            for f in frames:
-                c.add_frame(f["name"], f.get("kind", "spatial"), f.get("description"))
-    print(f"loaded {len(items)} transforms and {len(frames)} frames from {args.file}")
-    return 0
+    from .cli_load import cmd_load as run
+
+    return run(args, _client, _local_graph)
 
 
 def cmd_dump(args) -> int:
-    from .wire import edge_to_wire, frame_to_wire
+    from .cli_load import cmd_dump as run
 
-    if args.store:
-        graph, store = _local_graph(args.store)
-        store.close()
-        frames = [frame_to_wire(f) for f in graph.frames()]
-        edges = [edge_to_wire(e) for e in graph.edges()]
-    else:
-        with _client(args) as c:
-            frames, edges = c.frames_raw(), c.edges_raw()
-    text = _write_calibration(edges, frames, args.format)
-    if args.output:
-        Path(args.output).write_text(text)
-    else:
-        sys.stdout.write(text)
-    return 0
+    return run(args, _client, _local_graph)
+
+
+def _read_calibration(path: str, progress=None) -> tuple[list[tuple], list[dict]]:
+    from .cli_load import read_calibration
+
+    return read_calibration(path, progress)
 
 
 # ----------------------------------------------------------------------------- parser
@@ -307,9 +233,16 @@ def _positive(text: str) -> float:
     return value
 
 
+def _version() -> str:
+    from . import __version__
+
+    return __version__
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="framegraph", description="framegraph: a frame-graph "
                                      "(transform tree) service and its tools.")
+    parser.add_argument("--version", action="version", version=f"framegraph {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("serve", help="run the REST service (the main job)",
@@ -319,18 +252,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--port", type=int, help="TCP port (default 8000)")
     p.add_argument("--store", help="SQLite store file, or :memory: (default framegraph.db)")
     p.add_argument("--token", help="bearer token required for writes")
-    p.add_argument("--demo", action="store_true",
-                   help="load the course notes' example frames into an empty store")
-    p.add_argument("--log-level", default="info",
-                   choices=["critical", "error", "warning", "info", "debug"])
+    p.add_argument("--demo", nargs="?", const="notes", choices=["notes", "lab"],
+                   help="load demo frames into an empty store: 'notes' (the course notes' "
+                   "example; the default of a bare --demo) or 'lab' (an arm with a hand "
+                   "camera, a table, a table camera, a redundant calibration, joint motion)")
+    p.add_argument("--no-motion", action="store_true",
+                   help="with --demo lab: do not play joint motion back")
+    p.add_argument("--log-level", choices=["critical", "error", "warning", "info", "debug"],
+                   help="log level (default $FRAMEGRAPH_LOG_LEVEL or info: one line per "
+                   "request)")
+    p.add_argument("--log-format", choices=["text", "json"],
+                   help="log lines as text or one JSON object per line (default "
+                   "$FRAMEGRAPH_LOG_FORMAT or text)")
     p.set_defaults(func=cmd_serve)
 
     p = sub.add_parser("demo", help="print the course notes' worked example (no server)")
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("lookup", help="print T_target_source, like tf2_echo")
-    p.add_argument("target")
-    p.add_argument("source")
+    p.add_argument("target", help="the frame the answer maps into (T_target_source)")
+    p.add_argument("source", help="the frame the answer maps from")
     p.add_argument("--time", type=float, help="seconds (default: latest common time)")
     p.add_argument("--watch", action="store_true", help="repeat at --rate Hz")
     p.add_argument("--rate", type=_positive, default=1.0, help="Hz for --watch (default 1)")
@@ -342,6 +283,12 @@ def build_parser() -> argparse.ArgumentParser:
     _remote(p)
     p.set_defaults(func=cmd_tree)
 
+    p = add_monitor_parser(sub, _remote, _positive)
+    p.set_defaults(func=lambda a: cmd_monitor(a, _client))
+
+    p = add_static_parser(sub, _remote)
+    p.set_defaults(func=lambda a: cmd_static(a, _client, _local_graph))
+
     p = sub.add_parser("check", help="print the loop consistency report")
     p.add_argument("--max-translation", type=float, default=1e-3,
                    help="tolerated translation residual (default %(default)s)")
@@ -351,8 +298,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_check)
 
     p = sub.add_parser("load", help="load static frames from a calibration file (YAML/JSON)")
-    p.add_argument("file")
+    p.add_argument("file", help="the calibration file, .yaml/.yml or .json "
+                   "(docs/calibration-file.md)")
     p.add_argument("--store", help="write to this store file instead of a running service")
+    p.add_argument("--dry-run", action="store_true",
+                   help="print what would change (edges added, changed, unchanged; frames "
+                   "added, changed) and change nothing")
+    p.add_argument("--progress", action="store_true",
+                   help="show a progress bar on stderr (default: only on a terminal, for "
+                   "long files)")
     _remote(p)
     p.set_defaults(func=cmd_load)
 
@@ -360,15 +314,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", choices=["yaml", "json"], default="yaml")
     p.add_argument("-o", "--output", help="file to write (default: standard output)")
     p.add_argument("--store", help="read this store file instead of a running service")
+    p.add_argument("--progress", action="store_true",
+                   help="show a progress bar on stderr (default: only on a terminal)")
     _remote(p)
     p.set_defaults(func=cmd_dump)
     return parser
+
+
+def _quiet_broken_pipe() -> int:
+    """stdout's reader went away (``framegraph lookup ... | head``): end without a word."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # the interpreter's final flush goes nowhere
+    except (OSError, ValueError):
+        pass
+    return 141  # 128 + SIGPIPE, what a shell reports for a tool killed by the signal
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
+    except BrokenPipeError:
+        return _quiet_broken_pipe()
     except FrameGraphError as exc:
         print(f"framegraph {args.command}: error: {exc.message}", file=sys.stderr)
         return 1

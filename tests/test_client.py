@@ -323,7 +323,8 @@ def test_static_lookup_answers_follow_edge_changes(client):
     same_lookup(r, g.lookup("s0", "s2"))
     assert r.path == ("s0", "s2")
     for h in (g, client):  # dynamic now: a time, never a cached static answer
-        h.set_transform("s0", "s2", Transform.from_translation([5, 0, 1]), stamp=1.0)
+        h.set_transform("s0", "s2", Transform.from_translation([5, 0, 1]), stamp=1.0,
+                        replace=True)
     same_lookup(client.lookup("s0", "s2"), g.lookup("s0", "s2"))
 
 

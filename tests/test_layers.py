@@ -14,9 +14,9 @@ PACKAGE = REPO / "framegraph"
 
 
 def test_the_import_contracts_hold():
-    proc = subprocess.run([sys.executable, "-c", "from importlinter.cli import lint_imports_command;"
-                           " lint_imports_command()"], cwd=REPO, capture_output=True, text=True,
-                          timeout=300)
+    code = "from importlinter.cli import lint_imports_command; lint_imports_command()"
+    proc = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True,
+                          text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "broken" in proc.stdout and " 0 broken" in proc.stdout, proc.stdout
 

@@ -10,6 +10,7 @@ from framegraph.errors import ExtrapolationError, FrameNotFoundError, InvalidInp
 from framegraph.wire import lookup_to_wire
 
 from ..deps import require_read
+from ..metrics import subscription
 from ..schemas import LookupOut
 from ._common import ERRORS, json_response, split_path
 
@@ -41,7 +42,7 @@ def _answer(res) -> Response:
     return Response(body, media_type="application/json")
 
 
-async def _wait_for(graph, wait: float, attempt, frames: tuple = ()):
+async def _wait_for(graph, wait: float, attempt, frames: tuple = (), app=None):
     """Retry ``attempt`` after each graph change until it succeeds or ``wait`` runs out.
 
     Waits on an asyncio event set from the graph's change listener: no worker thread is
@@ -58,6 +59,8 @@ async def _wait_for(graph, wait: float, attempt, frames: tuple = ()):
     changed = asyncio.Event()
     unsubscribe = graph.subscribe(lambda _v: loop.call_soon_threadsafe(changed.set))
     deadline = _time.monotonic() + wait
+    counted = subscription(app, "lookup_wait")  # framegraph_subscriptions while waiting
+    counted.__enter__()
     try:
         while True:
             changed.clear()
@@ -75,6 +78,7 @@ async def _wait_for(graph, wait: float, attempt, frames: tuple = ()):
                 return attempt()
     finally:
         unsubscribe()
+        counted.__exit__(None, None, None)
 
 
 def _check_wait(wait: float, settings) -> float:
@@ -102,7 +106,8 @@ async def lookup(request: Request,
     if time is not None and time_ns is not None:
         raise InvalidInputError("give time or time_ns, not both", field="time")
     res = await _wait_for(graph, wait, lambda: graph.lookup(target, source, time, path=frames,
-                                                            time_ns=time_ns), (target, source))
+                                                            time_ns=time_ns), (target, source),
+                          request.app)
     return _answer(res)
 
 

@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends, Query
+from fastapi import APIRouter, Depends, Query, Request
 
 from framegraph.errors import FrameGraphError
 from framegraph.names import normalize_frame_name
 from framegraph.wire import tf_message_items, transform_stamped
 
 from ..deps import AppSettings, Graph, require_read, require_write
+from ..metrics import note_write
 from ..schemas import TFMessage, TransformStamped
 from ._common import ERRORS, check_batch, json_response
 from .lookup import _check_wait, _wait_for
@@ -16,13 +17,14 @@ from .lookup import _check_wait, _wait_for
 router = APIRouter(tags=["ros"], responses=ERRORS)
 
 
-def _apply(msg: TFMessage, graph, settings, static: bool) -> dict:
+def _apply(msg: TFMessage, graph, settings, static: bool, request: Request) -> dict:
     check_batch(len(msg.transforms), settings)
     items = tf_message_items(msg.model_dump(), static=static)
     # ROS frames have one parent: a new parent re-parents the child, as tf2 does (and the
     # answer says so)
     moved = reparented(graph, items)
     created = graph.set_transforms(items, reparent=True)
+    note_write(request, items)
     return {"applied": len(items), "created": sum(created), "reparented": moved}
 
 
@@ -51,19 +53,19 @@ def reparented(graph, items: list[dict]) -> list[dict]:
 
 @router.post("/tf", dependencies=[Depends(require_write)],
              summary="A tf2_msgs/TFMessage (rosbridge JSON): time-stamped samples")
-def post_tf(msg: TFMessage, graph: Graph, settings: AppSettings):
-    return json_response(_apply(msg, graph, settings, static=False))
+def post_tf(msg: TFMessage, graph: Graph, settings: AppSettings, request: Request):
+    return json_response(_apply(msg, graph, settings, static=False, request=request))
 
 
 @router.post("/tf_static", dependencies=[Depends(require_write)],
              summary="A tf2_msgs/TFMessage of static transforms")
-def post_tf_static(msg: TFMessage, graph: Graph, settings: AppSettings):
-    return json_response(_apply(msg, graph, settings, static=True))
+def post_tf_static(msg: TFMessage, graph: Graph, settings: AppSettings, request: Request):
+    return json_response(_apply(msg, graph, settings, static=True, request=request))
 
 
 @router.get("/tf", response_model=TransformStamped, dependencies=[Depends(require_read)],
             summary="geometry_msgs/TransformStamped of T_target_source")
-async def get_tf(graph: Graph, settings: AppSettings, target: str = Query(...),
+async def get_tf(request: Request, graph: Graph, settings: AppSettings, target: str = Query(...),
                  source: str = Query(...),
                  time: float | None = Query(None, description=(
                      "Seconds; 0 or omitted: the latest common time (tf2's Time(0))")),
@@ -72,5 +74,5 @@ async def get_tf(graph: Graph, settings: AppSettings, target: str = Query(...),
     if time == 0:
         time = None  # tf2: time 0 means the latest common time
     res = await _wait_for(graph, wait, lambda: graph.lookup(target, source, time),
-                          (target, source))
+                          (target, source), request.app)
     return json_response(transform_stamped(res))
