@@ -130,38 +130,43 @@ def evaluate(plan: Plan, t: int | None, default_ttl: float | None):
     common time of its edges), raising the stale and extrapolation errors."""
     dynamic = plan.dynamic
     now = None
-    for e in dynamic:
-        ttl = e.ttl if e.ttl is not None else default_ttl
-        if ttl is not None:
-            if now is None:
-                now = _monotonic()
-            age = now - e.last_arrival
-            if age > ttl:
-                raise StaleTransformError(
-                    f"edge {e.name} is stale: its last sample arrived {age:.3f} s ago, "
-                    f"longer than its time-to-live of {ttl:g} s", parent=e.parent,
-                    child=e.child, age=age, ttl=ttl)
     exact = True  # whether every dynamic edge has a sample exactly at t
     if t is None:
-        for e in dynamic:
+        first = None
+        for e in dynamic:  # one pass: time-to-live, the latest common time, coverage
+            ttl = e.ttl if e.ttl is not None else default_ttl
+            if ttl is not None:
+                if now is None:
+                    now = _monotonic()
+                _check_age(e, now, ttl)
             stamps = e.history.stamps
             if not stamps:
                 raise _cleared(e)
-            last = stamps[-1]
-            if t is None or last < t:
-                t = last
-        for e in dynamic:
+            last, start = stamps[-1], stamps[0]
+            if t is None:
+                t, first = last, start
+            else:
+                if last != t:
+                    exact = False
+                    if last < t:
+                        t = last
+                if start > first:
+                    first = start
+        if first > t:
+            e = next(e for e in dynamic if e.history.stamps[0] > t)
             h = e.history
-            if h.stamps[0] > t:
-                raise ExtrapolationError(
-                    f"edges on the path {' -> '.join(plan.path)} have no common time: edge "
-                    f"{e.name} has data only from {_s(h.stamps[0])} to {_s(h.stamps[-1])} s, "
-                    f"but another edge ends at {_s(t)} s", parent=e.parent, child=e.child,
-                    time=_s(t), time_ns=t, available=[_s(h.stamps[0]), _s(h.stamps[-1])])
-            if h.stamps[-1] != t:
-                exact = False
+            raise ExtrapolationError(
+                f"edges on the path {' -> '.join(plan.path)} have no common time: edge "
+                f"{e.name} has data only from {_s(h.stamps[0])} to {_s(h.stamps[-1])} s, "
+                f"but another edge ends at {_s(t)} s", parent=e.parent, child=e.child,
+                time=_s(t), time_ns=t, available=[_s(h.stamps[0]), _s(h.stamps[-1])])
     else:
         for e in dynamic:
+            ttl = e.ttl if e.ttl is not None else default_ttl
+            if ttl is not None:
+                if now is None:
+                    now = _monotonic()
+                _check_age(e, now, ttl)
             h = e.history
             stamps = h.stamps
             if not stamps:
@@ -200,6 +205,15 @@ def evaluate(plan: Plan, t: int | None, default_ttl: float | None):
     if len(plan.steps) == 1:
         m = np.array(m)  # (a product is a new array; one step's matrix is shared)
     return m, kind, t
+
+
+def _check_age(e: Edge, now: float, ttl: float) -> None:
+    age = now - e.last_arrival
+    if age > ttl:
+        raise StaleTransformError(
+            f"edge {e.name} is stale: its last sample arrived {age:.3f} s ago, longer than "
+            f"its time-to-live of {ttl:g} s", parent=e.parent, child=e.child, age=age,
+            ttl=ttl)
 
 
 def _s(ns: int) -> float:
