@@ -36,7 +36,9 @@ def build_graph(settings: Settings) -> tuple[FrameGraph, object]:
     graph = FrameGraph(cache_duration=settings.cache_duration, max_samples=settings.max_samples,
                        default_ttl=settings.default_ttl, max_frames=settings.max_frames,
                        max_edges=settings.max_edges)
-    if store is not None:
+    if store is not None and hasattr(store, "attach"):
+        store.attach(graph)  # a shared store: load its snapshot, then follow its stream
+    elif store is not None:
         graph.apply_changes(store.load())
         graph.journal = store
     if settings.demo and len(graph) == 0:
@@ -52,7 +54,9 @@ def create_app(settings: Settings | None = None, *, graph: FrameGraph | None = N
     Parameters
     ----------
     settings : Settings, optional
-        Defaults to ``Settings()``, i.e. the ``FRAMEGRAPH_*`` environment variables.
+        Defaults to ``Settings()``, i.e. the ``FRAMEGRAPH_*`` environment variables (so
+        ``uvicorn --factory api.app:create_app`` works: each worker process of
+        ``framegraph serve --workers N`` builds its app this way).
     graph : FrameGraph, optional
         Serve this graph instead of one loaded from ``settings.store``.
     """

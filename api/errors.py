@@ -34,6 +34,7 @@ STATUS: dict[str, int] = {
     "unauthorized": 401,
     "unavailable": 503,
     "store_error": 503,
+    "write_conflict": 503,
 }
 
 

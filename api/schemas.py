@@ -150,9 +150,11 @@ class BatchOut(BaseModel):
 
 
 class Health(BaseModel):
-    status: Literal["ok"]
+    status: Literal["ok", "degraded"]
     frames: int
     edges: int
+    reason: str | None = Field(None, description="Why a replica of a shared store is "
+                               "degraded (resyncing, waiting for Redis); absent when ok.")
 
 
 class LookupOut(BaseModel):

@@ -21,7 +21,8 @@ class Settings(BaseSettings):
 
     host: str = Field("127.0.0.1", description="Address to bind (loopback unless told otherwise).")
     port: int = Field(8000, ge=0, le=65535, description="TCP port.")
-    store: str = Field("framegraph.db", description="SQLite store file; ':memory:' keeps nothing.")
+    store: str = Field("framegraph.db", description="SQLite store file; ':memory:' keeps "
+                       "nothing; redis://host:port/db a Redis store shared by replicas.")
     token: SecretStr | None = Field(None, description="Bearer token required for every write.")
     read_token: SecretStr | None = Field(
         None, description="Bearer token required for reads too (the write token also reads).")

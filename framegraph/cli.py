@@ -43,9 +43,33 @@ def cmd_serve(args) -> int:
         problems = "; ".join(f"{'.'.join(map(str, e['loc'])) or 'settings'}: {e['msg']}"
                              for e in getattr(exc, "errors", lambda: [])()) or str(exc)
         raise InvalidInputError(f"invalid settings: {problems}") from None
-    app = create_app(settings)
+    from .store.redis_store import is_redis_url
+
+    shared = is_redis_url(settings.store)
     where = "in memory (nothing kept)" if settings.store == ":memory:" else \
-        os.path.abspath(settings.store)
+        settings.store if shared else os.path.abspath(settings.store)
+    workers = args.workers
+    if workers is not None and workers < 1:
+        raise InvalidInputError(f"--workers must be at least 1; got {workers}", field="workers")
+    if workers is not None and workers > 1:
+        if not shared:
+            raise InvalidInputError(
+                f"--workers {workers} needs a shared store (--store redis://host:port/db): "
+                f"with {'no store' if settings.store == ':memory:' else 'an SQLite file'} "
+                "each worker process would hold its own copy of the graph and never see "
+                "the writes the other workers take", field="workers")
+        # each worker builds its app from the environment (api.app:create_app, a factory)
+        for key, value in overrides.items():
+            os.environ[f"FRAMEGRAPH_{key.upper()}"] = "true" if value is True else str(value)
+        from .store.redis_store import RedisStore
+
+        RedisStore(settings.store).close()  # fail here, in one line, if Redis is not there
+        print(f"framegraph: serving on http://{settings.host}:{settings.port} with {workers} "
+              f"worker processes (store: {where}; docs at /docs)", file=sys.stderr, flush=True)
+        uvicorn.run("api.app:create_app", factory=True, workers=workers, host=settings.host,
+                    port=settings.port, log_level=args.log_level, access_log=False)
+        return 0
+    app = create_app(settings)
     print(f"framegraph {app.version}: serving on http://{settings.host}:{settings.port} "
           f"(store: {where}; docs at /docs)", file=sys.stderr, flush=True)
     uvicorn.run(app, host=settings.host, port=settings.port, log_level=args.log_level,
@@ -317,7 +341,10 @@ def build_parser() -> argparse.ArgumentParser:
                        "Settings not given here come from FRAMEGRAPH_* variables.")
     p.add_argument("--host", help="address to bind (default 127.0.0.1)")
     p.add_argument("--port", type=int, help="TCP port (default 8000)")
-    p.add_argument("--store", help="SQLite store file, or :memory: (default framegraph.db)")
+    p.add_argument("--store", help="SQLite store file, :memory:, or redis://host:port/db "
+                   "(a Redis store shared by replicas; default framegraph.db)")
+    p.add_argument("--workers", type=int, help="worker processes sharing the port (more "
+                   "than 1 needs a redis:// store)")
     p.add_argument("--token", help="bearer token required for writes")
     p.add_argument("--demo", action="store_true",
                    help="load the course notes' example frames into an empty store")

@@ -20,6 +20,7 @@ where they fit, so ``except ValueError`` and ``except LookupError`` still work::
     ├── UnauthorizedError                         code "unauthorized"
     ├── ServiceUnavailableError (ConnectionError) code "unavailable"
     └── StoreError                                code "store_error"
+        └── WriteConflictError                    code "write_conflict"
 
 The HTTP layer maps ``code`` to a status in one table, and the Python client rebuilds
 the class from the code with :func:`error_from_code`.
@@ -45,6 +46,7 @@ __all__ = [
     "UnauthorizedError",
     "ServiceUnavailableError",
     "StoreError",
+    "WriteConflictError",
     "error_from_code",
 ]
 
@@ -168,6 +170,14 @@ class StoreError(FrameGraphError):
     code = "store_error"
 
 
+class WriteConflictError(StoreError):
+    """A shared store refused a write validated against an older version of the graph
+    (another replica wrote first); the graph re-validates and retries it, and raises
+    this only when it kept losing (try again)."""
+
+    code = "write_conflict"
+
+
 _BY_CODE: dict[str, type[FrameGraphError]] = {
     cls.code: cls
     for cls in (
@@ -183,6 +193,7 @@ _BY_CODE: dict[str, type[FrameGraphError]] = {
         UnauthorizedError,
         ServiceUnavailableError,
         StoreError,
+        WriteConflictError,
     )
 }
 

@@ -15,6 +15,7 @@ reports how well such loops close.
 from __future__ import annotations
 
 import contextlib
+import functools  # HOOK(redis)
 import math
 import threading
 import time as _time
@@ -40,6 +41,7 @@ from .errors import (
     LimitExceededError,
     NoPathError,
     NotInvertibleError,
+    WriteConflictError,  # HOOK(redis)
 )
 from .history import EdgeHistory, Sample
 from .names import _CACHE as _NAMES  # validated name -> normalized name
@@ -125,6 +127,29 @@ class LookupResult(tuple):
     def __repr__(self) -> str:
         return (f"LookupResult(target={self.target!r}, source={self.source!r}, "
                 f"path={self.path!r}, time={self.time!r}, transform={self.transform!r})")
+
+
+def _retry_conflicts(method):  # HOOK(redis)
+    """Re-validate and retry a write its journal refused as validated against a stale
+    version (another replica of a shared store wrote first): after the journal's
+    ``catch_up()`` (outside the locks) the write runs again on the newer state."""
+    @functools.wraps(method)
+    def retrying(self, *args, **kwargs):
+        for attempt in range(_CONFLICT_RETRIES):
+            try:
+                return method(self, *args, **kwargs)
+            except WriteConflictError:
+                if attempt == _CONFLICT_RETRIES - 1:
+                    raise
+                catch_up = getattr(self.journal, "catch_up", None)
+                if catch_up is not None:
+                    catch_up()
+                if attempt >= 3:  # a hot contest: let the other replicas' writers through
+                    _time.sleep(0.0005 * attempt)
+    return retrying
+
+
+_CONFLICT_RETRIES = 50  # HOOK(redis)
 
 
 class FrameGraph:
@@ -267,6 +292,7 @@ class FrameGraph:
         """Create a frame (True) or replace its kind and description (False)."""
         return self._add_frames([(name, kind, description)])[0]
 
+    @_retry_conflicts  # HOOK(redis)
     def _add_frames(self, frames) -> list[bool]:
         """:meth:`add_frame` for many ``(name, kind, description)`` at once, atomically
         (all are validated before any is written); per frame, whether it is new."""
@@ -294,6 +320,7 @@ class FrameGraph:
             self._commit([AddFrame(name, kind.value, d) for name, kind, d in parsed])
         return created
 
+    @_retry_conflicts  # HOOK(redis)
     def remove_frame(self, name: str) -> None:
         """Remove a frame and every edge touching it."""
         name = normalize_frame_name(name)
@@ -301,6 +328,7 @@ class FrameGraph:
             self._require_frame(name)
             self._commit([RemoveFrame(name)])
 
+    @_retry_conflicts  # HOOK(redis)
     def remove_transform(self, parent: str, child: str) -> None:
         """Remove the edge ``parent -> child`` (its frames stay)."""
         parent, child = normalize_frame_name(parent, "parent"), normalize_frame_name(child, "child")
@@ -401,6 +429,7 @@ class FrameGraph:
                 self._notify()
         return False
 
+    @_retry_conflicts  # HOOK(redis)
     def set_transforms(self, items: Iterable, *, reparent: bool = False) -> list[bool]:
         """Apply many edge updates atomically: all of them, or (on any error) none.
 
@@ -415,11 +444,13 @@ class FrameGraph:
             self._commit(changes)
         return created
 
+    @_retry_conflicts  # HOOK(redis)
     def clear(self) -> None:
         """Remove every frame and edge."""
         with self._write_lock:
             self._commit([RemoveFrame(n) for n in sorted(self._g)])
 
+    @_retry_conflicts  # HOOK(redis)
     def apply_changes(self, changes: list[Change], *, journal: bool = False) -> None:
         """Replay change records (e.g. from a store); ``journal=False`` skips the journal."""
         with self._write_lock:
@@ -429,6 +460,25 @@ class FrameGraph:
                 with self._lock:
                     self._apply(changes)
                 self._notify()
+
+    def apply_replicated(self, changes: list[Change], *, replace: bool = False,
+                         gate: Callable[[], bool] | None = None) -> bool:  # HOOK(redis)
+        """Apply records another replica committed to the shared store (never journaled).
+
+        Runs under the write lock, so it never interleaves with a write's validation and
+        commit; ``gate()``, called under that lock first, may refuse (False: nothing is
+        applied). ``replace`` empties the graph first (a resync from a snapshot).
+        Listeners are told as for any write. Returns whether the records were applied.
+        """
+        with self._write_lock:
+            if gate is not None and not gate():
+                return False
+            with self._lock:
+                if replace:
+                    self._apply([RemoveFrame(n) for n in list(self._g)])
+                self._apply(changes)
+        self._notify()
+        return True
 
     # ------------------------------------------------------------------ lookups
     def lookup(self, target: str, source: str, time: float | None = None) -> LookupResult:

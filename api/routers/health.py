@@ -1,6 +1,6 @@
 from __future__ import annotations
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
 
 from ..deps import Graph
 from ..schemas import Health
@@ -10,5 +10,11 @@ router = APIRouter(tags=["health"])
 
 
 @router.get("/health", response_model=Health, summary="Liveness and graph size")
-async def health(graph: Graph):
-    return json_response({"status": "ok", "frames": len(graph), "edges": graph.edge_count})
+async def health(request: Request, graph: Graph):
+    body = {"status": "ok", "frames": len(graph), "edges": graph.edge_count}
+    check = getattr(request.app.state.store, "health", None)
+    reason = check() if check is not None else None
+    if reason is not None:  # a replica resyncing or waiting for its shared store: still live
+        body["status"] = "degraded"
+        body["reason"] = reason
+    return json_response(body)

@@ -2,7 +2,9 @@
 
 A store is a :class:`~framegraph.changes.Journal` (``write(changes)`` commits a batch as
 one transaction, or raises and commits nothing) that can also ``load()`` the change
-records that rebuild the graph, and ``close()``.
+records that rebuild the graph, and ``close()``. SQLite (:class:`SQLiteStore`) is the
+embedded default; ``redis://host:port/db`` opens a store shared by many replicas
+(:mod:`framegraph.store.redis_store`; redis-py is imported only then).
 """
 
 from __future__ import annotations

@@ -23,9 +23,23 @@ class Store(Protocol):
 
 
 def open_store(location: str) -> Store | None:
-    """The store for a location: ``":memory:"`` keeps nothing (None), anything else a file."""
+    """The store for a location: ``":memory:"`` keeps nothing (None), ``redis://host:port/db``
+    is a Redis store shared by replicas (:class:`~framegraph.store.redis_store.RedisStore`),
+    anything else an SQLite file.
+
+    Examples
+    --------
+    >>> open_store(":memory:") is None
+    True
+    """
     if location in ("", ":memory:"):
         return None
+    from .redis_store import is_redis_url
+
+    if is_redis_url(location):
+        from .redis_store import RedisStore
+
+        return RedisStore(location)
     from .sqlite import SQLiteStore
 
     return SQLiteStore(location)

@@ -1,0 +1,83 @@
+"""The Lua script that commits one write to a Redis store (see :mod:`.redis_store`).
+
+Redis runs a script atomically: nothing else runs between its first and last command, and
+with ``appendfsync always`` its effects are fsync'd to the append-only file before any
+client sees the reply. The script checks the version the writer validated against,
+updates the snapshot keys, bumps the version and appends the change to the stream, or
+(on a stale version) changes nothing.
+
+KEYS: version, frames, descriptions, edges, stamps, ttls, stream.
+ARGV: base version ('' = unconditional), stream maxlen, touch-set prefix, change payload
+(JSON), then the operations, flat:
+
+* ``F name record has_description description``    add or update a frame
+* ``E key parent child record stamp ttl``           set an edge ('' stamp: static)
+* ``R key parent child``                             remove an edge
+* ``X name``                                         remove a frame and its edges
+
+Returns ``{1, new_version}``, or ``{0, current_version}`` when ``base`` is stale.
+"""
+
+WRITE = r"""
+local cur = tonumber(redis.call('GET', KEYS[1]) or '0')
+if ARGV[1] ~= '' and tonumber(ARGV[1]) ~= cur then
+  return {0, cur}
+end
+local tp = ARGV[3]
+local i = 5
+local n = #ARGV
+while i <= n do
+  local op = ARGV[i]
+  if op == 'F' then
+    redis.call('HSET', KEYS[2], ARGV[i+1], ARGV[i+2])
+    if ARGV[i+3] == '1' then redis.call('HSET', KEYS[3], ARGV[i+1], ARGV[i+4]) end
+    i = i + 5
+  elseif op == 'E' then
+    local key, stamp = ARGV[i+1], ARGV[i+5]
+    local newer = true
+    if stamp ~= '' then
+      local old = redis.call('HGET', KEYS[5], key)
+      if old and old ~= '' and tonumber(stamp) < tonumber(old) then newer = false end
+    end
+    if newer then
+      redis.call('HSET', KEYS[4], key, ARGV[i+4])
+      redis.call('HSET', KEYS[5], key, stamp)
+      if stamp == '' then
+        redis.call('HDEL', KEYS[6], key)
+      elseif ARGV[i+6] ~= '' then
+        redis.call('HSET', KEYS[6], key, ARGV[i+6])
+      end
+      redis.call('SADD', tp .. ARGV[i+2], key)
+      redis.call('SADD', tp .. ARGV[i+3], key)
+    end
+    i = i + 7
+  elseif op == 'R' then
+    local key = ARGV[i+1]
+    redis.call('HDEL', KEYS[4], key)
+    redis.call('HDEL', KEYS[5], key)
+    redis.call('HDEL', KEYS[6], key)
+    redis.call('SREM', tp .. ARGV[i+2], key)
+    redis.call('SREM', tp .. ARGV[i+3], key)
+    i = i + 4
+  elseif op == 'X' then
+    local name = ARGV[i+1]
+    for _, key in ipairs(redis.call('SMEMBERS', tp .. name)) do
+      redis.call('HDEL', KEYS[4], key)
+      redis.call('HDEL', KEYS[5], key)
+      redis.call('HDEL', KEYS[6], key)
+      local pc = cjson.decode(key)
+      redis.call('SREM', tp .. pc[1], key)
+      redis.call('SREM', tp .. pc[2], key)
+    end
+    redis.call('DEL', tp .. name)
+    redis.call('HDEL', KEYS[2], name)
+    redis.call('HDEL', KEYS[3], name)
+    i = i + 2
+  else
+    return redis.error_reply('framegraph: unknown operation ' .. tostring(op))
+  end
+end
+local v = redis.call('INCR', KEYS[1])
+redis.call('XADD', KEYS[7], 'MAXLEN', '~', ARGV[2], v .. '-0', 'v', v, 'c', ARGV[4])
+return {1, v}
+"""

@@ -1,0 +1,140 @@
+"""The follower: one thread per replica that applies the writes of the Redis stream.
+
+It reads the stream from the version the graph holds (``XREAD BLOCK``) and applies each
+entry with :meth:`FrameGraph.apply_replicated` under the graph's write lock, in version
+order, skipping the entries this replica wrote itself (already applied). It resyncs from
+a fresh snapshot when
+
+* the next entry is not the next version (the stream was trimmed past its position: a gap),
+* the store went back (a version below the graph's, or a new epoch: the keys were wiped),
+* an entry cannot be read.
+
+While Redis cannot be reached it retries with a growing pause (at most 1 s) and says why
+in :attr:`Follower.problem`, which ``/health`` reports as ``degraded``.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+
+from ..errors import FrameGraphError
+from .records import loads_records
+
+__all__ = ["Follower"]
+
+log = logging.getLogger("framegraph.store")
+
+BLOCK_MS = 1000  # longest XREAD wait; the thread notices stop() within about this
+BATCH = 512  # entries per XREAD
+
+
+class Follower(threading.Thread):
+    """Applies the store's stream to ``graph``; see the module docstring."""
+
+    def __init__(self, store, graph):
+        super().__init__(name="framegraph-follower", daemon=True)
+        self.store = store
+        self.graph = graph
+        self.problem: str | None = None
+        self.resyncs = 0
+        self._stopping = threading.Event()
+        self._conn = None
+
+    def stop(self, timeout: float = 5.0) -> None:
+        self._stopping.set()
+        if self.is_alive() and threading.current_thread() is not self:
+            self.join(timeout)
+        if self._conn is not None:
+            self._conn.close()
+
+    # ------------------------------------------------------------------ the loop
+    def run(self) -> None:
+        errors = self.store._redis_mod.RedisError
+        pause = 0.05
+        resync_reason: str | None = None
+        while not self._stopping.is_set():
+            try:
+                if self._conn is None:
+                    self._conn = self.store.new_connection()
+                    self._conn.ping()
+                    resync_reason = resync_reason or self._check_position()
+                if resync_reason is not None:
+                    self._resync(resync_reason)
+                    resync_reason = None
+                self.problem = None
+                pause = 0.05
+                resync_reason = self._follow()
+            except errors as exc:
+                self.problem = f"waiting for Redis at {self.store.location}: {exc}"
+                log.warning("replica %s", self.problem)
+                if self._conn is not None:
+                    self._conn.close()
+                    self._conn = None
+                self._stopping.wait(pause)
+                pause = min(pause * 2, 1.0)
+            except (FrameGraphError, ValueError, KeyError) as exc:
+                resync_reason = f"an unreadable stream entry ({exc})"
+                self._stopping.wait(pause)
+            except Exception as exc:  # never die: a dead follower is a silent split brain
+                log.exception("replica follower error")
+                resync_reason = f"a follower error ({type(exc).__name__}: {exc})"
+                self._stopping.wait(pause)
+
+    def _check_position(self) -> str | None:
+        """After (re)connecting: why the graph cannot simply follow on, or None."""
+        r, k = self._conn, self.store.keys
+        version, epoch = r.get(k["version"]), r.hget(k["meta"], "epoch")
+        version = int(version or 0)
+        epoch = (epoch or b"").decode()
+        applied = self.store.applied or 0
+        if epoch != self.store.epoch:
+            return "the store was wiped or replaced (a new epoch)"
+        if version < applied:
+            return f"the store went back to version {version} (this replica had {applied})"
+        return None
+
+    def _follow(self) -> str | None:
+        """Apply stream entries until an error or a reason to resync (returned)."""
+        r, k = self._conn, self.store.keys
+        stream = k["stream"]
+        while not self._stopping.is_set():
+            applied = self.store.applied or 0
+            reply = r.xread({stream: f"{applied}-0"}, count=BATCH, block=BLOCK_MS)
+            if self._stopping.is_set():
+                return None
+            entries = reply[0][1] if reply else []
+            if not entries:
+                # nothing new: a stream that lost its entries (deleted) leaves the version
+                # ahead with nothing to read; a version behind is a store that went back
+                version = int(r.get(k["version"]) or 0)
+                if version < applied:
+                    return f"the store went back to version {version} (this replica had " \
+                        f"{applied})"
+                if version > applied and not r.xread({stream: f"{applied}-0"}, count=1):
+                    return f"the stream holds no entry after version {applied}"
+                continue
+            for _id, fields in entries:
+                v = int(fields[b"v"])
+                applied = self.store.applied or 0
+                if v <= applied:
+                    continue  # this replica's own write, applied when it was committed
+                if v != applied + 1:
+                    return f"a stream gap (next entry is version {v}, this replica had " \
+                        f"{applied}; the stream was trimmed past it)"
+                changes = loads_records(fields[b"c"])
+                self.graph.apply_replicated(changes, gate=lambda v=v: self.store._gate_entry(v))
+        return None
+
+    def _resync(self, reason: str) -> None:
+        self.problem = f"resyncing from a fresh snapshot: {reason}"
+        log.warning("replica %s", self.problem)
+        self.store._set_applied(-1)  # every local write conflicts until the snapshot is in
+        while not self._stopping.is_set():
+            version, records, epoch = self.store.snapshot()
+            if self.graph.apply_replicated(
+                    records, replace=True, gate=lambda: self.store._gate_snapshot(version)):
+                break  # (else a local write landed after the snapshot: take another)
+        self.store.epoch = epoch
+        self.resyncs += 1

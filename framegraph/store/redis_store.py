@@ -1,0 +1,315 @@
+"""A store shared by many replicas: Redis (or Valkey), through redis-py.
+
+Location ``redis://host:port/db`` (``rediss://`` for TLS; query options ``prefix`` (key
+prefix, default ``framegraph``) and ``maxlen`` (stream bound, default 100000)).
+
+What Redis holds, under the prefix ``p``:
+
+* ``p:version`` -- the number of writes committed so far;
+* the snapshot: ``p:frames`` (name -> frame record), ``p:descriptions``, ``p:edges``
+  (edge -> record with the newest sample), ``p:stamps``, ``p:ttls`` and one set
+  ``p:touch:<frame>`` of the edges at each frame;
+* ``p:stream`` -- every write, in commit order: stream id ``<version>-0``, fields ``v``
+  (the version) and ``c`` (the change records, JSON), trimmed to about ``maxlen``.
+
+A write (:meth:`RedisStore.write`) is one Lua script (:mod:`._lua`), so it is atomic and
+all or nothing; once the store is attached to a graph it is conditional on the version
+the graph was validated against (:class:`~framegraph.errors.WriteConflictError` when
+another replica wrote first; the graph re-validates and retries). The reply comes after
+Redis executed it; with ``appendfsync always`` after it is fsync'd too.
+
+An attached store (:meth:`RedisStore.attach`) loads a snapshot into the graph and then
+follows the stream (:class:`~framegraph.store.follower.Follower`).
+"""
+
+from __future__ import annotations
+
+import json
+import secrets
+import threading
+import urllib.parse
+
+import numpy as np
+
+from ..changes import AddFrame, Change, RemoveEdge, RemoveFrame, SetEdge
+from ..errors import StoreError, WriteConflictError
+from ._lua import WRITE
+from .records import dumps_records, record_from_dict, record_to_dict
+
+__all__ = ["RedisStore", "is_redis_url"]
+
+APPLICATION = "framegraph"
+SCHEMA_VERSION = 1
+DEFAULT_MAXLEN = 100_000
+CATCH_UP_TIMEOUT = 5.0  # seconds a writer waits for its follower after a conflict
+
+
+def is_redis_url(location: str) -> bool:
+    """Whether ``location`` names a Redis store (``redis://`` or ``rediss://``).
+
+    Examples
+    --------
+    >>> is_redis_url("redis://127.0.0.1:6379/0"), is_redis_url("framegraph.db")
+    (True, False)
+    """
+    return location.startswith(("redis://", "rediss://"))
+
+
+def _edge_key(parent: str, child: str) -> str:
+    return json.dumps([parent, child], separators=(",", ":"), ensure_ascii=False)
+
+
+def _stamp_text(change: SetEdge) -> str:
+    """The sample's stamp as text ('' for a static value): ``stamp_ns`` when records
+    carry it, else ``stamp``."""
+    stamp = getattr(change, "stamp_ns", None)
+    if stamp is None:
+        stamp = getattr(change, "stamp", None)
+    return "" if stamp is None else repr(stamp)
+
+
+class RedisStore:
+    """A framegraph store in Redis, shared by every replica that opens the same URL.
+
+    Parameters
+    ----------
+    url : str
+        ``redis://host:port/db``, optionally ``?prefix=...&maxlen=...``.
+
+    Raises :class:`~framegraph.errors.StoreError`, naming the URL, when Redis cannot be
+    reached or its keys are not a framegraph store of a schema this version reads.
+
+    Examples
+    --------
+    >>> store = RedisStore("redis://127.0.0.1:6379/0")  # doctest: +SKIP
+    >>> store.write([AddFrame("world", "spatial")])     # doctest: +SKIP
+    >>> store.load()                                     # doctest: +SKIP
+    [AddFrame(name='world', kind='spatial', description=None)]
+    """
+
+    applies_writes = False  # the graph applies its own writes (see attach)
+
+    def __init__(self, url: str):
+        try:
+            import redis
+            from redis.backoff import NoBackoff
+            from redis.retry import Retry
+        except ImportError:  # pragma: no cover - redis is a dependency
+            raise StoreError("the redis store needs the redis package: pip install "
+                             "'redis[hiredis]'") from None
+        self._redis_mod = redis
+        parts = urllib.parse.urlsplit(url)
+        query = urllib.parse.parse_qs(parts.query)
+        self.prefix = query.pop("prefix", ["framegraph"])[-1]
+        try:
+            self.maxlen = int(query.pop("maxlen", [str(DEFAULT_MAXLEN)])[-1])
+            if self.maxlen < 1:
+                raise ValueError
+        except ValueError:
+            raise StoreError(f"store {url}: maxlen must be a positive integer",
+                             path=url) from None
+        rest = urllib.parse.urlencode(query, doseq=True)
+        self.url = urllib.parse.urlunsplit(parts._replace(query=rest))
+        self.location = url
+        self._conn_args = dict(socket_timeout=10.0, socket_connect_timeout=3.0,
+                               retry=Retry(NoBackoff(), 0), health_check_interval=0)
+        try:
+            # one command retried on a lost connection could commit a write twice: never
+            self._r = redis.Redis.from_url(self.url, **self._conn_args)
+        except (ValueError, redis.RedisError) as exc:
+            raise StoreError(f"store {url} is not a usable Redis URL: {exc}", path=url) from None
+        p = self.prefix
+        self.keys = {name: f"{p}:{name}" for name in (
+            "meta", "version", "frames", "descriptions", "edges", "stamps", "ttls", "stream")}
+        self.touch_prefix = f"{p}:touch:"
+        self._write_keys = [self.keys[k] for k in (
+            "version", "frames", "descriptions", "edges", "stamps", "ttls", "stream")]
+        self._script = self._r.register_script(WRITE)
+        self.epoch = self._check_or_create()
+        # the store version the attached graph reflects (None: not attached, writes are
+        # unconditional); read and changed only under the graph's write lock
+        self._applied: int | None = None
+        self._seen = threading.Condition()
+        self._conflict_version = 0
+        self.follower = None
+        self.graph = None
+
+    # ------------------------------------------------------------------ set-up
+    def _error(self, exc, doing: str) -> StoreError:
+        return StoreError(f"could not {doing} Redis store {self.location}: {exc}",
+                          path=self.location)
+
+    def _check_or_create(self) -> str:
+        r = self._r
+        try:
+            r.hsetnx(self.keys["meta"], "application", APPLICATION)
+            r.hsetnx(self.keys["meta"], "schema_version", str(SCHEMA_VERSION))
+            r.hsetnx(self.keys["meta"], "epoch", secrets.token_hex(8))
+            meta = {k.decode(): v.decode() for k, v in r.hgetall(self.keys["meta"]).items()}
+        except self._redis_mod.RedisError as exc:
+            raise self._error(exc, "open") from None
+        if meta.get("application") != APPLICATION:
+            raise StoreError(f"store {self.location}: key {self.keys['meta']} is not a "
+                             f"framegraph store (application {meta.get('application')!r})",
+                             path=self.location)
+        try:
+            version = int(meta.get("schema_version", "0"))
+        except ValueError:
+            raise StoreError(f"store {self.location} has an unreadable schema version "
+                             f"{meta.get('schema_version')!r}", path=self.location) from None
+        if version != SCHEMA_VERSION:
+            raise StoreError(f"store {self.location} has schema version {version}; this "
+                             f"framegraph reads {SCHEMA_VERSION}", path=self.location,
+                             schema_version=version)
+        return meta["epoch"]
+
+    # ------------------------------------------------------------------ journal
+    def _operations(self, changes: list[Change]) -> list[str]:
+        ops: list[str] = []
+        for c in changes:
+            if isinstance(c, AddFrame):
+                rec = record_to_dict(c)
+                desc = rec.pop("description", None)
+                ops += ["F", c.name, json.dumps(rec), "0" if desc is None else "1",
+                        "" if desc is None else desc]
+            elif isinstance(c, SetEdge):
+                rec = record_to_dict(c)
+                ttl = rec.pop("ttl", None)
+                stamp = _stamp_text(c)
+                ops += ["E", _edge_key(c.parent, c.child), c.parent, c.child,
+                        json.dumps(rec, allow_nan=False), stamp,
+                        "" if ttl is None or not stamp else repr(float(ttl))]
+            elif isinstance(c, RemoveEdge):
+                ops += ["R", _edge_key(c.parent, c.child), c.parent, c.child]
+            elif isinstance(c, RemoveFrame):
+                ops += ["X", c.name]
+            else:
+                raise StoreError(f"the Redis store cannot record a {type(c).__name__}")
+        return ops
+
+    def write(self, changes: list[Change]) -> None:
+        """Commit ``changes`` as one transaction, or raise and commit nothing.
+
+        Attached to a graph, the write is conditional on the version the graph holds
+        (the caller holds the graph's write lock): :class:`WriteConflictError` when
+        another replica wrote first. A :class:`StoreError` after the script was sent
+        (a lost connection) leaves its outcome unknown; the follower applies it if it
+        was committed.
+        """
+        if not changes:
+            return
+        args = ["" if self._applied is None else str(self._applied), str(self.maxlen),
+                self.touch_prefix, dumps_records(changes), *self._operations(changes)]
+        try:
+            ok, version = self._script(keys=self._write_keys, args=args)
+        except self._redis_mod.RedisError as exc:
+            raise StoreError(f"could not write to Redis store {self.location}: {exc}; the "
+                             "write was not acknowledged", path=self.location) from None
+        if not ok:
+            with self._seen:
+                self._conflict_version = max(self._conflict_version, int(version))
+            raise WriteConflictError(
+                f"another replica wrote to {self.location} first (version {version}, this "
+                f"replica holds {self._applied})", version=int(version))
+        if self._applied is not None:
+            self._set_applied(int(version))  # the graph applies it on return
+
+    def _set_applied(self, version: int) -> None:
+        with self._seen:
+            self._applied = version
+            self._seen.notify_all()
+
+    def _gate_entry(self, version: int) -> bool:
+        """Under the graph's write lock: whether stream entry ``version`` is still to be
+        applied (not this replica's own write); if so, it counts as applied."""
+        if self._applied is not None and version <= self._applied:
+            return False
+        self._set_applied(version)
+        return True
+
+    def _gate_snapshot(self, version: int) -> bool:
+        """Under the graph's write lock: whether a snapshot of ``version`` is not older
+        than a write this replica committed meanwhile; if so, it counts as applied."""
+        if self._applied is not None and self._applied > version:
+            return False
+        self._set_applied(version)
+        return True
+
+    def catch_up(self, timeout: float = CATCH_UP_TIMEOUT) -> None:
+        """Wait (outside the graph's locks) until the follower applied every write up to
+        the version the last conflict reported."""
+        with self._seen:
+            self._seen.wait_for(lambda: self._applied is None
+                                or self._applied >= self._conflict_version, timeout)
+
+    @property
+    def applied(self) -> int | None:
+        """The store version the attached graph reflects (None before :meth:`attach`)."""
+        return self._applied
+
+    # ------------------------------------------------------------------ snapshots
+    def snapshot(self) -> tuple[int, list[Change], str]:
+        """``(version, records, epoch)``: one consistent state (a MULTI/EXEC of reads)."""
+        k = self.keys
+        try:
+            pipe = self._r.pipeline(transaction=True)
+            pipe.get(k["version"]).hgetall(k["frames"]).hgetall(k["descriptions"])
+            pipe.hgetall(k["edges"]).hgetall(k["ttls"]).hget(k["meta"], "epoch")
+            version, frames, descs, edges, ttls, epoch = pipe.execute()
+        except self._redis_mod.RedisError as exc:
+            raise self._error(exc, "read") from None
+        out: list[Change] = []
+        for name in sorted(frames):
+            rec = json.loads(frames[name])
+            desc = descs.get(name)
+            rec["description"] = None if desc is None else desc.decode()
+            out.append(record_from_dict(rec))
+        for key in sorted(edges):
+            rec = json.loads(edges[key])
+            ttl = ttls.get(key)
+            rec["ttl"] = None if ttl is None else float(ttl)
+            c = record_from_dict(rec)
+            if not (isinstance(c.matrix, np.ndarray) and c.matrix.shape in ((4, 4), (3, 4))):
+                raise StoreError(f"store {self.location} holds an unreadable transform for "
+                                 f"edge {c.parent} -> {c.child}", path=self.location)
+            out.append(c)
+        return int(version or 0), out, (epoch or b"").decode()
+
+    def load(self) -> list[Change]:
+        """The records that rebuild the stored graph: frames first, then edges."""
+        return self.snapshot()[1]
+
+    def version(self) -> int:
+        """The number of writes committed to the store."""
+        try:
+            return int(self._r.get(self.keys["version"]) or 0)
+        except self._redis_mod.RedisError as exc:
+            raise self._error(exc, "read") from None
+
+    # ------------------------------------------------------------------ replication
+    def attach(self, graph) -> None:
+        """Load the snapshot into ``graph`` (replacing what it holds), become its journal
+        and follow the stream in a thread, so writes of other replicas reach it."""
+        from .follower import Follower
+
+        version, records, epoch = self.snapshot()
+        graph.apply_replicated(records, replace=True, gate=lambda: self._gate_snapshot(version))
+        self.epoch = epoch
+        self.graph = graph
+        graph.journal = self
+        self.follower = Follower(self, graph)
+        self.follower.start()
+
+    def new_connection(self):
+        """A separate Redis client (the follower's blocking reads use their own)."""
+        return self._redis_mod.Redis.from_url(self.url, **self._conn_args)
+
+    def health(self) -> str | None:
+        """None when the replica is in step with the store, else why it is not."""
+        return None if self.follower is None else self.follower.problem
+
+    def close(self) -> None:
+        """Stop following and release the connections."""
+        if self.follower is not None:
+            self.follower.stop()
+        self._r.close()
