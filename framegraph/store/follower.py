@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import logging
 import threading
-import time
 
 from ..errors import FrameGraphError
 from .records import loads_records
@@ -134,7 +133,7 @@ class Follower(threading.Thread):
         while not self._stopping.is_set():
             version, records, epoch = self.store.snapshot()
             if self.graph.apply_replicated(
-                    records, replace=True, gate=lambda: self.store._gate_snapshot(version)):
+                    records, replace=True, gate=lambda v=version: self.store._gate_snapshot(v)):
                 break  # (else a local write landed after the snapshot: take another)
         self.store.epoch = epoch
         self.resyncs += 1
