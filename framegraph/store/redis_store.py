@@ -198,6 +198,10 @@ class RedisStore:
         """
         if not changes:
             return
+        for c in changes:
+            if not isinstance(c, (AddFrame, SetEdge, RemoveEdge, RemoveFrame)):
+                raise StoreError(f"the Redis store cannot record a {type(c).__name__}; "
+                                 "nothing was written", path=self.location)
         args = ["" if self._applied is None else str(self._applied), str(self.maxlen),
                 self.touch_prefix, dumps_records(changes), *self._operations(changes)]
         try:
