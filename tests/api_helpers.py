@@ -147,7 +147,8 @@ def server_process(tmp_path: Path, *, store: str | Path | None = None,
     is terminated (killed after a timeout) when the block ends, however it ends; a test
     may kill it itself first (SIGKILL for durability tests).
     """
-    store = Path(store) if store is not None else Path(tmp_path) / "framegraph.db"
+    # (a redis:// URL stays a string: Path() would fold its '//')
+    store = str(store) if store is not None else str(Path(tmp_path) / "framegraph.db")
     demo = bool(settings.pop("demo", False))
     env = {k: v for k, v in os.environ.items() if not k.startswith("FRAMEGRAPH_")}
     env.update({f"FRAMEGRAPH_{k.upper()}": _env_value(v) for k, v in settings.items()})
