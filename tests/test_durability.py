@@ -5,7 +5,9 @@
 answer; another thread SIGKILLs the server while writes are in flight. After a restart
 on the same file the graph must be exactly the acknowledged state, or that state plus the
 one write that was in flight at the kill, applied whole (so a batch is all there or not
-at all). The kill/restart cycle is repeated a few times.
+at all). The kill/restart cycle is repeated a few times. The same test runs on the SQLite store
+and on a Redis store (a real redis-server with ``appendfsync always`` that stays up while
+the server, one replica of it, is killed).
 
 (b) A corrupt, truncated or foreign store file, or one written by a newer schema, makes
 the service exit non-zero with one line on stderr that names the file (no traceback).
@@ -68,7 +70,7 @@ def _stop(proc: subprocess.Popen) -> None:
         proc.wait(timeout=30)
 
 
-def _server(store: Path, logs: Path):
+def _server(store: Path | str, logs: Path):
     """The real server on ``store``: ``(proc, base_url)`` once /health answers."""
     return server_process(logs, store=store)
 
@@ -322,8 +324,26 @@ def _stream(client: httpx.Client, state: State, work: Workload, proc: subprocess
             timer.join(timeout=10)
 
 
-def test_acknowledged_writes_survive_sigkill(tmp_path):
-    store = tmp_path / "s.db"
+@pytest.fixture(params=["sqlite", "redis"])
+def store_location(request, tmp_path):
+    """The store the server runs on: an SQLite file, or a real redis-server (AOF with
+    ``appendfsync always``) that stays up while the server is killed and restarted."""
+    if request.param == "sqlite":
+        yield tmp_path / "s.db"
+        return
+    from redis_helpers import RedisServer, require_redis_server
+
+    require_redis_server()
+    server = RedisServer(tmp_path / "redis")
+    server.start()
+    try:
+        yield server.url
+    finally:
+        server.stop()
+
+
+def test_acknowledged_writes_survive_sigkill(tmp_path, store_location):
+    store = store_location
     state = State()
     inflight: Op | None = None
     work = Workload(seed=20240611)
