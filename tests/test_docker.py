@@ -282,6 +282,79 @@ def test_compose_healthcheck_is_the_images():
     assert test[0] == "CMD" and test[1:] == _health_command(), test
 
 
+# ----------------------------------------------------------------------------- scale-out compose
+def _scale() -> dict:
+    return yaml.safe_load((REPO / "docker-compose.scale.yml").read_text())
+
+
+def _scale_replicas() -> dict[str, dict]:
+    return {name: svc for name, svc in _scale()["services"].items()
+            if name.startswith("replica")}
+
+
+def test_scale_redis_is_durable_with_a_volume():
+    compose = _scale()
+    redis = compose["services"]["redis"]
+    assert redis["image"].split(":")[0] in ("redis", "valkey/valkey")
+    cmd = redis["command"]
+    assert cmd[0] in ("redis-server", "valkey-server")
+    flags = dict(zip(cmd[1::2], cmd[2::2], strict=False))
+    assert flags["--appendonly"] == "yes" and flags["--appendfsync"] == "always"
+    (volume,) = redis["volumes"]
+    source, target = volume.split(":")[:2]
+    assert source in compose["volumes"] and target == "/data"
+    assert redis["healthcheck"]["test"][:2] == ["CMD", "redis-cli"]
+    assert redis["restart"] == "unless-stopped"
+
+
+def test_scale_has_three_replicas_on_the_shared_store():
+    replicas = _scale_replicas()
+    assert len(replicas) == 3
+    for name, svc in replicas.items():
+        env = svc["environment"]
+        url = urlsplit(env["FRAMEGRAPH_STORE"])
+        assert url.scheme == "redis" and url.hostname == "redis", (name, url)
+        assert url.port == 6379 and url.path in ("/0", "")
+        assert Settings(store=env["FRAMEGRAPH_STORE"]).store == env["FRAMEGRAPH_STORE"]
+        assert svc["build"] == "." and svc["restart"] == "unless-stopped"
+        assert svc["depends_on"]["redis"]["condition"] == "service_healthy"
+        assert svc["healthcheck"]["test"][1:] == _health_command(), name
+        assert "ports" not in svc, f"{name}: only the balancer is published"
+
+
+def test_scale_balancer_config_names_every_replica():
+    compose = _scale()
+    balancer = compose["services"]["balancer"]
+    assert balancer["image"].startswith("haproxy:")
+    (mount,) = balancer["volumes"]
+    source, target = mount.split(":")[:2]
+    config = (REPO / source).resolve()
+    assert config.is_file() and target == "/usr/local/etc/haproxy/haproxy.cfg"
+    text = config.read_text()
+    servers = re.findall(r"^\s*server\s+(\S+)\s+([\w.-]+):(\d+)", text, re.M)
+    assert {host for _, host, _ in servers} == set(_scale_replicas())
+    assert {port for _, _, port in servers} == {str(_serve_args().port)}
+    health = re.search(r"option httpchk GET (\S+)", text)
+    assert health and health.group(1) == urlsplit(_health_url(_health_command())).path
+    assert re.search(r"default-server .*\bcheck\b", text)
+    assert re.search(r"^\s*bind :(\d+)", text, re.M).group(1) == "8000"
+    assert balancer["ports"] == ["127.0.0.1:8000:8000"]
+    for name in _scale_replicas():
+        assert balancer["depends_on"][name]["condition"] == "service_healthy"
+    assert "/health" in " ".join(balancer["healthcheck"]["test"])
+
+
+def test_scale_balancer_config_is_valid_for_haproxy(tmp_path):
+    import shutil
+
+    haproxy = shutil.which("haproxy")
+    if haproxy is None:
+        pytest.skip("haproxy is not installed")
+    r = subprocess.run([haproxy, "-c", "-f", str(REPO / "deploy" / "haproxy.cfg")],
+                       capture_output=True, text=True, timeout=30)
+    assert r.returncode == 0, r.stdout + r.stderr
+
+
 def test_env_example():
     text = (REPO / ".env.example").read_text()
     lines = [line.strip() for line in text.splitlines()]
