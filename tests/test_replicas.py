@@ -382,3 +382,63 @@ def test_workers_need_a_shared_store(tmp_path):
     assert "redis://" in r.stderr and "SQLite" in r.stderr, r.stderr
     assert "Traceback" not in r.stderr
 
+
+
+# ----------------------------------------------------------------------------- --workers
+def _spawned_workers(pid: int) -> list[int]:
+    out = []
+    for child in Path(f"/proc/{pid}/task/{pid}/children").read_text().split():
+        cmdline = Path(f"/proc/{child}/cmdline").read_bytes().replace(b"\0", b" ")
+        if b"spawn_main" in cmdline:
+            out.append(int(child))
+    return out
+
+
+def test_serve_with_two_workers_shares_the_store(tmp_path, redis_server):
+    """Two worker processes on one port: a write taken by one worker is read from the
+    other (each is paused in turn, so the other must answer)."""
+    import subprocess
+    import sys
+
+    from api_helpers import REPO, _die_with_parent, _stop, _wait_healthy, free_port
+
+    port = free_port()
+    log = tmp_path / "workers.log"
+    env = {k: v for k, v in os.environ.items() if not k.startswith("FRAMEGRAPH_")}
+    env["PYTHONPATH"] = str(REPO)
+    with open(log, "wb") as out:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "framegraph", "serve", "--workers", "2", "--store",
+             redis_server.url, "--host", "127.0.0.1", "--port", str(port),
+             "--log-level", "warning"], cwd=REPO, env=env, stdout=out,
+            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent)
+    url = f"http://127.0.0.1:{port}"
+    try:
+        assert _wait_healthy(proc, url, log), log.read_text()
+        deadline = time.monotonic() + 30
+        while len(workers := _spawned_workers(proc.pid)) < 2:
+            assert time.monotonic() < deadline, log.read_text()
+            time.sleep(0.1)
+        assert len(workers) == 2
+        for i, (stopped, _running) in enumerate([workers, workers[::-1]]):
+            os.kill(stopped, signal.SIGSTOP)
+            try:
+                with httpx.Client(base_url=url, timeout=10.0) as c:  # the running worker
+                    assert _put(c, "world", f"via{i}", float(i)).status_code == 201
+            finally:
+                os.kill(stopped, signal.SIGCONT)
+        for i, (stopped, running) in enumerate([workers[::-1], workers]):
+            # now the other worker answers: it must have the write the first one took
+            os.kill(stopped, signal.SIGSTOP)
+            try:
+                deadline = time.monotonic() + CONVERGE_TIMEOUT
+                while True:
+                    with httpx.Client(base_url=url, timeout=10.0) as c:
+                        if _edge_x(c, "world", f"via{i}") == float(i):
+                            break
+                    assert time.monotonic() < deadline, f"worker {running} never saw via{i}"
+                    time.sleep(0.05)
+            finally:
+                os.kill(stopped, signal.SIGCONT)
+    finally:
+        _stop(proc)
