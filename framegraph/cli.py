@@ -266,9 +266,14 @@ def _write_calibration(edges, frames, fmt: str) -> str:
 def _local_graph(store_path: str):
     from .graph import FrameGraph
     from .store import SQLiteStore
+    from .store.redis_store import RedisStore, is_redis_url
 
-    store = SQLiteStore(store_path)
     graph = FrameGraph()
+    if is_redis_url(store_path):
+        store = RedisStore(store_path)
+        store.attach(graph)  # as one more replica: conditional writes on the shared store
+        return graph, store
+    store = SQLiteStore(store_path)
     graph.apply_changes(store.load())
     graph.journal = store
     return graph, store
@@ -379,14 +384,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("load", help="load static frames from a calibration file (YAML/JSON)")
     p.add_argument("file")
-    p.add_argument("--store", help="write to this store file instead of a running service")
+    p.add_argument("--store", help="write to this store (a file or redis://host:port/db) "
+                   "instead of a running service")
     _remote(p)
     p.set_defaults(func=cmd_load)
 
     p = sub.add_parser("dump", help="write the static frames as a calibration file")
     p.add_argument("--format", choices=["yaml", "json"], default="yaml")
     p.add_argument("-o", "--output", help="file to write (default: standard output)")
-    p.add_argument("--store", help="read this store file instead of a running service")
+    p.add_argument("--store", help="read this store (a file or redis://host:port/db) "
+                   "instead of a running service")
     _remote(p)
     p.set_defaults(func=cmd_dump)
     return parser

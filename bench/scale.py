@@ -1,0 +1,428 @@
+"""Scale-out benchmark: worker processes and replicas sharing one Redis store.
+
+Run from the repository root (needs redis-server and redis-benchmark; haproxy for the
+balancer figures)::
+
+    .venv/bin/python bench/scale.py                 # about a minute and a half
+    .venv/bin/python bench/scale.py --seconds 2     # quicker
+
+It starts a real redis-server (temporary directory, ``--appendonly yes --appendfsync
+always``) and real ``python -m framegraph serve`` processes on it, all on 127.0.0.1:
+
+1. **Lookups over HTTP**: ``GET /lookup?target=A&source=E`` (a 4-edge static path) with
+   ``--conc`` keep-alive connections for ``--seconds``, against ``serve --workers 1`` and
+   ``--workers 2`` (target: 2 workers >= 1.6x one), and against three replicas behind
+   HAProxy (``deploy/haproxy.cfg``'s settings, servers on loopback) when haproxy is
+   installed. The load generator (a minimal asyncio HTTP/1.1 client) shares the machine.
+2. **Durable writes**: ``PUT /transforms`` (a new sample of a dynamic edge per request)
+   from 1 and 50 concurrent clients to one replica, and to three replicas (the clients
+   spread over them), against bare ``SET`` of ``redis-benchmark`` on the same Redis
+   (``-c 1`` and ``-c 50``); and the store alone (:meth:`RedisStore.write` from 1 and 50
+   threads, unconditional, no graph) to show where the time goes. Target: >= 50% of the
+   bare figure.
+3. **Change propagation** between replicas: a ``GET /lookup?...&wait=`` waiting on
+   replica B for a frame that a ``PUT`` on replica A creates; the time from A's answer
+   (the ack) to B's answer, p50 / p99. And in one process, two graphs on two store
+   connections: from the return of a write on one to the listener call on the other.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import os
+import shutil
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+# bench/ holds http.py, which would shadow the standard library's http package
+_BENCH = Path(__file__).resolve().parent
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _BENCH]
+ROOT = _BENCH.parent
+sys.path.insert(0, str(ROOT))
+
+import httpx  # noqa: E402
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+# ----------------------------------------------------------------------------- processes
+class Procs:
+    """Processes started by the bench, all stopped at the end."""
+
+    def __init__(self, tmp: Path):
+        self.tmp, self.procs = tmp, []
+
+    def start(self, cmd: list[str], name: str, env=None) -> subprocess.Popen:
+        log = open(self.tmp / f"{name}.log", "wb")  # noqa: SIM115
+        p = subprocess.Popen(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
+                             stdin=subprocess.DEVNULL, env=env)
+        log.close()
+        self.procs.append(p)
+        return p
+
+    def stop(self, p: subprocess.Popen) -> None:
+        if p.poll() is None:
+            p.terminate()
+            try:
+                p.wait(10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(10)
+
+    def close(self) -> None:
+        for p in reversed(self.procs):
+            self.stop(p)
+
+
+def wait_http(url: str, timeout: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        with contextlib.suppress(httpx.TransportError):
+            if httpx.get(url, timeout=1.0).status_code == 200:
+                return
+        time.sleep(0.1)
+    raise TimeoutError(url)
+
+
+def start_redis(procs: Procs) -> int:
+    port = free_port()
+    d = procs.tmp / "redis"
+    d.mkdir()
+    procs.start(["redis-server", "--port", str(port), "--bind", "127.0.0.1", "--dir", str(d),
+                 "--appendonly", "yes", "--appendfsync", "always", "--save", ""], "redis")
+    import redis
+
+    deadline = time.monotonic() + 30
+    while True:
+        with contextlib.suppress(redis.RedisError):
+            if redis.Redis(port=port).ping():
+                return port
+        if time.monotonic() > deadline:
+            raise TimeoutError("redis-server")
+        time.sleep(0.05)
+
+
+def start_serve(procs: Procs, store: str, workers: int = 1, name: str = "serve") -> tuple:
+    port = free_port()
+    env = {k: v for k, v in os.environ.items() if not k.startswith("FRAMEGRAPH_")}
+    env["PYTHONPATH"] = str(ROOT)
+    env["OPENBLAS_NUM_THREADS"] = "1"
+    cmd = [sys.executable, "-m", "framegraph", "serve", "--store", store, "--port", str(port),
+           "--log-level", "warning", "--workers", str(workers)]
+    p = procs.start(cmd, name, env)
+    url = f"http://127.0.0.1:{port}"
+    wait_http(f"{url}/health")
+    time.sleep(1.0 if workers > 1 else 0.2)  # (every worker up, not just the first)
+    return p, port, url
+
+
+def start_haproxy(procs: Procs, ports: list[int]) -> int | None:
+    binary = shutil.which("haproxy")
+    if binary is None:
+        return None
+    port = free_port()
+    cfg = procs.tmp / "haproxy.cfg"
+    servers = "\n".join(f"    server replica{i} 127.0.0.1:{p} check inter 2s"
+                        for i, p in enumerate(ports, 1))
+    cfg.write_text(f"""global
+    maxconn 4000
+defaults
+    mode http
+    option http-keep-alive
+    timeout connect 3s
+    timeout client 60s
+    timeout server 60s
+frontend framegraph
+    bind 127.0.0.1:{port}
+    default_backend replicas
+backend replicas
+    balance roundrobin
+    option httpchk GET /health
+{servers}
+""")
+    procs.start([binary, "-f", str(cfg)], "haproxy")
+    wait_http(f"http://127.0.0.1:{port}/health")
+    return port
+
+
+# ----------------------------------------------------------------------------- load
+async def _worker(port: int, request: bytes, stop_at: float, counts: list, lat: list):
+    reader, writer = await asyncio.open_connection("127.0.0.1", port)
+    try:
+        while time.perf_counter() < stop_at:
+            t0 = time.perf_counter()
+            writer.write(request)
+            head = await reader.readuntil(b"\r\n\r\n")
+            low = head.lower()
+            i = low.index(b"content-length:") + 15
+            n = int(low[i:low.index(b"\r\n", i)])
+            await reader.readexactly(n)
+            if not head.startswith(b"HTTP/1.1 2"):
+                raise RuntimeError(head[:200])
+            lat.append(time.perf_counter() - t0)
+            counts[0] += 1
+    finally:
+        writer.close()
+
+
+def load(port: int, requests: list[bytes], seconds: float) -> dict:
+    """Each connection sends its request in a loop for ``seconds``."""
+    counts, lat = [0], []
+
+    async def run():
+        stop_at = time.perf_counter() + seconds
+        await asyncio.gather(*(_worker(port, r, stop_at, counts, lat) for r in requests))
+
+    t0 = time.perf_counter()
+    asyncio.run(run())
+    dt = time.perf_counter() - t0
+    lat.sort()
+    return {"rps": counts[0] / dt, "p50": lat[len(lat) // 2] * 1e3,
+            "p99": lat[int(0.99 * (len(lat) - 1))] * 1e3}
+
+
+def get_request(path: str) -> bytes:
+    return f"GET {path} HTTP/1.1\r\nHost: bench\r\n\r\n".encode()
+
+
+def put_request(child: str, i: int) -> bytes:
+    body = (f'{{"parent":"odom","child":"{child}","translation":[{i},0,0],'
+            f'"rotation":{{"rpy":[0,0,0]}},"stamp":{1000 + i}}}').encode()
+    return (f"PUT /transforms HTTP/1.1\r\nHost: bench\r\nContent-Type: application/json\r\n"
+            f"Content-Length: {len(body)}\r\n\r\n").encode() + body
+
+
+async def _writer(port: int, child: str, stop_at: float, counts: list, lat: list):
+    reader, writer = await asyncio.open_connection("127.0.0.1", port)
+    i = 0
+    try:
+        while time.perf_counter() < stop_at:
+            i += 1
+            t0 = time.perf_counter()
+            writer.write(put_request(child, i))
+            head = await reader.readuntil(b"\r\n\r\n")
+            low = head.lower()
+            k = low.index(b"content-length:") + 15
+            await reader.readexactly(int(low[k:low.index(b"\r\n", k)]))
+            if not head.startswith(b"HTTP/1.1 2"):
+                raise RuntimeError(head[:300])
+            lat.append(time.perf_counter() - t0)
+            counts[0] += 1
+    finally:
+        writer.close()
+
+
+def write_load(ports: list[int], clients: int, seconds: float, tag: str) -> dict:
+    counts, lat = [0], []
+
+    async def run():
+        stop_at = time.perf_counter() + seconds
+        await asyncio.gather(*(_writer(ports[j % len(ports)], f"{tag}{j}", stop_at, counts,
+                                       lat) for j in range(clients)))
+
+    t0 = time.perf_counter()
+    asyncio.run(run())
+    dt = time.perf_counter() - t0
+    lat.sort()
+    return {"rps": counts[0] / dt, "p50": lat[len(lat) // 2] * 1e3,
+            "p99": lat[int(0.99 * (len(lat) - 1))] * 1e3}
+
+
+def redis_benchmark(port: int, clients: int, n: int) -> float:
+    out = subprocess.run(["redis-benchmark", "-p", str(port), "-t", "set", "-c", str(clients),
+                          "-n", str(n), "-q", "--csv"], capture_output=True, text=True,
+                         timeout=300).stdout
+    line = [ln for ln in out.splitlines() if ln.startswith('"SET"')][0]
+    return float(line.split(",")[1].strip('"'))
+
+
+def store_writes(url: str, threads: int, seconds: float) -> float:
+    from framegraph.changes import SetEdge
+    from framegraph.store import open_store
+    from framegraph.transform import Transform
+
+    m = Transform.from_translation([1, 2, 3]).matrix
+    stores = [open_store(url) for _ in range(threads)]
+    counts = [0] * threads
+    stop_at = time.perf_counter() + seconds
+
+    def run(j):
+        i = 0
+        while time.perf_counter() < stop_at:
+            i += 1
+            stores[j].write([SetEdge("odom", f"st{j}", m, "rigid", 1000.0 + i)])
+            counts[j] += 1
+
+    t0 = time.perf_counter()
+    ts = [threading.Thread(target=run, args=(j,)) for j in range(threads)]
+    for t in ts:
+        t.start()
+    for t in ts:
+        t.join()
+    dt = time.perf_counter() - t0
+    for s in stores:
+        s.close()
+    return sum(counts) / dt
+
+
+# ----------------------------------------------------------------------------- propagation
+def http_propagation(url_a: str, url_b: str, n: int) -> dict:
+    lags = []
+    with httpx.Client(base_url=url_a, timeout=30) as a, \
+            httpx.Client(base_url=url_b, timeout=30) as b:
+        for i in range(n):
+            child = f"prop{os.getpid()}/{i}"
+            box = {}
+
+            def waiter(child=child, box=box):
+                r = b.get("/lookup", params={"target": "odom", "source": child, "wait": 10})
+                box["t"] = time.perf_counter()
+                box["r"] = r
+
+            t = threading.Thread(target=waiter)
+            t.start()
+            time.sleep(0.01)  # the lookup is waiting
+            r = a.put("/transforms", json={"parent": "odom", "child": child, "translation":
+                                           [1, 0, 0], "rotation": {"rpy": [0, 0, 0]}})
+            acked = time.perf_counter()
+            t.join()
+            assert r.status_code == 201 and box["r"].status_code == 200, box["r"].text
+            lags.append(box["t"] - acked)
+    lags.sort()
+    return {"p50": statistics.median(lags) * 1e3, "p99": lags[int(0.99 * (len(lags) - 1))] * 1e3}
+
+
+def inprocess_propagation(url: str, n: int) -> dict:
+    from framegraph.graph import FrameGraph
+    from framegraph.store import open_store
+    from framegraph.transform import Transform
+
+    sa, sb = open_store(url), open_store(url)
+    ga, gb = FrameGraph(), FrameGraph()
+    sa.attach(ga)
+    sb.attach(gb)
+    seen = threading.Event()
+    when = [0.0]
+
+    def listener(_version):
+        when[0] = time.perf_counter()
+        seen.set()
+
+    gb.subscribe(listener)
+    lags = []
+    T = Transform.from_translation([1, 0, 0])
+    for i in range(n):
+        seen.clear()
+        ga.set_transform("odom", "inproc", T, 5000.0 + i)
+        acked = time.perf_counter()
+        if not seen.wait(10):
+            raise TimeoutError("propagation")
+        lags.append(max(when[0] - acked, 0.0))  # (0: the other graph had it first)
+    sa.close()
+    sb.close()
+    lags.sort()
+    return {"p50": statistics.median(lags) * 1e3, "p99": lags[int(0.99 * (len(lags) - 1))] * 1e3}
+
+
+# ----------------------------------------------------------------------------- main
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--seconds", type=float, default=4.0, help="per throughput run")
+    p.add_argument("--conc", type=int, default=32, help="lookup connections")
+    p.add_argument("--propagation", type=int, default=200, help="propagation samples")
+    args = p.parse_args()
+    for tool in ("redis-server", "redis-benchmark"):
+        if shutil.which(tool) is None:
+            print(f"{tool} is not installed (apt-get install redis-server redis-tools)")
+            return 1
+    tmp = Path(tempfile.mkdtemp(prefix="fg-scale-"))
+    procs = Procs(tmp)
+    rows = []
+    try:
+        rport = start_redis(procs)
+        store = f"redis://127.0.0.1:{rport}/0"
+        print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} "
+              "(shared with other jobs); redis-server with appendfsync always", flush=True)
+        # the 4-edge static path of the demo
+        seed, _, seed_url = start_serve(procs, store, 1, "seed")
+        with httpx.Client(base_url=seed_url) as c:
+            for a, b in zip("ABCD", "BCDE", strict=True):
+                c.put("/transforms", json={"parent": a, "child": b, "translation": [1, 0, 0],
+                                           "rotation": {"rpy": [0, 0, 0.3]}}).raise_for_status()
+        procs.stop(seed)
+        lookup = [get_request("/lookup?target=A&source=E")] * args.conc
+
+        results = {}
+        for workers in (1, 2):
+            proc, port, _url = start_serve(procs, store, workers, f"w{workers}")
+            load(port, lookup[:4], 0.5)  # warm-up
+            results[workers] = load(port, lookup, args.seconds)
+            procs.stop(proc)
+            r = results[workers]
+            rows.append((f"lookups, serve --workers {workers}", f"{r['rps']:,.0f}/s",
+                         f"p50 {r['p50']:.1f} ms, p99 {r['p99']:.1f} ms"))
+            print(rows[-1], flush=True)
+        ratio = results[2]["rps"] / results[1]["rps"]
+        rows.append(("lookups, 2 workers / 1 worker", f"{ratio:.2f}x",
+                     "target >= 1.6x: " + ("ok" if ratio >= 1.6 else "MISSED")))
+        print(rows[-1], flush=True)
+
+        reps = [start_serve(procs, store, 1, f"replica{i}") for i in range(3)]
+        hport = start_haproxy(procs, [r[1] for r in reps])
+        if hport is None:
+            rows.append(("lookups, 3 replicas behind haproxy", "n/a", "haproxy not installed"))
+        else:
+            load(hport, lookup[:4], 0.5)
+            r = load(hport, lookup, args.seconds)
+            rows.append(("lookups, 3 replicas behind haproxy", f"{r['rps']:,.0f}/s",
+                         f"p50 {r['p50']:.1f} ms, p99 {r['p99']:.1f} ms"))
+        print(rows[-1], flush=True)
+
+        for clients in (1, 50):
+            bare = redis_benchmark(rport, clients, 20000 if clients == 1 else 100000)
+            one = write_load([reps[0][1]], clients, args.seconds, f"one{clients}_")
+            three = write_load([r[1] for r in reps], clients, args.seconds, f"three{clients}_")
+            st = store_writes(store, clients, args.seconds)
+            rows.append((f"bare redis SET, {clients} client(s)", f"{bare:,.0f}/s", ""))
+            rows.append((f"PUT /transforms, {clients} client(s), 1 replica",
+                         f"{one['rps']:,.0f}/s", f"{one['rps'] / bare:.0%} of bare; "
+                         f"p50 {one['p50']:.1f} ms, p99 {one['p99']:.1f} ms"))
+            rows.append((f"PUT /transforms, {clients} client(s), 3 replicas",
+                         f"{three['rps']:,.0f}/s", f"{three['rps'] / bare:.0%} of bare; "
+                         f"p50 {three['p50']:.1f} ms, p99 {three['p99']:.1f} ms"))
+            rows.append((f"RedisStore.write, {clients} thread(s), no graph", f"{st:,.0f}/s",
+                         f"{st / bare:.0%} of bare"))
+            for row in rows[-4:]:
+                print(row, flush=True)
+
+        r = http_propagation(reps[0][2], reps[1][2], args.propagation)
+        rows.append(("propagation A ack -> B wait answers (HTTP)", f"p50 {r['p50']:.2f} ms",
+                     f"p99 {r['p99']:.2f} ms"))
+        print(rows[-1], flush=True)
+        r = inprocess_propagation(store, args.propagation)
+        rows.append(("propagation write -> other graph's listener (in process)",
+                     f"p50 {r['p50']:.2f} ms", f"p99 {r['p99']:.2f} ms"))
+        print(rows[-1], flush=True)
+    finally:
+        procs.close()
+        shutil.rmtree(tmp, ignore_errors=True)
+    print("\n| measurement | figure | notes |\n|---|---|---|")
+    for row in rows:
+        print("| " + " | ".join(row) + " |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
