@@ -6,9 +6,11 @@ client sees the reply. The script checks the version the writer validated agains
 updates the snapshot keys, bumps the version and appends the change to the stream, or
 (on a stale version) changes nothing.
 
-KEYS: version, frames, descriptions, edges, stamps, ttls, stream.
+KEYS: version, frames, descriptions, edges, stamps, ttls, stream, token.
 ARGV: base version ('' = unconditional), stream maxlen, touch-set prefix, change payload
-(JSON), then the operations, flat:
+(JSON), the write's random token (kept in KEYS[8] and the entry's ``w`` field, so a
+replica can tell that the entry of a version is the one it applied), then the
+operations, flat:
 
 * ``F name record has_description description``    add or update a frame
 * ``E key parent child record stamp ttl``           set an edge ('' stamp: static)
@@ -24,7 +26,7 @@ if ARGV[1] ~= '' and tonumber(ARGV[1]) ~= cur then
   return {0, cur}
 end
 local tp = ARGV[3]
-local i = 5
+local i = 6
 local n = #ARGV
 while i <= n do
   local op = ARGV[i]
@@ -78,6 +80,8 @@ while i <= n do
   end
 end
 local v = redis.call('INCR', KEYS[1])
-redis.call('XADD', KEYS[7], 'MAXLEN', '~', ARGV[2], v .. '-0', 'v', v, 'c', ARGV[4])
+redis.call('XADD', KEYS[7], 'MAXLEN', '~', ARGV[2], v .. '-0', 'v', v, 'w', ARGV[5],
+           'c', ARGV[4])
+redis.call('SET', KEYS[8], ARGV[5])
 return {1, v}
 """

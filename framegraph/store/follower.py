@@ -41,6 +41,10 @@ class Follower(threading.Thread):
         self._stopping = threading.Event()
         self._conn = None
 
+    @property
+    def stopping(self) -> bool:
+        return self._stopping.is_set()
+
     def stop(self, timeout: float = 5.0) -> None:
         self._stopping.set()
         if self.is_alive() and threading.current_thread() is not self:
@@ -92,6 +96,14 @@ class Follower(threading.Thread):
             return "the store was wiped or replaced (a new epoch)"
         if version < applied:
             return f"the store went back to version {version} (this replica had {applied})"
+        if applied > 0 and self.store.token:
+            # the entry of the version this replica holds must be the write it applied
+            # (a store that lost writes, e.g. without appendfsync always, and took new ones
+            # since, reuses their versions)
+            entry = r.xrange(k["stream"], f"{applied}-0", f"{applied}-0")
+            if entry and entry[0][1].get(b"w", b"").decode() != self.store.token:
+                return f"the store's write at version {applied} is not the one this " \
+                    "replica applied (it lost writes)"
         return None
 
     def _follow(self) -> str | None:
@@ -123,7 +135,9 @@ class Follower(threading.Thread):
                     return f"a stream gap (next entry is version {v}, this replica had " \
                         f"{applied}; the stream was trimmed past it)"
                 changes = loads_records(fields[b"c"])
-                self.graph.apply_replicated(changes, gate=lambda v=v: self.store._gate_entry(v))
+                token = fields.get(b"w", b"").decode()
+                self.graph.apply_replicated(
+                    changes, gate=lambda v=v, t=token: self.store._gate_entry(v, t))
         return None
 
     def _resync(self, reason: str) -> None:
@@ -131,9 +145,9 @@ class Follower(threading.Thread):
         log.warning("replica %s", self.problem)
         self.store._set_applied(-1)  # every local write conflicts until the snapshot is in
         while not self._stopping.is_set():
-            version, records, epoch = self.store.snapshot()
-            if self.graph.apply_replicated(
-                    records, replace=True, gate=lambda v=version: self.store._gate_snapshot(v)):
+            version, records, epoch, token = self.store.snapshot()
+            if self.graph.apply_replicated(records, replace=True, gate=lambda v=version, t=token:
+                                           self.store._gate_snapshot(v, t)):
                 break  # (else a local write landed after the snapshot: take another)
         self.store.epoch = epoch
         self.resyncs += 1

@@ -41,7 +41,7 @@ __all__ = ["RedisStore", "is_redis_url"]
 APPLICATION = "framegraph"
 SCHEMA_VERSION = 1
 DEFAULT_MAXLEN = 100_000
-CATCH_UP_TIMEOUT = 5.0  # seconds a writer waits for its follower after a conflict
+CATCH_UP_TIMEOUT = 2.0  # seconds a writer waits for its follower after a conflict
 
 
 def is_redis_url(location: str) -> bool:
@@ -120,15 +120,17 @@ class RedisStore:
             raise StoreError(f"store {url} is not a usable Redis URL: {exc}", path=url) from None
         p = self.prefix
         self.keys = {name: f"{p}:{name}" for name in (
-            "meta", "version", "frames", "descriptions", "edges", "stamps", "ttls", "stream")}
+            "meta", "version", "frames", "descriptions", "edges", "stamps", "ttls", "stream",
+            "token")}
         self.touch_prefix = f"{p}:touch:"
         self._write_keys = [self.keys[k] for k in (
-            "version", "frames", "descriptions", "edges", "stamps", "ttls", "stream")]
+            "version", "frames", "descriptions", "edges", "stamps", "ttls", "stream", "token")]
         self._script = self._r.register_script(WRITE)
         self.epoch = self._check_or_create()
         # the store version the attached graph reflects (None: not attached, writes are
         # unconditional); read and changed only under the graph's write lock
         self._applied: int | None = None
+        self.token = ""  # the token of the write at version _applied ('' unknown)
         self._seen = threading.Condition()
         self._conflict_version = 0
         self.follower = None
@@ -202,8 +204,9 @@ class RedisStore:
             if not isinstance(c, (AddFrame, SetEdge, RemoveEdge, RemoveFrame)):
                 raise StoreError(f"the Redis store cannot record a {type(c).__name__}; "
                                  "nothing was written", path=self.location)
+        token = secrets.token_hex(8)
         args = ["" if self._applied is None else str(self._applied), str(self.maxlen),
-                self.touch_prefix, dumps_records(changes), *self._operations(changes)]
+                self.touch_prefix, dumps_records(changes), token, *self._operations(changes)]
         try:
             ok, version = self._script(keys=self._write_keys, args=args)
         except self._redis_mod.RedisError as exc:
@@ -216,27 +219,28 @@ class RedisStore:
                 f"another replica wrote to {self.location} first (version {version}, this "
                 f"replica holds {self._applied})", version=int(version))
         if self._applied is not None:
-            self._set_applied(int(version))  # the graph applies it on return
+            self._set_applied(int(version), token)  # the graph applies it on return
 
-    def _set_applied(self, version: int) -> None:
+    def _set_applied(self, version: int, token: str = "") -> None:
         with self._seen:
             self._applied = version
+            self.token = token
             self._seen.notify_all()
 
-    def _gate_entry(self, version: int) -> bool:
+    def _gate_entry(self, version: int, token: str) -> bool:
         """Under the graph's write lock: whether stream entry ``version`` is still to be
         applied (not this replica's own write); if so, it counts as applied."""
         if self._applied is not None and version <= self._applied:
             return False
-        self._set_applied(version)
+        self._set_applied(version, token)
         return True
 
-    def _gate_snapshot(self, version: int) -> bool:
+    def _gate_snapshot(self, version: int, token: str) -> bool:
         """Under the graph's write lock: whether a snapshot of ``version`` is not older
         than a write this replica committed meanwhile; if so, it counts as applied."""
         if self._applied is not None and self._applied > version:
             return False
-        self._set_applied(version)
+        self._set_applied(version, token)
         return True
 
     def catch_up(self, timeout: float = CATCH_UP_TIMEOUT) -> None:
@@ -252,14 +256,16 @@ class RedisStore:
         return self._applied
 
     # ------------------------------------------------------------------ snapshots
-    def snapshot(self) -> tuple[int, list[Change], str]:
-        """``(version, records, epoch)``: one consistent state (a MULTI/EXEC of reads)."""
+    def snapshot(self) -> tuple[int, list[Change], str, str]:
+        """``(version, records, epoch, token)``: one consistent state (a MULTI/EXEC of
+        reads); ``token`` is that of the write at ``version``."""
         k = self.keys
         try:
             pipe = self._r.pipeline(transaction=True)
             pipe.get(k["version"]).hgetall(k["frames"]).hgetall(k["descriptions"])
             pipe.hgetall(k["edges"]).hgetall(k["ttls"]).hget(k["meta"], "epoch")
-            version, frames, descs, edges, ttls, epoch = pipe.execute()
+            pipe.get(k["token"])
+            version, frames, descs, edges, ttls, epoch, token = pipe.execute()
         except self._redis_mod.RedisError as exc:
             raise self._error(exc, "read") from None
         out: list[Change] = []
@@ -277,7 +283,7 @@ class RedisStore:
                 raise StoreError(f"store {self.location} holds an unreadable transform for "
                                  f"edge {c.parent} -> {c.child}", path=self.location)
             out.append(c)
-        return int(version or 0), out, (epoch or b"").decode()
+        return int(version or 0), out, (epoch or b"").decode(), (token or b"").decode()
 
     def load(self) -> list[Change]:
         """The records that rebuild the stored graph: frames first, then edges."""
@@ -296,8 +302,9 @@ class RedisStore:
         and follow the stream in a thread, so writes of other replicas reach it."""
         from .follower import Follower
 
-        version, records, epoch = self.snapshot()
-        graph.apply_replicated(records, replace=True, gate=lambda: self._gate_snapshot(version))
+        version, records, epoch, token = self.snapshot()
+        graph.apply_replicated(records, replace=True,
+                               gate=lambda: self._gate_snapshot(version, token))
         self.epoch = epoch
         self.graph = graph
         graph.journal = self
@@ -310,7 +317,12 @@ class RedisStore:
 
     def health(self) -> str | None:
         """None when the replica is in step with the store, else why it is not."""
-        return None if self.follower is None else self.follower.problem
+        f = self.follower
+        if f is None:
+            return None
+        if not f.is_alive() and not f.stopping:
+            return "the replica's follower thread stopped: restart this replica"
+        return f.problem
 
     def close(self) -> None:
         """Stop following and release the connections."""
