@@ -43,11 +43,11 @@ def cmd_serve(args) -> int:
         problems = "; ".join(f"{'.'.join(map(str, e['loc'])) or 'settings'}: {e['msg']}"
                              for e in getattr(exc, "errors", lambda: [])()) or str(exc)
         raise InvalidInputError(f"invalid settings: {problems}") from None
-    from .store.redis_store import is_redis_url
+    from .store.redis_store import _redacted, is_redis_url
 
     shared = is_redis_url(settings.store)
     where = "in memory (nothing kept)" if settings.store == ":memory:" else \
-        settings.store if shared else os.path.abspath(settings.store)
+        _redacted(settings.store) if shared else os.path.abspath(settings.store)
     workers = args.workers
     if workers is not None and workers < 1:
         raise InvalidInputError(f"--workers must be at least 1; got {workers}", field="workers")

@@ -55,6 +55,22 @@ def is_redis_url(location: str) -> bool:
     return location.startswith(("redis://", "rediss://"))
 
 
+def _redacted(url: str) -> str:
+    """``url`` without its password (``redis://:***@host``).
+
+    Examples
+    --------
+    >>> _redacted("redis://:s3cret@db:6379/0"), _redacted("redis://db:6379/0")
+    ('redis://:***@db:6379/0', 'redis://db:6379/0')
+    """
+    parts = urllib.parse.urlsplit(url)
+    if parts.password is None:
+        return url
+    user = parts.username or ""
+    host = parts.netloc.rpartition("@")[2]
+    return urllib.parse.urlunsplit(parts._replace(netloc=f"{user}:***@{host}"))
+
+
 def _edge_key(parent: str, child: str) -> str:
     return json.dumps([parent, child], separators=(",", ":"), ensure_ascii=False)
 
@@ -106,18 +122,19 @@ class RedisStore:
             if self.maxlen < 1:
                 raise ValueError
         except ValueError:
-            raise StoreError(f"store {url}: maxlen must be a positive integer",
-                             path=url) from None
+            raise StoreError(f"store {_redacted(url)}: maxlen must be a positive integer",
+                             path=_redacted(url)) from None
         rest = urllib.parse.urlencode(query, doseq=True)
         self.url = urllib.parse.urlunsplit(parts._replace(query=rest))
-        self.location = url
+        self.location = _redacted(url)  # for messages (and /health): never the password
         self._conn_args = dict(socket_timeout=10.0, socket_connect_timeout=3.0,
                                retry=Retry(NoBackoff(), 0), health_check_interval=0)
         try:
             # one command retried on a lost connection could commit a write twice: never
             self._r = redis.Redis.from_url(self.url, **self._conn_args)
         except (ValueError, redis.RedisError) as exc:
-            raise StoreError(f"store {url} is not a usable Redis URL: {exc}", path=url) from None
+            raise StoreError(f"store {self.location} is not a usable Redis URL: {exc}",
+                             path=self.location) from None
         p = self.prefix
         self.keys = {name: f"{p}:{name}" for name in (
             "meta", "version", "frames", "descriptions", "edges", "stamps", "ttls", "stream",
