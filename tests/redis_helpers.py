@@ -37,12 +37,13 @@ def require_redis_server() -> str:
 class RedisServer:
     """One redis-server process on ``port`` with its data in ``directory``; restartable."""
 
-    def __init__(self, directory: Path, port: int | None = None):
+    def __init__(self, directory: Path, port: int | None = None, *, durable: bool = True):
         self.directory = Path(directory)
         self.directory.mkdir(parents=True, exist_ok=True)
         self.port = port or free_port()
         self.proc: subprocess.Popen | None = None
         self.starts = 0
+        self.durable = durable  # False: no append-only file (only an explicit SAVE keeps)
 
     @property
     def url(self) -> str:
@@ -54,7 +55,8 @@ class RedisServer:
         log = open(self.directory / f"redis-{self.starts}.log", "wb")  # noqa: SIM115
         self.proc = subprocess.Popen(
             [binary, "--port", str(self.port), "--bind", "127.0.0.1", "--dir",
-             str(self.directory), "--appendonly", "yes", "--appendfsync", "always",
+             str(self.directory), "--appendonly", "yes" if self.durable else "no",
+             "--appendfsync", "always",
              "--save", "", "--protected-mode", "no", "--daemonize", "no"],
             stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
             preexec_fn=_die_with_parent)

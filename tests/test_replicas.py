@@ -442,3 +442,46 @@ def test_serve_with_two_workers_shares_the_store(tmp_path, redis_server):
                 os.kill(stopped, signal.SIGCONT)
     finally:
         _stop(proc)
+
+
+# ----------------------------------------------------------------------------- lost writes
+def test_a_store_that_lost_writes_makes_a_replica_resync(tmp_path):
+    """Redis without its append-only file comes back from an older dump and takes new
+    writes under the versions a paused replica had applied: the replica notices (the
+    entry of its version is not the write it applied) and resyncs to the store's state."""
+    require_redis_server()
+    server = RedisServer(tmp_path / "redis", durable=False)
+    server.start()
+    try:
+        with replicas(tmp_path, server.url, n=1) as rs:
+            (c,) = rs.clients
+            for i in range(2):
+                assert _put(c, "world", f"kept{i}", float(i)).status_code == 201
+            server.client().save()  # the dump the restart comes back from
+            for i in range(2):
+                assert _put(c, "world", f"lost{i}", float(i)).status_code == 201
+            os.kill(rs.procs[0].pid, signal.SIGSTOP)
+            try:
+                server.kill()
+                server.start()
+                from framegraph.graph import FrameGraph
+                from framegraph.store import open_store
+                from framegraph.transform import Transform
+
+                other = open_store(server.url)  # another replica writes meanwhile
+                g = FrameGraph()
+                other.attach(g)
+                for i in range(3):
+                    g.set_transform("world", f"new{i}", Transform.from_translation([i, 0, 0]))
+                other.close()
+            finally:
+                os.kill(rs.procs[0].pid, signal.SIGCONT)
+
+            def check(state: State):
+                assert sorted(c for _, c in state.edges) == \
+                    ["kept0", "kept1", "new0", "new1", "new2"]
+
+            converge([c], check)
+            assert "lost writes" in rs.logs(0), rs.logs(0)[-2000:]
+    finally:
+        server.stop()
