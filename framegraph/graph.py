@@ -19,7 +19,7 @@ import functools  # HOOK(redis)
 import math
 import threading
 import time as _time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator  # HOOK(redis): Iterator
 from dataclasses import dataclass
 from enum import StrEnum
 from operator import itemgetter as _itemgetter
@@ -135,6 +135,8 @@ def _retry_conflicts(method):  # HOOK(redis)
     ``catch_up()`` (outside the locks) the write runs again on the newer state."""
     @functools.wraps(method)
     def retrying(self, *args, **kwargs):
+        # a generator of items is read once: keep its items for the retries
+        args = tuple(list(a) if isinstance(a, Iterator) else a for a in args)
         for attempt in range(_CONFLICT_RETRIES):
             try:
                 return method(self, *args, **kwargs)

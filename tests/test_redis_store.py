@@ -1,0 +1,157 @@
+"""The Redis store's replication inside one process: graphs attached to a real
+redis-server (``appendfsync always``), each with its own connection and follower thread.
+
+Conditional writes: a write validated against a version another writer has already
+moved past is refused by Redis, and the graph re-validates and retries it on the newer
+state (the other write is not lost, the retried one is not doubled).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+from redis_helpers import RedisServer, require_redis_server
+
+from framegraph.changes import AddFrame, SetEdge
+from framegraph.errors import InvalidInputError, LimitExceededError
+from framegraph.graph import FrameGraph
+from framegraph.store import open_store
+from framegraph.store.follower import Follower
+from framegraph.store.redis_store import RedisStore
+from framegraph.transform import Transform
+
+BOUND = 20.0  # seconds any wait may take (a bound, not an assertion)
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    require_redis_server()
+    s = RedisServer(tmp_path_factory.mktemp("redis"))
+    s.start()
+    try:
+        yield s
+    finally:
+        s.stop()
+
+
+_n = iter(range(10**6))
+
+
+@pytest.fixture
+def url(server):
+    return f"{server.url}?prefix=r{next(_n)}"
+
+
+@pytest.fixture
+def attached(url):
+    made = []
+
+    def make(**kwargs):
+        store = open_store(url)
+        graph = FrameGraph(**kwargs)
+        store.attach(graph)
+        made.append(store)
+        return graph, store
+
+    yield make
+    for s in made:
+        s.close()
+
+
+def wait_until(predicate):
+    deadline = time.monotonic() + BOUND
+    while not predicate():
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.002)
+
+
+def T(x):
+    return Transform.from_translation([x, 0, 0])
+
+
+def test_a_stale_write_is_refused_then_revalidated_and_retried(attached, url):
+    a, sa = attached()
+    b, sb = attached()
+    a.set_transform("world", "x", T(1))
+    wait_until(lambda: "x" in b)
+    sb.follower.stop()  # b falls behind: it does not see the next write...
+    other = RedisStore(url)
+    other.write([AddFrame("y", "spatial"), SetEdge("world", "y", T(2).matrix, "rigid")])
+    other.close()
+    assert "y" not in b
+    moved_to = other_version(url)
+
+    def resume():  # ...until a new follower takes over
+        time.sleep(0.3)
+        sb.follower = Follower(sb, b)
+        sb.follower.start()
+
+    threading.Thread(target=resume).start()
+    items = ((p, c, T(3)) for p, c in [("world", "y"), ("world", "z")])  # a generator
+    assert b.set_transforms(items) == [False, True]  # validated on the state with y
+    assert sb._conflict_version == moved_to  # (b's first attempt was refused)
+    wait_until(lambda: "z" in a and a.edge("world", "y").transform == T(3))
+    for g in (a, b):
+        assert sorted(f.name for f in g.frames()) == ["world", "x", "y", "z"]
+        np.testing.assert_array_equal(g.lookup("world", "y").matrix, T(3).matrix)
+    assert sa.applied == sb.applied == other_version(url)
+
+
+def other_version(url):
+    s = RedisStore(url)
+    try:
+        return s.version()
+    finally:
+        s.close()
+
+
+def test_a_limit_is_checked_against_every_replicas_writes(attached):
+    a, _ = attached(max_edges=3)
+    b, _ = attached(max_edges=3)
+    a.set_transforms([("w", "a1", T(1)), ("w", "a2", T(2))])
+    b.set_transform("w", "b1", T(3))  # the third edge: b validated on a's two
+    wait_until(lambda: a.edge_count == 3)
+    for g in (a, b):
+        with pytest.raises(LimitExceededError):
+            g.set_transform("w", "c", T(4))
+    assert sorted(e.child for e in a.edges()) == sorted(e.child for e in b.edges())
+
+
+def test_refused_writes_change_nothing_anywhere(attached, url):
+    a, sa = attached()
+    b, _ = attached()
+    a.set_transform("world", "robot", T(1))
+    before = other_version(url)
+    with pytest.raises(InvalidInputError):
+        a.set_transforms([("world", "cam", T(2)), ("robot", "robot", T(3))])
+    assert other_version(url) == before == sa.applied
+    wait_until(lambda: "robot" in b)
+    assert "cam" not in a and "cam" not in b
+
+
+def test_listeners_fire_for_replicated_writes_in_order(attached):
+    a, _ = attached()
+    b, _ = attached()
+    seen = []
+    b.subscribe(lambda v: seen.append(v))
+    for i in range(20):
+        a.set_transform("world", "arm", T(i), i / 10)
+    wait_until(lambda: "arm" in b and b.edge("world", "arm").samples == 20)
+    assert seen == sorted(seen) and len(seen) >= 20
+    np.testing.assert_array_equal(b.lookup("world", "arm", 1.9).matrix, T(19).matrix)
+    assert b.lookup("world", "arm", 0.95).matrix[0, 3] == pytest.approx(9.5)
+
+
+def test_a_snapshot_resync_replaces_the_graph(attached, url):
+    a, sa = attached()
+    a.set_transform("world", "keep", T(1))
+    b, sb = attached()
+    b.apply_changes([AddFrame("stray", "spatial")])  # local only: not in the store
+    assert "stray" in b
+    sb.follower.stop()
+    sb.follower = Follower(sb, b)
+    sb.follower._resync("a test")  # what a gap does
+    assert "stray" not in b and "keep" in b and sb.applied == sa.applied
