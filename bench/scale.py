@@ -391,7 +391,7 @@ def main() -> int:
         print(rows[-1], flush=True)
 
         for clients in (1, 50):
-            bare = redis_benchmark(rport, clients, 20000 if clients == 1 else 100000)
+            bare = redis_benchmark(rport, clients, 3000 if clients == 1 else 30000)
             one = write_load([reps[0][1]], clients, args.seconds, f"one{clients}_")
             three = write_load([r[1] for r in reps], clients, args.seconds, f"three{clients}_")
             st = store_writes(store, clients, args.seconds)
