@@ -16,7 +16,7 @@ import pytest
 from redis_helpers import RedisServer, require_redis_server
 
 from framegraph.changes import AddFrame, SetEdge
-from framegraph.errors import InvalidInputError, LimitExceededError
+from framegraph.errors import InvalidInputError, LimitExceededError, StoreError
 from framegraph.graph import FrameGraph
 from framegraph.store import open_store
 from framegraph.store.follower import Follower
@@ -155,3 +155,16 @@ def test_a_snapshot_resync_replaces_the_graph(attached, url):
     sb.follower = Follower(sb, b)
     sb.follower._resync("a test")  # what a gap does
     assert "stray" not in b and "keep" in b and sb.applied == sa.applied
+
+
+def test_a_tampered_store_refuses_writes_and_changes_nothing(url):
+    store = RedisStore(url)
+    try:
+        store.write([AddFrame("a", "spatial")])
+        store._r.set(store.keys["version"], 0)  # the version key reset behind our back
+        before = store.load()
+        with pytest.raises(StoreError, match="past version 0"):
+            store.write([AddFrame("b", "spatial"), AddFrame("a", "spatial", "changed")])
+        assert store.load() == before
+    finally:
+        store.close()

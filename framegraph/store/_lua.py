@@ -17,13 +17,20 @@ operations, flat:
 * ``R key parent child``                             remove an edge
 * ``X name``                                         remove a frame and its edges
 
-Returns ``{1, new_version}``, or ``{0, current_version}`` when ``base`` is stale.
+Returns ``{1, new_version}``, ``{0, current_version}`` when ``base`` is stale, or
+``{-1, current_version}`` when the stream holds an entry past the version (the keys were
+changed behind framegraph's back); in both refusals nothing was written. Every check
+comes before the first write, since Redis does not roll a script back.
 """
 
 WRITE = r"""
 local cur = tonumber(redis.call('GET', KEYS[1]) or '0')
 if ARGV[1] ~= '' and tonumber(ARGV[1]) ~= cur then
   return {0, cur}
+end
+local top = redis.call('XREVRANGE', KEYS[7], '+', '-', 'COUNT', 1)[1]
+if top and tonumber((string.gsub(top[1], '-.*', ''))) > cur then
+  return {-1, cur}  -- the stream is ahead of the version: keys were tampered with
 end
 local tp = ARGV[3]
 local i = 6

@@ -229,6 +229,10 @@ class RedisStore:
         except self._redis_mod.RedisError as exc:
             raise StoreError(f"could not write to Redis store {self.location}: {exc}; the "
                              "write was not acknowledged", path=self.location) from None
+        if ok == -1:
+            raise StoreError(f"Redis store {self.location}: the stream {self.keys['stream']} "
+                             f"holds entries past version {version} (its keys were changed "
+                             "outside framegraph); nothing was written", path=self.location)
         if not ok:
             with self._seen:
                 self._conflict_version = max(self._conflict_version, int(version))
