@@ -10,6 +10,7 @@ embedded default; ``redis://host:port/db`` opens a store shared by many replicas
 from __future__ import annotations
 
 from .base import Store, open_store
+from .redis_store import RedisStore  # (redis-py itself is imported when one is opened)
 from .sqlite import SCHEMA_VERSION, SQLiteStore
 
-__all__ = ["Store", "SQLiteStore", "open_store", "SCHEMA_VERSION"]
+__all__ = ["Store", "SQLiteStore", "RedisStore", "open_store", "SCHEMA_VERSION"]
