@@ -259,22 +259,32 @@ def test_concurrent_writers_on_different_replicas_serialize(tmp_path, redis_serv
 
 
 # ----------------------------------------------------------------------------- SIGKILL
-def _stream_until(client, state: State, work: Workload, stop: threading.Event):
-    """Write until ``stop`` or a failure; returns (acked ops, the op in flight or None)."""
+def _stream_until(client, state: State, work: Workload, kill, seed: int):
+    """Write until a write fails; once 10 writes are acknowledged, ``kill()`` fires from
+    a timer thread a random moment later. Returns (acked ops, the op in flight or None)."""
     acked: list[Op] = []
+    timer = None
     deadline = time.monotonic() + 60.0
-    while not stop.is_set() and time.monotonic() < deadline:
-        op = work.next(state)
-        try:
-            r = client.request(op.method, op.url, json=op.body)
-        except httpx.TransportError:
-            return acked, op
-        if r.status_code in (503,):
-            return acked, op
-        assert 200 <= r.status_code < 300, f"{op} was refused with {r.status_code}: {r.text}"
-        op.apply(state)
-        acked.append(op)
-    return acked, None
+    try:
+        while time.monotonic() < deadline:
+            if timer is None and len(acked) >= 10:
+                timer = threading.Timer(random.Random(seed).uniform(0.05, 0.5), kill)
+                timer.start()
+            op = work.next(state)
+            try:
+                r = client.request(op.method, op.url, json=op.body)
+            except httpx.TransportError:
+                return acked, op
+            if r.status_code == 503:
+                return acked, op
+            assert 200 <= r.status_code < 300, \
+                f"{op} was refused with {r.status_code}: {r.text}"
+            op.apply(state)
+            acked.append(op)
+        return acked, None
+    finally:
+        if timer is not None:
+            timer.join()
 
 
 def test_kill_a_replica_mid_stream(tmp_path, redis_server):
@@ -291,16 +301,14 @@ def test_kill_a_replica_mid_stream(tmp_path, redis_server):
 
         t = threading.Thread(target=reader)
         t.start()
-        timer = threading.Timer(random.Random(5).uniform(0.4, 0.9), rs.kill, args=(0,))
-        timer.start()
         try:
-            acked, inflight = _stream_until(rs.clients[0], state, work, stop)
+            acked, inflight = _stream_until(rs.clients[0], state, work,
+                                            lambda: rs.kill(0), seed=5)
         finally:
-            timer.join()
             stop.set()
             t.join()
         assert rs.procs[0].returncode == -signal.SIGKILL
-        assert len(acked) > 5 and inflight is not None
+        assert len(acked) >= 10 and inflight is not None
         assert served and set(served) == {200}
         observed = converge(rs.clients[1:],
                             lambda s: _check_restart(s, state, inflight))
@@ -314,14 +322,9 @@ def test_kill_redis_mid_stream_and_restart_it(tmp_path, redis_server):
     with replicas(tmp_path, redis_server.url) as rs:
         state, work = State(), Workload(seed=61)
         work.start_cycle(state)
-        stop = threading.Event()
-        timer = threading.Timer(0.6, redis_server.kill)
-        timer.start()
-        try:
-            acked, inflight = _stream_until(rs.clients[0], state, work, stop)
-        finally:
-            timer.join()
-        assert len(acked) > 5 and inflight is not None, (len(acked), inflight)
+        acked, inflight = _stream_until(rs.clients[0], state, work, redis_server.kill,
+                                        seed=61)
+        assert len(acked) >= 10 and inflight is not None, (len(acked), inflight)
         for c in rs.clients:  # every replica says why it is behind, and keeps serving
             h = wait_health(c, "degraded", "waiting for Redis")
             assert h["frames"] >= 1
