@@ -10,7 +10,10 @@ real redis-server (``--appendonly yes --appendfsync always``) on free loopback p
 * SIGKILL of Redis mid-stream, then a restart: nothing acknowledged is lost, the replicas
   say ``degraded`` in ``/health`` while they wait and recover by themselves;
 * a stream gap (a replica paused while the stream is trimmed past it) forces a resync
-  that ends with identical graphs everywhere.
+  that ends with identical graphs everywhere; so does a store that lost writes (no
+  append-only file) and reused their versions;
+* ``serve --workers 2``: each worker reads the writes the other took; ``--workers`` with
+  SQLite is refused.
 
 Every process is stopped in a ``finally``; every wait is bounded (bounds, not timing
 assertions).
