@@ -18,8 +18,10 @@ from ..errors import StoreError
 
 __all__ = ["record_to_dict", "record_from_dict", "dumps_records", "loads_records"]
 
-_TYPES = {cls.__name__: cls for cls in (_changes.AddFrame, _changes.RemoveFrame,
-                                        _changes.SetEdge, _changes.RemoveEdge)}
+# every record class of framegraph.changes (a record added there travels too)
+_TYPES = {name: cls for name, cls in vars(_changes).items()
+          if isinstance(cls, type) and dataclasses.is_dataclass(cls)
+          and cls.__module__ == _changes.__name__}
 
 
 def _array_fields(cls) -> frozenset[str]:
