@@ -138,7 +138,7 @@ def test_listeners_fire_for_replicated_writes_in_order(attached):
     seen = []
     b.subscribe(lambda v: seen.append(v))
     for i in range(20):
-        a.set_transform("world", "arm", T(i), i / 10)
+        a.set_transform("world", "arm", T(i), i / 10)  # (0.1 s apart: all in the window)
     wait_until(lambda: "arm" in b and b.edge("world", "arm").samples == 20)
     assert seen == sorted(seen) and len(seen) >= 20
     np.testing.assert_array_equal(b.lookup("world", "arm", 1.9).matrix, T(19).matrix)

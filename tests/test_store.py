@@ -9,6 +9,8 @@ store and a graph rebuilt from ``load()`` answer the same.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from hypothesis import given
@@ -61,6 +63,17 @@ def T(x: float) -> np.ndarray:
     return Transform.from_translation([x, 0.0, 0.0]).matrix
 
 
+_FIELDS = {f.name for f in dataclasses.fields(SetEdge)}
+
+
+def sample(parent, child, matrix, stamp, ttl=None) -> SetEdge:
+    """A sample record at ``stamp`` seconds, whichever stamp field the records have
+    (``stamp`` seconds, or ``stamp_ns`` integer nanoseconds)."""
+    if "stamp_ns" in _FIELDS:
+        return SetEdge(parent, child, matrix, "rigid", stamp_ns=round(stamp * 1e9), ttl=ttl)
+    return SetEdge(parent, child, matrix, "rigid", stamp=stamp, ttl=ttl)
+
+
 def _state(records) -> dict:
     """Records as comparable values (arrays as tuples)."""
     out = []
@@ -110,12 +123,12 @@ def test_a_description_is_kept_when_a_frame_is_added_again_without_one(make_stor
 def test_the_newest_sample_wins_and_keeps_its_ttl(make_store):
     store = make_store()
     store.write([AddFrame("odom", "spatial"), AddFrame("base", "spatial"),
-                 SetEdge("odom", "base", T(1.0), "rigid", 10.0, 2.5)])
-    store.write([SetEdge("odom", "base", T(2.0), "rigid", 9.0)])  # older: not the newest
+                 sample("odom", "base", T(1.0), 10.0, 2.5)])
+    store.write([sample("odom", "base", T(2.0), 9.0)])  # older: not the newest
     (edge,) = [c for c in make_store().load() if isinstance(c, SetEdge)]
     assert (edge.stamp, edge.ttl) == (10.0, 2.5)
     np.testing.assert_array_equal(edge.matrix, T(1.0))
-    store.write([SetEdge("odom", "base", T(3.0), "rigid", 11.0)])  # newer, no ttl: kept
+    store.write([sample("odom", "base", T(3.0), 11.0)])  # newer, no ttl: kept
     (edge,) = [c for c in make_store().load() if isinstance(c, SetEdge)]
     assert (edge.stamp, edge.ttl) == (11.0, 2.5)
     np.testing.assert_array_equal(edge.matrix, T(3.0))
@@ -168,8 +181,9 @@ def batches(draw):
         elif kind in ("static", "sample") and p != c:
             stamp = None if kind == "static" else draw(st.floats(0, 100, allow_nan=False))
             ttl = None if stamp is None else draw(st.none() | st.floats(0.5, 9))
+            m = T(draw(st.floats(-9, 9)))
             out += [AddFrame(p, "spatial"), AddFrame(c, "spatial"),
-                    SetEdge(p, c, T(draw(st.floats(-9, 9))), "rigid", stamp, ttl)]
+                    SetEdge(p, c, m, "rigid") if stamp is None else sample(p, c, m, stamp, ttl)]
         elif kind == "remove_edge":
             out.append(RemoveEdge(p, c))
         elif kind == "remove":
@@ -211,3 +225,30 @@ def test_a_graph_rebuilt_from_the_store_answers_the_same(make_store):
     np.testing.assert_array_equal(h.lookup("world", "arm").matrix,
                                   g.lookup("world", "arm").matrix)
     assert h.edge("robot", "arm").ttl == 3.0
+
+
+def test_cleared_samples_are_kept_alike(tmp_path, redis_url):
+    """(Records with ClearDynamic only.) Clearing the samples of dynamic edges leaves
+    them dynamic and empty, in both engines."""
+    from framegraph import changes
+
+    clear = getattr(changes, "ClearDynamic", None)
+    if clear is None:
+        pytest.skip("this framegraph's records have no ClearDynamic")
+    def edge(p, c, x, s=None):
+        return SetEdge(p, c, T(x), "rigid") if s is None else sample(p, c, T(x), s)
+
+    writes = [[AddFrame(n, "spatial") for n in ("w", "a", "b", "c")]
+              + [edge("w", "a", 1, 10), edge("w", "b", 2, 20), edge("w", "c", 3)],
+              [clear(tuple([("w", "a")]))], [edge("w", "b", 4, 30)], [clear()],
+              [edge("w", "a", 5, 40)]]
+    sqlite = SQLiteStore(str(tmp_path / "c.db"))
+    redis_store = open_store(f"{redis_url.url}?prefix=c{next(_counter)}")
+    try:
+        for batch in writes:
+            sqlite.write(batch)
+            redis_store.write(batch)
+            assert _state(redis_store.load()) == _state(sqlite.load())
+    finally:
+        sqlite.close()
+        redis_store.close()

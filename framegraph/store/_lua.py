@@ -6,7 +6,7 @@ client sees the reply. The script checks the version the writer validated agains
 updates the snapshot keys, bumps the version and appends the change to the stream, or
 (on a stale version) changes nothing.
 
-KEYS: version, frames, descriptions, edges, stamps, ttls, stream, token.
+KEYS: version, frames, descriptions, edges, stamps, ttls, stream, token, cleared.
 ARGV: base version ('' = unconditional), stream maxlen, touch-set prefix, change payload
 (JSON), the write's random token (kept in KEYS[8] and the entry's ``w`` field, so a
 replica can tell that the entry of a version is the one it applied), then the
@@ -16,6 +16,11 @@ operations, flat:
 * ``E key parent child record stamp ttl``           set an edge ('' stamp: static)
 * ``R key parent child``                             remove an edge
 * ``X name``                                         remove a frame and its edges
+* ``C all`` or ``C n key1 ... keyn``                 clear the samples of every dynamic
+  edge, or of those edges (they stay dynamic: ``cleared`` marks them)
+
+Stamps compare exactly when both are integers (nanoseconds: by length, then as text),
+else as numbers.
 
 Returns ``{1, new_version}``, ``{0, current_version}`` when ``base`` is stale, or
 ``{-1, current_version}`` when the stream holds an entry past the version (the keys were
@@ -24,6 +29,13 @@ comes before the first write, since Redis does not roll a script back.
 """
 
 WRITE = r"""
+local function older(a, b)
+  if string.find(a, '^%d+$') and string.find(b, '^%d+$') then
+    if #a ~= #b then return #a < #b end
+    return a < b
+  end
+  return tonumber(a) < tonumber(b)
+end
 local cur = tonumber(redis.call('GET', KEYS[1]) or '0')
 if ARGV[1] ~= '' and tonumber(ARGV[1]) ~= cur then
   return {0, cur}
@@ -46,7 +58,7 @@ while i <= n do
     local newer = true
     if stamp ~= '' then
       local old = redis.call('HGET', KEYS[5], key)
-      if old and old ~= '' and tonumber(stamp) < tonumber(old) then newer = false end
+      if old and old ~= '' and older(stamp, old) then newer = false end
     end
     if newer then
       redis.call('HSET', KEYS[4], key, ARGV[i+4])
@@ -58,6 +70,7 @@ while i <= n do
       end
       redis.call('SADD', tp .. ARGV[i+2], key)
       redis.call('SADD', tp .. ARGV[i+3], key)
+      redis.call('HDEL', KEYS[9], key)
     end
     i = i + 7
   elseif op == 'R' then
@@ -67,6 +80,7 @@ while i <= n do
     redis.call('HDEL', KEYS[6], key)
     redis.call('SREM', tp .. ARGV[i+2], key)
     redis.call('SREM', tp .. ARGV[i+3], key)
+    redis.call('HDEL', KEYS[9], key)
     i = i + 4
   elseif op == 'X' then
     local name = ARGV[i+1]
@@ -74,6 +88,7 @@ while i <= n do
       redis.call('HDEL', KEYS[4], key)
       redis.call('HDEL', KEYS[5], key)
       redis.call('HDEL', KEYS[6], key)
+      redis.call('HDEL', KEYS[9], key)
       local pc = cjson.decode(key)
       redis.call('SREM', tp .. pc[1], key)
       redis.call('SREM', tp .. pc[2], key)
@@ -82,6 +97,26 @@ while i <= n do
     redis.call('HDEL', KEYS[2], name)
     redis.call('HDEL', KEYS[3], name)
     i = i + 2
+  elseif op == 'C' then
+    local keys = {}
+    if ARGV[i+1] == 'all' then
+      local all = redis.call('HGETALL', KEYS[5])
+      for j = 1, #all, 2 do
+        if all[j+1] ~= '' then table.insert(keys, all[j]) end
+      end
+      i = i + 2
+    else
+      local n = tonumber(ARGV[i+1])
+      for j = 1, n do keys[j] = ARGV[i+1+j] end
+      i = i + 2 + n
+    end
+    for _, key in ipairs(keys) do
+      local st = redis.call('HGET', KEYS[5], key)
+      if st and st ~= '' then
+        redis.call('HSET', KEYS[5], key, '')
+        redis.call('HSET', KEYS[9], key, '1')
+      end
+    end
   else
     return redis.error_reply('framegraph: unknown operation ' .. tostring(op))
   end

@@ -16,7 +16,8 @@ import numpy as np
 from .. import changes as _changes
 from ..errors import StoreError
 
-__all__ = ["record_to_dict", "record_from_dict", "dumps_records", "loads_records"]
+__all__ = ["record_to_dict", "record_from_dict", "dumps_records", "loads_records",
+           "RECORD_TYPES"]
 
 # every record class of framegraph.changes (a record added there travels too)
 _TYPES = {name: cls for name, cls in vars(_changes).items()
@@ -28,7 +29,17 @@ def _array_fields(cls) -> frozenset[str]:
     return frozenset(f.name for f in dataclasses.fields(cls) if "ndarray" in str(f.type))
 
 
+def _tuple_fields(cls) -> frozenset[str]:
+    return frozenset(f.name for f in dataclasses.fields(cls) if "tuple[" in str(f.type))
+
+
+def _deep_tuple(value):
+    return tuple(_deep_tuple(v) for v in value) if isinstance(value, list) else value
+
+
 _ARRAYS = {name: _array_fields(cls) for name, cls in _TYPES.items()}
+_TUPLES = {name: _tuple_fields(cls) for name, cls in _TYPES.items()}
+RECORD_TYPES = _TYPES  # class name -> record class
 
 
 def record_to_dict(change) -> dict:
@@ -67,6 +78,8 @@ def record_from_dict(data: dict):
     cls = _TYPES.get(name)
     if cls is None:
         raise StoreError(f"the store holds a change record of unknown type {name!r}")
+    for key in _TUPLES[name] & data.keys():  # JSON has lists; the records hold tuples
+        data[key] = _deep_tuple(data[key])
     for key in _ARRAYS[name] & data.keys():
         m = np.array(data[key], dtype=np.float64)
         m.flags.writeable = False

@@ -34,7 +34,7 @@ import numpy as np
 from ..changes import AddFrame, Change, RemoveEdge, RemoveFrame, SetEdge
 from ..errors import StoreError, WriteConflictError
 from ._lua import WRITE
-from .records import dumps_records, record_from_dict, record_to_dict
+from .records import RECORD_TYPES, dumps_records, record_from_dict, record_to_dict
 
 __all__ = ["RedisStore", "is_redis_url"]
 
@@ -138,10 +138,11 @@ class RedisStore:
         p = self.prefix
         self.keys = {name: f"{p}:{name}" for name in (
             "meta", "version", "frames", "descriptions", "edges", "stamps", "ttls", "stream",
-            "token")}
+            "token", "cleared")}
         self.touch_prefix = f"{p}:touch:"
         self._write_keys = [self.keys[k] for k in (
-            "version", "frames", "descriptions", "edges", "stamps", "ttls", "stream", "token")]
+            "version", "frames", "descriptions", "edges", "stamps", "ttls", "stream", "token",
+            "cleared")]
         self._script = self._r.register_script(WRITE)
         self.epoch = self._check_or_create()
         # the store version the attached graph reflects (None: not attached, writes are
@@ -202,6 +203,10 @@ class RedisStore:
                 ops += ["R", _edge_key(c.parent, c.child), c.parent, c.child]
             elif isinstance(c, RemoveFrame):
                 ops += ["X", c.name]
+            elif type(c).__name__ == "ClearDynamic":  # (records that have it)
+                edges = getattr(c, "edges", None)
+                ops += ["C", "all"] if edges is None else \
+                    ["C", str(len(edges)), *(_edge_key(p, ch) for p, ch in edges)]
             else:
                 raise StoreError(f"the Redis store cannot record a {type(c).__name__}")
         return ops
@@ -218,7 +223,8 @@ class RedisStore:
         if not changes:
             return
         for c in changes:
-            if not isinstance(c, (AddFrame, SetEdge, RemoveEdge, RemoveFrame)):
+            if not isinstance(c, (AddFrame, SetEdge, RemoveEdge, RemoveFrame)) and \
+                    type(c).__name__ != "ClearDynamic":
                 raise StoreError(f"the Redis store cannot record a {type(c).__name__}; "
                                  "nothing was written", path=self.location)
         token = secrets.token_hex(8)
@@ -285,8 +291,8 @@ class RedisStore:
             pipe = self._r.pipeline(transaction=True)
             pipe.get(k["version"]).hgetall(k["frames"]).hgetall(k["descriptions"])
             pipe.hgetall(k["edges"]).hgetall(k["ttls"]).hget(k["meta"], "epoch")
-            pipe.get(k["token"])
-            version, frames, descs, edges, ttls, epoch, token = pipe.execute()
+            pipe.get(k["token"]).hgetall(k["cleared"])
+            version, frames, descs, edges, ttls, epoch, token, cleared = pipe.execute()
         except self._redis_mod.RedisError as exc:
             raise self._error(exc, "read") from None
         out: list[Change] = []
@@ -295,15 +301,25 @@ class RedisStore:
             desc = descs.get(name)
             rec["description"] = None if desc is None else desc.decode()
             out.append(record_from_dict(rec))
+        loaded = []
         for key in sorted(edges):
             rec = json.loads(edges[key])
             ttl = ttls.get(key)
             rec["ttl"] = None if ttl is None else float(ttl)
+            if key in cleared:  # stamp 0, as the SQLite store loads a cleared edge
+                rec["stamp_ns" if "stamp_ns" in rec else "stamp"] = 0
             c = record_from_dict(rec)
             if not (isinstance(c.matrix, np.ndarray) and c.matrix.shape in ((4, 4), (3, 4))):
                 raise StoreError(f"store {self.location} holds an unreadable transform for "
                                  f"edge {c.parent} -> {c.child}", path=self.location)
-            out.append(c)
+            loaded.append(c)
+        # tree edges before redundant ones (records that have roles), as SQLite loads them
+        loaded.sort(key=lambda c: (getattr(c, "role", "tree") == "redundant", c.parent,
+                                   c.child))
+        out += loaded
+        if cleared:  # dynamic edges whose samples were cleared: the edge, then the clear
+            clear = RECORD_TYPES["ClearDynamic"]
+            out.append(clear(tuple(tuple(json.loads(key)) for key in sorted(cleared))))
         return int(version or 0), out, (epoch or b"").decode(), (token or b"").decode()
 
     def load(self) -> list[Change]:
