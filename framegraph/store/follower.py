@@ -66,12 +66,16 @@ class Follower(threading.Thread):
                 if resync_reason is not None:
                     self._resync(resync_reason)
                     resync_reason = None
+                if self.problem is not None:
+                    log.warning("replica in step with %s again", self.store.location)
                 self.problem = None
                 pause = 0.05
                 resync_reason = self._follow()
             except errors as exc:
-                self.problem = f"waiting for Redis at {self.store.location}: {exc}"
-                log.warning("replica %s", self.problem)
+                problem = f"waiting for Redis at {self.store.location}: {exc}"
+                if problem != self.problem:  # once per outage, not once per retry
+                    log.warning("replica %s", problem)
+                self.problem = problem
                 if self._conn is not None:
                     self._conn.close()
                     self._conn = None
