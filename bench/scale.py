@@ -249,11 +249,20 @@ def redis_benchmark(port: int, clients: int, n: int) -> float:
 
 
 def store_writes(url: str, threads: int, seconds: float) -> float:
+    import dataclasses
+
     from framegraph.changes import SetEdge
     from framegraph.store import open_store
     from framegraph.transform import Transform
 
     m = Transform.from_translation([1, 2, 3]).matrix
+    ns = "stamp_ns" in {f.name for f in dataclasses.fields(SetEdge)}
+
+    def sample(j, i):  # a new sample, whichever stamp field the records have
+        if ns:
+            return SetEdge("odom", f"st{j}", m, "rigid", stamp_ns=(1000 + i) * 10**9)
+        return SetEdge("odom", f"st{j}", m, "rigid", stamp=1000.0 + i)
+
     stores = [open_store(url) for _ in range(threads)]
     counts = [0] * threads
     stop_at = time.perf_counter() + seconds
@@ -262,7 +271,7 @@ def store_writes(url: str, threads: int, seconds: float) -> float:
         i = 0
         while time.perf_counter() < stop_at:
             i += 1
-            stores[j].write([SetEdge("odom", f"st{j}", m, "rigid", 1000.0 + i)])
+            stores[j].write([sample(j, i)])
             counts[j] += 1
 
     t0 = time.perf_counter()

@@ -360,7 +360,7 @@ def test_a_stream_gap_forces_a_resync(tmp_path, redis_server):
                 r = a.post("/transforms/batch", json={"transforms": [
                     {"parent": "world", "child": f"g{i % 7}", "translation": [float(i), 0, 0],
                      "rotation": {"rpy": [0, 0, 0]}},
-                    {"parent": "odom", "child": "base", "translation": [0, float(i), 0],
+                    {"parent": "odom", "child": "wheel", "translation": [0, float(i), 0],
                      "rotation": {"rpy": [0, 0, 0]}, "stamp": 100.0 + i}]})
                 assert r.status_code == 200, r.text
             assert redis_server.client().xlen("framegraph:stream") < 400
@@ -371,7 +371,7 @@ def test_a_stream_gap_forces_a_resync(tmp_path, redis_server):
             os.kill(rs.procs[2].pid, signal.SIGCONT)
         state = converge(rs.clients)
         assert ("world", "g3") not in state.edges and state.frames["g1"][1] == "seen"
-        assert state.edges[("odom", "base")][1] == 499.0
+        assert state.edges[("odom", "wheel")][1] == 499.0
         assert _health(c)["status"] == "ok"
         assert "a stream gap" in rs.logs(2), rs.logs(2)[-2000:]
 
