@@ -47,9 +47,34 @@ def cmd_serve(args) -> int:
                              for e in getattr(exc, "errors", lambda: [])()) or str(exc)
         raise InvalidInputError(f"invalid settings: {problems}") from None
     configure_logging(settings.log_level, settings.log_format)
-    app = create_app(settings)
+    from .store.redis_store import _redacted, is_redis_url
+
+    shared = is_redis_url(settings.store)
     where = "in memory (nothing kept)" if settings.store == ":memory:" else \
-        os.path.abspath(settings.store)
+        _redacted(settings.store) if shared else os.path.abspath(settings.store)
+    workers = args.workers
+    if workers is not None and workers < 1:
+        raise InvalidInputError(f"--workers must be at least 1; got {workers}", field="workers")
+    if workers is not None and workers > 1:
+        if not shared:
+            raise InvalidInputError(
+                f"--workers {workers} needs a shared store (--store redis://host:port/db): "
+                f"with {'no store' if settings.store == ':memory:' else 'an SQLite file'} "
+                "each worker process would hold its own copy of the graph and never see "
+                "the writes the other workers take", field="workers")
+        # each worker builds its app from the environment (api.app:create_app, a factory)
+        for key, value in overrides.items():
+            os.environ[f"FRAMEGRAPH_{key.upper()}"] = "true" if value is True else str(value)
+        from .store.redis_store import RedisStore
+
+        RedisStore(settings.store).close()  # fail here, in one line, if Redis is not there
+        print(f"framegraph: serving on http://{settings.host}:{settings.port} with {workers} "
+              f"worker processes (store: {where}; docs at /docs)", file=sys.stderr, flush=True)
+        uvicorn.run("api.app:create_app", factory=True, workers=workers, host=settings.host,
+                    port=settings.port, log_level=settings.log_level, access_log=False,
+                    log_config=None)
+        return 0
+    app = create_app(settings)
     print(f"framegraph {app.version}: serving on http://{settings.host}:{settings.port} "
           f"(store: {where}; docs at /docs)", file=sys.stderr, flush=True)
     # log_config=None: uvicorn keeps the logging configure_logging set up
@@ -188,9 +213,14 @@ def cmd_check(args) -> int:
 def _local_graph(store_path: str):
     from .graph import FrameGraph
     from .store import SQLiteStore
+    from .store.redis_store import RedisStore, is_redis_url
 
-    store = SQLiteStore(store_path)
     graph = FrameGraph()
+    if is_redis_url(store_path):
+        store = RedisStore(store_path)
+        store.attach(graph)  # as one more replica: conditional writes on the shared store
+        return graph, store
+    store = SQLiteStore(store_path)
     graph.apply_changes(store.load())
     graph.journal = store
     return graph, store
@@ -250,7 +280,10 @@ def build_parser() -> argparse.ArgumentParser:
                        "Settings not given here come from FRAMEGRAPH_* variables.")
     p.add_argument("--host", help="address to bind (default 127.0.0.1)")
     p.add_argument("--port", type=int, help="TCP port (default 8000)")
-    p.add_argument("--store", help="SQLite store file, or :memory: (default framegraph.db)")
+    p.add_argument("--store", help="SQLite store file, :memory:, or redis://host:port/db "
+                   "(a Redis store shared by replicas; default framegraph.db)")
+    p.add_argument("--workers", type=int, help="worker processes sharing the port (more "
+                   "than 1 needs a redis:// store)")
     p.add_argument("--token", help="bearer token required for writes")
     p.add_argument("--demo", nargs="?", const="notes", choices=["notes", "lab"],
                    help="load demo frames into an empty store: 'notes' (the course notes' "
@@ -300,7 +333,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("load", help="load static frames from a calibration file (YAML/JSON)")
     p.add_argument("file", help="the calibration file, .yaml/.yml or .json "
                    "(docs/calibration-file.md)")
-    p.add_argument("--store", help="write to this store file instead of a running service")
+    p.add_argument("--store", help="write to this store (a file or redis://host:port/db) "
+                   "instead of a running service")
     p.add_argument("--dry-run", action="store_true",
                    help="print what would change (edges added, changed, unchanged; frames "
                    "added, changed) and change nothing")
@@ -313,7 +347,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("dump", help="write the static frames as a calibration file")
     p.add_argument("--format", choices=["yaml", "json"], default="yaml")
     p.add_argument("-o", "--output", help="file to write (default: standard output)")
-    p.add_argument("--store", help="read this store file instead of a running service")
+    p.add_argument("--store", help="read this store (a file or redis://host:port/db) "
+                   "instead of a running service")
     p.add_argument("--progress", action="store_true",
                    help="show a progress bar on stderr (default: only on a terminal)")
     _remote(p)

@@ -22,9 +22,10 @@ to the topology (:mod:`framegraph._topology`) and asks the resolver
 from __future__ import annotations
 
 import contextlib
+import functools
 import threading
 import time as _time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 
 from . import camera
 from ._apply import add_leaf, apply, set_existing
@@ -40,6 +41,7 @@ from .errors import (
     InvalidInputError,
     LimitExceededError,
     NotInvertibleError,
+    WriteConflictError,
 )
 from .names import _CACHE as _NAMES  # validated name -> normalized name
 from .names import NameIndex, normalize_frame_name
@@ -58,6 +60,34 @@ DEFAULT_CACHE_BYTES = 64 * 1024 * 1024
 _TKIND = {k.value: k for k in TransformKind}
 _FKIND = {k.value: k for k in FrameKind}
 _ROLES = {k.value: k for k in EdgeRole}
+
+
+def _retry_conflicts(method):
+    """Re-validate and retry a write its journal refused as validated against a stale
+    version (another replica of a shared store wrote first): after the journal's
+    ``catch_up()`` (outside the locks) the write runs again on the newer state."""
+
+    @functools.wraps(method)
+    def retrying(self, *args, **kwargs):
+        # a generator of items is read once: keep its items for the retries
+        args = tuple(list(a) if isinstance(a, Iterator) else a for a in args)
+        for attempt in range(_CONFLICT_RETRIES):
+            try:
+                return method(self, *args, **kwargs)
+            except WriteConflictError:
+                if attempt == _CONFLICT_RETRIES - 1:
+                    raise
+                catch_up = getattr(self.journal, "catch_up", None)
+                if catch_up is not None:
+                    catch_up()
+                if attempt >= 3:  # a hot contest: let the other replicas' writers through
+                    _time.sleep(0.0005 * attempt)
+        raise AssertionError("unreachable")  # pragma: no cover
+
+    return retrying
+
+
+_CONFLICT_RETRIES = 50
 
 
 class FrameGraph:
@@ -229,6 +259,7 @@ class FrameGraph:
         """Create a frame (True) or replace its kind and description (False)."""
         return self._add_frames([(name, kind, description)])[0]
 
+    @_retry_conflicts
     def _add_frames(self, frames) -> list[bool]:
         """:meth:`add_frame` for many ``(name, kind, description)`` at once, atomically
         (all are validated before any is written); per frame, whether it is new."""
@@ -259,6 +290,7 @@ class FrameGraph:
             self._commit([AddFrame(name, kind.value, d) for name, kind, d in parsed])
         return created
 
+    @_retry_conflicts
     def remove_frame(self, name: str) -> None:
         """Remove a frame and every edge touching it."""
         name = normalize_frame_name(name)
@@ -266,6 +298,7 @@ class FrameGraph:
             self._require_frame(name)
             self._commit([RemoveFrame(name)])
 
+    @_retry_conflicts
     def remove_transform(self, parent: str, child: str) -> None:
         """Remove the edge ``parent -> child`` (its frames stay)."""
         parent, child = normalize_frame_name(parent, "parent"), normalize_frame_name(child, "child")
@@ -317,6 +350,7 @@ class FrameGraph:
                 "stamp_ns": stamp_ns, "ttl": ttl, "role": role}
         return self.set_transforms([item], reparent=reparent, replace=replace)[0]
 
+    @_retry_conflicts
     def set_transforms(self, items: Iterable, *, reparent: bool = False,
                        replace: bool = False) -> list[bool]:
         """Apply many edge updates atomically: all of them, or (on any error) none.
@@ -337,17 +371,20 @@ class FrameGraph:
             self._commit(changes)
         return created
 
+    @_retry_conflicts
     def clear(self) -> None:
         """Remove every frame and edge."""
         with self._write_lock:
             self._commit([RemoveFrame(n) for n in sorted(self._topo.frames)])
 
+    @_retry_conflicts
     def clear_dynamic(self) -> None:
         """Empty the history of every dynamic edge at once (the edges stay, dynamic):
         for bag replays and clock jumps, after which older stamps are accepted again."""
         with self._write_lock:
             self._commit([ClearDynamic()])
 
+    @_retry_conflicts
     def apply_changes(self, changes: list[Change], *, journal: bool = False) -> None:
         """Replay change records (e.g. from a store); ``journal=False`` skips the journal.
 
@@ -362,6 +399,26 @@ class FrameGraph:
                     apply(self, changes, replay=True)
                     version = self._version
                 self._notify(version, changes)
+
+    def apply_replicated(self, changes: list[Change], *, replace: bool = False,
+                         gate: Callable[[], bool] | None = None) -> bool:
+        """Apply records another replica committed to a shared store (never journaled).
+
+        Runs under the write lock, so it never interleaves with a write's validation and
+        commit; ``gate()``, called under that lock first, may refuse (False: nothing is
+        applied). ``replace`` empties the graph first (a resync from a snapshot).
+        Listeners are told as for any write. Returns whether the records were applied.
+        """
+        with self._write_lock:
+            if gate is not None and not gate():
+                return False
+            if replace:
+                changes = [RemoveFrame(n) for n in sorted(self._topo.frames)] + list(changes)
+            with self._lock:
+                apply(self, changes, replay=replace)
+                version = self._version
+        self._notify(version, changes)
+        return True
 
     # ------------------------------------------------------------------ lookups
     def lookup(self, target: str, source: str, time=None, *, path=None,
