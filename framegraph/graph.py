@@ -200,6 +200,7 @@ class FrameGraph:
         self._seen_once: set = set()  # pairs looked up once (see _plan)
         self._version = 0
         self._listeners: list[Callable[[int], None]] = []
+        self._change_listeners: list[Callable[[int, list], None]] = []  # HOOK(stream)
 
     # ------------------------------------------------------------------ inspection
     @property
@@ -260,6 +261,14 @@ class FrameGraph:
         """Call ``listener(version)`` after every applied write; returns an unsubscribe."""
         self._listeners.append(listener)
         return lambda: self._listeners.remove(listener) if listener in self._listeners else None
+
+    def subscribe_changes(self, listener: Callable[[int, list], None]) -> Callable[[], None]:
+        """Call ``listener(version, changes)`` with the change records of every applied
+        write (in apply order, outside the read lock); returns an unsubscribe."""
+        # HOOK(stream): the lead's contract, minimal until the rewrite provides it
+        self._change_listeners.append(listener)
+        return (lambda: self._change_listeners.remove(listener)
+                if listener in self._change_listeners else None)
 
     # ------------------------------------------------------------------ writes
     def add_frame(self, name: str, kind: str | FrameKind = FrameKind.SPATIAL,
@@ -397,8 +406,9 @@ class FrameGraph:
                     if ttl is not None:
                         e.ttl = ttl
                     self._version += 1
-            if self._listeners:
-                self._notify()
+            if self._listeners or self._change_listeners:  # HOOK(stream)
+                self._notify([SetEdge(parent, child, T.matrix, T.kind.value, stamp, ttl)]
+                             if self._change_listeners else None)
         return False
 
     def set_transforms(self, items: Iterable, *, reparent: bool = False) -> list[bool]:
@@ -428,7 +438,7 @@ class FrameGraph:
             else:
                 with self._lock:
                     self._apply(changes)
-                self._notify()
+                self._notify(changes)  # HOOK(stream): the records go to change listeners
 
     # ------------------------------------------------------------------ lookups
     def lookup(self, target: str, source: str, time: float | None = None) -> LookupResult:
@@ -728,7 +738,7 @@ class FrameGraph:
             self.journal.write(changes)  # slow I/O: readers keep going meanwhile
         with self._lock:
             self._apply(changes)
-        self._notify()
+        self._notify(changes)  # HOOK(stream): the records go to change listeners
 
     def _apply(self, changes: list[Change]) -> None:
         g = self._g
@@ -826,12 +836,16 @@ class FrameGraph:
             self._tree_info.clear()
         self._version += 1
 
-    def _notify(self) -> None:
+    def _notify(self, changes: list[Change] | None = None) -> None:
         """Tell listeners about the new version (outside the locks, so they may read)."""
         version = self._version
         for listener in list(self._listeners):
             with contextlib.suppress(Exception):  # a listener must never break a write
                 listener(version)
+        if changes and self._change_listeners:  # HOOK(stream)
+            for listener in list(self._change_listeners):
+                with contextlib.suppress(Exception):
+                    listener(version, changes)
 
     # -- paths and plans ----------------------------------------------------------
     def _plan(self, target: str, source: str) -> Plan:
