@@ -17,7 +17,8 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from framegraph.errors import FrameGraphError
 
-__all__ = ["STATUS", "install_error_handlers", "error_response", "framegraph_error_response"]
+__all__ = ["STATUS", "install_error_handlers", "error_response", "framegraph_error_response",
+           "error_object", "exception_object", "validation_error_object"]
 
 log = logging.getLogger("framegraph.api")
 
@@ -49,8 +50,30 @@ def _json_safe(value):
     return str(value)
 
 
+def error_object(code: str, message: str, **details) -> dict:
+    """The JSON-safe ``{"code", "message", ...details}`` inside every error answer."""
+    return _json_safe({"code": code, "message": message, **details})
+
+
+def exception_object(exc: FrameGraphError) -> dict:
+    """:func:`error_object` of a library error (what REST puts under ``"error"``)."""
+    body = exc.to_dict()
+    return error_object(body.pop("code"), body.pop("message"), **body)
+
+
+def validation_error_object(errors: list) -> dict:
+    """The ``invalid_input`` object for pydantic errors (REST bodies and stream messages)."""
+    first = errors[0] if errors else {"loc": (), "msg": "invalid request"}
+    field = _location(first.get("loc", ()))
+    msg = first.get("msg", "invalid value")
+    details = [{"field": _location(e.get("loc", ())), "message": e.get("msg", "")}
+               for e in errors[:20]]
+    return error_object("invalid_input", f"{field}: {msg}" if field else msg, field=field,
+                        errors=details)
+
+
 def error_response(code: str, message: str, status: int | None = None, **details) -> JSONResponse:
-    body = {"error": _json_safe({"code": code, "message": message, **details})}
+    body = {"error": error_object(code, message, **details)}
     headers = {"WWW-Authenticate": "Bearer"} if code == "unauthorized" else None
     return JSONResponse(body, status_code=status or STATUS.get(code, 400), headers=headers)
 
@@ -74,14 +97,8 @@ async def _framegraph_error(request: Request, exc: FrameGraphError) -> JSONRespo
 
 
 async def _validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
-    errors = exc.errors()
-    first = errors[0] if errors else {"loc": (), "msg": "invalid request"}
-    field = _location(first.get("loc", ()))
-    msg = first.get("msg", "invalid value")
-    details = [{"field": _location(e.get("loc", ())), "message": e.get("msg", "")}
-               for e in errors[:20]]
-    return error_response("invalid_input", f"{field}: {msg}" if field else msg, field=field,
-                          errors=details)
+    body = validation_error_object(exc.errors())
+    return JSONResponse({"error": body}, status_code=STATUS["invalid_input"])
 
 
 async def _http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:

@@ -4,21 +4,20 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Depends, Query
 
-from framegraph.wire import tf_message_items, transform_stamped
+from framegraph.wire import transform_stamped
 
+from ..bodies import tf_items
 from ..deps import AppSettings, Graph, require_read, require_write
 from ..schemas import TFMessage, TransformStamped
-from ._common import ERRORS, check_batch, json_response
+from ._common import ERRORS, json_response
 from .lookup import _check_wait, _wait_for
 
 router = APIRouter(tags=["ros"], responses=ERRORS)
 
 
 def _apply(msg: TFMessage, graph, settings, static: bool) -> dict:
-    check_batch(len(msg.transforms), settings)
-    items = tf_message_items(msg.model_dump(), static=static)
-    # ROS frames have one parent: a new parent re-parents the child, as tf2 does
-    created = graph.set_transforms(items, reparent=True)
+    items = tf_items(msg, settings, static=static)
+    created = graph.set_transforms(items)
     return {"applied": len(items), "created": sum(created)}
 
 

@@ -4,27 +4,16 @@ from fastapi import APIRouter, Depends, Query
 from fastapi.responses import Response
 from starlette.concurrency import run_in_threadpool
 
-from framegraph.errors import (
-    EdgeNotFoundError,
-    FrameGraphError,
-    FrameNotFoundError,
-    InvalidInputError,
-)
+from framegraph.errors import EdgeNotFoundError, FrameNotFoundError, InvalidInputError
 from framegraph.names import normalize_frame_name
-from framegraph.wire import edge_to_wire, transform_from_wire
+from framegraph.wire import edge_to_wire
 
+from ..bodies import batch_items, put_items
 from ..deps import AppSettings, Graph, require_read, require_write
 from ..schemas import BatchOut, EdgeOut, EdgesOut, TransformBatch, TransformIn
-from ._common import ERRORS, check_batch, json_response
+from ._common import ERRORS, json_response
 
 router = APIRouter(tags=["transforms"], responses=ERRORS)
-
-
-def _item(t: TransformIn) -> dict:
-    body = t.model_dump(exclude={"parent", "child", "stamp", "ttl", "reparent"},
-                        exclude_none=True)
-    return {"parent": t.parent, "child": t.child, "transform": transform_from_wire(body),
-            "stamp": t.stamp, "ttl": t.ttl}
 
 
 def _echo(graph, item: dict) -> dict:
@@ -53,21 +42,15 @@ def _echo(graph, item: dict) -> dict:
             responses={200: {"model": EdgeOut, "description": "replaced or sample added"}},
             summary="Set one edge parent -> child (T_parent_child)")
 def put_transform(body: TransformIn, graph: Graph):
-    item = _item(body)
-    created = graph.set_transforms([item], reparent=body.reparent)[0]
-    return json_response(_echo(graph, item), 201 if created else 200)
+    items = put_items(body)
+    created = graph.set_transforms(items)[0]
+    return json_response(_echo(graph, items[0]), 201 if created else 200)
 
 
 @router.post("/transforms/batch", response_model=BatchOut, dependencies=[Depends(require_write)],
              summary="Set many edges atomically (all or none)")
 def post_batch(body: TransformBatch, graph: Graph, settings: AppSettings):
-    check_batch(len(body.transforms), settings)
-    items = []
-    for i, t in enumerate(body.transforms):
-        try:
-            items.append({**_item(t), "reparent": t.reparent})  # each item its own flag
-        except FrameGraphError as exc:
-            raise type(exc)(f"transforms[{i}]: {exc.message}", **exc.details) from None
+    items = batch_items(body, settings)
     created = graph.set_transforms(items)
     return json_response({"transforms": [_echo(graph, item) for item in items],
                           "created": created})
