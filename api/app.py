@@ -15,8 +15,9 @@ from framegraph.store import open_store
 from .auth import OPEN_PATHS, AuthMiddleware
 from .errors import install_error_handlers
 from .limits import BodyLimitMiddleware
-from .routers import export, frames, geometry, health, lookup, ros, transforms
+from .routers import events, export, frames, geometry, health, lookup, ros, transforms
 from .settings import Settings
+from .stream import Streams, install_streams
 
 __all__ = ["create_app", "build_graph"]
 
@@ -61,20 +62,28 @@ def create_app(settings: Settings | None = None, *, graph: FrameGraph | None = N
     if graph is None:
         graph, store = build_graph(settings)
 
+    streams = Streams(graph, settings)
+
     @asynccontextmanager
     async def lifespan(app: FastAPI):
-        yield
-        if store is not None:
-            store.close()
+        streams.start()
+        try:
+            yield
+        finally:
+            await streams.stop()
+            if store is not None:
+                store.close()
 
     app = FastAPI(title="framegraph", version=framegraph.__version__, description=DESCRIPTION,
                   lifespan=lifespan)
     app.state.settings = settings
     app.state.graph = graph
     app.state.store = store
+    app.state.streams = streams
     install_error_handlers(app)
-    for r in (health, frames, transforms, lookup, geometry, ros, export):
+    for r in (health, frames, transforms, lookup, geometry, ros, export, events):
         app.include_router(r.router)
+    install_streams(app, settings)
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
     # outside the body limit: a caller without the token learns nothing, not even the limit
     docs = (app.docs_url, app.swagger_ui_oauth2_redirect_url if app.docs_url else None,

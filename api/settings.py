@@ -41,6 +41,28 @@ class Settings(BaseSettings):
                                       description="Default time-to-live of dynamic edges (s).")
     max_wait: float = Field(30.0, ge=0, description="Longest 'wait' a lookup may ask for (s).")
     demo: bool = Field(False, description="Load the course notes' example frames at start.")
+    rosbridge_port: int | None = Field(
+        None, ge=0, le=65535, description="Also serve the rosbridge protocol at / on this port "
+        "(9090 by convention); it is always at /rosbridge on the main port.")
+    ws_ping_interval: float = Field(20.0, gt=0, description="Seconds between the server's "
+                                    "WebSocket pings (heartbeat).")
+    ws_ping_timeout: float = Field(20.0, gt=0, description="Seconds a WebSocket client may "
+                                   "leave a ping unanswered before it is closed.")
+    stream_commit_delay: float = Field(
+        0.001, ge=0, le=1.0, description="Longest a stream write waits for others to share "
+        "its commit (s): group commit, one fsync for many acks.")
+    stream_change_window: int = Field(
+        50_000, gt=0, description="Change records kept for 'since' resumes (about 0.5 KB each).")
+    stream_max_lag: float = Field(
+        10.0, gt=0, description="Seconds a subscriber may leave a message unread before the "
+        "server closes it (code 1013).")
+    stream_max_pending: int = Field(
+        1000, gt=0, description="Unacknowledged publish messages per socket; beyond, the "
+        "server stops reading that socket until acks catch up.")
+    stream_max_subscriptions: int = Field(1000, gt=0,
+                                          description="Subscriptions per socket.")
+    stream_bench: bool = Field(False, description="Expose the bare WebSocket echo endpoint "
+                               "/ws/echo (the benchmark's ceiling).")
 
     @field_validator("token", "read_token")
     @classmethod

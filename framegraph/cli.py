@@ -26,12 +26,10 @@ CALIBRATION_FORMAT = "framegraph-calibration/1"
 
 # ----------------------------------------------------------------------------- serve
 def cmd_serve(args) -> int:
-    import uvicorn
-
     from api import Settings, create_app
 
     overrides = {}
-    for key in ("host", "port", "store", "token"):
+    for key in ("host", "port", "store", "token", "rosbridge_port"):
         value = getattr(args, key)
         if value is not None:
             overrides[key] = value
@@ -48,9 +46,12 @@ def cmd_serve(args) -> int:
         os.path.abspath(settings.store)
     print(f"framegraph {app.version}: serving on http://{settings.host}:{settings.port} "
           f"(store: {where}; docs at /docs)", file=sys.stderr, flush=True)
-    uvicorn.run(app, host=settings.host, port=settings.port, log_level=args.log_level,
-                access_log=False)
-    return 0
+    if settings.rosbridge_port is not None:
+        print(f"framegraph: rosbridge on ws://{settings.host}:{settings.rosbridge_port}/",
+              file=sys.stderr, flush=True)
+    from api.server import serve
+
+    return serve(app, settings, log_level=args.log_level)
 
 
 def cmd_demo(args) -> int:
@@ -319,6 +320,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--port", type=int, help="TCP port (default 8000)")
     p.add_argument("--store", help="SQLite store file, or :memory: (default framegraph.db)")
     p.add_argument("--token", help="bearer token required for writes")
+    p.add_argument("--rosbridge-port", type=int, dest="rosbridge_port",
+                   help="also serve the rosbridge protocol at / on this port (e.g. 9090)")
     p.add_argument("--demo", action="store_true",
                    help="load the course notes' example frames into an empty store")
     p.add_argument("--log-level", default="info",

@@ -28,7 +28,8 @@ from .rotations import euler_from_quat
 from .transform import Transform, TransformKind
 
 __all__ = ["transform_from_wire", "transform_to_wire", "lookup_to_wire", "edge_to_wire",
-           "frame_to_wire", "tf_message_items", "transform_stamped", "ros_stamp"]
+           "frame_to_wire", "tf_message_items", "transform_stamped", "ros_stamp",
+           "change_to_wire", "change_from_wire"]
 
 _TRANSFORM_KEYS = {"matrix", "translation", "rotation", "intrinsics", "degrees", "scale", "kind"}
 _ROTATION_FORMS = ("quaternion", "rpy", "euler", "axis_angle", "rotvec", "matrix")
@@ -327,3 +328,62 @@ def as_points_array(value, name: str = "points", widths=(3, 4)) -> np.ndarray:
         empty = False
     arr, _ = as_batch(np.zeros((0, widths[0])) if empty else value, name, widths)
     return arr
+
+
+# ----------------------------------------------------------------------------- change records
+def change_to_wire(change) -> dict[str, Any]:
+    """A change record (:mod:`framegraph.changes`) as JSON: ``{"type": class name, ...}``.
+
+    Generic over the dataclass fields, so fields added to a record travel unchanged;
+    arrays become nested lists.
+
+    Examples
+    --------
+    >>> from framegraph.changes import RemoveEdge
+    >>> change_to_wire(RemoveEdge("world", "robot"))
+    {'type': 'RemoveEdge', 'parent': 'world', 'child': 'robot'}
+    """
+    import dataclasses
+    import enum
+
+    out: dict[str, Any] = {"type": type(change).__name__}
+    for f in dataclasses.fields(change):
+        value = getattr(change, f.name)
+        if isinstance(value, np.ndarray):
+            value = value.tolist()
+        elif isinstance(value, np.generic):
+            value = value.item()
+        elif isinstance(value, enum.Enum):
+            value = value.value
+        elif isinstance(value, float) and not math.isfinite(value):
+            value = None
+        out[f.name] = value
+    return out
+
+
+def change_from_wire(data: dict[str, Any]):
+    """The change record of :func:`change_to_wire`'s JSON (unknown fields are ignored).
+
+    Examples
+    --------
+    >>> change_from_wire({"type": "RemoveEdge", "parent": "world", "child": "robot"})
+    RemoveEdge(parent='world', child='robot')
+    """
+    import dataclasses
+
+    from . import changes
+
+    name = data.get("type") if isinstance(data, dict) else None
+    cls = getattr(changes, name, None) if name in changes.__all__ else None
+    if cls is None or not dataclasses.is_dataclass(cls):
+        raise InvalidInputError(f"unknown change record type {name!r}", field="type")
+    known = {f.name for f in dataclasses.fields(cls)}
+    kwargs = {k: v for k, v in data.items() if k in known}
+    if isinstance(kwargs.get("matrix"), list):
+        m = np.array(kwargs["matrix"], dtype=np.float64)
+        m.flags.writeable = False
+        kwargs["matrix"] = m
+    try:
+        return cls(**kwargs)
+    except TypeError as exc:
+        raise InvalidInputError(f"change record {name}: {exc}", field="type") from None

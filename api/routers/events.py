@@ -1,0 +1,139 @@
+"""Server-sent events: ``GET /events`` (``text/event-stream``, for ``curl -N`` and browsers).
+
+* ``?target=&source=[&max_rate_hz=&min_translation=&min_rotation_deg=]``: the
+  ``GET /lookup`` answer as ``event: lookup`` whenever it changes (and once at once), or
+  ``event: error`` with the REST error object until the pair resolves;
+* ``?changes=1[&since=]``: the change feed, one ``event: change`` per record with an
+  ``id:`` line (its sequence number); a reconnecting ``EventSource`` sends the last one
+  back as ``Last-Event-ID``, which resumes like ``since``. Records gone from the window:
+  ``event: resync_required`` with the current sequence number first.
+
+A comment line (``: ping``) every ``ws_ping_interval`` seconds keeps proxies open and
+finds clients that left.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+
+from fastapi import APIRouter, Depends, Query, Request
+from fastapi.responses import StreamingResponse
+
+from framegraph.errors import InvalidInputError
+
+from ..deps import require_read
+from ..stream.watch import LookupSub, lookup_options
+from ._common import ERRORS
+
+router = APIRouter(tags=["streams"], responses=ERRORS, dependencies=[Depends(require_read)])
+
+_HEADERS = {"Cache-Control": "no-store", "X-Accel-Buffering": "no"}
+
+
+def _event(event: str, data: str, event_id: int | None = None) -> str:
+    head = f"id: {event_id}\n" if event_id is not None else ""
+    return f"{head}event: {event}\ndata: {data}\n\n"
+
+
+def _since(since: int | None, last_event_id: str | None) -> int | None:
+    if since is None and last_event_id:
+        try:
+            since = int(last_event_id)
+        except ValueError:
+            raise InvalidInputError(f"Last-Event-ID must be a sequence number; got "
+                                    f"{last_event_id!r}", field="Last-Event-ID") from None
+    if since is not None and since < 0:
+        raise InvalidInputError(f"since must be >= 0; got {since}", field="since")
+    return since
+
+
+async def _lookup_events(request: Request, streams, sub: LookupSub, slot: list,
+                         ready: asyncio.Event, ping: float):
+    streams.board.add(sub)
+    try:
+        while not await request.is_disconnected():
+            try:
+                await asyncio.wait_for(ready.wait(), ping)
+            except TimeoutError:
+                yield ": ping\n\n"
+                continue
+            ready.clear()
+            text = slot.pop() if slot else None
+            if text is None:
+                continue
+            msg = json.loads(text)
+            op = msg.pop("op")
+            msg.pop("id", None)
+            yield _event(op, json.dumps(msg, separators=(",", ":")))
+    finally:
+        streams.board.remove(sub)
+
+
+async def _change_events(request: Request, streams, since: int | None, ping: float):
+    hub = streams.hub
+    cursor = hub.seq
+    if since is not None:
+        if since > hub.seq or hub.entries_after(since, 1) is None:
+            yield _event("resync_required", json.dumps({"seq": hub.seq, "epoch": hub.epoch}))
+        else:
+            cursor = since
+    ready = asyncio.Event()
+    remove = hub.on_entries(ready.set)
+    try:
+        while not await request.is_disconnected():
+            entries = hub.entries_after(cursor, 256)
+            if entries is None:  # fell behind: say so, and go on from now
+                cursor = hub.seq
+                yield _event("resync_required", json.dumps({"seq": hub.seq,
+                                                            "epoch": hub.epoch}))
+                continue
+            if entries:
+                cursor = entries[-1].seq
+                yield "".join(_event("change", f'{{"seq":{e.seq},"version":{e.version},'
+                                     f'"change":{e.text}}}', e.seq) for e in entries)
+                continue
+            ready.clear()
+            try:
+                await asyncio.wait_for(ready.wait(), ping)
+            except TimeoutError:
+                yield ": ping\n\n"
+    finally:
+        remove()
+
+
+@router.get("/events", summary="Server-sent events: a lookup on change, or the change feed",
+            response_class=StreamingResponse,
+            responses={200: {"content": {"text/event-stream": {}}}})
+async def events(request: Request,
+                 target: str | None = Query(None, description="Lookup target frame."),
+                 source: str | None = Query(None, description="Lookup source frame."),
+                 max_rate_hz: float | None = Query(None, gt=0),
+                 min_translation: float | None = Query(None, ge=0),
+                 min_rotation_deg: float | None = Query(None, ge=0),
+                 changes: bool = Query(False, description="The change feed instead."),
+                 since: int | None = Query(None, description="Resume after this sequence.")):
+    streams = request.app.state.streams
+    ping = request.app.state.settings.ws_ping_interval
+    if changes:
+        if target is not None or source is not None:
+            raise InvalidInputError("give either changes=1 or target and source, not both",
+                                    field="changes")
+        gen = _change_events(request, streams, _since(since, request.headers.get(
+            "last-event-id")), ping)
+    else:
+        if target is None or source is None:
+            raise InvalidInputError("give target and source (a lookup), or changes=1",
+                                    field="source" if target is not None else "target")
+        slot: list[str] = []
+        ready = asyncio.Event()
+
+        def deliver(text: str) -> None:  # coalescing: only the newest waits
+            slot[:] = [text]
+            ready.set()
+
+        options = lookup_options({"max_rate_hz": max_rate_hz, "min_translation": min_translation,
+                                  "min_rotation_deg": min_rotation_deg})
+        sub = LookupSub("events", target, source, deliver, **options)
+        gen = _lookup_events(request, streams, sub, slot, ready, ping)
+    return StreamingResponse(gen, media_type="text/event-stream", headers=_HEADERS)
