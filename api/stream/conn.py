@@ -27,6 +27,7 @@ __all__ = ["Access", "Outbox", "TooSlowError", "dumps", "CLOSE_TOO_SLOW"]
 log = logging.getLogger("framegraph.api")
 
 CLOSE_TOO_SLOW = 1013  # "try again later": the subscriber did not keep up
+CLOSE_TIMEOUT = 30.0  # seconds a close frame may wait behind unread messages
 
 
 def dumps(obj) -> str:
@@ -149,11 +150,13 @@ class Outbox:
                     await asyncio.sleep(0)  # let the receiver and the hub in between
 
     async def close(self, code: int, reason: str) -> None:
+        """Close with ``code`` and ``reason``; the close frame queues behind what the
+        reader has not read yet, so a reader that resumes still learns why."""
         if self.closed:
             return
         self.closed = True
         with contextlib.suppress(Exception):
-            await asyncio.wait_for(self.ws.close(code, reason[:120]), self.max_lag)
+            await asyncio.wait_for(self.ws.close(code, reason[:120]), CLOSE_TIMEOUT)
 
 
 async def serve_socket(ws: WebSocket, outbox: Outbox, receive_loop, cleanup) -> None:

@@ -1,0 +1,282 @@
+"""The /ws stream through a real server and a real WebSocket client (websockets)."""
+
+from __future__ import annotations
+
+import signal
+import time
+
+import httpx
+import numpy as np
+import pytest
+
+from tests.api_helpers import quat_body, running_server, server_process
+from tests.stream_helpers import open_ws, recv, recv_until, send, sync_point
+
+pytestmark = pytest.mark.server
+
+
+def edge(parent, child, t, stamp=None, q=(0, 0, 0, 1)):
+    body = {"parent": parent, "child": child, "translation": list(t),
+            "rotation": {"quaternion": quat_body(q)}}
+    if stamp is not None:
+        body["stamp"] = stamp
+    return body
+
+
+def test_publish_acks_after_commit_and_rest_sees_it(tmp_path):
+    store = tmp_path / "fg.db"
+    with server_process(tmp_path, store=store) as (proc, url):
+        with open_ws(url) as ws:
+            send(ws, op="publish", id="b1", transforms=[edge("world", "base", [1, 0, 0], 1.5),
+                                                        edge("base", "tool", [0, 0, 2])])
+            send(ws, op="publish", id="p1", **edge("world", "cam", [0, 3, 0]))
+            acks = [recv(ws), recv(ws)]
+        assert acks == [{"op": "ack", "id": "b1", "applied": 2, "created": [True, True]},
+                        {"op": "ack", "id": "p1", "applied": 1, "created": [True]}]
+        got = httpx.get(f"{url}/lookup", params={"target": "world", "source": "tool"}).json()
+        assert got["translation"] == [1.0, 0.0, 2.0] and got["time"] == 1.5
+        proc.send_signal(signal.SIGKILL)  # acked means committed: survives a kill
+        proc.wait(10)
+    with running_server(tmp_path, store=store) as url:
+        got = httpx.get(f"{url}/lookup", params={"target": "world", "source": "cam"}).json()
+        assert got["translation"] == [0.0, 3.0, 0.0]
+
+
+def test_errors_carry_the_rest_error_object_and_the_socket_stays_open(tmp_path):
+    bad = edge("world", "a", [0, 0, 0], q=(0, 0, 0, 2))  # not a unit quaternion
+    with running_server(tmp_path) as url:
+        rest = httpx.put(f"{url}/transforms", json=bad).json()["error"]
+        with open_ws(url) as ws:
+            send(ws, op="publish", id=7, **bad)
+            msg = recv(ws)
+            assert msg["op"] == "error" and msg["id"] == 7
+            assert msg["error"] == rest
+            send(ws, op="publish", id=8, parent="world")  # no child: a validation error
+            msg = recv(ws)
+            assert msg["error"]["code"] == "invalid_input" and msg["error"]["field"] == "child"
+            ws.send("not json")
+            assert recv(ws)["error"]["field"] == "message"
+            send(ws, op="teleport", id=9)
+            msg = recv(ws)
+            assert (msg["id"], msg["error"]["code"], msg["error"]["field"]) == (9, "invalid_input",
+                                                                                 "op")
+            # one bad message of a batch fails the whole message, nothing of it applies
+            send(ws, op="publish", id=10, transforms=[edge("world", "b", [1, 0, 0]),
+                                                      edge("b", "b", [0, 0, 0])])
+            assert recv(ws)["error"]["code"] == "invalid_input"
+            send(ws, op="publish", id=11, **edge("world", "c", [0, 1, 0]))
+            assert recv(ws) == {"op": "ack", "id": 11, "applied": 1, "created": [True]}
+        frames = {f["name"] for f in httpx.get(f"{url}/frames").json()["frames"]}
+        assert "b" not in frames and "c" in frames
+
+
+def test_group_commit_isolates_a_bad_message_among_good_ones(tmp_path):
+    with running_server(tmp_path, stream_commit_delay=0.05) as url:
+        with open_ws(url) as ws:
+            send(ws, op="publish", id=1, **edge("world", "a", [1, 0, 0]))
+            send(ws, op="publish", id=2, **edge("q", "q", [1, 0, 0]))  # fails in the graph
+            send(ws, op="publish", id=3, **edge("world", "b", [2, 0, 0]))
+            answers = {m["id"]: m for m in (recv(ws), recv(ws), recv(ws))}
+        assert answers[1]["op"] == answers[3]["op"] == "ack"
+        assert answers[2]["op"] == "error" and answers[2]["error"]["code"] == "invalid_input"
+        edges = {(e["parent"], e["child"]) for e in
+                 httpx.get(f"{url}/transforms").json()["transforms"]}
+        assert edges == {("world", "a"), ("world", "b")}
+
+
+def test_lookup_subscription_pushes_the_lookup_answer_on_change(tmp_path):
+    with running_server(tmp_path) as url, open_ws(url) as ws:
+        send(ws, op="subscribe", id="s", lookup={"target": "world", "source": "tool"})
+        assert recv(ws) == {"op": "ack", "id": "s", "subscribed": "lookup"}
+        first = recv(ws)  # once at once: not resolvable yet, so the error
+        assert first["op"] == "error" and first["id"] == "s"
+        assert first["error"]["code"] == "frame_not_found"
+        send(ws, op="publish", id=1, transforms=[edge("world", "base", [1, 0, 0], 2.0),
+                                                 edge("base", "tool", [0, 0, 1])])
+        push, _ = recv_until(ws, lambda m: m.get("op") == "lookup")
+        rest = httpx.get(f"{url}/lookup", params={"target": "world", "source": "tool"}).json()
+        assert push.pop("id") == "s" and push.pop("op") == "lookup"
+        assert push == rest
+        send(ws, op="publish", id=2, **edge("world", "base", [5, 0, 0], 3.0))
+        push, _ = recv_until(ws, lambda m: m.get("op") == "lookup")
+        assert push["translation"] == [5.0, 0.0, 1.0] and push["time"] == 3.0
+        send(ws, op="unsubscribe", id="s")
+        msg, _ = recv_until(ws, lambda m: m.get("op") == "ack" and m.get("id") == "s")
+        assert msg["unsubscribed"] is True
+        send(ws, op="publish", id=3, **edge("world", "base", [6, 0, 0], 4.0))
+        ack, before = recv_until(ws, lambda m: m.get("id") == 3)
+        assert ack["op"] == "ack"
+        assert not [m for m in before + sync_point(ws) if m.get("op") == "lookup"]
+
+
+def test_thresholds_hold_back_small_moves(tmp_path):
+    with running_server(tmp_path) as url, open_ws(url) as ws:
+        send(ws, op="publish", id=0, **edge("world", "tool", [0, 0, 0], 1.0))
+        recv(ws)
+        send(ws, op="subscribe", id="s", lookup={"target": "world", "source": "tool"},
+             min_translation=0.5, min_rotation_deg=10)
+        recv(ws)
+        assert recv(ws)["translation"] == [0.0, 0.0, 0.0]
+        pushes = []
+        for i, (t, q) in enumerate([([0.1, 0, 0], (0, 0, 0, 1)),                  # small
+                                    ([0.2, 0, 0], (0, 0, np.sin(0.04), np.cos(0.04))),  # 4.6 deg
+                                    ([0.7, 0, 0], (0, 0, 0, 1)),                  # 0.7 m: push
+                                    ([0.7, 0, 0], (0, 0, np.sin(0.1), np.cos(0.1)))]):  # 11.5 deg
+            send(ws, op="publish", id=i + 1, **edge("world", "tool", t, 2.0 + i, q))
+            _, before = recv_until(ws, lambda m, i=i: m.get("id") == i + 1 and m["op"] == "ack")
+            pushes += [m for m in before + sync_point(ws) if m.get("op") == "lookup"]
+        assert [p["time"] for p in pushes] == [4.0, 5.0]
+
+
+def test_points_subscription_moves_with_the_frame(tmp_path):
+    with running_server(tmp_path) as url, open_ws(url) as ws:
+        send(ws, op="publish", id=0, **edge("world", "tool", [1, 0, 0], 1.0))
+        recv(ws)
+        send(ws, op="subscribe", id="p", points={"target": "world", "source": "tool",
+                                                 "points": [[0, 0, 0], [1, 2, 3]]})
+        recv(ws)
+        assert recv(ws)["points"] == [[1.0, 0.0, 0.0], [2.0, 2.0, 3.0]]
+        send(ws, op="publish", id=1, **edge("world", "tool", [0, 5, 0], 2.0))
+        push, _ = recv_until(ws, lambda m: m.get("op") == "points")
+        assert push["points"] == [[0.0, 5.0, 0.0], [1.0, 7.0, 3.0]] and push["time"] == 2.0
+
+
+def test_change_feed_sequence_and_resume_with_since(tmp_path):
+    with running_server(tmp_path, stream_change_window=6) as url:
+        with open_ws(url) as ws:
+            send(ws, op="subscribe", id="c", changes=True)
+            ack = recv(ws)
+            assert ack["subscribed"] == "changes" and ack["seq"] == 0
+            send(ws, op="publish", id=1, **edge("world", "a", [1, 0, 0]))
+            recs = [recv(ws) for _ in range(3)]  # AddFrame world, AddFrame a, SetEdge
+            recv_until(ws, lambda m: m.get("op") == "ack")
+        assert [r["seq"] for r in recs] == [1, 2, 3]
+        assert [r["change"]["type"] for r in recs] == ["AddFrame", "AddFrame", "SetEdge"]
+        assert recs[2]["change"]["matrix"][0][3] == 1.0
+        httpx.put(f"{url}/transforms", json=edge("a", "b", [0, 2, 0]))  # REST writes too
+        with open_ws(url) as ws:
+            send(ws, op="subscribe", id="c", changes=True, since=3, epoch=ack["epoch"])
+            assert recv(ws)["seq"] == 5
+            recs = [recv(ws) for _ in range(2)]
+        assert [(r["seq"], r["change"]["type"]) for r in recs] == [(4, "AddFrame"),
+                                                                   (5, "SetEdge")]
+        httpx.post(f"{url}/transforms/batch", json={"transforms": [
+            edge("b", f"x{i}", [i, 0, 0]) for i in range(4)]})  # 8 records: 1..5 leave
+        with open_ws(url) as ws:
+            send(ws, op="subscribe", id="c", changes=True, since=3)
+            recv(ws)
+            assert recv(ws) == {"op": "resync_required", "id": "c", "seq": 13,
+                                "epoch": ack["epoch"]}
+            send(ws, op="subscribe", id="d", changes=True, since=10)
+            recv(ws)
+            assert [recv(ws)["seq"] for _ in range(3)] == [11, 12, 13]
+
+
+def test_tokens_guard_publish_and_subscribe(tmp_path):
+    with running_server(tmp_path, token="w-secret", read_token="r-secret") as url:
+        with open_ws(url) as ws:
+            send(ws, op="publish", id=1, **edge("world", "a", [1, 0, 0]))
+            assert recv(ws)["error"]["code"] == "unauthorized"
+            send(ws, op="subscribe", id="c", changes=True)
+            assert recv(ws)["error"]["code"] == "unauthorized"
+            send(ws, op="auth", id="x", token="wrong")
+            assert recv(ws)["error"]["code"] == "unauthorized"
+            send(ws, op="auth", id="x", token="r-secret")
+            assert recv(ws) == {"op": "ack", "id": "x", "access": "read"}
+            send(ws, op="subscribe", id="c", changes=True)
+            assert recv(ws)["op"] == "ack"
+            send(ws, op="publish", id=2, **edge("world", "a", [1, 0, 0]))
+            assert recv(ws)["error"]["code"] == "unauthorized"
+        headers = {"Authorization": "Bearer w-secret"}
+        with open_ws(url, additional_headers=headers) as ws:
+            send(ws, op="publish", id=3, **edge("world", "a", [1, 0, 0]))
+            assert recv(ws)["op"] == "ack"
+
+
+def _raw_ws(url: str, path: str = "/ws"):
+    """A WebSocket opened by hand on a plain socket (so the test decides when it reads)."""
+    import base64
+    import os
+    import socket
+
+    host, port = url.removeprefix("http://").split(":")
+    s = socket.create_connection((host, int(port)), timeout=60)
+    key = base64.b64encode(os.urandom(16)).decode()
+    s.sendall((f"GET {path} HTTP/1.1\r\nHost: {host}\r\nUpgrade: websocket\r\n"
+               f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\n"
+               "Sec-WebSocket-Version: 13\r\n\r\n").encode())
+    head = b""
+    while b"\r\n\r\n" not in head:
+        head += s.recv(1)
+    assert head.startswith(b"HTTP/1.1 101"), head
+    return s
+
+
+def _masked_text_frame(text: str) -> bytes:
+    import os
+    import struct
+
+    payload, mask = text.encode(), os.urandom(4)
+    n = len(payload)
+    head = bytes([0x81]) + (bytes([0x80 | n]) if n < 126 else bytes([0x80 | 126])
+                            + struct.pack("!H", n))
+    return head + mask + bytes(b ^ mask[i % 4] for i, b in enumerate(payload))
+
+
+def test_a_subscriber_that_stops_reading_is_closed_with_a_reason(tmp_path):
+    import json as _json
+    import struct
+
+    with running_server(tmp_path, stream_max_lag=0.5, stream_change_window=200_000,
+                        ws_ping_interval=600) as url:
+        s = _raw_ws(url)
+        s.sendall(_masked_text_frame(_json.dumps({"op": "subscribe", "id": "c",
+                                                  "changes": True})))
+        pad = "p" * 100  # long names: ~600 bytes of records per edge
+        for k in range(8):  # ~10 MB of records, more than the socket buffers hold
+            items = [edge(f"w{pad}", f"f{k}_{i}{pad}", [i, 0, 0]) for i in range(2000)]
+            r = httpx.post(f"{url}/transforms/batch", json={"transforms": items}, timeout=120)
+            assert r.status_code == 200
+        time.sleep(2)  # the server gives up on this reader meanwhile
+        data = b""
+        while True:  # now read everything: the close frame comes after the backlog
+            chunk = s.recv(1 << 20)
+            if not chunk:
+                break
+            data += chunk
+            if b"too slow" in data[-300:]:
+                break
+        s.close()
+        i = data.rfind(b"\x88")
+        assert i >= 0, "no close frame"
+        n = data[i + 1] & 0x7F
+        frame = data[i + 2:i + 2 + n]
+        assert struct.unpack("!H", frame[:2])[0] == 1013
+        assert b"too slow" in frame
+
+
+def test_heartbeat_closes_a_silent_client(tmp_path):
+    import base64
+    import os
+    import socket
+
+    with running_server(tmp_path, ws_ping_interval=0.2, ws_ping_timeout=0.3) as url:
+        host, port = url.removeprefix("http://").split(":")
+        key = base64.b64encode(os.urandom(16)).decode()
+        with socket.create_connection((host, int(port)), timeout=20) as s:
+            s.sendall((f"GET /ws HTTP/1.1\r\nHost: {host}\r\nUpgrade: websocket\r\n"
+                       f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\n"
+                       "Sec-WebSocket-Version: 13\r\n\r\n").encode())
+            data = b""
+            while True:  # read, never answer the pings
+                chunk = s.recv(4096)
+                if not chunk:
+                    break
+                data += chunk
+        assert data.startswith(b"HTTP/1.1 101")
+        assert b"\x88" in data  # the server's close frame
+        assert b"keepalive ping timeout" in data
+        with open_ws(url) as ws:  # a client that answers pings stays
+            for _ in range(5):
+                assert sync_point(ws) == []
+                time.sleep(0.2)
