@@ -1,0 +1,79 @@
+"""GET /events (server-sent events) through a real server, read with httpx streaming."""
+
+from __future__ import annotations
+
+import json
+
+import httpx
+import pytest
+
+from tests.api_helpers import running_server
+
+pytestmark = pytest.mark.server
+
+
+def events(lines):
+    """Parsed SSE events ``{"event", "data", "id"}`` from an iterator of lines."""
+    ev: dict = {}
+    for line in lines:
+        if line == "":
+            if ev:
+                yield ev
+            ev = {}
+        elif line.startswith(":"):
+            continue
+        else:
+            key, _, value = line.partition(": ")
+            ev[key] = json.loads(value) if key == "data" else value
+
+
+def put(url, child, x, parent="world"):
+    r = httpx.put(f"{url}/transforms", json={"parent": parent, "child": child,
+                                             "translation": [x, 0, 0],
+                                             "rotation": {"rpy": [0, 0, 0]}})
+    assert r.status_code in (200, 201), r.text
+
+
+def test_lookup_events_push_the_lookup_answer(tmp_path):
+    with running_server(tmp_path) as url, httpx.Client(timeout=20) as c, c.stream(
+            "GET", f"{url}/events", params={"target": "world", "source": "tool"}) as r:
+        assert r.headers["content-type"].startswith("text/event-stream")
+        it = events(r.iter_lines())
+        first = next(it)
+        assert first["event"] == "error" and first["data"]["error"]["code"] == "frame_not_found"
+        put(url, "tool", 1.0)
+        ev = next(it)
+        assert ev["event"] == "lookup"
+        rest = httpx.get(f"{url}/lookup", params={"target": "world", "source": "tool"}).json()
+        assert ev["data"] == rest
+        put(url, "tool", 2.0)
+        assert next(it)["data"]["translation"] == [2.0, 0.0, 0.0]
+
+
+def test_change_events_carry_ids_and_resume_from_last_event_id(tmp_path):
+    with running_server(tmp_path, stream_change_window=4) as url, httpx.Client(timeout=20) as c:
+        with c.stream("GET", f"{url}/events", params={"changes": 1}) as r:
+            it = events(r.iter_lines())
+            put(url, "a", 1.0)
+            got = [next(it) for _ in range(3)]
+        assert [e["id"] for e in got] == ["1", "2", "3"]
+        assert [e["data"]["change"]["type"] for e in got] == ["AddFrame", "AddFrame", "SetEdge"]
+        assert got[2]["data"]["seq"] == 3
+        put(url, "a", 2.0)
+        with c.stream("GET", f"{url}/events", params={"changes": 1},
+                      headers={"Last-Event-ID": "3"}) as r:
+            ev = next(events(r.iter_lines()))
+        assert ev["id"] == "4" and ev["data"]["change"]["matrix"][0][3] == 2.0
+        put(url, "b", 3.0)  # records 5 and 6: 1 and 2 leave the window of 4
+        with c.stream("GET", f"{url}/events", params={"changes": 1, "since": 0}) as r:
+            ev = next(events(r.iter_lines()))
+        assert ev["event"] == "resync_required" and ev["data"]["seq"] == 6
+
+
+def test_bad_event_queries_are_errors(tmp_path):
+    with running_server(tmp_path) as url:
+        r = httpx.get(f"{url}/events", params={"target": "world"})
+        assert r.status_code == 422 and r.json()["error"]["field"] == "source"
+        r = httpx.get(f"{url}/events", params={"changes": 1},
+                      headers={"Last-Event-ID": "x"})
+        assert r.status_code == 422 and r.json()["error"]["field"] == "Last-Event-ID"
