@@ -90,6 +90,8 @@ def _format_lookup(res) -> str:
 
 
 def cmd_lookup(args) -> int:
+    if args.watch and args.time is None:
+        return _watch_lookup(args)
     with _client(args) as c:
         count = 0
         while True:
@@ -100,6 +102,42 @@ def cmd_lookup(args) -> int:
             if not args.watch or (args.count and count >= args.count):
                 return 0
             time.sleep(1.0 / args.rate)
+
+
+def _watch_lookup(args) -> int:
+    """``lookup --watch``: follow the pair over the stream (pushed on change, at most
+    ``--rate`` Hz), not by polling."""
+    with _client(args) as c, c.stream() as s:
+        count = 0
+        it = s.lookups(args.target, args.source, max_rate_hz=args.rate)
+        while True:
+            try:
+                res = next(it)
+            except FrameGraphError as exc:  # not resolvable yet: say so and keep following
+                print(f"waiting: {exc.message}", file=sys.stderr, flush=True)
+                continue
+            print(f"T_{res.target}_{res.source}  ({res.target} <- {res.source})")
+            print(_format_lookup(res), flush=True)
+            count += 1
+            if args.count and count >= args.count:
+                return 0
+
+
+def cmd_echo_changes(args) -> int:
+    """Print the change feed, one JSON line per record (``seq``, ``version``, ``change``)."""
+    from .wire import change_to_wire
+
+    with _client(args) as c, c.stream() as s:
+        for count, ev in enumerate(s.changes(since=args.since), 1):
+            line = {"seq": ev.seq, "version": ev.version}
+            if ev.resync_required:
+                line["resync_required"] = True
+            else:
+                line["change"] = change_to_wire(ev.change)
+            print(json.dumps(line), flush=True)
+            if args.count and count >= args.count:
+                return 0
+    return 0
 
 
 def _tree_lines(frames: list[dict], edges: dict) -> list[str]:
@@ -335,11 +373,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("target")
     p.add_argument("source")
     p.add_argument("--time", type=float, help="seconds (default: latest common time)")
-    p.add_argument("--watch", action="store_true", help="repeat at --rate Hz")
-    p.add_argument("--rate", type=_positive, default=1.0, help="Hz for --watch (default 1)")
+    p.add_argument("--watch", action="store_true",
+                   help="follow the lookup over the stream: print on change, at most --rate Hz")
+    p.add_argument("--rate", type=_positive, default=1.0,
+                   help="most prints per second for --watch (default 1)")
     p.add_argument("--count", type=int, default=0, help="stop --watch after N lookups")
     _remote(p)
     p.set_defaults(func=cmd_lookup)
+
+    p = sub.add_parser("echo-changes", help="print the change feed (one JSON line a record)")
+    p.add_argument("--since", type=int, help="resume after this sequence number")
+    p.add_argument("--count", type=int, default=0, help="stop after N records")
+    _remote(p)
+    p.set_defaults(func=cmd_echo_changes)
 
     p = sub.add_parser("tree", help="print the frames as an indented tree")
     _remote(p)

@@ -638,6 +638,14 @@ class Client(_Operations):
             raise self._unavailable(req, exc) from exc
         return self._finish(req, resp)
 
+    def stream(self, *, window: int = 256, reconnect: bool = True):
+        """A :class:`~framegraph.stream.Stream` on the service's ``/ws`` (publish with
+        durable acks, lookups and changes as iterators); use it as a context manager."""
+        from .stream import Stream
+
+        token = self._headers.get("Authorization", "")[len("Bearer "):] or None
+        return Stream(self.base_url, token, self.timeout, window=window, reconnect=reconnect)
+
     def close(self) -> None:
         """Close the connections (also done by ``with Client(...) as c:``)."""
         self._http.close()
@@ -682,6 +690,13 @@ class AsyncClient(_Operations):
         except httpx.TransportError as exc:
             raise self._unavailable(req, exc) from exc
         return self._finish(req, resp)
+
+    def stream(self, *, window: int = 256):
+        """An :class:`~framegraph.stream.AsyncStream` on ``/ws``: ``async with c.stream() as s``."""
+        from .stream import AsyncStream
+
+        token = self._headers.get("Authorization", "")[len("Bearer "):] or None
+        return AsyncStream(self.base_url, token, self.timeout, window=window)
 
     async def aclose(self) -> None:
         """Close the connections (also done by ``async with AsyncClient(...) as c:``)."""
