@@ -1,0 +1,220 @@
+"""Stream benchmark: a 6-joint arm over one /ws socket with durable acks, subscribers
+following ``world -> tool``, against REST batches and a bare WebSocket echo.
+
+    python bench/stream.py [--seconds 3] [--store DIR]
+
+Starts ``python -m framegraph serve`` (an SQLite store on disk: every ack is an fsync'd
+transaction, shared by group commit; ``FRAMEGRAPH_STREAM_BENCH=true`` exposes ``/ws/echo``)
+and measures, in one run:
+
+* the arm at 1 kHz (6 edge samples a tick, one publish message a tick) with 10
+  subscribers: samples/s sustained, ack age p50/p99/max;
+* the arm as fast as a window of 64 unacked messages allows (the highest rate);
+* the same at 1 kHz with one commit per message (``max_batch=6``: no group commit);
+* publish -> subscriber receipt latency p50/p99 at 100 Hz with 1, 10 and 100 subscribers;
+* the same publisher over ``POST /transforms/batch``, one request per tick, back to back;
+* ``/ws/echo`` round trips of the same message (the ceiling of one socket).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+# bench/ holds http.py: drop bench/ from sys.path so it cannot shadow the standard library
+_BENCH = Path(__file__).resolve().parent
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _BENCH]
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import httpx  # noqa: E402
+import numpy as np  # noqa: E402
+import websockets  # noqa: E402
+
+from tests.api_helpers import free_port  # noqa: E402
+
+_BASE = [1000.0]  # stamps grow from run to run, so each run's samples are the newest
+JOINTS = ["world", "base", "l1", "l2", "l3", "l4", "tool"]
+
+
+def start(store: Path, **env) -> tuple[subprocess.Popen, str]:
+    port = free_port()
+    e = {**os.environ, "FRAMEGRAPH_STREAM_BENCH": "true", "PYTHONPATH": str(ROOT),
+         **{f"FRAMEGRAPH_{k.upper()}": str(v) for k, v in env.items()}}
+    proc = subprocess.Popen([sys.executable, "-m", "framegraph", "serve", "--port", str(port),
+                             "--store", str(store), "--log-level", "warning"], env=e,
+                            cwd=ROOT)
+    url = f"http://127.0.0.1:{port}"
+    for _ in range(200):
+        try:
+            if httpx.get(f"{url}/health").status_code == 200:
+                return proc, url
+        except httpx.TransportError:
+            time.sleep(0.05)
+    raise RuntimeError("server did not start")
+
+
+def tick_body(k: int, stamp: float) -> dict:
+    a = 0.3 * np.sin(k * 1e-3 + np.arange(6))
+    return {"transforms": [
+        {"parent": p, "child": c, "translation": [0.0, 0.0, 0.2],
+         "rotation": {"quaternion": {"x": 0.0, "y": 0.0, "z": float(np.sin(x / 2)),
+                                     "w": float(np.cos(x / 2))}}, "stamp": stamp}
+        for p, c, x in zip(JOINTS[:-1], JOINTS[1:], a, strict=True)]}
+
+
+def pct(xs, q) -> float:
+    return float(np.percentile(xs, q)) * 1e3 if len(xs) else float("nan")
+
+
+async def subscriber(url: str, received: list, stop: asyncio.Event, ready: asyncio.Event,
+                     counter: list):
+    async with websockets.connect(url.replace("http", "ws") + "/ws", max_queue=None) as ws:
+        await ws.send(json.dumps({"op": "subscribe", "id": "s",
+                                  "lookup": {"target": "world", "source": "tool"}}))
+        counter[0] += 1
+        if counter[0] == counter[1]:
+            ready.set()
+        while not stop.is_set():
+            try:
+                msg = json.loads(await asyncio.wait_for(ws.recv(), 0.5))
+            except TimeoutError:
+                continue
+            if msg.get("op") == "lookup" and msg.get("time") is not None:
+                received.append((time.perf_counter(), msg["time"]))
+
+
+async def arm(url: str, rate: float | None, seconds: float, n_subs: int, window: int = 64):
+    """Publish the arm; returns (samples/s, ack ages, receipt latencies)."""
+    stop, ready = asyncio.Event(), asyncio.Event()
+    received: list = []
+    counter = [0, n_subs]
+    subs = [asyncio.ensure_future(subscriber(url, received, stop, ready, counter))
+            for _ in range(n_subs)]
+    if n_subs:
+        await asyncio.wait_for(ready.wait(), 30)
+        await asyncio.sleep(0.3)
+    sent_at: dict = {}
+    acks: list = []
+    async with websockets.connect(url.replace("http", "ws") + "/ws", max_queue=None) as ws:
+        sem = asyncio.Semaphore(window)
+
+        async def reader():
+            while True:
+                msg = json.loads(await ws.recv())
+                if msg.get("op") == "ack":
+                    acks.append(time.perf_counter() - sent_at.pop(msg["id"]))
+                    sem.release()
+                elif msg.get("op") == "error":
+                    raise RuntimeError(msg)
+
+        rd = asyncio.ensure_future(reader())
+        t0 = time.perf_counter()
+        k = 0
+        stamps: dict = {}
+        while time.perf_counter() - t0 < seconds:
+            if rate:
+                due = t0 + k / rate
+                delay = due - time.perf_counter()
+                if delay > 0:
+                    await asyncio.sleep(delay)
+            await sem.acquire()
+            stamp = _BASE[0] + k * 1e-3
+            body = tick_body(k, stamp)
+            sent_at[k] = stamps[stamp] = time.perf_counter()
+            await ws.send(json.dumps({"op": "publish", "id": k, **body}))
+            k += 1
+        while sent_at:
+            await asyncio.sleep(0.01)
+        elapsed = time.perf_counter() - t0
+        rd.cancel()
+        _BASE[0] += k * 1e-3 + 1.0  # the next run's stamps are newer
+    await asyncio.sleep(0.2)
+    stop.set()
+    await asyncio.gather(*subs, return_exceptions=True)
+    lat = [t - stamps[s] for t, s in received if s in stamps]
+    return 6 * k / elapsed, acks, lat
+
+
+async def rest_batches(url: str, seconds: float):
+    times = []
+    async with httpx.AsyncClient(base_url=url) as c:
+        t0 = time.perf_counter()
+        k = 0
+        while time.perf_counter() - t0 < seconds:
+            t = time.perf_counter()
+            r = await c.post("/transforms/batch", json=tick_body(k, 5000.0 + k * 1e-3))
+            r.raise_for_status()
+            times.append(time.perf_counter() - t)
+            k += 1
+        return k / (time.perf_counter() - t0), times
+
+
+async def echo(url: str, seconds: float):
+    text = json.dumps({"op": "publish", "id": 1, **tick_body(0, 1.0)})
+    times = []
+    async with websockets.connect(url.replace("http", "ws") + "/ws/echo") as ws:
+        t0 = time.perf_counter()
+        while time.perf_counter() - t0 < seconds:
+            t = time.perf_counter()
+            await ws.send(text)
+            await ws.recv()
+            times.append(time.perf_counter() - t)
+    return len(times) / seconds, times
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seconds", type=float, default=3.0)
+    ap.add_argument("--store", default=None, help="directory of the store (default: a temp dir)")
+    args = ap.parse_args()
+    d = Path(args.store or tempfile.mkdtemp(prefix="fg-bench-"))
+    rows = []
+    S = args.seconds
+
+    def row(name, rate, acks=None, lat=None, extra=""):
+        a = f"ack p50 {pct(acks, 50):.2f} ms, p99 {pct(acks, 99):.2f}, max {pct(acks, 100):.2f}" \
+            if acks else ""
+        lt = f"receipt p50 {pct(lat, 50):.2f} ms, p99 {pct(lat, 99):.2f} ({len(lat)})" \
+            if lat else ""
+        rows.append(f"| {name} | {rate} | {a} | {lt} | {extra} |")
+        print(rows[-1], flush=True)
+
+    proc, url = start(d / "group.db")
+    try:
+        r, acks, lat = asyncio.run(arm(url, 1000, S, 10))
+        row("arm 1 kHz, 10 subscribers, group commit", f"{r:,.0f} samples/s", acks, lat)
+        r, acks, lat = asyncio.run(arm(url, None, S, 10))
+        row("arm flat out (window 64), 10 subscribers", f"{r:,.0f} samples/s", acks, lat)
+        for n in (1, 10, 100):
+            r, acks, lat = asyncio.run(arm(url, 100, S, n))
+            row(f"arm 100 Hz, {n} subscribers", f"{r:,.0f} samples/s", acks, lat)
+        r, times = asyncio.run(rest_batches(url, S))
+        row("REST POST /transforms/batch, one per tick", f"{r:,.0f} ticks/s "
+            f"({6 * r:,.0f} samples/s)", times)
+        r, times = asyncio.run(echo(url, S))
+        row("/ws/echo round trip (ceiling)", f"{r:,.0f} msgs/s", times)
+    finally:
+        proc.terminate()
+        proc.wait()
+    proc, url = start(d / "single.db", max_batch=6)
+    try:
+        r, acks, lat = asyncio.run(arm(url, 1000, S, 10))
+        row("arm 1 kHz, 10 subscribers, one commit per message", f"{r:,.0f} samples/s",
+            acks, lat)
+    finally:
+        proc.terminate()
+        proc.wait()
+    print("\n".join(["| case | rate | acks (publish -> durable ack) | world->tool receipt | |",
+                     "|---|---|---|---|---|", *rows]))
+
+
+if __name__ == "__main__":
+    main()
