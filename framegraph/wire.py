@@ -108,6 +108,10 @@ def _transform_from_wire(body: dict[str, Any]) -> Transform:
             field="rotation")
     form, value = next(iter(rot.items()))
     if form == "quaternion":
+        if scale == 1.0 and kind in (None, "rigid", TransformKind.RIGID):
+            fast = _rigid_from_quaternion_floats(value, t)
+            if fast is not None:
+                return fast
         if not isinstance(value, dict) or set(value) != {"x", "y", "z", "w"}:
             raise InvalidTransformError(
                 "rotation.quaternion must be an object with exactly the fields x, y, z, w "
@@ -133,6 +137,50 @@ def _transform_from_wire(body: dict[str, Any]) -> Transform:
     if form == "rotvec":
         return Transform.from_rotvec(value, t, degrees=degrees, scale=scale, kind=kind)
     return Transform.from_rotation_matrix(value, t, scale=scale, kind=kind)
+
+
+def _is_num(v) -> bool:
+    return (type(v) is float or type(v) is int) and math.isfinite(v)
+
+
+def _rigid_from_quaternion_floats(q, t) -> Transform | None:
+    """``Transform.from_quaternion(q, t)`` of a wire body in float math (~10 us, not ~150).
+
+    The stream's hot path: a 6-joint arm at 1 kHz is 6,000 of these a second. Only for
+    the plain case (named fields, finite numbers, unit norm within
+    ``QUATERNION_UNIT_ATOL``, a translation of three numbers or none); anything else
+    returns None and takes the general path, which raises the errors it always raised.
+    The quaternion is normalised as ``from_quaternion`` does; the matrix is its formula
+    (quaternion._to_matrix_into), so the two agree to rounding (tests/test_stream_wire.py).
+    """
+    from .transform import QUATERNION_UNIT_ATOL
+
+    if not isinstance(q, dict) or len(q) != 4:
+        return None
+    try:
+        x, y, z, w = q["x"], q["y"], q["z"], q["w"]
+    except KeyError:
+        return None
+    if t is None:
+        t = (0.0, 0.0, 0.0)
+    elif not isinstance(t, (list, tuple)) or len(t) != 3:
+        return None
+    if not all(map(_is_num, (x, y, z, w, *t))):
+        return None
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    if not abs(n - 1.0) <= QUATERNION_UNIT_ATOL:
+        return None
+    x, y, z, w = x / n, y / n, z / n, w / n
+    s = 2.0 / (x * x + y * y + z * z + w * w)
+    xs, ys, zs = x * s, y * s, z * s
+    wx, wy, wz = w * xs, w * ys, w * zs
+    xx, xy, xz = x * xs, x * ys, x * zs
+    yy, yz, zz = y * ys, y * zs, z * zs
+    m = np.array([[1.0 - (yy + zz), xy - wz, xz + wy, float(t[0])],
+                  [xy + wz, 1.0 - (xx + zz), yz - wx, float(t[1])],
+                  [xz - wy, yz + wx, 1.0 - (xx + yy), float(t[2])],
+                  [0.0, 0.0, 0.0, 1.0]])
+    return Transform._trusted(m, TransformKind.RIGID)
 
 
 def transform_to_wire(T: Transform) -> dict[str, Any]:
