@@ -121,7 +121,7 @@ class SQLiteStore:
             db = self._db
             try:
                 db.execute("BEGIN IMMEDIATE")
-                for c in changes:
+                for c in _coalesce(changes):
                     self._write_one(db, c)
                 db.execute("COMMIT")
             except sqlite3.Error as exc:
@@ -179,3 +179,45 @@ class SQLiteStore:
     def close(self) -> None:
         with self._lock:
             self._db.close()
+
+
+def _coalesce(changes: list[Change]) -> list[Change]:
+    """``changes`` with repeated samples of one dynamic edge reduced to the one the store
+    keeps, so a group commit of many stream messages writes each edge once.
+
+    Applied one by one, the edge row ends with the sample of the largest stamp (the last
+    of equal ones: the upsert takes ``>=``), and a sample without a ``ttl`` keeps the
+    row's. So when every record of an edge in the batch is such a sample (a stamp, no
+    ttl) and nothing in the batch removes edges or frames, that one sample, written where
+    the edge first appears (its frames exist by then), leaves the same row.
+    """
+    if len(changes) < 2 or any(isinstance(c, (RemoveEdge, RemoveFrame)) for c in changes):
+        return changes
+    best: dict[tuple[str, str], SetEdge | None] = {}
+    for c in changes:
+        if isinstance(c, SetEdge):
+            key = (c.parent, c.child)
+            if c.stamp is None or c.ttl is not None:
+                best[key] = None  # a static value or a ttl: keep every record of this edge
+            elif key not in best:
+                best[key] = c
+            else:
+                prev = best[key]
+                if prev is not None and c.stamp >= prev.stamp:
+                    best[key] = c
+    if all(v is None for v in best.values()) or len(best) == sum(
+            isinstance(c, SetEdge) for c in changes):
+        return changes
+    out: list[Change] = []
+    written: set = set()
+    for c in changes:
+        if isinstance(c, SetEdge):
+            key = (c.parent, c.child)
+            chosen = best[key]
+            if chosen is not None:
+                if key not in written:
+                    written.add(key)
+                    out.append(chosen)
+                continue
+        out.append(c)
+    return out
