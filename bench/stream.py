@@ -9,7 +9,7 @@ and measures, in one run:
 
 * the arm at 1 kHz (6 edge samples a tick, one publish message a tick) with 10
   subscribers: samples/s sustained, ack age p50/p99/max;
-* the arm as fast as a window of 64 unacked messages allows (the highest rate);
+* the arm as fast as a window of 500 unacked messages allows (the highest rate);
 * the same at 1 kHz with one commit per message (``max_batch=6``: no group commit);
 * publish -> subscriber receipt latency p50/p99 at 100 Hz with 1, 10 and 100 subscribers;
 * the same publisher over ``POST /transforms/batch``, one request per tick, back to back;
@@ -38,7 +38,13 @@ import httpx  # noqa: E402
 import numpy as np  # noqa: E402
 import websockets  # noqa: E402
 
-from tests.api_helpers import free_port  # noqa: E402
+
+def free_port() -> int:
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
 
 _BASE = [1000.0]  # stamps grow from run to run, so each run's samples are the newest
 JOINTS = ["world", "base", "l1", "l2", "l3", "l4", "tool"]
@@ -74,35 +80,61 @@ def pct(xs, q) -> float:
     return float(np.percentile(xs, q)) * 1e3 if len(xs) else float("nan")
 
 
-async def subscriber(url: str, received: list, stop: asyncio.Event, ready: asyncio.Event,
-                     counter: list):
-    async with websockets.connect(url.replace("http", "ws") + "/ws", max_queue=None) as ws:
-        await ws.send(json.dumps({"op": "subscribe", "id": "s",
-                                  "lookup": {"target": "world", "source": "tool"}}))
-        counter[0] += 1
-        if counter[0] == counter[1]:
-            ready.set()
-        while not stop.is_set():
-            try:
-                msg = json.loads(await asyncio.wait_for(ws.recv(), 0.5))
-            except TimeoutError:
-                continue
-            if msg.get("op") == "lookup" and msg.get("time") is not None:
-                received.append((time.perf_counter(), msg["time"]))
-
-
-async def arm(url: str, rate: float | None, seconds: float, n_subs: int, window: int = 64):
-    """Publish the arm; returns (samples/s, ack ages, receipt latencies)."""
-    stop, ready = asyncio.Event(), asyncio.Event()
+async def _subscribers(url: str, n: int, seconds: float, out) -> list:
+    """``n`` sockets following world -> tool; (receipt time, stamp) of every push."""
     received: list = []
-    counter = [0, n_subs]
-    subs = [asyncio.ensure_future(subscriber(url, received, stop, ready, counter))
-            for _ in range(n_subs)]
+    subscribed = [0]
+
+    async def one():
+        async with websockets.connect(url.replace("http", "ws") + "/ws", max_queue=None) as ws:
+            await ws.send(json.dumps({"op": "subscribe", "id": "s",
+                                      "lookup": {"target": "world", "source": "tool"}}))
+            await ws.recv()  # the ack
+            subscribed[0] += 1
+            if subscribed[0] == n:
+                out.send("ready")
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                try:
+                    text = await asyncio.wait_for(ws.recv(), 0.5)
+                except TimeoutError:
+                    continue
+                t = time.monotonic()
+                msg = json.loads(text)
+                if msg.get("op") == "lookup" and msg.get("time") is not None:
+                    received.append((t, msg["time"]))
+
+    await asyncio.gather(*(one() for _ in range(n)))
+    return received
+
+
+def _subscriber_process(url: str, n: int, seconds: float, out) -> None:
+    out.send(asyncio.run(_subscribers(url, n, seconds, out)))
+    out.close()
+
+
+async def arm(url: str, rate: float | None, seconds: float, n_subs: int, window: int = 500):
+    """Publish the arm; returns (samples/s, ack ages, receipt latencies).
+
+    The subscribers run in another process (their JSON parsing would otherwise slow the
+    publisher); receipt times are CLOCK_MONOTONIC in both, so they compare.
+    """
+    import multiprocessing as mp
+
+    procs = []
     if n_subs:
-        await asyncio.wait_for(ready.wait(), 30)
+        ctx = mp.get_context("spawn")
+        for chunk in [min(25, n_subs - i) for i in range(0, n_subs, 25)]:
+            here, there = ctx.Pipe(duplex=False)
+            p = ctx.Process(target=_subscriber_process, args=(url, chunk, seconds + 3.0, there))
+            p.start()
+            procs.append((p, here))
+        for _, here in procs:  # every subscriber has its ack
+            assert await asyncio.to_thread(here.recv) == "ready"
         await asyncio.sleep(0.3)
     sent_at: dict = {}
     acks: list = []
+    stamps: dict = {}
     async with websockets.connect(url.replace("http", "ws") + "/ws", max_queue=None) as ws:
         sem = asyncio.Semaphore(window)
 
@@ -110,35 +142,34 @@ async def arm(url: str, rate: float | None, seconds: float, n_subs: int, window:
             while True:
                 msg = json.loads(await ws.recv())
                 if msg.get("op") == "ack":
-                    acks.append(time.perf_counter() - sent_at.pop(msg["id"]))
+                    acks.append(time.monotonic() - sent_at.pop(msg["id"]))
                     sem.release()
                 elif msg.get("op") == "error":
                     raise RuntimeError(msg)
 
         rd = asyncio.ensure_future(reader())
-        t0 = time.perf_counter()
+        t0 = time.monotonic()
         k = 0
-        stamps: dict = {}
-        while time.perf_counter() - t0 < seconds:
+        while time.monotonic() - t0 < seconds:
             if rate:
-                due = t0 + k / rate
-                delay = due - time.perf_counter()
+                delay = t0 + k / rate - time.monotonic()
                 if delay > 0:
                     await asyncio.sleep(delay)
             await sem.acquire()
-            stamp = _BASE[0] + k * 1e-3
+            stamp = round(_BASE[0] + k * 1e-3, 6)
             body = tick_body(k, stamp)
-            sent_at[k] = stamps[stamp] = time.perf_counter()
+            sent_at[k] = stamps[stamp] = time.monotonic()
             await ws.send(json.dumps({"op": "publish", "id": k, **body}))
             k += 1
         while sent_at:
             await asyncio.sleep(0.01)
-        elapsed = time.perf_counter() - t0
+        elapsed = time.monotonic() - t0
         rd.cancel()
         _BASE[0] += k * 1e-3 + 1.0  # the next run's stamps are newer
-    await asyncio.sleep(0.2)
-    stop.set()
-    await asyncio.gather(*subs, return_exceptions=True)
+    received = []
+    for p, here in procs:
+        received += here.recv()
+        p.join()
     lat = [t - stamps[s] for t, s in received if s in stamps]
     return 6 * k / elapsed, acks, lat
 
@@ -192,7 +223,7 @@ def main() -> None:
         r, acks, lat = asyncio.run(arm(url, 1000, S, 10))
         row("arm 1 kHz, 10 subscribers, group commit", f"{r:,.0f} samples/s", acks, lat)
         r, acks, lat = asyncio.run(arm(url, None, S, 10))
-        row("arm flat out (window 64), 10 subscribers", f"{r:,.0f} samples/s", acks, lat)
+        row("arm flat out (window 500), 10 subscribers", f"{r:,.0f} samples/s", acks, lat)
         for n in (1, 10, 100):
             r, acks, lat = asyncio.run(arm(url, 100, S, n))
             row(f"arm 100 Hz, {n} subscribers", f"{r:,.0f} samples/s", acks, lat)
