@@ -15,7 +15,8 @@ from framegraph.store import open_store
 from .auth import OPEN_PATHS, AuthMiddleware
 from .errors import install_error_handlers
 from .limits import BodyLimitMiddleware
-from .routers import events, export, frames, geometry, health, lookup, ros, transforms
+from .routers import export, frames, geometry, health, lookup, ros, transforms
+from .routers.events import install_events
 from .settings import Settings
 from .stream import Streams, install_streams
 
@@ -81,9 +82,10 @@ def create_app(settings: Settings | None = None, *, graph: FrameGraph | None = N
     app.state.store = store
     app.state.streams = streams
     install_error_handlers(app)
-    for r in (health, frames, transforms, lookup, geometry, ros, export, events):
+    for r in (health, frames, transforms, lookup, geometry, ros, export):
         app.include_router(r.router)
     install_streams(app, settings)
+    install_events(app)
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
     # outside the body limit: a caller without the token learns nothing, not even the limit
     docs = (app.docs_url, app.swagger_ui_oauth2_redirect_url if app.docs_url else None,

@@ -17,16 +17,14 @@ from __future__ import annotations
 import asyncio
 import json
 
-from fastapi import APIRouter, Depends, Query, Request
+from fastapi import Request
 from fastapi.responses import StreamingResponse
 
 from framegraph.errors import InvalidInputError
 
-from ..deps import require_read
 from ..stream.watch import LookupSub, lookup_options
-from ._common import ERRORS
 
-router = APIRouter(tags=["streams"], responses=ERRORS, dependencies=[Depends(require_read)])
+__all__ = ["install_events"]
 
 _HEADERS = {"Cache-Control": "no-store", "X-Accel-Buffering": "no"}
 
@@ -102,25 +100,51 @@ async def _change_events(request: Request, streams, since: int | None, ping: flo
         remove()
 
 
-@router.get("/events", summary="Server-sent events: a lookup on change, or the change feed",
-            response_class=StreamingResponse,
-            responses={200: {"content": {"text/event-stream": {}}}})
-async def events(request: Request,
-                 target: str | None = Query(None, description="Lookup target frame."),
-                 source: str | None = Query(None, description="Lookup source frame."),
-                 max_rate_hz: float | None = Query(None, gt=0),
-                 min_translation: float | None = Query(None, ge=0),
-                 min_rotation_deg: float | None = Query(None, ge=0),
-                 changes: bool = Query(False, description="The change feed instead."),
-                 since: int | None = Query(None, description="Resume after this sequence.")):
+def _float_param(request: Request, name: str, *, positive: bool = False) -> float | None:
+    raw = request.query_params.get(name)
+    if raw is None or raw == "":
+        return None
+    try:
+        value = float(raw)
+    except ValueError:
+        raise InvalidInputError(f"{name} must be a number; got {raw!r}", field=name) from None
+    return value  # range checks: lookup_options
+
+
+def _int_param(request: Request, name: str) -> int | None:
+    raw = request.query_params.get(name)
+    if raw is None or raw == "":
+        return None
+    try:
+        return int(raw)
+    except ValueError:
+        raise InvalidInputError(f"{name} must be a sequence number; got {raw!r}",
+                                field=name) from None
+
+
+def _bool_param(request: Request, name: str) -> bool:
+    raw = (request.query_params.get(name) or "").lower()
+    if raw in ("", "0", "false", "no", "off"):
+        return False
+    if raw in ("1", "true", "yes", "on"):
+        return True
+    raise InvalidInputError(f"{name} must be 1/true or 0/false; got {raw!r}", field=name)
+
+
+async def events(request: Request) -> StreamingResponse:
+    """``GET /events``: a plain route, outside the OpenAPI schema (an endless
+    ``text/event-stream`` has no response schema, and generic clients and fuzzers would
+    wait on it forever); read access is checked by the auth middleware like every GET."""
     streams = request.app.state.streams
     ping = request.app.state.settings.ws_ping_interval
-    if changes:
+    target = request.query_params.get("target")
+    source = request.query_params.get("source")
+    if _bool_param(request, "changes"):
         if target is not None or source is not None:
             raise InvalidInputError("give either changes=1 or target and source, not both",
                                     field="changes")
-        gen = _change_events(request, streams, _since(since, request.headers.get(
-            "last-event-id")), ping)
+        since = _since(_int_param(request, "since"), request.headers.get("last-event-id"))
+        gen = _change_events(request, streams, since, ping)
     else:
         if target is None or source is None:
             raise InvalidInputError("give target and source (a lookup), or changes=1",
@@ -132,8 +156,13 @@ async def events(request: Request,
             slot[:] = [text]
             ready.set()
 
-        options = lookup_options({"max_rate_hz": max_rate_hz, "min_translation": min_translation,
-                                  "min_rotation_deg": min_rotation_deg})
+        options = lookup_options({k: _float_param(request, k) for k in (
+            "max_rate_hz", "min_translation", "min_rotation_deg")})
         sub = LookupSub("events", target, source, deliver, **options)
         gen = _lookup_events(request, streams, sub, slot, ready, ping)
     return StreamingResponse(gen, media_type="text/event-stream", headers=_HEADERS)
+
+
+def install_events(app) -> None:
+    """Add ``GET /events`` to ``app``."""
+    app.router.add_route("/events", events, methods=["GET"], include_in_schema=False)
