@@ -76,3 +76,25 @@ def test_cli_echo_changes_and_lookup_watch(tmp_path):
                              cwd=REPO)
         assert out.returncode == 0, out.stderr
         assert "Translation: [1.000000, 0.000000, 0.000000]" in out.stdout
+
+
+def test_stream_reconnects_and_resumes_the_change_feed_with_since(tmp_path):
+    import socket
+
+    with running_server(tmp_path) as url, Client(url) as c, c.stream() as s:
+        changes = s.changes()
+        lookups = s.lookups("world", "a")
+        with pytest.raises(FrameNotFoundError):
+            next(lookups)
+        c.set_transform("world", "a", Transform.from_translation([1, 0, 0]))
+        got = [next(changes).seq for _ in range(3)]
+        assert next(lookups).transform.translation[0] == 1.0
+        s._ws.socket.shutdown(socket.SHUT_RDWR)  # the network drops under the client
+        c.set_transform("world", "b", Transform.from_translation([2, 0, 0]))
+        c.set_transform("world", "a", Transform.from_translation([3, 0, 0]))
+        got += [next(changes).seq for _ in range(3)]
+        assert got == [1, 2, 3, 4, 5, 6]  # nothing missed, nothing twice
+        res = next(lookups)  # renewed: the current answer at once
+        while res.transform.translation[0] != 3.0:
+            res = next(lookups)
+        assert s.publish("world", "c", Transform.identity())  # publishing works again
