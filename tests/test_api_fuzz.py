@@ -22,7 +22,10 @@ from api import Settings, create_app
 from api.app import build_graph
 from api.routers import export, frames, geometry, health, lookup, ros, transforms
 
-SETTINGS = Settings(store=":memory:", demo=True)
+# max_wait below schemathesis' 10 s read timeout: a lookup may wait for a frame that never
+# comes (hypothesis draws string constants from the project's source, so new code changes
+# which names it tries)
+SETTINGS = Settings(store=":memory:", demo=True, max_wait=2.0)
 APP = create_app(SETTINGS)
 
 DEMO_FRAMES = ("A", "B", "C", "D", "E", "table", "camera", "image")
