@@ -50,8 +50,28 @@ def tf_items(msg: dict | TFMessage, settings, *, static: bool) -> list[dict]:
     if not isinstance(msg, TFMessage):
         msg = TFMessage.model_validate(msg)
     check_batch(len(msg.transforms), settings)
-    return [{"parent": p, "child": c, "transform": T, "stamp": s, "reparent": True}
-            for p, c, T, s in tf_message_items(msg.model_dump(), static=static)]
+    items = [{"parent": p, "child": c, "transform": T, "stamp": s, "reparent": True}
+             for p, c, T, s in tf_message_items(msg.model_dump(), static=static)]
+    if not static and _GRAPH_TAKES_STAMP_NS:  # exact: sec * 10^9 + nanosec, no float
+        for item, ts in zip(items, msg.transforms, strict=True):
+            st = ts.header.stamp
+            sec = st.sec if st.sec is not None else (st.secs or 0)
+            nsec = st.nanosec if st.nanosec is not None else (st.nsecs or 0)
+            del item["stamp"]
+            item["stamp_ns"] = int(sec) * 1_000_000_000 + int(nsec)
+    return items
+
+
+def _takes_stamp_ns() -> bool:
+    import inspect
+
+    from framegraph.graph import FrameGraph
+
+    return "stamp_ns" in inspect.signature(FrameGraph.set_transform).parameters
+
+
+# the lead's graph rewrite adds integer-nanosecond stamps; until then stamps are seconds
+_GRAPH_TAKES_STAMP_NS = _takes_stamp_ns()
 
 
 def publish_items(body: dict[str, Any], settings) -> list[dict]:
