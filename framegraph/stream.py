@@ -310,6 +310,35 @@ class Stream:
         self.close()
 
 
+class _AsyncIterator:
+    """An async subscription: subscribes on first use, raises pushed errors, goes on."""
+
+    def __init__(self, stream: AsyncStream, sub_id: str, request: dict, parse):
+        import asyncio
+
+        self._stream, self._id, self._parse = stream, sub_id, parse
+        self._sub = {"request": request, "last_seq": request.get("since"),
+                     "queue": asyncio.Queue()}
+        self._started = False
+
+    def __aiter__(self):
+        return self
+
+    async def __anext__(self):
+        if not self._started:
+            self._started = True
+            self._stream._subs[self._id] = self._sub
+            await self._stream._ws.send(json.dumps(self._sub["request"]))
+        item = await self._sub["queue"].get()
+        if isinstance(item, BaseException):
+            raise item
+        return self._parse(item)
+
+    async def aclose(self) -> None:
+        if self._stream._subs.pop(self._id, None) is not None and not self._stream._closed:
+            await self._stream._ws.send(json.dumps({"op": "unsubscribe", "id": self._id}))
+
+
 class AsyncStream:
     """The asyncio :class:`Stream`: the same methods as coroutines / async iterators."""
 
@@ -427,27 +456,15 @@ class AsyncStream:
                                       wait=wait)
         return out[0] if wait else out
 
-    async def _subscribe(self, request: dict, parse):
-        import asyncio
-
+    def _subscribe(self, request: dict, parse) -> _AsyncIterator:
         sub_id = f"s{next(self._ids)}"
         request["id"] = sub_id
-        sub = {"request": request, "last_seq": request.get("since"),
-               "queue": asyncio.Queue()}
-        self._subs[sub_id] = sub
-        await self._ws.send(json.dumps(request))
-        try:
-            while True:
-                item = await sub["queue"].get()
-                if isinstance(item, BaseException):
-                    raise item
-                yield parse(item)
-        finally:
-            self._subs.pop(sub_id, None)
+        return _AsyncIterator(self, sub_id, request, parse)
 
     def lookups(self, target: str, source: str, *, path=None, max_rate_hz=None,
                 min_translation=None, min_rotation_deg=None):
-        """An async iterator of LookupResult (a pushed error raises and ends it)."""
+        """An async iterator of LookupResult; a pushed error is raised by ``__anext__``
+        and the iterator goes on (``aclose()`` unsubscribes)."""
         lookup = {"target": target, "source": source}
         if path is not None:
             lookup["path"] = list(path)

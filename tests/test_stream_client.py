@@ -55,6 +55,14 @@ def test_async_stream(tmp_path):
             lookups = s.lookups("world", "b")
             res = await lookups.__anext__()
             assert res.time == 2.0
+            missing = s.lookups("world", "nowhere")
+            with pytest.raises(FrameNotFoundError):
+                await missing.__anext__()
+            await s.publish("world", "nowhere", Transform.identity())
+            assert (await missing.__anext__()).path == ("world", "nowhere")  # goes on
+            with pytest.raises(InvalidInputError):
+                await s.publish("b", "b", Transform.identity())
+            await missing.aclose()
             await feed.aclose()
             await lookups.aclose()
 
