@@ -77,3 +77,14 @@ def test_bad_event_queries_are_errors(tmp_path):
         r = httpx.get(f"{url}/events", params={"changes": 1},
                       headers={"Last-Event-ID": "x"})
         assert r.status_code == 422 and r.json()["error"]["field"] == "Last-Event-ID"
+
+
+def test_events_need_the_read_token_when_set(tmp_path):
+    with running_server(tmp_path, token="w", read_token="r") as url:
+        r = httpx.get(f"{url}/events", params={"changes": 1})
+        assert r.status_code == 401 and r.json()["error"]["code"] == "unauthorized"
+        with httpx.Client(timeout=20) as c, c.stream(
+                "GET", f"{url}/events", params={"target": "x", "source": "y"},
+                headers={"Authorization": "Bearer r"}) as r:
+            assert r.status_code == 200
+            assert next(events(r.iter_lines()))["data"]["error"]["code"] == "frame_not_found"

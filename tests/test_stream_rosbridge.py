@@ -144,3 +144,16 @@ def test_throttled_tf_subscription_coalesces_to_the_newest_per_edge(tmp_path):
             for k in range(2, 6)]})
         assert stamps(fast) == [2, 3, 4, 5]
         assert stamps(slow) == [5]  # throttled: the newest sample of the edge
+
+
+def test_rosbridge_publish_needs_the_write_token_when_set(tmp_path):
+    msg = {"transforms": [tf_msg("a", "b", [1, 0, 0], [0, 0, 0, 1], {"sec": 5, "nanosec": 0})]}
+    with running_server(tmp_path, token="w") as url, open_ws(url, "/rosbridge") as ws:
+        send(ws, op="publish", id="p", topic="/tf", msg=msg)
+        reply = recv(ws)
+        assert reply["level"] == "error" and "unauthorized" in reply["msg"]
+        send(ws, op="auth", token="w")
+        send(ws, op="subscribe", id="s", topic="/tf")
+        send(ws, op="publish", id="p2", topic="/tf", msg=msg)
+        got = recv(ws)
+        assert got["topic"] == "/tf" and got["msg"]["transforms"][0]["child_frame_id"] == "b"
