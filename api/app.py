@@ -17,7 +17,9 @@ from .errors import install_error_handlers
 from .limits import BodyLimitMiddleware
 from .routers import export, frames, geometry, health, lookup, ros, transforms
 from .routers import metrics as metrics_router
+from .routers.events import install_events
 from .settings import Settings
+from .stream import Streams, install_streams
 from .tags import API_PREFIX, TAGS
 
 __all__ = ["create_app", "build_graph"]
@@ -90,16 +92,21 @@ def create_app(settings: Settings | None = None, *, graph: FrameGraph | None = N
                                                                       TimedJournal):
         graph.journal = TimedJournal(graph.journal, metrics)
     player = _lab_player(settings, graph, metrics.record_arrivals)
+    streams = Streams(graph, settings)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
         if player is not None:
             player.start()
-        yield
-        if player is not None:
-            player.stop()
-        if store is not None:
-            store.close()
+        streams.start()
+        try:
+            yield
+        finally:
+            await streams.stop()
+            if player is not None:
+                player.stop()
+            if store is not None:
+                store.close()
 
     app = FastAPI(title="framegraph", version=framegraph.__version__, description=DESCRIPTION,
                   lifespan=lifespan, openapi_tags=TAGS)
@@ -108,11 +115,14 @@ def create_app(settings: Settings | None = None, *, graph: FrameGraph | None = N
     metrics.app_state = app.state
     app.state.graph = graph
     app.state.store = store
+    app.state.streams = streams
     install_error_handlers(app)
     for r in (health, frames, transforms, lookup, geometry, ros, export, metrics_router):
         # the versioned paths are the documented ones; the unversioned stay as aliases
         app.include_router(r.router, prefix=API_PREFIX)
         app.include_router(r.router, include_in_schema=False)
+    install_streams(app, settings)
+    install_events(app)
     from .openapi import install_openapi
 
     install_openapi(app)

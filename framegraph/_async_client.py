@@ -48,6 +48,13 @@ class AsyncClient(_Operations):
             raise self._unavailable(req, exc) from exc
         return self._finish(req, resp)
 
+    def stream(self, *, window: int = 256):
+        """An :class:`~framegraph.stream.AsyncStream` on ``/ws``: ``async with c.stream() as s``."""
+        from .stream import AsyncStream
+
+        token = self._headers.get("Authorization", "")[len("Bearer "):] or None
+        return AsyncStream(self.base_url, token, self.timeout, window=window)
+
     async def aclose(self) -> None:
         """Close the connections (also done by ``async with AsyncClient(...) as c:``)."""
         await self._http.aclose()

@@ -7,7 +7,8 @@ import numpy as np
 
 from .camera import PlaneHits, Projection, Rays
 from .consistency import LoopReport
-from .graph import EdgeInfo, FrameInfo, FrameKind, LookupResult
+from .records import EdgeInfo, FrameInfo, FrameKind, LookupResult
+from .stream import AsyncStream
 
 __all__ = ["AsyncClient"]
 
@@ -20,6 +21,7 @@ class AsyncClient:
     def __init__(self, base_url: str, token: str | None = None, timeout: float = 10.0,
                  npy_threshold: int = 10000,
                  transport: httpx.AsyncBaseTransport | None = None) -> None: ...
+    def stream(self, *, window: int = 256) -> AsyncStream: ...
     async def aclose(self) -> None: ...
     async def close(self) -> None: ...
     async def __aenter__(self) -> AsyncClient: ...

@@ -11,6 +11,7 @@ each. Commands that talk to a running service take ``--url`` (default
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import time
@@ -26,13 +27,11 @@ CALIBRATION_FORMAT = "framegraph-calibration/1"
 
 # ----------------------------------------------------------------------------- serve
 def cmd_serve(args) -> int:
-    import uvicorn
-
     from api import Settings, create_app
     from api.logs import configure_logging
 
     overrides = {}
-    for key in ("host", "port", "store", "token", "log_level", "log_format"):
+    for key in ("host", "port", "store", "token", "log_level", "log_format", "rosbridge_port"):
         value = getattr(args, key, None)
         if value is not None:
             overrides[key] = value
@@ -68,6 +67,8 @@ def cmd_serve(args) -> int:
         from .store.redis_store import RedisStore
 
         RedisStore(settings.store).close()  # fail here, in one line, if Redis is not there
+        import uvicorn
+
         print(f"framegraph: serving on http://{settings.host}:{settings.port} with {workers} "
               f"worker processes (store: {where}; docs at /docs)", file=sys.stderr, flush=True)
         uvicorn.run("api.app:create_app", factory=True, workers=workers, host=settings.host,
@@ -77,10 +78,13 @@ def cmd_serve(args) -> int:
     app = create_app(settings)
     print(f"framegraph {app.version}: serving on http://{settings.host}:{settings.port} "
           f"(store: {where}; docs at /docs)", file=sys.stderr, flush=True)
-    # log_config=None: uvicorn keeps the logging configure_logging set up
-    uvicorn.run(app, host=settings.host, port=settings.port, log_level=settings.log_level,
-                access_log=False, log_config=None)
-    return 0
+    if settings.rosbridge_port is not None:
+        print(f"framegraph: rosbridge on ws://{settings.host}:{settings.rosbridge_port}/",
+              file=sys.stderr, flush=True)
+    from api.server import serve
+
+    # (uvicorn keeps the logging configure_logging set up: see api.server)
+    return serve(app, settings, log_level=settings.log_level)
 
 
 def cmd_demo(args) -> int:
@@ -119,6 +123,8 @@ def _format_lookup(res) -> str:
 
 
 def cmd_lookup(args) -> int:
+    if args.watch and args.time is None:
+        return _watch_lookup(args)
     with _client(args) as c:
         count = 0
         while True:
@@ -129,6 +135,42 @@ def cmd_lookup(args) -> int:
             if not args.watch or (args.count and count >= args.count):
                 return 0
             time.sleep(1.0 / args.rate)
+
+
+def _watch_lookup(args) -> int:
+    """``lookup --watch``: follow the pair over the stream (pushed on change, at most
+    ``--rate`` Hz), not by polling."""
+    with _client(args) as c, c.stream() as s:
+        count = 0
+        it = s.lookups(args.target, args.source, max_rate_hz=args.rate)
+        while True:
+            try:
+                res = next(it)
+            except FrameGraphError as exc:  # not resolvable yet: say so and keep following
+                print(f"waiting: {exc.message}", file=sys.stderr, flush=True)
+                continue
+            print(f"T_{res.target}_{res.source}  ({res.target} <- {res.source})")
+            print(_format_lookup(res), flush=True)
+            count += 1
+            if args.count and count >= args.count:
+                return 0
+
+
+def cmd_echo_changes(args) -> int:
+    """Print the change feed, one JSON line per record (``seq``, ``version``, ``change``)."""
+    from .wire import change_to_wire
+
+    with _client(args) as c, c.stream() as s:
+        for count, ev in enumerate(s.changes(since=args.since), 1):
+            line = {"seq": ev.seq, "version": ev.version}
+            if ev.resync_required:
+                line["resync_required"] = True
+            else:
+                line["change"] = change_to_wire(ev.change)
+            print(json.dumps(line), flush=True)
+            if args.count and count >= args.count:
+                return 0
+    return 0
 
 
 _MAX_INDENT = 64  # deeper lines keep this indentation and say their depth
@@ -285,6 +327,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, help="worker processes sharing the port (more "
                    "than 1 needs a redis:// store)")
     p.add_argument("--token", help="bearer token required for writes")
+    p.add_argument("--rosbridge-port", type=int, dest="rosbridge_port",
+                   help="also serve the rosbridge protocol at / on this port (e.g. 9090)")
     p.add_argument("--demo", nargs="?", const="notes", choices=["notes", "lab"],
                    help="load demo frames into an empty store: 'notes' (the course notes' "
                    "example; the default of a bare --demo) or 'lab' (an arm with a hand "
@@ -306,11 +350,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("target", help="the frame the answer maps into (T_target_source)")
     p.add_argument("source", help="the frame the answer maps from")
     p.add_argument("--time", type=float, help="seconds (default: latest common time)")
-    p.add_argument("--watch", action="store_true", help="repeat at --rate Hz")
-    p.add_argument("--rate", type=_positive, default=1.0, help="Hz for --watch (default 1)")
+    p.add_argument("--watch", action="store_true",
+                   help="follow the lookup over the stream: print on change, at most --rate Hz")
+    p.add_argument("--rate", type=_positive, default=1.0,
+                   help="most prints per second for --watch (default 1)")
     p.add_argument("--count", type=int, default=0, help="stop --watch after N lookups")
     _remote(p)
     p.set_defaults(func=cmd_lookup)
+
+    p = sub.add_parser("echo-changes", help="print the change feed (one JSON line a record)")
+    p.add_argument("--since", type=int, help="resume after this sequence number")
+    p.add_argument("--count", type=int, default=0, help="stop after N records")
+    _remote(p)
+    p.set_defaults(func=cmd_echo_changes)
 
     p = sub.add_parser("tree", help="print the frames as an indented tree")
     _remote(p)

@@ -89,6 +89,14 @@ class Client(_Operations):
             raise self._unavailable(req, exc) from exc
         return self._finish(req, resp)
 
+    def stream(self, *, window: int = 256, reconnect: bool = True):
+        """A :class:`~framegraph.stream.Stream` on the service's ``/ws`` (publish with
+        durable acks, lookups and changes as iterators); use it as a context manager."""
+        from .stream import Stream
+
+        token = self._headers.get("Authorization", "")[len("Bearer "):] or None
+        return Stream(self.base_url, token, self.timeout, window=window, reconnect=reconnect)
+
     def close(self) -> None:
         """Close the connections (also done by ``with Client(...) as c:``)."""
         self._http.close()

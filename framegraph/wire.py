@@ -28,7 +28,8 @@ from .stamps import ros_time, to_ns
 from .transform import Transform, TransformKind
 
 __all__ = ["transform_from_wire", "transform_to_wire", "lookup_to_wire", "edge_to_wire",
-           "frame_to_wire", "tf_message_items", "transform_stamped", "ros_stamp"]
+           "frame_to_wire", "tf_message_items", "transform_stamped", "ros_stamp",
+           "change_to_wire", "change_from_wire"]
 
 _TRANSFORM_KEYS = {"matrix", "translation", "rotation", "intrinsics", "degrees", "scale", "kind"}
 _ROTATION_FORMS = ("quaternion", "rpy", "euler", "axis_angle", "rotvec", "matrix")
@@ -113,6 +114,10 @@ def _transform_from_wire(body: dict[str, Any]) -> Transform:
             field="rotation")
     form, value = next(iter(rot.items()))
     if form == "quaternion":
+        if scale == 1.0 and kind in (None, "rigid", TransformKind.RIGID):
+            fast = _rigid_from_quaternion_floats(value, t)
+            if fast is not None:
+                return fast
         if not isinstance(value, dict) or set(value) != {"x", "y", "z", "w"}:
             raise InvalidTransformError(
                 "rotation.quaternion must be an object with exactly the fields x, y, z, w "
@@ -138,6 +143,50 @@ def _transform_from_wire(body: dict[str, Any]) -> Transform:
     if form == "rotvec":
         return Transform.from_rotvec(value, t, degrees=degrees, scale=scale, kind=kind)
     return Transform.from_rotation_matrix(value, t, scale=scale, kind=kind)
+
+
+def _is_num(v) -> bool:
+    return (type(v) is float or type(v) is int) and math.isfinite(v)
+
+
+def _rigid_from_quaternion_floats(q, t) -> Transform | None:
+    """``Transform.from_quaternion(q, t)`` of a wire body in float math (~10 us, not ~150).
+
+    The stream's hot path: a 6-joint arm at 1 kHz is 6,000 of these a second. Only for
+    the plain case (named fields, finite numbers, unit norm within
+    ``QUATERNION_UNIT_ATOL``, a translation of three numbers or none); anything else
+    returns None and takes the general path, which raises the errors it always raised.
+    The quaternion is normalised as ``from_quaternion`` does; the matrix is its formula
+    (quaternion._to_matrix_into), so the two agree to rounding (tests/test_stream_wire.py).
+    """
+    from .transform import QUATERNION_UNIT_ATOL
+
+    if not isinstance(q, dict) or len(q) != 4:
+        return None
+    try:
+        x, y, z, w = q["x"], q["y"], q["z"], q["w"]
+    except KeyError:
+        return None
+    if t is None:
+        t = (0.0, 0.0, 0.0)
+    elif not isinstance(t, (list, tuple)) or len(t) != 3:
+        return None
+    if not all(map(_is_num, (x, y, z, w, *t))):
+        return None
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    if not abs(n - 1.0) <= QUATERNION_UNIT_ATOL:
+        return None
+    x, y, z, w = x / n, y / n, z / n, w / n
+    s = 2.0 / (x * x + y * y + z * z + w * w)
+    xs, ys, zs = x * s, y * s, z * s
+    wx, wy, wz = w * xs, w * ys, w * zs
+    xx, xy, xz = x * xs, x * ys, x * zs
+    yy, yz, zz = y * ys, y * zs, z * zs
+    m = np.array([[1.0 - (yy + zz), xy - wz, xz + wy, float(t[0])],
+                  [xy + wz, 1.0 - (xx + zz), yz - wx, float(t[1])],
+                  [xz - wy, yz + wx, 1.0 - (xx + yy), float(t[2])],
+                  [0.0, 0.0, 0.0, 1.0]])
+    return Transform._trusted(m, TransformKind.RIGID)
 
 
 def transform_to_wire(T: Transform) -> dict[str, Any]:
@@ -334,3 +383,62 @@ def as_points_array(value, name: str = "points", widths=(3, 4)) -> np.ndarray:
         empty = False
     arr, _ = as_batch(np.zeros((0, widths[0])) if empty else value, name, widths)
     return arr
+
+
+# ----------------------------------------------------------------------------- change records
+def change_to_wire(change) -> dict[str, Any]:
+    """A change record (:mod:`framegraph.changes`) as JSON: ``{"type": class name, ...}``.
+
+    Generic over the dataclass fields, so fields added to a record travel unchanged;
+    arrays become nested lists.
+
+    Examples
+    --------
+    >>> from framegraph.changes import RemoveEdge
+    >>> change_to_wire(RemoveEdge("world", "robot"))
+    {'type': 'RemoveEdge', 'parent': 'world', 'child': 'robot'}
+    """
+    import dataclasses
+    import enum
+
+    out: dict[str, Any] = {"type": type(change).__name__}
+    for f in dataclasses.fields(change):
+        value = getattr(change, f.name)
+        if isinstance(value, np.ndarray):
+            value = value.tolist()
+        elif isinstance(value, np.generic):
+            value = value.item()
+        elif isinstance(value, enum.Enum):
+            value = value.value
+        elif isinstance(value, float) and not math.isfinite(value):
+            value = None
+        out[f.name] = value
+    return out
+
+
+def change_from_wire(data: dict[str, Any]):
+    """The change record of :func:`change_to_wire`'s JSON (unknown fields are ignored).
+
+    Examples
+    --------
+    >>> change_from_wire({"type": "RemoveEdge", "parent": "world", "child": "robot"})
+    RemoveEdge(parent='world', child='robot')
+    """
+    import dataclasses
+
+    from . import changes
+
+    name = data.get("type") if isinstance(data, dict) else None
+    cls = getattr(changes, name, None) if name in changes.__all__ else None
+    if cls is None or not dataclasses.is_dataclass(cls):
+        raise InvalidInputError(f"unknown change record type {name!r}", field="type")
+    known = {f.name for f in dataclasses.fields(cls)}
+    kwargs = {k: v for k, v in data.items() if k in known}
+    if isinstance(kwargs.get("matrix"), list):
+        m = np.array(kwargs["matrix"], dtype=np.float64)
+        m.flags.writeable = False
+        kwargs["matrix"] = m
+    try:
+        return cls(**kwargs)
+    except TypeError as exc:
+        raise InvalidInputError(f"change record {name}: {exc}", field="type") from None

@@ -36,8 +36,8 @@ import pytest
 from api_helpers import free_port, server_process
 
 from framegraph.graph import FrameGraph
-from framegraph.store import SCHEMA_VERSION, SQLiteStore
 from framegraph.stamps import to_ns
+from framegraph.store import SCHEMA_VERSION, SQLiteStore
 from framegraph.transform import Transform
 from framegraph.wire import transform_from_wire
 

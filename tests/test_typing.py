@@ -51,7 +51,7 @@ def test_the_stub_declares_every_method_async_and_the_runtime_has_them():
     coroutines = {n.name for n in cls.body if isinstance(n, ast.AsyncFunctionDef)}
     plain = {n.name for n in cls.body if isinstance(n, ast.FunctionDef)}
     assert coroutines == set(_OPERATIONS) | {"aclose", "close", "__aenter__", "__aexit__"}
-    assert plain == {"__init__"}
+    assert plain == {"__init__", "stream"}  # stream() returns an AsyncStream at once
     for name in coroutines:
         assert inspect.iscoroutinefunction(getattr(AsyncClient, name)), name
     # the sync client has the same operations, not coroutines

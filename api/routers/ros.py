@@ -6,24 +6,24 @@ from fastapi import APIRouter, Depends, Query, Request
 
 from framegraph.errors import FrameGraphError
 from framegraph.names import normalize_frame_name
-from framegraph.wire import tf_message_items, transform_stamped
+from framegraph.wire import transform_stamped
 
+from ..bodies import tf_items
 from ..deps import AppSettings, Graph, require_read, require_write
 from ..metrics import note_write
 from ..schemas import TFMessage, TransformStamped
-from ._common import ERRORS, check_batch, json_response
+from ._common import ERRORS, json_response
 from .lookup import _check_wait, _wait_for
 
 router = APIRouter(tags=["ros"], responses=ERRORS)
 
 
 def _apply(msg: TFMessage, graph, settings, static: bool, request: Request) -> dict:
-    check_batch(len(msg.transforms), settings)
-    items = tf_message_items(msg.model_dump(), static=static)
+    items = tf_items(msg, settings, static=static)
     # ROS frames have one parent: a new parent re-parents the child, as tf2 does (and the
     # answer says so)
     moved = reparented(graph, items)
-    created = graph.set_transforms(items, reparent=True)
+    created = graph.set_transforms(items)
     note_write(request, items)
     return {"applied": len(items), "created": sum(created), "reparented": moved}
 

@@ -4,40 +4,18 @@ from fastapi import APIRouter, Depends, Query, Request
 from fastapi.responses import Response
 from starlette.concurrency import run_in_threadpool
 
-from framegraph.errors import (
-    EdgeNotFoundError,
-    FrameGraphError,
-    FrameNotFoundError,
-    InvalidInputError,
-    InvalidTransformError,
-)
+from framegraph.errors import EdgeNotFoundError, FrameNotFoundError, InvalidInputError
 from framegraph.names import normalize_frame_name
 from framegraph.stamps import seconds_or_none, to_ns
-from framegraph.wire import edge_to_wire, transform_from_wire
+from framegraph.wire import edge_to_wire
 
+from ..bodies import batch_items, put_items
 from ..deps import AppSettings, Graph, require_read, require_write
 from ..metrics import note_write
 from ..schemas import BatchOut, EdgeOut, EdgesOut, TransformBatch, TransformIn
-from ._common import ERRORS, check_batch, json_response, stamp_value
+from ._common import ERRORS, json_response
 
 router = APIRouter(tags=["transforms"], responses=ERRORS)
-
-
-def _item(t: TransformIn) -> dict:
-    body = t.model_dump(exclude={"parent", "child", "stamp", "ttl", "reparent", "role",
-                                 "replace"}, exclude_none=True, exclude_unset=True)
-    try:
-        T = transform_from_wire(body)
-    except InvalidTransformError as exc:
-        if exc.details.get("field") != "transform":
-            raise
-        sent = ", ".join(sorted(t.model_fields_set)) or "nothing"
-        raise InvalidTransformError(
-            f"{exc.message.split(' (fields found')[0]}; the body has: {sent}",
-            **exc.details) from None
-    return {"parent": t.parent, "child": t.child, "transform": T,
-            "stamp": stamp_value(t.stamp), "ttl": t.ttl, "role": t.role,
-            "reparent": t.reparent, "replace": t.replace}
 
 
 def _echo(graph, item: dict) -> dict:
@@ -69,22 +47,16 @@ def _echo(graph, item: dict) -> dict:
             responses={200: {"model": EdgeOut, "description": "replaced or sample added"}},
             summary="Set one edge parent -> child (T_parent_child)")
 def put_transform(body: TransformIn, graph: Graph, request: Request):
-    item = _item(body)
-    created = graph.set_transforms([item])[0]
-    note_write(request, [item])
-    return json_response(_echo(graph, item), 201 if created else 200)
+    items = put_items(body)
+    created = graph.set_transforms(items)[0]
+    note_write(request, items)
+    return json_response(_echo(graph, items[0]), 201 if created else 200)
 
 
 @router.post("/transforms/batch", response_model=BatchOut, dependencies=[Depends(require_write)],
              summary="Set many edges atomically (all or none)")
 def post_batch(body: TransformBatch, graph: Graph, settings: AppSettings, request: Request):
-    check_batch(len(body.transforms), settings)
-    items = []
-    for i, t in enumerate(body.transforms):
-        try:
-            items.append(_item(t))  # each item its own reparent / replace / role
-        except FrameGraphError as exc:
-            raise type(exc)(f"transforms[{i}]: {exc.message}", **exc.details) from None
+    items = batch_items(body, settings)
     created = graph.set_transforms(items)
     note_write(request, items)
     return json_response({"transforms": [_echo(graph, item) for item in items],

@@ -1,0 +1,94 @@
+"""Write bodies to graph items: one parser for REST, the stream (``/ws``) and rosbridge.
+
+``PUT /transforms`` (:class:`~api.schemas.TransformIn`), ``POST /transforms/batch``
+(:class:`~api.schemas.TransformBatch`) and a ``tf2_msgs/TFMessage`` all become the dict
+items of :meth:`~framegraph.graph.FrameGraph.set_transforms` here, so a stream message
+is validated exactly as the REST body of the same form.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from framegraph.errors import FrameGraphError, InvalidInputError, InvalidTransformError
+from framegraph.wire import tf_message_items, transform_from_wire
+
+from .routers._common import check_batch, stamp_value
+from .schemas import TFMessage, TransformBatch, TransformIn
+
+__all__ = ["item_of", "put_items", "batch_items", "tf_items", "publish_items"]
+
+
+def item_of(t: TransformIn) -> dict:
+    """The ``set_transforms`` item of one :class:`TransformIn`, with its ``role``,
+    ``reparent`` and ``replace``; a ``{sec, nanosec}`` stamp stays exact."""
+    body = t.model_dump(exclude={"parent", "child", "stamp", "ttl", "reparent", "role",
+                                 "replace"}, exclude_none=True, exclude_unset=True)
+    try:
+        T = transform_from_wire(body)
+    except InvalidTransformError as exc:
+        if exc.details.get("field") != "transform":
+            raise
+        sent = ", ".join(sorted(t.model_fields_set)) or "nothing"
+        raise InvalidTransformError(
+            f"{exc.message.split(' (fields found')[0]}; the body has: {sent}",
+            **exc.details) from None
+    return {"parent": t.parent, "child": t.child, "transform": T,
+            "stamp": stamp_value(t.stamp), "ttl": t.ttl, "role": t.role,
+            "reparent": t.reparent, "replace": t.replace}
+
+
+def put_items(body: TransformIn) -> list[dict]:
+    """The one item of a ``PUT /transforms`` body."""
+    return [item_of(body)]
+
+
+def batch_items(body: TransformBatch, settings) -> list[dict]:
+    """The items of a ``POST /transforms/batch`` body; errors name ``transforms[i]``."""
+    check_batch(len(body.transforms), settings)
+    items = []
+    for i, t in enumerate(body.transforms):
+        try:
+            items.append(item_of(t))  # each item its own reparent / replace / role
+        except FrameGraphError as exc:
+            raise type(exc)(f"transforms[{i}]: {exc.message}", **exc.details) from None
+    return items
+
+
+def tf_items(msg: dict | TFMessage, settings, *, static: bool) -> list[dict]:
+    """The items of a ``tf2_msgs/TFMessage``: ROS frames have one parent, so each
+    re-parents its child (as tf2 does); ``static`` (``/tf_static``) ignores stamps."""
+    if not isinstance(msg, TFMessage):
+        msg = TFMessage.model_validate(msg)
+    check_batch(len(msg.transforms), settings)
+    # exact stamps: sec * 10^9 + nanosec, no float
+    return [{**item, "reparent": True}
+            for item in tf_message_items(msg.model_dump(), static=static)]
+
+
+def publish_items(body: dict[str, Any], settings) -> list[dict]:
+    """The items of a stream ``publish`` message body (the message without ``op``/``id``).
+
+    The body is either form of the REST writes: a ``PUT /transforms`` body (one edge), a
+    ``POST /transforms/batch`` body (``{"transforms": [...]}``), or the first wrapped as
+    ``{"transform": {...}}``. Raises :class:`~pydantic.ValidationError` (answered as
+    ``invalid_input`` by :func:`api.errors.validation_error_object`) or a library error.
+    """
+    if "transforms" in body:
+        return batch_items(TransformBatch.model_validate(body), settings)
+    if "transform" in body and "parent" not in body:
+        if set(body) != {"transform"}:
+            extra = sorted(set(body) - {"transform"})
+            raise InvalidInputError(f"a publish with 'transform' takes no other fields; got "
+                                    f"{extra}", field=extra[0])
+        inner = body["transform"]
+        if not isinstance(inner, dict):
+            raise InvalidInputError("'transform' must be a PUT /transforms body (an object)",
+                                    field="transform")
+        return put_items(TransformIn.model_validate(inner))
+    if not body:
+        raise InvalidInputError("publish needs a PUT /transforms body (parent, child, ...) or a "
+                                "POST /transforms/batch body (transforms)", field="transforms")
+    return put_items(TransformIn.model_validate(body))
+
+
