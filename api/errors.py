@@ -34,6 +34,11 @@ STATUS: dict[str, int] = {
     "unauthorized": 401,
     "unavailable": 503,
     "store_error": 503,
+    "invalid_urdf": 422,
+    "joint_limit": 422,
+    "robot_not_found": 404,
+    "joint_not_found": 404,
+    "robot_conflict": 409,
 }
 
 

@@ -13,7 +13,8 @@ from typing import Protocol
 
 import numpy as np
 
-__all__ = ["AddFrame", "RemoveFrame", "SetEdge", "RemoveEdge", "Change", "Journal"]
+__all__ = ["AddFrame", "RemoveFrame", "SetEdge", "RemoveEdge", "AddRobot", "RemoveRobot",
+           "Change", "Journal"]
 
 
 @dataclass(frozen=True)
@@ -52,7 +53,33 @@ class RemoveEdge:
     child: str
 
 
-Change = AddFrame | RemoveFrame | SetEdge | RemoveEdge
+@dataclass(frozen=True)
+class AddRobot:
+    """Register the robot ``name`` of a URDF (its frames and edges are SetEdge records).
+
+    The graph itself keeps no robot state: :mod:`framegraph.robots` rebuilds its model
+    from this record (``transform`` is ``T_parent_root`` as a (4, 4) array, or None;
+    ``initial`` the joint positions it started at; ``root_existed`` whether the root
+    link's frame was in the graph before, so removing the robot leaves it).
+    """
+
+    name: str
+    urdf: str
+    prefix: str = ""
+    parent: str | None = None
+    transform: np.ndarray | None = None
+    initial: dict | None = None
+    root_existed: bool = False
+
+
+@dataclass(frozen=True)
+class RemoveRobot:
+    """Forget the robot ``name`` (its frames go as RemoveFrame records)."""
+
+    name: str
+
+
+Change = AddFrame | RemoveFrame | SetEdge | RemoveEdge | AddRobot | RemoveRobot
 
 
 class Journal(Protocol):

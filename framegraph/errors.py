@@ -16,6 +16,11 @@ where they fit, so ``except ValueError`` and ``except LookupError`` still work::
     ├── NotInvertibleError (ValueError)           code "not_invertible"
     ├── ExtrapolationError (LookupError)          code "extrapolation"
     │   └── StaleTransformError                   code "stale"
+    │   ├── InvalidURDFError                      code "invalid_urdf"
+    │   └── JointLimitError                       code "joint_limit"
+    ├── RobotNotFoundError (LookupError)          code "robot_not_found"
+    ├── JointNotFoundError (LookupError)          code "joint_not_found"
+    ├── RobotConflictError                        code "robot_conflict"
     ├── LimitExceededError                        code "payload_too_large"
     ├── UnauthorizedError                         code "unauthorized"
     ├── ServiceUnavailableError (ConnectionError) code "unavailable"
@@ -45,6 +50,11 @@ __all__ = [
     "UnauthorizedError",
     "ServiceUnavailableError",
     "StoreError",
+    "InvalidURDFError",
+    "JointLimitError",
+    "RobotNotFoundError",
+    "JointNotFoundError",
+    "RobotConflictError",
     "error_from_code",
 ]
 
@@ -168,6 +178,36 @@ class StoreError(FrameGraphError):
     code = "store_error"
 
 
+class InvalidURDFError(InvalidInputError):
+    """A robot description is not a URDF this library can use (names the element)."""
+
+    code = "invalid_urdf"
+
+
+class JointLimitError(InvalidInputError):
+    """A joint position is outside the joint's limits (names the joint and the limits)."""
+
+    code = "joint_limit"
+
+
+class RobotNotFoundError(FrameGraphError, LookupError):
+    """No robot of that name is in the graph."""
+
+    code = "robot_not_found"
+
+
+class JointNotFoundError(FrameGraphError, LookupError):
+    """Joint names that no robot in the graph has (all of them are named)."""
+
+    code = "joint_not_found"
+
+
+class RobotConflictError(FrameGraphError):
+    """A robot's name, frames or joint names are taken already."""
+
+    code = "robot_conflict"
+
+
 _BY_CODE: dict[str, type[FrameGraphError]] = {
     cls.code: cls
     for cls in (
@@ -183,6 +223,11 @@ _BY_CODE: dict[str, type[FrameGraphError]] = {
         UnauthorizedError,
         ServiceUnavailableError,
         StoreError,
+        InvalidURDFError,
+        JointLimitError,
+        RobotNotFoundError,
+        JointNotFoundError,
+        RobotConflictError,
     )
 }
 

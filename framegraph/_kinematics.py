@@ -1,0 +1,86 @@
+"""Joint motion as array kernels: ``T_parent_child(q) = origin @ motion(axis, q)``, batched.
+
+For a revolute or continuous joint with unit axis ``a`` and origin ``[R0 | t0]``,
+Rodrigues' formula ``Rot(a, q) = cos q I + sin q [a]x + (1 - cos q) a a^T`` gives
+
+    R0 Rot(a, q) = C + cos q (R0 - C) + sin q (R0 [a]x),  with C = R0 a a^T,
+
+and for a prismatic joint ``[R0 | t0 + q R0 a]``. So every moving joint's matrix is one
+affine combination ``P + cos q U + sin q V + q W`` of four constant (4, 4) arrays, and the
+matrices of any set of joints come from a handful of numpy operations on ``(n, 4, 4)``
+stacks, however many joints move.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["JointKernel"]
+
+
+def _skew(a) -> np.ndarray:
+    x, y, z = a
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+class JointKernel:
+    """The constant arrays of a list of moving joints ``(type, origin (4, 4), unit axis)``."""
+
+    __slots__ = ("P", "U", "V", "W", "prismatic", "axes", "origins")
+
+    def __init__(self, joints):
+        n = len(joints)
+        P, U, V, W = (np.zeros((n, 4, 4)) for _ in range(4))
+        self.prismatic = np.zeros(n, dtype=bool)
+        self.axes = np.zeros((n, 3))
+        self.origins = np.zeros((n, 4, 4))
+        for i, (jtype, origin, axis) in enumerate(joints):
+            R0, t0 = origin[:3, :3], origin[:3, 3]
+            a = np.asarray(axis, dtype=np.float64)
+            self.axes[i] = a
+            self.origins[i] = origin
+            P[i, 3, 3] = 1.0
+            P[i, :3, 3] = t0
+            if jtype == "prismatic":
+                self.prismatic[i] = True
+                P[i, :3, :3] = R0
+                W[i, :3, 3] = R0 @ a
+            else:
+                C = R0 @ np.outer(a, a)
+                P[i, :3, :3] = C
+                U[i, :3, :3] = R0 - C
+                V[i, :3, :3] = R0 @ _skew(a)
+        self.P, self.U, self.V, self.W = P, U, V, W
+
+    def matrices(self, index, q) -> np.ndarray:
+        """``T_parent_child`` of the joints ``index`` (int array) at positions ``q``: (k, 4, 4).
+
+        The result is one read-only array; its rows may be handed out as views.
+        """
+        q = np.asarray(q, dtype=np.float64)
+        c = np.cos(q)[:, None, None]
+        s = np.sin(q)[:, None, None]
+        out = self.P[index] + c * self.U[index] + s * self.V[index] \
+            + q[:, None, None] * self.W[index]
+        out.setflags(write=False)
+        return out
+
+    def position(self, i: int, matrix, near: float = 0.0) -> float:
+        """The position of joint ``i`` that gives ``matrix`` (its newest edge value).
+
+        A prismatic position is exact; an angle is known modulo 2 pi, so the one nearest
+        to ``near`` is returned.
+        """
+        m = np.asarray(matrix, dtype=np.float64)
+        R0t = self.origins[i, :3, :3].T
+        a = self.axes[i]
+        if self.prismatic[i]:
+            return float(a @ (R0t @ (m[:3, 3] - self.origins[i, :3, 3])))
+        Rm = R0t @ m[:3, :3]  # Rot(a, q)
+        sin_q = 0.5 * float(a @ np.array([Rm[2, 1] - Rm[1, 2], Rm[0, 2] - Rm[2, 0],
+                                         Rm[1, 0] - Rm[0, 1]]))
+        cos_q = 0.5 * (float(np.trace(Rm)) - 1.0)
+        q = math.atan2(sin_q, cos_q)
+        return q + 2.0 * math.pi * round((near - q) / (2.0 * math.pi))

@@ -1,0 +1,546 @@
+"""Robots from URDF: links as frames, joints driven by joint positions.
+
+What ROS's ``robot_state_publisher`` does, inside the graph. :func:`add_robot` reads a
+URDF (:mod:`framegraph.urdf`) and writes, in one atomic batch:
+
+* one frame per link, named ``prefix + link`` (so two arms of one model can coexist);
+* a **static** edge ``T_parent_child = origin`` per ``fixed`` joint;
+* a **dynamic** edge per ``revolute``, ``continuous`` and ``prismatic`` joint whose samples
+  are ``origin @ motion(axis, q)``, written by :func:`set_joint_positions` at a stamp, so
+  lookups interpolate between joint states like between any samples; ``mimic`` joints
+  follow their joint (``q = multiplier * q_joint + offset``);
+* a dynamic edge per ``floating`` and ``planar`` joint, holding its origin until it is set
+  directly with :meth:`~framegraph.graph.FrameGraph.set_transform`;
+* optionally a static edge ``parent -> root`` (``transform`` = ``T_parent_root``).
+
+Joints start at position 0 (or ``initial``), as samples at stamp ``0.0`` (so a joint
+state of any later stamp, simulated or wall-clock time, follows them). Joint names are
+``prefix + joint`` too: that is the name a ``sensor_msgs/JointState`` carries.
+
+The robot models live in a registry attached to the graph (the graph keeps none), and
+are journaled as :class:`~framegraph.changes.AddRobot` / ``RemoveRobot`` records, so a
+store rebuilds them (:func:`restore`).
+
+Examples
+--------
+>>> import numpy as np
+>>> from framegraph import FrameGraph
+>>> g = FrameGraph()
+>>> urdf = '''<robot name="arm"><link name="base"/><link name="tool"/>
+...   <joint name="j1" type="revolute"><parent link="base"/><child link="tool"/>
+...     <origin xyz="1 0 0"/><axis xyz="0 0 1"/><limit lower="-2" upper="2"/></joint>
+... </robot>'''
+>>> add_robot(g, urdf, prefix="left/").joints[0].name
+'left/j1'
+>>> set_joint_positions(g, "arm", {"left/j1": np.pi / 2}, stamp=1.0)
+>>> g.transform_points("left/base", "left/tool", [[1.0, 0.0, 0.0]]).round(12) + 0.0
+array([[1., 1., 0.]])
+>>> robot(g, "arm").joints[0].position == np.pi / 2
+True
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+import threading
+import time as _time
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._kinematics import JointKernel
+from .changes import AddRobot, RemoveFrame, RemoveRobot
+from .errors import (
+    InvalidInputError,
+    InvalidURDFError,
+    JointLimitError,
+    JointNotFoundError,
+    RobotConflictError,
+    RobotNotFoundError,
+    StoreError,
+)
+from .names import normalize_frame_name
+from .transform import Transform, TransformKind
+from .urdf import MOVING_TYPES, Limits, Mimic, parse_urdf, read_urdf_text
+
+__all__ = ["add_robot", "set_joint_positions", "set_joint_states", "robots", "robot",
+           "remove_robot", "restore", "RobotInfo", "JointInfo", "LIMIT_TOLERANCE"]
+
+LIMIT_TOLERANCE = 1e-9  # rad or m beyond a limit still accepted (float round-off)
+_RIGID = TransformKind.RIGID
+_NAME = re.compile(r"[A-Za-z0-9_.\-]{1,128}")
+_ATTR = "_framegraph_robots"
+_CREATE = threading.Lock()
+
+
+@dataclass(frozen=True)
+class JointInfo:
+    """A joint of a robot: names, type, frames, axis, limits, mimic, current position.
+
+    ``name`` is the prefixed name joint states use; ``parent``/``child`` are frames;
+    ``position`` and ``stamp`` are of the newest joint state (None for joints without a
+    position: fixed, floating, planar).
+    """
+
+    name: str
+    urdf_name: str
+    type: str
+    parent: str
+    child: str
+    axis: tuple[float, float, float] | None
+    limits: Limits | None
+    mimic: Mimic | None
+    position: float | None
+    stamp: float | None
+
+
+@dataclass(frozen=True)
+class RobotInfo:
+    """A robot in a graph: its links' frames, its joints, where it is attached."""
+
+    name: str
+    urdf_name: str
+    prefix: str
+    root: str
+    parent: str | None
+    links: tuple[str, ...]
+    joints: tuple[JointInfo, ...]
+
+    def joint(self, name: str) -> JointInfo:
+        """The joint ``name`` (prefixed or as in the URDF)."""
+        for j in self.joints:
+            if name in (j.name, j.urdf_name):
+                return j
+        raise JointNotFoundError(f"robot {self.name!r} has no joint {name!r}",
+                                 robot=self.name, joints=[name])
+
+
+class _Registry:
+    def __init__(self):
+        self.lock = threading.RLock()
+        self.models: dict[str, _Model] = {}
+        self.joints: dict[str, _Model] = {}  # prefixed joint name -> its robot
+
+
+def _registry(graph) -> _Registry:
+    reg = getattr(graph, _ATTR, None)
+    if reg is None:
+        with _CREATE:
+            reg = getattr(graph, _ATTR, None)
+            if reg is None:
+                reg = _Registry()
+                setattr(graph, _ATTR, reg)
+    return reg
+
+
+class _Model:
+    """A robot's kinematics: joint edges, the batched motion kernel, mimic maps, state."""
+
+    def __init__(self, record: AddRobot, desc):
+        self.record, self.desc, self.name, self.prefix = record, desc, record.name, record.prefix
+        self.frame = {link: _frame_name(record.prefix, link) for link in desc.links}
+        self.root = self.frame[desc.root]
+        self.moving = [j for j in desc.joints if j.type in MOVING_TYPES]
+        self.kernel = JointKernel([(j.type, j.origin, j.axis) for j in self.moving])
+        self.index = {}  # prefixed and URDF joint names -> moving index, or the Joint itself
+        for j in desc.joints:
+            self.index[j.name] = self.index[record.prefix + j.name] = j
+        for i, j in enumerate(self.moving):
+            self.index[j.name] = self.index[record.prefix + j.name] = i
+        self.parents = [self.frame[j.parent] for j in self.moving]
+        self.children = [self.frame[j.child] for j in self.moving]
+        n = len(self.moving)
+        lim = [j.limits if j.limits is not None else Limits(None, None) for j in self.moving]
+        self.lower = np.array([-np.inf if x.lower is None else x.lower for x in lim])
+        self.upper = np.array([np.inf if x.upper is None else x.upper for x in lim])
+        # a mimic joint follows the first joint of its chain: q = mult * q[lead] + off
+        self.lead = np.arange(n)
+        self.mult, self.off = np.ones(n), np.zeros(n)
+        for i, j in enumerate(self.moving):
+            m, o, jj = 1.0, 0.0, j
+            while jj.mimic is not None:
+                m, o = m * jj.mimic.multiplier, m * jj.mimic.offset + o
+                jj = desc.joint(jj.mimic.joint)
+            self.lead[i], self.mult[i], self.off[i] = self.index[jj.name], m, o
+        self.followers = {}
+        for i in range(n):
+            if self.lead[i] != i:
+                self.followers.setdefault(int(self.lead[i]), []).append(i)
+        self.positions = np.zeros(n)
+        self.stamps = np.full(n, -np.inf)
+
+    def joint_names(self) -> list[str]:
+        return [self.prefix + j.name for j in self.desc.joints]
+
+    def resolve(self, positions: Mapping, q: np.ndarray, unknown: list) -> np.ndarray:
+        """Write ``positions`` into ``q`` (mimic joints follow); the indices to write."""
+        given = []
+        for name, value in positions.items():
+            i = self.index.get(name) if isinstance(name, str) else None
+            if i is None:
+                unknown.append(name)
+                continue
+            if not isinstance(i, int):
+                raise InvalidInputError(
+                    f"joint {self.prefix + i.name!r} of robot {self.name!r} is {i.type}: it has "
+                    "no position" + (" (set its edge with set_transform)"
+                                     if i.type in ("floating", "planar") else ""),
+                    field="position", joint=self.prefix + i.name, robot=self.name)
+            try:
+                v = float(value)
+            except (TypeError, ValueError):
+                v = math.nan
+            if not math.isfinite(v):
+                jn = self.prefix + self.moving[i].name
+                raise InvalidInputError(f"position of joint {jn!r} must be a finite number; "
+                                        f"got {value!r}", field="position", joint=jn,
+                                        robot=self.name)
+            q[i] = v
+            given.append(i)
+        idx = np.array(sorted(set(given)), dtype=np.intp)
+        if not len(idx):
+            return idx
+        follow = self.lead[idx] != idx
+        if follow.any():  # a mimic joint: its joint must be set with it (its value follows)
+            leads = set(idx[~follow].tolist())
+            for i in idx[follow].tolist():
+                if int(self.lead[i]) not in leads:
+                    j, lead = self.moving[i], self.moving[self.lead[i]]
+                    raise InvalidInputError(
+                        f"joint {self.prefix + j.name!r} mimics {self.prefix + lead.name!r}: "
+                        f"set {self.prefix + lead.name!r} and it follows", field="position",
+                        joint=self.prefix + j.name, robot=self.name)
+            idx = idx[~follow]
+        v = q[idx]
+        bad = (v < self.lower[idx] - LIMIT_TOLERANCE) | (v > self.upper[idx] + LIMIT_TOLERANCE)
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            j, lo, hi = self.moving[idx[k]], self.lower[idx[k]], self.upper[idx[k]]
+            raise JointLimitError(
+                f"position {v[k]!r} of joint {self.prefix + j.name!r} is outside its limits "
+                f"[{lo}, {hi}] ({'m' if j.type == 'prismatic' else 'rad'})", field="position",
+                joint=self.prefix + j.name, robot=self.name, position=float(v[k]),
+                lower=float(lo), upper=float(hi))
+        extra = [f for i in idx.tolist() for f in self.followers.get(i, ())]
+        if extra:
+            extra = np.array(extra, dtype=np.intp)
+            q[extra] = self.mult[extra] * q[self.lead[extra]] + self.off[extra]
+            idx = np.concatenate([idx, extra])
+        return idx
+
+    def info(self) -> RobotInfo:
+        joints = []
+        for j in self.desc.joints:
+            i = self.index[j.name]
+            moving = isinstance(i, int)
+            stamp = float(self.stamps[i]) if moving and np.isfinite(self.stamps[i]) else None
+            mimic = None if j.mimic is None else Mimic(self.prefix + j.mimic.joint,
+                                                       j.mimic.multiplier, j.mimic.offset)
+            joints.append(JointInfo(
+                self.prefix + j.name, j.name, j.type, self.frame[j.parent], self.frame[j.child],
+                None if j.type == "fixed" else tuple(j.axis), j.limits, mimic,
+                float(self.positions[i]) if moving else None, stamp))
+        return RobotInfo(self.name, self.desc.name, self.prefix, self.root, self.record.parent,
+                         tuple(self.frame[lk] for lk in self.desc.links), tuple(joints))
+
+
+def _frame_name(prefix: str, link: str) -> str:
+    try:
+        return normalize_frame_name(prefix + link)
+    except InvalidInputError as exc:
+        raise InvalidURDFError(f"link {link!r} (with prefix {prefix!r}) is not a valid frame "
+                               f"name: {exc.message}", element=f"link {link!r}",
+                               link=link) from None
+
+
+def _model(record: AddRobot) -> _Model:
+    return _Model(record, parse_urdf(record.urdf))
+
+
+def add_robot(graph, urdf_text_or_path, name: str | None = None, prefix: str = "",
+              parent: str | None = None, transform=None, initial: Mapping | None = None, *,
+              stamp: float = 0.0) -> RobotInfo:
+    """Add the robot of a URDF to ``graph``: its links as frames, its joints as edges.
+
+    Parameters
+    ----------
+    graph : FrameGraph
+    urdf_text_or_path : str, bytes or path
+        URDF XML text, or the path of a ``.urdf`` file.
+    name : str, optional
+        The robot's name in the graph (default: the URDF's ``<robot name>``), 1-128 of
+        ``[A-Za-z0-9_.-]``.
+    prefix : str
+        Put before every link name (frame names) and joint name (joint states).
+    parent : str, optional
+        Attach the root link under this frame (created if unknown) by a static edge.
+    transform : Transform or array_like (4, 4), optional
+        ``T_parent_root`` (default identity); only with ``parent``.
+    initial : dict, optional
+        Joint positions to start at (default 0 for every joint).
+    stamp : float
+        Stamp of the initial joint samples.
+
+    Returns
+    -------
+    RobotInfo
+
+    Raises
+    ------
+    InvalidURDFError
+        The URDF is broken or hostile (the element is named); nothing was changed.
+    RobotConflictError
+        The name, a link frame or a joint name is taken already.
+    JointLimitError, JointNotFoundError
+        An initial position outside its limits, or of an unknown joint.
+    """
+    text = read_urdf_text(urdf_text_or_path)
+    desc = parse_urdf(text)
+    name = desc.name if name is None else name
+    if not isinstance(name, str) or not _NAME.fullmatch(name):
+        raise InvalidInputError(f"robot name {name!r} must be 1-128 characters of letters, "
+                                "digits and _ . - (give name=...)", field="name")
+    if not isinstance(prefix, str) or len(prefix) > 64:
+        raise InvalidInputError("prefix must be a string of at most 64 characters",
+                                field="prefix")
+    if parent is not None:
+        parent = normalize_frame_name(parent, "parent")
+        T = Transform.identity() if transform is None else (
+            transform if isinstance(transform, Transform) else Transform(transform))
+        if T.kind is not _RIGID:
+            raise InvalidInputError(f"transform T_parent_root must be rigid; got {T.kind.value}",
+                                    field="transform")
+    elif transform is not None:
+        raise InvalidInputError("transform needs parent: it is T_parent_root",
+                                field="transform")
+    stamp = float(stamp)
+    record = AddRobot(name, text, prefix, parent, None if parent is None else T.matrix,
+                      None if not initial else {str(k): float(v) for k, v in initial.items()})
+    model = _Model(record, desc)
+    q = model.positions
+    if initial:
+        unknown: list = []
+        model.resolve(initial, q, unknown)
+        if unknown:
+            raise _unknown(unknown, name)
+    reg = _registry(graph)
+    with reg.lock:
+        _check_free(graph, reg, model, parent)
+        root_existed = model.root in graph
+        record = dataclasses.replace(record, root_existed=root_existed)
+        model.record = record
+        items = [] if parent is None else [(parent, model.root, T, None)]
+        mats = model.kernel.matrices(np.arange(len(q)), q)
+        moving = {j.name: k for k, j in enumerate(model.moving)}
+        for j in desc.joints:
+            pf, cf = model.frame[j.parent], model.frame[j.child]
+            if j.type == "fixed":
+                items.append((pf, cf, Transform._trusted(np.array(j.origin), _RIGID), None))
+            elif j.name in moving:
+                items.append((pf, cf, Transform._trusted(mats[moving[j.name]], _RIGID), stamp))
+            else:  # floating, planar: an ordinary dynamic edge, set directly
+                items.append((pf, cf, Transform._trusted(np.array(j.origin), _RIGID), stamp))
+        if items:
+            graph.set_transforms(items)
+        elif not root_existed:
+            graph.add_frame(model.root)
+        try:
+            graph.apply_changes([record], journal=True)
+        except Exception:
+            _remove_frames(graph, model, journal_robot=False)
+            raise
+        model.stamps[:] = stamp
+        _register(reg, model)
+    return model.info()
+
+
+def _check_free(graph, reg: _Registry, model: _Model, parent: str | None) -> None:
+    if model.name in reg.models:
+        raise RobotConflictError(f"a robot named {model.name!r} is in the graph already: "
+                                 "remove it first, or give another name", robot=model.name)
+    taken = [n for n in model.joint_names() if n in reg.joints]
+    if taken:
+        other = reg.joints[taken[0]].name
+        raise RobotConflictError(f"joint names {taken[:5]} of robot {model.name!r} belong to "
+                                 f"robot {other!r} already: give a prefix", robot=model.name,
+                                 joints=taken[:20])
+    if parent is not None and parent in model.frame.values():
+        raise InvalidInputError(f"parent {parent!r} is a link of robot {model.name!r}",
+                                field="parent", frame=parent)
+    for link, frame in model.frame.items():
+        if frame in graph and (frame != model.root or parent is not None):
+            raise RobotConflictError(
+                f"frame {frame!r} (link {link!r} of robot {model.name!r}) exists already"
+                + ("; without parent= a robot's root link may exist (it is attached there)"
+                   if frame == model.root else ": give a prefix"),
+                robot=model.name, frame=frame)
+
+
+def _register(reg: _Registry, model: _Model) -> None:
+    old = reg.models.pop(model.name, None)
+    if old is not None:
+        for n in old.joint_names():
+            reg.joints.pop(n, None)
+    reg.models[model.name] = model
+    for n in model.joint_names():
+        reg.joints[n] = model
+
+
+def _remove_frames(graph, model: _Model, journal_robot: bool) -> None:
+    frames = [f for f in model.frame.values()
+              if f in graph and not (f == model.root and model.record.root_existed)]
+    changes = [RemoveFrame(f) for f in frames]
+    if journal_robot:
+        changes.append(RemoveRobot(model.name))
+    if changes:
+        graph.apply_changes(changes, journal=True)
+
+
+def _unknown(names: list, robot_name: str | None) -> JointNotFoundError:
+    names = sorted(map(str, names))
+    where = f"robot {robot_name!r}" if robot_name else "any robot in the graph"
+    return JointNotFoundError(f"unknown joint{'s' if len(names) > 1 else ''} "
+                              f"{', '.join(repr(n) for n in names[:20])}: not joints of {where}",
+                              joints=names[:100], **({"robot": robot_name} if robot_name else {}))
+
+
+def _get(reg: _Registry, name) -> _Model:
+    model = reg.models.get(name) if isinstance(name, str) else None
+    if model is None:
+        if isinstance(name, RobotInfo):
+            return _get(reg, name.name)
+        known = sorted(reg.models)
+        raise RobotNotFoundError(f"no robot {name!r} in the graph" +
+                                 (f" (robots: {', '.join(known[:20])})" if known else
+                                  " (it has no robots)"), robot=str(name), robots=known[:100])
+    return model
+
+
+def set_joint_positions(graph, robot, positions: Mapping, stamp: float | None = None) -> None:
+    """Set joints of ``robot`` at ``stamp`` (None: now, ``time.time()``), atomically.
+
+    ``positions`` maps joint names (prefixed, or as in the URDF) to positions in rad or m.
+    A mimic joint follows its joint (give its joint; a mimic joint named with it is
+    ignored). Every name and value is checked before anything is written.
+
+    Raises
+    ------
+    RobotNotFoundError, JointNotFoundError (naming every unknown joint), JointLimitError
+    (a position outside the joint's limits), InvalidInputError (a fixed joint, NaN).
+    """
+    reg = _registry(graph)
+    with reg.lock:
+        model = _get(reg, robot)
+        _write(graph, reg, [(model, positions)], stamp, model.name)
+
+
+def set_joint_states(graph, positions: Mapping, stamp: float | None = None) -> list[str]:
+    """:func:`set_joint_positions` by prefixed joint names across every robot, atomically
+    (a ``sensor_msgs/JointState``); returns the robots moved."""
+    reg = _registry(graph)
+    with reg.lock:
+        groups: dict[str, dict] = {}
+        unknown = []
+        for name, value in positions.items():
+            model = reg.joints.get(name) if isinstance(name, str) else None
+            if model is None:
+                unknown.append(name)
+            else:
+                groups.setdefault(model.name, {})[name] = value
+        if unknown:
+            raise _unknown(unknown, None)
+        _write(graph, reg, [(reg.models[n], p) for n, p in groups.items()], stamp, None)
+        return list(groups)
+
+
+def _write(graph, reg, batches, stamp, robot_name) -> None:
+    if stamp is None:
+        stamp = _time.time()
+    elif isinstance(stamp, bool) or not isinstance(stamp, (int, float)) \
+            or not math.isfinite(stamp):
+        raise InvalidInputError(f"stamp must be a finite number of seconds; got {stamp!r}",
+                                field="stamp")
+    stamp = float(stamp)
+    plans, unknown = [], []
+    for model, positions in batches:
+        q = model.positions.copy()
+        idx = model.resolve(positions, q, unknown)
+        plans.append((model, idx, q))
+    if unknown:
+        raise _unknown(unknown, robot_name)
+    items = []
+    fast = graph.journal is None  # per-edge fast path: no journal, no sample older than ours
+    for model, idx, q in plans:
+        if not len(idx):
+            continue
+        mats = model.kernel.matrices(idx, q[idx])
+        parents, children = model.parents, model.children
+        for k, i in enumerate(idx.tolist()):
+            items.append((parents[i], children[i], Transform._trusted(mats[k], _RIGID), stamp))
+        fast = fast and not (model.stamps[idx] > stamp).any()
+    if fast:
+        for item in items:
+            graph.set_transform(*item)
+    elif items:
+        graph.set_transforms(items)
+    for model, idx, q in plans:
+        newer = idx[model.stamps[idx] <= stamp]
+        model.positions[newer] = q[newer]
+        model.stamps[newer] = stamp
+
+
+def robots(graph) -> list[RobotInfo]:
+    """Every robot in ``graph``, sorted by name."""
+    reg = _registry(graph)
+    with reg.lock:
+        return [reg.models[n].info() for n in sorted(reg.models)]
+
+
+def robot(graph, name: str) -> RobotInfo:
+    """The robot ``name`` (:class:`RobotNotFoundError` if there is none)."""
+    reg = _registry(graph)
+    with reg.lock:
+        return _get(reg, name).info()
+
+
+def remove_robot(graph, name: str) -> None:
+    """Remove the robot ``name``: its frames and edges (a root that existed before stays)."""
+    reg = _registry(graph)
+    with reg.lock:
+        model = _get(reg, name)
+        _remove_frames(graph, model, journal_robot=True)
+        reg.models.pop(model.name, None)
+        for n in model.joint_names():
+            reg.joints.pop(n, None)
+
+
+def restore(graph, changes) -> None:
+    """Rebuild the robot models of ``AddRobot`` / ``RemoveRobot`` records (from a store or
+    a replica) whose frames and edges ``graph`` already holds; joint positions are read
+    back from the newest sample of each joint edge."""
+    reg = _registry(graph)
+    with reg.lock:
+        for c in changes:
+            if isinstance(c, RemoveRobot):
+                model = reg.models.pop(c.name, None)
+                for n in model.joint_names() if model is not None else ():
+                    reg.joints.pop(n, None)
+            elif isinstance(c, AddRobot):
+                try:
+                    model = _model(c)
+                except InvalidURDFError as exc:
+                    raise StoreError(f"robot {c.name!r} in the store has an unreadable URDF: "
+                                     f"{exc.message}", robot=c.name) from None
+                for i, j in enumerate(model.moving):
+                    try:
+                        e = graph.edge(model.parents[i], model.children[i])
+                    except LookupError:
+                        continue
+                    if e.last_stamp is not None:
+                        model.positions[i] = model.kernel.position(
+                            i, e.transform.matrix, (c.initial or {}).get(j.name, 0.0))
+                        model.stamps[i] = e.last_stamp
+                _register(reg, model)
