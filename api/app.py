@@ -10,12 +10,13 @@ from fastapi.middleware.cors import CORSMiddleware
 
 import framegraph
 from framegraph.graph import FrameGraph
+from framegraph.robots import restore as restore_robots
 from framegraph.store import open_store
 
 from .auth import OPEN_PATHS, AuthMiddleware
 from .errors import install_error_handlers
 from .limits import BodyLimitMiddleware
-from .routers import export, frames, geometry, health, lookup, ros, transforms
+from .routers import export, frames, geometry, health, lookup, robots, ros, transforms
 from .settings import Settings
 
 __all__ = ["create_app", "build_graph"]
@@ -37,7 +38,9 @@ def build_graph(settings: Settings) -> tuple[FrameGraph, object]:
                        default_ttl=settings.default_ttl, max_frames=settings.max_frames,
                        max_edges=settings.max_edges)
     if store is not None:
-        graph.apply_changes(store.load())
+        changes = store.load()
+        graph.apply_changes(changes)
+        restore_robots(graph, changes)  # the robot models of the stored AddRobot records
         graph.journal = store
     if settings.demo and len(graph) == 0:
         from framegraph.demo import load_demo
@@ -73,7 +76,7 @@ def create_app(settings: Settings | None = None, *, graph: FrameGraph | None = N
     app.state.graph = graph
     app.state.store = store
     install_error_handlers(app)
-    for r in (health, frames, transforms, lookup, geometry, ros, export):
+    for r in (health, frames, transforms, lookup, geometry, ros, export, robots):
         app.include_router(r.router)
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
     # outside the body limit: a caller without the token learns nothing, not even the limit

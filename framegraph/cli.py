@@ -1,5 +1,8 @@
 """The ``framegraph`` command line: serve, demo, lookup, tree, check, load, dump.
 
+``load`` takes a calibration file (YAML/JSON) or a robot's URDF (``.urdf``, or XML whose
+top element is ``<robot>``).
+
 Every command prints one clear line and exits non-zero on error; ``--help`` works on
 each. Commands that talk to a running service take ``--url`` (default
 ``$FRAMEGRAPH_URL`` or ``http://127.0.0.1:8000``) and ``--token`` (default
@@ -241,16 +244,55 @@ def _write_calibration(edges, frames, fmt: str) -> str:
 
 def _local_graph(store_path: str):
     from .graph import FrameGraph
+    from .robots import restore
     from .store import SQLiteStore
 
     store = SQLiteStore(store_path)
     graph = FrameGraph()
-    graph.apply_changes(store.load())
+    changes = store.load()
+    graph.apply_changes(changes)
+    restore(graph, changes)
     graph.journal = store
     return graph, store
 
 
+def _is_urdf(path: str) -> bool:
+    """A ``.urdf`` file, or XML whose top element is ``<robot``: a robot, not a calibration."""
+    if path.lower().endswith(".urdf"):
+        return True
+    try:
+        with open(path, "rb") as f:
+            head = f.read(4096).lstrip(b"\xef\xbb\xbf \t\r\n")
+    except OSError:
+        return False
+    return head.startswith(b"<") and b"<robot" in head
+
+
+def _load_robot(args) -> int:
+    opts = {"name": args.name, "prefix": args.prefix or "", "parent": args.parent}
+    if args.store:
+        from .robots import add_robot
+
+        graph, store = _local_graph(args.store)
+        try:
+            info = add_robot(graph, Path(args.file), **opts)
+        finally:
+            store.close()
+    else:
+        with _client(args) as c:
+            info = c.add_robot(Path(args.file), **opts)
+    moving = sum(j.position is not None for j in info.joints)
+    print(f"loaded robot {info.name!r} from {args.file}: {len(info.links)} links, "
+          f"{len(info.joints)} joints ({moving} with a position), root frame {info.root!r}")
+    return 0
+
+
 def cmd_load(args) -> int:
+    if _is_urdf(args.file):
+        return _load_robot(args)
+    if args.name or args.prefix or args.parent:
+        raise InvalidInputError(f"{args.file}: --name, --prefix and --parent are for URDF "
+                                "robots (a .urdf file)", field="file")
     items, frames = _read_calibration(args.file)
     if args.store:
         graph, store = _local_graph(args.store)
@@ -350,8 +392,12 @@ def build_parser() -> argparse.ArgumentParser:
     _remote(p)
     p.set_defaults(func=cmd_check)
 
-    p = sub.add_parser("load", help="load static frames from a calibration file (YAML/JSON)")
-    p.add_argument("file")
+    p = sub.add_parser("load", help="load static frames from a calibration file (YAML/JSON), "
+                       "or a robot from a URDF")
+    p.add_argument("file", help="calibration .yaml/.json, or a robot's .urdf")
+    p.add_argument("--name", help="URDF: the robot's name (default: the URDF's, after --prefix)")
+    p.add_argument("--prefix", help="URDF: put before every link and joint name")
+    p.add_argument("--parent", help="URDF: attach the root link under this frame")
     p.add_argument("--store", help="write to this store file instead of a running service")
     _remote(p)
     p.set_defaults(func=cmd_load)

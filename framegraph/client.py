@@ -45,6 +45,7 @@ from urllib.parse import quote
 import httpx
 import numpy as np
 
+from ._robot_client import ROBOT_OPERATIONS, RobotOperations
 from ._validation import as_batch, as_scalar
 from .camera import PlaneHits, Projection, Rays
 from .consistency import LoopReport
@@ -224,7 +225,10 @@ def _operation(fn):
     return fn
 
 
-class _Operations:
+_OPERATIONS.extend(ROBOT_OPERATIONS)  # robots: framegraph/_robot_client.py
+
+
+class _Operations(RobotOperations):
     """The methods, written once: each builds a request; ``_send`` runs it (sync or async)."""
 
     def __init__(self, base_url: str, token: str | None, timeout: float,
@@ -238,6 +242,8 @@ class _Operations:
 
     def _send(self, req: _Request):  # pragma: no cover - provided by the executors
         raise NotImplementedError
+
+    _request = _Request  # for the operations of the mixins
 
     # -- executor helpers --------------------------------------------------------------
     def _request_kwargs(self, req: _Request) -> dict[str, Any]:

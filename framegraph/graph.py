@@ -1036,6 +1036,39 @@ class FrameGraph:
                                     "projection", frame=image, field="image")
         return res
 
+    # -- robots (framegraph.robots keeps the models; these only delegate) -- HOOK(urdf)
+    def add_robot(self, urdf_text_or_path, name=None, prefix="", parent=None, transform=None,
+                  initial=None, **kwargs):  # HOOK(urdf)
+        """:func:`framegraph.robots.add_robot` on this graph (a robot from a URDF)."""
+        from .robots import add_robot
+
+        return add_robot(self, urdf_text_or_path, name, prefix, parent, transform, initial,
+                         **kwargs)
+
+    def set_joint_positions(self, robot, positions, stamp=None) -> None:  # HOOK(urdf)
+        """:func:`framegraph.robots.set_joint_positions` on this graph."""
+        from .robots import set_joint_positions
+
+        set_joint_positions(self, robot, positions, stamp)
+
+    def robots(self) -> list:  # HOOK(urdf)
+        """:func:`framegraph.robots.robots`: every robot of this graph."""
+        from .robots import robots
+
+        return robots(self)
+
+    def robot(self, name: str):  # HOOK(urdf)
+        """:func:`framegraph.robots.robot`: one robot of this graph."""
+        from .robots import robot
+
+        return robot(self, name)
+
+    def remove_robot(self, name: str) -> None:  # HOOK(urdf)
+        """:func:`framegraph.robots.remove_robot`: its frames and edges go."""
+        from .robots import remove_robot
+
+        remove_robot(self, name)
+
 
 def _answered(plan: Plan) -> Plan:
     """``plan`` with the answer every lookup of it returns, when all its edges are static."""

@@ -32,10 +32,10 @@ Examples
 ... </robot>'''
 >>> add_robot(g, urdf, prefix="left/").joints[0].name
 'left/j1'
->>> set_joint_positions(g, "arm", {"left/j1": np.pi / 2}, stamp=1.0)
+>>> set_joint_positions(g, "left/arm", {"left/j1": np.pi / 2}, stamp=1.0)
 >>> g.transform_points("left/base", "left/tool", [[1.0, 0.0, 0.0]]).round(12) + 0.0
 array([[1., 1., 0.]])
->>> robot(g, "arm").joints[0].position == np.pi / 2
+>>> robot(g, "left/arm").joints[0].position == np.pi / 2
 True
 """
 
@@ -71,7 +71,7 @@ __all__ = ["add_robot", "set_joint_positions", "set_joint_states", "robots", "ro
 
 LIMIT_TOLERANCE = 1e-9  # rad or m beyond a limit still accepted (float round-off)
 _RIGID = TransformKind.RIGID
-_NAME = re.compile(r"[A-Za-z0-9_.\-]{1,128}")
+_NAME = re.compile(r"[A-Za-z0-9_.\-/]{1,128}")
 _ATTR = "_framegraph_robots"
 _CREATE = threading.Lock()
 
@@ -220,7 +220,7 @@ class _Model:
             k = int(np.flatnonzero(bad)[0])
             j, lo, hi = self.moving[idx[k]], self.lower[idx[k]], self.upper[idx[k]]
             raise JointLimitError(
-                f"position {v[k]!r} of joint {self.prefix + j.name!r} is outside its limits "
+                f"position {float(v[k])!r} of joint {self.prefix + j.name!r} is outside its limits "
                 f"[{lo}, {hi}] ({'m' if j.type == 'prismatic' else 'rad'})", field="position",
                 joint=self.prefix + j.name, robot=self.name, position=float(v[k]),
                 lower=float(lo), upper=float(hi))
@@ -271,8 +271,8 @@ def add_robot(graph, urdf_text_or_path, name: str | None = None, prefix: str = "
     urdf_text_or_path : str, bytes or path
         URDF XML text, or the path of a ``.urdf`` file.
     name : str, optional
-        The robot's name in the graph (default: the URDF's ``<robot name>``), 1-128 of
-        ``[A-Za-z0-9_.-]``.
+        The robot's name in the graph, 1-128 of ``[A-Za-z0-9_.-/]`` (default: the
+        URDF's ``<robot name>``, after ``prefix`` like every other name).
     prefix : str
         Put before every link name (frame names) and joint name (joint states).
     parent : str, optional
@@ -299,13 +299,14 @@ def add_robot(graph, urdf_text_or_path, name: str | None = None, prefix: str = "
     """
     text = read_urdf_text(urdf_text_or_path)
     desc = parse_urdf(text)
-    name = desc.name if name is None else name
-    if not isinstance(name, str) or not _NAME.fullmatch(name):
-        raise InvalidInputError(f"robot name {name!r} must be 1-128 characters of letters, "
-                                "digits and _ . - (give name=...)", field="name")
     if not isinstance(prefix, str) or len(prefix) > 64:
         raise InvalidInputError("prefix must be a string of at most 64 characters",
                                 field="prefix")
+    name = prefix + desc.name if name is None else name
+    if not isinstance(name, str) or not _NAME.fullmatch(name) or "//" in name \
+            or name.startswith("/") or name.endswith("/"):
+        raise InvalidInputError(f"robot name {name!r} must be 1-128 characters of letters, "
+                                "digits and _ . - / (give name=...)", field="name")
     if parent is not None:
         parent = normalize_frame_name(parent, "parent")
         T = Transform.identity() if transform is None else (

@@ -1,13 +1,16 @@
 """The embedded default store: SQLite (standard library), WAL mode, ``synchronous=FULL``.
 
-What is kept: every frame (kind, description), every static edge, and the newest sample
-of each dynamic edge (with its time-to-live). Older samples are transient by design, as
-in tf2. Each :meth:`SQLiteStore.write` is one transaction, committed (fsync'd) before it
-returns, so a write the service acknowledged survives a crash, a kill or a power cut.
+What is kept: every frame (kind, description), every static edge, the newest sample
+of each dynamic edge (with its time-to-live), and every robot (its URDF and options, in
+the ``robots`` table, which stores of schema 1 gain when first opened). Older samples are
+transient by design, as in tf2. Each :meth:`SQLiteStore.write` is one transaction,
+committed (fsync'd) before it returns, so a write the service acknowledged survives a
+crash, a kill or a power cut.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import sqlite3
@@ -15,7 +18,7 @@ import threading
 
 import numpy as np
 
-from ..changes import AddFrame, Change, RemoveEdge, RemoveFrame, SetEdge
+from ..changes import AddFrame, AddRobot, Change, RemoveEdge, RemoveFrame, RemoveRobot, SetEdge
 from ..errors import StoreError
 from ..transform import Transform
 
@@ -41,6 +44,13 @@ CREATE TABLE edges (
     PRIMARY KEY (parent, child)
 );
 """
+# Added without a schema bump: older framegraphs ignore the table, older stores gain it.
+_ROBOTS = """CREATE TABLE IF NOT EXISTS robots (
+    name TEXT PRIMARY KEY,
+    urdf TEXT NOT NULL,
+    options TEXT NOT NULL,
+    position INTEGER NOT NULL
+)"""
 
 
 class SQLiteStore:
@@ -58,6 +68,7 @@ class SQLiteStore:
                                        isolation_level=None, timeout=10.0)
             self._db.execute("PRAGMA foreign_keys=ON")
             self._check_or_create()
+            self._db.execute(_ROBOTS)
             # only once the file is known to be ours: WAL mode rewrites the file header
             self._db.execute("PRAGMA journal_mode=WAL")
             self._db.execute("PRAGMA synchronous=FULL")
@@ -153,9 +164,19 @@ class SQLiteStore:
         elif isinstance(c, RemoveFrame):
             db.execute("DELETE FROM edges WHERE parent = ? OR child = ?", (c.name, c.name))
             db.execute("DELETE FROM frames WHERE name = ?", (c.name,))
+        elif isinstance(c, AddRobot):
+            options = {f.name: _jsonable(getattr(c, f.name)) for f in dataclasses.fields(c)
+                       if f.name not in ("name", "urdf")}
+            db.execute("INSERT INTO robots (name, urdf, options, position) VALUES (?, ?, ?, "
+                       "(SELECT COALESCE(MAX(position), 0) + 1 FROM robots)) "
+                       "ON CONFLICT(name) DO UPDATE SET urdf = excluded.urdf, "
+                       "options = excluded.options, position = excluded.position",
+                       (c.name, c.urdf, json.dumps(options)))
+        elif isinstance(c, RemoveRobot):
+            db.execute("DELETE FROM robots WHERE name = ?", (c.name,))
 
     def load(self) -> list[Change]:
-        """The records that rebuild the stored graph: frames first, then edges."""
+        """The records that rebuild the stored graph: frames, then edges, then robots."""
         with self._lock:
             try:
                 frames = self._db.execute(
@@ -163,6 +184,8 @@ class SQLiteStore:
                 edges = self._db.execute(
                     "SELECT parent, child, matrix, kind, stamp, ttl FROM edges "
                     "ORDER BY parent, child").fetchall()
+                robots = self._db.execute(
+                    "SELECT name, urdf, options FROM robots ORDER BY position").fetchall()
             except sqlite3.Error as exc:
                 raise StoreError(f"could not read store file {self.path}: {exc}",
                                  path=self.path) from None
@@ -174,8 +197,23 @@ class SQLiteStore:
                 raise StoreError(f"store file {self.path} holds an unreadable transform for edge "
                                  f"{parent} -> {child}: {exc}", path=self.path) from None
             out.append(SetEdge(parent, child, T.matrix, T.kind.value, stamp, ttl))
+        known = {f.name for f in dataclasses.fields(AddRobot)}
+        for name, urdf, options in robots:
+            try:
+                opts = {k: v for k, v in json.loads(options).items() if k in known}
+                if opts.get("transform") is not None:
+                    opts["transform"] = Transform(opts["transform"], "rigid").matrix
+            except (ValueError, TypeError, AttributeError) as exc:
+                raise StoreError(f"store file {self.path} holds unreadable options for robot "
+                                 f"{name!r}: {exc}", path=self.path) from None
+            out.append(AddRobot(name, urdf, **opts))
         return out
 
     def close(self) -> None:
         with self._lock:
             self._db.close()
+
+
+def _jsonable(value):
+    """A record field as JSON (arrays as nested lists)."""
+    return value.tolist() if isinstance(value, np.ndarray) else value

@@ -1,0 +1,206 @@
+"""Robots from URDF (``/robots``) and ``sensor_msgs/JointState`` in (``/joint_states``)."""
+
+from __future__ import annotations
+
+import json
+import time
+
+from fastapi import APIRouter, Depends, Query, Request
+from fastapi.responses import Response
+from pydantic import BaseModel, ConfigDict
+from starlette.concurrency import run_in_threadpool
+
+from framegraph import robots as lib
+from framegraph._robot_wire import joint_state_positions, robot_to_wire
+from framegraph.errors import InvalidInputError
+from framegraph.transform import Transform
+from framegraph.urdf import origin_matrix
+from framegraph.wire import transform_from_wire
+
+from ..deps import Graph, require_read, require_write
+from ..schemas import RosTime
+from ._common import ERRORS, json_response
+
+router = APIRouter(tags=["robots"], responses=ERRORS)
+
+
+class RobotIn(BaseModel):
+    """The JSON form of ``POST /robots``; the XML form takes these as query parameters."""
+
+    model_config = ConfigDict(extra="forbid")
+    urdf: str
+    name: str | None = None
+    prefix: str = ""
+    parent: str | None = None
+    transform: dict | None = None
+    initial: dict[str, float] | None = None
+
+
+class LimitsOut(BaseModel):
+    lower: float | None
+    upper: float | None
+    effort: float | None
+    velocity: float | None
+
+
+class MimicOut(BaseModel):
+    joint: str
+    multiplier: float
+    offset: float
+
+
+class JointOut(BaseModel):
+    name: str
+    urdf_name: str
+    type: str
+    parent: str
+    child: str
+    axis: list[float] | None
+    limits: LimitsOut | None
+    mimic: MimicOut | None
+    position: float | None
+    stamp: float | None
+
+
+class RobotOut(BaseModel):
+    name: str
+    urdf_name: str
+    prefix: str
+    root: str
+    parent: str | None
+    links: list[str]
+    joints: list[JointOut]
+
+
+class RobotsOut(BaseModel):
+    robots: list[RobotOut]
+
+
+class JointStateHeader(BaseModel):
+    model_config = ConfigDict(extra="allow")
+    stamp: RosTime | None = None
+    frame_id: str | None = None
+
+
+class JointState(BaseModel):
+    """``sensor_msgs/JointState`` (rosbridge JSON); ``velocity`` and ``effort`` are ignored."""
+
+    model_config = ConfigDict(extra="allow", json_schema_extra={"examples": [{
+        "header": {"stamp": {"sec": 12, "nanosec": 500000000}},
+        "name": ["shoulder_pan_joint", "elbow_joint"], "position": [0.5, -1.2]}]})
+    header: JointStateHeader | None = None
+    name: list[str]
+    position: list[float]
+    velocity: list[float] | None = None
+    effort: list[float] | None = None
+
+
+class JointStatesOut(BaseModel):
+    applied: int
+    stamp: float
+    robots: list[str]
+
+
+_POST_BODY = {"requestBody": {"required": True, "content": {
+    "application/xml": {"schema": {"type": "string"},
+                        "example": '<robot name="arm"><link name="base"/></robot>'},
+    "application/json": {"schema": RobotIn.model_json_schema()}}}}
+
+
+def _query_transform(xyz: str | None, rpy: str | None) -> Transform | None:
+    if xyz is None and rpy is None:
+        return None
+    parts = []
+    for field, text in (("xyz", xyz), ("rpy", rpy)):
+        try:
+            values = [float(v) for v in (text or "0 0 0").replace(",", " ").split()]
+        except ValueError:
+            values = []
+        if len(values) != 3 or not all(abs(v) < float("inf") for v in values):
+            raise InvalidInputError(f"{field}={text!r} must be 3 finite numbers (e.g. "
+                                    f"{field}=0,0,0.5)", field=field)
+        parts.append(values)
+    return Transform(origin_matrix(*parts), "rigid")
+
+
+def _json_options(raw: bytes) -> dict:
+    try:
+        body = RobotIn.model_validate(json.loads(raw))
+    except ValueError as exc:  # JSON or pydantic: one message naming the field
+        errors = getattr(exc, "errors", None)
+        if callable(errors) and errors():
+            e = errors()[0]
+            field = ".".join(str(p) for p in e.get("loc", ())) or "body"
+            raise InvalidInputError(f"{field}: {e.get('msg')}", field=field) from None
+        raise InvalidInputError(f"body: not valid JSON: {exc}", field="body") from None
+    T = None if body.transform is None else transform_from_wire(body.transform)
+    return {"urdf_text_or_path": body.urdf, "name": body.name, "prefix": body.prefix,
+            "parent": body.parent, "transform": T, "initial": body.initial}
+
+
+@router.post("/robots", response_model=RobotOut, status_code=201,
+             dependencies=[Depends(require_write)], openapi_extra=_POST_BODY,
+             summary="Add a robot from its URDF: links become frames, joints edges",
+             description="Body: the URDF XML (options as query parameters; `xyz` and `rpy` "
+                         "give T_parent_root as in a URDF origin), or JSON `{urdf, name, "
+                         "prefix, parent, transform, initial}`.")
+async def post_robot(request: Request, graph: Graph, name: str | None = Query(None),
+                     prefix: str = Query(""), parent: str | None = Query(None),
+                     xyz: str | None = Query(None), rpy: str | None = Query(None)):
+    raw = await request.body()  # under the service's body-size limit
+    ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    if ctype == "application/json" or ctype.endswith("+json"):
+        opts = _json_options(raw)
+    else:
+        T = _query_transform(xyz, rpy)
+        opts = {"urdf_text_or_path": raw, "name": name, "prefix": prefix, "parent": parent,
+                "transform": T if parent is not None or T is not None else None}
+    if not opts["urdf_text_or_path"]:
+        raise InvalidInputError("the body must be the URDF (XML) or JSON with 'urdf'",
+                                field="body")
+    if isinstance(opts["urdf_text_or_path"], str):
+        opts["urdf_text_or_path"] = opts["urdf_text_or_path"].encode("utf-8")  # never a path
+    info = await run_in_threadpool(lambda: lib.add_robot(graph, **opts))
+    return json_response(robot_to_wire(info), 201)
+
+
+@router.get("/robots", response_model=RobotsOut, dependencies=[Depends(require_read)],
+            summary="Every robot: links, joints, current positions")
+async def list_robots(graph: Graph):
+    return json_response({"robots": [robot_to_wire(r) for r in lib.robots(graph)]})
+
+
+@router.get("/robots/{name:path}", response_model=RobotOut,
+            dependencies=[Depends(require_read)],
+            summary="One robot: links, joints with type, axis, limits, current position")
+async def get_robot(name: str, graph: Graph):
+    return json_response(robot_to_wire(lib.robot(graph, name)))
+
+
+@router.delete("/robots/{name:path}", status_code=204,
+               dependencies=[Depends(require_write)],
+               summary="Remove a robot with its frames and edges")
+async def delete_robot(name: str, graph: Graph):
+    await run_in_threadpool(lib.remove_robot, graph, name)
+    return Response(status_code=204)
+
+
+@router.put("/joint_states", response_model=JointStatesOut,
+            dependencies=[Depends(require_write)],
+            summary="A sensor_msgs/JointState: the named joints at its stamp, atomically",
+            description="Joint names are the robots' prefixed names (`robot` limits them to "
+                        "one robot, whose URDF names then work too). A zero or missing "
+                        "`header.stamp` means now. Unknown joints: 404 naming them; a "
+                        "position outside its joint's limits: 422 naming joint and limits.")
+def put_joint_states(body: JointState, graph: Graph, robot: str | None = Query(None),
+                     stamp: float | None = Query(None, description="Seconds; overrides "
+                                                 "header.stamp (the client sends this)")):
+    positions, header_stamp = joint_state_positions(body.model_dump())
+    if stamp is None:
+        stamp = time.time() if header_stamp is None else header_stamp
+    if robot is not None:
+        lib.set_joint_positions(graph, robot, positions, stamp)
+        moved = [robot] if positions else []
+    else:
+        moved = lib.set_joint_states(graph, positions, stamp)
+    return json_response({"applied": len(positions), "stamp": stamp, "robots": moved})
