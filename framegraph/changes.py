@@ -14,7 +14,7 @@ from typing import Protocol
 import numpy as np
 
 __all__ = ["AddFrame", "RemoveFrame", "SetEdge", "RemoveEdge", "AddRobot", "RemoveRobot",
-           "Change", "Journal"]
+           "RobotJointHints", "Change", "Journal"]
 
 
 @dataclass(frozen=True)
@@ -59,8 +59,9 @@ class AddRobot:
 
     The graph itself keeps no robot state: :mod:`framegraph.robots` rebuilds its model
     from this record (``transform`` is ``T_parent_root`` as a (4, 4) array, or None;
-    ``initial`` the joint positions it started at; ``root_existed`` whether the root
-    link's frame was in the graph before, so removing the robot leaves it).
+    ``initial`` the joint positions it started at, by URDF joint name; ``root_existed``
+    whether the root link's frame was in the graph before, so removing the robot leaves
+    it; ``hints`` the latest :class:`RobotJointHints`).
     """
 
     name: str
@@ -70,6 +71,7 @@ class AddRobot:
     transform: np.ndarray | None = None
     initial: dict | None = None
     root_existed: bool = False
+    hints: dict | None = None
 
 
 @dataclass(frozen=True)
@@ -79,7 +81,18 @@ class RemoveRobot:
     name: str
 
 
-Change = AddFrame | RemoveFrame | SetEdge | RemoveEdge | AddRobot | RemoveRobot
+@dataclass(frozen=True)
+class RobotJointHints:
+    """Angles of robot ``name``'s joints (by URDF joint name) that its joint edges alone
+    cannot tell from one 2 pi apart: written only when a joint moves more than pi from
+    its last hint, so a restart reads the angle nearest the hint back from the edge."""
+
+    name: str
+    positions: dict
+
+
+Change = (AddFrame | RemoveFrame | SetEdge | RemoveEdge | AddRobot | RemoveRobot
+          | RobotJointHints)
 
 
 class Journal(Protocol):

@@ -52,7 +52,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._kinematics import JointKernel
-from .changes import AddRobot, RemoveFrame, RemoveRobot
+from .changes import AddRobot, RemoveFrame, RemoveRobot, RobotJointHints
 from .errors import (
     InvalidInputError,
     InvalidURDFError,
@@ -171,6 +171,8 @@ class _Model:
                 self.followers.setdefault(int(self.lead[i]), []).append(i)
         self.positions = np.zeros(n)
         self.stamps = np.full(n, -np.inf)
+        self.hints = np.zeros(n)  # angles last journaled (RobotJointHints)
+        self.angular = np.array([j.type != "prismatic" for j in self.moving], dtype=bool)
 
     def joint_names(self) -> list[str]:
         return [self.prefix + j.name for j in self.desc.joints]
@@ -318,15 +320,17 @@ def add_robot(graph, urdf_text_or_path, name: str | None = None, prefix: str = "
         raise InvalidInputError("transform needs parent: it is T_parent_root",
                                 field="transform")
     stamp = float(stamp)
-    record = AddRobot(name, text, prefix, parent, None if parent is None else T.matrix,
-                      None if not initial else {str(k): float(v) for k, v in initial.items()})
+    record = AddRobot(name, text, prefix, parent, None if parent is None else T.matrix)
     model = _Model(record, desc)
     q = model.positions
     if initial:
         unknown: list = []
-        model.resolve(initial, q, unknown)
+        given = model.resolve(initial, q, unknown)
         if unknown:
             raise _unknown(unknown, name)
+        record = dataclasses.replace(record, initial={
+            model.moving[i].name: float(q[i]) for i in given.tolist()})
+        model.hints[:] = q
     reg = _registry(graph)
     with reg.lock:
         _check_free(graph, reg, model, parent)
@@ -425,7 +429,9 @@ def set_joint_positions(graph, robot, positions: Mapping, stamp: float | None = 
 
     ``positions`` maps joint names (prefixed, or as in the URDF) to positions in rad or m.
     A mimic joint follows its joint (give its joint; a mimic joint named with it is
-    ignored). Every name and value is checked before anything is written.
+    ignored). The robot's joints not named keep their positions and are sampled at
+    ``stamp`` too (unless they have a newer sample), so a lookup across the robot answers
+    at the newest state. Every name and value is checked before anything is written.
 
     Raises
     ------
@@ -469,6 +475,15 @@ def _write(graph, reg, batches, stamp, robot_name) -> None:
     for model, positions in batches:
         q = model.positions.copy()
         idx = model.resolve(positions, q, unknown)
+        if len(idx) and len(idx) < len(q):
+            # the robot's other joints hold their positions at this stamp (as ROS's
+            # joint_state_publisher merges sources), so lookups through the whole robot
+            # answer at the newest state; a joint with a newer sample is left alone
+            held = np.ones(len(q), dtype=bool)
+            held[idx] = False
+            held &= model.stamps < stamp
+            if held.any():
+                idx = np.concatenate([idx, np.flatnonzero(held)])
         plans.append((model, idx, q))
     if unknown:
         raise _unknown(unknown, robot_name)
@@ -487,10 +502,18 @@ def _write(graph, reg, batches, stamp, robot_name) -> None:
             graph.set_transform(*item)
     elif items:
         graph.set_transforms(items)
+    hints = []
     for model, idx, q in plans:
         newer = idx[model.stamps[idx] <= stamp]
         model.positions[newer] = q[newer]
         model.stamps[newer] = stamp
+        far = newer[model.angular[newer] & (np.abs(q[newer] - model.hints[newer]) > math.pi)]
+        if len(far):  # the edge alone could not tell this angle from one 2 pi apart
+            model.hints[far] = q[far]
+            hints.append(RobotJointHints(model.name, {model.moving[i].name: float(q[i])
+                                                      for i in far.tolist()}))
+    if hints and graph.journal is not None:
+        graph.apply_changes(hints, journal=True)
 
 
 def robots(graph) -> list[RobotInfo]:
@@ -519,9 +542,10 @@ def remove_robot(graph, name: str) -> None:
 
 
 def restore(graph, changes) -> None:
-    """Rebuild the robot models of ``AddRobot`` / ``RemoveRobot`` records (from a store or
-    a replica) whose frames and edges ``graph`` already holds; joint positions are read
-    back from the newest sample of each joint edge."""
+    """Rebuild the robot models of ``AddRobot`` / ``RemoveRobot`` / ``RobotJointHints``
+    records (from a store or a replica) whose frames and edges ``graph`` already holds;
+    joint positions are read back from the newest sample of each joint edge (an angle:
+    the one nearest the joint's hint)."""
     reg = _registry(graph)
     with reg.lock:
         for c in changes:
@@ -535,13 +559,21 @@ def restore(graph, changes) -> None:
                 except InvalidURDFError as exc:
                     raise StoreError(f"robot {c.name!r} in the store has an unreadable URDF: "
                                      f"{exc.message}", robot=c.name) from None
+                near = {**(c.initial or {}), **(c.hints or {})}
                 for i, j in enumerate(model.moving):
+                    model.hints[i] = model.positions[i] = near.get(j.name, 0.0)
                     try:
                         e = graph.edge(model.parents[i], model.children[i])
                     except LookupError:
                         continue
                     if e.last_stamp is not None:
                         model.positions[i] = model.kernel.position(
-                            i, e.transform.matrix, (c.initial or {}).get(j.name, 0.0))
+                            i, e.transform.matrix, model.hints[i])
                         model.stamps[i] = e.last_stamp
                 _register(reg, model)
+            elif isinstance(c, RobotJointHints) and c.name in reg.models:
+                model = reg.models[c.name]
+                for jn, v in c.positions.items():
+                    i = model.index.get(jn)
+                    if isinstance(i, int):
+                        model.hints[i] = v

@@ -26,7 +26,7 @@ SMALL_URDF = """<?xml version="1.0"?>
   <joint name="shoulder" type="revolute">
     <parent link="base"/><child link="upper"/>
     <origin xyz="0 0 0.5" rpy="0 0 0"/><axis xyz="0 0 1"/>
-    <limit lower="-1.5" upper="1.5" effort="10" velocity="1"/>
+    <limit lower="-2" upper="2" effort="10" velocity="1"/>
   </joint>
   <joint name="wrist" type="fixed">
     <parent link="upper"/><child link="tool"/>

@@ -18,7 +18,16 @@ import threading
 
 import numpy as np
 
-from ..changes import AddFrame, AddRobot, Change, RemoveEdge, RemoveFrame, RemoveRobot, SetEdge
+from ..changes import (
+    AddFrame,
+    AddRobot,
+    Change,
+    RemoveEdge,
+    RemoveFrame,
+    RemoveRobot,
+    RobotJointHints,
+    SetEdge,
+)
 from ..errors import StoreError
 from ..transform import Transform
 
@@ -174,6 +183,13 @@ class SQLiteStore:
                        (c.name, c.urdf, json.dumps(options)))
         elif isinstance(c, RemoveRobot):
             db.execute("DELETE FROM robots WHERE name = ?", (c.name,))
+        elif isinstance(c, RobotJointHints):
+            row = db.execute("SELECT options FROM robots WHERE name = ?", (c.name,)).fetchone()
+            if row is not None:
+                options = json.loads(row[0])
+                options["hints"] = {**(options.get("hints") or {}), **c.positions}
+                db.execute("UPDATE robots SET options = ? WHERE name = ?",
+                           (json.dumps(options), c.name))
 
     def load(self) -> list[Change]:
         """The records that rebuild the stored graph: frames, then edges, then robots."""

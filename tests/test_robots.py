@@ -1,0 +1,348 @@
+"""framegraph.robots: forward kinematics of real robots against yourdfpy, joint states,
+prefixes, attachment, mimic joints, limits, errors that change nothing, the store."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from robot_files import ARMS, SMALL_URDF, urdf_path
+from scipy.spatial.transform import Rotation
+
+from framegraph import FrameGraph, Transform
+from framegraph.errors import (
+    ExtrapolationError,
+    InvalidInputError,
+    InvalidURDFError,
+    JointLimitError,
+    JointNotFoundError,
+    RobotConflictError,
+    RobotNotFoundError,
+)
+from framegraph.robots import (
+    add_robot,
+    remove_robot,
+    restore,
+    robot,
+    robots,
+    set_joint_positions,
+    set_joint_states,
+)
+from framegraph.store import SQLiteStore
+
+ROBOTS = ARMS + ["pr2.urdf", "baxter.urdf", "tiago.urdf"]  # + mimic multipliers, prismatic
+
+
+def oracle(name: str):
+    """yourdfpy's model of the same file: an independent URDF reader and FK."""
+    import yourdfpy
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return yourdfpy.URDF.load(str(urdf_path(name)), load_meshes=False,
+                                  build_scene_graph=True, load_collision_meshes=False,
+                                  build_collision_scene_graph=False)
+
+
+def random_configuration(u, rng) -> dict[str, float]:
+    """Positions of yourdfpy's actuated joints (mimic joints follow), within the limits."""
+    cfg = {}
+    for name in u.actuated_joint_names:
+        j = u.joint_map[name]
+        lim = j.limit
+        if j.type == "continuous" or lim is None or lim.lower is None or lim.upper is None:
+            lo, hi = -3 * math.pi, 3 * math.pi
+        else:
+            lo, hi = lim.lower, lim.upper
+        cfg[name] = float(rng.uniform(lo, hi))
+    return cfg
+
+
+# ----------------------------------------------------------------------------- kinematics
+@pytest.mark.parametrize("name", ROBOTS)
+def test_every_link_pose_matches_an_independent_implementation(name):
+    u = oracle(name)
+    g = FrameGraph()
+    info = add_robot(g, urdf_path(name), name="r")
+    assert set(info.links) == set(u.link_map)
+    rng = np.random.default_rng(sum(map(ord, name)))
+    moving = [j for j in info.joints if j.type in ("revolute", "continuous", "prismatic")]
+    assert len(moving) >= 6
+    for k in range(8):
+        cfg = random_configuration(u, rng)
+        u.update_cfg(cfg)
+        set_joint_positions(g, "r", cfg, stamp=float(k))
+        for link in u.link_map:
+            expected = u.get_transform(link, u.base_link)   # T_base_link
+            got = g.lookup(info.root, link).matrix
+            np.testing.assert_allclose(got, expected, rtol=0, atol=1e-9, err_msg=link)
+    # the reported positions are the ones set, mimic joints included
+    state = robot(g, "r")
+    for j in state.joints:
+        if j.mimic is not None:
+            lead = state.joint(j.mimic.joint)
+            assert j.position == pytest.approx(j.mimic.multiplier * lead.position
+                                               + j.mimic.offset, abs=1e-12)
+        elif j.name in cfg:
+            assert j.position == cfg[j.name]
+
+
+def test_prismatic_and_mimic_joints_of_a_gripper():
+    g = FrameGraph()
+    add_robot(g, urdf_path("panda.urdf"))
+    set_joint_positions(g, "panda", {"panda_finger_joint1": 0.03}, stamp=1.0)
+    hand, left, right = "panda_hand", "panda_leftfinger", "panda_rightfinger"
+    # left moves +0.03 along y, its mimic the right one -0.03 (axis 0 -1 0)
+    np.testing.assert_allclose(g.lookup(hand, left).transform.translation, [0, 0.03, 0.0584],
+                               atol=1e-12)
+    np.testing.assert_allclose(g.lookup(hand, right).transform.translation,
+                               [0, -0.03, 0.0584], atol=1e-12)
+    assert robot(g, "panda").joint("panda_finger_joint2").position == 0.03
+
+
+@given(axis=st.lists(st.floats(-1, 1), min_size=3, max_size=3).filter(
+           lambda a: np.linalg.norm(a) > 0.1),
+       q=st.floats(-10, 10), rpy=st.lists(st.floats(-3, 3), min_size=3, max_size=3))
+def test_a_revolute_joint_is_origin_times_rotation_about_its_axis(axis, q, rpy):
+    urdf = (f'<robot name="r"><link name="a"/><link name="b"/><joint name="j" type="continuous">'
+            f'<parent link="a"/><child link="b"/><origin xyz="1 2 3" rpy="{rpy[0]} {rpy[1]} '
+            f'{rpy[2]}"/><axis xyz="{axis[0]} {axis[1]} {axis[2]}"/></joint></robot>')
+    g = FrameGraph()
+    add_robot(g, urdf)
+    set_joint_positions(g, "r", {"j": q}, stamp=1.0)
+    a = np.asarray(axis) / np.linalg.norm(axis)
+    R = Rotation.from_euler("xyz", rpy).as_matrix() @ Rotation.from_rotvec(q * a).as_matrix()
+    m = g.lookup("a", "b").matrix
+    np.testing.assert_allclose(m[:3, :3], R, atol=1e-12)
+    np.testing.assert_allclose(m[:3, 3], [1, 2, 3], atol=1e-12)
+
+
+def test_lookups_interpolate_between_joint_states():
+    g = FrameGraph()
+    add_robot(g, SMALL_URDF)
+    set_joint_positions(g, "two_link", {"shoulder": 0.2}, stamp=10.0)
+    set_joint_positions(g, "two_link", {"shoulder": 1.0}, stamp=12.0)
+    mid = g.lookup("base", "tool", time=11.0)
+    expected = np.array([math.cos(0.6), math.sin(0.6), 0.5])   # the tool at q = 0.6
+    np.testing.assert_allclose(mid.transform.translation, expected, atol=1e-12)
+    assert g.lookup("base", "tool").time == 12.0
+    with pytest.raises(ExtrapolationError):
+        g.lookup("base", "tool", time=13.0)
+
+
+def test_joints_start_at_zero_or_at_the_initial_state():
+    g = FrameGraph()
+    info = add_robot(g, SMALL_URDF)
+    assert [j.position for j in info.joints] == [0.0, None]
+    np.testing.assert_allclose(g.lookup("base", "tool").transform.translation, [1, 0, 0.5])
+    g2 = FrameGraph()
+    add_robot(g2, SMALL_URDF, initial={"shoulder": math.pi / 2})
+    np.testing.assert_allclose(g2.lookup("base", "tool").transform.translation, [0, 1, 0.5],
+                               atol=1e-12)
+    with pytest.raises(JointLimitError):
+        add_robot(FrameGraph(), SMALL_URDF, initial={"shoulder": 2.5})
+
+
+def test_graph_methods_delegate():
+    g = FrameGraph()
+    info = g.add_robot(SMALL_URDF, prefix="x/")
+    g.set_joint_positions(info.name, {"x/shoulder": 0.5}, stamp=3.0)
+    assert g.robot("x/two_link").joint("shoulder").position == 0.5
+    assert [r.name for r in g.robots()] == ["x/two_link"]
+    g.remove_robot("x/two_link")
+    assert g.robots() == [] and len(g) == 0
+
+
+# ----------------------------------------------------------------------------- many robots
+def test_two_arms_of_one_model_with_prefixes_attached_to_a_world():
+    g = FrameGraph()
+    g.add_frame("world")
+    ur5 = urdf_path("ur5_robot.urdf")
+    left = add_robot(g, ur5, prefix="left/", parent="world",
+                     transform=Transform.from_translation([0, 0.5, 0]))
+    right = add_robot(g, ur5, prefix="right/", parent="world",
+                      transform=Transform.from_translation([0, -0.5, 0]))
+    assert (left.name, right.name) == ("left/ur5", "right/ur5")
+    assert left.root == "left/world" and right.joints[1].name == "right/shoulder_pan_joint"
+    moved = set_joint_states(g, {"left/shoulder_pan_joint": 0.5, "right/elbow_joint": -1.0},
+                             stamp=5.0)
+    assert sorted(moved) == ["left/ur5", "right/ur5"]
+    u = oracle("ur5_robot.urdf")
+    for prefix, cfg, y in (("left/", {"shoulder_pan_joint": 0.5}, 0.5),
+                           ("right/", {"elbow_joint": -1.0}, -0.5)):
+        u.update_cfg({**dict.fromkeys(u.actuated_joint_names, 0.0), **cfg})
+        expected = np.array(u.get_transform("ee_link", u.base_link))
+        expected[1, 3] += y
+        np.testing.assert_allclose(g.lookup("world", prefix + "ee_link").matrix, expected,
+                                   atol=1e-9)
+    # the arms see each other through the world
+    assert g.lookup("left/ee_link", "right/ee_link").path[0] == "left/ee_link"
+    assert [r.name for r in robots(g)] == ["left/ur5", "right/ur5"]
+
+
+def test_conflicts_change_nothing():
+    g = FrameGraph()
+    add_robot(g, SMALL_URDF)
+    before = (g.version, len(g), g.edge_count)
+    with pytest.raises(RobotConflictError, match="named 'two_link'"):
+        add_robot(g, SMALL_URDF)
+    renamed = SMALL_URDF.replace('"shoulder"', '"s2"').replace('"wrist"', '"w2"')
+    with pytest.raises(RobotConflictError, match="frame 'upper'"):
+        add_robot(g, renamed, name="other")
+    with pytest.raises(RobotConflictError, match="joint names"):
+        add_robot(g, SMALL_URDF.replace('link name="', 'link name="p_').replace(
+            'link="', 'link="p_'), name="other")
+    assert (g.version, len(g), g.edge_count) == before
+
+
+def test_a_root_that_exists_is_attached_to_and_stays():
+    g = FrameGraph()
+    g.set_transform("odom", "base", Transform.from_translation([2, 0, 0]), stamp=1.0)
+    add_robot(g, SMALL_URDF, stamp=1.0)
+    np.testing.assert_allclose(g.lookup("odom", "tool").transform.translation, [3, 0, 0.5])
+    remove_robot(g, "two_link")
+    assert sorted(f.name for f in g.frames()) == ["base", "odom"]
+    assert g.edge("odom", "base").samples == 1
+
+
+def test_floating_joints_are_ordinary_dynamic_edges():
+    urdf = ('<robot name="r"><link name="world"/><link name="body"/><joint name="free" '
+            'type="floating"><parent link="world"/><child link="body"/></joint></robot>')
+    g = FrameGraph()
+    info = add_robot(g, urdf)
+    assert info.joints[0].position is None and not g.edge("world", "body").static
+    g.set_transform("world", "body", Transform.from_translation([1, 2, 3]), stamp=4.0)
+    np.testing.assert_allclose(g.lookup("world", "body").transform.translation, [1, 2, 3])
+    with pytest.raises(InvalidInputError, match="floating: it has no position"):
+        set_joint_positions(g, "r", {"free": 1.0})
+
+
+# ----------------------------------------------------------------------------- bad input
+def test_bad_joint_states_name_what_is_wrong_and_change_nothing():
+    g = FrameGraph()
+    add_robot(g, urdf_path("panda.urdf"))
+    set_joint_positions(g, "panda", {"panda_joint1": 0.1}, stamp=1.0)
+    before = (g.version, robot(g, "panda"))
+    with pytest.raises(JointNotFoundError) as info:
+        set_joint_positions(g, "panda", {"panda_joint1": 0.2, "elbow": 1, "wrist": 2})
+    assert info.value.details["joints"] == ["elbow", "wrist"] and "'elbow'" in info.value.message
+    with pytest.raises(JointLimitError) as info:
+        set_joint_positions(g, "panda", {"panda_joint2": 0.0, "panda_joint4": 0.5})
+    assert info.value.details["joint"] == "panda_joint4"
+    assert info.value.details["lower"] == -3.0718 and info.value.details["upper"] == -0.0698
+    with pytest.raises(InvalidInputError, match="fixed: it has no position"):
+        set_joint_positions(g, "panda", {"panda_joint8": 0.0})
+    with pytest.raises(InvalidInputError, match="finite"):
+        set_joint_positions(g, "panda", {"panda_joint1": float("nan")})
+    with pytest.raises(InvalidInputError, match="mimics 'panda_finger_joint1'"):
+        set_joint_positions(g, "panda", {"panda_finger_joint2": 0.01})
+    with pytest.raises(InvalidInputError, match="stamp"):
+        set_joint_positions(g, "panda", {"panda_joint1": 0.2}, stamp=float("inf"))
+    with pytest.raises(RobotNotFoundError, match="no robot 'ur5'"):
+        set_joint_positions(g, "ur5", {"panda_joint1": 0.2})
+    assert (g.version, robot(g, "panda")) == before
+
+
+def test_joints_not_named_hold_their_position_at_the_new_stamp():
+    g = FrameGraph()
+    add_robot(g, urdf_path("ur5_robot.urdf"))
+    set_joint_positions(g, "ur5", {"elbow_joint": 0.5}, stamp=100.0)
+    set_joint_positions(g, "ur5", {"wrist_1_joint": 0.25}, stamp=200.0)
+    res = g.lookup("base_link", "ee_link")
+    assert res.time == 200.0
+    r = robot(g, "ur5")
+    assert r.joint("elbow_joint").position == 0.5 and r.joint("elbow_joint").stamp == 200.0
+    u = oracle("ur5_robot.urdf")
+    u.update_cfg({**dict.fromkeys(u.actuated_joint_names, 0.0), "elbow_joint": 0.5,
+                  "wrist_1_joint": 0.25})
+    np.testing.assert_allclose(res.matrix, u.get_transform("ee_link", "base_link"), atol=1e-9)
+
+
+def test_an_older_joint_state_does_not_become_the_current_position():
+    g = FrameGraph()
+    add_robot(g, SMALL_URDF)
+    set_joint_positions(g, "two_link", {"shoulder": 0.5}, stamp=10.0)
+    set_joint_positions(g, "two_link", {"shoulder": 0.1}, stamp=9.0)  # late, goes in history
+    j = robot(g, "two_link").joint("shoulder")
+    assert (j.position, j.stamp) == (0.5, 10.0)
+    assert g.edge("base", "upper").samples == 3
+
+
+def test_bad_urdf_and_options_change_nothing():
+    g = FrameGraph()
+    with pytest.raises(InvalidURDFError):
+        add_robot(g, "<robot name='r'><link name='a b'/></robot>")  # not a frame name
+    with pytest.raises(InvalidInputError, match="robot name"):
+        add_robot(g, SMALL_URDF, name="no spaces")
+    with pytest.raises(InvalidInputError, match="transform needs parent"):
+        add_robot(g, SMALL_URDF, transform=np.eye(4))
+    with pytest.raises(InvalidInputError, match="parent 'base' is a link"):
+        add_robot(g, SMALL_URDF, parent="base")
+    assert len(g) == 0 and robots(g) == []
+
+
+def test_remove_robot_removes_its_frames_and_edges():
+    g = FrameGraph()
+    g.add_frame("world")
+    add_robot(g, urdf_path("panda.urdf"), parent="world")
+    remove_robot(g, "panda")
+    assert [f.name for f in g.frames()] == ["world"] and g.edge_count == 0
+    with pytest.raises(RobotNotFoundError):
+        remove_robot(g, "panda")
+
+
+# ----------------------------------------------------------------------------- the store
+def test_robots_survive_a_restart_through_the_store(tmp_path):
+    path = tmp_path / "fg.db"
+    store = SQLiteStore(str(path))
+    g = FrameGraph(journal=store)
+    g.add_frame("world")
+    add_robot(g, urdf_path("ur5_robot.urdf"), prefix="a/", parent="world",
+              transform=Transform.from_translation([1, 0, 0]))
+    add_robot(g, SMALL_URDF)
+    add_robot(g, urdf_path("panda.urdf"))
+    remove_robot(g, "panda")
+    q = {"a/shoulder_pan_joint": 4.0, "a/elbow_joint": -2.5, "a/wrist_3_joint": 0.25}
+    set_joint_positions(g, "a/ur5", q, stamp=20.0)
+    expected = g.lookup("world", "a/ee_link").matrix
+    store.close()
+
+    store = SQLiteStore(str(path))
+    changes = store.load()
+    g2 = FrameGraph(journal=store)
+    g2.apply_changes(changes)
+    restore(g2, changes)
+    assert [r.name for r in robots(g2)] == ["a/ur5", "two_link"]
+    r = robot(g2, "a/ur5")
+    assert (r.parent, r.prefix, r.root) == ("world", "a/", "a/world")
+    for name, value in q.items():  # read back from the stored joint edges
+        assert r.joint(name).position == pytest.approx(value, abs=1e-12)
+        assert r.joint(name).stamp == 20.0
+    np.testing.assert_allclose(g2.lookup("world", "a/ee_link").matrix, expected, atol=1e-12)
+    set_joint_positions(g2, "a/ur5", {"a/elbow_joint": 0.0}, stamp=21.0)
+    remove_robot(g2, "two_link")
+    store.close()
+    store = SQLiteStore(str(path))
+    assert [c.name for c in store.load() if type(c).__name__ == "AddRobot"] == ["a/ur5"]
+    store.close()
+
+
+def test_a_store_of_schema_1_without_a_robots_table_still_loads(tmp_path):
+    import sqlite3
+
+    path = tmp_path / "old.db"
+    SQLiteStore(str(path)).close()
+    db = sqlite3.connect(path)
+    db.execute("DROP TABLE robots")  # as written before robots existed
+    db.commit()
+    db.close()
+    store = SQLiteStore(str(path))
+    assert store.load() == []
+    g = FrameGraph(journal=store)
+    add_robot(g, SMALL_URDF)
+    assert [type(c).__name__ for c in store.load()][-1] == "AddRobot"
+    store.close()
