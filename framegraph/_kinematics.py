@@ -7,8 +7,8 @@ Rodrigues' formula ``Rot(a, q) = cos q I + sin q [a]x + (1 - cos q) a a^T`` give
 
 and for a prismatic joint ``[R0 | t0 + q R0 a]``. So every moving joint's matrix is one
 affine combination ``P + cos q U + sin q V + q W`` of four constant (4, 4) arrays, and the
-matrices of any set of joints come from a handful of numpy operations on ``(n, 4, 4)``
-stacks, however many joints move.
+matrices of any set of joints are one batched product ``[1, cos q, sin q, q] @ basis``,
+however many joints move.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ def _skew(a) -> np.ndarray:
 class JointKernel:
     """The constant arrays of a list of moving joints ``(type, origin (4, 4), unit axis)``."""
 
-    __slots__ = ("P", "U", "V", "W", "prismatic", "axes", "origins")
+    __slots__ = ("basis", "prismatic", "axes", "origins")
 
     def __init__(self, joints):
         n = len(joints)
@@ -52,18 +52,17 @@ class JointKernel:
                 P[i, :3, :3] = C
                 U[i, :3, :3] = R0 - C
                 V[i, :3, :3] = R0 @ _skew(a)
-        self.P, self.U, self.V, self.W = P, U, V, W
+        # (n, 4, 16): joint i's matrix is [1, cos q, sin q, q] @ basis[i]
+        self.basis = np.stack([P, U, V, W], axis=1).reshape(n, 4, 16)
 
     def matrices(self, index, q) -> np.ndarray:
-        """``T_parent_child`` of the joints ``index`` (int array) at positions ``q``: (k, 4, 4).
+        """``T_parent_child`` of the joints ``index`` (ints) at positions ``q``: (k, 4, 4).
 
         The result is one read-only array; its rows may be handed out as views.
         """
-        q = np.asarray(q, dtype=np.float64)
-        c = np.cos(q)[:, None, None]
-        s = np.sin(q)[:, None, None]
-        out = self.P[index] + c * self.U[index] + s * self.V[index] \
-            + q[:, None, None] * self.W[index]
+        cos, sin = math.cos, math.sin
+        coef = np.array([(1.0, cos(x), sin(x), x) for x in q]).reshape(len(q), 4)
+        out = (coef[:, None, :] @ self.basis[index]).reshape(len(q), 4, 4)
         out.setflags(write=False)
         return out
 

@@ -71,6 +71,7 @@ __all__ = ["add_robot", "set_joint_positions", "set_joint_states", "robots", "ro
 
 LIMIT_TOLERANCE = 1e-9  # rad or m beyond a limit still accepted (float round-off)
 _RIGID = TransformKind.RIGID
+_trusted = Transform._trusted  # joint matrices are rigid by construction
 _NAME = re.compile(r"[A-Za-z0-9_.\-/]{1,128}")
 _ATTR = "_framegraph_robots"
 _CREATE = threading.Lock()
@@ -153,100 +154,102 @@ class _Model:
         self.parents = [self.frame[j.parent] for j in self.moving]
         self.children = [self.frame[j.child] for j in self.moving]
         n = len(self.moving)
+        # plain lists: a joint state touches a handful of joints, where numpy's per-call
+        # cost would dominate (the matrices are one batched numpy product, _kinematics)
         lim = [j.limits if j.limits is not None else Limits(None, None) for j in self.moving]
-        self.lower = np.array([-np.inf if x.lower is None else x.lower for x in lim])
-        self.upper = np.array([np.inf if x.upper is None else x.upper for x in lim])
+        self.lower = [-math.inf if x.lower is None else x.lower - LIMIT_TOLERANCE for x in lim]
+        self.upper = [math.inf if x.upper is None else x.upper + LIMIT_TOLERANCE for x in lim]
         # a mimic joint follows the first joint of its chain: q = mult * q[lead] + off
-        self.lead = np.arange(n)
-        self.mult, self.off = np.ones(n), np.zeros(n)
+        self.lead, self.mult, self.off = list(range(n)), [1.0] * n, [0.0] * n
         for i, j in enumerate(self.moving):
             m, o, jj = 1.0, 0.0, j
             while jj.mimic is not None:
                 m, o = m * jj.mimic.multiplier, m * jj.mimic.offset + o
                 jj = desc.joint(jj.mimic.joint)
             self.lead[i], self.mult[i], self.off[i] = self.index[jj.name], m, o
-        self.followers = {}
+        self.followers: dict[int, list[int]] = {}
         for i in range(n):
             if self.lead[i] != i:
-                self.followers.setdefault(int(self.lead[i]), []).append(i)
-        self.positions = np.zeros(n)
-        self.stamps = np.full(n, -np.inf)
-        self.hints = np.zeros(n)  # angles last journaled (RobotJointHints)
-        self.angular = np.array([j.type != "prismatic" for j in self.moving], dtype=bool)
+                self.followers.setdefault(self.lead[i], []).append(i)
+        self.positions = [0.0] * n
+        self.stamps = [-math.inf] * n
+        self.hints = [0.0] * n  # angles last journaled (RobotJointHints)
+        self.angular = [j.type != "prismatic" for j in self.moving]
 
     def joint_names(self) -> list[str]:
         return [self.prefix + j.name for j in self.desc.joints]
 
-    def resolve(self, positions: Mapping, q: np.ndarray, unknown: list) -> np.ndarray:
+    def resolve(self, positions: Mapping, q: list, unknown: list) -> list[int]:
         """Write ``positions`` into ``q`` (mimic joints follow); the indices to write."""
+        index, lead, isfinite = self.index, self.lead, math.isfinite
         given = []
         for name, value in positions.items():
-            i = self.index.get(name) if isinstance(name, str) else None
+            i = index.get(name) if name.__class__ is str else None
             if i is None:
                 unknown.append(name)
                 continue
-            if not isinstance(i, int):
+            if i.__class__ is not int:
                 raise InvalidInputError(
                     f"joint {self.prefix + i.name!r} of robot {self.name!r} is {i.type}: it has "
                     "no position" + (" (set its edge with set_transform)"
                                      if i.type in ("floating", "planar") else ""),
                     field="position", joint=self.prefix + i.name, robot=self.name)
-            try:
-                v = float(value)
-            except (TypeError, ValueError):
-                v = math.nan
-            if not math.isfinite(v):
+            if value.__class__ is not float:
+                try:
+                    value = math.nan if isinstance(value, bool) else float(value)
+                except (TypeError, ValueError):
+                    value = math.nan
+            if not isfinite(value):
                 jn = self.prefix + self.moving[i].name
                 raise InvalidInputError(f"position of joint {jn!r} must be a finite number; "
-                                        f"got {value!r}", field="position", joint=jn,
+                                        f"got {positions[name]!r}", field="position", joint=jn,
                                         robot=self.name)
-            q[i] = v
-            given.append(i)
-        idx = np.array(sorted(set(given)), dtype=np.intp)
-        if not len(idx):
-            return idx
-        follow = self.lead[idx] != idx
-        if follow.any():  # a mimic joint: its joint must be set with it (its value follows)
-            leads = set(idx[~follow].tolist())
-            for i in idx[follow].tolist():
-                if int(self.lead[i]) not in leads:
-                    j, lead = self.moving[i], self.moving[self.lead[i]]
+            if lead[i] != i:  # a mimic joint: its joint must be set with it (it follows)
+                if not any(index.get(n) == lead[i] for n in positions):
+                    j, leader = self.moving[i], self.moving[lead[i]]
                     raise InvalidInputError(
-                        f"joint {self.prefix + j.name!r} mimics {self.prefix + lead.name!r}: "
-                        f"set {self.prefix + lead.name!r} and it follows", field="position",
+                        f"joint {self.prefix + j.name!r} mimics {self.prefix + leader.name!r}: "
+                        f"set {self.prefix + leader.name!r} and it follows", field="position",
                         joint=self.prefix + j.name, robot=self.name)
-            idx = idx[~follow]
-        v = q[idx]
-        bad = (v < self.lower[idx] - LIMIT_TOLERANCE) | (v > self.upper[idx] + LIMIT_TOLERANCE)
-        if bad.any():
-            k = int(np.flatnonzero(bad)[0])
-            j, lo, hi = self.moving[idx[k]], self.lower[idx[k]], self.upper[idx[k]]
-            raise JointLimitError(
-                f"position {float(v[k])!r} of joint {self.prefix + j.name!r} is outside its limits "
-                f"[{lo}, {hi}] ({'m' if j.type == 'prismatic' else 'rad'})", field="position",
-                joint=self.prefix + j.name, robot=self.name, position=float(v[k]),
-                lower=float(lo), upper=float(hi))
-        extra = [f for i in idx.tolist() for f in self.followers.get(i, ())]
-        if extra:
-            extra = np.array(extra, dtype=np.intp)
-            q[extra] = self.mult[extra] * q[self.lead[extra]] + self.off[extra]
-            idx = np.concatenate([idx, extra])
-        return idx
+                continue
+            if not self.lower[i] <= value <= self.upper[i]:
+                j = self.moving[i]
+                lo, hi = j_limits(j)
+                raise JointLimitError(
+                    f"position {value!r} of joint {self.prefix + j.name!r} is outside its "
+                    f"limits [{lo}, {hi}] ({'m' if j.type == 'prismatic' else 'rad'})",
+                    field="position", joint=self.prefix + j.name, robot=self.name,
+                    position=value, lower=lo, upper=hi)
+            q[i] = value
+            given.append(i)
+        followers = self.followers
+        if followers:
+            for i in list(given):
+                for f in followers.get(i, ()):
+                    q[f] = self.mult[f] * q[i] + self.off[f]
+                    given.append(f)
+        return given
 
     def info(self) -> RobotInfo:
         joints = []
         for j in self.desc.joints:
             i = self.index[j.name]
             moving = isinstance(i, int)
-            stamp = float(self.stamps[i]) if moving and np.isfinite(self.stamps[i]) else None
+            stamp = self.stamps[i] if moving and math.isfinite(self.stamps[i]) else None
             mimic = None if j.mimic is None else Mimic(self.prefix + j.mimic.joint,
                                                        j.mimic.multiplier, j.mimic.offset)
             joints.append(JointInfo(
                 self.prefix + j.name, j.name, j.type, self.frame[j.parent], self.frame[j.child],
                 None if j.type == "fixed" else tuple(j.axis), j.limits, mimic,
-                float(self.positions[i]) if moving else None, stamp))
+                self.positions[i] if moving else None, stamp))
         return RobotInfo(self.name, self.desc.name, self.prefix, self.root, self.record.parent,
                          tuple(self.frame[lk] for lk in self.desc.links), tuple(joints))
+
+
+def j_limits(j) -> tuple[float, float]:
+    lim = j.limits
+    return (-math.inf if lim is None or lim.lower is None else lim.lower,
+            math.inf if lim is None or lim.upper is None else lim.upper)
 
 
 def _frame_name(prefix: str, link: str) -> str:
@@ -328,8 +331,8 @@ def add_robot(graph, urdf_text_or_path, name: str | None = None, prefix: str = "
         given = model.resolve(initial, q, unknown)
         if unknown:
             raise _unknown(unknown, name)
-        record = dataclasses.replace(record, initial={
-            model.moving[i].name: float(q[i]) for i in given.tolist()})
+        record = dataclasses.replace(record, initial={model.moving[i].name: q[i]
+                                                      for i in given})
         model.hints[:] = q
     reg = _registry(graph)
     with reg.lock:
@@ -338,7 +341,7 @@ def add_robot(graph, urdf_text_or_path, name: str | None = None, prefix: str = "
         record = dataclasses.replace(record, root_existed=root_existed)
         model.record = record
         items = [] if parent is None else [(parent, model.root, T, None)]
-        mats = model.kernel.matrices(np.arange(len(q)), q)
+        mats = model.kernel.matrices(list(range(len(q))), q)
         moving = {j.name: k for k, j in enumerate(model.moving)}
         for j in desc.joints:
             pf, cf = model.frame[j.parent], model.frame[j.child]
@@ -357,7 +360,7 @@ def add_robot(graph, urdf_text_or_path, name: str | None = None, prefix: str = "
         except Exception:
             _remove_frames(graph, model, journal_robot=False)
             raise
-        model.stamps[:] = stamp
+        model.stamps[:] = [stamp] * len(q)
         _register(reg, model)
     return model.info()
 
@@ -473,45 +476,49 @@ def _write(graph, reg, batches, stamp, robot_name) -> None:
     stamp = float(stamp)
     plans, unknown = [], []
     for model, positions in batches:
-        q = model.positions.copy()
+        q = model.positions[:]
         idx = model.resolve(positions, q, unknown)
-        if len(idx) and len(idx) < len(q):
+        n = len(q)
+        if idx and len(idx) < n:
             # the robot's other joints hold their positions at this stamp (as ROS's
             # joint_state_publisher merges sources), so lookups through the whole robot
             # answer at the newest state; a joint with a newer sample is left alone
-            held = np.ones(len(q), dtype=bool)
-            held[idx] = False
-            held &= model.stamps < stamp
-            if held.any():
-                idx = np.concatenate([idx, np.flatnonzero(held)])
+            named = set(idx)
+            stamps = model.stamps
+            idx += [i for i in range(n) if i not in named and stamps[i] < stamp]
         plans.append((model, idx, q))
     if unknown:
         raise _unknown(unknown, robot_name)
     items = []
     fast = graph.journal is None  # per-edge fast path: no journal, no sample older than ours
     for model, idx, q in plans:
-        if not len(idx):
+        if not idx:
             continue
-        mats = model.kernel.matrices(idx, q[idx])
-        parents, children = model.parents, model.children
-        for k, i in enumerate(idx.tolist()):
-            items.append((parents[i], children[i], Transform._trusted(mats[k], _RIGID), stamp))
-        fast = fast and not (model.stamps[idx] > stamp).any()
+        mats = model.kernel.matrices(idx, [q[i] for i in idx])
+        parents, children, stamps = model.parents, model.children, model.stamps
+        for k, i in enumerate(idx):
+            items.append((parents[i], children[i], _trusted(mats[k], _RIGID), stamp))
+            if stamps[i] > stamp:
+                fast = False
     if fast:
+        set_transform = graph.set_transform
         for item in items:
-            graph.set_transform(*item)
+            set_transform(*item)
     elif items:
         graph.set_transforms(items)
     hints = []
     for model, idx, q in plans:
-        newer = idx[model.stamps[idx] <= stamp]
-        model.positions[newer] = q[newer]
-        model.stamps[newer] = stamp
-        far = newer[model.angular[newer] & (np.abs(q[newer] - model.hints[newer]) > math.pi)]
-        if len(far):  # the edge alone could not tell this angle from one 2 pi apart
-            model.hints[far] = q[far]
-            hints.append(RobotJointHints(model.name, {model.moving[i].name: float(q[i])
-                                                      for i in far.tolist()}))
+        positions, stamps, hint, angular = model.positions, model.stamps, model.hints, \
+            model.angular
+        far = {}
+        for i in idx:
+            if stamps[i] <= stamp:
+                positions[i] = q[i]
+                stamps[i] = stamp
+                if angular[i] and abs(q[i] - hint[i]) > math.pi:
+                    hint[i] = far[model.moving[i].name] = q[i]
+        if far:  # the edge alone could not tell this angle from one 2 pi apart
+            hints.append(RobotJointHints(model.name, far))
     if hints and graph.journal is not None:
         graph.apply_changes(hints, journal=True)
 
