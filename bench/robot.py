@@ -14,13 +14,18 @@ the fixed joints ``panda_joint8`` and ``panda_hand_joint`` up to the tool frame
   checked, limits checked, the 7 joint transforms computed from the URDF, 7 samples
   written) then ``graph.lookup("panda_link0", "panda_hand")`` at the latest time; also
   ``set_joint_states`` (the ``PUT /joint_states`` path: names resolved across robots);
+  and, as a breakdown, ``set_joint_positions`` with the graph's ``set_transform`` and
+  ``lookup`` replaced by no-ops on that graph object (names, limits, the joint matrices
+  and the samples built: the robot layer's own cost);
 * **tf2**: ROS's ``tf2_py.BufferCore`` under ``/usr/bin/python3`` (``bench/_tf2_robot_worker.py``)
   given the 7 joint transforms precomputed (it has no URDF): 7 ``set_transform`` + one
   ``lookup_transform_core``, with the ``TransformStamped`` messages built beforehand
   (tf2's own work only), and built in the loop.
 
-Per pass a fresh graph or buffer; one warm-up pass, then the median over ``--passes`` of
-the mean per update (microseconds). The last lookups of both are compared to 1e-9.
+Per pass a fresh graph or buffer, one warm-up pass and one timed pass; the
+implementations take turns pass by pass (so a change of load falls on all), and the
+table shows the median over ``--passes`` of the mean per update (microseconds). The
+last lookups of both are compared to 1e-9.
 """
 
 from __future__ import annotations
@@ -114,11 +119,14 @@ def robot_kernel(g):
     return model.kernel, {j.name: i for i, j in enumerate(model.moving)}
 
 
-def time_framegraph(urdf, names, qs, stamps, passes, states: bool):
+def time_framegraph(urdf, names, qs, stamps, passes, states: bool, own_work_only=False):
     out, last = [], None
     for _ in range(passes + 1):
         g = FrameGraph()
         add_robot(g, urdf)
+        if own_work_only:  # the breakdown row: no graph write, no lookup
+            g.set_transform = lambda *a, **k: False
+            g.lookup = lambda *a, **k: None
         updates = [dict(zip(names, q.tolist(), strict=True)) for q in qs]
         stamp_list = stamps.tolist()
         lookup = g.lookup
@@ -135,9 +143,20 @@ def time_framegraph(urdf, names, qs, stamps, passes, states: bool):
                 last = lookup(BASE, TOOL)
         out.append(time.perf_counter() - start)
         gc.unfreeze()
-        assert robot(g, "panda").joints[0].stamp == stamp_list[-1]
+        assert robot(g, "panda").joint("panda_joint1").stamp == stamp_list[-1]
     out = out[1:]
     return statistics.median(out) / len(qs) * 1e6, [p / len(qs) * 1e6 for p in out], last
+
+
+def run_tf2(workload):
+    if not os.path.exists(SYSTEM_PYTHON):
+        return None
+    proc = subprocess.run([SYSTEM_PYTHON, "-P", str(WORKER)], input=json.dumps(workload),
+                          capture_output=True, text=True, timeout=600)
+    if proc.returncode != 0:
+        print(f"tf2 worker failed: {proc.stderr.strip()[-500:]}", file=sys.stderr)
+        return None
+    return json.loads(proc.stdout)
 
 
 def main(argv=None) -> int:
@@ -148,17 +167,25 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     urdf, source = panda_urdf()
     workload, names, qs, stamps = make_workload(urdf, args.updates, args.seed)
-    workload["passes"] = args.passes
+    workload["passes"] = 1  # per call: one warm-up pass and one timed pass
+    # the implementations take turns, pass by pass, so a change of the machine's load
+    # falls on all of them
+    fg_runs, st_runs, own_runs, tf2_runs, fg_last = [], [], [], [], None
+    for _ in range(args.passes):
+        tf2 = run_tf2(workload)
+        if tf2 is not None:
+            tf2_runs.append(tf2)
+        mean, _, fg_last = time_framegraph(urdf, names, qs, stamps, 1, False)
+        fg_runs.append(mean)
+        st_runs.append(time_framegraph(urdf, names, qs, stamps, 1, True)[0])
+        own_runs.append(time_framegraph(urdf, names, qs, stamps, 1, False, True)[0])
+    fg_mean, st_mean, own_mean = (statistics.median(r) for r in (fg_runs, st_runs, own_runs))
+    fg_passes, st_passes, own_passes = fg_runs, st_runs, own_runs
     tf2 = None
-    if os.path.exists(SYSTEM_PYTHON):
-        proc = subprocess.run([SYSTEM_PYTHON, "-P", str(WORKER)], input=json.dumps(workload),
-                              capture_output=True, text=True, timeout=600)
-        if proc.returncode == 0:
-            tf2 = json.loads(proc.stdout)
-        else:
-            print(f"tf2 worker failed: {proc.stderr.strip()[-500:]}", file=sys.stderr)
-    fg_mean, fg_passes, fg_last = time_framegraph(urdf, names, qs, stamps, args.passes, False)
-    st_mean, st_passes, _ = time_framegraph(urdf, names, qs, stamps, args.passes, True)
+    if tf2_runs:
+        tf2 = {mode: {"mean_us": statistics.median(r[mode]["mean_us"] for r in tf2_runs),
+                      "passes_us": [r[mode]["mean_us"] for r in tf2_runs],
+                      "last": tf2_runs[-1][mode]["last"]} for mode in tf2_runs[0]}
     try:
         from framegraph import _speedups  # noqa: F401
         speedups = "on"
@@ -169,7 +196,8 @@ def main(argv=None) -> int:
     print(f"{'':52s} {'us/update':>10s} {'vs tf2 prebuilt':>16s}")
     ref = tf2["prebuilt"]["mean_us"] if tf2 else None
     rows = [("framegraph set_joint_positions + lookup", fg_mean, fg_passes),
-            ("framegraph set_joint_states + lookup", st_mean, st_passes)]
+            ("framegraph set_joint_states + lookup", st_mean, st_passes),
+            ("  of which framegraph.robots' own work (no write)", own_mean, own_passes)]
     if tf2:
         rows += [("tf2 7 set_transform (prebuilt msgs) + lookup", ref,
                   tf2["prebuilt"]["passes_us"]),

@@ -346,3 +346,18 @@ def test_a_store_of_schema_1_without_a_robots_table_still_loads(tmp_path):
     add_robot(g, SMALL_URDF)
     assert [type(c).__name__ for c in store.load()][-1] == "AddRobot"
     store.close()
+
+
+def test_the_readme_robot_example_runs_and_its_comments_hold():
+    import re
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    block = next(b for b in re.findall(r"```python\n(.*?)```", readme, flags=re.S)
+                 if "add_robot" in b)
+    scope: dict = {}
+    exec(compile(block, "README.md", "exec"), scope)  # noqa: S102 - our own README
+    g = scope["g"]
+    assert g.lookup("world", "tool").time == 10.0
+    assert robot(g, "arm").joint("elbow").position == 0.5
+    np.testing.assert_allclose(g.lookup("world", "tool").transform.translation, [1, 0, 0.5])
