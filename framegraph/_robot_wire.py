@@ -6,8 +6,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from ._robot_model import JointInfo, RobotInfo
 from .errors import InvalidInputError
-from .robots import JointInfo, RobotInfo
 from .urdf import Limits, Mimic
 from .wire import ros_stamp
 

@@ -361,3 +361,14 @@ def test_the_readme_robot_example_runs_and_its_comments_hold():
     assert g.lookup("world", "tool").time == 10.0
     assert robot(g, "arm").joint("elbow").position == 0.5
     np.testing.assert_allclose(g.lookup("world", "tool").transform.translation, [1, 0, 0.5])
+
+
+def test_a_robot_whose_frames_were_cleared_says_so():
+    g = FrameGraph()
+    add_robot(g, SMALL_URDF)
+    g.clear()
+    with pytest.raises(RobotNotFoundError, match="lost its root frame 'base'"):
+        set_joint_positions(g, "two_link", {"shoulder": 0.1})
+    assert len(g) == 0
+    remove_robot(g, "two_link")
+    assert robots(g) == []
