@@ -62,7 +62,7 @@ from .errors import (
 )
 from .names import normalize_frame_name
 from .transform import Transform, TransformKind
-from .urdf import parse_urdf, read_urdf_text
+from .urdf import parse_urdf_text, read_urdf_text
 
 __all__ = ["add_robot", "set_joint_positions", "set_joint_states", "robots", "robot",
            "remove_robot", "restore", "RobotInfo", "JointInfo", "LIMIT_TOLERANCE"]
@@ -93,7 +93,7 @@ def _registry(graph) -> _Registry:
 
 
 def _model(record: AddRobot) -> RobotModel:
-    return RobotModel(record, parse_urdf(record.urdf))
+    return RobotModel(record, parse_urdf_text(record.urdf))
 
 
 def add_robot(graph, urdf_text_or_path, name: str | None = None, prefix: str = "",
@@ -134,7 +134,7 @@ def add_robot(graph, urdf_text_or_path, name: str | None = None, prefix: str = "
         An initial position outside its limits, or of an unknown joint.
     """
     text = read_urdf_text(urdf_text_or_path)
-    desc = parse_urdf(text)
+    desc = parse_urdf_text(text)
     if not isinstance(prefix, str) or len(prefix) > 64:
         raise InvalidInputError("prefix must be a string of at most 64 characters",
                                 field="prefix")
@@ -279,18 +279,33 @@ def set_joint_positions(graph, robot, positions: Mapping, stamp: float | None = 
 
 
 def set_joint_states(graph, positions: Mapping, stamp: float | None = None) -> list[str]:
-    """:func:`set_joint_positions` by prefixed joint names across every robot, atomically
-    (a ``sensor_msgs/JointState``); returns the robots moved."""
+    """:func:`set_joint_positions` by joint names across every robot, atomically (a
+    ``sensor_msgs/JointState``); returns the robots moved.
+
+    A name is a robot's prefixed joint name, or a URDF joint name that exactly one robot
+    has (two arms of one model need their prefixes).
+    """
     reg = _registry(graph)
     with reg.lock:
         groups: dict[str, dict] = {}
-        unknown = []
+        unknown, ambiguous = [], {}
         for name, value in positions.items():
             model = reg.joints.get(name) if isinstance(name, str) else None
+            if model is None and isinstance(name, str):
+                owners = [m for m in reg.models.values() if name in m.index]
+                if len(owners) == 1:
+                    model = owners[0]
+                elif owners:
+                    ambiguous[name] = sorted(m.name for m in owners)
             if model is None:
                 unknown.append(name)
             else:
                 groups.setdefault(model.name, {})[name] = value
+        if ambiguous:
+            name, owners = next(iter(ambiguous.items()))
+            raise JointNotFoundError(
+                f"joint {name!r} is a joint of robots {', '.join(map(repr, owners))}: name it "
+                "with the robot's prefix", joints=sorted(ambiguous), robots=owners)
         if unknown:
             raise _unknown(unknown, None)
         _write(graph, reg, [(reg.models[n], p) for n, p in groups.items()], stamp, None)

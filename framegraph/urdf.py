@@ -45,8 +45,8 @@ import numpy as np
 
 from .errors import InvalidURDFError
 
-__all__ = ["parse_urdf", "read_urdf_text", "RobotDescription", "Joint", "Limits", "Mimic",
-           "JOINT_TYPES", "MOVING_TYPES", "MAX_URDF_BYTES", "MAX_ELEMENTS"]
+__all__ = ["parse_urdf", "parse_urdf_text", "read_urdf_text", "RobotDescription", "Joint",
+           "Limits", "Mimic", "JOINT_TYPES", "MOVING_TYPES", "MAX_URDF_BYTES", "MAX_ELEMENTS"]
 
 MAX_URDF_BYTES = 16 * 1024 * 1024   # a PR2 is 130 kB; the largest known URDFs are a few MB
 MAX_ELEMENTS = 20_000               # links plus joints
@@ -129,8 +129,9 @@ def read_urdf_text(source, *, max_bytes: int = MAX_URDF_BYTES) -> str:
                                        f"of {max_bytes}", element="file", size=size)
             with open(path, "rb") as f:
                 data = f.read(max_bytes + 1)
-        except OSError as exc:
-            raise InvalidURDFError(f"cannot read URDF file {path}: {exc.strerror or exc}",
+        except (OSError, ValueError) as exc:  # ValueError: a NUL in the name
+            raise InvalidURDFError(f"cannot read URDF file {path!r}: "
+                                   f"{getattr(exc, 'strerror', None) or exc}",
                                    element="file") from None
     else:
         raise InvalidURDFError(f"a URDF is XML text, bytes or a file path; got "
@@ -287,7 +288,12 @@ def parse_urdf(source, *, max_bytes: int = MAX_URDF_BYTES,
         or duplicate name, a joint naming a missing link, a link with two parents, a
         cycle, more than one root, a bad origin, axis, limit or mimic.
     """
-    text = read_urdf_text(source, max_bytes=max_bytes)
+    return parse_urdf_text(read_urdf_text(source, max_bytes=max_bytes),
+                           max_elements=max_elements)
+
+
+def parse_urdf_text(text: str, *, max_elements: int = MAX_ELEMENTS) -> RobotDescription:
+    """:func:`parse_urdf` of text already read (by :func:`read_urdf_text`): never a path."""
     root = _parse_xml(text)
     tag = root.tag.rpartition("}")[2]
     if tag != "robot":

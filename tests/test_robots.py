@@ -179,9 +179,15 @@ def test_two_arms_of_one_model_with_prefixes_attached_to_a_world():
         expected[1, 3] += y
         np.testing.assert_allclose(g.lookup("world", prefix + "ee_link").matrix, expected,
                                    atol=1e-9)
+    # URDF names are ambiguous between the two arms; unique ones work without a prefix
+    with pytest.raises(JointNotFoundError, match="name it with the robot's prefix"):
+        set_joint_states(g, {"elbow_joint": 0.1})
+    g.add_frame("table")
+    add_robot(g, SMALL_URDF, parent="table")
+    assert set_joint_states(g, {"shoulder": 0.1}, stamp=6.0) == ["two_link"]
     # the arms see each other through the world
     assert g.lookup("left/ee_link", "right/ee_link").path[0] == "left/ee_link"
-    assert [r.name for r in robots(g)] == ["left/ur5", "right/ur5"]
+    assert [r.name for r in robots(g)] == ["left/ur5", "right/ur5", "two_link"]
 
 
 def test_conflicts_change_nothing():
