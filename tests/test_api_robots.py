@@ -15,7 +15,7 @@ from test_robots import oracle
 from test_urdf import BILLION_LAUGHS
 
 from framegraph import Transform
-from framegraph.client import Client
+from framegraph.client import AsyncClient, Client
 from framegraph.errors import JointLimitError, JointNotFoundError, RobotNotFoundError
 
 pytestmark = pytest.mark.server
@@ -204,6 +204,24 @@ def test_the_client_has_the_library_methods(tmp_path):
         with pytest.raises(RobotNotFoundError):
             c.robot("x/xarm7")
         assert [f.name for f in c.frames()] == ["world"]
+
+
+def test_the_async_client_has_them_too(tmp_path):
+    import asyncio
+
+    async def main(url):
+        async with AsyncClient(url) as ac:
+            info = await ac.add_robot(SMALL_URDF, prefix="a/")
+            await ac.set_joint_positions(info.name, {"shoulder": 0.5}, stamp=3.0)
+            moved = await ac.set_joint_states({"a/shoulder": 0.25}, stamp=4.0)
+            r = await ac.robot("a/two_link")
+            names = [x.name for x in await ac.robots()]
+            await ac.remove_robot("a/two_link")
+            return moved, r.joint("a/shoulder").position, names
+
+    assert asyncio.iscoroutinefunction(AsyncClient.add_robot)
+    with running_server(tmp_path) as url:
+        assert asyncio.run(main(url)) == (["a/two_link"], 0.25, ["a/two_link"])
 
 
 def _cli(*args) -> subprocess.CompletedProcess:
