@@ -23,6 +23,7 @@ from api_helpers import flat_routes
 
 from api import Settings, create_app
 from framegraph.cli import build_parser
+from framegraph.robots import add_robot
 from framegraph.transform import Transform
 
 with warnings.catch_warnings():
@@ -35,6 +36,9 @@ GEOMETRY = {"/points", "/vectors", "/planes", "/project", "/backproject"}
 WRITE_METHODS = {"PUT", "POST", "DELETE", "PATCH"}
 
 RIGID = {"translation": [0.1, 0.2, 0.3], "rotation": {"rpy": [0.0, 0.0, 0.5]}}
+ARM = ('<robot name="arm"><link name="base"/><link name="tip"/><joint name="j" type="revolute">'
+       '<parent link="base"/><child link="tip"/><axis xyz="0 0 1"/>'
+       '<limit lower="-1" upper="1"/></joint></robot>')
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -53,6 +57,7 @@ def _seed(graph) -> None:
     graph.set_transform("image", "camera", Transform.from_intrinsics(500, 500, 320, 240))
     for stamp in (1.0, 2.0):
         graph.set_transform("odom", "base", Transform.from_translation([stamp, 0, 0]), stamp)
+    add_robot(graph, ARM, prefix="bot/", parent="world")
 
 
 def _client(seed: bool = True, **overrides) -> TestClient:
@@ -110,6 +115,10 @@ WRITES: dict[tuple[str, str], dict] = {
     ("DELETE", "/transforms"): {"url": "/transforms",
                                 "params": {"parent": "world", "child": "table"}},
     ("POST", "/tf"): {"url": "/tf", "json": _tf_message(3)},
+    ("POST", "/robots"): {"url": "/robots", "json": {"urdf": ARM, "prefix": "bot2/"}},
+    ("DELETE", "/robots/{name:path}"): {"url": "/robots/bot/arm"},
+    ("PUT", "/joint_states"): {"url": "/joint_states", "json": {
+        "header": {"stamp": {"sec": 5, "nanosec": 0}}, "name": ["bot/j"], "position": [0.5]}},
     ("POST", "/tf_static"): {"url": "/tf_static", "json": {"transforms": [{
         "header": {"frame_id": "world"}, "child_frame_id": "shelf",
         "transform": {"translation": {"x": 0.0, "y": 1.0, "z": 0.0},
@@ -129,6 +138,8 @@ READS: dict[tuple[str, str], dict] = {
     ("GET", "/graph"): {"url": "/graph"},
     ("GET", "/graph.dot"): {"url": "/graph.dot"},
     ("GET", "/consistency"): {"url": "/consistency"},
+    ("GET", "/robots"): {"url": "/robots"},
+    ("GET", "/robots/{name:path}"): {"url": "/robots/bot/arm"},
     ("POST", "/points"): {"url": "/points", "json": {
         "target": "world", "source": "camera", "points": [[0.0, 0.0, 1.0]]}},
     ("POST", "/vectors"): {"url": "/vectors", "json": {
