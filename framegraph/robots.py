@@ -153,6 +153,10 @@ def add_robot(graph, urdf_text_or_path, name: str | None = None, prefix: str = "
     elif transform is not None:
         raise InvalidInputError("transform needs parent: it is T_parent_root",
                                 field="transform")
+    if isinstance(stamp, bool) or not isinstance(stamp, (int, float)) \
+            or not math.isfinite(stamp):
+        raise InvalidInputError(f"stamp must be a finite number of seconds; got {stamp!r}",
+                                field="stamp")
     stamp = float(stamp)
     record = AddRobot(name, text, prefix, parent, None if parent is None else T.matrix)
     model = RobotModel(record, desc)

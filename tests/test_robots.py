@@ -288,6 +288,8 @@ def test_bad_urdf_and_options_change_nothing():
         add_robot(g, SMALL_URDF, transform=np.eye(4))
     with pytest.raises(InvalidInputError, match="parent 'base' is a link"):
         add_robot(g, SMALL_URDF, parent="base")
+    with pytest.raises(InvalidInputError, match="stamp"):
+        add_robot(g, SMALL_URDF, stamp=float("nan"))
     assert len(g) == 0 and robots(g) == []
 
 
