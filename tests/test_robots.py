@@ -380,3 +380,51 @@ def test_a_robot_whose_frames_were_cleared_says_so():
     assert len(g) == 0
     remove_robot(g, "two_link")
     assert robots(g) == []
+
+
+_JOINT = st.fixed_dictionaries({
+    "type": st.sampled_from(["revolute", "continuous", "prismatic", "fixed"]),
+    "xyz": st.lists(st.floats(-2, 2), min_size=3, max_size=3),
+    "rpy": st.lists(st.floats(-3.1, 3.1), min_size=3, max_size=3),
+    "axis": st.lists(st.floats(-1, 1), min_size=3, max_size=3).filter(
+        lambda a: np.linalg.norm(a) > 0.2),
+    "q": st.floats(-3, 3),
+    "mimic": st.booleans(),
+})
+
+
+@given(st.lists(_JOINT, min_size=1, max_size=8))
+def test_random_chains_match_the_composed_product(joints):
+    """Every link of a random chain against ``prod origin_i @ motion_i`` built with scipy."""
+    parts, positions = [], {}
+    for i, j in enumerate(joints):
+        mimic = ""
+        if j["mimic"] and i > 0 and joints[0]["type"] != "fixed" and j["type"] != "fixed":
+            mimic = '<mimic joint="j0" multiplier="-0.5" offset="0.25"/>'
+        parts.append(
+            f'<link name="l{i + 1}"/><joint name="j{i}" type="{j["type"]}"><parent link="l{i}"/>'
+            f'<child link="l{i + 1}"/><origin xyz="{" ".join(map(repr, j["xyz"]))}" '
+            f'rpy="{" ".join(map(repr, j["rpy"]))}"/><axis xyz="{" ".join(map(repr, j["axis"]))}"'
+            f'/>{mimic}</joint>')
+        if j["type"] != "fixed" and not mimic:
+            positions[f"j{i}"] = j["q"]
+    g = FrameGraph()
+    add_robot(g, '<robot name="chain"><link name="l0"/>' + "".join(parts) + "</robot>")
+    if positions:
+        set_joint_positions(g, "chain", positions, stamp=1.0)
+    T = np.eye(4)
+    for i, j in enumerate(joints):
+        origin = np.eye(4)
+        origin[:3, :3] = Rotation.from_euler("xyz", j["rpy"]).as_matrix()
+        origin[:3, 3] = j["xyz"]
+        q = positions.get(f"j{i}")
+        if q is None and j["type"] != "fixed":  # a mimic of j0
+            q = -0.5 * positions["j0"] + 0.25
+        a = np.asarray(j["axis"]) / np.linalg.norm(j["axis"])
+        motion = np.eye(4)
+        if j["type"] == "prismatic":
+            motion[:3, 3] = q * a
+        elif j["type"] != "fixed":
+            motion[:3, :3] = Rotation.from_rotvec(q * a).as_matrix()
+        T = T @ origin @ motion
+        np.testing.assert_allclose(g.lookup("l0", f"l{i + 1}").matrix, T, atol=1e-9)
