@@ -9,7 +9,6 @@ from typing import Any
 from ._robot_model import JointInfo, RobotInfo
 from .errors import InvalidInputError
 from .urdf import Limits, Mimic
-from .wire import ros_stamp
 
 __all__ = ["robot_to_wire", "robot_from_wire", "joint_state_positions"]
 
@@ -59,6 +58,25 @@ def robot_from_wire(d: dict[str, Any]) -> RobotInfo:
                      tuple(d["links"]), tuple(joints))
 
 
+def _stamp_seconds(stamp: dict | None) -> float | None:
+    """Seconds of a ROS 2 ``{sec, nanosec}`` or ROS 1 ``{secs, nsecs}`` stamp; None when
+    it is missing or zero (ROS's "no time")."""
+    if stamp is None:
+        return None
+    parts = []
+    for keys in (("sec", "secs"), ("nanosec", "nsecs")):
+        value = next((stamp[k] for k in keys if stamp.get(k) is not None), 0)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise InvalidInputError(f"header.stamp.{keys[0]} must be an integer; got {value!r}",
+                                    field=f"header.stamp.{keys[0]}")
+        parts.append(value)
+    sec, nsec = parts
+    if not 0 <= nsec < 1_000_000_000 or abs(sec) > 2**62 // 1_000_000_000:
+        raise InvalidInputError(f"header.stamp {sec} s {nsec} ns is out of range (nanosec in "
+                                "[0, 1e9))", field="header.stamp")
+    return None if sec == 0 and nsec == 0 else sec + nsec * 1e-9
+
+
 def joint_state_positions(msg: dict[str, Any]) -> tuple[dict[str, float], float | None]:
     """``({name: position}, stamp)`` of a ``sensor_msgs/JointState`` as JSON.
 
@@ -81,7 +99,7 @@ def joint_state_positions(msg: dict[str, Any]) -> tuple[dict[str, float], float 
     if stamp is not None and not isinstance(stamp, dict):
         raise InvalidInputError("header.stamp must be {sec, nanosec} or {secs, nsecs}",
                                 field="header.stamp")
-    stamp = ros_stamp(stamp)
+    stamp = _stamp_seconds(stamp)
     names, positions = msg.get("name"), msg.get("position")
     if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
         raise InvalidInputError("name must be a list of joint names", field="name")
