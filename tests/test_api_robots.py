@@ -252,3 +252,13 @@ def test_cli_loads_a_urdf_into_a_service_and_into_a_store(tmp_path):
     bad.write_text(BILLION_LAUGHS)
     out = _cli("load", bad, "--store", store)
     assert out.returncode == 1 and "entity" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_the_json_form_takes_a_translation_alone():
+    with make_client() as c:
+        r = c.post("/robots", json={"urdf": SMALL_URDF, "parent": "world",
+                                    "transform": {"translation": [1, 2, 3]},
+                                    "initial": {"shoulder": 0.5}})
+        assert r.status_code == 201, r.text
+        np.testing.assert_allclose(lookup(c, "world", "base")["translation"], [1, 2, 3])
+        assert r.json()["joints"][0]["position"] == 0.5

@@ -133,7 +133,12 @@ def _json_options(raw: bytes) -> dict:
             field = ".".join(str(p) for p in e.get("loc", ())) or "body"
             raise InvalidInputError(f"{field}: {e.get('msg')}", field=field) from None
         raise InvalidInputError(f"body: not valid JSON: {exc}", field="body") from None
-    T = None if body.transform is None else transform_from_wire(body.transform)
+    t = body.transform
+    if t is not None and "matrix" not in t and ("translation" in t) != ("rotation" in t):
+        # a pure translation or a pure rotation: the other part is the identity
+        t = {"translation": [0.0, 0.0, 0.0],
+             "rotation": {"quaternion": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}, **t}
+    T = None if t is None else transform_from_wire(t)
     return {"urdf_text_or_path": body.urdf, "name": body.name, "prefix": body.prefix,
             "parent": body.parent, "transform": T, "initial": body.initial}
 
