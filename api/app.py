@@ -10,12 +10,13 @@ from fastapi.middleware.cors import CORSMiddleware
 
 import framegraph
 from framegraph.graph import FrameGraph
+from framegraph.robots import restore as restore_robots
 from framegraph.store import open_store
 
 from .auth import OPEN_PATHS, AuthMiddleware
 from .errors import install_error_handlers
 from .limits import BodyLimitMiddleware
-from .routers import export, frames, geometry, health, lookup, ros, transforms
+from .routers import export, frames, geometry, health, lookup, robots, ros, transforms
 from .routers import metrics as metrics_router
 from .routers.events import install_events
 from .settings import Settings
@@ -43,7 +44,9 @@ def build_graph(settings: Settings) -> tuple[FrameGraph, object]:
     if store is not None and hasattr(store, "attach"):
         store.attach(graph)  # a shared store: load its snapshot, then follow its stream
     elif store is not None:
-        graph.apply_changes(store.load())
+        changes = store.load()
+        graph.apply_changes(changes)
+        restore_robots(graph, changes)  # the robot models of the stored AddRobot records
         graph.journal = store
     if settings.demo and len(graph) == 0:
         if settings.demo == "lab":
@@ -117,7 +120,8 @@ def create_app(settings: Settings | None = None, *, graph: FrameGraph | None = N
     app.state.store = store
     app.state.streams = streams
     install_error_handlers(app)
-    for r in (health, frames, transforms, lookup, geometry, ros, export, metrics_router):
+    for r in (health, frames, transforms, lookup, geometry, ros, export, metrics_router,
+              robots):
         # the versioned paths are the documented ones; the unversioned stay as aliases
         app.include_router(r.router, prefix=API_PREFIX)
         app.include_router(r.router, include_in_schema=False)

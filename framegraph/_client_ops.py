@@ -21,6 +21,7 @@ from urllib.parse import quote
 import httpx
 import numpy as np
 
+from ._robot_client import ROBOT_OPERATIONS, RobotOperations
 from ._validation import as_batch, as_scalar
 from ._writes import Item, parse_items
 from .camera import PlaneHits, Projection, Rays
@@ -214,8 +215,13 @@ def _operation(fn):
     return fn
 
 
-class _Operations:
+_OPERATIONS.extend(ROBOT_OPERATIONS)  # robots: framegraph/_robot_client.py
+
+
+class _Operations(RobotOperations):
     """The methods, written once: each builds a request; ``_send`` runs it (sync or async)."""
+
+    _request = _Request  # for the operations of the mixins
 
     def __init__(self, base_url: str, token: str | None, timeout: float,
                  npy_threshold: int):

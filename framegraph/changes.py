@@ -13,8 +13,8 @@ from typing import Protocol
 
 import numpy as np
 
-__all__ = ["AddFrame", "RemoveFrame", "SetEdge", "RemoveEdge", "ClearDynamic", "Change",
-           "Journal"]
+__all__ = ["AddFrame", "RemoveFrame", "SetEdge", "RemoveEdge", "ClearDynamic", "AddRobot",
+           "RemoveRobot", "RobotJointHints", "Change", "Journal"]
 
 
 @dataclass(frozen=True)
@@ -74,7 +74,46 @@ class ClearDynamic:
     edges: tuple[tuple[str, str], ...] | None = None
 
 
-Change = AddFrame | RemoveFrame | SetEdge | RemoveEdge | ClearDynamic
+@dataclass(frozen=True)
+class AddRobot:
+    """Register the robot ``name`` of a URDF (its frames and edges are SetEdge records).
+
+    The graph itself keeps no robot state: :mod:`framegraph.robots` rebuilds its model
+    from this record (``transform`` is ``T_parent_root`` as a (4, 4) array, or None;
+    ``initial`` the joint positions it started at, by URDF joint name; ``root_existed``
+    whether the root link's frame was in the graph before, so removing the robot leaves
+    it; ``hints`` the latest :class:`RobotJointHints`).
+    """
+
+    name: str
+    urdf: str
+    prefix: str = ""
+    parent: str | None = None
+    transform: np.ndarray | None = None
+    initial: dict | None = None
+    root_existed: bool = False
+    hints: dict | None = None
+
+
+@dataclass(frozen=True)
+class RemoveRobot:
+    """Forget the robot ``name`` (its frames go as RemoveFrame records)."""
+
+    name: str
+
+
+@dataclass(frozen=True)
+class RobotJointHints:
+    """Angles of robot ``name``'s joints (by URDF joint name) that its joint edges alone
+    cannot tell from one 2 pi apart: written only when a joint moves more than pi from
+    its last hint, so a restart reads the angle nearest the hint back from the edge."""
+
+    name: str
+    positions: dict
+
+
+Change = (AddFrame | RemoveFrame | SetEdge | RemoveEdge | ClearDynamic | AddRobot
+          | RemoveRobot | RobotJointHints)
 
 
 class Journal(Protocol):

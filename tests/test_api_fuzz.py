@@ -20,7 +20,17 @@ from schemathesis.specs.openapi.checks import (
 
 from api import Settings, create_app
 from api.app import build_graph
-from api.routers import export, frames, geometry, health, lookup, metrics, ros, transforms
+from api.routers import (
+    export,
+    frames,
+    geometry,
+    health,
+    lookup,
+    metrics,
+    robots,
+    ros,
+    transforms,
+)
 from api.tags import API_PREFIX
 
 # max_wait below schemathesis' 10 s read timeout: a lookup may wait for a frame that never
@@ -89,10 +99,11 @@ def test_the_schema_covers_every_route():
     """The parametrised test above sees each operation the app serves (none hidden)."""
     fuzzed = {(op.ok().method.upper(), op.ok().path) for op in schema.get_all_operations()}
     served = set()
-    for module in (export, frames, geometry, health, lookup, metrics, ros, transforms):
+    for module in (export, frames, geometry, health, lookup, metrics, ros, transforms,
+                   robots):
         for route in module.router.routes:
             # documented under the versioned prefix (the unversioned paths are aliases)
             path = API_PREFIX + route.path.replace(":path}", "}")
             served |= {(m, path) for m in route.methods - {"HEAD", "OPTIONS"}}
     assert fuzzed == served
-    assert len(fuzzed) == 23
+    assert len(fuzzed) == 28

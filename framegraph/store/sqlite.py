@@ -3,13 +3,15 @@
 What is kept: every frame (kind, description), every edge with its role, every static
 edge's value, and the newest sample of each dynamic edge (its stamp in integer
 nanoseconds, its time-to-live, and the wall-clock time it arrived, so that ages are true
-after a restart). Older samples are transient by design, as in tf2. Each
+after a restart), and every robot (its URDF and options, in the ``robots`` table,
+which older stores gain when first opened). Older samples are transient by design, as in tf2. Each
 :meth:`SQLiteStore.write` is one transaction, committed (fsync'd) before it
 returns, so a write the service acknowledged survives a crash, a kill or a power cut.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import sqlite3
@@ -17,7 +19,17 @@ import threading
 
 import numpy as np
 
-from ..changes import AddFrame, Change, ClearDynamic, RemoveEdge, RemoveFrame, SetEdge
+from ..changes import (
+    AddFrame,
+    AddRobot,
+    Change,
+    ClearDynamic,
+    RemoveEdge,
+    RemoveFrame,
+    RemoveRobot,
+    RobotJointHints,
+    SetEdge,
+)
 from ..errors import StoreError
 from ..transform import Transform
 
@@ -47,6 +59,13 @@ CREATE TABLE edges (
     PRIMARY KEY (parent, child)
 );
 """
+# Added without a schema bump: older framegraphs ignore the table, older stores gain it.
+_ROBOTS = """CREATE TABLE IF NOT EXISTS robots (
+    name TEXT PRIMARY KEY,
+    urdf TEXT NOT NULL,
+    options TEXT NOT NULL,
+    position INTEGER NOT NULL
+)"""
 
 # version 1 -> 2: roles (every old edge is a tree edge; the graph keeps an old second
 # parent or loop as redundant when it loads), exact stamps, arrival times
@@ -77,6 +96,7 @@ class SQLiteStore:
                                        isolation_level=None, timeout=10.0)
             self._db.execute("PRAGMA foreign_keys=ON")
             self._check_or_create()
+            self._db.execute(_ROBOTS)
             # only once the file is known to be ours: WAL mode rewrites the file header
             self._db.execute("PRAGMA journal_mode=WAL")
             self._db.execute("PRAGMA synchronous=FULL")
@@ -194,9 +214,26 @@ class SQLiteStore:
         elif isinstance(c, RemoveFrame):
             db.execute("DELETE FROM edges WHERE parent = ? OR child = ?", (c.name, c.name))
             db.execute("DELETE FROM frames WHERE name = ?", (c.name,))
+        elif isinstance(c, AddRobot):
+            options = {f.name: _jsonable(getattr(c, f.name)) for f in dataclasses.fields(c)
+                       if f.name not in ("name", "urdf")}
+            db.execute("INSERT INTO robots (name, urdf, options, position) VALUES (?, ?, ?, "
+                       "(SELECT COALESCE(MAX(position), 0) + 1 FROM robots)) "
+                       "ON CONFLICT(name) DO UPDATE SET urdf = excluded.urdf, "
+                       "options = excluded.options, position = excluded.position",
+                       (c.name, c.urdf, json.dumps(options)))
+        elif isinstance(c, RemoveRobot):
+            db.execute("DELETE FROM robots WHERE name = ?", (c.name,))
+        elif isinstance(c, RobotJointHints):
+            row = db.execute("SELECT options FROM robots WHERE name = ?", (c.name,)).fetchone()
+            if row is not None:
+                options = json.loads(row[0])
+                options["hints"] = {**(options.get("hints") or {}), **c.positions}
+                db.execute("UPDATE robots SET options = ? WHERE name = ?",
+                           (json.dumps(options), c.name))
 
     def load(self) -> list[Change]:
-        """The records that rebuild the stored graph: frames first, then edges."""
+        """The records that rebuild the stored graph: frames, then edges, then robots."""
         with self._lock:
             try:
                 frames = self._db.execute(
@@ -204,6 +241,8 @@ class SQLiteStore:
                 edges = self._db.execute(
                     "SELECT parent, child, matrix, kind, stamp_ns, ttl, role, dynamic, arrival "
                     "FROM edges ORDER BY (role = 'redundant'), parent, child").fetchall()
+                robots = self._db.execute(
+                    "SELECT name, urdf, options FROM robots ORDER BY position").fetchall()
             except sqlite3.Error as exc:
                 raise StoreError(f"could not read store file {self.path}: {exc}",
                                  path=self.path) from None
@@ -223,6 +262,16 @@ class SQLiteStore:
                                arrival))
         if cleared:
             out.append(ClearDynamic(tuple(cleared)))
+        known = {f.name for f in dataclasses.fields(AddRobot)}
+        for name, urdf, options in robots:
+            try:
+                opts = {k: v for k, v in json.loads(options).items() if k in known}
+                if opts.get("transform") is not None:
+                    opts["transform"] = Transform(opts["transform"], "rigid").matrix
+            except (ValueError, TypeError, AttributeError) as exc:
+                raise StoreError(f"store file {self.path} holds unreadable options for robot "
+                                 f"{name!r}: {exc}", path=self.path) from None
+            out.append(AddRobot(name, urdf, **opts))
         return out
 
     def close(self) -> None:
@@ -270,3 +319,6 @@ def _coalesce(changes: list[Change]) -> list[Change]:
                 continue
         out.append(c)
     return out
+def _jsonable(value):
+    """A record field as JSON (arrays as nested lists)."""
+    return value.tolist() if isinstance(value, np.ndarray) else value
