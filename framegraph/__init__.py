@@ -159,7 +159,27 @@ __all__ += [
     "PlaneHits",
 ]
 
-__all__ += ["Client", "AsyncClient"]
+__all__ += ["Client", "AsyncClient", "speedups_enabled"]
+
+
+def speedups_enabled() -> bool:
+    """Whether the optional C evaluator ``framegraph._speedups`` was built and imports.
+
+    Without it (no C compiler at install time: ``pip install -v`` then prints a line
+    ``WARNING: framegraph._speedups was not built``) framegraph runs the same float
+    math in Python, with the same results, more slowly.
+
+    Examples
+    --------
+    >>> import framegraph
+    >>> framegraph.speedups_enabled() in (True, False)
+    True
+    """
+    try:
+        from . import _speedups  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
 
 def __getattr__(name: str):

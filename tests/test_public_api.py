@@ -6,7 +6,7 @@ EXPECTED = {
     # value types and the graph
     "Transform", "TransformKind", "Quaternion", "FrameGraph", "FrameKind", "FrameInfo",
     "EdgeInfo", "LookupResult", "LoopReport", "Projection", "Rays", "PlaneHits",
-    "Client", "AsyncClient",
+    "Client", "AsyncClient", "speedups_enabled",
     # homogeneous coordinates
     "to_homogeneous", "from_homogeneous", "transform_points_2d",
     # rotation constructors and conversions
@@ -48,3 +48,13 @@ def test_errors_share_one_base_and_keep_builtin_bases():
     assert issubclass(framegraph.InvalidTransformError, ValueError)
     assert issubclass(framegraph.FrameNotFoundError, LookupError)
     assert issubclass(framegraph.ServiceUnavailableError, ConnectionError)
+
+
+def test_speedups_enabled_says_whether_the_c_module_imports():
+    try:
+        import framegraph._speedups  # noqa: F401
+    except ImportError:
+        built = False
+    else:
+        built = True
+    assert framegraph.speedups_enabled() is built
