@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import InvalidInputError
+from ._kernels import orth_det
+from .errors import InvalidInputError, InvalidTransformError
 
 DEFAULT_ATOL = 1e-6
 """Default absolute tolerance for orthonormality, unit length and kind inference."""
@@ -96,6 +97,93 @@ def as_scalar(value, name: str, *, error=InvalidInputError, positive: bool = Fal
     if positive and x <= 0:
         raise error(f"{name} must be > 0; got {x}", field=name)
     return x
+
+
+def check_rotation(matrix, *, atol: float = DEFAULT_ATOL, name: str = "rotation",
+                   error=InvalidTransformError) -> np.ndarray:
+    """Validate rotation matrices (section E) and return them as a float array.
+
+    A rotation is orthogonal (``R^-1 = R^T``, i.e. orthonormal columns) and has
+    ``det R = +1``. Both are checked within ``atol``; the error names the residual.
+    (Public as :func:`framegraph.rotations.check_rotation`.)
+
+    Examples
+    --------
+    >>> check_rotation(np.diag([1.0, 1.0, -1.0]))
+    Traceback (most recent call last):
+    ...
+    framegraph.errors.InvalidTransformError: rotation has determinant -1 (a reflection); ...
+    """
+    R = as_float_array(matrix, name, last_dims=(3, 3), error=error)
+    orth, det = orth_det(R)
+    if np.any(orth > atol):
+        k = np.unravel_index(np.argmax(orth), orth.shape) if orth.ndim else ()
+        where = f" at index {tuple(int(i) for i in k)}" if orth.ndim else ""
+        raise error(
+            f"{name} is not orthonormal{where}: max |R^T R - I| = {float(orth[k]):.3g} "
+            f"exceeds tolerance {atol:g} (use nearest_rotation() for noisy data)",
+            field=name, residual=float(orth[k]), tolerance=atol)
+    if np.any(np.abs(det - 1.0) > atol):
+        k = np.unravel_index(np.argmax(np.abs(det - 1.0)), det.shape) if det.ndim else ()
+        where = f" at index {tuple(int(i) for i in k)}" if det.ndim else ""
+        d = float(det[k])
+        what = " (a reflection)" if d < 0 else ""
+        raise error(f"{name} has determinant {d:.6g}{what}{where}; expected +1 within "
+                    f"{atol:g}", field=name, determinant=d, tolerance=atol)
+    return R
+
+
+def check_unit_quat(a: np.ndarray, atol: float) -> None:
+    """Raise unless every quaternion of ``a`` (trusted float array) has ``| |q| - 1 | <=
+    atol``; the error names the norm found and where."""
+    n = np.sqrt(np.einsum("...i,...i->...", a, a))
+    off = np.abs(n - 1.0)
+    if off.size and np.max(off) > atol:
+        i = int(np.argmax(off.reshape(-1)))
+        raise InvalidInputError(
+            f"quaternion must have unit norm within {atol:g}; got norm "
+            f"{n.reshape(-1)[i]:.9g}" + (f" at index {i}" if a.ndim > 1 else "")
+            + " (normalise it first, or use Quaternion(...).normalized())",
+            field="quaternion", norm=float(n.reshape(-1)[i]))
+
+
+def normalized_quat(a: np.ndarray, name: str = "q") -> np.ndarray:
+    """``a / |a|`` of quaternions (trusted float array); the zero quaternion is an error."""
+    n = np.sqrt(np.einsum("...i,...i->...", a, a))
+    if np.any(n == 0):
+        raise InvalidInputError("the zero quaternion cannot be normalised", field=name)
+    return a / n[..., None]
+
+
+def unit_axis(axis, name: str = "axis") -> np.ndarray:
+    """Axes ``(..., 3)`` normalised; a zero axis is an error."""
+    a = as_float_array(axis, name, last_dims=(3,))
+    n = np.linalg.norm(a, axis=-1, keepdims=True)
+    if np.any(n == 0):
+        raise InvalidInputError(f"{name} must be a non-zero vector; got {a.tolist()}",
+                                field=name)
+    return a / n
+
+
+_AXES = {"x": 0, "y": 1, "z": 2}
+
+
+def euler_seq(seq) -> tuple[list[int], bool]:
+    """``(axes, extrinsic)`` of an Euler sequence like ``"xyz"`` (extrinsic) or ``"ZYX"``
+    (intrinsic); anything else is an error listing the 12 valid sequences."""
+    if not isinstance(seq, str) or len(seq) != 3:
+        raise InvalidInputError(f"seq must be a 3-letter axis sequence like 'xyz' or 'ZYX'; "
+                                f"got {_describe(seq)}", field="seq")
+    if not (seq.islower() or seq.isupper()) or any(c.lower() not in _AXES for c in seq):
+        raise InvalidInputError(
+            f"seq {seq!r} must be three of x, y, z, all lowercase (extrinsic) or all "
+            "uppercase (intrinsic)", field="seq")
+    axes = [_AXES[c.lower()] for c in seq]
+    if axes[0] == axes[1] or axes[1] == axes[2]:
+        raise InvalidInputError(f"seq {seq!r} repeats an axis in consecutive positions; the "
+                                "12 valid sequences are xyz xzy yxz yzx zxy zyx xyx xzx yxy "
+                                "yzy zxz zyz (or uppercase)", field="seq")
+    return axes, seq.islower()
 
 
 def readonly(arr: np.ndarray) -> np.ndarray:

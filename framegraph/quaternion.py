@@ -18,13 +18,25 @@ Conventions (stated once, visible at every interface)
 
 from __future__ import annotations
 
-import math
 from numbers import Real
 
 import numpy as np
 
-from ._validation import DEFAULT_ATOL, as_float_array, as_scalar
+from ._kernels import axis_angle as _axis_angle
+from ._kernels import canonical as _canonical
+from ._kernels import from_axis_angle as _from_axis_angle
+from ._kernels import from_matrix as _from_matrix
+from ._kernels import multiply as _mul
+from ._kernels import rotate as _rotate
+from ._kernels import slerp as _slerp
+from ._kernels import to_matrix as _to_matrix
+from ._kernels import to_matrix_symmetric as _to_matrix_symmetric
+from ._scalar import quat_from_rows as _quat_from_rows  # noqa: F401 (history.py's import)
+from ._validation import DEFAULT_ATOL, as_float_array, as_scalar, check_rotation, normalized_quat
+from ._validation import check_unit_quat as _check_unit
+from ._validation import unit_axis as _unit_axis
 from .errors import InvalidInputError
+from .rotations import matrix_from_euler, matrix_from_rpy, quat_from_rotvec
 
 __all__ = [
     "Quaternion",
@@ -55,222 +67,6 @@ def _in(q, scalar_first: bool, name: str = "q") -> np.ndarray:
 
 def _out(q: np.ndarray, scalar_first: bool) -> np.ndarray:
     return q[..., [3, 0, 1, 2]] if scalar_first else q
-
-
-# --------------------------------------------------------------------------- kernels
-_BLOCK = 8192  # rows per block: the temporaries of a kernel stay in cache
-
-
-def _blocks(n: int):
-    for start in range(0, n, _BLOCK):
-        yield slice(start, min(start + _BLOCK, n))
-
-
-def _mul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Hamilton product of scalar-last arrays (trusted), in cache-sized blocks."""
-    shape = np.broadcast_shapes(p.shape, q.shape)
-    if len(shape) == 2 and shape[0] > _BLOCK:
-        p, q = np.broadcast_to(p, shape), np.broadcast_to(q, shape)
-        out = np.empty(shape)
-        for b in _blocks(shape[0]):
-            _mul_into(p[b], q[b], out[b])
-        return out
-    out = np.empty(shape)
-    _mul_into(p, q, out)
-    return out
-
-
-def _mul_into(p: np.ndarray, q: np.ndarray, out: np.ndarray) -> None:
-    px, py, pz, pw = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
-    qx, qy, qz, qw = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    # v3 = w1 v2 + w2 v1 + v1 x v2 ;  w3 = w1 w2 - v1 . v2
-    out[..., 0] = pw * qx + qw * px + (py * qz - pz * qy)
-    out[..., 1] = pw * qy + qw * py + (pz * qx - px * qz)
-    out[..., 2] = pw * qz + qw * pz + (px * qy - py * qx)
-    out[..., 3] = pw * qw - (px * qx + py * qy + pz * qz)
-
-
-def _to_matrix(q: np.ndarray, norm2: np.ndarray | None = None) -> np.ndarray:
-    """Rotation matrix of scalar-last quaternions (any non-zero norm; trusted).
-
-    ``norm2``, if given (shape ``q.shape[:-1]``), receives ``|q|^2``, computed anyway.
-    """
-    out = np.empty(q.shape[:-1] + (3, 3))
-    if norm2 is None:
-        norm2 = np.empty(q.shape[:-1])
-    if q.ndim == 2 and len(q) > 64:
-        # per block: x, y, z, w as contiguous rows, the 9 entries as contiguous rows of
-        # a buffer, one transposing copy into the output (no strided arithmetic)
-        flat = out.reshape(-1, 9)
-        buf = np.empty((9, min(len(q), _BLOCK)))
-        for b in _blocks(len(q)):
-            rows = buf[:, : b.stop - b.start]
-            _to_matrix_rows(q[b].T.copy(), rows, norm2[b])
-            flat[b] = rows.T
-    else:
-        _to_matrix_into(q, out, norm2)
-    return out
-
-
-def _to_matrix_rows(c: np.ndarray, r: np.ndarray, norm2: np.ndarray) -> None:
-    """``r[k]`` = entry k (row-major) of the matrices of quaternions ``c = [x, y, z, w]``."""
-    x, y, z, w = c
-    np.multiply(x, x, out=norm2)
-    norm2 += y * y
-    norm2 += z * z
-    norm2 += w * w
-    s = 2.0 / norm2
-    xs, ys, zs = x * s, y * s, z * s
-    wx, wy, wz = w * xs, w * ys, w * zs
-    xx, xy, xz = x * xs, x * ys, x * zs
-    yy, yz, zz = y * ys, y * zs, z * zs
-    np.add(yy, zz, out=r[0])
-    np.subtract(1.0, r[0], out=r[0])
-    np.subtract(xy, wz, out=r[1])
-    np.add(xz, wy, out=r[2])
-    np.add(xy, wz, out=r[3])
-    np.add(xx, zz, out=r[4])
-    np.subtract(1.0, r[4], out=r[4])
-    np.subtract(yz, wx, out=r[5])
-    np.subtract(xz, wy, out=r[6])
-    np.add(yz, wx, out=r[7])
-    np.add(xx, yy, out=r[8])
-    np.subtract(1.0, r[8], out=r[8])
-
-
-def _to_matrix_into(q: np.ndarray, out: np.ndarray, norm2: np.ndarray) -> None:
-    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    norm2[...] = x * x + y * y + z * z + w * w
-    s = 2.0 / norm2
-    xs, ys, zs = x * s, y * s, z * s
-    wx, wy, wz = w * xs, w * ys, w * zs
-    xx, xy, xz = x * xs, x * ys, x * zs
-    yy, yz, zz = y * ys, y * zs, z * zs
-    out[..., 0, 0] = 1.0 - (yy + zz)
-    out[..., 0, 1] = xy - wz
-    out[..., 0, 2] = xz + wy
-    out[..., 1, 0] = xy + wz
-    out[..., 1, 1] = 1.0 - (xx + zz)
-    out[..., 1, 2] = yz - wx
-    out[..., 2, 0] = xz - wy
-    out[..., 2, 1] = yz + wx
-    out[..., 2, 2] = 1.0 - (xx + yy)
-
-
-def _to_matrix_symmetric(q: np.ndarray) -> np.ndarray:
-    """The notes' second (symmetric-diagonal) form, for unit quaternions (trusted)."""
-    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    out = _to_matrix(q)
-    out[..., 0, 0] = x * x + w * w - y * y - z * z
-    out[..., 1, 1] = -x * x + y * y + w * w - z * z
-    out[..., 2, 2] = -y * y - x * x + z * z + w * w
-    return out
-
-
-def _from_matrix(R: np.ndarray) -> np.ndarray:
-    """Unit scalar-last quaternion of rotation matrices, Shepperd's method (trusted).
-
-    Divides by the largest of ``w, x, y, z`` (picked per matrix), so it is exact at 0
-    and pi. All four candidates are formed and one is selected per row, in blocks.
-    """
-    R = np.asarray(R)
-    if R.shape == (3, 3):  # one matrix: scalar math beats a dozen tiny array operations
-        return np.array(_quat_from_rows(R.tolist()))
-    flat = R.reshape(-1, 9)
-    q = np.empty((flat.shape[0], 4))
-    for b in _blocks(flat.shape[0]):
-        _from_matrix_into(flat[b], q[b])
-    return q.reshape(R.shape[:-2] + (4,))
-
-
-def _quat_from_rows(rows, s: float = 1.0) -> tuple[float, float, float, float]:
-    """Shepperd's method on one 3x3 given as nested lists (divided by ``s``), floats only.
-
-    Returns the unit quaternion with ``w >= 0``.
-    """
-    (a, b, c), (d, e, f), (g, h, i) = rows
-    if s != 1.0:
-        a, b, c, d, e, f, g, h, i = (v / s for v in (a, b, c, d, e, f, g, h, i))
-    tr = a + e + i
-    if tr >= a and tr >= e and tr >= i:
-        w4 = 2.0 * math.sqrt(1.0 + tr)
-        q = ((h - f) / w4, (c - g) / w4, (d - b) / w4, 0.25 * w4)
-    elif a >= e and a >= i:
-        x4 = 2.0 * math.sqrt(1.0 + a - e - i)
-        q = (0.25 * x4, (b + d) / x4, (c + g) / x4, (h - f) / x4)
-    elif e >= i:
-        y4 = 2.0 * math.sqrt(1.0 - a + e - i)
-        q = ((b + d) / y4, 0.25 * y4, (f + h) / y4, (c - g) / y4)
-    else:
-        z4 = 2.0 * math.sqrt(1.0 - a - e + i)
-        q = ((c + g) / z4, (f + h) / z4, 0.25 * z4, (d - b) / z4)
-    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-    if q[3] < 0:
-        n = -n
-    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
-
-
-def _from_matrix_into(r: np.ndarray, out: np.ndarray) -> None:
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = (r[:, i] for i in range(9))
-    tr = r00 + r11 + r22
-    choice = np.argmax(np.stack([r00, r11, r22, tr], axis=1), axis=1)
-    cx, cy, cz = choice == 0, choice == 1, choice == 2
-    s01, s02, s12 = r01 + r10, r02 + r20, r12 + r21
-    d21, d02, d10 = r21 - r12, r02 - r20, r10 - r01
-    # candidates, by the component that is largest: w (default), x, y, z
-    out[:, 0] = np.where(cx, 1.0 + r00 - r11 - r22, np.where(cy, s01, np.where(cz, s02, d21)))
-    out[:, 1] = np.where(cx, s01, np.where(cy, 1.0 - r00 + r11 - r22, np.where(cz, s12, d02)))
-    out[:, 2] = np.where(cx, s02, np.where(cy, s12, np.where(cz, 1.0 - r00 - r11 + r22, d10)))
-    out[:, 3] = np.where(cx, d21, np.where(cy, d02, np.where(cz, d10, 1.0 + tr)))
-    out /= np.sqrt(np.einsum("ij,ij->i", out, out))[:, None]
-
-
-def _canonical(q: np.ndarray) -> np.ndarray:
-    """Flip sign so that w > 0, or (w == 0) the first non-zero of x, y, z is > 0."""
-    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    neg = (w < 0) | ((w == 0) & ((x < 0) | ((x == 0) & ((y < 0) | ((y == 0) & (z < 0))))))
-    return np.where(neg[..., None], -q, q)
-
-
-def _axis_angle(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Unit axis and angle in [0, pi] of unit quaternions; axis (1, 0, 0) at angle 0."""
-    q = _canonical(q)
-    v = q[..., :3]
-    s = np.linalg.norm(v, axis=-1)
-    angle = 2.0 * np.arctan2(s, q[..., 3])
-    safe = s > 0
-    axis = np.where(safe[..., None], v / np.where(safe, s, 1.0)[..., None],
-                    np.array([1.0, 0.0, 0.0]))
-    return axis, angle
-
-
-def _from_axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    half = 0.5 * angle
-    out = np.empty(np.broadcast_shapes(axis.shape[:-1], np.shape(angle)) + (4,))
-    out[..., :3] = np.sin(half)[..., None] * axis
-    out[..., 3] = np.cos(half)
-    return out
-
-
-def _unit_axis(axis, name: str = "axis") -> np.ndarray:
-    a = as_float_array(axis, name, last_dims=(3,))
-    n = np.linalg.norm(a, axis=-1, keepdims=True)
-    if np.any(n == 0):
-        raise InvalidInputError(f"{name} must be a non-zero vector; got {a.tolist()}",
-                                field=name)
-    return a / n
-
-
-def _rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotate vectors ``v`` by unit quaternions ``q`` (trusted): ``q v q^-1``.
-
-    Uses the expansion ``v' = v + 2 w (u x v) + 2 u x (u x v)`` with ``u`` the vector
-    part, two cross products instead of two quaternion products.
-    """
-    u = q[..., :3]
-    w = q[..., 3:4]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
 
 
 # --------------------------------------------------------------------------- public batch API
@@ -338,11 +134,7 @@ def quat_norm(q) -> np.ndarray:
 
 def quat_normalize(q) -> np.ndarray:
     """``q / |q|``; the zero quaternion is an error (order-independent)."""
-    a = as_float_array(q, "q", last_dims=(4,))
-    n = np.sqrt(np.einsum("...i,...i->...", a, a))
-    if np.any(n == 0):
-        raise InvalidInputError("the zero quaternion cannot be normalised", field="q")
-    return a / n[..., None]
+    return normalized_quat(as_float_array(q, "q", last_dims=(4,)))
 
 
 def quat_is_unit(q, *, atol: float = DEFAULT_ATOL) -> np.ndarray:
@@ -421,26 +213,6 @@ def quat_slerp(q0, q1, t, *, shortest: bool = True, scalar_first: bool = False) 
     return _out(_slerp(a, b, t, shortest), scalar_first)
 
 
-def _slerp(a: np.ndarray, b: np.ndarray, t, shortest: bool = True) -> np.ndarray:
-    dot = np.einsum("...i,...i->...", a, b)
-    if shortest:
-        b = np.where((dot < 0)[..., None], -b, b)
-        dot = np.abs(dot)
-    elif np.any((dot < -1.0 + 1e-12) & (np.asarray(t) > 0) & (np.asarray(t) < 1)):
-        raise InvalidInputError(
-            "slerp with shortest=False between opposite quaternions q and -q is undefined "
-            "(every great circle through them is as short); use shortest=True", field="q1")
-    dot = np.clip(dot, -1.0, 1.0)
-    omega = np.arccos(dot)
-    so = np.sin(omega)
-    small = so < 1e-9
-    so_safe = np.where(small, 1.0, so)
-    w0 = np.where(small, 1.0 - t, np.sin((1.0 - t) * omega) / so_safe)
-    w1 = np.where(small, t, np.sin(t * omega) / so_safe)
-    out = w0[..., None] * a + w1[..., None] * b
-    return out / np.linalg.norm(out, axis=-1, keepdims=True)
-
-
 def quat_angle(p, q, *, degrees: bool = False, scalar_first: bool = False) -> np.ndarray:
     """Angle, in ``[0, pi]`` (``[0, 180]`` with degrees), of the rotation taking ``p`` to ``q``.
 
@@ -460,8 +232,6 @@ def quat_from_matrix(matrix, *, scalar_first: bool = False, atol: float = DEFAUL
 
     The matrix is validated (orthonormal, ``det = +1`` within ``atol``).
     """
-    from .rotations import check_rotation
-
     R = check_rotation(matrix, atol=atol, name="matrix")
     return _out(_canonical(_from_matrix(R)), scalar_first)
 
@@ -528,18 +298,6 @@ def axis_angle_from_quat(q, *, degrees: bool = False, scalar_first: bool = False
     a = quat_normalize(_in(q, scalar_first))
     axis, angle = _axis_angle(a)
     return axis, (np.rad2deg(angle) if degrees else angle)
-
-
-def _check_unit(a: np.ndarray, atol: float) -> None:
-    n = np.sqrt(np.einsum("...i,...i->...", a, a))
-    off = np.abs(n - 1.0)
-    if off.size and np.max(off) > atol:
-        i = int(np.argmax(off.reshape(-1)))
-        raise InvalidInputError(
-            f"quaternion must have unit norm within {atol:g}; got norm "
-            f"{n.reshape(-1)[i]:.9g}" + (f" at index {i}" if a.ndim > 1 else "")
-            + " (normalise it first, or use Quaternion(...).normalized())",
-            field="quaternion", norm=float(n.reshape(-1)[i]))
 
 
 # --------------------------------------------------------------------------- value type
@@ -620,22 +378,16 @@ class Quaternion:
     @classmethod
     def from_rotvec(cls, rotvec, *, degrees: bool = False) -> Quaternion:
         """From a rotation vector (axis times angle)."""
-        from .rotations import quat_from_rotvec
-
         return cls._trusted(quat_from_rotvec(rotvec, degrees=degrees))
 
     @classmethod
     def from_rpy(cls, rpy, *, degrees: bool = False) -> Quaternion:
         """From roll, pitch, yaw about fixed axes: ``Rz(yaw) Ry(pitch) Rx(roll)``."""
-        from .rotations import matrix_from_rpy
-
         return cls._trusted(_canonical(_from_matrix(matrix_from_rpy(rpy, degrees=degrees))))
 
     @classmethod
     def from_euler(cls, seq: str, angles, *, degrees: bool = False) -> Quaternion:
         """From Euler angles (scipy's rule: lowercase extrinsic, uppercase intrinsic)."""
-        from .rotations import matrix_from_euler
-
         m = matrix_from_euler(seq, angles, degrees=degrees)
         return cls._trusted(_canonical(_from_matrix(m)))
 

@@ -24,16 +24,17 @@ import warnings
 
 import numpy as np
 
-from ._validation import DEFAULT_ATOL, as_float_array
-from .errors import InvalidInputError, InvalidTransformError
-from .quaternion import (
-    _axis_angle,
-    _canonical,
-    _from_matrix,
-    _to_matrix,
-    _unit_axis,
-    quat_normalize,
-)
+from ._kernels import axis_angle as _axis_angle
+from ._kernels import canonical as _canonical
+from ._kernels import elementary as _elementary
+from ._kernels import euler_from_quat as _euler_from_quat
+from ._kernels import euler_matrix, orth_det
+from ._kernels import from_matrix as _from_matrix
+from ._kernels import from_rotvec as _quat_from_rotvec
+from ._kernels import to_matrix as _to_matrix
+from ._validation import DEFAULT_ATOL, as_float_array, check_rotation, euler_seq, normalized_quat
+from ._validation import unit_axis as _unit_axis
+from .errors import InvalidInputError
 
 __all__ = [
     "GimbalLockWarning",
@@ -109,16 +110,6 @@ def translation2d(tx: float, ty: float) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- elementary 3D
-def _elementary(axis: int, angle) -> np.ndarray:
-    c, s = np.cos(angle), np.sin(angle)
-    out = np.zeros(np.shape(angle) + (3, 3))
-    i, j = (axis + 1) % 3, (axis + 2) % 3
-    out[..., axis, axis] = 1.0
-    out[..., i, i], out[..., i, j] = c, -s
-    out[..., j, i], out[..., j, j] = s, c
-    return out
-
-
 def rot_x(angle, *, degrees: bool = False) -> np.ndarray:
     """Rotation about x: ``[[1, 0, 0], [0, c, -s], [0, s, c]]`` (section D)."""
     return _elementary(0, _angles(angle, degrees))
@@ -156,72 +147,11 @@ def skew(v) -> np.ndarray:
 def rotation_residual(matrix) -> tuple[float, float]:
     """``(max |R^T R - I|, det R)`` of a 3x3 matrix (or the worst over a batch)."""
     R = as_float_array(matrix, "matrix", last_dims=(3, 3))
-    orth = np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(3))
-    det = np.linalg.det(R)
+    orth, det = orth_det(R)
     if R.ndim == 2:
-        return float(orth.max()), float(det)
-    k = int(np.argmax(orth.reshape(len(orth.reshape(-1, 9)), 9).max(axis=1)
-                      + np.abs(det.reshape(-1) - 1)))
-    return float(orth.reshape(-1, 9)[k].max()), float(det.reshape(-1)[k])
-
-
-def check_rotation(matrix, *, atol: float = DEFAULT_ATOL, name: str = "rotation",
-                   error=InvalidTransformError) -> np.ndarray:
-    """Validate rotation matrices (section E) and return them as a float array.
-
-    A rotation is orthogonal (``R^-1 = R^T``, i.e. orthonormal columns) and has
-    ``det R = +1``. Both are checked within ``atol``; the error names the residual.
-
-    Examples
-    --------
-    >>> check_rotation(np.diag([1.0, 1.0, -1.0]))
-    Traceback (most recent call last):
-    ...
-    framegraph.errors.InvalidTransformError: rotation has determinant -1 (a reflection); ...
-    """
-    R = as_float_array(matrix, name, last_dims=(3, 3), error=error)
-    orth, det = _orth_det(R)
-    if np.any(orth > atol):
-        k = np.unravel_index(np.argmax(orth), orth.shape) if orth.ndim else ()
-        where = f" at index {tuple(int(i) for i in k)}" if orth.ndim else ""
-        raise error(
-            f"{name} is not orthonormal{where}: max |R^T R - I| = {float(orth[k]):.3g} "
-            f"exceeds tolerance {atol:g} (use nearest_rotation() for noisy data)",
-            field=name, residual=float(orth[k]), tolerance=atol)
-    if np.any(np.abs(det - 1.0) > atol):
-        k = np.unravel_index(np.argmax(np.abs(det - 1.0)), det.shape) if det.ndim else ()
-        where = f" at index {tuple(int(i) for i in k)}" if det.ndim else ""
-        d = float(det[k])
-        what = " (a reflection)" if d < 0 else ""
-        raise error(f"{name} has determinant {d:.6g}{what}{where}; expected +1 within "
-                    f"{atol:g}", field=name, determinant=d, tolerance=atol)
-    return R
-
-
-def _orth_det(R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``max |R^T R - I|`` and ``det R`` per matrix, in closed form and in blocks.
-
-    (A batched ``R^T @ R`` and ``np.linalg.det`` cost one tiny BLAS call and one LU
-    factorisation per matrix; this is a few vector operations per block.)
-    """
-    flat = R.reshape(-1, 9)
-    n = flat.shape[0]
-    orth, det = np.empty(n), np.empty(n)
-    for start in range(0, n, 8192):
-        b = slice(start, min(start + 8192, n))
-        r00, r01, r02, r10, r11, r12, r20, r21, r22 = (flat[b, i] for i in range(9))
-        res = np.abs(np.stack([
-            r00 * r00 + r10 * r10 + r20 * r20 - 1.0,
-            r01 * r01 + r11 * r11 + r21 * r21 - 1.0,
-            r02 * r02 + r12 * r12 + r22 * r22 - 1.0,
-            r00 * r01 + r10 * r11 + r20 * r21,
-            r00 * r02 + r10 * r12 + r20 * r22,
-            r01 * r02 + r11 * r12 + r21 * r22]))
-        orth[b] = res.max(axis=0)
-        det[b] = (r00 * (r11 * r22 - r12 * r21) - r01 * (r10 * r22 - r12 * r20)
-                  + r02 * (r10 * r21 - r11 * r20))
-    shape = R.shape[:-2]
-    return orth.reshape(shape), det.reshape(shape)
+        return float(orth), float(det)
+    k = int(np.argmax(orth.reshape(-1) + np.abs(det.reshape(-1) - 1)))
+    return float(orth.reshape(-1)[k]), float(det.reshape(-1)[k])
 
 
 def is_rotation(matrix, *, atol: float = DEFAULT_ATOL) -> bool:
@@ -311,23 +241,6 @@ def rotvec_from_matrix(matrix, *, degrees: bool = False, atol: float = DEFAULT_A
     return rotvec_from_quat(_from_matrix(R), degrees=degrees)
 
 
-def _quat_from_rotvec(v: np.ndarray) -> np.ndarray:
-    with np.errstate(over="ignore"):
-        theta = np.linalg.norm(v, axis=-1)
-    if not np.isfinite(theta).all():
-        raise InvalidInputError("rotvec is too large: its norm (the angle) overflows float64",
-                                field="rotvec")
-    # sin(theta/2)/theta, with its Taylor series near 0 (no division by zero)
-    small = theta < 1e-4
-    t2 = theta * theta
-    k = np.where(small, 0.5 - t2 / 48.0 + t2 * t2 / 3840.0,
-                 np.sin(0.5 * theta) / np.where(small, 1.0, theta))
-    out = np.empty(v.shape[:-1] + (4,))
-    out[..., :3] = k[..., None] * v
-    out[..., 3] = np.cos(0.5 * theta)
-    return out
-
-
 def quat_from_rotvec(rotvec, *, degrees: bool = False, scalar_first: bool = False):
     """Unit quaternion of a rotation vector."""
     v = as_float_array(rotvec, "rotvec", last_dims=(3,))
@@ -340,32 +253,13 @@ def rotvec_from_quat(q, *, degrees: bool = False, scalar_first: bool = False):
     a = as_float_array(q, "q", last_dims=(4,))
     if scalar_first:
         a = a[..., [1, 2, 3, 0]]
-    a = _canonical(quat_normalize(a))
+    a = _canonical(normalized_quat(a))
     axis, angle = _axis_angle(a)
     v = axis * angle[..., None]
     return np.rad2deg(v) if degrees else v
 
 
 # --------------------------------------------------------------------------- Euler angles
-_AXES = {"x": 0, "y": 1, "z": 2}
-
-
-def _parse_seq(seq) -> tuple[list[int], bool]:
-    if not isinstance(seq, str) or len(seq) != 3:
-        raise InvalidInputError(f"seq must be a 3-letter axis sequence like 'xyz' or 'ZYX'; "
-                                f"got {seq!r}", field="seq")
-    if not (seq.islower() or seq.isupper()) or any(c.lower() not in _AXES for c in seq):
-        raise InvalidInputError(
-            f"seq {seq!r} must be three of x, y, z, all lowercase (extrinsic) or all "
-            "uppercase (intrinsic)", field="seq")
-    axes = [_AXES[c.lower()] for c in seq]
-    if axes[0] == axes[1] or axes[1] == axes[2]:
-        raise InvalidInputError(f"seq {seq!r} repeats an axis in consecutive positions; the "
-                                "12 valid sequences are xyz xzy yxz yzx zxy zyx xyx xzx yxy "
-                                "yzy zxz zyz (or uppercase)", field="seq")
-    return axes, seq.islower()
-
-
 def matrix_from_euler(seq: str, angles, *, degrees: bool = False) -> np.ndarray:
     """Rotation matrix from Euler angles in any of the 12 sequences.
 
@@ -383,13 +277,12 @@ def matrix_from_euler(seq: str, angles, *, degrees: bool = False) -> np.ndarray:
     >>> np.allclose(matrix_from_euler("XYZ", a), rot_x(a[0]) @ rot_y(a[1]) @ rot_z(a[2]))
     True
     """
-    axes, extrinsic = _parse_seq(seq)
+    axes, extrinsic = euler_seq(seq)
     ang = _angles(angles, degrees, "angles")
     if ang.shape[-1:] != (3,):
         raise InvalidInputError(f"angles must have shape (..., 3); got {ang.shape}",
                                 field="angles")
-    m = [_elementary(ax, ang[..., i]) for i, ax in enumerate(axes)]
-    return m[2] @ m[1] @ m[0] if extrinsic else m[0] @ m[1] @ m[2]
+    return euler_matrix(axes, extrinsic, ang)
 
 
 def quat_from_euler(seq: str, angles, *, degrees: bool = False, scalar_first: bool = False):
@@ -406,52 +299,13 @@ def euler_from_quat(seq: str, q, *, degrees: bool = False, scalar_first: bool = 
     proper sequences (``"zxz"``...) and ``[-pi/2, pi/2]`` for Tait-Bryan ones. At gimbal
     lock the third angle is 0 and a :class:`GimbalLockWarning` is issued.
     """
-    axes, extrinsic = _parse_seq(seq)
+    axes, extrinsic = euler_seq(seq)
     a = as_float_array(q, "q", last_dims=(4,))
     if scalar_first:
         a = a[..., [1, 2, 3, 0]]
-    a = quat_normalize(a)
+    a = normalized_quat(a)
     shape = a.shape[:-1]
-    a = a.reshape(-1, 4)
-    if not extrinsic:
-        axes = axes[::-1]
-    i, j, k = axes
-    proper = i == k
-    if proper:
-        k = 3 - i - j
-    sign = (i - j) * (j - k) * (k - i) // 2
-    w = a[:, 3]
-    if proper:
-        qa, qb, qc, qd = w, a[:, i], a[:, j], a[:, k] * sign
-    else:
-        qa, qb = w - a[:, j], a[:, i] + a[:, k] * sign
-        qc, qd = a[:, j] + w, a[:, k] * sign - a[:, i]
-    out = np.empty((a.shape[0], 3))
-    out[:, 1] = 2.0 * np.arctan2(np.hypot(qc, qd), np.hypot(qa, qb))
-    eps = 1e-7
-    lock0 = np.abs(out[:, 1]) <= eps
-    lockpi = np.abs(out[:, 1] - np.pi) <= eps
-    locked = lock0 | lockpi
-    half_sum = np.arctan2(qb, qa)
-    half_diff = np.arctan2(qd, qc)
-    first = half_sum - half_diff
-    third = half_sum + half_diff
-    # at a singularity only the sum (or difference) is defined: put it all in one angle
-    lock_val = np.where(lock0, 2.0 * half_sum, 2.0 * half_diff * (-1.0 if extrinsic else 1.0))
-    zero_idx, val_idx = (2, 0) if extrinsic else (0, 2)
-    res = [first, None, third]
-    res[zero_idx] = np.where(locked, 0.0, res[zero_idx])
-    res[val_idx] = np.where(locked, lock_val, res[val_idx])
-    out[:, 0], out[:, 2] = res[0], res[2]
-    if not proper:
-        out[:, 2] *= sign
-        out[:, 1] -= np.pi / 2
-    if not extrinsic:
-        out = out[:, ::-1].copy()
-    out = (out + np.pi) % (2 * np.pi) - np.pi
-    # the second angle of a proper sequence lives in [0, pi]; keep pi as pi
-    if proper:
-        out[:, 1] = np.where(lockpi, np.pi, np.abs(out[:, 1]))
+    out, locked = _euler_from_quat(axes, extrinsic, a.reshape(-1, 4))
     if warn and locked.any():
         warnings.warn(
             f"gimbal lock in Euler sequence {seq!r} ({int(locked.sum())} of {len(locked)} "

@@ -29,10 +29,14 @@ from enum import StrEnum
 
 import numpy as np
 
+from ._kernels import canonical as _canonical
+from ._kernels import from_matrix as _from_matrix
+from ._kernels import to_matrix as _to_matrix
 from ._validation import DEFAULT_ATOL, as_batch, as_float_array, as_scalar, readonly
+from ._validation import check_unit_quat as _check_unit
 from .errors import InvalidInputError, InvalidTransformError, NotInvertibleError
 from .homogeneous import _dehomogenize
-from .quaternion import Quaternion, _canonical, _check_unit, _from_matrix, _to_matrix
+from .quaternion import Quaternion
 from .rotations import (
     check_rotation,
     euler_from_quat,

@@ -21,9 +21,9 @@ from typing import Any
 
 import numpy as np
 
+from ._scalar import canonical, quat_from_rows, rpy_from_quat
 from ._validation import as_scalar
 from .errors import InvalidInputError, InvalidTransformError
-from .quaternion import _quat_from_rows
 from .rotations import euler_from_quat
 from .transform import Transform, TransformKind
 
@@ -153,60 +153,22 @@ def rigid_parts(T: Transform) -> dict[str, Any]:
 def _rigid_parts_of_rows(rows: list, T: Transform) -> dict[str, Any]:
     """:func:`rigid_parts` of a rigid ``T`` given its matrix as nested lists, in float math.
 
-    The same steps as ``T.as_quaternion()`` (Shepperd, then the ``w >= 0`` sign rule of
-    ``quaternion._canonical``) and ``euler_from_quat("xyz", q, warn=False)``, on Python
-    floats: the batch kernels cost ~60 us on one matrix, this ~5 us. The answers agree
-    bit for bit in every case tried, and within 1e-12 by tests/test_wire_fast.py (the one
-    possible difference: the order of the four squares in the norm, if numpy's einsum
-    sums them otherwise on another CPU). A matrix that is not finite takes the batch
-    path, which raises the errors it always raised.
+    The same steps as ``T.as_quaternion()`` (Shepperd, then the sign rule of the batch
+    ``canonical``) and ``euler_from_quat("xyz", q, warn=False)``, in their scalar forms
+    (:mod:`framegraph._scalar`): the batch kernels cost ~60 us on one matrix, this
+    ~5 us. The answers agree bit for bit in every case tried, and within 1e-12 by
+    tests/test_wire_fast.py. A matrix that is not finite takes the batch path, which
+    raises the errors it always raised.
     """
     (r00, r01, r02, t0), (r10, r11, r12, t1), (r20, r21, r22, t2) = rows[:3]
     # a rigid transform has scale 1, so T.rotation is the top-left block as is
-    x, y, z, w = _quat_from_rows(((r00, r01, r02), (r10, r11, r12), (r20, r21, r22)))
+    x, y, z, w = quat_from_rows(((r00, r01, r02), (r10, r11, r12), (r20, r21, r22)))
     if not math.isfinite(x + y + z + w):
         return _rigid_parts_numpy(T)
-    # _quat_from_rows gives w >= 0; at w == 0 the first non-zero of x, y, z is made > 0
-    if w == 0.0 and (x < 0.0 or (x == 0.0 and (y < 0.0 or (y == 0.0 and z < 0.0)))):
-        x, y, z, w = -x, -y, -z, -w
+    x, y, z, w = canonical(x, y, z, w)
     return {"translation": [t0, t1, t2],
             "quaternion": {"x": x, "y": y, "z": z, "w": w},
-            "rpy": _rpy_of_quat(x, y, z, w)}
-
-
-_PI = math.pi
-_TWO_PI = 2.0 * math.pi
-_HALF_PI = math.pi / 2
-_GIMBAL_EPS = 1e-7  # rotations.euler_from_quat's tolerance on the middle angle
-
-
-def _rpy_of_quat(x: float, y: float, z: float, w: float) -> list[float]:
-    """``euler_from_quat("xyz", [x, y, z, w], warn=False).tolist()``, step by step.
-
-    Its steps for the extrinsic Tait-Bryan sequence ``xyz`` (axes i, j, k = 0, 1, 2,
-    sign +1), in its order and on Python floats: normalise; the middle angle from the
-    half-angle terms; at gimbal lock (middle angle within 1e-7 of 0 or pi, i.e. pitch
-    -+pi/2) yaw is 0 and roll takes the whole rotation; each angle wrapped by
-    ``(a + pi) % 2pi - pi``. The two hypotenuses and three arctangents are numpy's (one
-    call each, ~2 us): numpy's ``arctan2`` is its own SIMD code on some CPUs and differs
-    from ``math.atan2`` in the last bit, and for an angle of +-pi that bit decides
-    whether the wrap gives pi or -pi; with numpy's the answer is the batch path's, bit
-    for bit.
-    """
-    n = math.sqrt((x * x + z * z) + (y * y + w * w))  # quat_normalize's einsum order
-    x, y, z, w = x / n, y / n, z / n, w / n
-    qa, qb, qc, qd = w - y, x + z, y + w, z - x
-    h_cd, h_ab = np.hypot((qc, qa), (qd, qb)).tolist()
-    half_mid, half_sum, half_diff = np.arctan2((h_cd, qb, qd), (h_ab, qa, qc)).tolist()
-    mid = 2.0 * half_mid
-    if abs(mid) <= _GIMBAL_EPS:
-        roll, yaw = 2.0 * half_sum, 0.0
-    elif abs(mid - _PI) <= _GIMBAL_EPS:
-        roll, yaw = -(2.0 * half_diff), 0.0
-    else:
-        roll, yaw = half_sum - half_diff, half_sum + half_diff
-    return [(roll + _PI) % _TWO_PI - _PI, (mid - _HALF_PI + _PI) % _TWO_PI - _PI,
-            (yaw + _PI) % _TWO_PI - _PI]
+            "rpy": rpy_from_quat(x, y, z, w)}
 
 
 def _rigid_parts_numpy(T: Transform) -> dict[str, Any]:
