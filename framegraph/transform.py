@@ -25,13 +25,15 @@ a spatial transform is a projection.
 
 from __future__ import annotations
 
-from enum import StrEnum
-
 import numpy as np
 
 from ._kernels import canonical as _canonical
 from ._kernels import from_matrix as _from_matrix
+from ._kernels import orthonormalize
 from ._kernels import to_matrix as _to_matrix
+from ._kinds import _SPATIAL, TransformKind, _parse_kind, _similarity_scale, _verify
+from ._kinds import infer_kind as infer_kind
+from ._scalar import invert_flat, orth_residual
 from ._validation import DEFAULT_ATOL, as_batch, as_float_array, as_scalar, readonly
 from ._validation import check_unit_quat as _check_unit
 from .errors import InvalidInputError, InvalidTransformError, NotInvertibleError
@@ -46,7 +48,8 @@ from .rotations import (
     rotvec_from_quat,
 )
 
-__all__ = ["Transform", "TransformKind", "QUATERNION_UNIT_ATOL", "MAX_CONDITION"]
+__all__ = ["Transform", "TransformKind", "QUATERNION_UNIT_ATOL", "MAX_CONDITION",
+           "RIGID_DRIFT_LIMIT"]
 
 QUATERNION_UNIT_ATOL = 1e-3
 """Quaternions given to constructors may be off unit norm by this much (then normalised)."""
@@ -54,111 +57,21 @@ QUATERNION_UNIT_ATOL = 1e-3
 MAX_CONDITION = 1e12
 """A general inverse is refused when the condition number exceeds this."""
 
+RIGID_DRIFT_LIMIT = 1e-13
+"""A rigid product or inverse whose rotation may be off orthonormal by more than this
+(``|R^T R - I|`` in the Frobenius norm, a bound carried through products) is
+renormalised to the nearest rotation: rigid results stay orthonormal to rounding."""
 
-class TransformKind(StrEnum):
-    """What a :class:`Transform` is, ordered from specific to general."""
-
-    RIGID = "rigid"
-    SIMILARITY = "similarity"
-    AFFINE = "affine"
-    PROJECTIVE = "projective"
-    PROJECTION = "projection"
-
-    @property
-    def rank(self) -> int:
-        return _RANK[self]
-
-    def __str__(self) -> str:
-        return self.value
+_PRODUCT_DRIFT = 4e-15  # what one 3x3 product's rounding can add to |R^T R - I|_F
+_RIGID = TransformKind.RIGID
+_LAST_ROW = (0.0, 0.0, 0.0, 1.0)
 
 
-_RANK = {TransformKind.RIGID: 0, TransformKind.SIMILARITY: 1, TransformKind.AFFINE: 2,
-         TransformKind.PROJECTIVE: 3, TransformKind.PROJECTION: 4}
-_SPATIAL = (TransformKind.RIGID, TransformKind.SIMILARITY, TransformKind.AFFINE)
-
-
-def _parse_kind(kind) -> TransformKind | None:
-    if kind is None or isinstance(kind, TransformKind):
-        return kind
-    try:
-        return TransformKind(str(kind).lower())
-    except ValueError:
-        raise InvalidTransformError(
-            f"kind must be one of {', '.join(k.value for k in TransformKind)}; got {kind!r}",
-            field="kind", value=str(kind)) from None
-
-
-def _similarity_scale(A: np.ndarray) -> float:
-    """Uniform scale of ``A = s R`` (the cube root of ``det A``, sign kept)."""
-    return float(np.cbrt(np.linalg.det(A)))
-
-
-def _residuals(M: np.ndarray) -> dict[str, float]:
-    """The numbers kind inference and verification look at."""
-    A = M[:3, :3]
-    last = float(np.max(np.abs(M[3] - [0.0, 0.0, 0.0, 1.0])))
-    det = float(np.linalg.det(A))
-    orth = float(np.max(np.abs(A.T @ A - np.eye(3))))
-    s = float(np.cbrt(det))
-    sim = (float(np.max(np.abs(A.T @ A / (s * s) - np.eye(3)))) if s != 0 else float("inf"))
-    return {"last_row": last, "det": det, "orth": orth, "scale": s, "sim": sim}
-
-
-def infer_kind(matrix: np.ndarray, atol: float = DEFAULT_ATOL) -> TransformKind:
-    """The most specific kind that ``matrix`` is within ``atol``."""
-    if matrix.shape == (3, 4):
-        return TransformKind.PROJECTION
-    r = _residuals(matrix)
-    if r["last_row"] > atol:
-        return TransformKind.PROJECTIVE
-    if r["det"] > 0 and r["orth"] <= atol and abs(r["det"] - 1.0) <= atol:
-        return TransformKind.RIGID
-    if r["det"] > 0 and r["sim"] <= atol:
-        return TransformKind.SIMILARITY
-    return TransformKind.AFFINE
-
-
-def _verify(matrix: np.ndarray, kind: TransformKind, atol: float) -> None:
-    """Raise :class:`InvalidTransformError` naming the residual if ``matrix`` is not ``kind``."""
-    if kind is TransformKind.PROJECTION:
-        if matrix.shape != (3, 4):
-            raise InvalidTransformError(
-                f"a projection must be a 3x4 matrix [A | b]; got shape {matrix.shape}",
-                field="matrix", kind=kind.value)
-        return
-    if matrix.shape != (4, 4):
-        raise InvalidTransformError(
-            f"a {kind.value} transform must be a 4x4 matrix; got shape {matrix.shape}",
-            field="matrix", kind=kind.value)
-    if kind is TransformKind.PROJECTIVE:
-        return
-    r = _residuals(matrix)
-    if r["last_row"] > atol:
-        raise InvalidTransformError(
-            f"matrix declared {kind.value} has last row {matrix[3].tolist()}; expected "
-            f"[0, 0, 0, 1] within {atol:g}", field="matrix", kind=kind.value,
-            residual=r["last_row"])
-    if kind is TransformKind.AFFINE:
-        return
-    if r["det"] <= 0:
-        what = "a reflection" if r["det"] < 0 else "singular"
-        raise InvalidTransformError(
-            f"matrix declared {kind.value} has a linear block with determinant "
-            f"{r['det']:.6g} ({what}); expected > 0", field="matrix", kind=kind.value,
-            determinant=r["det"])
-    if kind is TransformKind.SIMILARITY:
-        if r["sim"] > atol:
-            raise InvalidTransformError(
-                f"matrix declared similarity is not a uniform scale times a rotation: "
-                f"max |A^T A / s^2 - I| = {r['sim']:.3g} (s = {r['scale']:.6g}) exceeds "
-                f"tolerance {atol:g}", field="matrix", kind=kind.value, residual=r["sim"])
-        return
-    if r["orth"] > atol or abs(r["det"] - 1.0) > atol:
-        raise InvalidTransformError(
-            f"matrix declared rigid has a rotation block that is not a rotation: "
-            f"max |R^T R - I| = {r['orth']:.3g}, det R = {r['det']:.6g} (tolerance "
-            f"{atol:g}; use nearest_rotation() for noisy calibration data)",
-            field="matrix", kind=kind.value, residual=r["orth"], determinant=r["det"])
+def _renormalize(m: np.ndarray) -> float:
+    """Replace the rotation block of the rigid 4x4 ``m`` (writable) by its nearest
+    rotation; return the new ``|R^T R - I|_F``."""
+    m[:3, :3] = orthonormalize(m[:3, :3])
+    return orth_residual(m[:3].ravel().tolist())
 
 
 class Transform:
@@ -186,7 +99,7 @@ class Transform:
     True
     """
 
-    __slots__ = ("_matrix", "_kind", "__weakref__")
+    __slots__ = ("_matrix", "_kind", "_drift", "__weakref__")
     __array_priority__ = 100  # so ndarray @ Transform defers to us
     __array_ufunc__ = None    # (numpy's matmul ufunc ignores the priority without this)
 
@@ -205,14 +118,21 @@ class Transform:
             _verify(m, declared, atol)
         self._matrix = readonly(m)
         self._kind = declared
+        self._drift = None
 
     @classmethod
-    def _trusted(cls, matrix: np.ndarray, kind: TransformKind) -> Transform:
-        """Wrap an already valid matrix without checks (hot paths only; takes ownership)."""
+    def _trusted(cls, matrix: np.ndarray, kind: TransformKind,
+                 drift: float | None = None) -> Transform:
+        """Wrap an already valid matrix without checks (hot paths only; takes ownership).
+
+        ``drift``: for a rigid matrix, a bound on ``|R^T R - I|_F`` if known (None: it is
+        measured when a product or inverse first needs it).
+        """
         obj = cls.__new__(cls)
         matrix.setflags(write=False)
         obj._matrix = matrix
         obj._kind = kind
+        obj._drift = drift
         return obj
 
     # constructors -----------------------------------------------------------------------
@@ -224,7 +144,7 @@ class Transform:
     @classmethod
     def identity(cls) -> Transform:
         """The 4x4 identity (rigid)."""
-        return cls._trusted(np.eye(4), TransformKind.RIGID)
+        return cls._trusted(np.eye(4), TransformKind.RIGID, 0.0)
 
     @classmethod
     def _compose_parts(cls, R: np.ndarray, translation, scale, kind=None) -> Transform:
@@ -432,7 +352,16 @@ class Transform:
                 f"cannot compose {self._kind.value} @ projection: a projection maps to a 2D "
                 "image and nothing spatial can follow it", field="transform")
         kind = self._kind if self._kind.rank >= other._kind.rank else other._kind
-        return Transform._trusted(self._matrix @ other._matrix, kind)
+        m = self._matrix @ other._matrix
+        if kind is not _RIGID:
+            return Transform._trusted(m, kind)
+        # rigid @ rigid: each product adds its rounding to |R^T R - I|; renormalise once
+        # the bound passes RIGID_DRIFT_LIMIT, so a rigid label stays true however long
+        # the chain (the doubling T = T @ R @ T otherwise reaches 0.05 in 50 steps)
+        drift = self._rigid_drift() + other._rigid_drift() + _PRODUCT_DRIFT
+        if drift > RIGID_DRIFT_LIMIT:
+            drift = _renormalize(m)
+        return Transform._trusted(m, kind, drift)
 
     def __rmatmul__(self, other):
         return NotImplemented
@@ -440,25 +369,25 @@ class Transform:
     def inverse(self) -> Transform:
         """The inverse transform ``T_b_a`` of ``T_a_b``.
 
-        Closed form for rigid (``[R^T, -R^T t]``, section H) and similarity
-        (``[R^T / s, -R^T t / s]``); a checked general inverse for affine and projective
+        Closed form for rigid (``[R^T, -R^T t]``, section H; a rotation off orthonormal by
+        more than :data:`RIGID_DRIFT_LIMIT` is first replaced by its nearest rotation, so
+        the transpose is its inverse) and similarity (``[R^T / s, -R^T t / s]``,
+        :func:`framegraph._scalar.invert_flat`); a checked general inverse for affine and projective
         (singular or ill-conditioned -> :class:`NotInvertibleError` with the condition
         number); a 3x4 projection has none.
         """
         m, k = self._matrix, self._kind
-        if k is TransformKind.RIGID:
-            out = np.eye(4)
-            Rt = m[:3, :3].T
-            out[:3, :3] = Rt
-            out[:3, 3] = -Rt @ m[:3, 3]
-            return Transform._trusted(out, k)
+        if k is _RIGID:
+            drift = self._rigid_drift()
+            if drift > RIGID_DRIFT_LIMIT:  # the transpose is the inverse of a rotation only
+                m = np.array(m)
+                drift = _renormalize(m)
+            # |R R^T - I| = |R^T R - I| (same eigenvalues): the drift carries over
+            out = np.array(invert_flat(m[:3].ravel().tolist()) + _LAST_ROW).reshape(4, 4)
+            return Transform._trusted(out, k, drift)
         if k is TransformKind.SIMILARITY:
-            A = m[:3, :3]
-            s2 = _similarity_scale(A) ** 2
-            out = np.eye(4)
-            Ai = A.T / s2
-            out[:3, :3] = Ai
-            out[:3, 3] = -Ai @ m[:3, 3]
+            out = np.array(invert_flat(m[:3].ravel().tolist(), similarity=True)
+                           + _LAST_ROW).reshape(4, 4)
             return Transform._trusted(out, k)
         if k is TransformKind.PROJECTION:
             raise NotInvertibleError(
@@ -479,6 +408,23 @@ class Transform:
         else:
             out = np.linalg.inv(m)
         return Transform._trusted(out, k)
+
+    def _rigid_drift(self) -> float:
+        """``|R^T R - I|_F`` of a rigid transform's rotation, or the bound carried from
+        the products that built it (measured once, when unknown)."""
+        d = self._drift
+        if d is None:
+            d = self._drift = orth_residual(self._matrix[:3].ravel().tolist())
+        return d
+
+    def _orthonormal(self) -> Transform:
+        """``self``, or for a rigid transform whose rotation drifted past
+        :data:`RIGID_DRIFT_LIMIT` the same transform with its rotation renormalised (for
+        products computed outside ``@``, e.g. a path's matrices multiplied out)."""
+        if self._kind is not _RIGID or self._rigid_drift() <= RIGID_DRIFT_LIMIT:
+            return self
+        m = np.array(self._matrix)
+        return Transform._trusted(m, _RIGID, _renormalize(m))
 
     @property
     def is_invertible(self) -> bool:
