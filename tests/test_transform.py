@@ -501,3 +501,92 @@ def test_perspective_flag_is_scale_free():
     assert Transform.from_intrinsics(1e-5, 1e-5, 0.0, 0.0).is_perspective
     assert not Transform(np.zeros((3, 4))).is_perspective
     assert not Transform.identity().is_perspective
+
+
+# --------------------------------------------------------------------------- rigid stays rigid
+def _orth_error(T) -> float:
+    R = T.matrix[:3, :3]
+    return float(np.max(np.abs(R.T @ R - np.eye(3))))
+
+
+def test_the_doubling_chain_of_the_issue_stays_orthonormal():
+    # T = T @ R @ T fifty times: without renormalisation max|R^T R - I| reaches 0.05
+    T = Transform.from_rpy([0.3, -0.2, 1.1], translation=[0.01, -0.02, 0.005])
+    R = Transform.from_rpy([0.1, 0.7, -0.4])
+    for _ in range(50):
+        T = T @ R @ T
+        assert T.kind is K.RIGID
+        assert _orth_error(T) <= 1e-12
+        Ti = T.inverse()
+        assert _orth_error(Ti) <= 1e-12
+        # the closed-form inverse is the inverse: rotation to rounding, translation to
+        # rounding relative to its size (it doubles each step)
+        P = (T @ Ti).matrix
+        assert np.abs(P[:3, :3] - np.eye(3)).max() <= 1e-12
+        assert np.abs(P[:3, 3]).max() <= 1e-12 * max(1.0, np.abs(T.matrix[:3, 3]).max())
+
+
+_STEP = st.sampled_from(["right", "left", "inverse", "double"])
+
+
+@given(st.lists(st.tuples(_STEP, unit_quaternions(), translations(1.0)), min_size=20,
+                max_size=300))
+def test_long_chains_of_rigid_products_and_inverses_stay_orthonormal(steps):
+    T = Transform.identity()
+    for op, q, t in steps:
+        X = Transform.from_quaternion(q, t)
+        if op == "right":
+            T = T @ X
+        elif op == "left":
+            T = X @ T
+        elif op == "inverse":
+            T = T.inverse()
+        else:
+            T = T @ X @ T
+        assert T.kind is K.RIGID
+        assert _orth_error(T) <= 1e-12
+        assert abs(np.linalg.det(T.matrix[:3, :3]) - 1.0) <= 1e-12
+
+
+@given(st.lists(st.tuples(st.sampled_from(["right", "left", "inverse"]), unit_quaternions(),
+                          translations(1.0)), min_size=20, max_size=300))
+def test_long_rigid_chains_match_scipy_to_rounding(steps):
+    # the same chain through scipy's Rotation (quaternion products) and a translation
+    T = Transform.identity()
+    rot, trans = Rotation.identity(), np.zeros(3)
+    for op, q, t in steps:
+        X = Transform.from_quaternion(q, t)
+        rx = Rotation.from_quat(q)
+        if op == "right":  # (R, t) (Rx, tx) = (R Rx, R tx + t)
+            T, rot, trans = T @ X, rot * rx, rot.apply(t) + trans
+        elif op == "left":
+            T, rot, trans = X @ T, rx * rot, rx.apply(trans) + t
+        else:
+            T, rot, trans = T.inverse(), rot.inv(), -rot.inv().apply(trans)
+    n = len(steps)
+    assert_close(T.matrix[:3, :3], rot.as_matrix(), atol=n * 1e-14)
+    assert_close(T.matrix[:3, 3], trans, atol=n * 1e-14)
+
+
+def test_a_noisy_rigid_input_gives_an_orthonormal_product_and_inverse():
+    # a calibration edge accepted as rigid (within 1e-6) but off orthonormal by ~1e-7
+    m = np.eye(4)
+    m[:3, :3] = rot_z(0.4) + 1e-7 * np.array([[0.3, -0.2, 0.5], [0.1, 0.4, -0.3],
+                                               [-0.6, 0.2, 0.1]])
+    m[:3, 3] = [1.0, 2.0, 3.0]
+    T = Transform(m)
+    assert T.kind is K.RIGID and _orth_error(T) > 1e-8
+    assert T.matrix is T.matrix and np.array_equal(T.matrix, m)  # the input is kept as given
+    for U in (T.inverse(), T @ Transform.identity(), Transform.identity() @ T, T @ T):
+        assert U.kind is K.RIGID
+        assert _orth_error(U) <= 1e-12
+    # and within the input's own error of the exact inverse of what was given
+    assert_close(T.inverse().matrix, np.linalg.inv(m), atol=1e-6)
+    assert _orth_error(T._orthonormal()) <= 1e-12
+
+
+def test_renormalisation_keeps_a_clean_product_unchanged():
+    A = Transform.from_rpy([0.3, -0.2, 1.1], translation=[1, 2, 3])
+    B = Transform.from_rpy([-0.5, 0.4, 0.2], translation=[-1, 0, 2])
+    assert np.array_equal((A @ B).matrix, A.matrix @ B.matrix)  # few products: no rewrite
+    assert A._orthonormal() is A
