@@ -7,6 +7,9 @@ was found.
 
 from __future__ import annotations
 
+import functools
+import inspect
+
 import numpy as np
 
 from ._kernels import orth_det
@@ -184,6 +187,90 @@ def euler_seq(seq) -> tuple[list[int], bool]:
                                 "12 valid sequences are xyz xzy yxz yzx zxy zyx xyx xzx yxy "
                                 "yzy zxz zyz (or uppercase)", field="seq")
     return axes, seq.islower()
+
+
+def as_flag(value, name: str) -> bool:
+    """``True`` or ``False`` (also numpy's, and the integers 0 and 1); anything else is an
+    error (an array's truth value is ambiguous, a string's is always true)."""
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)) and value in (0, 1):
+        return bool(value)
+    raise InvalidInputError(f"{name} must be True or False; got {_describe(value)}",
+                            field=name)
+
+
+def as_tolerance(value, name: str = "atol") -> float:
+    """A finite tolerance ``>= 0``."""
+    x = as_scalar(value, name)
+    if x < 0:
+        raise InvalidInputError(f"{name} must be >= 0; got {x}", field=name)
+    return x
+
+
+def broadcast(*named) -> tuple[int, ...]:
+    """The broadcast shape of ``(name, shape)`` pairs; an error naming them if none."""
+    try:
+        return np.broadcast_shapes(*(shape for _, shape in named))
+    except ValueError:
+        what = " and ".join(f"{name} {tuple(shape)}" for name, shape in named)
+        raise InvalidInputError(f"the shapes of {what} do not broadcast together (their "
+                                "leading dimensions must match or be 1)",
+                                field=named[-1][0]) from None
+
+
+_FLAGS = frozenset({"degrees", "scalar_first", "shortest", "warn", "rotation"})
+_TOLERANCES = frozenset({"atol", "unit_atol"})
+_CHOICES = frozenset({"form"})
+_OPTIONS = _FLAGS | _TOLERANCES | _CHOICES
+
+
+def checked_options(fn):
+    """Validate ``fn``'s keyword options by name before calling it: the flags
+    (``degrees``, ``scalar_first``, ``shortest``, ``warn``, ``rotation``) must be booleans,
+    the tolerances (``atol``, ``unit_atol``) finite numbers ``>= 0``, ``form`` a string.
+    Returns ``fn`` itself when it takes none of them."""
+    try:
+        params = inspect.signature(fn).parameters
+    except (TypeError, ValueError):  # pragma: no cover - builtins
+        return fn
+    if not _OPTIONS & set(params):
+        return fn
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        if kwargs:
+            for key, value in kwargs.items():
+                if key in _FLAGS:
+                    as_flag(value, key)
+                elif key in _TOLERANCES:
+                    as_tolerance(value, key)
+                elif key in _CHOICES and not isinstance(value, str):
+                    raise InvalidInputError(f"{key} must be a string; got {_describe(value)}",
+                                            field=key)
+        return fn(*args, **kwargs)
+
+    return wrapper
+
+
+def check_module_options(namespace: dict, names) -> None:
+    """Apply :func:`checked_options` to the functions ``names`` of a module namespace."""
+    for name in names:
+        obj = namespace.get(name)
+        if inspect.isfunction(obj):
+            namespace[name] = checked_options(obj)
+
+
+def check_class_options(cls):
+    """Class decorator: :func:`checked_options` on every public method and classmethod."""
+    for name, raw in list(vars(cls).items()):
+        if name.startswith("_"):
+            continue
+        if isinstance(raw, classmethod):
+            setattr(cls, name, classmethod(checked_options(raw.__func__)))
+        elif inspect.isfunction(raw):
+            setattr(cls, name, checked_options(raw))
+    return cls
 
 
 def readonly(arr: np.ndarray) -> np.ndarray:

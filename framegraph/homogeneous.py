@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._validation import as_float_array
+from ._validation import as_float_array, as_scalar
 from .errors import InvalidInputError, PointAtInfinityError
 
 __all__ = ["to_homogeneous", "from_homogeneous", "transform_points_2d"]
@@ -35,9 +35,7 @@ def to_homogeneous(points, *, h: float = 1.0) -> np.ndarray:
     if p.ndim not in (1, 2) or p.shape[-1] not in (2, 3):
         raise InvalidInputError(f"points must have shape (N, 2) or (N, 3); got {p.shape}",
                                 field="points", shape=list(p.shape))
-    h = float(h)
-    if not np.isfinite(h):
-        raise InvalidInputError(f"h must be finite; got {h}", field="h")
+    h = as_scalar(h, "h")
     scale = h if h != 0 else 1.0
     out = np.empty(p.shape[:-1] + (p.shape[-1] + 1,))
     out[..., :-1] = p * scale

@@ -32,7 +32,18 @@ from ._kernels import slerp as _slerp
 from ._kernels import to_matrix as _to_matrix
 from ._kernels import to_matrix_symmetric as _to_matrix_symmetric
 from ._scalar import quat_from_rows as _quat_from_rows  # noqa: F401 (history.py's import)
-from ._validation import DEFAULT_ATOL, as_float_array, as_scalar, check_rotation, normalized_quat
+from ._validation import (
+    DEFAULT_ATOL,
+    as_flag,
+    as_float_array,
+    as_scalar,
+    as_tolerance,
+    broadcast,
+    check_class_options,
+    check_module_options,
+    check_rotation,
+    normalized_quat,
+)
 from ._validation import check_unit_quat as _check_unit
 from ._validation import unit_axis as _unit_axis
 from .errors import InvalidInputError
@@ -61,11 +72,13 @@ __all__ = [
 
 # --------------------------------------------------------------------------- ordering
 def _in(q, scalar_first: bool, name: str = "q") -> np.ndarray:
+    scalar_first = as_flag(scalar_first, "scalar_first")
     arr = as_float_array(q, name, last_dims=(4,))
     return arr[..., [1, 2, 3, 0]] if scalar_first else arr
 
 
 def _out(q: np.ndarray, scalar_first: bool) -> np.ndarray:
+    scalar_first = as_flag(scalar_first, "scalar_first")
     return q[..., [3, 0, 1, 2]] if scalar_first else q
 
 
@@ -123,6 +136,7 @@ def quat_dot(p, q) -> np.ndarray:
     """Dot product ``p . q = p_w q_w + p_v . q_v`` (order-independent)."""
     a = as_float_array(p, "p", last_dims=(4,))
     b = as_float_array(q, "q", last_dims=(4,))
+    broadcast(("p", a.shape[:-1]), ("q", b.shape[:-1]))
     return np.einsum("...i,...i->...", a, b)
 
 
@@ -139,7 +153,7 @@ def quat_normalize(q) -> np.ndarray:
 
 def quat_is_unit(q, *, atol: float = DEFAULT_ATOL) -> np.ndarray:
     """Whether ``| |q| - 1 | <= atol`` (order-independent)."""
-    return np.abs(quat_norm(q) - 1.0) <= atol
+    return np.abs(quat_norm(q) - 1.0) <= as_tolerance(atol)
 
 
 def quat_canonical(q, *, scalar_first: bool = False) -> np.ndarray:
@@ -165,6 +179,7 @@ def quat_rotate(q, vectors, *, scalar_first: bool = False) -> np.ndarray:
     """
     a = quat_normalize(_in(q, scalar_first))
     v = as_float_array(vectors, "vectors", last_dims=(3,))
+    broadcast(("q", a.shape[:-1]), ("vectors", v.shape[:-1]))
     return _rotate(a, v)
 
 
@@ -178,6 +193,7 @@ def quat_power(q, n, *, scalar_first: bool = False) -> np.ndarray:
     """
     a = _in(q, scalar_first)
     n = np.asarray(as_float_array(n, "n"))
+    broadcast(("q", a.shape[:-1]), ("n", n.shape))
     r = np.sqrt(np.einsum("...i,...i->...", a, a))
     if np.any(r == 0) and np.any(n <= 0):
         raise InvalidInputError("the zero quaternion has no non-positive power", field="q")
@@ -210,6 +226,7 @@ def quat_slerp(q0, q1, t, *, shortest: bool = True, scalar_first: bool = False) 
     a = quat_normalize(_in(q0, scalar_first, "q0"))
     b = quat_normalize(_in(q1, scalar_first, "q1"))
     t = np.asarray(as_float_array(t, "t"))
+    broadcast(("q0", a.shape[:-1]), ("q1", b.shape[:-1]), ("t", t.shape))
     return _out(_slerp(a, b, t, shortest), scalar_first)
 
 
@@ -285,6 +302,7 @@ def quat_from_axis_angle(axis, angle, *, degrees: bool = False,
     """
     n = _unit_axis(axis)
     ang = as_float_array(angle, "angle")
+    broadcast(("axis", n.shape[:-1]), ("angle", ang.shape))
     if degrees:
         ang = np.deg2rad(ang)
     return _out(_from_axis_angle(n, ang), scalar_first)
@@ -301,6 +319,7 @@ def axis_angle_from_quat(q, *, degrees: bool = False, scalar_first: bool = False
 
 
 # --------------------------------------------------------------------------- value type
+@check_class_options
 class Quaternion:
     """An immutable quaternion ``x i + y j + z k + w``.
 
@@ -372,23 +391,28 @@ class Quaternion:
     @classmethod
     def from_axis_angle(cls, axis, angle: float, *, degrees: bool = False) -> Quaternion:
         """``[sin(theta/2) n, cos(theta/2)]``."""
+        axis = as_float_array(axis, "axis")
+        if axis.shape != (3,):
+            raise InvalidInputError(f"axis must have shape (3,); got {axis.shape}",
+                                    field="axis")
         return cls._trusted(quat_from_axis_angle(axis, as_scalar(angle, "angle"),
                                                  degrees=degrees))
 
     @classmethod
     def from_rotvec(cls, rotvec, *, degrees: bool = False) -> Quaternion:
         """From a rotation vector (axis times angle)."""
-        return cls._trusted(quat_from_rotvec(rotvec, degrees=degrees))
+        return cls._trusted(quat_from_rotvec(_one(rotvec, "rotvec"), degrees=degrees))
 
     @classmethod
     def from_rpy(cls, rpy, *, degrees: bool = False) -> Quaternion:
         """From roll, pitch, yaw about fixed axes: ``Rz(yaw) Ry(pitch) Rx(roll)``."""
-        return cls._trusted(_canonical(_from_matrix(matrix_from_rpy(rpy, degrees=degrees))))
+        m = matrix_from_rpy(_one(rpy, "rpy"), degrees=degrees)
+        return cls._trusted(_canonical(_from_matrix(m)))
 
     @classmethod
     def from_euler(cls, seq: str, angles, *, degrees: bool = False) -> Quaternion:
         """From Euler angles (scipy's rule: lowercase extrinsic, uppercase intrinsic)."""
-        m = matrix_from_euler(seq, angles, degrees=degrees)
+        m = matrix_from_euler(seq, _one(angles, "angles"), degrees=degrees)
         return cls._trusted(_canonical(_from_matrix(m)))
 
     # components ----------------------------------------------------------------------
@@ -415,12 +439,12 @@ class Quaternion:
         if isinstance(other, Quaternion):
             return Quaternion._trusted(_mul(self._q, other._q))
         if isinstance(other, Real):
-            return Quaternion._trusted(self._q * float(other))
+            return Quaternion._trusted(self._q * as_scalar(other, "factor"))
         return NotImplemented
 
     def __rmul__(self, other):
         if isinstance(other, Real):
-            return Quaternion._trusted(self._q * float(other))
+            return Quaternion._trusted(self._q * as_scalar(other, "factor"))
         return NotImplemented
 
     def __neg__(self) -> Quaternion:
@@ -429,7 +453,7 @@ class Quaternion:
     def __pow__(self, n) -> Quaternion:
         if not isinstance(n, Real):
             return NotImplemented
-        return Quaternion._trusted(quat_power(self._q, float(n)))
+        return Quaternion._trusted(quat_power(self._q, as_scalar(n, "n")))
 
     def __eq__(self, other) -> bool:
         if not isinstance(other, Quaternion):
@@ -449,7 +473,7 @@ class Quaternion:
 
     def dot(self, other: Quaternion) -> float:
         """``p . q = p_w q_w + p_v . q_v``."""
-        return float(np.dot(self._q, other._q))
+        return float(np.dot(self._q, _other(other)._q))
 
     def norm(self) -> float:
         """``sqrt(q . q)`` (the notes' ``q . q`` is the squared norm)."""
@@ -485,21 +509,24 @@ class Quaternion:
     def rotate_by_conjugation(self, point) -> np.ndarray:
         """The notes' literal ``q [N, 0] q^-1`` for one point (reference for ``rotate``)."""
         p = as_float_array(point, "point", last_dims=(3,))
+        if p.shape != (3,):
+            raise InvalidInputError(f"point must have shape (3,); got {p.shape}", field="point")
         pq = np.concatenate([p, [0.0]])
         return _mul(_mul(self._q, pq), quat_inverse(self._q))[:3]
 
     def slerp(self, other: Quaternion, t: float) -> Quaternion:
         """Shortest-arc interpolation: ``t = 0`` is ``self``, ``t = 1`` is ``other``."""
-        return Quaternion._trusted(quat_slerp(self._q, other._q, as_scalar(t, "t")))
+        return Quaternion._trusted(quat_slerp(self._q, _other(other)._q, as_scalar(t, "t")))
 
     def angle_to(self, other: Quaternion, *, degrees: bool = False) -> float:
         """Angle of the rotation between ``self`` and ``other``, in ``[0, pi]``."""
-        a = float(quat_angle(self._q, other._q))
+        a = float(quat_angle(self._q, _other(other)._q))
         return float(np.rad2deg(a)) if degrees else a
 
     def isclose(self, other: Quaternion, *, atol: float = DEFAULT_ATOL,
                 rotation: bool = True) -> bool:
         """Component-wise closeness; with ``rotation=True`` ``q`` and ``-q`` match."""
+        other = _other(other)
         if np.allclose(self._q, other._q, rtol=0, atol=atol):
             return True
         return bool(rotation and np.allclose(self._q, -other._q, rtol=0, atol=atol))
@@ -509,3 +536,21 @@ class Quaternion:
 
     def __repr__(self) -> str:
         return f"Quaternion(x={self.x:.9g}, y={self.y:.9g}, z={self.z:.9g}, w={self.w:.9g})"
+
+
+def _one(value, name: str) -> np.ndarray:
+    """One 3-vector (a batch makes no single Quaternion)."""
+    a = as_float_array(value, name)
+    if a.shape != (3,):
+        raise InvalidInputError(f"{name} must have shape (3,); got {a.shape}", field=name)
+    return a
+
+
+def _other(other) -> Quaternion:
+    if not isinstance(other, Quaternion):
+        raise InvalidInputError(f"expected a Quaternion; got {type(other).__name__}",
+                                field="other")
+    return other
+
+
+check_module_options(globals(), __all__)

@@ -32,7 +32,17 @@ from ._kernels import euler_matrix, orth_det
 from ._kernels import from_matrix as _from_matrix
 from ._kernels import from_rotvec as _quat_from_rotvec
 from ._kernels import to_matrix as _to_matrix
-from ._validation import DEFAULT_ATOL, as_float_array, check_rotation, euler_seq, normalized_quat
+from ._validation import (
+    DEFAULT_ATOL,
+    as_flag,
+    as_float_array,
+    as_scalar,
+    broadcast,
+    check_module_options,
+    check_rotation,
+    euler_seq,
+    normalized_quat,
+)
 from ._validation import unit_axis as _unit_axis
 from .errors import InvalidInputError
 
@@ -71,6 +81,7 @@ class GimbalLockWarning(UserWarning):
 
 
 def _angles(angle, degrees: bool, name: str = "angle") -> np.ndarray:
+    degrees = as_flag(degrees, "degrees")
     a = as_float_array(angle, name)
     return np.deg2rad(a) if degrees else a
 
@@ -103,7 +114,7 @@ def rot2d_homogeneous(theta, *, degrees: bool = False) -> np.ndarray:
 
 def translation2d(tx: float, ty: float) -> np.ndarray:
     """The 3x3 homogeneous translation ``[[1, 0, tx], [0, 1, ty], [0, 0, 1]]`` (section B)."""
-    t = as_float_array([tx, ty], "translation")
+    t = np.array([as_scalar(tx, "translation tx"), as_scalar(ty, "translation ty")])
     out = np.eye(3)
     out[:2, 2] = t
     return out
@@ -205,6 +216,7 @@ def matrix_from_axis_angle(axis, angle, *, degrees: bool = False,
     """
     n = _unit_axis(axis)
     t = _angles(angle, degrees)
+    broadcast(("axis", n.shape[:-1]), ("angle", t.shape))
     c, s = np.cos(t)[..., None, None], np.sin(t)[..., None, None]
     K = skew(n)
     eye = np.eye(3)
@@ -370,3 +382,5 @@ def _named(values, name: str) -> np.ndarray:
         raise InvalidInputError(f"{name} must have shape (..., 3); got {a.shape}", field=name)
     return a
 
+
+check_module_options(globals(), __all__)

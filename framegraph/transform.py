@@ -34,7 +34,15 @@ from ._kernels import to_matrix as _to_matrix
 from ._kinds import _SPATIAL, TransformKind, _parse_kind, _similarity_scale, _verify
 from ._kinds import infer_kind as infer_kind
 from ._scalar import invert_flat, orth_residual
-from ._validation import DEFAULT_ATOL, as_batch, as_float_array, as_scalar, readonly
+from ._validation import (
+    DEFAULT_ATOL,
+    as_batch,
+    as_float_array,
+    as_scalar,
+    as_tolerance,
+    check_class_options,
+    readonly,
+)
 from ._validation import check_unit_quat as _check_unit
 from .errors import InvalidInputError, InvalidTransformError, NotInvertibleError
 from .homogeneous import _dehomogenize
@@ -74,6 +82,7 @@ def _renormalize(m: np.ndarray) -> float:
     return orth_residual(m[:3].ravel().tolist())
 
 
+@check_class_options
 class Transform:
     """An immutable homogeneous transform ``T_a_b`` and its :class:`TransformKind`.
 
@@ -112,6 +121,7 @@ class Transform:
                 f"matrix must have shape (4, 4) (spatial) or (3, 4) (projection); got shape "
                 f"{m.shape}", field="matrix", shape=list(m.shape))
         declared = _parse_kind(kind)
+        atol = as_tolerance(atol)
         if declared is None:
             declared = infer_kind(m, atol)
         else:
@@ -230,6 +240,10 @@ class Transform:
                         scale: float = 1.0, kind=None) -> Transform:
         """A rotation of ``angle`` about ``axis`` (non-zero, normalised here)."""
         ang = as_scalar(angle, "angle")
+        axis = as_float_array(axis, "axis")
+        if axis.shape != (3,):
+            raise InvalidInputError(f"axis must have shape (3,); got {axis.shape}",
+                                    field="axis")
         return cls._compose_parts(matrix_from_axis_angle(axis, ang, degrees=degrees),
                                   translation, scale, kind)
 
@@ -254,7 +268,7 @@ class Transform:
         """Scaling ``diag(sx, sy, sz, 1)`` (section J): a similarity only when uniform."""
         sy = sx if sy is None else sy
         sz = sx if sz is None else sz
-        s = as_float_array([sx, sy, sz], "scale")
+        s = [as_scalar(sx, "scale sx"), as_scalar(sy, "scale sy"), as_scalar(sz, "scale sz")]
         m = np.diag([*s, 1.0])
         return cls(m)
 
