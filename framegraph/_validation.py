@@ -13,7 +13,7 @@ import inspect
 import numpy as np
 
 from ._kernels import orth_det
-from .errors import InvalidInputError, InvalidTransformError
+from .errors import FrameGraphError, InvalidInputError, InvalidTransformError
 
 DEFAULT_ATOL = 1e-6
 """Default absolute tolerance for orthonormality, unit length and kind inference."""
@@ -117,6 +117,11 @@ def check_rotation(matrix, *, atol: float = DEFAULT_ATOL, name: str = "rotation"
     ...
     framegraph.errors.InvalidTransformError: rotation has determinant -1 (a reflection); ...
     """
+    if not isinstance(name, str):
+        raise InvalidInputError(f"name must be a string; got {_describe(name)}", field="name")
+    if not (isinstance(error, type) and issubclass(error, FrameGraphError)):
+        raise InvalidInputError(f"error must be a FrameGraphError subclass; got "
+                                f"{_describe(error)}", field="error")
     R = as_float_array(matrix, name, last_dims=(3, 3), error=error)
     orth, det = orth_det(R)
     if np.any(orth > atol):
@@ -242,9 +247,9 @@ def checked_options(fn):
         if kwargs:
             for key, value in kwargs.items():
                 if key in _FLAGS:
-                    as_flag(value, key)
+                    kwargs[key] = as_flag(value, key)
                 elif key in _TOLERANCES:
-                    as_tolerance(value, key)
+                    kwargs[key] = as_tolerance(value, key)
                 elif key in _CHOICES and not isinstance(value, str):
                     raise InvalidInputError(f"{key} must be a string; got {_describe(value)}",
                                             field=key)
