@@ -1,10 +1,11 @@
 """Build script for the optional C speedups (everything else is in pyproject.toml).
 
-``framegraph._speedups`` is the quaternion path evaluator in C. It is optional: without
-a C compiler the build skips it and framegraph runs the same float math in Python
+``framegraph._speedups`` is the quaternion path evaluator in C, ``framegraph._ckernels``
+the one-pass point transform of ``Transform.apply``. Both are optional: without a C
+compiler the build skips them and framegraph runs the same math in Python/numpy
 (``framegraph.speedups_enabled()`` says which). A failed compile does not fail the
 install, but it is said: ``pip install -v`` shows a line starting with
-``WARNING: framegraph._speedups was not built``.
+``WARNING: framegraph._speedups was not built`` (or ``framegraph._ckernels``).
 """
 
 import sys
@@ -31,16 +32,18 @@ class OptionalBuildExt(build_ext):
         except Exception as exc:  # a compile or link error
             if not getattr(ext, "optional", False):
                 raise
-            _warn(exc)
+            _warn(exc, ext.name)
 
 
-def _warn(exc: BaseException) -> None:
-    line = (f"WARNING: framegraph._speedups was not built ({type(exc).__name__}: {exc}); "
-            "framegraph will run its pure-Python evaluator (same results, slower). "
+def _warn(exc: BaseException, name: str = "framegraph._speedups") -> None:
+    line = (f"WARNING: {name} was not built ({type(exc).__name__}: {exc}); framegraph "
+            "will run the same math in Python/numpy (same results, slower). "
             "framegraph.speedups_enabled() returns False.")
     print(line, file=sys.stderr, flush=True)
 
 
 setup(ext_modules=[Extension("framegraph._speedups", ["framegraph/_speedups.c"],
+                             extra_compile_args=flags, optional=True),
+                   Extension("framegraph._ckernels", ["framegraph/_ckernels.c"],
                              extra_compile_args=flags, optional=True)],
       cmdclass={"build_ext": OptionalBuildExt})

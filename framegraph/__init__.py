@@ -163,11 +163,12 @@ __all__ += ["Client", "AsyncClient", "speedups_enabled"]
 
 
 def speedups_enabled() -> bool:
-    """Whether the optional C evaluator ``framegraph._speedups`` was built and imports.
+    """Whether the optional C modules were built and import: ``framegraph._speedups`` (the
+    path evaluator) and ``framegraph._ckernels`` (``Transform.apply``'s one-pass loop).
 
-    Without it (no C compiler at install time: ``pip install -v`` then prints a line
-    ``WARNING: framegraph._speedups was not built``) framegraph runs the same float
-    math in Python, with the same results, more slowly.
+    Without them (no C compiler at install time: ``pip install -v`` then prints a line
+    ``WARNING: framegraph._speedups was not built``) framegraph runs the same math in
+    Python and numpy, with the same results, more slowly.
 
     Examples
     --------
@@ -176,7 +177,7 @@ def speedups_enabled() -> bool:
     True
     """
     try:
-        from . import _speedups  # noqa: F401
+        from . import _ckernels, _speedups  # noqa: F401
     except ImportError:
         return False
     return True

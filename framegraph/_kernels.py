@@ -17,6 +17,11 @@ import numpy as np
 from . import _scalar
 from .errors import InvalidInputError
 
+try:  # optional C build of apply_affine's loop (framegraph/_ckernels.c)
+    from ._ckernels import apply_affine as _c_apply_affine
+except ImportError:  # pragma: no cover - built without a C compiler
+    _c_apply_affine = None
+
 BLOCK = 8192  # rows per block: the temporaries of a kernel stay in cache
 
 
@@ -61,6 +66,31 @@ def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     w = q[..., 3:4]
     t = 2.0 * np.cross(u, v)
     return v + w * t + np.cross(u, t)
+
+
+def apply_affine(m: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, bool | None]:
+    """``(p @ A.T + t, finite)`` for points ``p (N, 3)`` and ``m``'s top rows ``[A | t]``
+    (a 4x4 or a 3x4 matrix).
+
+    One pass over memory in C (``framegraph._ckernels``: each point read once, each
+    result written once, at the speed of a copy) when it was built, which also says
+    whether every coordinate of ``p`` was finite (``finite``); otherwise
+    :func:`apply_affine_numpy`, with ``finite`` None (not checked). The result is a new
+    ``(N, 3)`` array.
+    """
+    if _c_apply_affine is None:
+        return apply_affine_numpy(m, p), None
+    out = np.empty(p.shape)
+    finite = _c_apply_affine(np.ascontiguousarray(m[:3]), np.ascontiguousarray(p), out)
+    return out, finite
+
+
+def apply_affine_numpy(m: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """:func:`apply_affine` in numpy: ``A p^T`` as one BLAS product, ``+= t`` on its
+    contiguous rows, the transpose returned (two passes over memory)."""
+    out = m[:3, :3] @ p.T
+    out += m[:3, 3:4]
+    return out.T
 
 
 # --------------------------------------------------------------------------- quaternion -> matrix

@@ -71,14 +71,14 @@ def _all_finite(arr: np.ndarray) -> bool:
 
 
 def as_batch(value, name: str, width: int | tuple[int, ...], *,
-             error=InvalidInputError) -> tuple[np.ndarray, bool]:
+             error=InvalidInputError, finite: bool = True) -> tuple[np.ndarray, bool]:
     """Accept one row ``(width,)`` or a batch ``(N, width)``; return ``(batch, was_single)``.
 
     ``width`` may be a tuple of accepted widths (e.g. ``(3, 4)`` for points or
-    homogeneous points).
+    homogeneous points). ``finite=False`` leaves the finiteness check to the caller.
     """
     widths = (width,) if isinstance(width, int) else tuple(width)
-    arr = as_float_array(value, name, error=error)
+    arr = as_float_array(value, name, error=error, finite=finite)
     single = arr.ndim == 1
     batch = arr[None, :] if single else arr
     if batch.ndim != 2 or batch.shape[1] not in widths:

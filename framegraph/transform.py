@@ -27,9 +27,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._kernels import apply_affine, orthonormalize
 from ._kernels import canonical as _canonical
 from ._kernels import from_matrix as _from_matrix
-from ._kernels import orthonormalize
 from ._kernels import to_matrix as _to_matrix
 from ._kinds import _SPATIAL, TransformKind, _parse_kind, _similarity_scale, _verify
 from ._kinds import infer_kind as infer_kind
@@ -466,21 +466,22 @@ class Transform:
             ``(N, 3)`` input the result is divided by ``h``). For a projection, homogeneous
             pixels ``[u, v, s]`` of shape ``(N, 3)``; see :meth:`project`.
         """
-        p, single = as_batch(points, "points", (3, 4))
-        out = self._apply(p)
+        # the finiteness of (N, 3) points is checked in the same pass as the product
+        p, single = as_batch(points, "points", (3, 4), finite=False)
+        out = self._apply(p, "points")
         return out[0] if single else out
 
-    def _apply(self, p: np.ndarray) -> np.ndarray:
+    def _apply(self, p: np.ndarray, name: str | None = None) -> np.ndarray:
+        """``apply`` on a trusted float ``(N, 3|4)`` array; with ``name``, a non-finite
+        coordinate of ``p`` is the error that names it."""
         m, k = self._matrix, self._kind
         if p.shape[1] == 4:
+            if name is not None:
+                as_float_array(p, name)
             return (m @ p.T).T
-        if k is TransformKind.PROJECTION:
-            out = m[:, :3] @ p.T       # (3, N): one BLAS product, then contiguous row adds
-            out += m[:, 3:4]
-            return out.T
-        out = (m[:3, :3] @ p.T)        # A p + t computed as columns: ~3x faster than
-        out += m[:3, 3:4]              # p @ A.T + t, whose add broadcasts 3 values a row
-        out = out.T
+        out, finite = apply_affine(m, p)  # A p + t in one pass (also [A | b], projections)
+        if name is not None and not finite:
+            as_float_array(p, name)  # None (unchecked) or False: raises, naming the entry
         if k is TransformKind.PROJECTIVE:
             h = p @ m[3, :3] + m[3, 3]
             out = _dehomogenize(np.concatenate([out, h[:, None]], axis=1), "transformed points")

@@ -52,6 +52,7 @@ def test_errors_share_one_base_and_keep_builtin_bases():
 
 def test_speedups_enabled_says_whether_the_c_module_imports():
     try:
+        import framegraph._ckernels  # noqa: F401
         import framegraph._speedups  # noqa: F401
     except ImportError:
         built = False

@@ -18,7 +18,8 @@ def test_a_failed_compile_prints_a_warning_and_the_build_still_succeeds(tmp_path
         cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert "WARNING: framegraph._speedups was not built" in proc.stderr
-    assert not list((tmp_path / "lib").rglob("_speedups*.so"))
+    assert "WARNING: framegraph._ckernels was not built" in proc.stderr
+    assert not list((tmp_path / "lib").rglob("*.so"))
 
 
 def test_a_working_compiler_builds_the_extension_without_the_warning(tmp_path):
@@ -35,3 +36,4 @@ def test_a_working_compiler_builds_the_extension_without_the_warning(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert "was not built" not in proc.stderr
     assert list((tmp_path / "lib").rglob("_speedups*.so"))
+    assert list((tmp_path / "lib").rglob("_ckernels*.so"))

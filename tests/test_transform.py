@@ -590,3 +590,34 @@ def test_renormalisation_keeps_a_clean_product_unchanged():
     B = Transform.from_rpy([-0.5, 0.4, 0.2], translation=[-1, 0, 2])
     assert np.array_equal((A @ B).matrix, A.matrix @ B.matrix)  # few products: no rewrite
     assert A._orthonormal() is A
+
+
+# --------------------------------------------------------------------------- apply's one pass
+@given(invertible_transforms(), point_batches(bound=1e3, max_rows=40))
+def test_the_one_pass_apply_matches_the_numpy_kernel(T, p):
+    from framegraph import _kernels
+
+    out, finite = _kernels.apply_affine(T.matrix, p)
+    ref = _kernels.apply_affine_numpy(T.matrix, p)
+    assert out.shape == p.shape and finite in (True, None)
+    scale = 1.0 + np.abs(T.matrix).max() * (1.0 + np.abs(p).max())
+    assert np.abs(out - ref).max(initial=0.0) <= 1e-13 * scale
+    if T.kind is not K.PROJECTIVE:
+        assert_close(T.apply(p), ref, atol=1e-13 * scale)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+@pytest.mark.parametrize("n", [1, 7, 5000])
+def test_apply_names_a_non_finite_point_found_in_the_same_pass(bad, n):
+    from framegraph import _kernels
+
+    p = np.random.default_rng(n).normal(size=(n, 3))
+    k = n // 2
+    p[k, 2] = bad
+    T = Transform.from_rpy([0.1, 0.2, 0.3], translation=[1, 2, 3])
+    with pytest.raises(InvalidInputError, match=rf"points must contain only finite.*\({k}, 2\)"):
+        T.apply(p)
+    if _kernels._c_apply_affine is not None:
+        assert _kernels.apply_affine(T.matrix, p)[1] is False
+        p[k, 2] = 1e308  # huge but finite: no error (the result may overflow, as numpy's)
+        assert _kernels.apply_affine(T.matrix, p)[1] is True
