@@ -8,8 +8,11 @@ Run from the repository root::
 For each operation the table prints the median wall time (``time.perf_counter``, one
 warm-up run first, runs interleaved) of framegraph and of each reference, and the ratio
 ``framegraph / reference`` (below 1 means framegraph is faster). Targets: within 1.3x
-of plain numpy, no slower than scipy. Every pair is first checked to compute the same
-numbers, so the timings compare equal work.
+of plain numpy, no slower than scipy, ``Transform.apply`` within 1.5x of a plain copy
+of the same bytes (``pts.copy()``: the floor for any function that reads N points and
+writes N new ones). Every other pair is first checked to compute the same numbers, so
+the timings compare equal work. The machine may be shared: read the medians with that
+in mind, and prefer a run with ``--repeat 15`` or more.
 """
 
 from __future__ import annotations
@@ -31,10 +34,12 @@ import framegraph as fg  # noqa: E402
 
 NUMPY_TARGET = 1.3
 SCIPY_TARGET = 1.0
+COPY_TARGET = 1.5  # issue 10: 10^6 points by one rigid transform within 1.5x of a copy
 
 
-def median_times(fns, repeat: int) -> list[float]:
-    """Median seconds of ``repeat`` calls of each of ``fns``, after one warm-up call each.
+def median_times(fns, repeat: int, stat=statistics.median) -> list[float]:
+    """Median (or ``stat``) seconds of ``repeat`` calls of each of ``fns``, after one
+    warm-up call each.
 
     The calls are interleaved (round 1 of every function, then round 2...), so a load
     change on a shared machine hits framegraph and its references alike.
@@ -47,7 +52,7 @@ def median_times(fns, repeat: int) -> list[float]:
             t0 = time.perf_counter()
             fn()
             acc.append(time.perf_counter() - t0)
-    return [statistics.median(acc) for acc in times]
+    return [stat(acc) for acc in times]
 
 
 def same_rotation(q1: np.ndarray, q2: np.ndarray) -> bool:
@@ -72,7 +77,8 @@ def cases(n: int, rng: np.random.Generator):
 
     yield ("Transform.apply, rigid, (N, 3) points",
            lambda: T.apply(pts),
-           [("numpy  pts @ R.T + t", lambda: pts @ R.T + t, NUMPY_TARGET),
+           [("copy   pts.copy() (same bytes)", lambda: pts.copy(), COPY_TARGET),
+            ("numpy  pts @ R.T + t", lambda: pts @ R.T + t, NUMPY_TARGET),
             ("scipy  Rotation.apply(pts) + t", lambda: sR.apply(pts) + t, SCIPY_TARGET)],
            lambda a, b: np.allclose(a, b, rtol=0, atol=1e-12))
     yield ("matrix_from_quat, (N, 4) -> (N, 3, 3)",
@@ -105,13 +111,19 @@ def main(argv=None) -> int:
     ap.add_argument("--n", type=int, default=10**6, help="items per operation (10**6)")
     ap.add_argument("--repeat", type=int, default=7, help="timed runs per function (7)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--stat", choices=("median", "min"), default="median",
+                    help="statistic of the timed runs (min: least disturbed by other load)")
+    ap.add_argument("--only", default=None,
+                    help="run only the operations whose name contains this text")
     args = ap.parse_args(argv)
 
-    print(f"framegraph {fg.__version__} core bench: N = {args.n:,}, median of "
+    stat = statistics.median if args.stat == "median" else min
+    print(f"framegraph {fg.__version__} core bench: N = {args.n:,}, {args.stat} of "
           f"{args.repeat} runs (time.perf_counter, 1 warm-up, interleaved)")
     print(f"python {sys.version.split()[0]}, numpy {np.__version__}, scipy "
           f"{scipy.__version__}, OPENBLAS_CORETYPE={os.environ.get('OPENBLAS_CORETYPE', '(unset)')}"
-          f", {os.cpu_count()} CPUs")
+          f", OPENBLAS_L2_SIZE={os.environ.get('OPENBLAS_L2_SIZE', '(unset)')}, "
+          f"{os.cpu_count()} CPUs, C speedups {'on' if fg.speedups_enabled() else 'off'}")
     print("ratio = framegraph time / reference time (< 1: framegraph faster)\n")
 
     header = (f"{'operation':<40} {'framegraph':>12}  {'reference':<34} {'time':>12} "
@@ -120,11 +132,15 @@ def main(argv=None) -> int:
     print("-" * len(header))
     misses = []
     for op, fg_fn, refs, same in cases(args.n, np.random.default_rng(args.seed)):
+        if args.only and args.only not in op:
+            continue
         ours = fg_fn()
         for name, ref_fn, _ in refs:
+            if name.startswith("copy"):  # a speed reference only: not the same numbers
+                continue
             if not same(ours, ref_fn()):
                 raise SystemExit(f"{op}: framegraph and {name!r} disagree; not timing")
-        t_fg, *t_refs = median_times([fg_fn] + [r[1] for r in refs], args.repeat)
+        t_fg, *t_refs = median_times([fg_fn] + [r[1] for r in refs], args.repeat, stat)
         for i, ((name, _, target), t_ref) in enumerate(zip(refs, t_refs, strict=True)):
             ratio = t_fg / t_ref
             if target is None:
