@@ -6,11 +6,12 @@ See :mod:`framegraph.transform` for the table of kinds. (Public as
 
 from __future__ import annotations
 
+import math
 from enum import StrEnum
 
 import numpy as np
 
-from ._kernels import orth_det
+from ._scalar import orth_max_det
 from ._validation import DEFAULT_ATOL
 from .errors import InvalidTransformError
 
@@ -58,13 +59,15 @@ def _similarity_scale(A: np.ndarray) -> float:
 def _residuals(M: np.ndarray) -> dict[str, float]:
     """The numbers kind inference and verification look at: the last row's distance from
     ``0 0 0 1``, ``det A``, ``max |A^T A - I|``, ``s = cbrt(det A)`` and
-    ``max |(A/s)^T (A/s) - I|`` (the kernel ``_kernels.orth_det``)."""
-    A = M[:3, :3]
-    last = float(np.max(np.abs(M[3] - [0.0, 0.0, 0.0, 1.0])))
-    orth, det = orth_det(A)
-    orth, det = float(orth), float(det)
-    s = float(np.cbrt(det))
-    sim = float(orth_det(A / s)[0]) if s != 0 else float("inf")
+    ``max |(A/s)^T (A/s) - I|``, on floats (:func:`framegraph._scalar.orth_max_det`; a
+    few microseconds, where numpy's 3x3 calls cost tens)."""
+    (a0, a1, a2, _), (a3, a4, a5, _), (a6, a7, a8, _), last_row = M.tolist()
+    x, y, z, w = last_row
+    last = max(abs(x), abs(y), abs(z), abs(w - 1.0))
+    f = (a0, a1, a2, a3, a4, a5, a6, a7, a8)
+    orth, det = orth_max_det(f)
+    s = math.cbrt(det)
+    sim = orth_max_det(tuple(v / s for v in f))[0] if s != 0 else math.inf
     return {"last_row": last, "det": det, "orth": orth, "scale": s, "sim": sim}
 
 

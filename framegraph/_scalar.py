@@ -31,7 +31,7 @@ __all__ = [
     "NLERP_ABOVE", "quat_from_rows", "quat_from_flat", "canonical", "quat_to_flat9",
     "qts_to_flat12", "invert_flat", "compose_flat", "slerp", "slerp_constants",
     "slerp_at", "interpolate_qts_flat", "invert_qts", "compose_qts", "rpy_from_quat",
-    "rpy_from_flat", "orth_residual",
+    "rpy_from_flat", "orth_residual", "orth_max_det",
 ]
 
 _sin, _acos, _sqrt, _cbrt = math.sin, math.acos, math.sqrt, math.cbrt
@@ -163,6 +163,18 @@ def compose_flat(a, b) -> tuple[float, ...]:
             a4 * b2 + a5 * b6 + a6 * b10, a4 * b3 + a5 * b7 + a6 * b11 + a7,
             a8 * b0 + a9 * b4 + a10 * b8, a8 * b1 + a9 * b5 + a10 * b9,
             a8 * b2 + a9 * b6 + a10 * b10, a8 * b3 + a9 * b7 + a10 * b11 + a11)
+
+
+def orth_max_det(f) -> tuple[float, float]:
+    """``(max |R^T R - I|, det R)`` of a ``flat9`` block: the largest entry of the Gram
+    residual (as the batch kernel ``_kernels.orth_det``) and the determinant expanded
+    along the first row."""
+    a, b, c, d, e, g, h, i, j = f
+    res = max(abs(a * a + d * d + h * h - 1.0), abs(b * b + e * e + i * i - 1.0),
+              abs(c * c + g * g + j * j - 1.0), abs(a * b + d * e + h * i),
+              abs(a * c + d * g + h * j), abs(b * c + e * g + i * j))
+    det = a * (e * j - g * i) - b * (d * j - g * h) + c * (d * i - e * h)
+    return res, det
 
 
 def orth_residual(f) -> float:

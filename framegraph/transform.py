@@ -25,15 +25,16 @@ a spatial transform is a projection.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ._kernels import apply_affine, orthonormalize
 from ._kernels import canonical as _canonical
 from ._kernels import from_matrix as _from_matrix
-from ._kernels import to_matrix as _to_matrix
 from ._kinds import _SPATIAL, TransformKind, _parse_kind, _similarity_scale, _verify
 from ._kinds import infer_kind as infer_kind
-from ._scalar import invert_flat, orth_residual
+from ._scalar import invert_flat, orth_residual, quat_to_flat9
 from ._validation import (
     DEFAULT_ATOL,
     as_batch,
@@ -211,8 +212,14 @@ class Transform:
                                         field="quaternion")
             if scalar_first:
                 q = q[[1, 2, 3, 0]]
-        _check_unit(q, unit_atol)
-        return cls._compose_parts(_to_matrix(q / np.linalg.norm(q)), translation, scale, kind)
+        x, y, z, w = q.tolist()
+        n = math.sqrt(x * x + y * y + z * z + w * w)
+        if not abs(n - 1.0) <= unit_atol:
+            _check_unit(q, unit_atol)  # raises, naming the norm
+        if n == 0.0:
+            raise InvalidInputError("the zero quaternion is no rotation", field="quaternion")
+        R = np.array(quat_to_flat9(x / n, y / n, z / n, w / n)).reshape(3, 3)
+        return cls._compose_parts(R, translation, scale, kind)
 
     @classmethod
     def from_rpy(cls, rpy, translation=None, *, degrees: bool = False, scale: float = 1.0,
