@@ -12,10 +12,14 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation, Slerp
 from strategies import floats, rotation_matrices, translations, unit_quaternions
 
-from framegraph import Transform, _kernels, _scalar, euler_from_quat
+from framegraph import Transform, TransformKind, _kernels, _scalar, euler_from_quat
 from framegraph import history as history_module
 
-_plan = pytest.importorskip("framegraph._plan")
+try:  # the resolver's module before and after issue 10's rebuild
+    from framegraph import _plan as _resolver_module
+except ImportError:  # pragma: no cover - after the rebuild
+    from framegraph import _evaluate as _resolver_module
+
 
 
 def _flat12(R, t, s=1.0):
@@ -42,6 +46,9 @@ def test_qts_to_flat12_is_s_r_t(q, t, s):
     assert np.allclose(f, ref, rtol=0, atol=1e-14 * s)
     assert _scalar.qts_to_flat12(*q.tolist(), 0.0, 0.0, 0.0, 1.0)[:3] == \
         _scalar.quat_to_flat9(*q.tolist())[:3]
+    old = getattr(history_module, "qts_matrix", None)  # history's 4x4 form, if it has one
+    if old is not None:
+        assert tuple(old(*q.tolist(), *t.tolist(), s)[:3].ravel().tolist()) == f
 
 
 @given(rotation_matrices())
@@ -65,8 +72,8 @@ def test_invert_flat_is_the_inverse_and_plans_arithmetic(R, t, s):
     for sim, f in ((False, _flat12(R, t)), (True, _flat12(R, t, s))):
         inv = _scalar.invert_flat(f, similarity=sim)
         assert np.allclose(_mat(inv) @ _mat(f), np.eye(4), rtol=0, atol=1e-12)
-        kind = _plan.TransformKind.SIMILARITY if sim else _plan.TransformKind.RIGID
-        old = getattr(_plan, "invert_flat", None)
+        kind = TransformKind.SIMILARITY if sim else TransformKind.RIGID
+        old = getattr(_resolver_module, "invert_flat", None)
         if old is not None and old is not _scalar.invert_flat:
             assert old(f, kind)[0] == inv  # the same floats, bit for bit
 
@@ -113,6 +120,9 @@ def test_interpolation_is_historys_bit_for_bit(qa, ta, sa, qb, tb, sb, u):
     pa = (tuple(qa.tolist()), tuple(ta.tolist()), sa)
     pb = (tuple(qb.tolist()), tuple(tb.tolist()), sb)
     f = _scalar.interpolate_qts_flat(pa, pb, u)
+    R = Slerp([0.0, 1.0], Rotation.from_quat([qa, qb]))(u).as_matrix()
+    s = sa + u * (sb - sa)
+    assert np.allclose(f, _flat12(R, ta + u * (tb - ta), s), rtol=0, atol=1e-9)
     old = getattr(history_module, "_interpolate_rigid_flat", None)
     if old is not None and old is not _scalar.interpolate_qts_flat:
         assert old(pa, pb, u) == f
