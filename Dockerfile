@@ -13,8 +13,9 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1
 
 # The README's install, in a virtualenv of its own: a venv, then pip install of the project.
-# A C compiler for that one step builds the optional speedups (framegraph/_speedups.c,
-# as on a developer machine and in CI) and leaves the image again with the apt lists.
+# A C compiler for that one step builds the optional speedups (framegraph/_speedups.c and
+# framegraph/_ckernels.c, as on a developer machine and in CI) and leaves the image again
+# with the apt lists.
 RUN python -m venv /opt/venv
 ENV PATH="/opt/venv/bin:$PATH"
 WORKDIR /src
@@ -22,7 +23,7 @@ COPY . .
 RUN apt-get update \
     && apt-get install -y --no-install-recommends gcc libc6-dev \
     && pip install . \
-    && python -c "import framegraph._speedups" \
+    && python -c "import framegraph._speedups, framegraph._ckernels" \
     && apt-get purge -y --auto-remove gcc libc6-dev \
     && rm -rf /var/lib/apt/lists/*
 
