@@ -157,9 +157,10 @@ __all__ += [
     "Projection",
     "Rays",
     "PlaneHits",
+    "speedups_enabled",
 ]
 
-__all__ += ["Client", "AsyncClient", "speedups_enabled"]
+__all__ += ["Client", "AsyncClient"]
 
 
 def speedups_enabled() -> bool:
