@@ -25,7 +25,8 @@ import framegraph as fg
 from framegraph import FrameGraphError
 
 VALUE_MODULES = {"framegraph.quaternion", "framegraph.rotations", "framegraph.homogeneous",
-                 "framegraph._validation", "framegraph._kernels", "framegraph._scalar"}
+                 "framegraph._validation", "framegraph._kernels", "framegraph._scalar",
+                 "framegraph._quat_batch"}
 
 BAD = [
     None, "abc", "", "xyz", "XYZ", "xxy", b"xyz", object(), {"a": 1}, 1 + 2j, True, -1, 0,

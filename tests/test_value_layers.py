@@ -1,7 +1,7 @@
 """The value layer's modules import downwards only (no cycles), checked on the source.
 
-Order, lowest first: errors < _scalar < _kernels < _validation < _kinds < rotations <
-quaternion < homogeneous < transform < camera, wire. Imports inside functions count
+Order, lowest first: errors < _scalar < _kernels < _validation < _kinds < _quat_batch <
+rotations < quaternion < homogeneous < transform < camera, wire. Imports inside functions count
 too (a lazy import is still a cycle).
 """
 
@@ -12,8 +12,8 @@ from pathlib import Path
 
 PKG = Path(__file__).resolve().parents[1] / "framegraph"
 
-LAYERS = ["errors", "_scalar", "_kernels", "_validation", "_kinds", "rotations",
-          "quaternion", "homogeneous", "transform", "camera", "wire"]
+LAYERS = ["errors", "_scalar", "_kernels", "_validation", "_kinds", "_quat_batch",
+          "rotations", "quaternion", "homogeneous", "transform", "camera", "wire"]
 
 
 def _package_imports(module: str) -> set[str]:
