@@ -22,7 +22,10 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
 ARG UID=10001
 ARG GID=10001
 
-# The README's install, in a virtualenv of its own.
+# The README's install, in a virtualenv of its own: a venv, then pip install of the project.
+# A C compiler for that one step builds the optional speedups (framegraph/_speedups.c and
+# framegraph/_ckernels.c, as on a developer machine and in CI) and leaves the image again
+# with the apt lists.
 RUN python -m venv /opt/venv
 ENV PATH="/opt/venv/bin:$PATH"
 WORKDIR /src
@@ -39,7 +42,7 @@ COPY . .
 RUN apt-get update \
     && apt-get install -y --no-install-recommends gcc libc6-dev \
     && pip install -c constraints.txt . \
-    && python -c "import framegraph._speedups" \
+    && python -c "import framegraph._speedups, framegraph._ckernels" \
     && apt-get purge -y --auto-remove gcc libc6-dev \
     && rm -rf /var/lib/apt/lists/*
 

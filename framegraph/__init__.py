@@ -153,7 +153,6 @@ __all__ = [
     "ServiceUnavailableError",
 ]
 
-from ._evaluate import speedups_enabled  # noqa: E402
 from .camera import PlaneHits, Projection, Rays  # noqa: E402
 from .consistency import LoopReport  # noqa: E402
 from .graph import FrameGraph  # noqa: E402
@@ -174,6 +173,27 @@ __all__ += [
 ]
 
 __all__ += ["Client", "AsyncClient"]
+
+
+def speedups_enabled() -> bool:
+    """Whether the optional C modules were built and import: ``framegraph._speedups`` (the
+    path evaluator) and ``framegraph._ckernels`` (``Transform.apply``'s one-pass loop).
+
+    Without them (no C compiler at install time: ``pip install -v`` then prints a line
+    ``WARNING: framegraph._speedups was not built``) framegraph runs the same math in
+    Python and numpy, with the same results, more slowly.
+
+    Examples
+    --------
+    >>> import framegraph
+    >>> framegraph.speedups_enabled() in (True, False)
+    True
+    """
+    try:
+        from . import _ckernels, _speedups  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
 
 def __getattr__(name: str):

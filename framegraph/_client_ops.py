@@ -21,6 +21,7 @@ from urllib.parse import quote
 import httpx
 import numpy as np
 
+from ._responses import json_of
 from ._robot_client import ROBOT_OPERATIONS, RobotOperations
 from ._validation import as_batch, as_scalar
 from ._writes import Item, parse_items
@@ -99,13 +100,7 @@ def _frame_path(prefix: str, name) -> str:
 
 
 # ============================================================================ answers
-def _json(resp: httpx.Response):
-    try:
-        return resp.json()
-    except ValueError:
-        raise ServiceUnavailableError(
-            f"{resp.request.url} answered HTTP {resp.status_code} with a body that is not "
-            "JSON: is this a framegraph service?", url=str(resp.request.url)) from None
+_json = json_of
 
 
 def _npy(resp: httpx.Response) -> np.ndarray:

@@ -13,6 +13,7 @@ import math
 from collections.abc import Mapping
 from urllib.parse import quote
 
+from ._responses import json_of
 from .errors import InvalidInputError
 from .transform import Transform
 from .urdf import read_urdf_text
@@ -66,10 +67,9 @@ def _stamp(stamp) -> dict:
 
 
 def _robot(resp):
-    from ._client_ops import _json
     from ._robot_wire import robot_from_wire
 
-    return robot_from_wire(_json(resp))
+    return robot_from_wire(json_of(resp))
 
 
 class RobotOperations:
@@ -106,19 +106,17 @@ class RobotOperations:
 
     def set_joint_states(self, positions: Mapping, stamp: float | None = None) -> list[str]:
         """Joints by prefixed name across every robot (a JointState); the robots moved."""
-        from ._client_ops import _json
 
         return self._send(self._request(
-            "PUT", "/joint_states", lambda r: list(_json(r)["robots"]), params=_stamp(stamp),
+            "PUT", "/joint_states", lambda r: list(json_of(r)["robots"]), params=_stamp(stamp),
             body=json.dumps(_joint_state(positions)).encode(), content_type="application/json"))
 
     def robots(self) -> list:
         """Every robot of the service (:class:`~framegraph.robots.RobotInfo`), by name."""
-        from ._client_ops import _json
         from ._robot_wire import robot_from_wire
 
         return self._send(self._request(
-            "GET", "/robots", lambda r: [robot_from_wire(d) for d in _json(r)["robots"]]))
+            "GET", "/robots", lambda r: [robot_from_wire(d) for d in json_of(r)["robots"]]))
 
     def robot(self, name: str):
         """One robot (:class:`~framegraph.errors.RobotNotFoundError` if unknown)."""

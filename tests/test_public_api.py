@@ -49,3 +49,14 @@ def test_errors_share_one_base_and_keep_builtin_bases():
     assert issubclass(framegraph.InvalidTransformError, ValueError)
     assert issubclass(framegraph.FrameNotFoundError, LookupError)
     assert issubclass(framegraph.ServiceUnavailableError, ConnectionError)
+
+
+def test_speedups_enabled_says_whether_the_c_module_imports():
+    try:
+        import framegraph._ckernels  # noqa: F401
+        import framegraph._speedups  # noqa: F401
+    except ImportError:
+        built = False
+    else:
+        built = True
+    assert framegraph.speedups_enabled() is built
