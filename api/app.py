@@ -15,8 +15,9 @@ from framegraph.store import open_store
 from .auth import OPEN_PATHS, AuthMiddleware
 from .errors import install_error_handlers
 from .limits import BodyLimitMiddleware
-from .routers import export, frames, geometry, health, lookup, ros, transforms
+from .routers import export, frames, geometry, health, lookup, ros, transforms, view
 from .settings import Settings
+from .ui import install_ui, ui_open_paths
 
 __all__ = ["create_app", "build_graph"]
 
@@ -68,18 +69,18 @@ def create_app(settings: Settings | None = None, *, graph: FrameGraph | None = N
             store.close()
 
     app = FastAPI(title="framegraph", version=framegraph.__version__, description=DESCRIPTION,
-                  lifespan=lifespan)
+                  lifespan=lifespan, docs_url=None, redoc_url=None)  # local assets: api/ui.py
     app.state.settings = settings
     app.state.graph = graph
     app.state.store = store
     install_error_handlers(app)
-    for r in (health, frames, transforms, lookup, geometry, ros, export):
+    for r in (health, frames, transforms, lookup, geometry, ros, export, view):
         app.include_router(r.router)
+    install_ui(app)
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
     # outside the body limit: a caller without the token learns nothing, not even the limit
-    docs = (app.docs_url, app.swagger_ui_oauth2_redirect_url if app.docs_url else None,
-            app.redoc_url, app.openapi_url)
-    app.add_middleware(AuthMiddleware, open_paths=OPEN_PATHS | {p for p in docs if p})
+    app.add_middleware(AuthMiddleware,
+                       open_paths=OPEN_PATHS | {app.openapi_url} | ui_open_paths())
     if settings.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins,
                            allow_methods=["*"], allow_headers=["*"])
