@@ -1,4 +1,4 @@
-"""The ``framegraph`` command line: serve, demo, lookup, tree, check, load, dump.
+"""The ``framegraph`` command line: serve, demo, lookup, tree, check, view-frames, load, dump.
 
 Every command prints one clear line and exits non-zero on error; ``--help`` works on
 each. Commands that talk to a running service take ``--url`` (default
@@ -161,6 +161,26 @@ def cmd_check(args) -> int:
               f"{r.rotation_error_deg:.6g} deg  {'ok' if ok else 'EXCEEDS TOLERANCE'}")
         worst = max(worst, 0 if ok else 1)
     return worst
+
+
+def cmd_view_frames(args) -> int:
+    from .view_frames import FORMATS, frames_dot, render_dot
+
+    fmt = args.format or Path(args.output).suffix.lstrip(".").lower()
+    if fmt not in (*FORMATS, "dot"):
+        raise InvalidInputError(f"cannot tell the picture format of {args.output!r}; name the "
+                                f"file .{', .'.join(FORMATS)} or .dot, or give --format")
+    if args.store:
+        graph, store = _local_graph(args.store)
+        store.close()
+        dot = frames_dot(graph)
+    else:
+        with _client(args) as c:
+            dot = frames_dot(c)
+    data = dot.encode() if fmt == "dot" else render_dot(dot, fmt)
+    Path(args.output).write_bytes(data)
+    print(f"wrote {args.output} ({fmt}, {len(data)} bytes)")
+    return 0
 
 
 # ----------------------------------------------------------------------------- load / dump
@@ -349,6 +369,19 @@ def build_parser() -> argparse.ArgumentParser:
                    help="tolerated rotation residual in degrees (default %(default)s)")
     _remote(p)
     p.set_defaults(func=cmd_check)
+
+    p = sub.add_parser("view-frames", help="draw the frame tree (svg, pdf, png; like ROS's "
+                       "view_frames)", description="Draw the frame tree top-down with Graphviz "
+                       "(Debian package graphviz), each edge labelled with its rate, newest "
+                       "stamp, age and buffer length; redundant edges dashed with their "
+                       "residual. A .dot output needs no Graphviz.")
+    p.add_argument("-o", "--output", default="frames.svg",
+                   help="file to write; its suffix picks the format (default %(default)s)")
+    p.add_argument("--format", choices=["svg", "pdf", "png", "dot"],
+                   help="picture format (default: from the output's suffix)")
+    p.add_argument("--store", help="read this store file instead of a running service")
+    _remote(p)
+    p.set_defaults(func=cmd_view_frames)
 
     p = sub.add_parser("load", help="load static frames from a calibration file (YAML/JSON)")
     p.add_argument("file")
