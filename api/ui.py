@@ -34,7 +34,7 @@ REDOC_URL = "/redoc"
 OAUTH2_REDIRECT_URL = "/docs/oauth2-redirect"
 _VENDOR = f"{STATIC_URL}/vendor"
 
-_IMPORTMAP = re.compile(r'<script type="importmap">(.*?)</script>', re.S)
+_INLINE_SCRIPT = re.compile(r"<script(?![^>]*\bsrc=)[^>]*>(.*?)</script>", re.S)
 
 
 def _static_files() -> list[str]:
@@ -48,17 +48,27 @@ def ui_open_paths() -> set[str]:
         f"{STATIC_URL}/{rel}" for rel in _static_files()}
 
 
-def _csp(page: str) -> str:
-    """A Content-Security-Policy letting the page reach only its own origin.
+def _csp(page: str, *, inline_styles: bool = False, workers: bool = False) -> str:
+    """A Content-Security-Policy letting ``page`` reach only its own origin.
 
-    The import map is inline, so it is allowed by its hash; nothing else inline runs.
+    Its inline scripts (the import map of ``/ui``, Swagger UI's start-up script) are
+    allowed by their hashes; nothing else inline runs. The documentation pages need
+    inline styles (their libraries inject them) and ReDoc a worker from a blob: URL;
+    ReDoc's footer logo from its CDN is refused, so the page calls no outside host.
     """
-    hashes = " ".join(
-        "'sha256-" + base64.b64encode(hashlib.sha256(m.encode()).digest()).decode() + "'"
-        for m in _IMPORTMAP.findall(page))
-    return (f"default-src 'self'; script-src 'self' {hashes}; style-src 'self'; "
-            "img-src 'self' data:; connect-src 'self'; object-src 'none'; base-uri 'none'; "
-            "frame-ancestors 'self'")
+    hashes = "".join(
+        " 'sha256-" + base64.b64encode(hashlib.sha256(m.encode()).digest()).decode() + "'"
+        for m in _INLINE_SCRIPT.findall(page) if m.strip())
+    style = "'self' 'unsafe-inline'" if inline_styles else "'self'"
+    worker = "; worker-src 'self' blob:" if workers else ""
+    return (f"default-src 'self'; script-src 'self'{hashes}; style-src {style}; "
+            "img-src 'self' data:; font-src 'self' data:; connect-src 'self'; "
+            f"object-src 'none'; base-uri 'none'; frame-ancestors 'self'{worker}")
+
+
+def _with_csp(response: HTMLResponse, **kw) -> HTMLResponse:
+    response.headers["Content-Security-Policy"] = _csp(response.body.decode(), **kw)
+    return response
 
 
 def _root_page(root: str) -> str:
@@ -92,24 +102,24 @@ def install_ui(app: FastAPI) -> None:
     @app.get(DOCS_URL, include_in_schema=False)
     async def swagger(request: Request) -> HTMLResponse:
         root = request.scope.get("root_path", "").rstrip("/")
-        return get_swagger_ui_html(
+        return _with_csp(get_swagger_ui_html(
             openapi_url=f"{root}{app.openapi_url}", title=f"{app.title} - Swagger UI",
             oauth2_redirect_url=f"{root}{OAUTH2_REDIRECT_URL}",
             swagger_js_url=f"{root}{_VENDOR}/swagger-ui/swagger-ui-bundle.js",
             swagger_css_url=f"{root}{_VENDOR}/swagger-ui/swagger-ui.css",
             swagger_favicon_url=f"{root}{_VENDOR}/swagger-ui/favicon-32x32.png",
             # no badge from the online validator: the page calls no outside host
-            swagger_ui_parameters={"validatorUrl": None})
+            swagger_ui_parameters={"validatorUrl": None}), inline_styles=True)
 
     @app.get(OAUTH2_REDIRECT_URL, include_in_schema=False)
     async def swagger_redirect() -> HTMLResponse:
-        return get_swagger_ui_oauth2_redirect_html()
+        return _with_csp(get_swagger_ui_oauth2_redirect_html())
 
     @app.get(REDOC_URL, include_in_schema=False)
     async def redoc(request: Request) -> HTMLResponse:
         root = request.scope.get("root_path", "").rstrip("/")
-        return get_redoc_html(
+        return _with_csp(get_redoc_html(
             openapi_url=f"{root}{app.openapi_url}", title=f"{app.title} - ReDoc",
             redoc_js_url=f"{root}{_VENDOR}/redoc/redoc.standalone.js",
             redoc_favicon_url=f"{root}{_VENDOR}/swagger-ui/favicon-32x32.png",
-            with_google_fonts=False)
+            with_google_fonts=False), inline_styles=True, workers=True)

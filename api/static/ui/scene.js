@@ -72,7 +72,8 @@ export class FrameView {
     this.scene.add(this.root);
     this.axisLength = 0.3;
     this.frames = new Map(); // name -> { group, sphere, label }
-    this.extras = [];        // lines, ghosts, frustums: rebuilt on every update
+    this.extras = new Map(); // lines, ghosts, frustums, residual labels (see _keep)
+    this.seen = new Set();
     this.positions = new Map();
     this.version = 0;
     this.raycaster = new THREE.Raycaster();
@@ -99,7 +100,7 @@ export class FrameView {
 
   _triad(length, opacity = 1) {
     const g = new THREE.Group();
-    const radius = length / 22;
+    const radius = length / 16;
     const transparent = opacity < 1;
     for (let i = 0; i < 3; i++) {
       const mat = new THREE.MeshBasicMaterial({ color: AXIS_COLORS[i], transparent, opacity });
@@ -143,40 +144,54 @@ export class FrameView {
     this.frames.delete(name);
   }
 
-  _clearExtras() {
-    for (const o of this.extras) {
+  // Objects kept across updates, keyed by what they show ("line:parent->child", ...);
+  // an update moves them in place and drops the keys it did not see, so labels stay in
+  // the page between updates.
+  _keep(key, make) {
+    let o = this.extras.get(key);
+    if (!o) {
+      o = make();
+      this.root.add(o);
+      this.extras.set(key, o);
+    }
+    this.seen.add(key);
+    return o;
+  }
+
+  _sweep() {
+    for (const [key, o] of this.extras) {
+      if (this.seen.has(key)) continue;
       dispose(o);
       this.root.remove(o);
+      this.extras.delete(key);
     }
-    this.extras = [];
   }
 
-  _add(obj) {
-    this.root.add(obj);
-    this.extras.push(obj);
-    return obj;
+  _segment(key, a, b, material) {
+    const line = this._keep(key, () => {
+      const geo = new THREE.BufferGeometry().setFromPoints([new THREE.Vector3(), new THREE.Vector3()]);
+      return new THREE.Line(geo, material());
+    });
+    const pos = line.geometry.attributes.position;
+    pos.setXYZ(0, ...a);
+    pos.setXYZ(1, ...b);
+    pos.needsUpdate = true;
+    line.geometry.computeBoundingSphere();
+    if (line.material.isLineDashedMaterial) line.computeLineDistances();
+    return line;
   }
 
-  _line(a, b, material) {
-    const geo = new THREE.BufferGeometry().setFromPoints([new THREE.Vector3(...a), new THREE.Vector3(...b)]);
-    const line = new THREE.Line(geo, material);
-    if (material.isLineDashedMaterial) line.computeLineDistances();
-    return this._add(line);
-  }
-
-  _frustum(imageName, P, T_fixed_camera) {
+  _frustumLines(P) {
     // P = [M | p4] maps camera coordinates to pixels; the centre is -M^-1 p4, the ray of
     // pixel (u, v) is M^-1 [u v 1]; the image is taken as 2 cx by 2 cy pixels
     const M = new THREE.Matrix3().set(...P[0].slice(0, 3), ...P[1].slice(0, 3), ...P[2].slice(0, 3));
-    if (Math.abs(M.determinant()) < 1e-12) return;
+    if (Math.abs(M.determinant()) < 1e-12) return null;
     const Minv = M.clone().invert();
     const p4 = new THREE.Vector3(P[0][3], P[1][3], P[2][3]);
     const C = p4.clone().applyMatrix3(Minv).negate();
     const axis = new THREE.Vector3(P[2][0], P[2][1], P[2][2]).normalize();
     const pp = C.clone().add(axis);
-    const h = [P[0][0] * pp.x + P[0][1] * pp.y + P[0][2] * pp.z + P[0][3],
-      P[1][0] * pp.x + P[1][1] * pp.y + P[1][2] * pp.z + P[1][3],
-      P[2][0] * pp.x + P[2][1] * pp.y + P[2][2] * pp.z + P[2][3]];
+    const h = [0, 1, 2].map((i) => P[i][0] * pp.x + P[i][1] * pp.y + P[i][2] * pp.z + P[i][3]);
     const cx = h[0] / h[2];
     const cy = h[1] / h[2];
     const depth = this.axisLength * 1.6;
@@ -188,15 +203,35 @@ export class FrameView {
     const pts = [];
     for (const c of corners) pts.push(C, c);
     for (let i = 0; i < 4; i++) pts.push(corners[i], corners[(i + 1) % 4]);
-    const group = new THREE.Group();
-    group.matrixAutoUpdate = false;
+    return { pts, top: corners[0].clone().add(corners[1]).multiplyScalar(0.5) };
+  }
+
+  _frustum(image, P, T_fixed_camera) {
+    const shape = JSON.stringify([P, this.axisLength]);
+    const group = this._keep(`frustum:${image}`, () => {
+      const g = new THREE.Group();
+      g.matrixAutoUpdate = false;
+      g.userData.label = label(image, "image");
+      g.add(g.userData.label);
+      return g;
+    });
+    if (group.userData.shape !== shape) {
+      group.userData.shape = shape;
+      if (group.userData.lines) {
+        dispose(group.userData.lines);
+        group.remove(group.userData.lines);
+        group.userData.lines = null;
+      }
+      const f = this._frustumLines(P);
+      if (f) {
+        group.userData.lines = new THREE.LineSegments(new THREE.BufferGeometry().setFromPoints(f.pts),
+          new THREE.LineBasicMaterial({ color: 0xc8a0f0 }));
+        group.add(group.userData.lines);
+        group.userData.label.position.copy(f.top);
+      }
+    }
     group.matrix.copy(toMatrix4(T_fixed_camera));
-    group.add(new THREE.LineSegments(new THREE.BufferGeometry().setFromPoints(pts),
-      new THREE.LineBasicMaterial({ color: 0xc8a0f0 })));
-    const lab = label(imageName, "image");
-    lab.position.copy(corners[0].clone().add(corners[1]).multiplyScalar(0.5));
-    group.add(lab);
-    this._add(group);
+    group.matrixWorldNeedsUpdate = true;
   }
 
   // Show the model as seen from `fixed`.
@@ -210,35 +245,44 @@ export class FrameView {
       f.group.matrixWorldNeedsUpdate = true;
       this.positions.set(name, origin(T));
     }
-    this._clearExtras();
-    const grey = new THREE.LineBasicMaterial({ color: 0x777785 });
+    this.seen = new Set();
     for (const [child, e] of model.treeParent) {
       if (poses.has(child) && poses.has(e.parent)) {
-        this._line(this.positions.get(e.parent), this.positions.get(child), grey);
+        this._segment(`tree:${e.parent}->${child}`, this.positions.get(e.parent),
+          this.positions.get(child), () => new THREE.LineBasicMaterial({ color: 0x777785 }));
       }
     }
     for (const e of model.redundant) {
       if (!poses.has(e.parent) || !poses.has(e.child) || e.matrix.length !== 4) continue;
+      const key = `${e.parent}->${e.child}`;
       const color = residualColor(e.residual);
-      const dashed = new THREE.LineDashedMaterial({ color, dashSize: this.axisLength / 6,
+      const dashed = () => new THREE.LineDashedMaterial({ color, dashSize: this.axisLength / 6,
         gapSize: this.axisLength / 8 });
       const ghostT = matmul(poses.get(e.parent), e.matrix); // where this edge puts the child
       const ghost = origin(ghostT);
-      this._line(this.positions.get(e.parent), ghost, dashed);
-      this._line(ghost, this.positions.get(e.child), dashed);
-      const g = this._triad(this.axisLength * 0.7, 0.45);
-      g.matrixAutoUpdate = false;
-      g.matrix.copy(toMatrix4(ghostT));
-      this._add(g);
-      const lab = label(`${e.parent} → ${e.child}: ${residualText(e.residual)}`, "residual");
-      lab.element.dataset.edge = `${e.parent}->${e.child}`;
       const a = this.positions.get(e.parent);
+      this._segment(`red1:${key}`, a, ghost, dashed).material.color.copy(color);
+      this._segment(`red2:${key}`, ghost, this.positions.get(e.child), dashed).material.color.copy(color);
+      const g = this._keep(`ghost:${key}`, () => {
+        const t = this._triad(this.axisLength * 0.7, 0.45);
+        t.matrixAutoUpdate = false;
+        return t;
+      });
+      g.matrix.copy(toMatrix4(ghostT));
+      g.matrixWorldNeedsUpdate = true;
+      const lab = this._keep(`label:${key}`, () => {
+        const l = label("", "residual");
+        l.element.dataset.edge = key;
+        return l;
+      });
+      const text = `${e.parent} → ${e.child}: ${residualText(e.residual)}`;
+      if (lab.element.textContent !== text) lab.element.textContent = text;
       lab.position.set((a[0] + ghost[0]) / 2, (a[1] + ghost[1]) / 2, (a[2] + ghost[2]) / 2);
-      this._add(lab);
     }
     for (const [image, e] of model.images) {
       if (poses.has(e.child)) this._frustum(image, e.matrix, poses.get(e.child));
     }
+    this._sweep();
     this.version += 1;
   }
 
@@ -261,11 +305,13 @@ export class FrameView {
     if (Math.abs(length - this.axisLength) > 1e-9) {
       this.axisLength = length;
       for (const name of [...this.frames.keys()]) this._dropFrame(name);
+      this.seen = new Set();
+      this._sweep();
       return true; // the caller updates again to rebuild the triads at the new size
     }
     this.controls.target.copy(sphere.center);
     const dir = new THREE.Vector3(1, -1.4, 0.9).normalize();
-    this.camera.position.copy(sphere.center).add(dir.multiplyScalar(r * 3.2));
+    this.camera.position.copy(sphere.center).add(dir.multiplyScalar(r * 4));
     this.camera.near = r / 1000;
     this.camera.far = r * 1000;
     this.camera.updateProjectionMatrix();

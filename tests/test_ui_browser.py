@@ -1,0 +1,408 @@
+"""/ui, /docs and /redoc in a real headless Chromium against a real server.
+
+The browser is Debian's ``chromium`` (``.ci/run`` installs it when missing), driven by
+Playwright from PyPI with ``executable_path`` (Playwright's own browser downloads are not
+possible here); WebGL runs on SwiftShader. The server runs with a write and a read
+token, so the page must be given the read token. Pixels are read from screenshots of
+the canvas; where the page shows a frame is asked from the page
+(``window.framegraphView.screenPosition``, the view's own camera projection) and then
+checked in the pixels. A failing test saves a screenshot of the page and names its path.
+
+Skipped only when Chromium or Playwright is missing outside CI (``CI`` unset); in CI
+they must be there.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+import re
+import shutil
+import tempfile
+from pathlib import Path
+from urllib.parse import urlsplit
+
+import httpx
+import numpy as np
+import pytest
+
+from tests.api_helpers import running_server
+
+CHROMIUM = os.environ.get("FRAMEGRAPH_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
+WRITE, READ = "w-secret-token", "r-secret-token"
+BACKGROUND = np.array([0x16, 0x16, 0x1B])  # the view's clear colour (api/static/ui/scene.js)
+SHOTS = Path(tempfile.gettempdir()) / "framegraph-ui-shots"
+TIMEOUT_MS = 20_000
+
+try:
+    from playwright.sync_api import sync_playwright
+except ImportError:  # pragma: no cover - the test extra has it
+    sync_playwright = None
+
+_missing = [what for what, ok in (("chromium", Path(CHROMIUM).exists()),
+                                  ("playwright", sync_playwright is not None)) if not ok]
+if _missing and not os.environ.get("CI"):
+    pytest.skip(f"{' and '.join(_missing)} not installed (apt-get install chromium; "
+                "pip install playwright)", allow_module_level=True)
+
+pytestmark = pytest.mark.server
+
+
+# ----------------------------------------------------------------------------- set-up
+def put(c: httpx.Client, parent, child, **body) -> dict:
+    r = c.put("/transforms", json={"parent": parent, "child": child, **body})
+    assert r.status_code in (200, 201), r.text
+    return r.json()
+
+
+def put_redundant(c: httpx.Client, parent, child, **body) -> None:
+    r = c.put("/transforms", json={"parent": parent, "child": child, "role": "redundant", **body})
+    if r.status_code == 422 and "role" in r.text:  # a service from before edges had roles
+        r = c.put("/transforms", json={"parent": parent, "child": child, **body})
+    assert r.status_code in (200, 201), r.text
+
+
+IDENTITY_Q = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
+FRAMES = ["world", "table", "arm", "flange", "camera", "image", "robot"]
+
+
+def load_lab(c: httpx.Client) -> None:
+    put(c, "world", "table", translation=[1.0, 0.0, 0.0], rotation={"quaternion": IDENTITY_Q})
+    put(c, "world", "arm", translation=[0.0, 0.8, 0.0], rotation={"quaternion": IDENTITY_Q})
+    put(c, "arm", "flange", translation=[0.0, 0.0, 0.6], rotation={"rpy": [0, 30, 0]},
+        degrees=True)
+    put(c, "flange", "camera", translation=[0.3, 0.0, 0.0], rotation={"rpy": [180, 0, 0]},
+        degrees=True)
+    # the table's calibration of the camera, 4 cm off what the arm says
+    put_redundant(c, "table", "camera", matrix=redundant_matrix(0.04))
+    put(c, "image", "camera", intrinsics={"fx": 500, "fy": 500, "cx": 320, "cy": 240})
+    move_robot(c, 0.0, stamp=1.0)
+
+
+def move_robot(c: httpx.Client, y: float, stamp: float) -> None:
+    put(c, "world", "robot", translation=[-0.8, y, 0.0], rotation={"quaternion": IDENTITY_Q},
+        stamp=stamp)
+
+
+def redundant_matrix(error: float) -> list[list[float]]:
+    """T_table_camera: the tree's value (from T_world_table and T_world_camera), shifted."""
+    c30, s30 = np.cos(np.radians(30)), np.sin(np.radians(30))
+    R_flange = np.array([[c30, 0, s30], [0, 1, 0], [-s30, 0, c30]])
+    T_world_flange = np.eye(4)
+    T_world_flange[:3, :3] = R_flange
+    T_world_flange[:3, 3] = [0.0, 0.8, 0.6]
+    T_flange_camera = np.diag([1.0, -1.0, -1.0, 1.0])
+    T_flange_camera[0, 3] = 0.3
+    T_table_world = np.eye(4)
+    T_table_world[0, 3] = -1.0
+    m = T_table_world @ T_world_flange @ T_flange_camera
+    m[2, 3] += error
+    return m.tolist()
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    with running_server(tmp_path_factory.mktemp("ui"), token=WRITE, read_token=READ,
+                        cache_duration=1e9) as url:
+        with httpx.Client(base_url=url, headers={"Authorization": f"Bearer {WRITE}"}) as c:
+            load_lab(c)
+        yield url
+
+
+@pytest.fixture(scope="module")
+def writer(server):
+    with httpx.Client(base_url=server, headers={"Authorization": f"Bearer {WRITE}"}) as c:
+        yield c
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=[
+            "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+            "--disable-dev-shm-usage"])
+        yield b
+        b.close()
+
+
+class Recorded:
+    """A page and every request it sent to the network (URL, headers).
+
+    Requests are taken from Playwright's router, which sees what really leaves the
+    browser (a request the page's CSP refused never gets there); any request to a host
+    other than 127.0.0.1 is recorded and aborted, as on an air-gapped network.
+    """
+
+    def __init__(self, page):
+        self.page = page
+        self.requests: list[tuple[str, dict]] = []
+        self.console: list[str] = []
+
+        def route(r):
+            self.requests.append((r.request.url, r.request.headers))
+            if urlsplit(r.request.url).hostname == "127.0.0.1":
+                r.continue_()
+            else:
+                r.abort()
+
+        page.route("**/*", route)
+        page.on("console", lambda m: self.console.append(f"{m.type}: {m.text}"))
+        page.on("pageerror", lambda e: self.console.append(f"pageerror: {e}"))
+
+
+@pytest.fixture
+def ui(browser, server, request):
+    """/ui opened in a fresh browser context, the read token typed in, data shown."""
+    context = browser.new_context(viewport={"width": 1280, "height": 760})
+    rec = Recorded(context.new_page())
+    page = rec.page
+    with saved_on_failure(page, f"{request.node.name}-setup", rec):
+        page.goto(f"{server}/ui")
+        # without the token the page says what it needs
+        page.wait_for_function("() => document.getElementById('status').textContent"
+                               ".includes('read token')", timeout=TIMEOUT_MS)
+        page.fill("#token", READ)
+        page.click("#token-form button[type=submit]")
+        page.wait_for_selector("body[data-ready='1']", timeout=TIMEOUT_MS)
+        page.wait_for_function("() => window.framegraphView.frames().length >= 6",
+                               timeout=TIMEOUT_MS)
+    yield rec
+    context.close()
+
+
+@contextlib.contextmanager
+def saved_on_failure(page, name: str, rec: Recorded | None = None):
+    try:
+        yield
+    except BaseException as exc:
+        SHOTS.mkdir(parents=True, exist_ok=True)
+        path = SHOTS / f"{re.sub(r'[^A-Za-z0-9_.-]', '_', name)}.png"
+        try:
+            page.screenshot(path=str(path))
+            where = f"screenshot of the page: {path}"
+        except Exception as shot_exc:  # the page may be gone
+            where = f"(no screenshot: {shot_exc})"
+        log = "\n".join(rec.console[-20:]) if rec else ""
+        raise AssertionError(f"{exc}\n{where}\nbrowser console:\n{log}") from exc
+
+
+def canvas_pixels(page) -> np.ndarray:
+    from PIL import Image
+
+    png = page.locator("#view canvas").screenshot()
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
+
+
+def next_frames(page) -> None:
+    """Wait until the page has drawn two more animation frames."""
+    page.evaluate("() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")
+
+
+def screen_position(page, frame: str) -> tuple[int, int]:
+    p = page.evaluate("(f) => window.framegraphView.screenPosition(f)", frame)
+    assert p is not None and p["visible"], (frame, p)
+    size = page.locator("#view canvas").bounding_box()
+    assert 0 <= p["x"] < size["width"] and 0 <= p["y"] < size["height"], (frame, p, size)
+    return round(p["x"]), round(p["y"])
+
+
+def window(img: np.ndarray, xy: tuple[int, int], r: int = 3) -> np.ndarray:
+    x, y = xy
+    assert r <= x < img.shape[1] - r and r <= y < img.shape[0] - r, (xy, img.shape)
+    return img[y - r:y + r + 1, x - r:x + r + 1]
+
+
+def drawn(pixels: np.ndarray) -> int:
+    """How many pixels differ clearly from the background."""
+    return int((np.abs(pixels - BACKGROUND).max(axis=-1) > 40).sum())
+
+
+# ----------------------------------------------------------------------------- the page
+# (predicates are functions, not strings: the page's CSP forbids eval, and Playwright
+# polls a string predicate with eval)
+def test_tree_lists_every_frame_with_its_edges(ui, request):
+    page = ui.page
+    with saved_on_failure(page, request.node.name, ui):
+        for frame in FRAMES:
+            node = page.locator(f"#tree li[data-frame='{frame}']")
+            assert node.count() == 1, frame
+            assert node.locator(".frame-name").first.inner_text() == frame
+        flange = page.locator("#tree li[data-frame='flange'] .edge-info").first.inner_text()
+        assert flange.startswith("← arm: rigid · tree · static"), flange
+        robot = page.locator("#tree li[data-frame='robot'] .edge-info").first.inner_text()
+        assert "dynamic" in robot and "buffer" in robot and "age" in robot, robot
+        image = page.locator("#tree li[data-frame='image'] .edge-info").first.inner_text()
+        assert "projection" in image, image
+        # the image hangs under its camera, the camera under the flange
+        assert page.locator("#tree li[data-frame='camera'] li[data-frame='image']").count() == 1
+        assert page.locator("#tree li[data-frame='flange'] li[data-frame='camera']").count() == 1
+
+
+def test_filter_and_collapse(ui, request):
+    page = ui.page
+    with saved_on_failure(page, request.node.name, ui):
+        page.fill("#filter", "cam")
+        visible = {f: page.locator(f"#tree li[data-frame='{f}']").is_visible() for f in FRAMES}
+        assert visible["camera"] and visible["flange"] and visible["arm"] and visible["world"]
+        assert not visible["robot"] and not visible["table"], visible
+        page.fill("#filter", "")
+        assert page.locator("#tree li[data-frame='robot']").is_visible()
+        # folding arm hides its subtree, and it stays folded through live updates
+        page.locator("#tree li[data-frame='arm'] > details > summary").click(
+            position={"x": 4, "y": 6})
+        assert not page.locator("#tree li[data-frame='flange']").is_visible()
+        version = page.evaluate("window.framegraphView.version()")
+        page.wait_for_function("(v) => window.framegraphView.version() > v", arg=version + 2,
+                               timeout=TIMEOUT_MS)
+        assert not page.locator("#tree li[data-frame='flange']").is_visible()
+
+
+def test_canvas_shows_the_triads(ui, request):
+    page = ui.page
+    with saved_on_failure(page, request.node.name, ui):
+        next_frames(page)
+        img = canvas_pixels(page)
+        assert drawn(img) > 2000, "the 3D canvas is (nearly) blank"
+        for frame in ("world", "table", "flange", "robot"):
+            assert drawn(window(img, screen_position(page, frame))) > 0, frame
+        # the x axis of the fixed frame is red, its y green, its z blue
+        colours = img.reshape(-1, 3)
+        assert ((colours[:, 0] > 180) & (colours[:, 1] < 100)).sum() > 20  # red
+        assert ((colours[:, 1] > 150) & (colours[:, 0] < 120)).sum() > 20  # green
+        assert ((colours[:, 2] > 200) & (colours[:, 0] < 120)).sum() > 20  # blue
+
+
+def test_moving_an_edge_moves_its_triad(ui, writer, request):
+    page = ui.page
+    with saved_on_failure(page, request.node.name, ui):
+        next_frames(page)
+        before = canvas_pixels(page)
+        old = screen_position(page, "robot")
+        assert drawn(window(before, old)) > 0
+        move_robot(writer, -0.6, stamp=2.0)
+        page.wait_for_function(
+            "([x, y]) => { const p = window.framegraphView.screenPosition('robot');"
+            " return p && Math.hypot(p.x - x, p.y - y) > 25; }", arg=list(old),
+            timeout=TIMEOUT_MS)
+        next_frames(page)
+        after = canvas_pixels(page)
+        new = screen_position(page, "robot")
+        assert drawn(window(after, new)) > 0, "no triad where the frame moved to"
+        assert np.abs(window(after, new) - window(before, new)).max() > 40, \
+            "the pixels where the frame moved to did not change"
+        assert np.abs(window(after, old) - window(before, old)).max() > 40, \
+            "the pixels where the frame was did not change"
+        move_robot(writer, 0.0, stamp=3.0)  # back, for the other tests
+
+
+def test_redundant_edge_shows_its_residual(ui, server, request):
+    page = ui.page
+    with saved_on_failure(page, request.node.name, ui):
+        loops = httpx.get(f"{server}/consistency",
+                          headers={"Authorization": f"Bearer {READ}"}).json()["loops"]
+        through = [lp for lp in loops if {"table", "camera"} <= set(lp["frames"])
+                   or (lp.get("edge") or {}).get("parent") == "table"]
+        assert through, loops
+        expected = max(lp["translation_error"] for lp in through)
+        assert expected == pytest.approx(0.04, rel=1e-6)
+        selector = ".redundant-info[data-edge='table->camera']"
+        page.wait_for_selector(selector, timeout=TIMEOUT_MS)
+        text = page.locator(selector).inner_text()
+        m = re.search(r"residual ([0-9.e+-]+) / ([0-9.e+-]+) deg", text)
+        assert m and float(m.group(1)) == pytest.approx(expected, rel=5e-3), text
+        assert "redundant" in text
+        label = page.locator(".label3d.residual[data-edge='table->camera']")
+        assert label.count() == 1 and "residual 0.04" in label.inner_text()
+
+
+def test_click_a_frame_shows_its_pose_and_edges(ui, request):
+    page = ui.page
+    with saved_on_failure(page, request.node.name, ui):
+        fixed = page.evaluate("window.framegraphView.fixed()")
+        assert fixed == "world"
+        page.locator("#tree .frame-name[data-frame='camera']").click()
+        page.wait_for_selector("#details-pose table[data-frame='camera']", timeout=TIMEOUT_MS)
+        assert page.locator("#details-title").inner_text() == "camera: T_world_camera"
+        expected = httpx.get(f"{page.url.rsplit('/ui', 1)[0]}/lookup",
+                             params={"target": "world", "source": "camera"},
+                             headers={"Authorization": f"Bearer {READ}"}).json()
+        rows = dict(page.eval_on_selector_all(
+            "#details-pose tr", "trs => trs.map(tr => [...tr.cells].map(c => c.textContent))"))
+        shown = [float(v) for v in rows["translation"].split(",")]
+        assert shown == pytest.approx(expected["translation"], abs=1e-5)
+        q = expected["quaternion"]
+        shown_q = [float(v) for v in re.findall(r"[xyzw] ([0-9.e+-]+)", rows["quaternion"])]
+        assert shown_q == pytest.approx([q["x"], q["y"], q["z"], q["w"]], abs=1e-5)
+        assert [float(v) for v in rows["rpy (rad)"].split(",")] == \
+            pytest.approx(expected["rpy"], abs=1e-5)
+        edges = page.locator("#details-edges li").all_inner_texts()
+        assert any(e.startswith("flange → camera") for e in edges), edges
+        assert any(e.startswith("table → camera") and "redundant" in e for e in edges), edges
+        assert any(e.startswith("image → camera") for e in edges), edges
+
+
+def test_token_is_sent_and_no_outside_host_is_called(ui, request):
+    page = ui.page
+    with saved_on_failure(page, request.node.name, ui):
+        next_frames(page)
+        assert page.evaluate("sessionStorage.getItem('framegraph.token')") == READ
+        assert ui.requests
+        for url, _headers in ui.requests:
+            parts = urlsplit(url)
+            assert parts.scheme in ("http", "data", "blob"), url
+            if parts.scheme == "http":
+                assert parts.hostname == "127.0.0.1", url
+        api = [(u, h) for u, h in ui.requests
+               if urlsplit(u).path in ("/transforms", "/frames", "/consistency")]
+        authed = [h.get("authorization") for _u, h in api]
+        assert f"Bearer {READ}" in authed
+        first = authed.index(f"Bearer {READ}")
+        assert all(a == f"Bearer {READ}" for a in authed[first:]), authed
+        refused = [m for m in ui.console if "Content Security Policy" in m]
+        assert not refused, refused  # the page needs nothing its CSP forbids
+        # the token survives a reload of the tab (sessionStorage), without typing it again
+        page.reload()
+        page.wait_for_selector("body[data-ready='1']", timeout=TIMEOUT_MS)
+        assert not page.locator("#status").inner_text()
+
+
+def test_the_page_follows_frames_added_and_removed(ui, writer, request):
+    page = ui.page
+    with saved_on_failure(page, request.node.name, ui):
+        put(writer, "table", "cup", translation=[0.2, 0.1, 0.05], rotation={"quaternion":
+                                                                           IDENTITY_Q})
+        page.wait_for_selector("#tree li[data-frame='table'] li[data-frame='cup']",
+                               timeout=TIMEOUT_MS)
+        page.wait_for_function("() => window.framegraphView.frames().includes('cup')",
+                               timeout=TIMEOUT_MS)
+        r = writer.delete("/frames/cup")
+        assert r.status_code == 204, r.text
+        page.wait_for_selector("#tree li[data-frame='cup']", state="detached",
+                               timeout=TIMEOUT_MS)
+
+
+# ----------------------------------------------------------------------------- docs
+@pytest.mark.parametrize("path, ready", [
+    ("/docs", ".swagger-ui .info .title"),
+    ("/redoc", "h1:has-text('framegraph')"),
+])
+def test_docs_render_from_local_assets(browser, server, path, ready):
+    context = browser.new_context()
+    rec = Recorded(context.new_page())
+    try:
+        with saved_on_failure(rec.page, f"docs{path.replace('/', '-')}", rec):
+            rec.page.goto(f"{server}{path}")
+            rec.page.wait_for_selector(ready, timeout=TIMEOUT_MS)
+            assert "framegraph" in rec.page.locator(ready).first.inner_text()
+            for url, _h in rec.requests:
+                parts = urlsplit(url)
+                assert parts.scheme in ("http", "data", "blob"), url
+                if parts.scheme == "http":
+                    assert parts.hostname == "127.0.0.1", url
+            # ReDoc's footer shows its logo from its CDN; the CSP refuses it, nothing else
+            refused = [m for m in rec.console if "Content Security Policy" in m
+                       and "cdn.redoc.ly/redoc/logo-mini.svg" not in m]
+            assert not refused, refused
+    finally:
+        context.close()
