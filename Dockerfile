@@ -15,14 +15,17 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
 # The README's install, in a virtualenv of its own: a venv, then pip install of the project.
 # A C compiler for that one step builds the optional speedups (framegraph/_speedups.c,
 # as on a developer machine and in CI) and leaves the image again with the apt lists.
+# Graphviz stays: it draws GET /graph.svg (and /graph.pdf, framegraph view-frames).
 RUN python -m venv /opt/venv
 ENV PATH="/opt/venv/bin:$PATH"
 WORKDIR /src
 COPY . .
 RUN apt-get update \
+    && apt-get install -y --no-install-recommends graphviz \
     && apt-get install -y --no-install-recommends gcc libc6-dev \
     && pip install . \
     && python -c "import framegraph._speedups" \
+    && dot -V \
     && apt-get purge -y --auto-remove gcc libc6-dev \
     && rm -rf /var/lib/apt/lists/*
 

@@ -287,3 +287,15 @@ def test_cli_view_frames_errors_are_one_line(tmp_path):
     done = _cli("view-frames", "-o", str(tmp_path / "f.svg"), "--store", str(store), env=env)
     assert done.returncode != 0 and "graphviz" in done.stderr, done.stderr
     assert "Traceback" not in done.stderr
+
+
+def test_the_docker_image_has_graphviz():
+    """The image's one install step adds Debian's graphviz and does not purge it again."""
+    text = (REPO / "Dockerfile").read_text().replace("\\\n", " ")
+    runs = [line for line in text.splitlines() if line.startswith("RUN ") and "pip install" in line]
+    assert len(runs) == 1, runs
+    commands = [c.strip() for c in runs[0][4:].split("&&")]
+    installs = [c for c in commands if c.startswith("apt-get install")]
+    assert any("graphviz" in c.split() for c in installs), commands
+    assert not any("graphviz" in c for c in commands if "purge" in c or "remove" in c)
+    assert "dot -V" in commands  # the build fails if dot is not there
