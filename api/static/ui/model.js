@@ -218,6 +218,7 @@ export class Model {
 // ---------------------------------------------------------------- text
 export function fmt(x, digits = 4) {
   if (x == null || !Number.isFinite(x)) return "n/a";
+  if (Math.abs(x) < 1e-12) return "0"; // rounding noise of a rotation (cos 90 deg)
   return Number(x.toPrecision(digits)).toString();
 }
 
