@@ -90,16 +90,23 @@ def install_ui(app: FastAPI) -> None:
     page = (STATIC_DIR / "ui" / "index.html").read_text()
     csp = _csp(page)
 
-    @app.get("/", include_in_schema=False)
+    # plain Starlette routes, as FastAPI's own docs routes are: pages, not API operations
+    def page_route(path: str):
+        def register(endpoint):
+            app.add_route(path, endpoint, methods=["GET"], include_in_schema=False)
+            return endpoint
+        return register
+
+    @page_route("/")
     async def root(request: Request) -> HTMLResponse:
         return HTMLResponse(_root_page(request.scope.get("root_path", "").rstrip("/")))
 
-    @app.get(UI_URL, include_in_schema=False)
-    async def ui() -> HTMLResponse:
+    @page_route(UI_URL)
+    async def ui(request: Request) -> HTMLResponse:
         return HTMLResponse(page, headers={"Content-Security-Policy": csp,
                                            "Cache-Control": "no-cache"})
 
-    @app.get(DOCS_URL, include_in_schema=False)
+    @page_route(DOCS_URL)
     async def swagger(request: Request) -> HTMLResponse:
         root = request.scope.get("root_path", "").rstrip("/")
         return _with_csp(get_swagger_ui_html(
@@ -111,11 +118,11 @@ def install_ui(app: FastAPI) -> None:
             # no badge from the online validator: the page calls no outside host
             swagger_ui_parameters={"validatorUrl": None}), inline_styles=True)
 
-    @app.get(OAUTH2_REDIRECT_URL, include_in_schema=False)
-    async def swagger_redirect() -> HTMLResponse:
+    @page_route(OAUTH2_REDIRECT_URL)
+    async def swagger_redirect(request: Request) -> HTMLResponse:
         return _with_csp(get_swagger_ui_oauth2_redirect_html())
 
-    @app.get(REDOC_URL, include_in_schema=False)
+    @page_route(REDOC_URL)
     async def redoc(request: Request) -> HTMLResponse:
         root = request.scope.get("root_path", "").rstrip("/")
         return _with_csp(get_redoc_html(

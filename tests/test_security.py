@@ -128,6 +128,8 @@ READS: dict[tuple[str, str], dict] = {
     ("GET", "/tf"): {"url": "/tf", "params": {"target": "odom", "source": "base"}},
     ("GET", "/graph"): {"url": "/graph"},
     ("GET", "/graph.dot"): {"url": "/graph.dot"},
+    ("GET", "/graph.svg"): {"url": "/graph.svg"},
+    ("GET", "/graph.pdf"): {"url": "/graph.pdf"},
     ("GET", "/consistency"): {"url": "/consistency"},
     ("POST", "/points"): {"url": "/points", "json": {
         "target": "world", "source": "camera", "points": [[0.0, 0.0, 1.0]]}},

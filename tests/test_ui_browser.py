@@ -296,6 +296,43 @@ def test_moving_an_edge_moves_its_triad(ui, writer, request):
         move_robot(writer, 0.0, stamp=3.0)  # back, for the other tests
 
 
+def test_live_over_the_change_stream(ui, writer, server, request):
+    """With GET /events?changes=1 (issue 12), the page follows the stream, not polling."""
+    try:
+        with httpx.stream("GET", f"{server}/events", params={"changes": 1}, timeout=5.0,
+                          headers={"Authorization": f"Bearer {READ}"}) as r:
+            streams = r.status_code == 200 and \
+                r.headers.get("content-type", "").startswith("text/event-stream")
+    except httpx.TimeoutException:
+        streams = False
+    if not streams:
+        pytest.skip("this service has no change stream yet (GET /events?changes=1); the "
+                    "page polls, as test_moving_an_edge_moves_its_triad checks")
+    page = ui.page
+    with saved_on_failure(page, request.node.name, ui):
+        page.wait_for_function("() => document.getElementById('live').textContent"
+                               ".includes('stream')", timeout=TIMEOUT_MS)
+        old = screen_position(page, "robot")
+        move_robot(writer, -0.5, stamp=10.0)
+        page.wait_for_function(
+            "([x, y]) => { const p = window.framegraphView.screenPosition('robot');"
+            " return p && Math.hypot(p.x - x, p.y - y) > 25; }", arg=list(old),
+            timeout=TIMEOUT_MS)
+        move_robot(writer, 0.0, stamp=11.0)
+
+
+def test_stale_edges_are_marked(ui, writer, request):
+    page = ui.page
+    with saved_on_failure(page, request.node.name, ui):
+        put(writer, "world", "sensor", translation=[0.0, -0.5, 0.3],
+            rotation={"quaternion": IDENTITY_Q}, stamp=5.0, ttl=0.3)
+        info = "#tree li[data-frame='sensor'] .edge-info"
+        page.wait_for_selector(f"{info}.stale", timeout=TIMEOUT_MS)
+        text = page.locator(info).first.inner_text()
+        assert "STALE" in text and "dynamic" in text, text
+        assert writer.delete("/frames/sensor").status_code == 204
+
+
 def test_redundant_edge_shows_its_residual(ui, server, request):
     page = ui.page
     with saved_on_failure(page, request.node.name, ui):

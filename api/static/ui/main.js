@@ -8,6 +8,7 @@ import { showDetails, TreePanel } from "./tree.js";
 
 const FIXED_KEY = "framegraph.fixed";
 const CONSISTENCY_MS = 500;
+const MIN_REFRESH_MS = 30; // a fast change stream is read at most ~30 times a second
 
 const $ = (id) => document.getElementById(id);
 const model = new Model();
@@ -20,6 +21,9 @@ let framesTopology = null;
 let busy = false;
 let again = false;
 let needFit = true;
+let needsToken = false; // a 401: wait for the token instead of asking 10 times a second
+let lastStart = 0;
+let timer = null;
 
 const view = new FrameView($("view"), { onPick: (name) => select(name) });
 const tree = new TreePanel($("tree"), $("filter"), { onSelect: (name) => select(name) });
@@ -40,11 +44,18 @@ function fillFixed() {
 
 // Read the graph once: edges every time, frames when the edge set changed, loop
 // residuals at most every CONSISTENCY_MS. Calls that arrive meanwhile coalesce.
-async function refresh() {
+async function refresh({ force = false } = {}) {
+  if (needsToken && !force) return;
   if (busy) {
     again = true;
     return;
   }
+  const wait = lastStart + MIN_REFRESH_MS - performance.now();
+  if (wait > 0) {
+    if (!timer) timer = setTimeout(() => { timer = null; refresh(); }, wait);
+    return;
+  }
+  lastStart = performance.now();
   busy = true;
   try {
     const edges = (await getJSON("/transforms")).transforms;
@@ -71,11 +82,15 @@ async function refresh() {
       }
     }
     if (selected) await details();
-    setStatus("");
+    const away = model.frames.filter((f) => f.kind !== "image" && !view.positions.has(f.name));
+    setStatus(away.length ? `not connected to ${fixed}: ${away.map((f) => f.name).join(", ")}` : "");
+    needsToken = false;
     document.body.dataset.ready = "1";
   } catch (err) {
     if (err instanceof ApiError && err.status === 401) {
-      setStatus("this service needs a read token: type it in the token box");
+      needsToken = true;
+      setStatus(getToken() ? "the service refused this token: type the read token"
+        : "this service needs a read token: type it in the token box");
       $("token").focus();
     } else {
       setStatus(`could not read the graph: ${err.message}`);
@@ -134,13 +149,13 @@ $("token-form").addEventListener("submit", (ev) => {
   ev.preventDefault();
   setToken($("token").value.trim());
   live.restart();
-  refresh();
+  refresh({ force: true });
 });
 $("token-clear").addEventListener("click", () => {
   setToken("");
   $("token").value = "";
   live.restart();
-  refresh();
+  refresh({ force: true });
 });
 
 // for tests and the curious: the canvas position of a frame, what the view shows

@@ -241,6 +241,9 @@ export class FrameView {
     this.positions = new Map();
     for (const [name, T] of poses) {
       const f = this._frame(name);
+      const up = model.treeParent.get(name);
+      f.stale = Boolean(up && up.stale);
+      f.sphere.material.color.set(name === this.selected ? 0xffd24a : f.stale ? 0xf0a040 : 0xf0f0f0);
       f.group.matrix.copy(toMatrix4(T));
       f.group.matrixWorldNeedsUpdate = true;
       this.positions.set(name, origin(T));
@@ -287,8 +290,9 @@ export class FrameView {
   }
 
   select(name) {
+    this.selected = name;
     for (const [n, f] of this.frames) {
-      f.sphere.material.color.set(n === name ? 0xffd24a : 0xf0f0f0);
+      f.sphere.material.color.set(n === name ? 0xffd24a : f.stale ? 0xf0a040 : 0xf0f0f0);
     }
   }
 
