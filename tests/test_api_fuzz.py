@@ -20,7 +20,7 @@ from schemathesis.specs.openapi.checks import (
 
 from api import Settings, create_app
 from api.app import build_graph
-from api.routers import export, frames, geometry, health, lookup, ros, transforms
+from api.routers import export, frames, geometry, health, lookup, ros, transforms, view
 
 SETTINGS = Settings(store=":memory:", demo=True)
 APP = create_app(SETTINGS)
@@ -85,9 +85,9 @@ def test_the_schema_covers_every_route():
     """The parametrised test above sees each operation the app serves (none hidden)."""
     fuzzed = {(op.ok().method.upper(), op.ok().path) for op in schema.get_all_operations()}
     served = set()
-    for module in (export, frames, geometry, health, lookup, ros, transforms):
+    for module in (export, frames, geometry, health, lookup, ros, transforms, view):
         for route in module.router.routes:
             path = route.path.replace(":path}", "}")
             served |= {(m, path) for m in route.methods - {"HEAD", "OPTIONS"}}
     assert fuzzed == served
-    assert len(fuzzed) == 22
+    assert len(fuzzed) == 24
