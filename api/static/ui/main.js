@@ -58,18 +58,22 @@ async function refresh({ force = false } = {}) {
   lastStart = performance.now();
   busy = true;
   try {
-    const edges = (await getJSON("/transforms")).transforms;
+    const now = performance.now();
+    const loopsDue = now - lastConsistency > CONSISTENCY_MS;
+    if (loopsDue) lastConsistency = now;
+    // the edges and (when due) the loops in parallel; frames only when the edges changed
+    const [edgesBody, loopsBody] = await Promise.all([
+      getJSON("/transforms"), loopsDue ? getJSON("/consistency") : null]);
+    const edges = edgesBody.transforms;
     const edgeSet = JSON.stringify(edges.map((e) => [e.parent, e.child]));
     if (edgeSet !== framesTopology || !model.frames.length) {
-      model.setFrames((await getJSON("/frames")).frames);
+      const [framesBody, newLoops] = await Promise.all([
+        getJSON("/frames"), loopsDue ? null : getJSON("/consistency")]);
+      model.setFrames(framesBody.frames);
+      if (newLoops) model.setLoops(newLoops.loops);
       framesTopology = edgeSet;
-      lastConsistency = 0;
     }
-    const now = performance.now();
-    if (now - lastConsistency > CONSISTENCY_MS) {
-      lastConsistency = now;
-      model.setLoops((await getJSON("/consistency")).loops);
-    }
+    if (loopsBody) model.setLoops(loopsBody.loops);
     model.setEdges(edges);
     fillFixed();
     tree.update(model);
@@ -81,7 +85,7 @@ async function refresh({ force = false } = {}) {
         view.fit();
       }
     }
-    if (selected) await details();
+    if (selected) details(); // its lookup does not hold up the next refresh
     const away = model.frames.filter((f) => f.kind !== "image" && !view.positions.has(f.name));
     setStatus(away.length ? `not connected to ${fixed}: ${away.map((f) => f.name).join(", ")}` : "");
     needsToken = false;
@@ -104,7 +108,23 @@ async function refresh({ force = false } = {}) {
   }
 }
 
-async function details() {
+let detailsBusy = false;
+let detailsSeq = 0;
+
+// The selected frame's T_fixed_frame (one lookup in flight at a time; a newer selection's
+// answer is never overwritten by an older one).
+async function details({ force = false } = {}) {
+  if (detailsBusy && !force) return;
+  detailsBusy = true;
+  const seq = ++detailsSeq;
+  try {
+    await showSelected(seq);
+  } finally {
+    if (seq === detailsSeq) detailsBusy = false;
+  }
+}
+
+async function showSelected(seq) {
   const name = selected;
   let lookup = null;
   let error = null;
@@ -117,14 +137,16 @@ async function details() {
       error = `${err.code || "error"}: ${err.message}`;
     }
   }
-  if (name === selected) showDetails($("details"), name, fixed, lookup, error, model.edgesOf(name));
+  if (seq === detailsSeq && name === selected) {
+    showDetails($("details"), name, fixed, lookup, error, model.edgesOf(name));
+  }
 }
 
 function select(name) {
   selected = name;
   tree.select(name);
   view.select(name);
-  details();
+  details({ force: true });
 }
 
 fixedSelect.addEventListener("change", () => {

@@ -66,7 +66,10 @@ export function edgeRole(e, kinds, spatialParents) {
   return parents.length === 0 || parents[0] === e.parent ? "tree" : "redundant";
 }
 
+// The frame pairs a loop's residual belongs to: its redundant edge when the report names
+// it (parent, child), else every consecutive pair of its frames.
 function loopPairs(loop) {
+  if (loop.parent && loop.child) return [[loop.parent, loop.child]];
   if (loop.edge) {
     const e = loop.edge;
     return [Array.isArray(e) ? [e[0], e[1]] : [e.parent, e.child]];
