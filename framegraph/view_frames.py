@@ -148,7 +148,9 @@ def edge_views(graph, loops: Iterable | None = None) -> list[EdgeView]:
                 and e.last_stamp is not None and e.last_stamp > e.first_stamp:
             rate = (e.samples - 1) / (e.last_stamp - e.first_stamp)
         out.append(EdgeView(
-            parent=e.parent, child=e.child, kind=e.transform.kind.value, role=role,
+            parent=e.parent, child=e.child, role=role,
+            # a dynamic edge whose history was cleared has no value until its next sample
+            kind="cleared" if e.transform is None else e.transform.kind.value,
             static=e.static, rate=rate, last_stamp=e.last_stamp, age=e.age,
             samples=e.samples, stale=bool(e.stale),
             residual=worst.get(frozenset((e.parent, e.child))) if role == "redundant" else None))

@@ -333,6 +333,23 @@ def test_stale_edges_are_marked(ui, writer, request):
         assert writer.delete("/frames/sensor").status_code == 204
 
 
+def test_cleared_histories_show_as_cleared(ui, writer, request):
+    r = writer.delete("/transforms", params={"dynamic": "true"})
+    if r.status_code != 204:
+        pytest.skip(f"this service cannot clear dynamic histories yet (issue 9): {r.text}")
+    page = ui.page
+    with saved_on_failure(page, request.node.name, ui):
+        info = "#tree li[data-frame='robot'] .edge-info"
+        page.wait_for_function("(s) => document.querySelector(s).textContent"
+                               ".includes('cleared')", arg=info, timeout=TIMEOUT_MS)
+        # no value, so no triad, until the next sample
+        page.wait_for_function("() => !window.framegraphView.frames().includes('robot')",
+                               timeout=TIMEOUT_MS)
+        move_robot(writer, 0.0, stamp=20.0)
+        page.wait_for_function("() => window.framegraphView.frames().includes('robot')",
+                               timeout=TIMEOUT_MS)
+
+
 def test_redundant_edge_shows_its_residual(ui, server, request):
     page = ui.page
     with saved_on_failure(page, request.node.name, ui):

@@ -147,6 +147,16 @@ def test_frames_dot_dashes_redundant_edges_and_quotes_names():
     assert '"world" -> "robot1/base_link.v2"' in text
 
 
+def test_a_cleared_dynamic_edge_is_drawn_as_cleared():
+    g = lab_graph()
+    if not hasattr(g, "clear_dynamic"):
+        pytest.skip("this FrameGraph cannot clear dynamic histories yet (issue 9)")
+    g.clear_dynamic()
+    views = {(v.parent, v.child): v for v in edge_views(g)}
+    assert views["world", "robot"].kind == "cleared"
+    assert '"world" -> "robot" [label="cleared' in frames_dot(g)
+
+
 def test_frames_dot_of_an_empty_graph():
     text = frames_dot(fg.FrameGraph())
     assert "->" not in text and text.startswith("digraph")

@@ -173,7 +173,8 @@ export class Model {
     if (!e) {
       out = { root: name, T: identity() };
     } else {
-      const up = this._toRoot(e.parent, memo);
+      // an edge whose history was cleared has no value: its subtree has no pose now
+      const up = e.matrix ? this._toRoot(e.parent, memo) : null;
       out = up ? { root: up.root, T: matmul(up.T, e.matrix) } : null;
     }
     memo.set(name, out);
@@ -231,7 +232,7 @@ export function residualText(r) {
 }
 
 export function edgeText(e) {
-  const parts = [e.kind, e.role, e.static ? "static" : "dynamic"];
+  const parts = [e.kind || "cleared", e.role, e.static ? "static" : "dynamic"];
   if (!e.static) {
     parts.push(e.rate == null ? "rate n/a" : `${fmt(e.rate, 3)} Hz`);
     parts.push(e.age == null ? "age n/a" : `age ${fmt(e.age, 3)} s`);

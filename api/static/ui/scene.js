@@ -256,7 +256,7 @@ export class FrameView {
       }
     }
     for (const e of model.redundant) {
-      if (!poses.has(e.parent) || !poses.has(e.child) || e.matrix.length !== 4) continue;
+      if (!poses.has(e.parent) || !poses.has(e.child) || !e.matrix || e.matrix.length !== 4) continue;
       const key = `${e.parent}->${e.child}`;
       const color = residualColor(e.residual);
       const dashed = () => new THREE.LineDashedMaterial({ color, dashSize: this.axisLength / 6,
@@ -283,7 +283,7 @@ export class FrameView {
       lab.position.set((a[0] + ghost[0]) / 2, (a[1] + ghost[1]) / 2, (a[2] + ghost[2]) / 2);
     }
     for (const [image, e] of model.images) {
-      if (poses.has(e.child)) this._frustum(image, e.matrix, poses.get(e.child));
+      if (poses.has(e.child) && e.matrix) this._frustum(image, e.matrix, poses.get(e.child));
     }
     this._sweep();
     this.version += 1;
