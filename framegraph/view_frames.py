@@ -63,8 +63,13 @@ class EdgeView:
     residual: tuple[float, float] | None
 
     def label_lines(self) -> list[str]:
-        """The lines of the edge's label, top to bottom."""
-        lines = [self.kind if self.role == "tree" else f"{self.kind}, redundant"]
+        """The lines of the edge's label, top to bottom.
+
+        The first line is the edge's label in ``GET /graph.dot`` (kind, dynamic with its
+        sample count, redundant), so the two name an edge alike.
+        """
+        first = self.kind if self.static else f"{self.kind}, dynamic ({self.samples} samples)"
+        lines = [first if self.role == "tree" else f"{first}, redundant"]
         if self.static:
             lines.append("static")
         else:

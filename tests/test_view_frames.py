@@ -90,6 +90,7 @@ def check_lab_svg(svg: bytes) -> None:
     for frame in ("world", "table", "arm", "camera", "image", "robot"):
         assert frame in texts, (frame, texts)
     # the dynamic edge: rate from its four stamps 0.1 s apart, newest stamp, age, buffer
+    assert "rigid, dynamic (4 samples)" in texts, texts
     assert "rate 10 Hz" in texts, texts
     assert "newest 100.300" in texts, texts
     assert "buffer 4" in texts, texts
@@ -230,6 +231,12 @@ def test_graph_svg_through_a_real_server(tmp_path):
         assert r.status_code == 200, r.text
         assert r.headers["content-type"] == "image/svg+xml"
         check_lab_svg(r.content)
+        # every label of GET /graph.dot is the first line of the edge's label here
+        dot = httpx.get(f"{url}/graph.dot", headers={"Authorization": "Bearer r-secret"}).text
+        labels = re.findall(r'label="([^"]*)"', dot)
+        assert len(labels) == 6, dot
+        texts = svg_texts(r.content)
+        assert all(label in texts for label in labels), (labels, texts)
         r = httpx.get(f"{url}/graph.pdf", headers={"Authorization": "Bearer r-secret"})
         assert r.status_code == 200 and r.content.startswith(b"%PDF")
 
