@@ -26,6 +26,7 @@ ARG GID=10001
 # A C compiler for that one step builds the optional speedups (framegraph/_speedups.c and
 # framegraph/_ckernels.c, as on a developer machine and in CI) and leaves the image again
 # with the apt lists.
+# Graphviz stays: it draws GET /graph.svg (and /graph.pdf, framegraph view-frames).
 RUN python -m venv /opt/venv
 ENV PATH="/opt/venv/bin:$PATH"
 WORKDIR /src
@@ -40,9 +41,11 @@ RUN pip install --no-deps -r constraints.txt
 # with the apt lists; the dependencies are already there (pinned: -c constraints.txt).
 COPY . .
 RUN apt-get update \
+    && apt-get install -y --no-install-recommends graphviz \
     && apt-get install -y --no-install-recommends gcc libc6-dev \
     && pip install -c constraints.txt . \
     && python -c "import framegraph._speedups, framegraph._ckernels" \
+    && dot -V \
     && apt-get purge -y --auto-remove gcc libc6-dev \
     && rm -rf /var/lib/apt/lists/*
 

@@ -18,7 +18,7 @@ x-replica: &replica
     redis:
       condition: service_healthy
   healthcheck:
-    test: ["CMD", "python", "-c", "import urllib.request,sys; urllib.request.urlopen('http://127.0.0.1:8000/health', timeout=3)"]
+    test: ["CMD", "python", "-c", "import os,urllib.request; urllib.request.urlopen('http://127.0.0.1:' + os.environ.get('FRAMEGRAPH_PORT', '8000') + '/health', timeout=3)"]
     interval: 10s
     timeout: 5s
     start_period: 20s

@@ -16,12 +16,13 @@ from framegraph.store import open_store
 from .auth import OPEN_PATHS, AuthMiddleware
 from .errors import install_error_handlers
 from .limits import BodyLimitMiddleware
-from .routers import export, frames, geometry, health, lookup, robots, ros, transforms
+from .routers import export, frames, geometry, health, lookup, robots, ros, transforms, view
 from .routers import metrics as metrics_router
 from .routers.events import install_events
 from .settings import Settings
 from .stream import Streams, install_streams
 from .tags import API_PREFIX, TAGS
+from .ui import install_ui, ui_open_paths
 
 __all__ = ["create_app", "build_graph"]
 
@@ -112,7 +113,8 @@ def create_app(settings: Settings | None = None, *, graph: FrameGraph | None = N
                 store.close()
 
     app = FastAPI(title="framegraph", version=framegraph.__version__, description=DESCRIPTION,
-                  lifespan=lifespan, openapi_tags=TAGS)
+                  lifespan=lifespan, openapi_tags=TAGS, docs_url=None,
+                  redoc_url=None)  # the docs pages use local assets: api/ui.py
     app.state.settings = settings
     app.state.metrics = metrics
     metrics.app_state = app.state
@@ -121,22 +123,21 @@ def create_app(settings: Settings | None = None, *, graph: FrameGraph | None = N
     app.state.streams = streams
     install_error_handlers(app)
     for r in (health, frames, transforms, lookup, geometry, ros, export, metrics_router,
-              robots):
+              robots, view):
         # the versioned paths are the documented ones; the unversioned stay as aliases
         app.include_router(r.router, prefix=API_PREFIX)
         app.include_router(r.router, include_in_schema=False)
     install_streams(app, settings)
     install_events(app)
+    install_ui(app)
     from .openapi import install_openapi
 
     install_openapi(app)
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
-    # outside the body limit: a caller without the token learns nothing, not even the limit
-    docs = (app.docs_url, app.swagger_ui_oauth2_redirect_url if app.docs_url else None,
-            app.redoc_url, app.openapi_url)
+    # outside the body limit: a caller without the token learns nothing, not even the limit;
     # /metrics checks its own token (FRAMEGRAPH_METRICS_TOKEN or the read token)
-    app.add_middleware(AuthMiddleware, open_paths=OPEN_PATHS | {p for p in docs if p}
-                       | {"/metrics"})
+    app.add_middleware(AuthMiddleware, open_paths=OPEN_PATHS | {app.openapi_url}
+                       | ui_open_paths() | {"/metrics"})
     if settings.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins,
                            allow_methods=["*"], allow_headers=["*"])

@@ -435,7 +435,7 @@ def test_scale_balancer_config_names_every_replica():
     text = config.read_text()
     servers = re.findall(r"^\s*server\s+(\S+)\s+([\w.-]+):(\d+)", text, re.M)
     assert {host for _, host, _ in servers} == set(_scale_replicas())
-    assert {port for _, _, port in servers} == {str(_serve_args().port)}
+    assert {port for _, _, port in servers} == {str(_serve_args().port or _image_settings().port)}
     health = re.search(r"option httpchk GET (\S+)", text)
     assert health and health.group(1) == urlsplit(_health_url(_health_command())).path
     assert re.search(r"default-server .*\bcheck\b", text)

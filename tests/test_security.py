@@ -139,6 +139,8 @@ READS: dict[tuple[str, str], dict] = {
     ("GET", "/tf"): {"url": "/tf", "params": {"target": "odom", "source": "base"}},
     ("GET", "/graph"): {"url": "/graph"},
     ("GET", "/graph.dot"): {"url": "/graph.dot"},
+    ("GET", "/graph.svg"): {"url": "/graph.svg"},
+    ("GET", "/graph.pdf"): {"url": "/graph.pdf"},
     ("GET", "/consistency"): {"url": "/consistency"},
     ("GET", "/metrics"): {"url": "/metrics"},
     ("GET", "/robots"): {"url": "/robots"},
