@@ -38,10 +38,10 @@ from .errors import (
 )
 from .names import normalize_frame_name
 from .records import EdgeRole, FrameKind
-from .stamps import NS_PER_S, to_ns
+from .stamps import NS_PER_S, seconds_to_ns, to_ns
 from .transform import Transform, TransformKind
 
-__all__ = ["Item", "parse_items", "parse_role", "prepare_edges"]
+__all__ = ["Item", "parse_items", "parse_role", "parse_stamp", "parse_time", "prepare_edges"]
 
 _PROJ = TransformKind.PROJECTION
 _SPATIAL, _IMAGE = FrameKind.SPATIAL, FrameKind.IMAGE
@@ -95,6 +95,18 @@ def parse_stamp(stamp, stamp_ns, field: str = "stamp") -> int | None:
                                     field=f"{field}_ns")
         return int(stamp_ns)
     return None if stamp is None else to_ns(stamp, field)
+
+
+def parse_time(time, time_ns) -> int | None:
+    """A lookup's time in integer nanoseconds: ``time`` (seconds or a ROS stamp) or
+    ``time_ns``; None for the latest."""
+    if time_ns is not None:
+        return parse_stamp(None, time_ns, "time")
+    if time is None:
+        return None
+    if type(time) is float:
+        return seconds_to_ns(time, "time")
+    return to_ns(time, "time")
 
 
 def parse_items(items: Iterable, reparent: bool = False, replace: bool = False,

@@ -27,26 +27,25 @@ import threading
 import time as _time
 from collections.abc import Callable, Iterable, Iterator
 
-from . import camera
 from ._apply import add_leaf, apply, set_existing
 from ._evaluate import evaluate
+from ._graph_methods import GeometryMethods, RobotMethods
 from ._resolver import Resolver
 from ._topology import Topology
 from ._validation import as_scalar
-from ._writes import parse_items, parse_stamp, prepare_edges
+from ._writes import parse_items, parse_time, prepare_edges
 from .changes import AddFrame, Change, ClearDynamic, Journal, RemoveEdge, RemoveFrame
 from .errors import (
     EdgeNotFoundError,
     FrameNotFoundError,
     InvalidInputError,
     LimitExceededError,
-    NotInvertibleError,
     WriteConflictError,
 )
 from .names import _CACHE as _NAMES  # validated name -> normalized name
 from .names import NameIndex, normalize_frame_name
 from .records import EdgeInfo, EdgeRole, FrameInfo, FrameKind, LookupResult, frame_kind
-from .stamps import duration_ns, seconds_to_ns, to_ns
+from .stamps import duration_ns
 from .transform import Transform, TransformKind
 
 __all__ = ["FrameGraph", "FrameKind", "FrameInfo", "EdgeInfo", "EdgeRole", "LookupResult"]
@@ -90,7 +89,7 @@ def _retry_conflicts(method):
 _CONFLICT_RETRIES = 50
 
 
-class FrameGraph:
+class FrameGraph(GeometryMethods, RobotMethods):
     """A thread-safe graph of named frames whose edges hold homogeneous transforms.
 
     Parameters
@@ -464,7 +463,7 @@ class FrameGraph:
             target, source = _NAMES[target], _NAMES[source]  # names validated before
         except (KeyError, TypeError):
             target, source = self._pair(target, source)
-        t = _time_arg(time, time_ns)
+        t = parse_time(time, time_ns)
         with self._lock:
             return self._lookup_held(target, source, t, path)
 
@@ -492,88 +491,6 @@ class FrameGraph:
         for i, n in enumerate(names):
             self._require_frame(n, f"path[{i}]")
         return names
-
-    def lookup_at(self, target: str, target_time, source: str, source_time, fixed: str
-                  ) -> LookupResult:
-        """The source at ``source_time`` seen from the target at ``target_time``.
-
-        Composes ``T_target_fixed(target_time) @ T_fixed_source(source_time)`` through a
-        frame ``fixed`` that does not move over the interval (tf2's advanced lookup). The
-        reported time is ``target_time``.
-        """
-        target, source = self._pair(target, source)
-        fixed = normalize_frame_name(fixed, "fixed")
-        tt, st = to_ns(target_time, "target_time"), to_ns(source_time, "source_time")
-        with self._lock:  # both halves from one state of the graph (no write between)
-            for name, field in ((target, "target"), (source, "source"), (fixed, "fixed")):
-                self._require_frame(name, field)
-            a = self._lookup_held(target, fixed, tt)
-            b = self._lookup_held(fixed, source, st)
-        if b.transform.is_projection:
-            raise NotInvertibleError(f"fixed frame {fixed!r} is reached from the source only "
-                                     "through a projection", frame=fixed)
-        return LookupResult(a.transform @ b.transform, a.target, b.source,
-                            a.path + b.path[1:], tt)
-
-    def transform_points(self, target: str, source: str, points, time=None, *, path=None):
-        """Points ``(N, 3)`` (or homogeneous ``(N, 4)``) of ``source`` expressed in ``target``."""
-        return self.lookup(target, source, time, path=path).transform.apply(points)
-
-    def transform_homogeneous(self, target: str, source: str, points, time=None, *, path=None):
-        """Homogeneous points ``(N, 4)``; rows with ``h = 0`` are directions."""
-        from ._validation import as_batch
-
-        p, single = as_batch(points, "points", 4)
-        out = self.lookup(target, source, time, path=path).transform._apply(p)
-        return out[0] if single else out
-
-    def transform_vectors(self, target: str, source: str, vectors, time=None, *, path=None):
-        """Direction vectors ``(N, 3)``: rotated (linear part), never translated."""
-        return self.lookup(target, source, time, path=path).transform.apply_vectors(vectors)
-
-    def transform_planes(self, target: str, source: str, planes, time=None, *, path=None):
-        """Planes ``[nx, ny, nz, d]`` (``n . x + d = 0``) of ``source`` in ``target``."""
-        return self.lookup(target, source, time, path=path).transform.apply_planes(planes)
-
-    def project(self, image: str, source: str, points, time=None, *, path=None):
-        """Pixels and depth of points of ``source`` in the image frame ``image``.
-
-        Returns a :class:`~framegraph.camera.Projection`: ``pixels (N, 2)`` (NaN where
-        not in front), ``depth (N,)`` and ``in_front (N,)``.
-        """
-        source = normalize_frame_name(source, "source")
-        t = _time_arg(time, None)
-        with self._lock:
-            res = self._image_lookup(image, source, "source", t, path)
-        return camera.project(res.transform, points, res.time)
-
-    def backproject(self, image: str, pixels, target: str, plane=None, time=None, *,
-                    path=None):
-        """Rays (or plane hits) in ``target`` of pixels of ``image``.
-
-        Without ``plane``: :class:`~framegraph.camera.Rays` with the camera centre and
-        unit directions in ``target``. With ``plane = (frame, [nx, ny, nz, d])``:
-        :class:`~framegraph.camera.PlaneHits` with the intersection points in ``target``
-        and ``hit`` False where the ray is parallel to the plane or meets it behind the
-        camera (those points are NaN).
-        """
-        target = normalize_frame_name(target, "target")
-        t = _time_arg(time, None)
-        if plane is not None:
-            if not isinstance(plane, (tuple, list)) or len(plane) != 2:
-                raise InvalidInputError("plane must be (frame, [nx, ny, nz, d])",
-                                        field="plane")
-            frame, coeffs = plane
-            frame = normalize_frame_name(frame, "plane.frame")
-        with self._lock:  # the camera and the plane from one state of the graph
-            res = self._image_lookup(image, target, "target", t, path)
-            if plane is not None:
-                self._require_frame(frame, "plane.frame")
-                plane_t = self._lookup_held(target, frame, res.time_ns if t is None else t)
-        if plane is None:
-            return camera.backproject(res.transform, pixels, res.time)
-        plane_in_target = plane_t.transform.apply_planes(coeffs)
-        return camera.intersect(res.transform, pixels, plane_in_target, res.time)
 
     def check_consistency(self, time=None):
         """One report per redundant edge; see :mod:`framegraph.consistency`."""
@@ -661,57 +578,6 @@ class FrameGraph:
                 with contextlib.suppress(Exception):
                     listener(version, changes)
 
-    def _image_lookup(self, image: str, other: str, other_field: str, t, path=None
-                      ) -> LookupResult:
-        """``P_image_other`` for project / backproject (``other`` normalized, ``t`` in ns;
-        the caller holds the lock)."""
-        image = normalize_frame_name(image, "image")
-        self._require_frame(image, "image")
-        if self._topo.frames[image].kind is not _IMAGE:
-            raise InvalidInputError(f"frame {image!r} is a spatial frame; project and "
-                                    "backproject need an image frame", frame=image,
-                                    field="image")
-        self._require_frame(other, other_field)
-        res = self._lookup_held(image, other, t, path)
-        if not res.transform.is_projection:
-            raise InvalidInputError(f"the path from {other!r} to image {image!r} has no "
-                                    "projection", frame=image, field="image")
-        return res
-
-    # -- robots (framegraph.robots keeps the models; these only delegate)
-    def add_robot(self, urdf_text_or_path, name=None, prefix="", parent=None, transform=None,
-                  initial=None, **kwargs):
-        """:func:`framegraph.robots.add_robot` on this graph (a robot from a URDF)."""
-        from .robots import add_robot
-
-        return add_robot(self, urdf_text_or_path, name, prefix, parent, transform, initial,
-                         **kwargs)
-
-    def set_joint_positions(self, robot, positions, stamp=None) -> None:
-        """:func:`framegraph.robots.set_joint_positions` on this graph."""
-        from .robots import set_joint_positions
-
-        set_joint_positions(self, robot, positions, stamp)
-
-    def robots(self) -> list:
-        """:func:`framegraph.robots.robots`: every robot of this graph."""
-        from .robots import robots
-
-        return robots(self)
-
-    def robot(self, name: str):
-        """:func:`framegraph.robots.robot`: one robot of this graph."""
-        from .robots import robot
-
-        return robot(self, name)
-
-    def remove_robot(self, name: str) -> None:
-        """:func:`framegraph.robots.remove_robot`: its frames and edges go."""
-        from .robots import remove_robot
-
-        remove_robot(self, name)
-
-
 def _subscribe(listeners: list, listener) -> Callable[[], None]:
     listeners.append(listener)
 
@@ -721,15 +587,6 @@ def _subscribe(listeners: list, listener) -> Callable[[], None]:
 
     return unsubscribe
 
-
-def _time_arg(time, time_ns) -> int | None:
-    if time_ns is not None:
-        return parse_stamp(None, time_ns, "time")
-    if time is None:
-        return None
-    if type(time) is float:
-        return seconds_to_ns(time, "time")
-    return to_ns(time, "time")
 
 
 _frame_kind = frame_kind  # (the name serialize.py imported before)
