@@ -234,16 +234,19 @@ class PlanesIn(_Body):
 class PointsOut(BaseModel):
     points: Rows
     time: float | None
+    time_ns: int | None = None
 
 
 class VectorsOut(BaseModel):
     vectors: Rows
     time: float | None
+    time_ns: int | None = None
 
 
 class PlanesOut(BaseModel):
     planes: Rows
     time: float | None
+    time_ns: int | None = None
 
 
 class ProjectIn(_Body):

@@ -141,9 +141,13 @@ def read_calibration(path: str, progress_for=None) -> tuple[list[tuple], list[di
                 raise InvalidInputError(f"{path}: transforms[{i}] has a stamp or ttl; a "
                                         "calibration file holds static transforms only",
                                         field=f"transforms[{i}]")
-            body = {k: v for k, v in t.items() if k not in ("parent", "child")}
+            body = {k: v for k, v in t.items() if k not in ("parent", "child", "role")}
             try:
-                items.append((t["parent"], t["child"], transform_from_wire(body)))
+                item = {"parent": t["parent"], "child": t["child"],
+                        "transform": transform_from_wire(body)}
+                if t.get("role") is not None:  # "tree" (the default) or "redundant"
+                    item["role"] = t["role"]
+                items.append(item)
             except FrameGraphError as exc:
                 raise type(exc)(f"{path}: transforms[{i}] ({t['parent']} -> {t['child']}): "
                                 f"{exc.message}", **exc.details) from None
@@ -159,7 +163,7 @@ def read_calibration(path: str, progress_for=None) -> tuple[list[tuple], list[di
             raise InvalidInputError(f"{path}: frames[{i}] has unknown keys {sorted(extra)}; a "
                                     "frame has name, kind, description", field=f"frames[{i}]")
     implied = {}  # the kind each transform gives its frames, checked before anything is sent
-    for parent, child, T in items:
+    for parent, child, T in map(_ptc, items):
         implied[parent] = "image" if T.is_projection else "spatial"
         implied.setdefault(child, "spatial")
     for i, f in enumerate(frames):
@@ -178,8 +182,11 @@ def write_calibration(edges, frames, fmt: str, progress: Progress | None = None)
     with bar:
         for e in edges:
             if e["static"]:
-                entries.append({"parent": e["parent"], "child": e["child"],
-                                "matrix": e["matrix"], "kind": e["kind"]})
+                entry = {"parent": e["parent"], "child": e["child"], "matrix": e["matrix"],
+                         "kind": e["kind"]}
+                if e.get("role") == "redundant":
+                    entry["role"] = "redundant"
+                entries.append(entry)
             bar.update()
     data = {"format": CALIBRATION_FORMAT,
             "frames": [{"name": f["name"], "kind": f["kind"],
@@ -200,7 +207,14 @@ def _normalized(name: str) -> str:
     return normalize_frame_name(name)
 
 
-def diff(items: list[tuple], frames: list[dict], current_edges: list[dict],
+def _ptc(item) -> tuple:
+    """``(parent, child, transform)`` of a calibration item (a dict, or such a tuple)."""
+    if isinstance(item, dict):
+        return item["parent"], item["child"], item["transform"]
+    return tuple(item[:3])
+
+
+def diff(items: list, frames: list[dict], current_edges: list[dict],
          current_frames: list[dict]) -> dict[str, list]:
     """What loading ``items``/``frames`` would change in a graph of ``current_*`` (wire dicts).
 
@@ -218,7 +232,7 @@ def diff(items: list[tuple], frames: list[dict], current_edges: list[dict],
     known = {f["name"]: f for f in current_frames}
     out: dict[str, list] = {"added": [], "changed": [], "unchanged": [], "frames_added": [],
                             "frames_changed": []}
-    for parent, child, T in items:
+    for parent, child, T in map(_ptc, items):
         key = (_normalized(parent), _normalized(child))
         e = edges.get(key)
         if e is None:
@@ -286,7 +300,7 @@ def _load_chunked(c, items: list[tuple], chunk: int, args) -> None:
                 bar.update(len(part))
         except BaseException:
             undo = []
-            for parent, child, _T in items[:done]:
+            for parent, child, _T in map(_ptc, items[:done]):
                 key = (_normalized(parent), _normalized(child))
                 old = before_edges.get(key)
                 if old is None:

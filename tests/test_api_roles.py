@@ -150,3 +150,32 @@ def test_ages_survive_a_restart(tmp_path):
         assert edge["age"] >= 1.3 and edge["stale"] is True
         err = httpx.get(f"{u}/lookup", params={"target": "a", "source": "b"}).json()["error"]
         assert err["code"] == "stale"
+
+
+def test_points_carry_the_exact_time(c):
+    put(c, "w", "m", translation=[1, 0, 0], stamp={"sec": 5, "nanosec": 123})
+    out = c.post("/points", json={"target": "w", "source": "m", "points": [[0, 0, 0]]}).json()
+    assert out["time_ns"] == 5_000_000_123 and out["points"] == [[1.0, 0.0, 0.0]]
+
+
+def test_a_calibration_file_carries_roles(tmp_path, url):
+    import subprocess
+    import sys
+
+    from api_helpers import REPO
+
+    path = tmp_path / "cal.yaml"
+    path.write_text("format: framegraph-calibration/1\ntransforms:\n"
+                    "  - {parent: robot, child: cam, translation: [0, 0, 1]}\n"
+                    "  - {parent: table, child: cam, translation: [1, 0, 1], role: redundant}\n")
+    with httpx.Client(base_url=url, timeout=10) as c:
+        for f in c.get("/frames").json()["frames"]:
+            c.delete(f"/frames/{f['name']}")
+        done = subprocess.run([sys.executable, "-m", "framegraph", "load", str(path), "--url",
+                               url], cwd=REPO, capture_output=True, text=True, timeout=60)
+        assert done.returncode == 0, done.stderr
+        edge = c.get("/transforms", params={"parent": "table", "child": "cam"}).json()
+        assert edge["role"] == "redundant"
+        dumped = subprocess.run([sys.executable, "-m", "framegraph", "dump", "--url", url],
+                                cwd=REPO, capture_output=True, text=True, timeout=60).stdout
+        assert "role: redundant" in dumped

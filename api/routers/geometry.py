@@ -140,7 +140,8 @@ async def _map(request: Request, model: type[BaseModel], field: str, widths: tup
     if wants_npy(request):
         return npy_response(out, _time_header(res.time))
     return await run_in_threadpool(
-        lambda: json_response({field: rows(out, field), "time": res.time}))
+        lambda: json_response({field: rows(out, field), "time": res.time,
+                               "time_ns": res.time_ns}))
 
 
 @router.post("/points", response_model=PointsOut, summary="Points of source, in target",
