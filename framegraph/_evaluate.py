@@ -173,8 +173,9 @@ def evaluate(plan: Plan, t: int | None, default_ttl: float | None):
                 raise _cleared(e)
             if not stamps[0] <= t <= stamps[-1]:
                 raise _outside(e, t)
-            if stamps[-1] != t and stamps[bisect_left(stamps, t)] != t:
-                exact = False
+            if exact and stamps[-1] != t and (_compose_quat_c is not None
+                                              or stamps[bisect_left(stamps, t)] != t):
+                exact = False  # (with the C loop, which brackets by itself: no bisect here)
     if not exact or _compose_quat_c is not None:
         # interpolated edges: the quaternion loop (C, else Python); every sample exact:
         # the C loop if built (it reads fresh samples from their matrices), else products

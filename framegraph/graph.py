@@ -453,12 +453,13 @@ class FrameGraph(GeometryMethods, RobotMethods):
                 r = plan.result
                 if r is not None:
                     return r
-                if time is None and time_ns is None:  # a dynamic plan at the latest time
-                    with self._lock:
-                        if self._cache.get((target, source)) is plan:  # (still current)
-                            m, kind, used = evaluate(plan, None, self.default_ttl)
-                            return LookupResult(Transform._trusted(m, kind), target, source,
-                                                plan.path, used)
+                # a cached dynamic plan: the names are valid; evaluate it at once
+                t = None if time is None and time_ns is None else parse_time(time, time_ns)
+                with self._lock:
+                    if self._cache.get((target, source)) is plan:  # (still current)
+                        m, kind, used = evaluate(plan, t, self.default_ttl)
+                        return LookupResult(Transform._trusted(m, kind), target, source,
+                                            plan.path, used)
         try:
             target, source = _NAMES[target], _NAMES[source]  # names validated before
         except (KeyError, TypeError):
