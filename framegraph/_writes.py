@@ -38,7 +38,7 @@ from .errors import (
 )
 from .names import normalize_frame_name
 from .records import EdgeRole, FrameKind
-from .stamps import NS_PER_S, seconds_to_ns, to_ns
+from .stamps import INT64_MAX, INT64_MIN, NS_PER_S, seconds_to_ns, to_ns
 from .transform import Transform, TransformKind
 
 __all__ = ["Item", "parse_items", "parse_role", "parse_stamp", "parse_time", "prepare_edges"]
@@ -82,14 +82,14 @@ def _flag(value, default: bool, field: str) -> bool:
 def parse_stamp(stamp, stamp_ns, field: str = "stamp") -> int | None:
     """The stamp in integer nanoseconds from ``stamp`` (seconds or a ROS stamp) or
     ``stamp_ns`` (an int); at most one of them."""
+    if stamp_ns.__class__ is int and stamp is None and INT64_MIN <= stamp_ns <= INT64_MAX:
+        return stamp_ns  # the common case, checked at once
     if stamp_ns is not None:
         if stamp is not None:
             raise InvalidInputError(f"give {field} or {field}_ns, not both", field=field)
         if isinstance(stamp_ns, bool) or not isinstance(stamp_ns, (int, np.integer)):
             raise InvalidInputError(f"{field}_ns must be an integer of nanoseconds; got "
                                     f"{stamp_ns!r}", field=f"{field}_ns")
-        from .stamps import INT64_MAX, INT64_MIN
-
         if not INT64_MIN <= int(stamp_ns) <= INT64_MAX:
             raise InvalidInputError(f"{field}_ns {stamp_ns} is outside the int64 range",
                                     field=f"{field}_ns")
