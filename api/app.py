@@ -13,8 +13,9 @@ from framegraph.graph import FrameGraph
 from framegraph.store import open_store
 
 from .auth import OPEN_PATHS, AuthMiddleware
-from .errors import install_error_handlers
+from .errors import CatchAllMiddleware, install_error_handlers
 from .limits import BodyLimitMiddleware
+from .methods import HeadMiddleware
 from .routers import export, frames, geometry, health, lookup, ros, transforms
 from .settings import Settings
 
@@ -46,6 +47,35 @@ def build_graph(settings: Settings) -> tuple[FrameGraph, object]:
     return graph, store
 
 
+def _declare_bearer(app: FastAPI, settings: Settings) -> None:
+    """Declare the bearer token in the OpenAPI document (``/docs`` gets its Authorize button).
+
+    Every operation lists it as optional (``{}`` too): which one needs it depends on the
+    tokens the service was started with (see :mod:`api.auth`).
+    """
+    base = app.openapi
+
+    def openapi():
+        if app.openapi_schema:
+            return app.openapi_schema
+        schema = base()
+        schema.setdefault("components", {}).setdefault("securitySchemes", {})["bearer"] = {
+            "type": "http", "scheme": "bearer",
+            "description": "Authorization: Bearer <token>. Writes need FRAMEGRAPH_TOKEN when "
+                           "it is set; reads need FRAMEGRAPH_READ_TOKEN (or the write token) "
+                           "when that is set; /health and the documentation are open."}
+        for path, ops in schema.get("paths", {}).items():
+            if path == "/health":
+                continue
+            for op in ops.values():
+                if isinstance(op, dict):
+                    op["security"] = [{"bearer": []}, {}]
+        app.openapi_schema = schema
+        return schema
+
+    app.openapi = openapi
+
+
 def create_app(settings: Settings | None = None, *, graph: FrameGraph | None = None) -> FastAPI:
     """Build the FastAPI application.
 
@@ -72,10 +102,12 @@ def create_app(settings: Settings | None = None, *, graph: FrameGraph | None = N
     app.state.settings = settings
     app.state.graph = graph
     app.state.store = store
+    _declare_bearer(app, settings)
     install_error_handlers(app)
     for r in (health, frames, transforms, lookup, geometry, ros, export):
         app.include_router(r.router)
-    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
+    app.add_middleware(HeadMiddleware)  # innermost: the auth and limits see HEAD as it came
+    app.add_middleware(BodyLimitMiddleware)
     # outside the body limit: a caller without the token learns nothing, not even the limit
     docs = (app.docs_url, app.swagger_ui_oauth2_redirect_url if app.docs_url else None,
             app.redoc_url, app.openapi_url)
@@ -83,4 +115,5 @@ def create_app(settings: Settings | None = None, *, graph: FrameGraph | None = N
     if settings.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins,
                            allow_methods=["*"], allow_headers=["*"])
+    app.add_middleware(CatchAllMiddleware)  # outermost of ours: a 500 keeps the connection
     return app

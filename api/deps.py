@@ -44,7 +44,22 @@ def bearer_token(authorization: str | None) -> str | None:
     if not authorization:
         return None
     scheme, _, value = authorization.partition(" ")
-    return value.strip() if scheme.lower() == "bearer" else None
+    # ASCII whitespace only: the value is latin-1 decoded bytes, and a UTF-8 token's bytes
+    # may include 0x85 or 0xa0, which str.strip() would take for whitespace
+    return value.strip(" \t") if scheme.lower() == "bearer" else None
+
+
+def _raw(value: str) -> bytes:
+    """The bytes of a header value as they came on the wire.
+
+    ASGI servers hand header values over as bytes and Starlette decodes them as latin-1,
+    which maps every byte to one character: encoding back as latin-1 gives the exact
+    bytes, so a UTF-8 token (what the client sends) compares as UTF-8.
+    """
+    try:
+        return value.encode("latin-1")
+    except UnicodeEncodeError:  # a str that did not come from a header (in-process callers)
+        return value.encode("utf-8")
 
 
 def _matches(given: str | None, *secrets) -> bool:
@@ -52,7 +67,7 @@ def _matches(given: str | None, *secrets) -> bool:
     for secret in secrets:
         if secret is not None and given is not None:
             # constant time; evaluate every candidate so timing does not tell which matched
-            ok |= hmac.compare_digest(given.encode(), secret.get_secret_value().encode())
+            ok |= hmac.compare_digest(_raw(given), secret.get_secret_value().encode("utf-8"))
     return ok
 
 

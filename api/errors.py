@@ -12,12 +12,14 @@ import math
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.requests import ClientDisconnect
 
 from framegraph.errors import FrameGraphError
 
-__all__ = ["STATUS", "install_error_handlers", "error_response", "framegraph_error_response"]
+__all__ = ["STATUS", "install_error_handlers", "error_response", "framegraph_error_response",
+           "CatchAllMiddleware"]
 
 log = logging.getLogger("framegraph.api")
 
@@ -34,6 +36,8 @@ STATUS: dict[str, int] = {
     "unauthorized": 401,
     "unavailable": 503,
     "store_error": 503,
+    "method_not_allowed": 405,
+    "request_timeout": 408,
 }
 
 
@@ -49,10 +53,14 @@ def _json_safe(value):
     return str(value)
 
 
-def error_response(code: str, message: str, status: int | None = None, **details) -> JSONResponse:
+def error_response(code: str, message: str, status: int | None = None, *,
+                   headers: dict[str, str] | None = None, **details) -> JSONResponse:
     body = {"error": _json_safe({"code": code, "message": message, **details})}
-    headers = {"WWW-Authenticate": "Bearer"} if code == "unauthorized" else None
-    return JSONResponse(body, status_code=status or STATUS.get(code, 400), headers=headers)
+    headers = dict(headers or {})
+    if code == "unauthorized":
+        headers["WWW-Authenticate"] = "Bearer"
+    return JSONResponse(body, status_code=status or STATUS.get(code, 400),
+                        headers=headers or None)
 
 
 def _location(loc) -> str:
@@ -98,17 +106,68 @@ async def _http_error(request: Request, exc: StarletteHTTPException) -> JSONResp
         return error_response("invalid_input", f"body: {message}", field="body")
     if exc.status_code == 404 and message == "Not Found":
         message = f"no route {request.method} {request.url.path}"
+    if exc.status_code == 405:
+        from .methods import allowed_methods
+
+        allowed = allowed_methods(request.app, request.scope)
+        return error_response(code, f"{request.method} is not allowed on {request.url.path}; "
+                              f"allowed: {', '.join(allowed)}", 405,
+                              headers={"Allow": ", ".join(allowed)}, allowed=allowed)
     return error_response(code, message, exc.status_code)
+
+
+def _internal() -> JSONResponse:
+    return error_response("internal", "internal error: the request could not be completed; "
+                          "the service log has the details", 500)
 
 
 async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
     log.exception("unexpected error on %s %s", request.method, request.url.path)
-    return error_response("internal", "internal error: the request could not be completed; "
-                          "the service log has the details", 500)
+    return _internal()
+
+
+async def _client_gone(request: Request, exc: ClientDisconnect) -> Response:
+    log.info("client left during %s %s", request.method, request.url.path)
+    return Response(status_code=400)  # nobody reads it
+
+
+class CatchAllMiddleware:
+    """Answer an unexpected exception with the 500 JSON error and keep the connection.
+
+    Starlette's own last-resort handler sends the 500 and then re-raises, and uvicorn
+    closes the connection of an application that raised: every 500 would drop the
+    client's keep-alive connection. Here the exception ends with its answer (and a log
+    line with the traceback); only one raised after the response started is re-raised.
+    """
+
+    def __init__(self, app):
+        self.app = app
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        started = False
+
+        async def tracking_send(message):
+            nonlocal started
+            if message["type"] == "http.response.start":
+                started = True
+            await send(message)
+
+        try:
+            await self.app(scope, receive, tracking_send)
+        except ClientDisconnect:
+            log.info("client left during %s %s", scope.get("method"), scope.get("path"))
+        except Exception:
+            if started:
+                raise
+            log.exception("unexpected error on %s %s", scope.get("method"), scope.get("path"))
+            await _internal()(scope, receive, send)
 
 
 def install_error_handlers(app: FastAPI) -> None:
     app.add_exception_handler(FrameGraphError, _framegraph_error)
     app.add_exception_handler(RequestValidationError, _validation_error)
     app.add_exception_handler(StarletteHTTPException, _http_error)
+    app.add_exception_handler(ClientDisconnect, _client_gone)
     app.add_exception_handler(Exception, _unexpected)

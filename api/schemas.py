@@ -2,18 +2,29 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 Vec3 = list[float]
 Rows = list[list[float]]
 
+#: a frame name as :func:`framegraph.names.normalize_frame_name` accepts it (leading "/"
+#: are stripped, then 1 to 128 letters, digits, "_ . - /")
+FRAME_NAME_PATTERN = r"^/*[A-Za-z0-9_.\-][A-Za-z0-9_.\-/]{0,127}$"
+FrameName = Annotated[str, Field(pattern=FRAME_NAME_PATTERN, max_length=256)]
+#: the same rule for a query parameter: ``Query(..., **NAME_Q)``
+NAME_Q = {"pattern": FRAME_NAME_PATTERN, "max_length": 256}
+#: seconds a time-stamp may hold: an int64 of nanoseconds (+-9.22e9 s, year 2262)
+STAMP_MAX = 9_223_372_036.0
+Stamp = Annotated[float, Field(ge=-STAMP_MAX, le=STAMP_MAX, allow_inf_nan=False)]
+
 _QUAT_90_Z = {"x": 0.0, "y": 0.0, "z": 0.7071067811865476, "w": 0.7071067811865476}
 
 
 class _Body(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    # strict: "1" and true are no numbers (the schema says number, the service agrees)
+    model_config = ConfigDict(extra="forbid", strict=True)
 
 
 class QuaternionXYZW(_Body):
@@ -70,7 +81,7 @@ Kind = Literal["rigid", "similarity", "affine", "projective", "projection"]
 class TransformIn(_Body):
     """One edge ``parent -> child`` holding ``T_parent_child``."""
 
-    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+    model_config = ConfigDict(extra="forbid", strict=True, json_schema_extra={"examples": [
         {"parent": "world", "child": "camera", "translation": [0.5, 0.0, 1.2],
          "rotation": {"quaternion": _QUAT_90_Z}},
         {"parent": "robot1/base_link", "child": "robot1/arm", "translation": [0, 0, 0.3],
@@ -79,8 +90,9 @@ class TransformIn(_Body):
          "intrinsics": {"fx": 500, "fy": 500, "cx": 320, "cy": 240}},
     ]})
 
-    parent: str = Field(description="Parent frame (the edge maps child coordinates into it).")
-    child: str = Field(description="Child frame.")
+    parent: FrameName = Field(
+        description="Parent frame (the edge maps child coordinates into it).")
+    child: FrameName = Field(description="Child frame.")
     matrix: Rows | None = Field(None, description="4x4 homogeneous matrix (3x4: projection).")
     translation: list[float] | None = Field(None, min_length=3, max_length=3)
     rotation: Rotation | None = None
@@ -88,13 +100,14 @@ class TransformIn(_Body):
     degrees: bool = False
     scale: float | None = Field(None, gt=0)
     kind: Kind | None = Field(None, description="Declared kind, verified against the matrix.")
-    stamp: float | None = Field(None, description="Seconds; makes the edge dynamic.")
+    stamp: Stamp | None = Field(None, description="Seconds; makes the edge dynamic.")
     ttl: float | None = Field(None, gt=0, description="Time-to-live of a dynamic edge (s).")
     reparent: bool = Field(False, description="Remove the child's other parent edges first.")
 
 
 class TransformBatch(_Body):
-    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"transforms": [
+    model_config = ConfigDict(extra="forbid", strict=True,
+                              json_schema_extra={"examples": [{"transforms": [
         {"parent": "base", "child": "link1", "translation": [0, 0, 0.2],
          "rotation": {"rpy": [0, 0, 0.5]}, "stamp": 1.0},
         {"parent": "link1", "child": "link2", "translation": [0.3, 0, 0],
@@ -104,7 +117,7 @@ class TransformBatch(_Body):
 
 
 class FrameIn(_Body):
-    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+    model_config = ConfigDict(extra="forbid", strict=True, json_schema_extra={"examples": [
         {"kind": "spatial", "description": "the lab table"}]})
 
     kind: Literal["spatial", "image"] | None = Field(
@@ -150,9 +163,10 @@ class BatchOut(BaseModel):
 
 
 class Health(BaseModel):
-    status: Literal["ok"]
+    status: Literal["ok", "degraded"]
     frames: int
     edges: int
+    reason: str | None = Field(None, description="Why the service is degraded.")
 
 
 class LookupOut(BaseModel):
@@ -168,33 +182,33 @@ class LookupOut(BaseModel):
 
 
 class PointsIn(_Body):
-    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+    model_config = ConfigDict(extra="forbid", strict=True, json_schema_extra={"examples": [
         {"target": "A", "source": "camera", "points": [[0.1, 0.2, 1.0], [0, 0, 2]]}]})
 
-    target: str
-    source: str
+    target: FrameName
+    source: FrameName
     points: Rows = Field(description="Rows of 3 (points) or 4 (homogeneous; h = 0: direction).")
-    time: float | None = None
+    time: Stamp | None = None
 
 
 class VectorsIn(_Body):
-    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+    model_config = ConfigDict(extra="forbid", strict=True, json_schema_extra={"examples": [
         {"target": "A", "source": "camera", "vectors": [[0, 0, 1]]}]})
 
-    target: str
-    source: str
+    target: FrameName
+    source: FrameName
     vectors: Rows
-    time: float | None = None
+    time: Stamp | None = None
 
 
 class PlanesIn(_Body):
-    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+    model_config = ConfigDict(extra="forbid", strict=True, json_schema_extra={"examples": [
         {"target": "A", "source": "table", "planes": [[0, 0, 1, 0]]}]})
 
-    target: str
-    source: str
+    target: FrameName
+    source: FrameName
     planes: Rows = Field(description="Rows [nx, ny, nz, d] with n . x + d = 0.")
-    time: float | None = None
+    time: Stamp | None = None
 
 
 class PointsOut(BaseModel):
@@ -213,13 +227,13 @@ class PlanesOut(BaseModel):
 
 
 class ProjectIn(_Body):
-    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+    model_config = ConfigDict(extra="forbid", strict=True, json_schema_extra={"examples": [
         {"image": "image", "source": "table", "points": [[0.1, 0.0, 0.0]]}]})
 
-    image: str
-    source: str
+    image: FrameName
+    source: FrameName
     points: Rows
-    time: float | None = None
+    time: Stamp | None = None
 
 
 class ProjectOut(BaseModel):
@@ -230,20 +244,20 @@ class ProjectOut(BaseModel):
 
 
 class PlaneRef(_Body):
-    frame: str
+    frame: FrameName
     plane: list[float] = Field(min_length=4, max_length=4)
 
 
 class BackprojectIn(_Body):
-    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+    model_config = ConfigDict(extra="forbid", strict=True, json_schema_extra={"examples": [
         {"image": "image", "target": "A", "pixels": [[320, 240]],
          "plane": {"frame": "table", "plane": [0, 0, 1, 0]}}]})
 
-    image: str
-    target: str
+    image: FrameName
+    target: FrameName
     pixels: Rows
     plane: PlaneRef | None = None
-    time: float | None = None
+    time: Stamp | None = None
 
 
 class BackprojectOut(BaseModel):
@@ -268,21 +282,25 @@ class ConsistencyOut(BaseModel):
 
 
 # ---------------------------------------------------------------- ROS messages (rosbridge JSON)
+_SEC_MAX = int(STAMP_MAX) - 1
+
+
 class RosTime(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    sec: int | None = None
-    nanosec: int | None = None
-    secs: int | None = None
-    nsecs: int | None = None
+    model_config = ConfigDict(extra="forbid", strict=True)
+    sec: int | None = Field(None, ge=-_SEC_MAX, le=_SEC_MAX)
+    nanosec: int | None = Field(None, ge=0, le=999_999_999)
+    secs: int | None = Field(None, ge=-_SEC_MAX, le=_SEC_MAX)
+    nsecs: int | None = Field(None, ge=0, le=999_999_999)
 
 
 class RosHeader(BaseModel):
     model_config = ConfigDict(extra="allow")
     stamp: RosTime | None = None
-    frame_id: str
+    frame_id: FrameName
 
 
 class RosVector3(BaseModel):
+    model_config = ConfigDict(strict=True)
     x: float
     y: float
     z: float
@@ -296,7 +314,7 @@ class RosTransform(BaseModel):
 class TransformStamped(BaseModel):
     model_config = ConfigDict(extra="allow")
     header: RosHeader
-    child_frame_id: str
+    child_frame_id: FrameName
     transform: RosTransform
 
 

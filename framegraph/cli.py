@@ -25,13 +25,46 @@ CALIBRATION_FORMAT = "framegraph-calibration/1"
 
 
 # ----------------------------------------------------------------------------- serve
-def cmd_serve(args) -> int:
-    import uvicorn
+# serve options that are settings, with their types (the command line overrides FRAMEGRAPH_*)
+_SERVE_SETTINGS = ("host", "port", "store", "token", "token_file", "read_token",
+                   "read_token_file", "max_body_bytes", "max_json_bytes", "header_timeout",
+                   "body_timeout", "keep_alive_timeout", "max_connections")
+_SECRET_OPTIONS = ("token", "read_token")
 
+
+def _hide_tokens(args) -> None:
+    """Re-run ``serve`` with ``--token``/``--read-token`` moved into the environment.
+
+    A command line is readable by every user of the machine (``ps``, /proc/PID/cmdline);
+    the environment of a process only by its user. ``exec`` replaces the command line
+    (same process id) before the service starts. The files or the environment variables
+    are still the better way: the token is visible for the few milliseconds until here.
+    """
+    given = {k: getattr(args, k) for k in _SECRET_OPTIONS if getattr(args, k) is not None}
+    if not given or not getattr(args, "from_command_line", False):
+        return
+    env = dict(os.environ)
+    env.update({f"FRAMEGRAPH_{k.upper()}": v for k, v in given.items()})
+    argv = [sys.executable, "-m", "framegraph", "serve"]
+    for key in _SERVE_SETTINGS:
+        value = getattr(args, key)
+        if value is not None and key not in _SECRET_OPTIONS:
+            argv += [f"--{key.replace('_', '-')}", str(value)]
+    if args.demo:
+        argv.append("--demo")
+    argv += ["--log-level", args.log_level]
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os.execve(sys.executable, argv, env)
+
+
+def cmd_serve(args) -> int:
+    _hide_tokens(args)
     from api import Settings, create_app
+    from api.server import serve
 
     overrides = {}
-    for key in ("host", "port", "store", "token"):
+    for key in _SERVE_SETTINGS:
         value = getattr(args, key)
         if value is not None:
             overrides[key] = value
@@ -48,8 +81,7 @@ def cmd_serve(args) -> int:
         os.path.abspath(settings.store)
     print(f"framegraph {app.version}: serving on http://{settings.host}:{settings.port} "
           f"(store: {where}; docs at /docs)", file=sys.stderr, flush=True)
-    uvicorn.run(app, host=settings.host, port=settings.port, log_level=args.log_level,
-                access_log=False)
+    serve(app, settings, log_level=args.log_level)
     return 0
 
 
@@ -318,7 +350,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--host", help="address to bind (default 127.0.0.1)")
     p.add_argument("--port", type=int, help="TCP port (default 8000)")
     p.add_argument("--store", help="SQLite store file, or :memory: (default framegraph.db)")
-    p.add_argument("--token", help="bearer token required for writes")
+    p.add_argument("--token", help="bearer token required for writes (visible to other users "
+                   "until the service starts: prefer --token-file or $FRAMEGRAPH_TOKEN)")
+    p.add_argument("--token-file", help="file whose first line is the write token")
+    p.add_argument("--read-token", help="bearer token required for reads too (prefer "
+                   "--read-token-file or $FRAMEGRAPH_READ_TOKEN)")
+    p.add_argument("--read-token-file", help="file whose first line is the read token")
+    p.add_argument("--max-body-bytes", type=int, help="largest body, .npy included "
+                   "(default 268435456)")
+    p.add_argument("--max-json-bytes", type=int,
+                   help="largest body of any other type, JSON included (default 16777216)")
+    p.add_argument("--header-timeout", type=_positive,
+                   help="seconds to send a request's headers (default 10)")
+    p.add_argument("--body-timeout", type=_positive,
+                   help="seconds to send a request's body (default 60)")
+    p.add_argument("--keep-alive-timeout", type=_positive,
+                   help="seconds an idle kept-alive connection stays open (default 5)")
+    p.add_argument("--max-connections", type=int, help="most open connections (default 10000)")
     p.add_argument("--demo", action="store_true",
                    help="load the course notes' example frames into an empty store")
     p.add_argument("--log-level", default="info",
@@ -367,6 +415,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    args.from_command_line = argv is None
     try:
         return int(args.func(args) or 0)
     except FrameGraphError as exc:

@@ -234,7 +234,8 @@ class _Operations:
         self.npy_threshold = int(npy_threshold)
         self._headers = {"User-Agent": "framegraph-client", "Accept": _JSON}
         if token:
-            self._headers["Authorization"] = f"Bearer {token}"
+            # bytes: httpx encodes str header values as ASCII, and a token may be any UTF-8
+            self._headers["Authorization"] = f"Bearer {token}".encode()
 
     def _send(self, req: _Request):  # pragma: no cover - provided by the executors
         raise NotImplementedError

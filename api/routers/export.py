@@ -5,7 +5,7 @@ from fastapi.responses import PlainTextResponse
 from starlette.concurrency import run_in_threadpool
 
 from ..deps import Graph, require_read
-from ..schemas import ConsistencyOut
+from ..schemas import STAMP_MAX, ConsistencyOut
 from ._common import ERRORS, json_response
 
 router = APIRouter(tags=["graph"], responses=ERRORS, dependencies=[Depends(require_read)])
@@ -24,6 +24,6 @@ async def graph_dot(graph: Graph):
 
 @router.get("/consistency", response_model=ConsistencyOut,
             summary="Residual of every independent loop (calibration closure)")
-async def consistency(graph: Graph, time: float | None = Query(None)):
+async def consistency(graph: Graph, time: float = Query(None, ge=-STAMP_MAX, le=STAMP_MAX)):
     loops = await run_in_threadpool(graph.check_consistency, time)
     return json_response({"loops": [r.to_dict() for r in loops]})

@@ -20,6 +20,8 @@ from framegraph.wire import as_points_array
 from ..deps import require_read
 from ..npy import NPY, is_npy, npy_response, parse_npy, wants_npy
 from ..schemas import (
+    FRAME_NAME_PATTERN,
+    STAMP_MAX,
     BackprojectIn,
     BackprojectOut,
     PlanesIn,
@@ -53,11 +55,13 @@ def _inline(schema: dict) -> dict:
 
 
 def _openapi(model: type[BaseModel], array_field: str, names: tuple[str, ...]) -> dict:
-    params = [{"name": n, "in": "query", "required": False, "schema": {"type": "string"},
+    params = [{"name": n, "in": "query", "required": False,
+               "schema": {"type": "string", "pattern": FRAME_NAME_PATTERN, "maxLength": 256},
                "description": f"{n} (for .npy bodies; JSON bodies carry it themselves)"}
               for n in names]
     params.append({"name": "time", "in": "query", "required": False,
-                   "schema": {"type": "number"}, "description": "for .npy bodies"})
+                   "schema": {"type": "number", "minimum": -STAMP_MAX, "maximum": STAMP_MAX},
+                   "description": "for .npy bodies"})
     return {
         "parameters": params,
         "requestBody": {"required": True, "content": {
@@ -94,7 +98,11 @@ async def _parse(request: Request, model: type[BaseModel], field: str,
         q = request.query_params
         obj = {n: q.get(n) for n in names if q.get(n) is not None}
         if q.get("time") is not None:
-            obj["time"] = q.get("time")
+            try:
+                obj["time"] = float(q.get("time"))
+            except ValueError:
+                raise InvalidInputError(f"time: not a number: {q.get('time')!r}",
+                                        field="time") from None
         meta = meta_from(obj)
         arr = await run_in_threadpool(parse_npy, raw, field, widths, settings.max_rows)
         return meta, arr
@@ -105,6 +113,9 @@ async def _parse(request: Request, model: type[BaseModel], field: str,
         except (ValueError, UnicodeDecodeError) as exc:
             raise InvalidInputError(f"body is not valid JSON ({exc}); send JSON, or a .npy "
                                     f"array with Content-Type: {NPY}", field="body") from None
+        except RecursionError:
+            raise InvalidInputError("body nests too deeply to be parsed (arrays of rows are "
+                                    "2 levels deep)", field="body") from None
         if not isinstance(obj, dict):
             raise InvalidInputError("body must be a JSON object", field="body")
         data = obj.get(field)

@@ -10,7 +10,7 @@ from framegraph.errors import ExtrapolationError, FrameNotFoundError, InvalidInp
 from framegraph.wire import lookup_to_wire
 
 from ..deps import require_read
-from ..schemas import LookupOut
+from ..schemas import NAME_Q, STAMP_MAX, LookupOut
 from ._common import ERRORS, json_response
 
 # The lookup routes take the graph and settings from ``request.app.state`` and check read
@@ -84,9 +84,12 @@ def _check_wait(wait: float, settings) -> float:
 
 @router.get("/lookup", response_model=LookupOut, summary="T_target_source, composed along a path")
 async def lookup(request: Request,
-                 target: str = Query(..., description="Frame the answer maps into."),
-                 source: str = Query(..., description="Frame the answer maps from."),
-                 time: float | None = Query(None, description="Seconds; omitted: latest common"),
+                 target: str = Query(..., **NAME_Q,
+                                    description="Frame the answer maps into."),
+                 source: str = Query(..., **NAME_Q,
+                                    description="Frame the answer maps from."),
+                 time: float = Query(None, ge=-STAMP_MAX, le=STAMP_MAX,
+                                     description="Seconds; omitted: latest common"),
                  wait: float = Query(0.0, description="Seconds to wait for missing data")):
     graph = request.app.state.graph
     wait = _check_wait(wait, request.app.state.settings)
@@ -96,9 +99,11 @@ async def lookup(request: Request,
 
 @router.get("/lookup_at", response_model=LookupOut,
             summary="The source at source_time seen from the target at target_time")
-async def lookup_at(request: Request, target: str = Query(...),
-                    target_time: float = Query(...), source: str = Query(...),
-                    source_time: float = Query(...),
-                    fixed: str = Query(..., description="A frame fixed over the interval")):
+async def lookup_at(request: Request, target: str = Query(..., **NAME_Q),
+                    target_time: float = Query(..., ge=-STAMP_MAX, le=STAMP_MAX),
+                    source: str = Query(..., **NAME_Q),
+                    source_time: float = Query(..., ge=-STAMP_MAX, le=STAMP_MAX),
+                    fixed: str = Query(..., **NAME_Q,
+                                       description="A frame fixed over the interval")):
     res = request.app.state.graph.lookup_at(target, target_time, source, source_time, fixed)
     return json_response(lookup_to_wire(res))

@@ -7,7 +7,7 @@ from fastapi import APIRouter, Depends, Query
 from framegraph.wire import tf_message_items, transform_stamped
 
 from ..deps import AppSettings, Graph, require_read, require_write
-from ..schemas import TFMessage, TransformStamped
+from ..schemas import NAME_Q, STAMP_MAX, TFMessage, TransformStamped
 from ._common import ERRORS, check_batch, json_response
 from .lookup import _check_wait, _wait_for
 
@@ -36,8 +36,9 @@ def post_tf_static(msg: TFMessage, graph: Graph, settings: AppSettings):
 
 @router.get("/tf", response_model=TransformStamped, dependencies=[Depends(require_read)],
             summary="geometry_msgs/TransformStamped of T_target_source")
-async def get_tf(graph: Graph, settings: AppSettings, target: str = Query(...),
-                 source: str = Query(...), time: float | None = Query(None),
+async def get_tf(graph: Graph, settings: AppSettings, target: str = Query(..., **NAME_Q),
+                 source: str = Query(..., **NAME_Q),
+                 time: float = Query(None, ge=-STAMP_MAX, le=STAMP_MAX),
                  wait: float = Query(0.0)):
     wait = _check_wait(wait, settings)
     res = await _wait_for(graph, wait, lambda: graph.lookup(target, source, time))

@@ -14,7 +14,7 @@ from framegraph.names import normalize_frame_name
 from framegraph.wire import edge_to_wire, transform_from_wire
 
 from ..deps import AppSettings, Graph, require_read, require_write
-from ..schemas import BatchOut, EdgeOut, EdgesOut, TransformBatch, TransformIn
+from ..schemas import NAME_Q, BatchOut, EdgeOut, EdgesOut, TransformBatch, TransformIn
 from ._common import ERRORS, check_batch, json_response
 
 router = APIRouter(tags=["transforms"], responses=ERRORS)
@@ -76,8 +76,8 @@ def post_batch(body: TransformBatch, graph: Graph, settings: AppSettings):
 @router.get("/transforms", response_model=EdgesOut | EdgeOut,
             dependencies=[Depends(require_read)],
             summary="All edges, or one with parent and child")
-async def get_transforms(graph: Graph, parent: str | None = Query(None),
-                         child: str | None = Query(None)):
+async def get_transforms(graph: Graph, parent: str = Query(None, **NAME_Q),
+                         child: str = Query(None, **NAME_Q)):
     if parent is None and child is None:
         return json_response({"transforms": [edge_to_wire(e) for e in graph.edges()]})
     if parent is None or child is None:
@@ -88,6 +88,7 @@ async def get_transforms(graph: Graph, parent: str | None = Query(None),
 
 @router.delete("/transforms", status_code=204, dependencies=[Depends(require_write)],
                summary="Remove the edge parent -> child")
-async def delete_transform(graph: Graph, parent: str = Query(...), child: str = Query(...)):
+async def delete_transform(graph: Graph, parent: str = Query(..., **NAME_Q),
+                           child: str = Query(..., **NAME_Q)):
     await run_in_threadpool(graph.remove_transform, parent, child)
     return Response(status_code=204)

@@ -8,6 +8,7 @@ returns, so a write the service acknowledged survives a crash, a kill or a power
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import sqlite3
@@ -18,6 +19,7 @@ import numpy as np
 from ..changes import AddFrame, Change, RemoveEdge, RemoveFrame, SetEdge
 from ..errors import StoreError
 from ..transform import Transform
+from .check import check_files, recovery_advice
 
 __all__ = ["SQLiteStore", "SCHEMA_VERSION"]
 
@@ -53,6 +55,9 @@ class SQLiteStore:
     def __init__(self, path: str):
         self.path = os.path.abspath(path)
         self._lock = threading.Lock()
+        #: why the store cannot be written (a permission), or None when it can
+        self.read_only: str | None = None
+        check_files(self.path)  # what SQLite would misread: 0 bytes, bad header, damaged WAL
         try:
             self._db = sqlite3.connect(self.path, check_same_thread=False,
                                        isolation_level=None, timeout=10.0)
@@ -61,10 +66,34 @@ class SQLiteStore:
             # only once the file is known to be ours: WAL mode rewrites the file header
             self._db.execute("PRAGMA journal_mode=WAL")
             self._db.execute("PRAGMA synchronous=FULL")
+            self._mark("open")
         except sqlite3.Error as exc:
+            denied = _permission_problem(self.path)
+            if denied:
+                raise StoreError(f"store file {self.path} cannot be opened: {exc} ({denied}; "
+                                 "fix the permissions, or serve a copy)",
+                                 path=self.path) from None
             raise StoreError(f"store file {self.path} cannot be used: {exc} (it is corrupt, "
-                             "truncated or not a framegraph store; move it aside to start "
-                             "empty, or restore a backup)", path=self.path) from None
+                             "truncated or not a framegraph store; "
+                             f"{recovery_advice(self.path)})", path=self.path) from None
+
+    def _mark(self, state: str) -> None:
+        """Record ``state`` in the main file itself (checkpointed), see :mod:`.check`.
+
+        ``'open'`` while a service holds the store: a later start that finds ``'open'``
+        in the main file and no WAL beside it knows that the WAL was lost.
+        """
+        db = self._db
+        try:
+            db.execute("INSERT INTO meta VALUES ('state', ?) ON CONFLICT(key) DO UPDATE "
+                       "SET value = excluded.value", (state,))
+            db.execute("PRAGMA wal_checkpoint(FULL)")
+        except sqlite3.OperationalError as exc:
+            if "readonly" not in str(exc) and "read-only" not in str(exc):
+                raise
+            denied = _permission_problem(self.path)
+            self.read_only = (f"store file {self.path} is read-only ({denied or exc}): reads "
+                              "work, writes fail; fix the permissions and restart")
 
     def _check_or_create(self) -> None:
         db = self._db
@@ -74,8 +103,8 @@ class SQLiteStore:
             report = "; ".join(line.strip() for line in str(ok).splitlines()
                                if line.strip() and not line.startswith("***"))
             raise StoreError(f"store file {self.path} failed SQLite's integrity check "
-                             f"({report}); it is corrupt or truncated: move it aside to start "
-                             "empty, or restore a backup", path=self.path)
+                             f"({report}); it is corrupt or truncated: "
+                             f"{recovery_advice(self.path)}", path=self.path)
         tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
         if not tables:
             db.execute("BEGIN IMMEDIATE")  # schema and meta in one transaction
@@ -127,8 +156,10 @@ class SQLiteStore:
             except sqlite3.Error as exc:
                 if db.in_transaction:
                     db.execute("ROLLBACK")
+                why = self.read_only or _permission_problem(self.path)
                 raise StoreError(f"could not write to store file {self.path}: {exc}; nothing "
-                                 "was changed", path=self.path) from None
+                                 "was changed" + (f" ({why})" if why else ""),
+                                 path=self.path) from None
 
     @staticmethod
     def _write_one(db: sqlite3.Connection, c: Change) -> None:
@@ -178,4 +209,25 @@ class SQLiteStore:
 
     def close(self) -> None:
         with self._lock:
+            if self.read_only is None:
+                # failing, the next start finds 'open' and the WAL beside it: still fine
+                with contextlib.suppress(sqlite3.Error):
+                    self._mark("closed")
             self._db.close()
+
+
+def _permission_problem(path: str) -> str | None:
+    """A sentence if this process may not write the store file or its directory, else None.
+
+    SQLite needs to write both: the file, and the directory for the ``-wal`` and ``-shm``
+    files. (``os.access`` answers for the real user; root passes every check.)
+    """
+    directory = os.path.dirname(path) or "."
+    if os.path.exists(path) and not os.access(path, os.W_OK):
+        return f"no write permission on the file {path}"
+    if not os.access(directory, os.W_OK):
+        return f"no write permission on the directory {directory}"
+    for side in (f"{path}-wal", f"{path}-shm"):
+        if os.path.exists(side) and not os.access(side, os.W_OK):
+            return f"no write permission on {side}"
+    return None

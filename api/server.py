@@ -1,0 +1,208 @@
+"""Running the service under uvicorn, with the connection limits uvicorn lacks.
+
+uvicorn (0.58, h11 protocol) times out only idle kept-alive connections, and only until
+their first byte: a connection that never sends a request, sends its headers one byte at
+a time (slowloris) or its body slowly is never closed, and ``limit_concurrency`` answers
+503 but still accepts the socket, so idle connections use up the file descriptors.
+:class:`GuardedH11Protocol` adds, per connection:
+
+* a header deadline (``header_timeout``): from the connection's start, and from the end
+  of each response, to the end of the next request's headers;
+* a body deadline (``body_timeout``): from the end of the headers to the end of the body;
+* a cap on open connections (``max_connections``, at most the file-descriptor limit less
+  a reserve): a new connection beyond it closes the oldest connection that has not sent a
+  request yet (else the oldest idle kept-alive one), so idle sockets cannot lock clients
+  out; when every connection is busy, the new one is closed.
+
+A connection past a deadline gets ``408 Request Timeout`` (when no response has started)
+and is closed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import resource
+from collections import OrderedDict
+
+from uvicorn.protocols.http.h11_impl import H11Protocol
+
+__all__ = ["GuardedH11Protocol", "ConnectionGuard", "serve", "raise_fd_limit", "FD_RESERVE"]
+
+log = logging.getLogger("framegraph.api")
+
+FD_RESERVE = 256  # descriptors kept for the store, logs, the thread pool's needs
+_TIMEOUT_BODY = (b'{"error":{"code":"request_timeout","message":"the request was not received '
+                 b'in time (settings header_timeout, body_timeout); the connection is closed"}}')
+_TIMEOUT_RESPONSE = (b"HTTP/1.1 408 Request Timeout\r\ncontent-type: application/json\r\n"
+                     b"connection: close\r\ncontent-length: %d\r\n\r\n%s"
+                     % (len(_TIMEOUT_BODY), _TIMEOUT_BODY))
+
+
+def raise_fd_limit() -> int:
+    """Raise this process's soft RLIMIT_NOFILE to its hard limit; return the soft limit."""
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    if hard == resource.RLIM_INFINITY or hard > soft:
+        target = hard if hard != resource.RLIM_INFINITY else max(soft, 1 << 20)
+        try:
+            resource.setrlimit(resource.RLIMIT_NOFILE, (target, hard))
+            soft = target
+        except (ValueError, OSError):
+            pass
+    return soft
+
+
+class ConnectionGuard:
+    """The limits and the bookkeeping shared by every connection of one server.
+
+    ``fresh`` holds connections that have not sent a complete request yet, ``idle`` the
+    kept-alive ones between requests, both oldest first.
+    """
+
+    def __init__(self, *, header_timeout: float, body_timeout: float, max_connections: int):
+        self.header_timeout = float(header_timeout)
+        self.body_timeout = float(body_timeout)
+        self.max_connections = int(max_connections)
+        self.fresh: OrderedDict[int, GuardedH11Protocol] = OrderedDict()
+        self.idle: OrderedDict[int, GuardedH11Protocol] = OrderedDict()
+        self.open = 0
+        self.closed_by_timeout = 0
+        self.closed_by_cap = 0
+
+    def evict_for(self, newcomer: GuardedH11Protocol) -> bool:
+        """Make room for ``newcomer``: close the oldest waiting connection; False if none."""
+        for pool in (self.fresh, self.idle):
+            for key, proto in pool.items():
+                if proto is not newcomer:
+                    del pool[key]
+                    self.closed_by_cap += 1
+                    proto._close(timeout_answer=False)
+                    return True
+        return False
+
+
+class GuardedH11Protocol(H11Protocol):
+    """uvicorn's h11 protocol with header and body deadlines and a connection cap.
+
+    Give it to uvicorn as ``http=GuardedH11Protocol.bind(guard)`` (a subclass bound to
+    one :class:`ConnectionGuard`).
+    """
+
+    guard: ConnectionGuard
+
+    @classmethod
+    def bind(cls, guard: ConnectionGuard) -> type[GuardedH11Protocol]:
+        return type("GuardedH11Protocol", (cls,), {"guard": guard})
+
+    # ------------------------------------------------------------------ deadlines
+    def _arm(self, seconds: float, pool: OrderedDict | None) -> None:
+        self._disarm()
+        self._timer = self.loop.call_later(seconds, self._expired)
+        if pool is not None:
+            pool[id(self)] = self
+            self._pool = pool
+
+    def _disarm(self) -> None:
+        timer = getattr(self, "_timer", None)
+        if timer is not None:
+            timer.cancel()
+            self._timer = None
+        pool = getattr(self, "_pool", None)
+        if pool is not None:
+            pool.pop(id(self), None)
+            self._pool = None
+
+    def _expired(self) -> None:
+        self._timer = None
+        self.guard.closed_by_timeout += 1
+        self._close(timeout_answer=True)
+
+    def _close(self, *, timeout_answer: bool) -> None:
+        self._disarm()
+        transport = self.transport
+        if transport is None or transport.is_closing():
+            return
+        cycle = self.cycle
+        if timeout_answer and (cycle is None or cycle.response_complete
+                               or not cycle.response_started):
+            with contextlib.suppress(Exception):  # the peer may be gone already
+                transport.write(_TIMEOUT_RESPONSE)
+        if cycle is not None and not cycle.response_complete:
+            cycle.keep_alive = False
+        transport.close()
+
+    def _track(self) -> None:
+        """Move the deadlines along with the request the h11 state machine has reached."""
+        transport = self.transport
+        if transport is None or transport.is_closing():
+            self._disarm()
+            return
+        cycle = self.cycle
+        if cycle is not None and cycle is not self._seen_cycle:
+            # a new request's headers are in
+            self._seen_cycle = cycle
+            if cycle.more_body:
+                self._arm(self.guard.body_timeout, None)
+            else:
+                self._disarm()
+        elif cycle is not None and not cycle.more_body and self._pool is None \
+                and self._timer is not None:
+            self._disarm()  # the body is in: the application has it now
+
+    # ------------------------------------------------------------------ uvicorn hooks
+    def connection_made(self, transport) -> None:
+        self._timer = None
+        self._pool = None
+        self._seen_cycle = None
+        super().connection_made(transport)
+        guard = self.guard
+        guard.open += 1
+        if guard.open > guard.max_connections and not guard.evict_for(self):
+            guard.closed_by_cap += 1
+            log.warning("connection limit of %d reached with every connection busy; "
+                        "closing a new one (setting max_connections)", guard.max_connections)
+            transport.close()
+            return
+        self._arm(guard.header_timeout, guard.fresh)
+
+    def connection_lost(self, exc) -> None:
+        self._disarm()
+        self.guard.open -= 1
+        super().connection_lost(exc)
+
+    def data_received(self, data: bytes) -> None:
+        super().data_received(data)
+        self._track()
+
+    def on_response_complete(self) -> None:
+        super().on_response_complete()
+        if self.transport.is_closing():
+            self._disarm()
+            return
+        before = self._seen_cycle
+        self._track()  # a pipelined request may have started already
+        if self._seen_cycle is before:
+            # idle until the next request: uvicorn's keep-alive timer closes a silent
+            # connection; this deadline one that dribbles a partial request
+            self._arm(self.guard.header_timeout, self.guard.idle)
+
+
+def serve(app, settings, *, log_level: str = "info") -> None:
+    """Run ``app`` with uvicorn on ``settings.host:settings.port`` with the connection limits."""
+    import uvicorn
+
+    soft = raise_fd_limit()
+    cap = settings.max_connections
+    if cap > soft - FD_RESERVE:
+        cap = max(1, soft - FD_RESERVE)
+        log.warning("max_connections %d exceeds the file-descriptor limit %d less %d kept in "
+                    "reserve; using %d", settings.max_connections, soft, FD_RESERVE, cap)
+    guard = ConnectionGuard(header_timeout=settings.header_timeout,
+                            body_timeout=settings.body_timeout, max_connections=cap)
+    app.state.connection_guard = guard
+    config = uvicorn.Config(app, host=settings.host, port=settings.port, log_level=log_level,
+                            access_log=False, http=GuardedH11Protocol.bind(guard),
+                            timeout_keep_alive=settings.keep_alive_timeout,
+                            backlog=min(4096, cap))
+    uvicorn.Server(config).run()
+
