@@ -86,6 +86,18 @@ async def _validation_error(request: Request, exc: RequestValidationError) -> JS
     first = errors[0] if errors else {"loc": (), "msg": "invalid request"}
     field = _location(first.get("loc", ()))
     msg = first.get("msg", "invalid value")
+    if first.get("type") in ("string_pattern_mismatch", "string_too_long") and \
+            isinstance(first.get("input"), str):
+        # a frame name (the only patterned strings): the library's message names the fault
+        from framegraph.errors import InvalidFrameNameError
+        from framegraph.names import normalize_frame_name
+
+        name_field = field.rsplit(".", 1)[-1] or "frame"
+        try:
+            normalize_frame_name(first["input"], name_field)
+        except InvalidFrameNameError as exc:
+            return error_response("invalid_input", exc.message, field=field,
+                                  errors=[{"field": field, "message": exc.message}])
     details = [{"field": _location(e.get("loc", ())), "message": e.get("msg", "")}
                for e in errors[:20]]
     return error_response("invalid_input", f"{field}: {msg}" if field else msg, field=field,

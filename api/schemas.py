@@ -137,6 +137,8 @@ class FrameOut(BaseModel):
 
 class FramesOut(BaseModel):
     frames: list[FrameOut]
+    next_cursor: str | None = Field(None, description="Only with limit or cursor: the cursor "
+                                                      "of the next page, null after the last.")
 
 
 class EdgeOut(BaseModel):
@@ -155,6 +157,8 @@ class EdgeOut(BaseModel):
 
 class EdgesOut(BaseModel):
     transforms: list[EdgeOut]
+    next_cursor: str | None = Field(None, description="Only with limit or cursor: the cursor "
+                                                      "of the next page, null after the last.")
 
 
 class BatchOut(BaseModel):

@@ -1,4 +1,4 @@
-"""The ``framegraph`` command line: serve, demo, lookup, tree, check, load, dump.
+"""The ``framegraph`` command line: serve, store, demo, lookup, tree, check, load, dump.
 
 Every command prints one clear line and exits non-zero on error; ``--help`` works on
 each. Commands that talk to a running service take ``--url`` (default
@@ -320,6 +320,62 @@ def cmd_dump(args) -> int:
     return 0
 
 
+# ----------------------------------------------------------------------------- store
+def cmd_store_check(args) -> int:
+    """Open the store as the service would (read-only); print one line: ok or what is wrong."""
+    from .store.check import check_files
+
+    path = os.path.abspath(args.file)
+    if not os.path.exists(path):
+        raise InvalidInputError(f"store file {path} does not exist", field="file")
+    check_files(path)
+    frames, edges = _count_rows(path)
+    print(f"{path}: ok ({frames} frames, {edges} edges)")
+    return 0
+
+
+def _count_rows(path: str) -> tuple[int, int]:
+    """Frames and edges of a checked store, read without writing anything."""
+    import sqlite3
+
+    from .errors import StoreError
+    from .store.check import recovery_advice
+    from .store.sqlite import APPLICATION, SCHEMA_VERSION
+
+    try:
+        db = sqlite3.connect(Path(path).resolve().as_uri() + "?mode=ro", uri=True)
+        try:
+            ok = db.execute("PRAGMA quick_check").fetchone()[0]
+            if ok != "ok":
+                raise StoreError(f"store file {path} failed SQLite's integrity check; "
+                                 f"{recovery_advice(path)}", path=path)
+            meta = dict(db.execute("SELECT key, value FROM meta"))
+            frames = db.execute("SELECT count(*) FROM frames").fetchone()[0]
+            edges = db.execute("SELECT count(*) FROM edges").fetchone()[0]
+        finally:
+            db.close()
+    except sqlite3.Error as exc:
+        raise StoreError(f"store file {path} cannot be read: {exc}; {recovery_advice(path)}",
+                         path=path) from None
+    if meta.get("application") != APPLICATION:
+        raise StoreError(f"store file {path} is not a framegraph store", path=path)
+    if meta.get("schema_version") != str(SCHEMA_VERSION):
+        raise StoreError(f"store file {path} has schema version "
+                         f"{meta.get('schema_version')!r}; this framegraph reads "
+                         f"{SCHEMA_VERSION}", path=path)
+    return frames, edges
+
+
+def cmd_store_recover(args) -> int:
+    """Copy what is readable into a new store file beside the original (deletes nothing)."""
+    from .store.check import recover
+
+    out, frames, edges = recover(os.path.abspath(args.file), args.output)
+    print(f"recovered {frames} frames and {edges} edges into {out}; {args.file} is untouched. "
+          f"Check it ('framegraph store check {out}'), then serve it with --store {out}")
+    return 0
+
+
 # ----------------------------------------------------------------------------- parser
 def _remote(p: argparse.ArgumentParser) -> None:
     p.add_argument("--url", default=os.environ.get("FRAMEGRAPH_URL", DEFAULT_URL),
@@ -372,6 +428,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--log-level", default="info",
                    choices=["critical", "error", "warning", "info", "debug"])
     p.set_defaults(func=cmd_serve)
+
+    p = sub.add_parser("store", help="check or recover a store file (never deletes anything)")
+    store_sub = p.add_subparsers(dest="store_command", required=True, metavar="ACTION")
+    q = store_sub.add_parser("check", help="say whether the service would open FILE, and why not")
+    q.add_argument("file")
+    q.set_defaults(func=cmd_store_check)
+    q = store_sub.add_parser("recover", help="copy what FILE still holds into a new file")
+    q.add_argument("file")
+    q.add_argument("-o", "--output", help="the new file (default FILE.recovered-<time>.db)")
+    q.set_defaults(func=cmd_store_recover)
 
     p = sub.add_parser("demo", help="print the course notes' worked example (no server)")
     p.set_defaults(func=cmd_demo)

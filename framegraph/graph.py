@@ -226,6 +226,18 @@ class FrameGraph:
         with self._lock:
             return [self._frame_info(n) for n in sorted(self._g)]
 
+    # HOOK(hardening): names and edge keys without building every FrameInfo/EdgeInfo under
+    # the lock, so the service can page through a big graph (api/routers/_pages.py)
+    def frame_names(self) -> list[str]:
+        """Every frame name (unsorted), copied under the lock."""
+        with self._lock:
+            return list(self._g)
+
+    def edge_keys(self) -> list[tuple[str, str]]:
+        """Every edge as ``(parent, child)`` (unsorted), copied under the lock."""
+        with self._lock:
+            return list(self._g.edges())
+
     def frame(self, name: str) -> FrameInfo:
         """One frame (:class:`FrameNotFoundError` if unknown)."""
         name = normalize_frame_name(name)

@@ -243,7 +243,7 @@ def test_tokens_never_reach_logs_or_responses(caplog):
         def boom():
             raise RuntimeError("unexpected failure in a handler")
 
-        c.app.state.graph.frames = boom  # the 500 path logs a traceback
+        c.app.state.graph.frame_names = boom  # the 500 path logs a traceback
         r = c.get("/frames", headers=_auth(TOKEN))
         assert r.status_code == 500
         texts.append(r.text)

@@ -1,6 +1,6 @@
 from __future__ import annotations
 
-from fastapi import APIRouter, Body, Depends
+from fastapi import APIRouter, Body, Depends, Query
 from fastapi.responses import Response
 from starlette.concurrency import run_in_threadpool
 
@@ -10,14 +10,22 @@ from framegraph.wire import frame_to_wire
 from ..deps import Graph, require_read, require_write
 from ..schemas import FrameIn, FrameOut, FramesOut
 from ._common import ERRORS, json_response
+from ._pages import MAX_LIMIT, frames_page
 
 router = APIRouter(tags=["frames"], responses=ERRORS)
 
 
 @router.get("/frames", response_model=FramesOut, dependencies=[Depends(require_read)],
-            summary="Every frame with its kind, parents and children")
-async def list_frames(graph: Graph):
-    return json_response({"frames": [frame_to_wire(f) for f in graph.frames()]})
+            summary="Every frame with its kind, parents and children",
+            description="Sorted by name. With `limit` (or `cursor`), one page and the "
+                        "`next_cursor` of the next one (null after the last page).")
+async def list_frames(graph: Graph,
+                      limit: int = Query(None, ge=1, le=MAX_LIMIT,
+                                         description="Most frames in this page."),
+                      cursor: str = Query(None, max_length=4096,
+                                          description="next_cursor of the previous page.")):
+    body = await run_in_threadpool(frames_page, graph, limit, cursor)
+    return await run_in_threadpool(json_response, body)
 
 
 @router.get("/frames/{name:path}", response_model=FrameOut,

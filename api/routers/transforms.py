@@ -16,6 +16,7 @@ from framegraph.wire import edge_to_wire, transform_from_wire
 from ..deps import AppSettings, Graph, require_read, require_write
 from ..schemas import NAME_Q, BatchOut, EdgeOut, EdgesOut, TransformBatch, TransformIn
 from ._common import ERRORS, check_batch, json_response
+from ._pages import MAX_LIMIT, edges_page
 
 router = APIRouter(tags=["transforms"], responses=ERRORS)
 
@@ -75,11 +76,18 @@ def post_batch(body: TransformBatch, graph: Graph, settings: AppSettings):
 
 @router.get("/transforms", response_model=EdgesOut | EdgeOut,
             dependencies=[Depends(require_read)],
-            summary="All edges, or one with parent and child")
+            summary="All edges, or one with parent and child",
+            description="All edges sorted by (parent, child); with `limit` (or `cursor`), one "
+                        "page and the `next_cursor` of the next one (null after the last).")
 async def get_transforms(graph: Graph, parent: str = Query(None, **NAME_Q),
-                         child: str = Query(None, **NAME_Q)):
+                         child: str = Query(None, **NAME_Q),
+                         limit: int = Query(None, ge=1, le=MAX_LIMIT,
+                                            description="Most edges in this page."),
+                         cursor: str = Query(None, max_length=4096,
+                                             description="next_cursor of the previous page.")):
     if parent is None and child is None:
-        return json_response({"transforms": [edge_to_wire(e) for e in graph.edges()]})
+        body = await run_in_threadpool(edges_page, graph, limit, cursor)
+        return await run_in_threadpool(json_response, body)
     if parent is None or child is None:
         raise InvalidInputError("give both 'parent' and 'child' to read one edge, or neither",
                                 field="parent" if parent is None else "child")
