@@ -336,14 +336,26 @@ def cmd_store_check(args) -> int:
 
 def _count_rows(path: str) -> tuple[int, int]:
     """Frames and edges of a checked store, read without writing anything."""
+    import shutil
     import sqlite3
+    import tempfile
 
     from .errors import StoreError
     from .store.check import recovery_advice
     from .store.sqlite import APPLICATION, SCHEMA_VERSION
 
+    wal = Path(f"{path}-wal")
+    # without a WAL, immutable: SQLite creates no -wal/-shm beside the file; with one, a
+    # scratch copy of both is read, so even the -shm beside the original stays as it is
+    scratch = tempfile.TemporaryDirectory(prefix="framegraph-check-") if wal.exists() else None
+    target = Path(path)
+    if scratch is not None:
+        target = Path(scratch.name) / "copy.db"
+        shutil.copyfile(path, target)
+        shutil.copyfile(wal, f"{target}-wal")
+    uri = target.resolve().as_uri() + ("?mode=ro" if scratch else "?mode=ro&immutable=1")
     try:
-        db = sqlite3.connect(Path(path).resolve().as_uri() + "?mode=ro", uri=True)
+        db = sqlite3.connect(uri, uri=True)
         try:
             ok = db.execute("PRAGMA quick_check").fetchone()[0]
             if ok != "ok":
@@ -357,6 +369,9 @@ def _count_rows(path: str) -> tuple[int, int]:
     except sqlite3.Error as exc:
         raise StoreError(f"store file {path} cannot be read: {exc}; {recovery_advice(path)}",
                          path=path) from None
+    finally:
+        if scratch is not None:
+            scratch.cleanup()
     if meta.get("application") != APPLICATION:
         raise StoreError(f"store file {path} is not a framegraph store", path=path)
     if meta.get("schema_version") != str(SCHEMA_VERSION):

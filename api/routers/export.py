@@ -16,10 +16,17 @@ async def graph_json(graph: Graph):
     return json_response(await run_in_threadpool(graph.to_node_link))
 
 
-@router.get("/graph.dot", response_class=PlainTextResponse, summary="Graphviz DOT text")
+class DotResponse(PlainTextResponse):
+    """Graphviz DOT text, under its registered media type (so the schema documents it)."""
+
+    media_type = "text/vnd.graphviz"
+
+
+@router.get("/graph.dot", response_class=DotResponse, summary="Graphviz DOT text",
+            responses={200: {"description": "The graph in the Graphviz DOT language.",
+                             "content": {"text/vnd.graphviz": {"schema": {"type": "string"}}}}})
 async def graph_dot(graph: Graph):
-    return PlainTextResponse(await run_in_threadpool(graph.to_dot),
-                             media_type="text/vnd.graphviz")
+    return DotResponse(await run_in_threadpool(graph.to_dot))
 
 
 @router.get("/consistency", response_model=ConsistencyOut,

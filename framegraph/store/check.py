@@ -180,10 +180,11 @@ def check_files(path: str) -> None:
                              f"{scan.valid + 1} and {scan.lost_commits} committed write(s) "
                              "after it would be skipped; " + recovery_advice(path), path=path)
     elif _main_state(path) == "open":
-        raise StoreError(f"store file {path}: its WAL {wal} is missing although the store was "
-                         "not closed cleanly, so its latest writes are gone (was only the "
-                         ".db file copied?); copy the -wal file back beside it, or "
-                         + recovery_advice(path), path=path)
+        raise StoreError(f"store file {path}: its WAL {wal} is missing although framegraph "
+                         "did not close the store cleanly, so its latest writes may be gone "
+                         "(was only the .db file copied?); copy the -wal file back beside it, "
+                         "or (if another SQLite program opened and closed it since, which "
+                         "merges the WAL) " + recovery_advice(path), path=path)
 
 
 def recover(path: str, out: str | None = None) -> tuple[str, int, int]:

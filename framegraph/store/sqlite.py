@@ -13,6 +13,7 @@ import json
 import os
 import sqlite3
 import threading
+from pathlib import Path
 
 import numpy as np
 
@@ -58,6 +59,10 @@ class SQLiteStore:
         #: why the store cannot be written (a permission), or None when it can
         self.read_only: str | None = None
         check_files(self.path)  # what SQLite would misread: 0 bytes, bad header, damaged WAL
+        denied = _permission_problem(self.path) if os.path.exists(self.path) else None
+        if denied:
+            self._open_read_only(denied)
+            return
         try:
             self._db = sqlite3.connect(self.path, check_same_thread=False,
                                        isolation_level=None, timeout=10.0)
@@ -76,6 +81,21 @@ class SQLiteStore:
             raise StoreError(f"store file {self.path} cannot be used: {exc} (it is corrupt, "
                              "truncated or not a framegraph store; "
                              f"{recovery_advice(self.path)})", path=self.path) from None
+
+    def _open_read_only(self, denied: str) -> None:
+        """Serve a store this process may not write: reads work, every write fails (503)."""
+        wal = os.path.exists(f"{self.path}-wal")
+        # no WAL: the file is whole, read it as immutable (SQLite then needs no -shm)
+        uri = Path(self.path).as_uri() + ("?mode=ro" if wal else "?mode=ro&immutable=1")
+        try:
+            self._db = sqlite3.connect(uri, uri=True, check_same_thread=False,
+                                       isolation_level=None, timeout=10.0)
+            self._check_or_create()
+        except sqlite3.Error as exc:
+            raise StoreError(f"store file {self.path} cannot be opened: {exc} ({denied}; fix "
+                             "the permissions, or serve a copy)", path=self.path) from None
+        self.read_only = (f"store file {self.path} is read-only ({denied}): reads work, "
+                          "writes fail; fix the permissions and restart")
 
     def _mark(self, state: str) -> None:
         """Record ``state`` in the main file itself (checkpointed), see :mod:`.check`.

@@ -1,0 +1,227 @@
+"""A damaged store is refused at start, never read as an empty or partial one (store/check.py).
+
+Through ``python -m framegraph serve`` (one line on stderr naming the file and the way to
+recover, exit non-zero, the files unchanged) and ``framegraph store check`` / ``store
+recover`` (which never delete or modify anything). A read-only store is served with
+``/health`` ``degraded`` and an advice that does not say to move it aside.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import sqlite3
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+from api_helpers import REPO, free_port, running_server, server_process
+
+from framegraph.graph import FrameGraph
+from framegraph.store import SQLiteStore
+from framegraph.store.check import scan_wal
+from framegraph.transform import Transform
+
+pytestmark = pytest.mark.server
+
+EDGES = 150
+BOUND = 60.0
+
+
+def _env() -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if not k.startswith("FRAMEGRAPH_")}
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO), env.get("PYTHONPATH")) if p)
+    return env
+
+
+def _framegraph(*args: str, **kw) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "framegraph", *args], cwd=REPO, env=_env(),
+                          capture_output=True, text=True, timeout=BOUND, **kw)
+
+
+def _digest(*paths: Path) -> list[str | None]:
+    return [hashlib.sha256(p.read_bytes()).hexdigest() if p.exists() else None for p in paths]
+
+
+@pytest.fixture
+def crashed(tmp_path) -> Path:
+    """A store with 150 acknowledged edges, as a crash leaves it: the data in its -wal."""
+    live = tmp_path / "live" / "store.db"
+    live.parent.mkdir()
+    store = SQLiteStore(str(live))
+    graph = FrameGraph(journal=store)
+    for i in range(EDGES):
+        graph.set_transform("world", f"f{i}", Transform.from_rpy([0, 0, 0.01 * i], [i, 0, 0]))
+    out = tmp_path / "store.db"
+    shutil.copyfile(live, out)  # copied while open: what kill -9 leaves behind
+    shutil.copyfile(f"{live}-wal", f"{out}-wal")
+    store.close()
+    assert Path(f"{out}-wal").stat().st_size > 0
+    return out
+
+
+def _refused(store: Path) -> str:
+    """The server must exit non-zero with ONE stderr line naming the file; files unchanged."""
+    files = [store, Path(f"{store}-wal")]
+    before = _digest(*files)
+    proc = subprocess.run([sys.executable, "-m", "framegraph", "serve", "--port",
+                           str(free_port()), "--store", str(store)], cwd=REPO, env=_env(),
+                          capture_output=True, text=True, timeout=BOUND,
+                          stdin=subprocess.DEVNULL)
+    assert proc.returncode != 0, proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, proc.stderr
+    assert str(store) in lines[0] and "Traceback" not in proc.stderr
+    assert _digest(*files) == before, "refusing the store changed its files"
+    check = _framegraph("store", "check", str(store))
+    assert check.returncode != 0 and str(store) in check.stderr, check
+    assert _digest(*files) == before, "store check changed the files"
+    return lines[0]
+
+
+def test_the_crashed_store_itself_is_served_whole(crashed, tmp_path):
+    """Control: the WAL beside the file is read, every acknowledged edge is there."""
+    check = _framegraph("store", "check", str(crashed))
+    assert check.returncode == 0 and f"{EDGES} edges" in check.stdout, check
+    with running_server(tmp_path / "logs", store=crashed) as url:
+        assert httpx.get(f"{url}/health", timeout=10).json()["edges"] == EDGES
+
+
+def test_a_zero_byte_store_is_refused(tmp_path):
+    empty = tmp_path / "empty.db"
+    empty.write_bytes(b"")
+    line = _refused(empty)
+    assert "empty (0 bytes)" in line
+
+
+def test_a_bad_header_is_refused(crashed):
+    with open(crashed, "r+b") as f:
+        f.write(b"not SQLite at al")
+    line = _refused(crashed)
+    assert "bad header" in line and "framegraph store recover" in line
+
+
+def test_a_missing_wal_is_refused(crashed):
+    os.rename(f"{crashed}-wal", f"{crashed}-wal.elsewhere")
+    line = _refused(crashed)
+    assert "missing" in line and "-wal" in line
+
+
+def test_a_damaged_wal_is_refused_and_recovered(crashed, tmp_path):
+    wal = Path(f"{crashed}-wal")
+    scan = scan_wal(wal)
+    assert scan.valid == scan.frames > 10
+    frame = 32 + (scan.frames // 2) * (24 + scan.page_size)
+    with open(wal, "r+b") as f:  # a flipped run of bytes in a middle frame's page
+        f.seek(frame + 24 + 200)
+        f.write(b"\xde\xad\xbe\xef" * 4)
+    line = _refused(crashed)
+    assert "damaged" in line and "committed" in line and "store recover" in line
+    before = _digest(crashed, wal)
+    out = tmp_path / "recovered.db"
+    rec = _framegraph("store", "recover", str(crashed), "--output", str(out))
+    assert rec.returncode == 0, rec.stderr
+    assert _digest(crashed, wal) == before, "recover changed the damaged store"
+    check = _framegraph("store", "check", str(out))
+    assert check.returncode == 0, check.stderr
+    with running_server(tmp_path / "logs", store=out) as url:
+        edges = httpx.get(f"{url}/health", timeout=10).json()["edges"]
+    assert 0 < edges < EDGES  # the writes before the damage, no more
+
+
+def test_a_wrong_schema_version_is_refused(tmp_path):
+    path = tmp_path / "versioned.db"
+    store = SQLiteStore(str(path))
+    FrameGraph(journal=store).add_frame("a")
+    store.close()
+    db = sqlite3.connect(path)
+    with db:
+        db.execute("UPDATE meta SET value = '99' WHERE key = 'schema_version'")
+    db.close()
+    line = _refused(path)
+    assert "schema version 99" in line
+
+
+def test_a_store_merged_by_another_program_is_recoverable(crashed, tmp_path):
+    """sqlite3 opened and closed the crashed store: the WAL is merged and gone. The start is
+    refused (framegraph cannot tell this from a lost WAL), and recover keeps every edge."""
+    db = sqlite3.connect(crashed)
+    assert db.execute("SELECT count(*) FROM edges").fetchone()[0] == EDGES
+    db.close()
+    assert not Path(f"{crashed}-wal").exists()
+    line = _refused(crashed)
+    assert "missing" in line and "store recover" in line
+    out = tmp_path / "merged.db"
+    assert _framegraph("store", "recover", str(crashed), "-o", str(out)).returncode == 0
+    check = _framegraph("store", "check", str(out))
+    assert check.returncode == 0 and f"{EDGES} edges" in check.stdout, check
+
+
+def test_a_clean_store_has_no_wal_left_and_opens(tmp_path):
+    path = tmp_path / "clean.db"
+    store = SQLiteStore(str(path))
+    FrameGraph(journal=store).add_frame("a")
+    store.close()
+    assert not Path(f"{path}-wal").exists()
+    with running_server(tmp_path / "logs", store=path) as url:
+        assert httpx.get(f"{url}/health", timeout=10).json()["frames"] == 1
+
+
+# root ignores file permissions: drop the capabilities that let it (the uid stays 0)
+_NO_OVERRIDE = ["setpriv", "--bounding-set=-dac_override,-dac_read_search,-fowner"]
+
+
+@pytest.mark.skipif(not hasattr(os, "geteuid") or (os.geteuid() == 0
+                                                   and shutil.which("setpriv") is None),
+                    reason="needs POSIX permissions that apply (setpriv when root)")
+def test_a_read_only_store_is_served_degraded(tmp_path):
+    top = Path(tempfile.mkdtemp(prefix="framegraph-ro-"))
+    try:
+        path = top / "ro.db"
+        store = SQLiteStore(str(path))
+        FrameGraph(journal=store).add_frame("kept")
+        store.close()
+        os.chmod(path, 0o444)
+        os.chmod(top, 0o555)
+        prefix = _NO_OVERRIDE if os.geteuid() == 0 else []
+        port = free_port()
+        url = f"http://127.0.0.1:{port}"
+        proc = subprocess.Popen([*prefix, sys.executable, "-m", "framegraph", "serve", "--port",
+                                 str(port), "--store", str(path), "--log-level", "warning"],
+                                cwd=REPO, env=_env(), stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        try:
+            health = None
+            for _ in range(int(BOUND * 10)):
+                if proc.poll() is not None:
+                    pytest.fail(f"the server exited: {proc.stdout.read().decode()}")
+                try:
+                    health = httpx.get(f"{url}/health", timeout=1).json()
+                    break
+                except httpx.TransportError:
+                    time.sleep(0.1)
+            assert health is not None
+            assert health["status"] == "degraded", health
+            assert "read-only" in health["reason"] and "permission" in health["reason"]
+            assert health["frames"] == 1  # reads work
+            r = httpx.put(f"{url}/frames/new", timeout=10)
+            assert r.status_code == 503, r.text
+            message = r.json()["error"]["message"]
+            assert "permission" in message and "move it aside" not in message
+        finally:
+            proc.terminate()
+            proc.wait(timeout=BOUND)
+    finally:
+        os.chmod(top, 0o755)
+        shutil.rmtree(top, ignore_errors=True)
+
+
+def test_server_process_helper_still_starts_on_a_new_path(tmp_path):
+    """A path that does not exist yet is a new store, as before."""
+    with server_process(tmp_path, store=tmp_path / "new.db") as (_proc, url):
+        assert httpx.get(f"{url}/health", timeout=10).json()["status"] == "ok"
