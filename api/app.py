@@ -65,11 +65,17 @@ def _declare_bearer(app: FastAPI, settings: Settings) -> None:
                            "it is set; reads need FRAMEGRAPH_READ_TOKEN (or the write token) "
                            "when that is set; /health and the documentation are open."}
         for path, ops in schema.get("paths", {}).items():
-            if path == "/health":
-                continue
             for op in ops.values():
-                if isinstance(op, dict):
+                if not isinstance(op, dict):
+                    continue
+                if path != "/health":
                     op["security"] = [{"bearer": []}, {}]
+                if path == "/graph.dot" and "200" in op.get("responses", {}):
+                    # DOT text only (FastAPI adds its default JSON next to it)
+                    op["responses"]["200"].get("content", {}).pop("application/json", None)
+                for param in op.get("parameters", ()):
+                    if param.get("name") == "wait":  # the limit of this service's settings
+                        param["schema"]["maximum"] = settings.max_wait
         app.openapi_schema = schema
         return schema
 

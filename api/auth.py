@@ -77,5 +77,10 @@ class AuthMiddleware:
                     check_token(settings, Headers(scope=scope).get("authorization"),
                                 write=need == "write")
                 except UnauthorizedError as exc:
-                    return await framegraph_error_response(exc)(scope, receive, send)
+                    from .methods import allowed_methods
+
+                    # a method no route serves here (PUT /health, TRACE): the router's 405
+                    # (with Allow) or 404, which read no body and touch no graph
+                    if scope["method"] in allowed_methods(scope["app"], scope):
+                        return await framegraph_error_response(exc)(scope, receive, send)
         await self.app(scope, receive, send)

@@ -9,6 +9,11 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 Vec3 = list[float]
 Rows = list[list[float]]
 
+
+def _rows(low: int, high: int | None = None):
+    """Rows of ``low`` (to ``high``) numbers each: the widths the geometry routes accept."""
+    return list[Annotated[list[float], Field(min_length=low, max_length=high or low)]]
+
 #: a frame name as :func:`framegraph.names.normalize_frame_name` accepts it (leading "/"
 #: are stripped, then 1 to 128 letters, digits, "_ . - /")
 FRAME_NAME_PATTERN = r"^/*[A-Za-z0-9_.\-][A-Za-z0-9_.\-/]{0,127}$"
@@ -191,7 +196,8 @@ class PointsIn(_Body):
 
     target: FrameName
     source: FrameName
-    points: Rows = Field(description="Rows of 3 (points) or 4 (homogeneous; h = 0: direction).")
+    points: _rows(3, 4) = Field(
+        description="Rows of 3 (points) or 4 (homogeneous; h = 0: direction), all alike.")
     time: Stamp | None = None
 
 
@@ -201,7 +207,7 @@ class VectorsIn(_Body):
 
     target: FrameName
     source: FrameName
-    vectors: Rows
+    vectors: _rows(3)
     time: Stamp | None = None
 
 
@@ -211,7 +217,7 @@ class PlanesIn(_Body):
 
     target: FrameName
     source: FrameName
-    planes: Rows = Field(description="Rows [nx, ny, nz, d] with n . x + d = 0.")
+    planes: _rows(4) = Field(description="Rows [nx, ny, nz, d] with n . x + d = 0.")
     time: Stamp | None = None
 
 
@@ -236,7 +242,7 @@ class ProjectIn(_Body):
 
     image: FrameName
     source: FrameName
-    points: Rows
+    points: _rows(3)
     time: Stamp | None = None
 
 
@@ -259,7 +265,7 @@ class BackprojectIn(_Body):
 
     image: FrameName
     target: FrameName
-    pixels: Rows
+    pixels: _rows(2)
     plane: PlaneRef | None = None
     time: Stamp | None = None
 
@@ -289,12 +295,25 @@ class ConsistencyOut(BaseModel):
 _SEC_MAX = int(STAMP_MAX) - 1
 
 
+Sec = Annotated[int, Field(ge=-_SEC_MAX, le=_SEC_MAX)]
+Nanosec = Annotated[int, Field(ge=0, le=999_999_999)]
+
+
 class RosTime(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True)
-    sec: int | None = Field(None, ge=-_SEC_MAX, le=_SEC_MAX)
-    nanosec: int | None = Field(None, ge=0, le=999_999_999)
-    secs: int | None = Field(None, ge=-_SEC_MAX, le=_SEC_MAX)
-    nsecs: int | None = Field(None, ge=0, le=999_999_999)
+    sec: Sec | None = None
+    nanosec: Nanosec | None = None
+    secs: Sec | None = None
+    nsecs: Nanosec | None = None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _integral(cls, data):
+        # JSON Schema's "integer" includes 12.0; strict mode still refuses "12" and true
+        if isinstance(data, dict):
+            return {k: int(v) if isinstance(v, float) and v.is_integer() else v
+                    for k, v in data.items()}
+        return data
 
 
 class RosHeader(BaseModel):

@@ -15,9 +15,11 @@ import json
 from framegraph.errors import EdgeNotFoundError, FrameNotFoundError, InvalidInputError
 from framegraph.wire import edge_to_wire, frame_to_wire
 
-__all__ = ["encode_cursor", "decode_cursor", "frames_page", "edges_page", "MAX_LIMIT"]
+__all__ = ["encode_cursor", "decode_cursor", "frames_page", "edges_page", "MAX_LIMIT",
+           "CURSOR_PATTERN"]
 
 MAX_LIMIT = 10_000
+CURSOR_PATTERN = r"^[A-Za-z0-9_-]+$"  # URL-safe base64 without padding
 
 
 def encode_cursor(key) -> str:

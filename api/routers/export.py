@@ -22,7 +22,7 @@ class DotResponse(PlainTextResponse):
     media_type = "text/vnd.graphviz"
 
 
-@router.get("/graph.dot", response_class=DotResponse, summary="Graphviz DOT text",
+@router.get("/graph.dot", summary="Graphviz DOT text",
             responses={200: {"description": "The graph in the Graphviz DOT language.",
                              "content": {"text/vnd.graphviz": {"schema": {"type": "string"}}}}})
 async def graph_dot(graph: Graph):

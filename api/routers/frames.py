@@ -1,6 +1,6 @@
 from __future__ import annotations
 
-from fastapi import APIRouter, Body, Depends, Query
+from fastapi import APIRouter, Body, Depends, Path, Query
 from fastapi.responses import Response
 from starlette.concurrency import run_in_threadpool
 
@@ -8,9 +8,9 @@ from framegraph.errors import FrameNotFoundError
 from framegraph.wire import frame_to_wire
 
 from ..deps import Graph, require_read, require_write
-from ..schemas import FrameIn, FrameOut, FramesOut
+from ..schemas import NAME_Q, FrameIn, FrameOut, FramesOut
 from ._common import ERRORS, json_response
-from ._pages import MAX_LIMIT, frames_page
+from ._pages import CURSOR_PATTERN, MAX_LIMIT, frames_page
 
 router = APIRouter(tags=["frames"], responses=ERRORS)
 
@@ -22,7 +22,7 @@ router = APIRouter(tags=["frames"], responses=ERRORS)
 async def list_frames(graph: Graph,
                       limit: int = Query(None, ge=1, le=MAX_LIMIT,
                                          description="Most frames in this page."),
-                      cursor: str = Query(None, max_length=4096,
+                      cursor: str = Query(None, max_length=4096, pattern=CURSOR_PATTERN,
                                           description="next_cursor of the previous page.")):
     body = await run_in_threadpool(frames_page, graph, limit, cursor)
     return await run_in_threadpool(json_response, body)
@@ -30,7 +30,7 @@ async def list_frames(graph: Graph,
 
 @router.get("/frames/{name:path}", response_model=FrameOut,
             dependencies=[Depends(require_read)], summary="One frame")
-async def get_frame(name: str, graph: Graph):
+async def get_frame(graph: Graph, name: str = Path(..., **NAME_Q)):
     return json_response(frame_to_wire(graph.frame(name)))
 
 
@@ -49,7 +49,8 @@ def _current(graph, name: str):
                         "name (201), else leave the frame as it is (200). With a body, an "
                         "omitted or null field keeps the frame's value (a new frame: "
                         "spatial, no description).")
-def put_frame(name: str, graph: Graph, body: FrameIn | None = Body(None)):
+def put_frame(graph: Graph, name: str = Path(..., **NAME_Q),
+              body: FrameIn | None = Body(None)):
     current = _current(graph, name)
     if body is None and current is not None:
         return json_response(frame_to_wire(current), 200)
@@ -61,6 +62,6 @@ def put_frame(name: str, graph: Graph, body: FrameIn | None = Body(None)):
 
 @router.delete("/frames/{name:path}", status_code=204, dependencies=[Depends(require_write)],
                summary="Remove a frame and its edges")
-async def delete_frame(name: str, graph: Graph):
+async def delete_frame(graph: Graph, name: str = Path(..., **NAME_Q)):
     await run_in_threadpool(graph.remove_frame, name)
     return Response(status_code=204)

@@ -8,6 +8,7 @@ document by hand.
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 from fastapi import APIRouter, Depends, Request
@@ -15,6 +16,7 @@ from pydantic import BaseModel, ValidationError
 from starlette.concurrency import run_in_threadpool
 
 from framegraph.errors import InvalidInputError, LimitExceededError
+from framegraph.names import normalize_frame_name
 from framegraph.wire import as_points_array
 
 from ..deps import require_read
@@ -94,15 +96,23 @@ async def _parse(request: Request, model: type[BaseModel], field: str,
             where, message = _validation_message(exc)
             raise InvalidInputError(message, field=where) from None
 
+    q = request.query_params
+    for n in names:  # checked for every body: the schema declares them so
+        if q.get(n) is not None:
+            normalize_frame_name(q.get(n), n)
+    if q.get("time") is not None:
+        try:
+            query_time = float(q.get("time"))
+        except ValueError:
+            raise InvalidInputError(f"time: not a number: {q.get('time')!r}",
+                                    field="time") from None
+        if not -STAMP_MAX <= query_time <= STAMP_MAX:
+            raise InvalidInputError(f"time: {query_time} s is outside +-{STAMP_MAX} s (an "
+                                    "int64 of nanoseconds)", field="time")
     if is_npy(request):
-        q = request.query_params
         obj = {n: q.get(n) for n in names if q.get(n) is not None}
         if q.get("time") is not None:
-            try:
-                obj["time"] = float(q.get("time"))
-            except ValueError:
-                raise InvalidInputError(f"time: not a number: {q.get('time')!r}",
-                                        field="time") from None
+            obj["time"] = query_time
         meta = meta_from(obj)
         arr = await run_in_threadpool(parse_npy, raw, field, widths, settings.max_rows)
         return meta, arr
@@ -126,9 +136,25 @@ async def _parse(request: Request, model: type[BaseModel], field: str,
                                      f"{settings.max_rows} (setting max_rows)",
                                      limit="max_rows", maximum=settings.max_rows)
         meta = meta_from(obj)
+        if _BOOL_TOKEN.search(raw) is not None:
+            _no_booleans(data, field)
         return meta, as_points_array(data, field, widths)
 
     return await run_in_threadpool(parse_json)
+
+
+# a JSON true/false outside a string (frame names are quoted and have no quotes inside);
+# a hit is checked exactly, since a name like "a.true.b" matches too
+_BOOL_TOKEN = re.compile(rb'(?<!")\b(?:true|false)\b(?!")')
+
+
+def _no_booleans(data: list, field: str) -> None:
+    """422 if a row holds true or false: the schema says number, and numpy would take them."""
+    for i, row in enumerate(data):
+        if isinstance(row, bool) or (isinstance(row, list)
+                                     and any(isinstance(v, bool) for v in row)):
+            raise InvalidInputError(f"{field} row {i} holds true or false; rows hold numbers",
+                                    field=field, index=i)
 
 
 def _time_header(t) -> dict:

@@ -90,7 +90,7 @@ async def lookup(request: Request,
                                     description="Frame the answer maps from."),
                  time: float = Query(None, ge=-STAMP_MAX, le=STAMP_MAX,
                                      description="Seconds; omitted: latest common"),
-                 wait: float = Query(0.0, description="Seconds to wait for missing data")):
+                 wait: float = Query(0.0, ge=0, description="Seconds to wait for missing data")):
     graph = request.app.state.graph
     wait = _check_wait(wait, request.app.state.settings)
     res = await _wait_for(graph, wait, lambda: graph.lookup(target, source, time))

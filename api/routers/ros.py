@@ -39,7 +39,7 @@ def post_tf_static(msg: TFMessage, graph: Graph, settings: AppSettings):
 async def get_tf(graph: Graph, settings: AppSettings, target: str = Query(..., **NAME_Q),
                  source: str = Query(..., **NAME_Q),
                  time: float = Query(None, ge=-STAMP_MAX, le=STAMP_MAX),
-                 wait: float = Query(0.0)):
+                 wait: float = Query(0.0, ge=0)):
     wait = _check_wait(wait, settings)
     res = await _wait_for(graph, wait, lambda: graph.lookup(target, source, time))
     return json_response(transform_stamped(res))

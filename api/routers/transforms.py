@@ -16,7 +16,7 @@ from framegraph.wire import edge_to_wire, transform_from_wire
 from ..deps import AppSettings, Graph, require_read, require_write
 from ..schemas import NAME_Q, BatchOut, EdgeOut, EdgesOut, TransformBatch, TransformIn
 from ._common import ERRORS, check_batch, json_response
-from ._pages import MAX_LIMIT, edges_page
+from ._pages import CURSOR_PATTERN, MAX_LIMIT, edges_page
 
 router = APIRouter(tags=["transforms"], responses=ERRORS)
 
@@ -83,7 +83,7 @@ async def get_transforms(graph: Graph, parent: str = Query(None, **NAME_Q),
                          child: str = Query(None, **NAME_Q),
                          limit: int = Query(None, ge=1, le=MAX_LIMIT,
                                             description="Most edges in this page."),
-                         cursor: str = Query(None, max_length=4096,
+                         cursor: str = Query(None, max_length=4096, pattern=CURSOR_PATTERN,
                                              description="next_cursor of the previous page.")):
     if parent is None and child is None:
         body = await run_in_threadpool(edges_page, graph, limit, cursor)
