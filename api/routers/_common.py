@@ -11,7 +11,7 @@ from framegraph.errors import InvalidInputError, LimitExceededError
 
 from ..schemas import ErrorOut
 
-__all__ = ["json_response", "rows", "rows_nullable", "check_batch", "ERRORS"]
+__all__ = ["json_response", "rows", "finite", "rows_nullable", "check_batch", "ERRORS"]
 
 
 def json_response(content, status_code: int = 200) -> Response:
@@ -20,15 +20,20 @@ def json_response(content, status_code: int = 200) -> Response:
     return Response(body, status_code=status_code, media_type="application/json")
 
 
-def rows(arr: np.ndarray, field: str = "result") -> list:
-    """Nested rows of finite floats; a non-finite value (float64 overflow) is an error."""
+def finite(arr: np.ndarray, field: str = "result") -> np.ndarray:
+    """``arr`` as float64; a non-finite value (float64 overflow) is an error."""
     a = np.asarray(arr, dtype=np.float64)
     if not np.isfinite(a).all():
         row = int(np.argwhere(~np.isfinite(a))[0][0])
         raise InvalidInputError(f"{field} row {row} is not finite: the answer overflows float64 "
                                 "(the input values are too large for this transform)",
                                 field=field, index=row)
-    return a.tolist()
+    return a
+
+
+def rows(arr: np.ndarray, field: str = "result") -> list:
+    """Nested rows of finite floats; a non-finite value (float64 overflow) is an error."""
+    return finite(arr, field).tolist()
 
 
 def rows_nullable(arr: np.ndarray) -> list:

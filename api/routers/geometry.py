@@ -12,6 +12,7 @@ import re
 
 import numpy as np
 from fastapi import APIRouter, Depends, Request
+from fastapi.responses import StreamingResponse
 from pydantic import BaseModel, ValidationError
 from starlette.concurrency import run_in_threadpool
 
@@ -20,6 +21,7 @@ from framegraph.names import normalize_frame_name
 from framegraph.wire import as_points_array
 
 from ..deps import require_read
+from ..jsonrows import parse_rows, stream_rows
 from ..npy import NPY, is_npy, npy_response, parse_npy, wants_npy
 from ..schemas import (
     FRAME_NAME_PATTERN,
@@ -35,7 +37,9 @@ from ..schemas import (
     VectorsIn,
     VectorsOut,
 )
-from ._common import ERRORS, json_response, rows, rows_nullable
+from ._common import ERRORS, finite, json_response, rows, rows_nullable
+
+STREAM_ROWS = 20_000  # answers of more rows are streamed
 
 router = APIRouter(tags=["geometry"], responses=ERRORS, dependencies=[Depends(require_read)])
 
@@ -117,7 +121,18 @@ async def _parse(request: Request, model: type[BaseModel], field: str,
         arr = await run_in_threadpool(parse_npy, raw, field, widths, settings.max_rows)
         return meta, arr
 
+    def check_rows(count: int) -> None:
+        if count > settings.max_rows:
+            raise LimitExceededError(f"{field}: {count} rows exceed the limit of "
+                                     f"{settings.max_rows} (setting max_rows)",
+                                     limit="max_rows", maximum=settings.max_rows)
+
     def parse_json():
+        fast = parse_rows(raw, field, widths)  # no Python object per number (jsonrows.py)
+        if fast is not None:
+            obj, arr = fast
+            check_rows(len(arr))
+            return meta_from(obj), as_points_array(arr, field, widths)
         try:
             obj = json.loads(raw)
         except (ValueError, UnicodeDecodeError) as exc:
@@ -131,10 +146,7 @@ async def _parse(request: Request, model: type[BaseModel], field: str,
         data = obj.get(field)
         if not isinstance(data, list):
             raise InvalidInputError(f"{field} must be a list of rows", field=field)
-        if len(data) > settings.max_rows:
-            raise LimitExceededError(f"{field}: {len(data)} rows exceed the limit of "
-                                     f"{settings.max_rows} (setting max_rows)",
-                                     limit="max_rows", maximum=settings.max_rows)
+        check_rows(len(data))
         meta = meta_from(obj)
         if _BOOL_TOKEN.search(raw) is not None:
             _no_booleans(data, field)
@@ -169,6 +181,10 @@ async def _map(request: Request, model: type[BaseModel], field: str, widths: tup
     out = await run_in_threadpool(getattr(res.transform, action), arr)
     if wants_npy(request):
         return npy_response(out, _time_header(res.time))
+    if len(out) > STREAM_ROWS:  # written in pieces, off the loop: no object per number
+        checked = await run_in_threadpool(finite, out, field)
+        return StreamingResponse(stream_rows({}, field, checked, {"time": res.time}),
+                                 media_type="application/json")
     return await run_in_threadpool(
         lambda: json_response({field: rows(out, field), "time": res.time}))
 

@@ -1,0 +1,226 @@
+"""Connection flood: a normal client's /health and /lookup latency under idle and slowloris sockets.
+
+Starts ``python -m framegraph serve --demo`` on 127.0.0.1, then worker processes open
+``--idle`` connections that never send a byte and ``--slowloris`` connections that send
+one header line every few seconds and never finish; a socket the server closes is
+opened again, so the flood stays at its size for the whole run. Meanwhile the main
+process times ``--requests`` GETs of /health and of /lookup, each on a kept-alive client
+and each on a new connection, and prints the percentiles. Loopback only; every loop is
+bounded by ``--seconds``.
+
+    python bench/connections.py                      # 20,000 idle + 2,000 slowloris
+    python bench/connections.py --idle 2000 --slowloris 200 --seconds 30
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import multiprocessing as mp
+import os
+import resource
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+# bench/http.py would shadow the standard library's http package that httpx imports
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+
+import httpx  # noqa: E402
+
+REPO = Path(__file__).resolve().parent.parent
+PER_WORKER = 6000  # sockets per worker process (each needs as many descriptors)
+
+
+def _raise_nofile() -> int:
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    try:
+        resource.setrlimit(resource.RLIMIT_NOFILE, (hard, hard))
+        return hard
+    except (ValueError, OSError):
+        return soft
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+async def _flood(port: int, count: int, slow: bool, source: str, seconds: float,
+                 counters) -> None:
+    """Keep ``count`` sockets open until ``seconds`` have passed; count reconnects."""
+    loop = asyncio.get_running_loop()
+    deadline = time.monotonic() + seconds
+
+    async def one():
+        while time.monotonic() < deadline:
+            try:
+                sock = socket.socket()
+                sock.setblocking(False)
+                sock.bind((source, 0))
+                await asyncio.wait_for(loop.sock_connect(sock, ("127.0.0.1", port)), 10)
+            except (OSError, TimeoutError):
+                sock.close()
+                await asyncio.sleep(0.5)
+                continue
+            counters[0] += 1
+            try:
+                if slow:
+                    await loop.sock_sendall(sock, b"GET /health HTTP/1.1\r\nHost: x\r\n")
+                while time.monotonic() < deadline:
+                    if slow:
+                        await loop.sock_sendall(sock, b"X-Slow: 1\r\n")
+                    try:
+                        data = await asyncio.wait_for(loop.sock_recv(sock, 4096), 3.0)
+                    except TimeoutError:
+                        continue
+                    if not data:
+                        break  # closed by the server (timeout or the cap): open again
+            except OSError:
+                pass
+            finally:
+                sock.close()
+            counters[1] += 1
+
+    await asyncio.gather(*(one() for _ in range(count)))
+
+
+def _worker(port: int, count: int, slow: bool, source: str, seconds: float, queue) -> None:
+    _raise_nofile()
+    counters = [0, 0]  # connects, closes seen
+
+    async def main():
+        task = asyncio.create_task(_flood(port, count, slow, source, seconds, counters))
+        while not task.done():
+            queue.put((source, slow, counters[0] - counters[1], counters[1]))
+            await asyncio.sleep(1.0)
+        await task
+
+    asyncio.run(main())
+    queue.put((source, slow, 0, counters[1]))
+
+
+def _percentiles(samples: list[float]) -> dict:
+    s = sorted(samples)
+    pick = lambda q: s[min(len(s) - 1, int(q * len(s)))] * 1000  # noqa: E731
+    return {"n": len(s), "p50_ms": round(pick(0.50), 2), "p99_ms": round(pick(0.99), 2),
+            "max_ms": round(s[-1] * 1000, 2)}
+
+
+def _time(fn, n: int, deadline: float) -> list[float]:
+    out = []
+    for _ in range(n):
+        if time.monotonic() > deadline:
+            break
+        t = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t)
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--idle", type=int, default=20_000)
+    ap.add_argument("--slowloris", type=int, default=2_000)
+    ap.add_argument("--requests", type=int, default=500, help="per route and client kind")
+    ap.add_argument("--seconds", type=float, default=90.0, help="bound of the whole flood")
+    ap.add_argument("--settle", type=float, default=20.0,
+                    help="seconds to let the flood build up before measuring")
+    args = ap.parse_args()
+    limit = _raise_nofile()
+    port = _free_port()
+    env = {k: v for k, v in os.environ.items() if not k.startswith("FRAMEGRAPH_")}
+    env["PYTHONPATH"] = str(REPO)
+    server = subprocess.Popen([sys.executable, "-m", "framegraph", "serve", "--demo", "--store",
+                               ":memory:", "--port", str(port), "--log-level", "error"],
+                              cwd=REPO, env=env, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)
+    url = f"http://127.0.0.1:{port}"
+    workers = []
+    queue: mp.Queue = mp.Queue()
+    try:
+        for _ in range(200):
+            try:
+                httpx.get(f"{url}/health", timeout=1)
+                break
+            except httpx.TransportError:
+                time.sleep(0.1)
+        jobs = []
+        for total, slow in ((args.idle, False), (args.slowloris, True)):
+            while total > 0:
+                jobs.append((min(PER_WORKER, total), slow))
+                total -= PER_WORKER
+        for i, (count, slow) in enumerate(jobs):
+            source = f"127.0.{1 + i // 250}.{2 + i % 250}"
+            p = mp.Process(target=_worker, args=(port, count, slow, source, args.seconds,
+                                                 queue), daemon=True)
+            p.start()
+            workers.append(p)
+        start = time.monotonic()
+        state: dict = {}
+        while time.monotonic() - start < args.settle:
+            while not queue.empty():
+                source, slow, open_, _closed = queue.get()
+                state[source] = (slow, open_, _closed)
+            time.sleep(0.5)
+        deadline = start + args.seconds - 5
+
+        def lookup(c):
+            r = c.get("/lookup", params={"target": "A", "source": "camera"})
+            assert r.status_code == 200, r.text
+
+        results = {}
+        with httpx.Client(base_url=url, timeout=30) as kept:
+            kept.get("/health")
+            results["health, kept-alive"] = _time(lambda: kept.get("/health"), args.requests,
+                                                  deadline)
+            results["lookup, kept-alive"] = _time(lambda: lookup(kept), args.requests,
+                                                  deadline)
+
+        def fresh(target: str):
+            # a raw HTTP/1.1 request on a new socket (an httpx.Client per request would time
+            # its own SSL-context set-up)
+            with socket.create_connection(("127.0.0.1", port), timeout=30) as s:
+                s.sendall(b"GET %s HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n"
+                          % target.encode())
+                data = b""
+                while chunk := s.recv(65536):
+                    data += chunk
+            assert data.startswith(b"HTTP/1.1 200 "), data[:200]
+
+        n = max(1, args.requests // 5)
+        results["health, new connection"] = _time(lambda: fresh("/health"), n, deadline)
+        results["lookup, new connection"] = _time(
+            lambda: fresh("/lookup?target=A&source=camera"), n, deadline)
+        while not queue.empty():
+            source, slow, open_, closed = queue.get()
+            state[source] = (slow, open_, closed)
+        flood = {"idle_open": sum(o for s, o, _ in state.values() if not s),
+                 "slowloris_open": sum(o for s, o, _ in state.values() if s),
+                 "closed_by_server": sum(c for _, _, c in state.values())}
+        rss = int(Path(f"/proc/{server.pid}/status").read_text().split("VmRSS:")[1].split()[0])
+        print(json.dumps({"asked": {"idle": args.idle, "slowloris": args.slowloris},
+                          "client_fd_limit": limit, "flood_when_measured": flood,
+                          "server_rss_mb": round(rss / 1024, 1),
+                          "latency": {k: _percentiles(v) for k, v in results.items() if v}},
+                         indent=2))
+    finally:
+        for p in workers:
+            p.terminate()
+        for p in workers:
+            p.join(timeout=10)
+        server.send_signal(signal.SIGTERM)
+        try:
+            server.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            server.kill()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
