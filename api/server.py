@@ -10,9 +10,10 @@ a time (slowloris) or its body slowly is never closed, and ``limit_concurrency``
   of each response, to the end of the next request's headers;
 * a body deadline (``body_timeout``): from the end of the headers to the end of the body;
 * a cap on open connections (``max_connections``, at most the file-descriptor limit less
-  a reserve): a new connection beyond it closes the oldest connection that has not sent a
-  request yet (else the oldest idle kept-alive one), so idle sockets cannot lock clients
-  out; when every connection is busy, the new one is closed.
+  a reserve of 256 + the listen backlog of 1024): a new connection beyond it closes the
+  oldest connection that has not sent a request yet (else the oldest idle kept-alive
+  one), so idle sockets cannot lock clients out; when every connection is busy, the new
+  one is closed.
 
 A connection past a deadline gets ``408 Request Timeout`` (when no response has started)
 and is closed.
@@ -32,6 +33,7 @@ __all__ = ["GuardedH11Protocol", "ConnectionGuard", "serve", "raise_fd_limit", "
 log = logging.getLogger("framegraph.api")
 
 FD_RESERVE = 256  # descriptors kept for the store, logs, the thread pool's needs
+BACKLOG = 1024  # the listening socket's queue of connections not yet accepted
 _TIMEOUT_BODY = (b'{"error":{"code":"request_timeout","message":"the request was not received '
                  b'in time (settings header_timeout, body_timeout); the connection is closed"}}')
 _TIMEOUT_RESPONSE = (b"HTTP/1.1 408 Request Timeout\r\ncontent-type: application/json\r\n"
@@ -193,16 +195,20 @@ def serve(app, settings, *, log_level: str = "info") -> None:
 
     soft = raise_fd_limit()
     cap = settings.max_connections
-    if cap > soft - FD_RESERVE:
-        cap = max(1, soft - FD_RESERVE)
+    # asyncio accepts up to `backlog` sockets in one go before a closed one frees its
+    # descriptor: keep that many in reserve too, else accept() fails with EMFILE and
+    # asyncio stops accepting for a second
+    reserve = FD_RESERVE + BACKLOG
+    if cap > soft - reserve:
+        cap = max(1, soft - reserve)
         log.warning("max_connections %d exceeds the file-descriptor limit %d less %d kept in "
-                    "reserve; using %d", settings.max_connections, soft, FD_RESERVE, cap)
+                    "reserve; using %d", settings.max_connections, soft, reserve, cap)
     guard = ConnectionGuard(header_timeout=settings.header_timeout,
                             body_timeout=settings.body_timeout, max_connections=cap)
     app.state.connection_guard = guard
     config = uvicorn.Config(app, host=settings.host, port=settings.port, log_level=log_level,
                             access_log=False, http=GuardedH11Protocol.bind(guard),
                             timeout_keep_alive=settings.keep_alive_timeout,
-                            backlog=min(4096, cap))
+                            backlog=min(BACKLOG, cap))
     uvicorn.Server(config).run()
 

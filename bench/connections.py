@@ -3,13 +3,15 @@
 Starts ``python -m framegraph serve --demo`` on 127.0.0.1, then worker processes open
 ``--idle`` connections that never send a byte and ``--slowloris`` connections that send
 one header line every few seconds and never finish; a socket the server closes is
-opened again, so the flood stays at its size for the whole run. Meanwhile the main
+opened again a second later, so the flood stays near its size for the whole run. Meanwhile the main
 process times ``--requests`` GETs of /health and of /lookup, each on a kept-alive client
 and each on a new connection, and prints the percentiles. Loopback only; every loop is
 bounded by ``--seconds``.
 
     python bench/connections.py                      # 20,000 idle + 2,000 slowloris
     python bench/connections.py --idle 2000 --slowloris 200 --seconds 30
+    python bench/connections.py --idle 17000 --slowloris 1700 --max-connections 18500 \
+        --header-timeout 120       # as many as stay open under a 20,000-descriptor limit
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ import httpx  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 PER_WORKER = 6000  # sockets per worker process (each needs as many descriptors)
+RECONNECT_DELAY = 1.0  # seconds an attacking socket waits after the server closed it
 
 
 def _raise_nofile() -> int:
@@ -86,6 +89,7 @@ async def _flood(port: int, count: int, slow: bool, source: str, seconds: float,
             finally:
                 sock.close()
             counters[1] += 1
+            await asyncio.sleep(RECONNECT_DELAY)
 
     await asyncio.gather(*(one() for _ in range(count)))
 
@@ -112,13 +116,20 @@ def _percentiles(samples: list[float]) -> dict:
             "max_ms": round(s[-1] * 1000, 2)}
 
 
+FAILED = []  # (what, error) of requests that got no answer
+
+
 def _time(fn, n: int, deadline: float) -> list[float]:
     out = []
     for _ in range(n):
         if time.monotonic() > deadline:
             break
         t = time.perf_counter()
-        fn()
+        try:
+            fn()
+        except (OSError, httpx.HTTPError, AssertionError) as exc:
+            FAILED.append(repr(exc)[:120])
+            continue
         out.append(time.perf_counter() - t)
     return out
 
@@ -131,11 +142,17 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=90.0, help="bound of the whole flood")
     ap.add_argument("--settle", type=float, default=20.0,
                     help="seconds to let the flood build up before measuring")
+    ap.add_argument("--max-connections", type=int, help="the server's max_connections")
+    ap.add_argument("--header-timeout", type=float, help="the server's header_timeout")
     args = ap.parse_args()
     limit = _raise_nofile()
     port = _free_port()
     env = {k: v for k, v in os.environ.items() if not k.startswith("FRAMEGRAPH_")}
     env["PYTHONPATH"] = str(REPO)
+    if args.max_connections:
+        env["FRAMEGRAPH_MAX_CONNECTIONS"] = str(args.max_connections)
+    if args.header_timeout:
+        env["FRAMEGRAPH_HEADER_TIMEOUT"] = str(args.header_timeout)
     server = subprocess.Popen([sys.executable, "-m", "framegraph", "serve", "--demo", "--store",
                                ":memory:", "--port", str(port), "--log-level", "error"],
                               cwd=REPO, env=env, stdout=subprocess.DEVNULL,
@@ -150,6 +167,9 @@ def main() -> int:
                 break
             except httpx.TransportError:
                 time.sleep(0.1)
+        # the normal client connects before the flood, as a lab client keeps its connection
+        kept = httpx.Client(base_url=url, timeout=30)
+        kept.get("/health")
         jobs = []
         for total, slow in ((args.idle, False), (args.slowloris, True)):
             while total > 0:
@@ -175,12 +195,13 @@ def main() -> int:
             assert r.status_code == 200, r.text
 
         results = {}
-        with httpx.Client(base_url=url, timeout=30) as kept:
-            kept.get("/health")
+        try:
             results["health, kept-alive"] = _time(lambda: kept.get("/health"), args.requests,
                                                   deadline)
             results["lookup, kept-alive"] = _time(lambda: lookup(kept), args.requests,
                                                   deadline)
+        finally:
+            kept.close()
 
         def fresh(target: str):
             # a raw HTTP/1.1 request on a new socket (an httpx.Client per request would time
@@ -204,9 +225,12 @@ def main() -> int:
                  "slowloris_open": sum(o for s, o, _ in state.values() if s),
                  "closed_by_server": sum(c for _, _, c in state.values())}
         rss = int(Path(f"/proc/{server.pid}/status").read_text().split("VmRSS:")[1].split()[0])
-        print(json.dumps({"asked": {"idle": args.idle, "slowloris": args.slowloris},
+        print(json.dumps({"asked": {"idle": args.idle, "slowloris": args.slowloris,
+                                    "max_connections": args.max_connections,
+                                    "header_timeout": args.header_timeout},
                           "client_fd_limit": limit, "flood_when_measured": flood,
                           "server_rss_mb": round(rss / 1024, 1),
+                          "failed_requests": len(FAILED), "first_failures": FAILED[:3],
                           "latency": {k: _percentiles(v) for k, v in results.items() if v}},
                          indent=2))
     finally:
