@@ -79,8 +79,11 @@ class AuthMiddleware:
                 except UnauthorizedError as exc:
                     from .methods import allowed_methods
 
-                    # a method no route serves here (PUT /health, TRACE): the router's 405
-                    # (with Allow) or 404, which read no body and touch no graph
-                    if scope["method"] in allowed_methods(scope["app"], scope):
+                    # a method the routes of this path do not serve (PUT /health, TRACE):
+                    # the router's 405 with Allow, which reads no body, touches no graph and
+                    # tells nothing the public OpenAPI document does not; an unknown path
+                    # stays a 401 (no probing for routes without a token)
+                    allowed = allowed_methods(scope["app"], scope)
+                    if not allowed or scope["method"] in allowed:
                         return await framegraph_error_response(exc)(scope, receive, send)
         await self.app(scope, receive, send)

@@ -156,6 +156,7 @@ class GuardedH11Protocol(H11Protocol):
         self._timer = None
         self._pool = None
         self._seen_cycle = None
+        self._upgraded = False
         super().connection_made(transport)
         guard = self.guard
         guard.open += 1
@@ -169,8 +170,18 @@ class GuardedH11Protocol(H11Protocol):
 
     def connection_lost(self, exc) -> None:
         self._disarm()
-        self.guard.open -= 1
+        if not self._upgraded:
+            self.guard.open -= 1
         super().connection_lost(exc)
+
+    def handle_websocket_upgrade(self, event) -> None:
+        # the transport passes to uvicorn's WebSocket protocol, which has its own ping
+        # timeouts: no deadline of ours may close it, and it leaves our count now (this
+        # protocol will not see connection_lost)
+        self._disarm()
+        self._upgraded = True
+        self.guard.open -= 1
+        super().handle_websocket_upgrade(event)
 
     def data_received(self, data: bytes) -> None:
         super().data_received(data)

@@ -128,8 +128,11 @@ def test_open_paths_stay_open_with_both_tokens():
             r = c.get(url)
             assert r.status_code == 200, (url, r.status_code, r.text)
         assert c.get("/health", headers=_auth("nonsense")).status_code == 200
-        # an open path is open to reading only
-        _unauthorized(c.post("/health", json={}))
+        # an open path is open to reading only: another method is a 405 (with Allow), as
+        # the public OpenAPI document says, whatever the token
+        r = c.post("/health", json={})
+        expect_error(r, 405, "method_not_allowed")
+        assert r.headers["allow"] == "GET, HEAD"
 
 
 def test_unknown_routes_need_a_token_too():
