@@ -7,6 +7,7 @@ process list, the placeholder) and the OpenAPI schema's strictness. Every wait i
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import socket
@@ -167,32 +168,39 @@ def test_frames_and_transforms_page_through_the_whole_graph(tmp_path):
 
 
 def test_health_answers_while_a_big_frames_read_runs(tmp_path):
+    """/health is answered while the server builds a big /frames answer (before its headers
+    go out): on the event loop, the build would let no other request through."""
     frames = 30_000
     with running_server(tmp_path, store=":memory:", max_batch=10_000) as url, \
             httpx.Client(base_url=url, timeout=120) as c:
         _fill(c, frames)
-        done = threading.Event()
-        result = {}
+        host, port = url.removeprefix("http://").split(":")
+        for route in ("/frames", "/transforms"):
+            first_byte = threading.Event()
+            big = socket.create_connection((host, int(port)), timeout=120)
 
-        def big_read():
-            with httpx.Client(base_url=url, timeout=120) as big:
-                result["frames"] = len(big.get("/frames").json()["frames"])
-                result["transforms"] = len(big.get("/transforms").json()["transforms"])
-            done.set()
+            def read_answer(big=big, first_byte=first_byte):
+                big.recv(1)  # the server has built the answer and started sending
+                first_byte.set()
+                with contextlib.suppress(OSError):
+                    while big.recv(1 << 20):
+                        pass
 
-        reader = threading.Thread(target=big_read)
-        reader.start()
-        answered_meanwhile = 0
-        deadline = time.monotonic() + 120
-        while not done.is_set() and time.monotonic() < deadline:
-            r = c.get("/health")
-            if not done.is_set():
+            reader = threading.Thread(target=read_answer)
+            reader.start()
+            # the big request reaches the server before any of the /health requests below
+            big.sendall(b"GET %s HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n"
+                        % route.encode())
+            answered_before = 0
+            deadline = time.monotonic() + 120
+            while not first_byte.is_set() and time.monotonic() < deadline:
+                r = c.get("/health")
                 assert r.status_code == 200
-                answered_meanwhile += 1
-        reader.join(timeout=120)
-        assert result == {"frames": frames + 1, "transforms": frames}
-        # on the event loop, the big reads would let no /health through until they ended
-        assert answered_meanwhile >= 2, answered_meanwhile
+                if not first_byte.is_set():
+                    answered_before += 1
+            reader.join(timeout=120)
+            big.close()
+            assert answered_before >= 2, (route, answered_before)
 
 
 # ----------------------------------------------------------------------------- HTTP
