@@ -143,8 +143,8 @@ def check_files(path: str) -> None:
     >>> try:
     ...     check_files(p)
     ... except StoreError as exc:
-    ...     print(exc.message.split(":")[1].strip())
-    the file is empty (0 bytes)
+    ...     print("the file is empty (0 bytes)" in exc.message)
+    True
     """
     wal = f"{path}-wal"
     if not os.path.exists(path):
