@@ -320,77 +320,6 @@ def cmd_dump(args) -> int:
     return 0
 
 
-# ----------------------------------------------------------------------------- store
-def cmd_store_check(args) -> int:
-    """Open the store as the service would (read-only); print one line: ok or what is wrong."""
-    from .store.check import check_files
-
-    path = os.path.abspath(args.file)
-    if not os.path.exists(path):
-        raise InvalidInputError(f"store file {path} does not exist", field="file")
-    check_files(path)
-    frames, edges = _count_rows(path)
-    print(f"{path}: ok ({frames} frames, {edges} edges)")
-    return 0
-
-
-def _count_rows(path: str) -> tuple[int, int]:
-    """Frames and edges of a checked store, read without writing anything."""
-    import shutil
-    import sqlite3
-    import tempfile
-
-    from .errors import StoreError
-    from .store.check import recovery_advice
-    from .store.sqlite import APPLICATION, SCHEMA_VERSION
-
-    wal = Path(f"{path}-wal")
-    # without a WAL, immutable: SQLite creates no -wal/-shm beside the file; with one, a
-    # scratch copy of both is read, so even the -shm beside the original stays as it is
-    scratch = tempfile.TemporaryDirectory(prefix="framegraph-check-") if wal.exists() else None
-    target = Path(path)
-    if scratch is not None:
-        target = Path(scratch.name) / "copy.db"
-        shutil.copyfile(path, target)
-        shutil.copyfile(wal, f"{target}-wal")
-    uri = target.resolve().as_uri() + ("?mode=ro" if scratch else "?mode=ro&immutable=1")
-    try:
-        db = sqlite3.connect(uri, uri=True)
-        try:
-            ok = db.execute("PRAGMA quick_check").fetchone()[0]
-            if ok != "ok":
-                raise StoreError(f"store file {path} failed SQLite's integrity check; "
-                                 f"{recovery_advice(path)}", path=path)
-            meta = dict(db.execute("SELECT key, value FROM meta"))
-            frames = db.execute("SELECT count(*) FROM frames").fetchone()[0]
-            edges = db.execute("SELECT count(*) FROM edges").fetchone()[0]
-        finally:
-            db.close()
-    except sqlite3.Error as exc:
-        raise StoreError(f"store file {path} cannot be read: {exc}; {recovery_advice(path)}",
-                         path=path) from None
-    finally:
-        if scratch is not None:
-            scratch.cleanup()
-    if meta.get("application") != APPLICATION:
-        raise StoreError(f"store file {path} is not a framegraph store", path=path)
-    if meta.get("schema_version") != str(SCHEMA_VERSION):
-        raise StoreError(f"store file {path} has schema version "
-                         f"{meta.get('schema_version')!r}; this framegraph reads "
-                         f"{SCHEMA_VERSION}", path=path)
-    return frames, edges
-
-
-def cmd_store_recover(args) -> int:
-    """Copy what is readable into a new store file beside the original (deletes nothing)."""
-    from .store.check import recover
-
-    out, frames, edges = recover(os.path.abspath(args.file), args.output)
-    print(f"recovered {frames} frames and {edges} edges into {out}; {args.file} is untouched. "
-          f"Check it ('framegraph store check {out}'), then serve it with --store {out}")
-    return 0
-
-
 # ----------------------------------------------------------------------------- parser
 def _remote(p: argparse.ArgumentParser) -> None:
     p.add_argument("--url", default=os.environ.get("FRAMEGRAPH_URL", DEFAULT_URL),
@@ -408,6 +337,12 @@ def _positive(text: str) -> float:
     if not value > 0 or value == float("inf"):
         raise argparse.ArgumentTypeError(f"must be a finite number > 0; got {text}")
     return value
+
+
+def _store_cli():
+    from .store import commands
+
+    return commands
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -448,11 +383,11 @@ def build_parser() -> argparse.ArgumentParser:
     store_sub = p.add_subparsers(dest="store_command", required=True, metavar="ACTION")
     q = store_sub.add_parser("check", help="say whether the service would open FILE, and why not")
     q.add_argument("file")
-    q.set_defaults(func=cmd_store_check)
+    q.set_defaults(func=lambda a: _store_cli().cmd_store_check(a))
     q = store_sub.add_parser("recover", help="copy what FILE still holds into a new file")
     q.add_argument("file")
     q.add_argument("-o", "--output", help="the new file (default FILE.recovered-<time>.db)")
-    q.set_defaults(func=cmd_store_recover)
+    q.set_defaults(func=lambda a: _store_cli().cmd_store_recover(a))
 
     p = sub.add_parser("demo", help="print the course notes' worked example (no server)")
     p.set_defaults(func=cmd_demo)

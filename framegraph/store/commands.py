@@ -1,0 +1,80 @@
+"""``framegraph store check FILE`` and ``framegraph store recover FILE``: never delete anything."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from ..errors import InvalidInputError
+
+__all__ = ["cmd_store_check", "cmd_store_recover"]
+
+
+def cmd_store_check(args) -> int:
+    """Open the store as the service would (read-only); print one line: ok or what is wrong."""
+    from .check import check_files
+
+    path = os.path.abspath(args.file)
+    if not os.path.exists(path):
+        raise InvalidInputError(f"store file {path} does not exist", field="file")
+    check_files(path)
+    frames, edges = _count_rows(path)
+    print(f"{path}: ok ({frames} frames, {edges} edges)")
+    return 0
+
+
+def _count_rows(path: str) -> tuple[int, int]:
+    """Frames and edges of a checked store, read without writing anything."""
+    import shutil
+    import sqlite3
+    import tempfile
+
+    from ..errors import StoreError
+    from .check import recovery_advice
+    from .sqlite import APPLICATION, SCHEMA_VERSION
+
+    wal = Path(f"{path}-wal")
+    # without a WAL, immutable: SQLite creates no -wal/-shm beside the file; with one, a
+    # scratch copy of both is read, so even the -shm beside the original stays as it is
+    scratch = tempfile.TemporaryDirectory(prefix="framegraph-check-") if wal.exists() else None
+    target = Path(path)
+    if scratch is not None:
+        target = Path(scratch.name) / "copy.db"
+        shutil.copyfile(path, target)
+        shutil.copyfile(wal, f"{target}-wal")
+    uri = target.resolve().as_uri() + ("?mode=ro" if scratch else "?mode=ro&immutable=1")
+    try:
+        db = sqlite3.connect(uri, uri=True)
+        try:
+            ok = db.execute("PRAGMA quick_check").fetchone()[0]
+            if ok != "ok":
+                raise StoreError(f"store file {path} failed SQLite's integrity check; "
+                                 f"{recovery_advice(path)}", path=path)
+            meta = dict(db.execute("SELECT key, value FROM meta"))
+            frames = db.execute("SELECT count(*) FROM frames").fetchone()[0]
+            edges = db.execute("SELECT count(*) FROM edges").fetchone()[0]
+        finally:
+            db.close()
+    except sqlite3.Error as exc:
+        raise StoreError(f"store file {path} cannot be read: {exc}; {recovery_advice(path)}",
+                         path=path) from None
+    finally:
+        if scratch is not None:
+            scratch.cleanup()
+    if meta.get("application") != APPLICATION:
+        raise StoreError(f"store file {path} is not a framegraph store", path=path)
+    if meta.get("schema_version") != str(SCHEMA_VERSION):
+        raise StoreError(f"store file {path} has schema version "
+                         f"{meta.get('schema_version')!r}; this framegraph reads "
+                         f"{SCHEMA_VERSION}", path=path)
+    return frames, edges
+
+
+def cmd_store_recover(args) -> int:
+    """Copy what is readable into a new store file beside the original (deletes nothing)."""
+    from .check import recover
+
+    out, frames, edges = recover(os.path.abspath(args.file), args.output)
+    print(f"recovered {frames} frames and {edges} edges into {out}; {args.file} is untouched. "
+          f"Check it ('framegraph store check {out}'), then serve it with --store {out}")
+    return 0
