@@ -14,8 +14,9 @@ from framegraph.robots import restore as restore_robots
 from framegraph.store import open_store
 
 from .auth import OPEN_PATHS, AuthMiddleware
-from .errors import install_error_handlers
+from .errors import CatchAllMiddleware, install_error_handlers
 from .limits import BodyLimitMiddleware
+from .methods import HeadMiddleware
 from .routers import export, frames, geometry, health, lookup, robots, ros, transforms, view
 from .routers import metrics as metrics_router
 from .routers.events import install_events
@@ -68,6 +69,41 @@ def _lab_player(settings: Settings, graph: FrameGraph, on_publish=None):
     from framegraph.lab import JointPlayer
 
     return JointPlayer(graph, on_publish=on_publish)
+
+
+def _declare_bearer(app: FastAPI, settings: Settings) -> None:
+    """Declare the bearer token in the OpenAPI document (``/docs`` gets its Authorize button).
+
+    Every operation lists it as optional (``{}`` too): which one needs it depends on the
+    tokens the service was started with (see :mod:`api.auth`).
+    """
+    base = app.openapi
+
+    def openapi():
+        if app.openapi_schema:
+            return app.openapi_schema
+        schema = base()
+        schema.setdefault("components", {}).setdefault("securitySchemes", {})["bearer"] = {
+            "type": "http", "scheme": "bearer",
+            "description": "Authorization: Bearer <token>. Writes need FRAMEGRAPH_TOKEN when "
+                           "it is set; reads need FRAMEGRAPH_READ_TOKEN (or the write token) "
+                           "when that is set; /health and the documentation are open."}
+        for path, ops in schema.get("paths", {}).items():
+            for op in ops.values():
+                if not isinstance(op, dict):
+                    continue
+                if not path.endswith("/health"):
+                    op["security"] = [{"bearer": []}, {}]
+                if path.endswith("/graph.dot") and "200" in op.get("responses", {}):
+                    # DOT text only (FastAPI adds its default JSON next to it)
+                    op["responses"]["200"].get("content", {}).pop("application/json", None)
+                for param in op.get("parameters", ()):
+                    if param.get("name") == "wait":  # the limit of this service's settings
+                        param["schema"]["maximum"] = settings.max_wait
+        app.openapi_schema = schema
+        return schema
+
+    app.openapi = openapi
 
 
 def create_app(settings: Settings | None = None, *, graph: FrameGraph | None = None) -> FastAPI:
@@ -133,7 +169,9 @@ def create_app(settings: Settings | None = None, *, graph: FrameGraph | None = N
     from .openapi import install_openapi
 
     install_openapi(app)
-    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
+    _declare_bearer(app, settings)
+    app.add_middleware(HeadMiddleware)  # innermost: the auth and limits see HEAD as it came
+    app.add_middleware(BodyLimitMiddleware)
     # outside the body limit: a caller without the token learns nothing, not even the limit;
     # /metrics checks its own token (FRAMEGRAPH_METRICS_TOKEN or the read token)
     app.add_middleware(AuthMiddleware, open_paths=OPEN_PATHS | {app.openapi_url}
@@ -141,6 +179,7 @@ def create_app(settings: Settings | None = None, *, graph: FrameGraph | None = N
     if settings.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins,
                            allow_methods=["*"], allow_headers=["*"])
+    app.add_middleware(CatchAllMiddleware)  # a 500 keeps the connection
     # outermost: the request id, the log line and the request metrics see every answer
     app.add_middleware(ObserveMiddleware, metrics=metrics)
     return app

@@ -80,5 +80,13 @@ class AuthMiddleware:
                     check_token(settings, Headers(scope=scope).get("authorization"),
                                 write=need == "write")
                 except UnauthorizedError as exc:
-                    return await framegraph_error_response(exc)(scope, receive, send)
+                    from .methods import allowed_methods
+
+                    # a method the routes of this path do not serve (PUT /health, TRACE):
+                    # the router's 405 with Allow, which reads no body, touches no graph and
+                    # tells nothing the public OpenAPI document does not; an unknown path
+                    # stays a 401 (no probing for routes without a token)
+                    allowed = allowed_methods(scope["app"], scope)
+                    if not allowed or scope["method"] in allowed:
+                        return await framegraph_error_response(exc)(scope, receive, send)
         await self.app(scope, receive, send)

@@ -2,18 +2,34 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 Vec3 = list[float]
 Rows = list[list[float]]
 
+
+def _rows(low: int, high: int | None = None):
+    """Rows of ``low`` (to ``high``) numbers each: the widths the geometry routes accept."""
+    return list[Annotated[list[float], Field(min_length=low, max_length=high or low)]]
+
+#: a frame name as :func:`framegraph.names.normalize_frame_name` accepts it (leading "/"
+#: are stripped, then 1 to 128 letters, digits, "_ . - /")
+FRAME_NAME_PATTERN = r"^/*[A-Za-z0-9_.\-][A-Za-z0-9_.\-/]{0,127}$"
+FrameName = Annotated[str, Field(pattern=FRAME_NAME_PATTERN, max_length=256)]
+#: the same rule for a query parameter: ``Query(..., **NAME_Q)``
+NAME_Q = {"pattern": FRAME_NAME_PATTERN, "max_length": 256}
+#: seconds a time-stamp may hold: an int64 of nanoseconds (+-9.22e9 s, year 2262)
+STAMP_MAX = 9_223_372_036.0
+Seconds = Annotated[float, Field(ge=-STAMP_MAX, le=STAMP_MAX, allow_inf_nan=False)]
+
 _QUAT_90_Z = {"x": 0.0, "y": 0.0, "z": 0.7071067811865476, "w": 0.7071067811865476}
 
 
 class _Body(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    # strict: "1" and true are no numbers (the schema says number, the service agrees)
+    model_config = ConfigDict(extra="forbid", strict=True)
 
 
 class QuaternionXYZW(_Body):
@@ -71,17 +87,17 @@ Role = Literal["tree", "redundant"]
 class StampIn(_Body):
     """An exact stamp: whole seconds and nanoseconds (ROS 2's builtin_interfaces/Time)."""
 
-    sec: int
+    sec: int = Field(ge=-9_223_372_036, le=9_223_372_035)
     nanosec: int = Field(0, ge=0, lt=1_000_000_000)
 
 
-Stamp = float | StampIn
+Stamp = Seconds | StampIn
 
 
 class TransformIn(_Body):
     """One edge ``parent -> child`` holding ``T_parent_child``."""
 
-    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+    model_config = ConfigDict(extra="forbid", strict=True, json_schema_extra={"examples": [
         {"parent": "world", "child": "camera", "translation": [0.5, 0.0, 1.2],
          "rotation": {"quaternion": _QUAT_90_Z}},
         {"parent": "robot1/base_link", "child": "robot1/arm", "translation": [0, 0, 0.3],
@@ -90,8 +106,9 @@ class TransformIn(_Body):
          "intrinsics": {"fx": 500, "fy": 500, "cx": 320, "cy": 240}},
     ]})
 
-    parent: str = Field(description="Parent frame (the edge maps child coordinates into it).")
-    child: str = Field(description="Child frame.")
+    parent: FrameName = Field(
+        description="Parent frame (the edge maps child coordinates into it).")
+    child: FrameName = Field(description="Child frame.")
     matrix: Rows | None = Field(None, description="4x4 homogeneous matrix (3x4: projection).")
     translation: list[float] | None = Field(None, min_length=3, max_length=3)
     rotation: Rotation | None = None
@@ -115,7 +132,8 @@ class TransformIn(_Body):
 
 
 class TransformBatch(_Body):
-    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"transforms": [
+    model_config = ConfigDict(extra="forbid", strict=True,
+                              json_schema_extra={"examples": [{"transforms": [
         {"parent": "base", "child": "link1", "translation": [0, 0, 0.2],
          "rotation": {"rpy": [0, 0, 0.5]}, "stamp": 1.0},
         {"parent": "link1", "child": "link2", "translation": [0.3, 0, 0],
@@ -125,7 +143,7 @@ class TransformBatch(_Body):
 
 
 class FrameIn(_Body):
-    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+    model_config = ConfigDict(extra="forbid", strict=True, json_schema_extra={"examples": [
         {"kind": "spatial", "description": "the lab table"}]})
 
     kind: Literal["spatial", "image"] | None = Field(
@@ -146,6 +164,8 @@ class FrameOut(BaseModel):
 
 class FramesOut(BaseModel):
     frames: list[FrameOut]
+    next_cursor: str | None = Field(None, description="Only with limit or cursor: the cursor "
+                                                      "of the next page, null after the last.")
 
 
 class EdgeOut(BaseModel):
@@ -167,6 +187,8 @@ class EdgeOut(BaseModel):
 
 class EdgesOut(BaseModel):
     transforms: list[EdgeOut]
+    next_cursor: str | None = Field(None, description="Only with limit or cursor: the cursor "
+                                                      "of the next page, null after the last.")
 
 
 class BatchOut(BaseModel):
@@ -178,8 +200,8 @@ class Health(BaseModel):
     status: Literal["ok", "degraded"]
     frames: int
     edges: int
-    reason: str | None = Field(None, description="Why a replica of a shared store is "
-                               "degraded (resyncing, waiting for Redis); absent when ok.")
+    reason: str | None = Field(None, description="Why the service is degraded (a read-only "
+                               "store; a replica resyncing or waiting for Redis).")
 
 
 class LookupOut(BaseModel):
@@ -196,38 +218,39 @@ class LookupOut(BaseModel):
 
 
 class PointsIn(_Body):
-    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+    model_config = ConfigDict(extra="forbid", strict=True, json_schema_extra={"examples": [
         {"target": "A", "source": "camera", "points": [[0.1, 0.2, 1.0], [0, 0, 2]]}]})
 
-    target: str
-    source: str
-    points: Rows = Field(description="Rows of 3 (points) or 4 (homogeneous; h = 0: direction).")
+    target: FrameName
+    source: FrameName
+    points: _rows(3, 4) = Field(
+        description="Rows of 3 (points) or 4 (homogeneous; h = 0: direction), all alike.")
     time: Stamp | None = Field(None, description="Seconds or {sec, nanosec}; omitted: latest.")
-    path: list[str] | None = Field(None, description=(
+    path: list[FrameName] | None = Field(None, description=(
         "Walk exactly these frames, target (or image) first, over edges of any role."))
 
 
 class VectorsIn(_Body):
-    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+    model_config = ConfigDict(extra="forbid", strict=True, json_schema_extra={"examples": [
         {"target": "A", "source": "camera", "vectors": [[0, 0, 1]]}]})
 
-    target: str
-    source: str
-    vectors: Rows
+    target: FrameName
+    source: FrameName
+    vectors: _rows(3)
     time: Stamp | None = Field(None, description="Seconds or {sec, nanosec}; omitted: latest.")
-    path: list[str] | None = Field(None, description=(
+    path: list[FrameName] | None = Field(None, description=(
         "Walk exactly these frames, target (or image) first, over edges of any role."))
 
 
 class PlanesIn(_Body):
-    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+    model_config = ConfigDict(extra="forbid", strict=True, json_schema_extra={"examples": [
         {"target": "A", "source": "table", "planes": [[0, 0, 1, 0]]}]})
 
-    target: str
-    source: str
-    planes: Rows = Field(description="Rows [nx, ny, nz, d] with n . x + d = 0.")
+    target: FrameName
+    source: FrameName
+    planes: _rows(4) = Field(description="Rows [nx, ny, nz, d] with n . x + d = 0.")
     time: Stamp | None = Field(None, description="Seconds or {sec, nanosec}; omitted: latest.")
-    path: list[str] | None = Field(None, description=(
+    path: list[FrameName] | None = Field(None, description=(
         "Walk exactly these frames, target (or image) first, over edges of any role."))
 
 
@@ -250,14 +273,14 @@ class PlanesOut(BaseModel):
 
 
 class ProjectIn(_Body):
-    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+    model_config = ConfigDict(extra="forbid", strict=True, json_schema_extra={"examples": [
         {"image": "image", "source": "table", "points": [[0.1, 0.0, 0.0]]}]})
 
-    image: str
-    source: str
-    points: Rows
+    image: FrameName
+    source: FrameName
+    points: _rows(3)
     time: Stamp | None = Field(None, description="Seconds or {sec, nanosec}; omitted: latest.")
-    path: list[str] | None = Field(None, description=(
+    path: list[FrameName] | None = Field(None, description=(
         "Walk exactly these frames, target (or image) first, over edges of any role."))
 
 
@@ -269,21 +292,21 @@ class ProjectOut(BaseModel):
 
 
 class PlaneRef(_Body):
-    frame: str
+    frame: FrameName
     plane: list[float] = Field(min_length=4, max_length=4)
 
 
 class BackprojectIn(_Body):
-    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+    model_config = ConfigDict(extra="forbid", strict=True, json_schema_extra={"examples": [
         {"image": "image", "target": "A", "pixels": [[320, 240]],
          "plane": {"frame": "table", "plane": [0, 0, 1, 0]}}]})
 
-    image: str
-    target: str
-    pixels: Rows
+    image: FrameName
+    target: FrameName
+    pixels: _rows(2)
     plane: PlaneRef | None = None
     time: Stamp | None = Field(None, description="Seconds or {sec, nanosec}; omitted: latest.")
-    path: list[str] | None = Field(None, description=(
+    path: list[FrameName] | None = Field(None, description=(
         "Walk exactly these frames, target (or image) first, over edges of any role."))
 
 
@@ -314,21 +337,38 @@ class ConsistencyOut(BaseModel):
 
 
 # ---------------------------------------------------------------- ROS messages (rosbridge JSON)
+_SEC_MAX = int(STAMP_MAX) - 1
+
+
+Sec = Annotated[int, Field(ge=-_SEC_MAX, le=_SEC_MAX)]
+Nanosec = Annotated[int, Field(ge=0, le=999_999_999)]
+
+
 class RosTime(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    sec: int | None = None
-    nanosec: int | None = None
-    secs: int | None = None
-    nsecs: int | None = None
+    model_config = ConfigDict(extra="forbid", strict=True)
+    sec: Sec | None = None
+    nanosec: Nanosec | None = None
+    secs: Sec | None = None
+    nsecs: Nanosec | None = None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _integral(cls, data):
+        # JSON Schema's "integer" includes 12.0; strict mode still refuses "12" and true
+        if isinstance(data, dict):
+            return {k: int(v) if isinstance(v, float) and v.is_integer() else v
+                    for k, v in data.items()}
+        return data
 
 
 class RosHeader(BaseModel):
     model_config = ConfigDict(extra="allow")
     stamp: RosTime | None = None
-    frame_id: str
+    frame_id: FrameName
 
 
 class RosVector3(BaseModel):
+    model_config = ConfigDict(strict=True)
     x: float
     y: float
     z: float
@@ -342,7 +382,7 @@ class RosTransform(BaseModel):
 class TransformStamped(BaseModel):
     model_config = ConfigDict(extra="allow")
     header: RosHeader
-    child_frame_id: str
+    child_frame_id: FrameName
     transform: RosTransform
 
 

@@ -52,7 +52,9 @@ class AsyncClient(_Operations):
         """An :class:`~framegraph.stream.AsyncStream` on ``/ws``: ``async with c.stream() as s``."""
         from .stream import AsyncStream
 
-        token = self._headers.get("Authorization", "")[len("Bearer "):] or None
+        auth = self._headers.get("Authorization", b"")
+        auth = auth.decode() if isinstance(auth, bytes) else auth
+        token = auth[len("Bearer "):] or None
         return AsyncStream(self.base_url, token, self.timeout, window=window)
 
     async def aclose(self) -> None:

@@ -1,4 +1,4 @@
-"""The ``framegraph`` command line: serve, demo, lookup, tree, monitor, static, check,
+"""The ``framegraph`` command line: serve, store, demo, lookup, tree, monitor, static, check,
 view-frames, load, dump.
 
 ``load`` takes a calibration file (YAML/JSON) or a robot's URDF (``.urdf``, or XML whose
@@ -30,12 +30,50 @@ CALIBRATION_FORMAT = "framegraph-calibration/1"
 
 
 # ----------------------------------------------------------------------------- serve
+# serve options that are settings, with their types (the command line overrides FRAMEGRAPH_*)
+_SERVE_SETTINGS = ("host", "port", "store", "token", "token_file", "read_token",
+                   "read_token_file", "max_body_bytes", "max_json_bytes", "header_timeout",
+                   "body_timeout", "keep_alive_timeout", "max_connections", "log_level",
+                   "log_format", "rosbridge_port")
+_SECRET_OPTIONS = ("token", "read_token")
+
+
+def _hide_tokens(args) -> None:
+    """Re-run ``serve`` with ``--token``/``--read-token`` moved into the environment.
+
+    A command line is readable by every user of the machine (``ps``, /proc/PID/cmdline);
+    the environment of a process only by its user. ``exec`` replaces the command line
+    (same process id) before the service starts. The files or the environment variables
+    are still the better way: the token is visible for the few milliseconds until here.
+    """
+    given = {k: getattr(args, k) for k in _SECRET_OPTIONS if getattr(args, k) is not None}
+    if not given or not getattr(args, "from_command_line", False):
+        return
+    env = dict(os.environ)
+    env.update({f"FRAMEGRAPH_{k.upper()}": v for k, v in given.items()})
+    argv = [sys.executable, "-m", "framegraph", "serve"]
+    for key in _SERVE_SETTINGS:
+        value = getattr(args, key, None)
+        if value is not None and key not in _SECRET_OPTIONS:
+            argv += [f"--{key.replace('_', '-')}", str(value)]
+    if args.demo:
+        argv += ["--demo", str(args.demo)]
+    if getattr(args, "no_motion", False):
+        argv.append("--no-motion")
+    if getattr(args, "workers", None) is not None:
+        argv += ["--workers", str(args.workers)]
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os.execve(sys.executable, argv, env)
+
+
 def cmd_serve(args) -> int:
+    _hide_tokens(args)
     from api import Settings, create_app
     from api.logs import configure_logging
 
     overrides = {}
-    for key in ("host", "port", "store", "token", "log_level", "log_format", "rosbridge_port"):
+    for key in _SERVE_SETTINGS:
         value = getattr(args, key, None)
         if value is not None:
             overrides[key] = value
@@ -374,6 +412,12 @@ def _version() -> str:
     return __version__
 
 
+def _store_cli():
+    from .store import commands
+
+    return commands
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="framegraph", description="framegraph: a frame-graph "
                                      "(transform tree) service and its tools.")
@@ -389,7 +433,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "(a Redis store shared by replicas; default framegraph.db)")
     p.add_argument("--workers", type=int, help="worker processes sharing the port (more "
                    "than 1 needs a redis:// store)")
-    p.add_argument("--token", help="bearer token required for writes")
+    p.add_argument("--token", help="bearer token required for writes (visible to other users "
+                   "until the service starts: prefer --token-file or $FRAMEGRAPH_TOKEN)")
     p.add_argument("--rosbridge-port", type=int, dest="rosbridge_port",
                    help="also serve the rosbridge protocol at / on this port (e.g. 9090)")
     p.add_argument("--demo", nargs="?", const="notes", choices=["notes", "lab"],
@@ -404,7 +449,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--log-format", choices=["text", "json"],
                    help="log lines as text or one JSON object per line (default "
                    "$FRAMEGRAPH_LOG_FORMAT or text)")
+    p.add_argument("--token-file", help="file whose first line is the write token")
+    p.add_argument("--read-token", help="bearer token required for reads too (prefer "
+                   "--read-token-file or $FRAMEGRAPH_READ_TOKEN)")
+    p.add_argument("--read-token-file", help="file whose first line is the read token")
+    p.add_argument("--max-body-bytes", type=int, help="largest body, .npy included "
+                   "(default 268435456)")
+    p.add_argument("--max-json-bytes", type=int,
+                   help="largest body of any other type, JSON included (default 16777216)")
+    p.add_argument("--header-timeout", type=_positive,
+                   help="seconds to send a request's headers (default 10)")
+    p.add_argument("--body-timeout", type=_positive,
+                   help="seconds to send a request's body (default 60)")
+    p.add_argument("--keep-alive-timeout", type=_positive,
+                   help="seconds an idle kept-alive connection stays open (default 5)")
+    p.add_argument("--max-connections", type=int, help="most open connections (default 10000)")
     p.set_defaults(func=cmd_serve)
+
+    p = sub.add_parser("store", help="check or recover a store file (never deletes anything)")
+    store_sub = p.add_subparsers(dest="store_command", required=True, metavar="ACTION")
+    q = store_sub.add_parser("check", help="say whether the service would open FILE, and why not")
+    q.add_argument("file")
+    q.set_defaults(func=lambda a: _store_cli().cmd_store_check(a))
+    q = store_sub.add_parser("recover", help="copy what FILE still holds into a new file")
+    q.add_argument("file")
+    q.add_argument("-o", "--output", help="the new file (default FILE.recovered-<time>.db)")
+    q.set_defaults(func=lambda a: _store_cli().cmd_store_recover(a))
 
     p = sub.add_parser("demo", help="print the course notes' worked example (no server)")
     p.set_defaults(func=cmd_demo)
@@ -500,6 +570,7 @@ def _quiet_broken_pipe() -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    args.from_command_line = argv is None
     try:
         return int(args.func(args) or 0)
     except BrokenPipeError:

@@ -94,7 +94,9 @@ class Client(_Operations):
         durable acks, lookups and changes as iterators); use it as a context manager."""
         from .stream import Stream
 
-        token = self._headers.get("Authorization", "")[len("Bearer "):] or None
+        auth = self._headers.get("Authorization", b"")
+        auth = auth.decode() if isinstance(auth, bytes) else auth
+        token = auth[len("Bearer "):] or None
         return Stream(self.base_url, token, self.timeout, window=window, reconnect=reconnect)
 
     def close(self) -> None:

@@ -192,6 +192,18 @@ class FrameGraph(GeometryMethods, RobotMethods):
             frames = self._topo.frames
             return [self._frame_info(frames[n]) for n in sorted(frames)]
 
+    # names and edge keys without building every FrameInfo/EdgeInfo under the lock, so the
+    # service can page through a big graph (api/routers/_pages.py)
+    def frame_names(self) -> list[str]:
+        """Every frame name (unsorted), copied under the lock."""
+        with self._lock:
+            return list(self._topo.frames)
+
+    def edge_keys(self) -> list[tuple[str, str]]:
+        """Every edge as ``(parent, child)`` (unsorted), copied under the lock."""
+        with self._lock:
+            return list(self._topo.edges)
+
     def frame(self, name: str) -> FrameInfo:
         """One frame (:class:`FrameNotFoundError` if unknown)."""
         name = normalize_frame_name(name)

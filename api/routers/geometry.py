@@ -8,19 +8,25 @@ document by hand.
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 from fastapi import APIRouter, Depends, Request
+from fastapi.responses import StreamingResponse
 from pydantic import BaseModel, ValidationError
 from starlette.concurrency import run_in_threadpool
 
 from framegraph.errors import InvalidInputError, LimitExceededError
+from framegraph.names import normalize_frame_name
 from framegraph.wire import as_points_array
 
 from ..deps import require_read
 from ..errors import location
+from ..jsonrows import parse_rows, stream_rows
 from ..npy import NPY, is_npy, npy_response, parse_npy, wants_npy
 from ..schemas import (
+    FRAME_NAME_PATTERN,
+    STAMP_MAX,
     BackprojectIn,
     BackprojectOut,
     PlanesIn,
@@ -32,7 +38,9 @@ from ..schemas import (
     VectorsIn,
     VectorsOut,
 )
-from ._common import ERRORS, json_response, rows, rows_nullable, split_path, stamp_value
+from ._common import ERRORS, finite, json_response, rows, rows_nullable, split_path, stamp_value
+
+STREAM_ROWS = 20_000  # answers of more rows are streamed
 
 router = APIRouter(tags=["geometry"], responses=ERRORS, dependencies=[Depends(require_read)])
 
@@ -54,11 +62,13 @@ def _inline(schema: dict) -> dict:
 
 
 def _openapi(model: type[BaseModel], array_field: str, names: tuple[str, ...]) -> dict:
-    params = [{"name": n, "in": "query", "required": False, "schema": {"type": "string"},
+    params = [{"name": n, "in": "query", "required": False,
+               "schema": {"type": "string", "pattern": FRAME_NAME_PATTERN, "maxLength": 256},
                "description": f"{n} (for .npy bodies; JSON bodies carry it themselves)"}
               for n in names]
     params.append({"name": "time", "in": "query", "required": False,
-                   "schema": {"type": "number"}, "description": "for .npy bodies"})
+                   "schema": {"type": "number", "minimum": -STAMP_MAX, "maximum": STAMP_MAX},
+                   "description": "for .npy bodies"})
     params.append({"name": "path", "in": "query", "required": False,
                    "schema": {"type": "string"},
                    "description": "for .npy bodies: frames to walk, comma-separated"})
@@ -94,36 +104,75 @@ async def _parse(request: Request, model: type[BaseModel], field: str,
             where, message = _validation_message(exc)
             raise InvalidInputError(message, field=where) from None
 
+    q = request.query_params
+    for n in names:  # checked for every body: the schema declares them so
+        if q.get(n) is not None:
+            normalize_frame_name(q.get(n), n)
+    if q.get("time") is not None:
+        try:
+            query_time = float(q.get("time"))
+        except ValueError:
+            raise InvalidInputError(f"time: not a number: {q.get('time')!r}",
+                                    field="time") from None
+        if not -STAMP_MAX <= query_time <= STAMP_MAX:
+            raise InvalidInputError(f"time: {query_time} s is outside +-{STAMP_MAX} s (an "
+                                    "int64 of nanoseconds)", field="time")
     if is_npy(request):
-        q = request.query_params
         obj = {n: q.get(n) for n in names if q.get(n) is not None}
         if q.get("time") is not None:
-            obj["time"] = q.get("time")
+            obj["time"] = query_time
         if q.get("path") is not None:
             obj["path"] = split_path(q.get("path"))
         meta = meta_from(obj)
         arr = await run_in_threadpool(parse_npy, raw, field, widths, settings.max_rows)
         return meta, arr
 
+    def check_rows(count: int) -> None:
+        if count > settings.max_rows:
+            raise LimitExceededError(f"{field}: {count} rows exceed the limit of "
+                                     f"{settings.max_rows} (setting max_rows)",
+                                     limit="max_rows", maximum=settings.max_rows)
+
     def parse_json():
+        fast = parse_rows(raw, field, widths)  # no Python object per number (jsonrows.py)
+        if fast is not None:
+            obj, arr = fast
+            check_rows(len(arr))
+            return meta_from(obj), as_points_array(arr, field, widths)
         try:
             obj = json.loads(raw)
         except (ValueError, UnicodeDecodeError) as exc:
             raise InvalidInputError(f"body is not valid JSON ({exc}); send JSON, or a .npy "
                                     f"array with Content-Type: {NPY}", field="body") from None
+        except RecursionError:
+            raise InvalidInputError("body nests too deeply to be parsed (arrays of rows are "
+                                    "2 levels deep)", field="body") from None
         if not isinstance(obj, dict):
             raise InvalidInputError("body must be a JSON object", field="body")
         data = obj.get(field)
         if not isinstance(data, list):
             raise InvalidInputError(f"{field} must be a list of rows", field=field)
-        if len(data) > settings.max_rows:
-            raise LimitExceededError(f"{field}: {len(data)} rows exceed the limit of "
-                                     f"{settings.max_rows} (setting max_rows)",
-                                     limit="max_rows", maximum=settings.max_rows)
+        check_rows(len(data))
         meta = meta_from(obj)
+        if _BOOL_TOKEN.search(raw) is not None:
+            _no_booleans(data, field)
         return meta, as_points_array(data, field, widths)
 
     return await run_in_threadpool(parse_json)
+
+
+# a JSON true/false outside a string (frame names are quoted and have no quotes inside);
+# a hit is checked exactly, since a name like "a.true.b" matches too
+_BOOL_TOKEN = re.compile(rb'(?<!")\b(?:true|false)\b(?!")')
+
+
+def _no_booleans(data: list, field: str) -> None:
+    """422 if a row holds true or false: the schema says number, and numpy would take them."""
+    for i, row in enumerate(data):
+        if isinstance(row, bool) or (isinstance(row, list)
+                                     and any(isinstance(v, bool) for v in row)):
+            raise InvalidInputError(f"{field} row {i} holds true or false; rows hold numbers",
+                                    field=field, index=i)
 
 
 def _time_header(t) -> dict:
@@ -139,6 +188,10 @@ async def _map(request: Request, model: type[BaseModel], field: str, widths: tup
     out = await run_in_threadpool(getattr(res.transform, action), arr)
     if wants_npy(request):
         return npy_response(out, _time_header(res.time))
+    if len(out) > STREAM_ROWS:  # written in pieces, off the loop: no object per number
+        checked = await run_in_threadpool(finite, out, field)
+        return StreamingResponse(stream_rows({}, field, checked, {"time": res.time}),
+                                 media_type="application/json")
     return await run_in_threadpool(
         lambda: json_response({field: rows(out, field), "time": res.time,
                                "time_ns": res.time_ns}))

@@ -11,7 +11,7 @@ from framegraph.wire import lookup_to_wire
 
 from ..deps import require_read
 from ..metrics import subscription
-from ..schemas import LookupOut
+from ..schemas import NAME_Q, STAMP_MAX, LookupOut
 from ._common import ERRORS, json_response, split_path
 
 # The lookup routes take the graph and settings from ``request.app.state`` and check read
@@ -92,12 +92,16 @@ def _check_wait(wait: float, settings) -> float:
 
 @router.get("/lookup", response_model=LookupOut, summary="T_target_source, composed along a path")
 async def lookup(request: Request,
-                 target: str = Query(..., description="Frame the answer maps into."),
-                 source: str = Query(..., description="Frame the answer maps from."),
-                 time: float | None = Query(None, description="Seconds; omitted: latest common"),
-                 time_ns: int | None = Query(None, description="The time in integer ns (exact)"),
-                 wait: float = Query(0.0, description="Seconds to wait for missing data"),
-                 path: str | None = Query(None, description=(
+                 target: str = Query(..., **NAME_Q,
+                                    description="Frame the answer maps into."),
+                 source: str = Query(..., **NAME_Q,
+                                    description="Frame the answer maps from."),
+                 time: float = Query(None, ge=-STAMP_MAX, le=STAMP_MAX,
+                                     description="Seconds; omitted: latest common"),
+                 time_ns: int = Query(None, ge=-(2**63), le=2**63 - 1,
+                                      description="The time in integer ns (exact)"),
+                 wait: float = Query(0.0, ge=0, description="Seconds to wait for missing data"),
+                 path: str = Query(None, description=(
                      "Walk exactly these frames, comma-separated, target first and source "
                      "last, over edges of any role (e.g. path=world,table,camera)"))):
     graph = request.app.state.graph
@@ -113,9 +117,11 @@ async def lookup(request: Request,
 
 @router.get("/lookup_at", response_model=LookupOut,
             summary="The source at source_time seen from the target at target_time")
-async def lookup_at(request: Request, target: str = Query(...),
-                    target_time: float = Query(...), source: str = Query(...),
-                    source_time: float = Query(...),
-                    fixed: str = Query(..., description="A frame fixed over the interval")):
+async def lookup_at(request: Request, target: str = Query(..., **NAME_Q),
+                    target_time: float = Query(..., ge=-STAMP_MAX, le=STAMP_MAX),
+                    source: str = Query(..., **NAME_Q),
+                    source_time: float = Query(..., ge=-STAMP_MAX, le=STAMP_MAX),
+                    fixed: str = Query(..., **NAME_Q,
+                                       description="A frame fixed over the interval")):
     res = request.app.state.graph.lookup_at(target, target_time, source, source_time, fixed)
     return json_response(lookup_to_wire(res))

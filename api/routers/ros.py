@@ -11,7 +11,7 @@ from framegraph.wire import transform_stamped
 from ..bodies import tf_items
 from ..deps import AppSettings, Graph, require_read, require_write
 from ..metrics import note_write
-from ..schemas import TFMessage, TransformStamped
+from ..schemas import NAME_Q, STAMP_MAX, TFMessage, TransformStamped
 from ._common import ERRORS, json_response
 from .lookup import _check_wait, _wait_for
 
@@ -65,11 +65,11 @@ def post_tf_static(msg: TFMessage, graph: Graph, settings: AppSettings, request:
 
 @router.get("/tf", response_model=TransformStamped, dependencies=[Depends(require_read)],
             summary="geometry_msgs/TransformStamped of T_target_source")
-async def get_tf(request: Request, graph: Graph, settings: AppSettings, target: str = Query(...),
-                 source: str = Query(...),
-                 time: float | None = Query(None, description=(
+async def get_tf(request: Request, graph: Graph, settings: AppSettings,
+                 target: str = Query(..., **NAME_Q), source: str = Query(..., **NAME_Q),
+                 time: float = Query(None, ge=-STAMP_MAX, le=STAMP_MAX, description=(
                      "Seconds; 0 or omitted: the latest common time (tf2's Time(0))")),
-                 wait: float = Query(0.0)):
+                 wait: float = Query(0.0, ge=0)):
     wait = _check_wait(wait, settings)
     if time == 0:
         time = None  # tf2: time 0 means the latest common time

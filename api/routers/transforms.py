@@ -12,8 +12,9 @@ from framegraph.wire import edge_to_wire
 from ..bodies import batch_items, put_items
 from ..deps import AppSettings, Graph, require_read, require_write
 from ..metrics import note_write
-from ..schemas import BatchOut, EdgeOut, EdgesOut, TransformBatch, TransformIn
+from ..schemas import NAME_Q, BatchOut, EdgeOut, EdgesOut, TransformBatch, TransformIn
 from ._common import ERRORS, json_response
+from ._pages import CURSOR_PATTERN, MAX_LIMIT, edges_page
 
 router = APIRouter(tags=["transforms"], responses=ERRORS)
 
@@ -65,11 +66,18 @@ def post_batch(body: TransformBatch, graph: Graph, settings: AppSettings, reques
 
 @router.get("/transforms", response_model=EdgesOut | EdgeOut,
             dependencies=[Depends(require_read)],
-            summary="All edges, or one with parent and child")
-async def get_transforms(graph: Graph, parent: str | None = Query(None),
-                         child: str | None = Query(None)):
+            summary="All edges, or one with parent and child",
+            description="All edges sorted by (parent, child); with `limit` (or `cursor`), one "
+                        "page and the `next_cursor` of the next one (null after the last).")
+async def get_transforms(graph: Graph, parent: str = Query(None, **NAME_Q),
+                         child: str = Query(None, **NAME_Q),
+                         limit: int = Query(None, ge=1, le=MAX_LIMIT,
+                                            description="Most edges in this page."),
+                         cursor: str = Query(None, max_length=4096, pattern=CURSOR_PATTERN,
+                                             description="next_cursor of the previous page.")):
     if parent is None and child is None:
-        return json_response({"transforms": [edge_to_wire(e) for e in graph.edges()]})
+        body = await run_in_threadpool(edges_page, graph, limit, cursor)
+        return await run_in_threadpool(json_response, body)
     if parent is None or child is None:
         raise InvalidInputError("give both 'parent' and 'child' to read one edge, or neither",
                                 field="parent" if parent is None else "child")
@@ -78,8 +86,8 @@ async def get_transforms(graph: Graph, parent: str | None = Query(None),
 
 @router.delete("/transforms", status_code=204, dependencies=[Depends(require_write)],
                summary="Remove the edge parent -> child, or (dynamic=true) empty every history")
-async def delete_transform(graph: Graph, parent: str | None = Query(None),
-                           child: str | None = Query(None),
+async def delete_transform(graph: Graph, parent: str = Query(None, **NAME_Q),
+                           child: str = Query(None, **NAME_Q),
                            dynamic: bool = Query(False, description=(
                                "Empty the history of every dynamic edge at once (the edges "
                                "stay): for bag replays and clock jumps. Takes no parent/child."))):

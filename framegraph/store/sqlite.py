@@ -11,11 +11,13 @@ returns, so a write the service acknowledged survives a crash, a kill or a power
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import os
 import sqlite3
 import threading
+from pathlib import Path
 
 import numpy as np
 
@@ -32,6 +34,7 @@ from ..changes import (
 )
 from ..errors import StoreError
 from ..transform import Transform
+from .check import check_files, recovery_advice
 
 __all__ = ["SQLiteStore", "SCHEMA_VERSION"]
 
@@ -91,6 +94,13 @@ class SQLiteStore:
     def __init__(self, path: str):
         self.path = os.path.abspath(path)
         self._lock = threading.Lock()
+        #: why the store cannot be written (a permission), or None when it can
+        self.read_only: str | None = None
+        check_files(self.path)  # what SQLite would misread: 0 bytes, bad header, damaged WAL
+        denied = _permission_problem(self.path) if os.path.exists(self.path) else None
+        if denied:
+            self._open_read_only(denied)
+            return
         try:
             self._db = sqlite3.connect(self.path, check_same_thread=False,
                                        isolation_level=None, timeout=10.0)
@@ -100,10 +110,49 @@ class SQLiteStore:
             # only once the file is known to be ours: WAL mode rewrites the file header
             self._db.execute("PRAGMA journal_mode=WAL")
             self._db.execute("PRAGMA synchronous=FULL")
+            self._mark("open")
         except sqlite3.Error as exc:
+            denied = _permission_problem(self.path)
+            if denied:
+                raise StoreError(f"store file {self.path} cannot be opened: {exc} ({denied}; "
+                                 "fix the permissions, or serve a copy)",
+                                 path=self.path) from None
             raise StoreError(f"store file {self.path} cannot be used: {exc} (it is corrupt, "
-                             "truncated or not a framegraph store; move it aside to start "
-                             "empty, or restore a backup)", path=self.path) from None
+                             "truncated or not a framegraph store; "
+                             f"{recovery_advice(self.path)})", path=self.path) from None
+
+    def _open_read_only(self, denied: str) -> None:
+        """Serve a store this process may not write: reads work, every write fails (503)."""
+        wal = os.path.exists(f"{self.path}-wal")
+        # no WAL: the file is whole, read it as immutable (SQLite then needs no -shm)
+        uri = Path(self.path).as_uri() + ("?mode=ro" if wal else "?mode=ro&immutable=1")
+        try:
+            self._db = sqlite3.connect(uri, uri=True, check_same_thread=False,
+                                       isolation_level=None, timeout=10.0)
+            self._check_or_create()
+        except sqlite3.Error as exc:
+            raise StoreError(f"store file {self.path} cannot be opened: {exc} ({denied}; fix "
+                             "the permissions, or serve a copy)", path=self.path) from None
+        self.read_only = (f"store file {self.path} is read-only ({denied}): reads work, "
+                          "writes fail; fix the permissions and restart")
+
+    def _mark(self, state: str) -> None:
+        """Record ``state`` in the main file itself (checkpointed), see :mod:`.check`.
+
+        ``'open'`` while a service holds the store: a later start that finds ``'open'``
+        in the main file and no WAL beside it knows that the WAL was lost.
+        """
+        db = self._db
+        try:
+            db.execute("INSERT INTO meta VALUES ('state', ?) ON CONFLICT(key) DO UPDATE "
+                       "SET value = excluded.value", (state,))
+            db.execute("PRAGMA wal_checkpoint(FULL)")
+        except sqlite3.OperationalError as exc:
+            if "readonly" not in str(exc) and "read-only" not in str(exc):
+                raise
+            denied = _permission_problem(self.path)
+            self.read_only = (f"store file {self.path} is read-only ({denied or exc}): reads "
+                              "work, writes fail; fix the permissions and restart")
 
     def _check_or_create(self) -> None:
         db = self._db
@@ -113,8 +162,8 @@ class SQLiteStore:
             report = "; ".join(line.strip() for line in str(ok).splitlines()
                                if line.strip() and not line.startswith("***"))
             raise StoreError(f"store file {self.path} failed SQLite's integrity check "
-                             f"({report}); it is corrupt or truncated: move it aside to start "
-                             "empty, or restore a backup", path=self.path)
+                             f"({report}); it is corrupt or truncated: "
+                             f"{recovery_advice(self.path)}", path=self.path)
         tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
         if not tables:
             db.execute("BEGIN IMMEDIATE")  # schema and meta in one transaction
@@ -177,8 +226,10 @@ class SQLiteStore:
             except sqlite3.Error as exc:
                 if db.in_transaction:
                     db.execute("ROLLBACK")
+                why = self.read_only or _permission_problem(self.path)
                 raise StoreError(f"could not write to store file {self.path}: {exc}; nothing "
-                                 "was changed", path=self.path) from None
+                                 "was changed" + (f" ({why})" if why else ""),
+                                 path=self.path) from None
 
     @staticmethod
     def _write_one(db: sqlite3.Connection, c: Change) -> None:
@@ -276,6 +327,10 @@ class SQLiteStore:
 
     def close(self) -> None:
         with self._lock:
+            if self.read_only is None:
+                # failing, the next start finds 'open' and the WAL beside it: still fine
+                with contextlib.suppress(sqlite3.Error):
+                    self._mark("closed")
             self._db.close()
 
 
@@ -319,6 +374,25 @@ def _coalesce(changes: list[Change]) -> list[Change]:
                 continue
         out.append(c)
     return out
+
+
 def _jsonable(value):
     """A record field as JSON (arrays as nested lists)."""
     return value.tolist() if isinstance(value, np.ndarray) else value
+
+
+def _permission_problem(path: str) -> str | None:
+    """A sentence if this process may not write the store file or its directory, else None.
+
+    SQLite needs to write both: the file, and the directory for the ``-wal`` and ``-shm``
+    files. (``os.access`` answers for the real user; root passes every check.)
+    """
+    directory = os.path.dirname(path) or "."
+    if os.path.exists(path) and not os.access(path, os.W_OK):
+        return f"no write permission on the file {path}"
+    if not os.access(directory, os.W_OK):
+        return f"no write permission on the directory {directory}"
+    for side in (f"{path}-wal", f"{path}-shm"):
+        if os.path.exists(side) and not os.access(side, os.W_OK):
+            return f"no write permission on {side}"
+    return None
