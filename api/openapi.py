@@ -39,7 +39,7 @@ _SET = ("invalid_input", "invalid_transform", *_TREE)
 # (method, path without /v1) -> the error codes the route can answer
 ERROR_CODES: dict[tuple[str, str], tuple[str, ...]] = {
     ("GET", "/health"): (),
-    ("GET", "/frames"): _READ,
+    ("GET", "/frames"): (*_READ, "invalid_input"),  # (limit, cursor)
     ("GET", "/frames/{name}"): (*_READ, "invalid_input", "frame_not_found"),
     ("PUT", "/frames/{name}"): (*_WRITE, "invalid_input"),
     ("DELETE", "/frames/{name}"): (*_WRITE, "invalid_input", "frame_not_found"),
@@ -62,6 +62,15 @@ ERROR_CODES: dict[tuple[str, str], tuple[str, ...]] = {
     ("GET", "/graph.dot"): _READ,
     ("GET", "/consistency"): (*_READ, "invalid_input"),
     ("GET", "/metrics"): _READ,
+    ("GET", "/graph.svg"): (*_READ, "unavailable"),
+    ("GET", "/graph.pdf"): (*_READ, "unavailable"),
+    ("POST", "/robots"): (*_WRITE, "invalid_input", "invalid_urdf", "robot_conflict",
+                          "joint_limit", *_SET),
+    ("GET", "/robots"): _READ,
+    ("GET", "/robots/{name}"): (*_READ, "robot_not_found"),
+    ("DELETE", "/robots/{name}"): (*_WRITE, "robot_not_found"),
+    ("PUT", "/joint_states"): (*_WRITE, "invalid_input", "robot_not_found",
+                               "joint_not_found", "joint_limit", *_TREE),
 }
 
 _CODE_TEXT = {
@@ -78,8 +87,15 @@ _CODE_TEXT = {
     "not_invertible": "the path needs the inverse of a transform that has none",
     "parent_conflict": "the child has another parent (reparent to move it)",
     "cycle": "the edge would close a cycle of tree edges",
-    "edge_kind_conflict": "the edge exists with another role (tree / redundant)",
-    "stamp_too_old": "the sample is older than the history kept",
+    "edge_kind_conflict": "the edge is of another kind (static / dynamic) or role (tree / "
+    "redundant); replace=true replaces it",
+    "stamp_too_old": "the sample is older than the edge's newest minus cache_duration",
+    "unavailable": "Graphviz (the dot program) is not installed",
+    "invalid_urdf": "the URDF is not one this service can use (names the element)",
+    "robot_conflict": "a link frame, joint or robot name is taken",
+    "joint_limit": "a joint position is outside the joint's limits",
+    "robot_not_found": "no robot of that name",
+    "joint_not_found": "a joint named is not a joint of a robot",
 }
 
 _EXAMPLE_MESSAGE = {
@@ -127,6 +143,17 @@ DESCRIPTIONS: dict[tuple[str, str], str] = {
     ("GET", "/graph.dot"): "The graph as Graphviz DOT text (dot -Tsvg renders it).",
     ("GET", "/consistency"): "The residual of every independent loop of the graph: where two "
     "calibrations connect the same frames, how far apart they are (translation, degrees).",
+    ("GET", "/graph.svg"): "The frame tree drawn top-down by Graphviz (like ROS's view_frames): "
+    "each edge with its rate, newest stamp, age and buffer length; redundant edges dashed "
+    "with their residual. 503 when Graphviz is not installed.",
+    ("GET", "/graph.pdf"): "The same picture as /graph.svg, as PDF.",
+    ("POST", "/robots"): "Add a robot from its URDF (XML body, or JSON with the URDF and "
+    "options): links become frames, joints edges set from joint positions.",
+    ("GET", "/robots"): "Every robot with its links and joints.",
+    ("GET", "/robots/{name}"): "One robot: links, joints with type, axis, limits and position.",
+    ("DELETE", "/robots/{name}"): "Remove a robot, its frames and its edges.",
+    ("PUT", "/joint_states"): "Set joint positions from a sensor_msgs/JointState, atomically, "
+    "at its stamp (lookups interpolate between joint states)."
 }
 
 

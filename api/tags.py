@@ -22,4 +22,6 @@ TAGS = [
     {"name": "graph", "description": "The whole graph: node-link JSON, Graphviz DOT, and the "
      "loop consistency report of redundant calibrations."},
     {"name": "metrics", "description": "Prometheus metrics of the service."},
+    {"name": "robots", "description": "Robots from URDF: links as frames, joints driven by "
+     "joint states (what robot_state_publisher does)."},
 ]

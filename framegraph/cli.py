@@ -381,7 +381,7 @@ def cmd_dump(args) -> int:
     return run(args, _client, _local_graph)
 
 
-def _read_calibration(path: str, progress=None) -> tuple[list[tuple], list[dict]]:
+def _read_calibration(path: str, progress=None) -> tuple[list[dict], list[dict]]:
     from .cli_load import read_calibration
 
     return read_calibration(path, progress)

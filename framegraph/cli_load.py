@@ -116,7 +116,7 @@ def _parse(path: str, text: str):
         raise InvalidInputError(f"{path}: not valid JSON: {exc}", field="file") from None
 
 
-def read_calibration(path: str, progress_for=None) -> tuple[list[tuple], list[dict]]:
+def read_calibration(path: str, progress_for=None) -> tuple[list[dict], list[dict]]:
     """``(parent, child, Transform)`` items and frame entries of a calibration file.
 
     YAML or JSON, see ``docs/calibration-file.md``. Everything is checked before anything
@@ -272,7 +272,7 @@ def format_diff(d: dict[str, list]) -> str:
 
 
 # ----------------------------------------------------------------------------- load
-def _load_remote(c, items: list[tuple], frames: list[dict], args) -> None:
+def _load_remote(c, items: list, frames: list[dict], args) -> None:
     try:
         c.set_transforms(items)  # one atomic batch first: a refused file changes nothing
     except LimitExceededError as exc:
@@ -284,7 +284,7 @@ def _load_remote(c, items: list[tuple], frames: list[dict], args) -> None:
         c.add_frame(f["name"], f.get("kind", "spatial"), f.get("description"))
 
 
-def _load_chunked(c, items: list[tuple], chunk: int, args) -> None:
+def _load_chunked(c, items: list, chunk: int, args) -> None:
     """Send ``items`` in chunks; undo the applied chunks if one fails, then re-raise."""
     from .transform import Transform
 

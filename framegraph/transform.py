@@ -112,6 +112,7 @@ class Transform:
     __slots__ = ("_matrix", "_kind", "_drift", "__weakref__")
     _matrix: np.ndarray     # declared for type checkers (the slots hold them)
     _kind: TransformKind
+    _drift: float | None  # a bound on |R^T R - I| of a rigid rotation (None: not known)
     __array_priority__ = 100  # so ndarray @ Transform defers to us
     __array_ufunc__ = None    # (numpy's matmul ufunc ignores the priority without this)
 

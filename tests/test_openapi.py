@@ -65,7 +65,7 @@ def test_error_code_is_an_enum_of_every_code(schema):
 def test_routes_document_their_own_errors_not_one_table(schema):
     ops = {(m, p): op for m, p, op in operations(schema)}
     assert set(ops[("GET", "/v1/health")]["responses"]) == {"200"}
-    assert set(ops[("GET", "/v1/frames")]["responses"]) == {"200", "401"}
+    assert set(ops[("GET", "/v1/frames")]["responses"]) == {"200", "401", "422"}  # a page
     lookup = ops[("GET", "/v1/lookup")]["responses"]
     assert set(lookup["409"]["content"]["application/json"]["examples"]) >= {
         "no_path", "extrapolation", "stale"}

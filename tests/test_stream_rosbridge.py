@@ -112,7 +112,7 @@ def test_unserved_ops_and_topics_get_a_status_error(tmp_path):
         assert msg["level"] == "error" and "/chatter" in msg["msg"]
         send(ws, op="publish", topic="/joint_states", msg={"name": ["j1"], "position": [0.1]})
         msg = recv(ws)
-        assert msg["level"] == "error" and "robot model" in msg["msg"]
+        assert msg["level"] == "error" and "robot model" in msg["msg"]  # no URDF loaded yet
         send(ws, op="publish", topic="/tf", msg={"transforms": [
             tf_msg("a", "b", [0, 0, 0], [0, 0, 0, 1], {"sec": 0, "nanosec": 0})]})
         msg = recv(ws)
@@ -157,3 +157,31 @@ def test_rosbridge_publish_needs_the_write_token_when_set(tmp_path):
         send(ws, op="publish", id="p2", topic="/tf", msg=msg)
         got = recv(ws)
         assert got["topic"] == "/tf" and got["msg"]["transforms"][0]["child_frame_id"] == "b"
+
+
+ARM_URDF = """<robot name="arm"><link name="base"/><link name="tool"/>
+  <joint name="elbow" type="revolute"><parent link="base"/><child link="tool"/>
+    <origin xyz="0 0 0.5"/><axis xyz="0 0 1"/><limit lower="-2" upper="2"/></joint>
+</robot>"""
+
+
+def test_joint_states_on_the_rosbridge_stream_move_a_robot(tmp_path):
+    """A rosbridge client publishing sensor_msgs/JointState on /joint_states drives the
+    joints of a robot loaded from its URDF, at the message's stamp."""
+    with running_server(tmp_path) as url:
+        r = httpx.post(f"{url}/robots", content=ARM_URDF,
+                       headers={"Content-Type": "application/xml"})
+        assert r.status_code == 201, r.text
+        with open_ws(url, "/rosbridge") as ws:
+            send(ws, op="publish", topic="/joint_states", msg={
+                "header": {"stamp": {"sec": 12, "nanosec": 500}},
+                "name": ["elbow"], "position": [0.5], "velocity": [], "effort": []})
+            send(ws, op="publish", topic="/joint_states", msg={"name": ["nope"],
+                                                               "position": [0.1]})
+            msg = recv(ws)  # the bad one is answered; the good one silently applied
+            assert msg["op"] == "status" and "nope" in msg["msg"]
+        joint = next(j for j in httpx.get(f"{url}/robots/arm").json()["joints"]
+                     if j["name"] == "elbow")
+        assert abs(joint["position"] - 0.5) < 1e-12
+        res = httpx.get(f"{url}/lookup", params={"target": "base", "source": "tool"}).json()
+        assert res["time_ns"] == 12_000_000_500

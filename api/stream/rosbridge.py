@@ -262,16 +262,25 @@ class RosbridgeConnection:
             self.status(msg_id, f"publish on {topic} failed: {text}")
 
     def _joint_states(self, body: dict) -> None:
-        setter = getattr(self.streams.graph, "set_joint_positions", None)
-        if setter is None:
-            raise InvalidInputError("/joint_states needs a robot model (URDF support), which "
-                                    "this service does not have loaded", field="topic")
+        """A ``sensor_msgs/JointState``: the named joints of the loaded robots, at its
+        stamp (zero or none: now), atomically (:func:`framegraph.robots.set_joint_states`)."""
+        from framegraph import robots
+        from framegraph.wire import ros_stamp
+
+        graph = self.streams.graph
+        if not robots.robots(graph):
+            raise InvalidInputError("/joint_states needs a robot model: load a URDF first "
+                                    "(POST /robots)", field="topic")
         names, positions = body.get("name"), body.get("position")
         if not isinstance(names, list) or not isinstance(positions, list) \
                 or len(names) != len(positions):
             raise InvalidInputError("a JointState needs 'name' and 'position' lists of one "
                                     "length", field="msg.position")
-        setter(dict(zip(names, positions, strict=True)))
+        header = body.get("header") or {}
+        ns = ros_stamp(header.get("stamp") if isinstance(header, dict) else None,
+                       "msg.header.stamp")
+        robots.set_joint_states(graph, dict(zip(names, positions, strict=True)),
+                                None if ns is None else ns / 1e9)
 
     def _drop(self, topic: str) -> None:
         feed = self.feeds.pop(topic)

@@ -69,9 +69,9 @@ def record_from_dict(data: dict):
     --------
     >>> from framegraph.changes import SetEdge
     >>> import numpy as np
-    >>> e = SetEdge("a", "b", np.eye(4), "rigid", 1.5)
-    >>> record_from_dict(record_to_dict(e)).stamp
-    1.5
+    >>> e = SetEdge("a", "b", np.eye(4), "rigid", 1_500_000_000)  # stamp_ns
+    >>> record_from_dict(record_to_dict(e)).stamp_ns
+    1500000000
     """
     data = dict(data)
     name = data.pop("type", None)
