@@ -20,17 +20,14 @@ writes it into a new store beside the original. Nothing is ever deleted or modif
 from __future__ import annotations
 
 import os
-import shutil
 import sqlite3
 import struct
-import tempfile
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import StoreError
 
-__all__ = ["check_files", "scan_wal", "WalScan", "recover", "SQLITE_MAGIC", "recovery_advice"]
+__all__ = ["check_files", "scan_wal", "WalScan", "SQLITE_MAGIC", "recovery_advice"]
 
 SQLITE_MAGIC = b"SQLite format 3\x00"
 _WAL_MAGIC = (0x377F0682, 0x377F0683)
@@ -185,42 +182,6 @@ def check_files(path: str) -> None:
                          "(was only the .db file copied?); copy the -wal file back beside it, "
                          "or (if another SQLite program opened and closed it since, which "
                          "merges the WAL) " + recovery_advice(path), path=path)
-
-
-def recover(path: str, out: str | None = None) -> tuple[str, int, int]:
-    """Copy what can be read of the store at ``path`` into a new store; nothing is deleted.
-
-    Returns ``(new path, frames, edges)``. The new file is ``<path>.recovered-<time>.db``
-    unless ``out`` is given (it must not exist). The WAL's readable frames are included.
-    """
-    from ..changes import AddFrame, SetEdge
-    from .sqlite import SQLiteStore
-
-    src = Path(path)
-    if not src.exists():
-        raise StoreError(f"store file {path} does not exist", path=path)
-    out = out or f"{path}.recovered-{time.strftime('%Y%m%d-%H%M%S')}.db"
-    if os.path.exists(out):
-        raise StoreError(f"{out} exists already; give another --output", path=out)
-    with tempfile.TemporaryDirectory(prefix="framegraph-recover-") as tmp:
-        copy = Path(tmp) / "copy.db"
-        shutil.copyfile(src, copy)
-        wal = Path(f"{path}-wal")
-        if wal.exists():
-            shutil.copyfile(wal, f"{copy}-wal")
-        frames, edges = _readable_rows(str(copy))
-    store = SQLiteStore(out)
-    try:
-        changes = [AddFrame(n, k if k in ("spatial", "image") else "spatial", d)
-                   for n, k, d in frames]
-        known = {n for n, _k, _d in frames}
-        for parent, child, matrix, kind, stamp, ttl in edges:
-            if parent in known and child in known:
-                changes.append(SetEdge(parent, child, matrix, kind, stamp, ttl))
-        store.write(changes)
-    finally:
-        store.close()
-    return out, len(frames), sum(1 for c in changes if isinstance(c, SetEdge))
 
 
 def _readable_rows(copy: str) -> tuple[list, list]:

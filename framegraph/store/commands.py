@@ -72,7 +72,7 @@ def _count_rows(path: str) -> tuple[int, int]:
 
 def cmd_store_recover(args) -> int:
     """Copy what is readable into a new store file beside the original (deletes nothing)."""
-    from .check import recover
+    from .recover import recover
 
     out, frames, edges = recover(os.path.abspath(args.file), args.output)
     print(f"recovered {frames} frames and {edges} edges into {out}; {args.file} is untouched. "
