@@ -99,7 +99,8 @@ def error_response(code: str, message: str, status: int | None = None, *,
 
 # the member names pydantic puts in the location of an error inside a union field
 # (``stamp.float``, ``stamp.StampIn.sec``): the field is what the client wrote
-_UNION_TAGS = {"float", "int", "str", "bool", "StampIn", "list[float]"}
+_UNION_TAGS = {"float", "int", "str", "bool", "StampIn", "list[float]", "constrained-float",
+               "constrained-int"}
 
 
 def location(loc) -> str:

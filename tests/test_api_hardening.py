@@ -312,17 +312,17 @@ def test_openapi_declares_the_bearer_scheme_and_every_rule(tmp_path):
         **schema["components"]["securitySchemes"]["bearer"], "type": "http",
         "scheme": "bearer"}
     assert docs.status_code == 200
-    put = schema["paths"]["/transforms"]["put"]
+    paths = {p.removeprefix("/v1"): v for p, v in schema["paths"].items()}  # documented: /v1
+    put = paths["/transforms"]["put"]
     assert {"bearer": []} in put["security"]
     body = schema["components"]["schemas"]["TransformIn"]["properties"]
     assert "pattern" in body["parent"] and "pattern" in body["child"]
     for name in ("lookup", "tf"):
-        params = {p["name"]: p["schema"] for p in schema["paths"][f"/{name}"]["get"]
-                  ["parameters"]}
+        params = {p["name"]: p["schema"] for p in paths[f"/{name}"]["get"]["parameters"]}
         assert params["time"]["type"] == "number" and "anyOf" not in params["time"]
         assert params["time"]["maximum"] < 1e10
         assert "pattern" in params["target"]
-    dot = schema["paths"]["/graph.dot"]["get"]["responses"]["200"]["content"]
+    dot = paths["/graph.dot"]["get"]["responses"]["200"]["content"]
     assert list(dot) == ["text/vnd.graphviz"]
 
 
