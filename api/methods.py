@@ -36,7 +36,10 @@ def _routes(routes):
 
 def allowed_methods(app, scope) -> list[str]:
     """Every method some route of ``app`` answers at ``scope``'s path, ``HEAD`` with ``GET``."""
-    probe = dict(scope, method="__none__", type="http")
+    path = scope.get("path", "/")
+    if path == "/v1" or path.startswith("/v1/"):  # every router is also served under /v1
+        path = path[3:] or "/"
+    probe = dict(scope, method="__none__", type="http", path=path)
     methods: set[str] = set()
     for route in _routes(app.router.routes):
         route_methods = getattr(route, "methods", None)

@@ -56,6 +56,12 @@ SEMANTIC = {
     ("invalid_input", "cursor"),  # a cursor this service gave out
     ("invalid_input", "parent"), ("invalid_input", "child"),  # both of parent and child
     ("not_invertible", None), ("no_path", None), ("extrapolation", None), ("stale", None),
+    ("invalid_input", "kind"),  # a frame with edges keeps its kind
+    ("invalid_input", "dynamic"),  # dynamic=true empties every history: no parent or child
+    ("invalid_input", "time"),  # time or time_ns, not both
+    ("invalid_input", "path"),  # a path starts at the target and ends at the source
+    ("invalid_input", "transform"),  # a transform body needs a matrix, rotation, translation...
+    ("invalid_urdf", None), ("joint_limit", None),  # a usable URDF; positions within limits
 }
 
 DEMO_FRAMES = ("A", "B", "C", "D", "E", "table", "camera", "image")
