@@ -8,8 +8,6 @@ all the routes that share it (Starlette's own 405 names only the first route's).
 
 from __future__ import annotations
 
-from starlette.routing import Match
-
 __all__ = ["HeadMiddleware", "allowed_methods"]
 
 
@@ -35,21 +33,22 @@ def _routes(routes):
 
 
 def allowed_methods(app, scope) -> list[str]:
-    """Every method some route of ``app`` answers at ``scope``'s path, ``HEAD`` with ``GET``."""
+    """Every method some route of ``app`` answers at ``scope``'s path, ``HEAD`` with ``GET``.
+
+    Matched on the routes' path patterns alone (a route's ``matches`` depends on what the
+    routing of this request left in the scope); every router is also served under /v1.
+    """
     path = scope.get("path", "/")
-    if path == "/v1" or path.startswith("/v1/"):  # every router is also served under /v1
+    root = scope.get("root_path", "")
+    if root and path.startswith(root):
+        path = path[len(root):]
+    if path == "/v1" or path.startswith("/v1/"):
         path = path[3:] or "/"
-    probe = dict(scope, method="__none__", type="http", path=path)
     methods: set[str] = set()
     for route in _routes(app.router.routes):
         route_methods = getattr(route, "methods", None)
-        if not route_methods:
-            continue
-        try:
-            match, _ = route.matches(probe)
-        except Exception:  # a route that cannot judge this scope does not serve it
-            continue
-        if match != Match.NONE:
+        regex = getattr(route, "path_regex", None)
+        if route_methods and regex is not None and regex.match(path):
             methods |= set(route_methods)
     if "GET" in methods:
         methods.add("HEAD")
