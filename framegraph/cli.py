@@ -20,7 +20,13 @@ import sys
 import time
 from pathlib import Path
 
-from .cli_tools import add_monitor_parser, add_static_parser, cmd_monitor, cmd_static
+from .cli_tools import (
+    add_monitor_parser,
+    add_static_parser,
+    cmd_monitor,
+    cmd_static,
+    exit_when_stdout_closes,
+)
 from .errors import FrameGraphError, InvalidInputError
 
 __all__ = ["main"]
@@ -179,31 +185,10 @@ def cmd_lookup(args) -> int:
             time.sleep(1.0 / args.rate)
 
 
-def _exit_when_stdout_closes() -> None:
-    """A follower prints only on change, so a closed pipe (``| head``) would go unnoticed
-    until the next change: a daemon thread waits for the pipe's error state instead and
-    ends the process as SIGPIPE would (status 141, nothing on stderr)."""
-    import select
-    import threading
-
-    def watch() -> None:
-        try:
-            poller = select.poll()
-            poller.register(sys.stdout.fileno(), 0)  # POLLERR/POLLHUP are always reported
-            while True:
-                for _fd, event in poller.poll():
-                    if event & (select.POLLERR | select.POLLHUP | select.POLLNVAL):
-                        os._exit(141)
-        except (OSError, ValueError, AttributeError):  # no poll, or stdout is no fd
-            return
-
-    threading.Thread(target=watch, name="stdout-closed", daemon=True).start()
-
-
 def _watch_lookup(args) -> int:
     """``lookup --watch``: follow the pair over the stream (pushed on change, at most
     ``--rate`` Hz), not by polling."""
-    _exit_when_stdout_closes()
+    exit_when_stdout_closes()
     with _client(args) as c, c.stream() as s:
         count = 0
         it = s.lookups(args.target, args.source, max_rate_hz=args.rate)
@@ -224,7 +209,7 @@ def cmd_echo_changes(args) -> int:
     """Print the change feed, one JSON line per record (``seq``, ``version``, ``change``)."""
     from .wire import change_to_wire
 
-    _exit_when_stdout_closes()
+    exit_when_stdout_closes()
     with _client(args) as c, c.stream() as s:
         for count, ev in enumerate(s.changes(since=args.since), 1):
             line = {"seq": ev.seq, "version": ev.version}

@@ -7,7 +7,10 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
+import select
 import sys
+import threading
 import time
 from collections import deque
 from dataclasses import dataclass
@@ -301,3 +304,21 @@ def add_static_parser(sub, remote) -> argparse.ArgumentParser:
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit("run: framegraph monitor / framegraph static")
+
+
+def exit_when_stdout_closes() -> None:
+    """A follower prints only on change, so a closed pipe (``| head``) would go unnoticed
+    until the next change: a daemon thread waits for the pipe's error state instead and
+    ends the process as SIGPIPE would (status 141, nothing on stderr)."""
+    def watch() -> None:
+        try:
+            poller = select.poll()
+            poller.register(sys.stdout.fileno(), 0)  # POLLERR/POLLHUP are always reported
+            while True:
+                for _fd, event in poller.poll():
+                    if event & (select.POLLERR | select.POLLHUP | select.POLLNVAL):
+                        os._exit(141)
+        except (OSError, ValueError, AttributeError):  # no poll, or stdout is no fd
+            return
+
+    threading.Thread(target=watch, name="stdout-closed", daemon=True).start()

@@ -232,6 +232,8 @@ class WriteConflictError(StoreError):
     this only when it kept losing (try again)."""
 
     code = "write_conflict"
+
+
 class InvalidURDFError(InvalidInputError):
     """A robot description is not a URDF this library can use (names the element)."""
 
