@@ -75,7 +75,7 @@ def _declare_bearer(app: FastAPI, settings: Settings) -> None:
     """Declare the bearer token in the OpenAPI document (``/docs`` gets its Authorize button).
 
     Every operation lists it as optional (``{}`` too): which one needs it depends on the
-    tokens the service was started with (see :mod:`api.auth`).
+    tokens the service was started with (see :mod:`framegraph_service.auth`).
     """
     base = app.openapi
 
@@ -113,7 +113,7 @@ def create_app(settings: Settings | None = None, *, graph: FrameGraph | None = N
     ----------
     settings : Settings, optional
         Defaults to ``Settings()``, i.e. the ``FRAMEGRAPH_*`` environment variables (so
-        ``uvicorn --factory api.app:create_app`` works: each worker process of
+        ``uvicorn --factory framegraph_service.app:create_app`` works: each worker process of
         ``framegraph serve --workers N`` builds its app this way).
     graph : FrameGraph, optional
         Serve this graph instead of one loaded from ``settings.store``.

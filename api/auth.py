@@ -3,12 +3,12 @@
 FastAPI parses a route's body before it runs the route's dependencies, so a dependency
 alone answers an unauthenticated write with a malformed body 422 (and reads the body of
 anyone). :class:`AuthMiddleware` classifies every request by method and path, checks the
-token with :func:`api.deps.check_token` (the same check the route dependencies make), and
+token with :func:`framegraph_service.deps.check_token` (the same check the route dependencies make), and
 refuses before the application sees the request.
 
 * open: ``GET``/``HEAD`` of ``/health``, of the documentation (``/docs``,
   ``/docs/oauth2-redirect``, ``/redoc``, ``/openapi.json``) and of the pages that hold no
-  data (``/``, ``/ui`` and each file under ``/static/``, listed by :mod:`api.ui`);
+  data (``/``, ``/ui`` and each file under ``/static/``, listed by :mod:`framegraph_service.ui`);
 * read (``FRAMEGRAPH_READ_TOKEN``, or the write token, when set): every other ``GET`` and
   ``HEAD``, and ``POST`` to the geometry endpoints, which compute without changing the graph;
 * write (``FRAMEGRAPH_TOKEN`` when set): everything else (``PUT``, ``DELETE``, other

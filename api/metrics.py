@@ -1,12 +1,12 @@
 """The service's Prometheus metrics: one :class:`ServiceMetrics` per application.
 
-``GET /metrics`` (:mod:`api.routers.metrics`) renders the application's registry in the
+``GET /metrics`` (:mod:`framegraph_service.routers.metrics`) renders the application's registry in the
 Prometheus text format. What is measured:
 
 * requests: ``framegraph_http_requests_total{method, route, status}`` and the latency
   histogram ``framegraph_http_request_duration_seconds{method, route}`` (``route`` is the
   route's path template, e.g. ``/frames/{name:path}``, so frame names never become labels),
-  counted by :class:`api.observe.ObserveMiddleware`;
+  counted by :class:`framegraph_service.observe.ObserveMiddleware`;
 * open connections ``framegraph_open_connections{type}`` (HTTP requests in flight and open
   WebSockets, as the ASGI application sees them) and subscriptions
   ``framegraph_subscriptions{kind}`` (lookups waiting with ``wait``, and whatever else calls
@@ -95,7 +95,7 @@ class _Arrivals:
 class _RequestStats:
     """Request counts, latency histograms, open connections and auth failures.
 
-    Updated by :class:`api.observe.ObserveMiddleware` on the event loop (one thread, so
+    Updated by :class:`framegraph_service.observe.ObserveMiddleware` on the event loop (one thread, so
     plain ``+=`` suffices); read by the scrape in another thread from snapshots
     (``list(d.items())`` is one step under the GIL).
     """

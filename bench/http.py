@@ -393,7 +393,7 @@ def profile(args) -> None:
     print()
     print(f"Server-side steps of POST /points with {args.points:,} points as .npy "
           "(timed in this process, median of 5):")
-    from api.npy import npy_bytes, parse_npy
+    from framegraph_service.npy import npy_bytes, parse_npy
 
     pts = np.random.default_rng(0).normal(size=(args.points, 3))
     body = _npy(pts)

@@ -1,4 +1,4 @@
-"""Per-request cost of :class:`api.observe.ObserveMiddleware` (request id, metrics, log line).
+"""Per-request cost of :class:`framegraph_service.observe.ObserveMiddleware` (request id, metrics, log line).
 
 Direct ASGI calls in a loop, around a trivial app: the app alone, a middleware that only
 wraps ``send``, and ObserveMiddleware (its log line disabled, as at ``--log-level
@@ -18,8 +18,8 @@ _BENCH = Path(__file__).resolve().parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _BENCH]
 sys.path.insert(0, str(_BENCH.parent))
 
-from api.metrics import ServiceMetrics  # noqa: E402
-from api.observe import ObserveMiddleware  # noqa: E402
+from framegraph_service.metrics import ServiceMetrics  # noqa: E402
+from framegraph_service.observe import ObserveMiddleware  # noqa: E402
 
 SCOPE = {"type": "http", "method": "GET", "path": "/lookup",
          "query_string": b"target=A&source=E", "headers": []}

@@ -75,8 +75,8 @@ def _hide_tokens(args) -> None:
 
 def cmd_serve(args) -> int:
     _hide_tokens(args)
-    from api import Settings, create_app
-    from api.logs import configure_logging
+    from framegraph_service import Settings, create_app
+    from framegraph_service.logs import configure_logging
 
     overrides = {}
     for key in _SERVE_SETTINGS:
@@ -109,7 +109,7 @@ def cmd_serve(args) -> int:
                 f"with {'no store' if settings.store == ':memory:' else 'an SQLite file'} "
                 "each worker process would hold its own copy of the graph and never see "
                 "the writes the other workers take", field="workers")
-        # each worker builds its app from the environment (api.app:create_app, a factory)
+        # each worker builds its app from the environment (framegraph_service.app:create_app, a factory)
         for key, value in overrides.items():
             os.environ[f"FRAMEGRAPH_{key.upper()}"] = "true" if value is True else str(value)
         from .store.redis_store import RedisStore
@@ -119,7 +119,7 @@ def cmd_serve(args) -> int:
 
         print(f"framegraph: serving on http://{settings.host}:{settings.port} with {workers} "
               f"worker processes (store: {where}; docs at /docs)", file=sys.stderr, flush=True)
-        uvicorn.run("api.app:create_app", factory=True, workers=workers, host=settings.host,
+        uvicorn.run("framegraph_service.app:create_app", factory=True, workers=workers, host=settings.host,
                     port=settings.port, log_level=settings.log_level, access_log=False,
                     log_config=None)
         return 0
@@ -129,9 +129,9 @@ def cmd_serve(args) -> int:
     if settings.rosbridge_port is not None:
         print(f"framegraph: rosbridge on ws://{settings.host}:{settings.rosbridge_port}/",
               file=sys.stderr, flush=True)
-    from api.server import serve
+    from framegraph_service.server import serve
 
-    # (uvicorn keeps the logging configure_logging set up: see api.server)
+    # (uvicorn keeps the logging configure_logging set up: see framegraph_service.server)
     return serve(app, settings, log_level=settings.log_level)
 
 

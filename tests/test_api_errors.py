@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from api_helpers import NPY, expect_error, make_client, npy_body
 
-from api import Settings
-from api.errors import STATUS
+from framegraph_service import Settings
+from framegraph_service.errors import STATUS
 from framegraph.graph import FrameGraph
 
 EYE = np.eye(4).tolist()

@@ -21,9 +21,9 @@ from schemathesis.config import SchemathesisConfig
 from schemathesis.core.failures import Failure
 from schemathesis.specs.openapi.checks import positive_data_acceptance
 
-from api import Settings, create_app
-from api.app import build_graph
-from api.routers import (
+from framegraph_service import Settings, create_app
+from framegraph_service.app import build_graph
+from framegraph_service.routers import (
     export,
     frames,
     geometry,
@@ -35,8 +35,8 @@ from api.routers import (
     transforms,
     view,
 )
-from api.schemas import FRAME_NAME_PATTERN
-from api.tags import API_PREFIX
+from framegraph_service.schemas import FRAME_NAME_PATTERN
+from framegraph_service.tags import API_PREFIX
 
 SETTINGS = Settings(store=":memory:", demo=True, max_wait=0.5)  # the schema says so
 APP = create_app(SETTINGS)

@@ -30,7 +30,7 @@ import pytest
 import yaml
 from fastapi.routing import APIRoute
 
-from api import Settings, create_app
+from framegraph_service import Settings, create_app
 from framegraph.cli import build_parser, cmd_serve
 
 with warnings.catch_warnings():

@@ -72,8 +72,19 @@ def test_no_module_imports_itself_through_a_cycle():
 
 def test_import_framegraph_loads_no_service_or_graph_library():
     code = ("import sys, framegraph; "
-            "print(sorted(m for m in ('fastapi', 'uvicorn', 'httpx', 'networkx', 'yaml', 'api')"
+            "print(sorted(m for m in ('fastapi', 'uvicorn', 'httpx', 'networkx', 'yaml', 'framegraph_service', 'api')"
             " if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True,
                          text=True, timeout=60, check=True).stdout.strip()
     assert out == "[]", out
+
+
+def test_service_installs_as_framegraph_service_not_api():
+    """The api/ folder installs as ``framegraph_service``; no top-level ``api`` exists."""
+    code = ("import importlib.util as u, pathlib; "
+            "s = u.find_spec('framegraph_service'); "
+            "print(u.find_spec('api') is None, "
+            "pathlib.Path(s.submodule_search_locations[0]).name)")
+    out = subprocess.run([sys.executable, "-c", code], cwd="/", capture_output=True,
+                         text=True, timeout=60, check=True).stdout.split()
+    assert out == ["True", "api"], out

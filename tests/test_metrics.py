@@ -12,7 +12,7 @@ import pytest
 from api_helpers import expect_error, make_client, running_server
 from prometheus_client.parser import text_string_to_metric_families
 
-from api import Settings, create_app
+from framegraph_service import Settings, create_app
 from framegraph import FrameGraph, Transform
 
 

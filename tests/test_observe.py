@@ -12,7 +12,7 @@ import httpx
 import pytest
 from api_helpers import make_client, running_server
 
-from api.logs import JsonFormatter, configure_logging
+from framegraph_service.logs import JsonFormatter, configure_logging
 
 ACCESS = "framegraph.access"
 RIGID = {"translation": [1, 0, 0], "rotation": {"rpy": [0, 0, 0]}}

@@ -6,8 +6,8 @@ from __future__ import annotations
 import pytest
 from api_helpers import make_client
 
-from api.errors import STATUS
-from api.openapi import ERROR_CODES, all_error_codes
+from framegraph_service.errors import STATUS
+from framegraph_service.openapi import ERROR_CODES, all_error_codes
 from framegraph.errors import FrameGraphError
 
 RIGID = {"translation": [0, 0, 1], "rotation": {"rpy": [0, 0, 0]}}

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 from api_helpers import flat_routes
 
-from api import Settings, create_app
+from framegraph_service import Settings, create_app
 from framegraph.cli import build_parser
 from framegraph.robots import add_robot
 from framegraph.transform import Transform

@@ -19,7 +19,7 @@ import httpx
 import pytest
 from api_helpers import running_server, server_process
 
-from api import Settings, create_app
+from framegraph_service import Settings, create_app
 
 pytestmark = pytest.mark.server
 

@@ -16,7 +16,7 @@ from urllib.parse import urljoin, urlsplit
 
 import pytest
 
-from api.ui import STATIC_DIR, ui_open_paths
+from framegraph_service.ui import STATIC_DIR, ui_open_paths
 from tests.api_helpers import REPO, expect_error, make_client
 
 PAGES = ["/", "/ui", "/docs", "/redoc", "/docs/oauth2-redirect"]
@@ -143,7 +143,7 @@ def test_static_files_are_package_data():
     from fnmatch import fnmatch
 
     data = tomllib.loads((REPO / "pyproject.toml").read_text())
-    globs = data["tool"]["setuptools"]["package-data"]["api"]
+    globs = data["tool"]["setuptools"]["package-data"]["framegraph_service"]
     api_dir = REPO / "api"
     for p in STATIC_DIR.rglob("*"):
         if p.is_file():
