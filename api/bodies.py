@@ -1,7 +1,8 @@
 """Write bodies to graph items: one parser for REST, the stream (``/ws``) and rosbridge.
 
 ``PUT /transforms`` (:class:`~framegraph_service.schemas.TransformIn`), ``POST /transforms/batch``
-(:class:`~framegraph_service.schemas.TransformBatch`) and a ``tf2_msgs/TFMessage`` all become the dict
+(:class:`~framegraph_service.schemas.TransformBatch`) and a ``tf2_msgs/TFMessage`` all become the
+dict
 items of :meth:`~framegraph.graph.FrameGraph.set_transforms` here, so a stream message
 is validated exactly as the REST body of the same form.
 """
@@ -72,7 +73,8 @@ def publish_items(body: dict[str, Any], settings) -> list[dict]:
     The body is either form of the REST writes: a ``PUT /transforms`` body (one edge), a
     ``POST /transforms/batch`` body (``{"transforms": [...]}``), or the first wrapped as
     ``{"transform": {...}}``. Raises :class:`~pydantic.ValidationError` (answered as
-    ``invalid_input`` by :func:`framegraph_service.errors.validation_error_object`) or a library error.
+    ``invalid_input`` by :func:`framegraph_service.errors.validation_error_object`) or a library
+    error.
     """
     if "transforms" in body:
         return batch_items(TransformBatch.model_validate(body), settings)

@@ -1,6 +1,7 @@
 """The service's Prometheus metrics: one :class:`ServiceMetrics` per application.
 
-``GET /metrics`` (:mod:`framegraph_service.routers.metrics`) renders the application's registry in the
+``GET /metrics`` (:mod:`framegraph_service.routers.metrics`) renders the application's registry in
+the
 Prometheus text format. What is measured:
 
 * requests: ``framegraph_http_requests_total{method, route, status}`` and the latency
@@ -95,7 +96,8 @@ class _Arrivals:
 class _RequestStats:
     """Request counts, latency histograms, open connections and auth failures.
 
-    Updated by :class:`framegraph_service.observe.ObserveMiddleware` on the event loop (one thread, so
+    Updated by :class:`framegraph_service.observe.ObserveMiddleware` on the event loop (one thread,
+    so
     plain ``+=`` suffices); read by the scrape in another thread from snapshots
     (``list(d.items())`` is one step under the GIL).
     """

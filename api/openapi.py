@@ -32,7 +32,8 @@ _HTTP_CODES = {"not_found": 404, "method_not_allowed": 405, "internal": 500, "ht
 _READ = ("unauthorized",)
 _WRITE = ("unauthorized", "payload_too_large", "store_error")
 _LOOKUP = ("frame_not_found", "no_path", "extrapolation", "stale", "not_invertible")
-# the graph rewrite's codes: documented where the service knows them (framegraph_service.errors.STATUS)
+# the graph rewrite's codes: documented where the service knows them
+# (framegraph_service.errors.STATUS)
 _TREE = ("parent_conflict", "cycle", "edge_kind_conflict", "stamp_too_old")
 _SET = ("invalid_input", "invalid_transform", *_TREE)
 

@@ -44,9 +44,9 @@ sys.path.insert(0, str(ROOT))
 import uvicorn  # noqa: E402
 from fastapi import Request  # noqa: E402
 from fastapi.responses import Response  # noqa: E402
-
 from framegraph_service import Settings, create_app  # noqa: E402
 from framegraph_service.routers._common import json_response  # noqa: E402
+
 from framegraph.transform import Transform  # noqa: E402
 from framegraph.wire import lookup_to_wire  # noqa: E402
 

@@ -11,9 +11,9 @@ import time
 import numpy as np
 import pytest
 from api_helpers import NPY, expect_error, make_client, npy_body
-
 from framegraph_service import Settings
 from framegraph_service.errors import STATUS
+
 from framegraph.graph import FrameGraph
 
 EYE = np.eye(4).tolist()

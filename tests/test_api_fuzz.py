@@ -17,10 +17,6 @@ import re
 import zlib
 
 import schemathesis
-from schemathesis.config import SchemathesisConfig
-from schemathesis.core.failures import Failure
-from schemathesis.specs.openapi.checks import positive_data_acceptance
-
 from framegraph_service import Settings, create_app
 from framegraph_service.app import build_graph
 from framegraph_service.routers import (
@@ -37,6 +33,9 @@ from framegraph_service.routers import (
 )
 from framegraph_service.schemas import FRAME_NAME_PATTERN
 from framegraph_service.tags import API_PREFIX
+from schemathesis.config import SchemathesisConfig
+from schemathesis.core.failures import Failure
+from schemathesis.specs.openapi.checks import positive_data_acceptance
 
 SETTINGS = Settings(store=":memory:", demo=True, max_wait=0.5)  # the schema says so
 APP = create_app(SETTINGS)

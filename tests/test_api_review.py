@@ -18,12 +18,12 @@ import asyncio
 import numpy as np
 import pytest
 from api_helpers import expect_error, flat_routes, make_client, tf_msg
-
 from framegraph_service import Settings, create_app
 from framegraph_service.auth import access
 from framegraph_service.deps import require_read, require_write
 from framegraph_service.errors import STATUS
 from framegraph_service.routers.metrics import require_metrics
+
 from framegraph.errors import EdgeNotFoundError, StoreError
 from framegraph.graph import FrameGraph
 from framegraph.transform import Transform

@@ -29,8 +29,8 @@ import httpx
 import pytest
 import yaml
 from fastapi.routing import APIRoute
-
 from framegraph_service import Settings, create_app
+
 from framegraph.cli import build_parser, cmd_serve
 
 with warnings.catch_warnings():

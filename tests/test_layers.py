@@ -72,7 +72,8 @@ def test_no_module_imports_itself_through_a_cycle():
 
 def test_import_framegraph_loads_no_service_or_graph_library():
     code = ("import sys, framegraph; "
-            "print(sorted(m for m in ('fastapi', 'uvicorn', 'httpx', 'networkx', 'yaml', 'framegraph_service', 'api')"
+            "print(sorted(m for m in ('fastapi', 'uvicorn', 'httpx', 'networkx', 'yaml', "
+            "'framegraph_service', 'api')"
             " if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True,
                          text=True, timeout=60, check=True).stdout.strip()

@@ -10,9 +10,9 @@ import time
 import httpx
 import pytest
 from api_helpers import expect_error, make_client, running_server
+from framegraph_service import Settings, create_app
 from prometheus_client.parser import text_string_to_metric_families
 
-from framegraph_service import Settings, create_app
 from framegraph import FrameGraph, Transform
 
 

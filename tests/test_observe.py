@@ -11,7 +11,6 @@ from pathlib import Path
 import httpx
 import pytest
 from api_helpers import make_client, running_server
-
 from framegraph_service.logs import JsonFormatter, configure_logging
 
 ACCESS = "framegraph.access"

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import pytest
 from api_helpers import make_client
-
 from framegraph_service.errors import STATUS
 from framegraph_service.openapi import ERROR_CODES, all_error_codes
+
 from framegraph.errors import FrameGraphError
 
 RIGID = {"translation": [0, 0, 1], "rotation": {"rpy": [0, 0, 0]}}

@@ -20,8 +20,8 @@ import warnings
 import numpy as np
 import pytest
 from api_helpers import flat_routes
-
 from framegraph_service import Settings, create_app
+
 from framegraph.cli import build_parser
 from framegraph.robots import add_robot
 from framegraph.transform import Transform

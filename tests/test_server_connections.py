@@ -18,7 +18,6 @@ import time
 import httpx
 import pytest
 from api_helpers import running_server, server_process
-
 from framegraph_service import Settings, create_app
 
 pytestmark = pytest.mark.server

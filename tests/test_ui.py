@@ -15,8 +15,8 @@ from pathlib import Path
 from urllib.parse import urljoin, urlsplit
 
 import pytest
-
 from framegraph_service.ui import STATIC_DIR, ui_open_paths
+
 from tests.api_helpers import REPO, expect_error, make_client
 
 PAGES = ["/", "/ui", "/docs", "/redoc", "/docs/oauth2-redirect"]
