@@ -212,7 +212,7 @@ def _rigid_parts_of_rows(rows: list, T: Transform) -> dict[str, Any]:
     ``canonical``) and ``euler_from_quat("xyz", q, warn=False)``, in their scalar forms
     (:mod:`framegraph._scalar`): the batch kernels cost ~60 us on one matrix, this
     ~5 us. The answers agree bit for bit in every case tried, and within 1e-12 by
-    tests/test_wire_fast.py. A matrix that is not finite takes the batch path, which
+    tests/test_wire.py. A matrix that is not finite takes the batch path, which
     raises the errors it always raised.
     """
     (r00, r01, r02, t0), (r10, r11, r12, t1), (r20, r21, r22, t2) = rows[:3]

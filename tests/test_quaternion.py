@@ -22,6 +22,7 @@ from strategies import (
     unit_quaternions,
 )
 
+import framegraph as fg
 from framegraph import (
     InvalidInputError,
     Quaternion,
@@ -527,3 +528,14 @@ def test_slerp_the_long_way_between_opposite_quaternions_is_an_error():
     with pytest.raises(InvalidInputError, match="opposite quaternions"):
         quat_slerp(q, -q, 0.5, shortest=False)
     assert_close(quat_slerp(q, -q, [0.0, 1.0], shortest=False), np.stack([q, -q]), atol=0)
+
+
+def test_quat_angle_in_degrees():
+    p = fg.quat_from_axis_angle([0, 0, 1], 0.0)
+    q = fg.quat_from_axis_angle([0, 0, 1], 30, degrees=True)
+    assert fg.quat_angle(p, q, degrees=True) == pytest.approx(30.0, abs=1e-9)
+
+
+def test_quat_multiply_shape_mismatch_names_both_shapes():
+    with pytest.raises(fg.InvalidInputError, match=r"\(2, 4\) and \(3, 4\)"):
+        fg.quat_multiply(np.zeros((2, 4)), np.zeros((3, 4)))

@@ -31,6 +31,7 @@ from strategies import (
     vectors,
 )
 
+import framegraph as fg
 from framegraph import (
     GimbalLockWarning,
     InvalidInputError,
@@ -504,3 +505,21 @@ def test_rot2d_pinned_and_batched():
     assert rot2d([0.1, 0.2, 0.3]).shape == (3, 2, 2)
     assert rot2d_homogeneous([0.1, 0.2]).shape == (2, 3, 3)
     np.testing.assert_array_equal(translation2d(2.0, -3.0), [[1, 0, 2], [0, 1, -3], [0, 0, 1]])
+
+
+def test_rpy_and_quaternion_both_ways_match_scipy():
+    rng = np.random.default_rng(3)
+    rpy = rng.uniform([-3, -1.5, -3], [3, 1.5, 3], size=(50, 3))
+    expected = Rotation.from_euler("xyz", rpy).as_quat()
+    q = fg.quat_from_rpy(rpy)
+    np.testing.assert_allclose(np.abs(np.einsum("ij,ij->i", q, expected)), 1.0, atol=1e-12)
+    assert (q[:, 3] >= 0).all()
+    np.testing.assert_allclose(fg.rpy_from_quat(q), rpy, atol=1e-9)
+    np.testing.assert_allclose(fg.quat_from_rpy(np.rad2deg(rpy), degrees=True), q, atol=1e-12)
+
+
+def test_a_rotation_vector_whose_norm_overflows_is_refused_not_nan():
+    with pytest.raises(fg.InvalidInputError, match="rotvec is too large"):
+        fg.Transform.from_rotvec([1e308, 1e308, 0.0])
+    with pytest.raises(fg.InvalidInputError, match="rotvec is too large"):
+        fg.matrix_from_rotvec([1e308, 1e308, 0.0])

@@ -29,6 +29,7 @@ from strategies import (
     vectors,
 )
 
+import framegraph as fg
 from framegraph import (
     InvalidInputError,
     InvalidTransformError,
@@ -40,6 +41,7 @@ from framegraph import (
     rot_y,
     rot_z,
 )
+from framegraph.wire import as_points_array, ros_stamp
 
 K = TransformKind
 ANY_KIND = st.one_of(invertible_transforms(), st.just(Transform.from_intrinsics(500, 400, 320,
@@ -621,3 +623,13 @@ def test_apply_names_a_non_finite_point_found_in_the_same_pass(bad, n):
         assert _kernels.apply_affine(T.matrix, p)[1] is False
         p[k, 2] = 1e308  # huge but finite: no error (the result may overflow, as numpy's)
         assert _kernels.apply_affine(T.matrix, p)[1] is True
+
+
+@pytest.mark.parametrize("build", [
+    lambda: fg.Transform([[10**400, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]),
+    lambda: as_points_array([[10**400, 2, 3]]),
+    lambda: ros_stamp({"sec": 10**400, "nanosec": 0}),
+])
+def test_integers_too_large_for_a_float_are_a_clear_value_error(build):
+    with pytest.raises(fg.InvalidInputError, match="must be|outside the int64"):
+        build()
