@@ -17,13 +17,25 @@ from .auth import OPEN_PATHS, AuthMiddleware
 from .errors import CatchAllMiddleware, install_error_handlers
 from .limits import BodyLimitMiddleware
 from .methods import HeadMiddleware
-from .routers import export, frames, geometry, health, lookup, robots, ros, transforms, view
+from .routers import (
+    export,
+    frames,
+    geometry,
+    health,
+    lookup,
+    robots,
+    ros,
+    transforms,
+    uploads,
+    view,
+)
 from .routers import metrics as metrics_router
 from .routers.events import install_events
 from .settings import Settings
 from .stream import Streams, install_streams
 from .tags import API_PREFIX, TAGS
 from .ui import install_ui, ui_open_paths
+from .uploads import Uploads
 
 __all__ = ["create_app", "build_graph"]
 
@@ -157,9 +169,11 @@ def create_app(settings: Settings | None = None, *, graph: FrameGraph | None = N
     app.state.graph = graph
     app.state.store = store
     app.state.streams = streams
+    app.state.uploads = Uploads(settings.upload_ttl, settings.max_uploads,
+                                settings.max_upload_items)
     install_error_handlers(app)
-    for r in (health, frames, transforms, lookup, geometry, ros, export, metrics_router,
-              robots, view):
+    for r in (health, frames, transforms, uploads, lookup, geometry, ros, export,
+              metrics_router, robots, view):
         # the versioned paths are the documented ones; the unversioned stay as aliases
         app.include_router(r.router, prefix=API_PREFIX)
         app.include_router(r.router, include_in_schema=False)

@@ -47,6 +47,7 @@ STATUS: dict[str, int] = {
     "joint_limit": 422,
     "robot_not_found": 404,
     "joint_not_found": 404,
+    "upload_not_found": 404,
     "robot_conflict": 409,
     "method_not_allowed": 405,
     "request_timeout": 408,

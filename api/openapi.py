@@ -72,6 +72,11 @@ ERROR_CODES: dict[tuple[str, str], tuple[str, ...]] = {
     ("DELETE", "/robots/{name}"): (*_WRITE, "robot_not_found"),
     ("PUT", "/joint_states"): (*_WRITE, "invalid_input", "robot_not_found",
                                "joint_not_found", "joint_limit", *_TREE),
+    ("POST", "/transforms/uploads"): _WRITE,
+    ("POST", "/transforms/uploads/{upload}"): (*_WRITE, "invalid_input", "invalid_transform",
+                                               "upload_not_found"),
+    ("POST", "/transforms/uploads/{upload}/commit"): (*_WRITE, *_SET, "upload_not_found"),
+    ("DELETE", "/transforms/uploads/{upload}"): (*_WRITE, "upload_not_found"),
 }
 
 _CODE_TEXT = {
@@ -97,6 +102,7 @@ _CODE_TEXT = {
     "joint_limit": "a joint position is outside the joint's limits",
     "robot_not_found": "no robot of that name",
     "joint_not_found": "a joint named is not a joint of a robot",
+    "upload_not_found": "no open upload of that id (committed, discarded or expired)",
 }
 
 _EXAMPLE_MESSAGE = {
@@ -154,7 +160,14 @@ DESCRIPTIONS: dict[tuple[str, str], str] = {
     ("GET", "/robots/{name}"): "One robot: links, joints with type, axis, limits and position.",
     ("DELETE", "/robots/{name}"): "Remove a robot, its frames and its edges.",
     ("PUT", "/joint_states"): "Set joint positions from a sensor_msgs/JointState, atomically, "
-    "at its stamp (lookups interpolate between joint states)."
+    "at its stamp (lookups interpolate between joint states).",
+    ("POST", "/transforms/uploads"): "Open an upload, for a batch above max_batch: send its "
+    "parts, then commit them as one atomic write (one store transaction).",
+    ("POST", "/transforms/uploads/{upload}"): "Stage one part (at most max_batch transforms, "
+    "validated now); nothing is applied before the commit.",
+    ("POST", "/transforms/uploads/{upload}/commit"): "Apply every staged transform at once, "
+    "all or none; the upload is closed either way.",
+    ("DELETE", "/transforms/uploads/{upload}"): "Discard an upload; nothing is applied.",
 }
 
 

@@ -59,6 +59,13 @@ class Settings(BaseSettings):
     max_rows: int = Field(2_000_000, gt=0,
                           description="Most points, vectors, planes or pixels in one request.")
     max_batch: int = Field(10_000, gt=0, description="Most transforms in one batch request.")
+    max_uploads: int = Field(16, gt=0, description=(
+        "Most staged uploads (/transforms/uploads: batches above max_batch in parts) open "
+        "at once."))
+    max_upload_items: int = Field(200_000, gt=0, description=(
+        "Most transforms staged in all open uploads together."))
+    upload_ttl: float = Field(300.0, gt=0, description=(
+        "Seconds without a part after which an open upload is dropped."))
     max_frames: int = Field(100_000, gt=0, description="Most frames in the graph.")
     max_edges: int = Field(200_000, gt=0, description="Most edges in the graph.")
     max_samples: int = Field(12_000, gt=0, description=(

@@ -9,11 +9,11 @@
 * Atomicity: into a store (``--store``) every transform of the file is one
   ``set_transforms`` call on the local graph, i.e. one store transaction, whatever its
   size. Into a service the file is one ``POST /transforms/batch`` when it fits; when the
-  service refuses it for its ``max_batch`` limit (413 ``payload_too_large``), the file is
-  sent in chunks of ``max_batch``, and if a chunk fails, the chunks already applied are
-  undone (the edges they created removed, the edges they replaced restored, frames they
-  created removed) before the error is reported. Readers of the service may see the
-  partial state while the chunks go in: the service has no transaction across requests.
+  service refuses it for its ``max_batch`` limit (413 ``payload_too_large``), the file goes
+  through a staged upload (``/transforms/uploads``): parts of ``max_batch`` transforms,
+  each validated as it arrives and none applied, then one commit that applies them all in
+  one store transaction, all or nothing. Readers never see part of the file; a failure
+  (a bad part, a refused commit, an interrupt) discards the upload and changes nothing.
 """
 
 from __future__ import annotations
@@ -285,35 +285,29 @@ def _load_remote(c, items: list, frames: list[dict], args) -> None:
 
 
 def _load_chunked(c, items: list, chunk: int, args) -> None:
-    """Send ``items`` in chunks; undo the applied chunks if one fails, then re-raise."""
-    from .transform import Transform
+    """Send ``items`` as a staged upload in parts of ``chunk``; commit them as one write."""
+    from ._client_ops import _item_body, _json, _json_body, _Request, _none
+    from ._writes import parse_items
 
-    before_edges = {(e["parent"], e["child"]): e for e in c.edges_raw()}
-    before_frames = {f["name"] for f in c.frames_raw()}
-    done = 0
-    with _progress(args, len(items), "loading") as bar:
-        try:
-            for start in range(0, len(items), chunk):
-                part = items[start:start + chunk]
-                c.set_transforms(part)
-                done = start + len(part)
-                bar.update(len(part))
-        except BaseException:
-            undo = []
-            for parent, child, _T in map(_ptc, items[:done]):
-                key = (_normalized(parent), _normalized(child))
-                old = before_edges.get(key)
-                if old is None:
-                    c.remove_transform(*key)
-                elif old["static"]:
-                    undo.append((key[0], key[1], Transform.from_matrix(old["matrix"],
-                                                                       old["kind"])))
-            for start in range(0, len(undo), chunk):
-                c.set_transforms(undo[start:start + chunk])
-            for f in c.frames_raw():
-                if f["name"] not in before_frames:
-                    c.remove_frame(f["name"])
-            raise
+    bodies = [_item_body(it) for it in parse_items(items, False, False)]
+    opened = c._send(_Request("POST", "/transforms/uploads", _json))
+    path = f"/transforms/uploads/{opened['id']}"
+    committed = False
+    try:
+        with _progress(args, len(bodies), "uploading") as bar:
+            for start in range(0, len(bodies), chunk):
+                part = {"transforms": bodies[start:start + chunk]}
+                c._send(_Request("POST", path, _json, body=_json_body(part),
+                                 content_type="application/json"))
+                bar.update(len(part["transforms"]))
+        committed = True  # the commit closes the upload whatever its outcome
+        c._send(_Request("POST", path + "/commit", _json))
+    finally:
+        if not committed:
+            try:
+                c._send(_Request("DELETE", path, _none))
+            except FrameGraphError:
+                pass  # expired or gone already: nothing was applied either way
 
 
 def cmd_load(args, client_factory, local_graph) -> int:

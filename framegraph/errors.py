@@ -67,6 +67,7 @@ __all__ = [
     "RobotNotFoundError",
     "JointNotFoundError",
     "RobotConflictError",
+    "UploadNotFoundError",
     "error_from_code",
 ]
 
@@ -264,6 +265,12 @@ class RobotConflictError(FrameGraphError):
     code = "robot_conflict"
 
 
+class UploadNotFoundError(FrameGraphError, LookupError):
+    """No open upload of that id (never opened, committed, discarded or expired)."""
+
+    code = "upload_not_found"
+
+
 _BY_CODE: dict[str, type[FrameGraphError]] = {
     cls.code: cls
     for cls in (
@@ -290,6 +297,7 @@ _BY_CODE: dict[str, type[FrameGraphError]] = {
         RobotNotFoundError,
         JointNotFoundError,
         RobotConflictError,
+        UploadNotFoundError,
     )
 }
 

@@ -29,6 +29,7 @@ from framegraph_service.routers import (
     robots,
     ros,
     transforms,
+    uploads,
     view,
 )
 from framegraph_service.schemas import FRAME_NAME_PATTERN
@@ -183,10 +184,10 @@ def test_the_schema_covers_every_route():
     fuzzed = {(op.ok().method.upper(), op.ok().path) for op in schema.get_all_operations()}
     served = set()
     for module in (export, frames, geometry, health, lookup, metrics, ros, transforms,
-                   robots, view):
+                   uploads, robots, view):
         for route in module.router.routes:
             # documented under the versioned prefix (the unversioned paths are aliases)
             path = API_PREFIX + route.path.replace(":path}", "}")
             served |= {(m, path) for m in route.methods - {"HEAD", "OPTIONS"}}
     assert fuzzed == served
-    assert len(fuzzed) == 30
+    assert len(fuzzed) == 34

@@ -1,5 +1,5 @@
 """The command line's tools: --version, --help of each, lookup | head, tree of a deep chain,
-static, monitor, and load (C loader, progress, chunks beyond max_batch, --dry-run)."""
+static, monitor, and load (C loader, progress, staged uploads beyond max_batch, --dry-run)."""
 
 from __future__ import annotations
 
@@ -238,21 +238,24 @@ def test_a_store_load_beyond_max_batch_is_one_transaction(tmp_path):
 
 
 @pytest.mark.server
-def test_a_server_load_beyond_max_batch_goes_in_chunks(tmp_path):
+def test_a_server_load_beyond_max_batch_is_one_staged_upload(tmp_path):
     with running_server(tmp_path, max_batch=10) as url:
         f = _cal(tmp_path / "cal.yaml", 25)
         assert main(["load", str(f), "--url", url]) == 0
         edges = httpx.get(f"{url}/transforms").json()["transforms"]
+        # the upload was committed and closed: nothing stays staged
+        r = httpx.post(f"{url}/transforms/uploads")
+        assert r.status_code == 201 and r.json()["items"] == 0
     assert sorted(e["child"] for e in edges) == sorted(f"c{i}" for i in range(25))
 
 
 @pytest.mark.server
-def test_a_failed_chunk_undoes_the_chunks_before_it(tmp_path, capsys):
+def test_a_refused_upload_commit_changes_nothing(tmp_path, capsys):
     with running_server(tmp_path, max_batch=10, max_edges=22) as url:
         assert main(["load", str(_cal(tmp_path / "a.yaml", 2)), "--url", url]) == 0
         before = httpx.get(f"{url}/transforms").json()["transforms"]
         frames_before = httpx.get(f"{url}/frames").json()["frames"]
-        # c0 and c1 change, c2..c24 are new: the third chunk passes max_edges
+        # c0 and c1 change, c2..c24 are new: the commit of all 25 passes max_edges
         capsys.readouterr()
         assert main(["load", str(_cal(tmp_path / "b.yaml", 25, offset=5.0)), "--url", url]) == 1
         err = capsys.readouterr().err

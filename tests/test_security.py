@@ -173,7 +173,8 @@ def _send(c: TestClient, endpoint: tuple[str, str], token: str | None = None, *,
 
 
 def test_every_endpoint_has_a_request_here():
-    assert set(MUTATING) == set(WRITES), "a mutating endpoint has no request in WRITES"
+    assert set(MUTATING) == set(WRITES) | set(UPLOADS), \
+        "a mutating endpoint has no request in WRITES"
     assert set(READING) == set(READS), "a read endpoint has no request in READS"
     assert len(MUTATING) >= 7 and {("PUT", "/transforms"), ("POST", "/tf")} <= set(MUTATING)
 
@@ -190,7 +191,7 @@ BAD_CREDENTIALS = {
 }
 
 
-@pytest.mark.parametrize("endpoint", MUTATING, ids=lambda e: f"{e[0]} {e[1]}")
+@pytest.mark.parametrize("endpoint", sorted(WRITES), ids=lambda e: f"{e[0]} {e[1]}")
 def test_writes_need_the_token(endpoint):
     with _client(read_token=READ_TOKEN) as c:
         before = _snapshot(c)
@@ -217,6 +218,36 @@ def test_a_blank_token_is_refused_at_settings():
             Settings(store=":memory:", token=blank)
         with pytest.raises(ValueError, match="empty"):
             Settings(store=":memory:", read_token=blank)
+
+
+# Staged uploads change the graph only at the commit: each step is checked on its own.
+UPLOADS = [("POST", "/transforms/uploads"), ("POST", "/transforms/uploads/{upload}"),
+           ("POST", "/transforms/uploads/{upload}/commit"),
+           ("DELETE", "/transforms/uploads/{upload}")]
+
+
+def test_each_step_of_an_upload_needs_the_write_token():
+    part = {"transforms": [{"parent": "world", "child": "staged", **RIGID}]}
+    with _client(read_token=READ_TOKEN) as c:
+        before = _snapshot(c)
+        for header in BAD_CREDENTIALS.values():
+            h = {"Authorization": header} if header is not None else {}
+            _unauthorized(c.post("/transforms/uploads", headers=h))
+        uid = c.post("/transforms/uploads", headers=_auth(TOKEN)).json()["id"]
+        steps = [("POST", f"/transforms/uploads/{uid}", part),
+                 ("POST", f"/transforms/uploads/{uid}/commit", None),
+                 ("DELETE", f"/transforms/uploads/{uid}", None)]
+        for method, url, body in steps:
+            for header in BAD_CREDENTIALS.values():
+                h = {"Authorization": header} if header is not None else {}
+                _unauthorized(c.request(method, url, json=body, headers=h))
+        assert _snapshot(c) == before
+        assert c.post(steps[0][1], json=part, headers=_auth(TOKEN)).json()["items"] == 1
+        assert _snapshot(c) == before  # staged, not applied
+        assert c.post(steps[1][1], headers=_auth(TOKEN)).status_code == 200
+        assert _snapshot(c) != before
+        other = c.post("/transforms/uploads", headers=_auth(TOKEN)).json()["id"]
+        assert c.delete(f"/transforms/uploads/{other}", headers=_auth(TOKEN)).status_code == 204
 
 
 # ----------------------------------------------------------------------------- read token
