@@ -33,7 +33,7 @@ with warnings.catch_warnings():
     warnings.simplefilter("ignore")
     from starlette.testclient import TestClient
 
-from api import Settings, create_app
+from framegraph_service import Settings, create_app
 
 __all__ = ["REPO", "NPY", "make_client", "running_server", "server_process", "expect_error",
            "npy_body", "npy_array", "free_port", "rigid_matrix", "quat_body", "interpolated",

@@ -89,3 +89,9 @@ def test_service_installs_as_framegraph_service_not_api():
     out = subprocess.run([sys.executable, "-c", code], cwd="/", capture_output=True,
                          text=True, timeout=60, check=True).stdout.split()
     assert out == ["True", "api"], out
+
+
+def test_no_test_imports_the_service_as_api():
+    """Run from the checkout, ``import api`` would load the api/ folder a second time as
+    another package: every test module is imported at collection, before this runs."""
+    assert "api" not in sys.modules, sys.modules["api"].__file__
