@@ -18,6 +18,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 from pathlib import Path
@@ -286,7 +287,7 @@ def _load_remote(c, items: list, frames: list[dict], args) -> None:
 
 def _load_chunked(c, items: list, chunk: int, args) -> None:
     """Send ``items`` as a staged upload in parts of ``chunk``; commit them as one write."""
-    from ._client_ops import _item_body, _json, _json_body, _Request, _none
+    from ._client_ops import _item_body, _json, _json_body, _none, _Request
     from ._writes import parse_items
 
     bodies = [_item_body(it) for it in parse_items(items, False, False)]
@@ -303,11 +304,9 @@ def _load_chunked(c, items: list, chunk: int, args) -> None:
         committed = True  # the commit closes the upload whatever its outcome
         c._send(_Request("POST", path + "/commit", _json))
     finally:
-        if not committed:
-            try:
+        if not committed:  # expired or gone already: nothing was applied either way
+            with contextlib.suppress(FrameGraphError):
                 c._send(_Request("DELETE", path, _none))
-            except FrameGraphError:
-                pass  # expired or gone already: nothing was applied either way
 
 
 def cmd_load(args, client_factory, local_graph) -> int:

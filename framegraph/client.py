@@ -33,12 +33,25 @@ array([-1.,  0.,  0.])
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import httpx
 
-from ._async_client import AsyncClient
 from ._client_ops import NPY, _Operations, _Request
 
+if TYPE_CHECKING:
+    from ._async_client import AsyncClient
+
 __all__ = ["Client", "AsyncClient", "NPY"]
+
+
+def __getattr__(name: str):
+    """``AsyncClient`` loads on first use: the command line's start never needs it."""
+    if name == "AsyncClient":
+        from ._async_client import AsyncClient
+
+        return AsyncClient
+    raise AttributeError(f"module 'framegraph.client' has no attribute {name!r}")
 
 
 # ============================================================================ executors
