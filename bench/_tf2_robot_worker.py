@@ -25,6 +25,8 @@ import tf2_py  # noqa: E402
 from geometry_msgs.msg import TransformStamped  # noqa: E402
 
 AUTHORITY = "bench"
+# FG_BENCH_CLOCK=cpu (bench/robot.py passes its environment on): this process's CPU time
+_clock = time.process_time if os.environ.get("FG_BENCH_CLOCK") == "cpu" else time.perf_counter
 
 
 def message(parent, child, q, t, stamp=None):
@@ -61,19 +63,19 @@ def main():
                 msgs = [[message(p, c, q, t, stamp)
                          for (p, c), (q, t) in zip(joints, qts, strict=True)]
                         for stamp, qts in updates]
-                start = time.perf_counter()
+                start = _clock()
                 for batch in msgs:
                     for m in batch:
                         buf.set_transform(m, AUTHORITY)
                     last = lookup(base, tool, latest)
-                passes.append(time.perf_counter() - start)
+                passes.append(_clock() - start)
             else:
-                start = time.perf_counter()
+                start = _clock()
                 for stamp, qts in updates:
                     for (p, c), (q, t) in zip(joints, qts, strict=True):
                         buf.set_transform(message(p, c, q, t, stamp), AUTHORITY)
                     last = lookup(base, tool, latest)
-                passes.append(time.perf_counter() - start)
+                passes.append(_clock() - start)
         passes = passes[1:]
         out[mode] = {"mean_us": statistics.median(passes) / len(updates) * 1e6,
                      "passes_us": [p / len(updates) * 1e6 for p in passes],

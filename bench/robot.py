@@ -4,6 +4,7 @@ Run from the repository root::
 
     .venv/bin/python bench/robot.py                     # 2,000 updates, median of 5 passes
     .venv/bin/python bench/robot.py --updates 500 --passes 3
+    FG_BENCH_CLOCK=cpu .venv/bin/python bench/robot.py  # process CPU time (steadier)
 
 The arm is Franka's Panda (``panda.urdf`` of the ``example-robot-data`` package, a test
 dependency; without it, a 7-joint arm described in this file): 7 revolute joints, and
@@ -51,6 +52,11 @@ from framegraph.robots import add_robot, robot, set_joint_positions, set_joint_s
 from framegraph.urdf import parse_urdf  # noqa: E402
 
 SYSTEM_PYTHON = "/usr/bin/python3"
+# FG_BENCH_CLOCK=cpu (as bench/graph.py): time by this process's CPU time, steadier on a
+# loaded machine than wall time; the tf2 worker inherits the variable and does the same
+_clock = time.process_time if os.environ.get("FG_BENCH_CLOCK") == "cpu" else time.perf_counter
+CLOCK = ("CPU time of each process (FG_BENCH_CLOCK=cpu)" if _clock is time.process_time
+         else "wall time (FG_BENCH_CLOCK=cpu for CPU time)")
 WORKER = ROOT / "bench" / "_tf2_robot_worker.py"
 BASE, TOOL = "panda_link0", "panda_hand"
 
@@ -132,7 +138,7 @@ def time_framegraph(urdf, names, qs, stamps, passes, states: bool, own_work_only
         lookup = g.lookup
         gc.collect()
         gc.freeze()
-        start = time.perf_counter()
+        start = _clock()
         if states:
             for positions, stamp in zip(updates, stamp_list, strict=True):
                 set_joint_states(g, positions, stamp)
@@ -141,7 +147,7 @@ def time_framegraph(urdf, names, qs, stamps, passes, states: bool, own_work_only
             for positions, stamp in zip(updates, stamp_list, strict=True):
                 set_joint_positions(g, "panda", positions, stamp)
                 last = lookup(BASE, TOOL)
-        out.append(time.perf_counter() - start)
+        out.append(_clock() - start)
         gc.unfreeze()
         assert robot(g, "panda").joint("panda_joint1").stamp == stamp_list[-1]
     out = out[1:]
@@ -192,7 +198,7 @@ def main(argv=None) -> int:
     except ImportError:
         speedups = "off"
     print(f"arm: {source}; {args.updates} updates of 7 joints, each then lookup({BASE}, {TOOL}); "
-          f"median of {args.passes} passes; C speedups {speedups}")
+          f"median of {args.passes} passes; C speedups {speedups}; {CLOCK}")
     print(f"{'':52s} {'us/update':>10s} {'vs tf2 prebuilt':>16s}")
     ref = tf2["prebuilt"]["mean_us"] if tf2 else None
     rows = [("framegraph set_joint_positions + lookup", fg_mean, fg_passes),
