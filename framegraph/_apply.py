@@ -4,8 +4,10 @@
 to the topology, the edges' values and histories, and the resolver's cache, under the
 graph's state lock. :func:`set_existing` and :func:`add_leaf` are the fast paths of
 ``FrameGraph.set_transform`` for the writes no rule can refuse -- a new value or sample
-of an existing edge, a new leaf frame -- when there is nothing to journal; anything else
-goes through :mod:`framegraph._writes`. Internal machinery of the facade
+of an existing edge, a new leaf frame -- when there is nothing to journal;
+:func:`add_samples` is the same as :func:`set_existing` for many new samples at one stamp
+at once (a robot's joint state, :mod:`framegraph.robots`); anything else goes through
+:mod:`framegraph._writes`. Internal machinery of the facade
 (:mod:`framegraph.graph`), which owns the locks and the listeners.
 """
 
@@ -25,7 +27,7 @@ from .records import EdgeRole, FrameKind
 from .stamps import seconds_to_ns
 from .transform import Transform, TransformKind
 
-__all__ = ["apply", "set_existing", "add_leaf"]
+__all__ = ["apply", "set_existing", "add_leaf", "add_samples"]
 
 _PROJ = TransformKind.PROJECTION
 _SPATIAL, _IMAGE = FrameKind.SPATIAL, FrameKind.IMAGE
@@ -90,6 +92,64 @@ def set_existing(g, parent, child, T: Transform, stamp, stamp_ns):
     elif g._listeners:
         g._notify(version, None)
     return False
+
+def add_samples(g, keys, transforms, stamp: float):
+    """Fast path of ``set_transforms`` for new samples of existing dynamic edges at one
+    stamp: all of them under one lock, one version, one listener notification (one
+    batch of ``SetEdge`` records), with nothing to journal.
+
+    Parameters
+    ----------
+    g : FrameGraph
+    keys : list of (str, str)
+        ``(parent, child)`` of each edge, normalized names.
+    transforms : list of Transform
+        ``T_parent_child`` of each new sample (trusted, not projections).
+    stamp : float
+        Seconds, the stamp of every sample.
+
+    Returns
+    -------
+    bool or None
+        True when it applied every sample; None (nothing changed) when the general path
+        must: a journal, an unknown or static edge, a projection mismatch, a stamp out of
+        range or older than an edge's cache window (the general path then explains).
+    """
+    if g.journal is not None or type(stamp) is not float:
+        return None
+    try:
+        ns = seconds_to_ns(stamp)
+    except InvalidInputError:
+        return None
+    edges = g._topo.edges
+    chosen = []
+    for key, T in zip(keys, transforms, strict=True):
+        e = edges.get(key)
+        if e is None or e.history is None or (T._kind is _PROJ) is not e.projection:
+            return None
+        chosen.append(e)
+    with g._lock:  # checked again under the lock: every sample goes in, or none
+        oldest = ns + g._cache_ns
+        for key, e in zip(keys, chosen, strict=True):
+            h = e.history
+            if edges.get(key) is not e or h is None or (h.stamps and oldest < h.stamps[-1]):
+                return None
+        mono = _monotonic()
+        for e, T in zip(chosen, transforms, strict=True):
+            e.history.insert(Sample(ns, T))
+            e.last_arrival = mono
+            e.arrival_wall = None
+        g._version += 1
+        version = g._version
+    if g._change_listeners:
+        wall = _wall()
+        g._notify(version, [SetEdge(p, c, T._matrix, T._kind.value, ns, None, e.role.value,
+                                    wall)
+                            for (p, c), T, e in zip(keys, transforms, chosen, strict=True)])
+    elif g._listeners:
+        g._notify(version, None)
+    return True
+
 
 def add_leaf(g, parent, child, T: Transform, stamp, stamp_ns):
     """Fast path of :meth:`set_transform`: a new frame ``child`` under a spatial

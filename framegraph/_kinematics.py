@@ -28,7 +28,7 @@ def _skew(a) -> np.ndarray:
 class JointKernel:
     """The constant arrays of a list of moving joints ``(type, origin (4, 4), unit axis)``."""
 
-    __slots__ = ("basis", "prismatic", "axes", "origins")
+    __slots__ = ("basis", "prismatic", "axes", "origins", "order")
 
     def __init__(self, joints):
         n = len(joints)
@@ -54,6 +54,7 @@ class JointKernel:
                 V[i, :3, :3] = R0 @ _skew(a)
         # (n, 4, 16): joint i's matrix is [1, cos q, sin q, q] @ basis[i]
         self.basis = np.stack([P, U, V, W], axis=1).reshape(n, 4, 16)
+        self.order = list(range(n))
 
     def matrices(self, index, q) -> np.ndarray:
         """``T_parent_child`` of the joints ``index`` (ints) at positions ``q``: (k, 4, 4).
@@ -65,6 +66,29 @@ class JointKernel:
         out = (coef[:, None, :] @ self.basis[index]).reshape(len(q), 4, 4)
         out.setflags(write=False)
         return out
+
+    def matrices_at(self, index, q) -> list[np.ndarray]:
+        """``T_parent_child`` of the joints ``index`` (ints) at positions ``q[i]``, where
+        ``q`` holds every joint's position (by joint index): a list of (4, 4) read-only
+        arrays.
+
+        When ``index`` names half the joints or more (a joint state of a whole arm), every
+        joint's matrix is one product over the joints in order (no gather of the basis),
+        and the ones asked for are picked; otherwise :meth:`matrices` of those alone. The
+        float math of a joint is the same either way.
+        """
+        basis = self.basis
+        n = len(basis)
+        if 2 * len(index) < n or len(q) != n:
+            return list(self.matrices(index, [q[i] for i in index]))
+        cos, sin = math.cos, math.sin
+        coef = []
+        for x in q:
+            coef += (1.0, cos(x), sin(x), x)
+        out = np.matmul(np.array(coef).reshape(n, 1, 4), basis).reshape(n, 4, 4)
+        out.setflags(write=False)
+        rows = list(out)
+        return rows if index == self.order else [rows[i] for i in index]
 
     def position(self, i: int, matrix, near: float = 0.0) -> float:
         """The position of joint ``i`` that gives ``matrix`` (its newest edge value).

@@ -82,6 +82,7 @@ class RobotModel:
             self.index[j.name] = self.index[record.prefix + j.name] = i
         self.parents = [self.frame[j.parent] for j in self.moving]
         self.children = [self.frame[j.child] for j in self.moving]
+        self.edge_keys = list(zip(self.parents, self.children, strict=True))
         n = len(self.moving)
         # plain lists: a joint state touches a handful of joints, where numpy's per-call
         # cost would dominate (the matrices are one batched numpy product, _kinematics)

@@ -50,6 +50,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from ._apply import add_samples
 from ._robot_model import LIMIT_TOLERANCE, JointInfo, RobotInfo, RobotModel
 from .changes import AddRobot, RemoveFrame, RemoveRobot, RobotJointHints
 from .errors import (
@@ -344,38 +345,51 @@ def _write(graph, reg, batches, stamp, robot_name) -> None:
         plans.append((model, idx, q))
     if unknown:
         raise _unknown(unknown, robot_name)
-    items = []
-    fast = graph.journal is None  # per-edge fast path: no journal, no sample older than ours
+    keys, transforms = [], []
+    fast = graph.journal is None  # the batch fast path: no journal, no sample older than ours
     for model, idx, q in plans:
         if not idx:
             continue
-        mats = model.kernel.matrices(idx, [q[i] for i in idx])
-        parents, children, stamps = model.parents, model.children, model.stamps
-        for k, i in enumerate(idx):
-            items.append((parents[i], children[i], _trusted(mats[k], _RIGID), stamp))
-            if stamps[i] > stamp:
-                fast = False
-    if fast:
-        set_transform = graph.set_transform
-        for item in items:
-            set_transform(*item)
-    elif items:
-        graph.set_transforms(items)
+        edge_keys = model.edge_keys
+        keys += [edge_keys[i] for i in idx]
+        transforms += _transforms(model.kernel.matrices_at(idx, q))
+        if fast and max(model.stamps) > stamp:  # (a joint has a newer sample)
+            fast = False
+    # every sample in one write: one lock, one version, one notification (add_samples);
+    # the general path (journal, validation, its errors) when the fast one declines
+    if keys and not (fast and add_samples(graph, keys, transforms, stamp)):
+        graph.set_transforms([(p, c, T, stamp)
+                              for (p, c), T in zip(keys, transforms, strict=True)])
     hints = []
+    pi = math.pi
     for model, idx, q in plans:
         positions, stamps, hint, angular = model.positions, model.stamps, model.hints, \
             model.angular
         far = {}
         for i in idx:
             if stamps[i] <= stamp:
-                positions[i] = q[i]
+                x = positions[i] = q[i]
                 stamps[i] = stamp
-                if angular[i] and abs(q[i] - hint[i]) > math.pi:
-                    hint[i] = far[model.moving[i].name] = q[i]
+                if angular[i] and abs(x - hint[i]) > pi:
+                    hint[i] = far[model.moving[i].name] = x
         if far:  # the edge alone could not tell this angle from one 2 pi apart
             hints.append(RobotJointHints(model.name, far))
     if hints and graph.journal is not None:
         graph.apply_changes(hints, journal=True)
+
+
+def _transforms(matrices) -> list[Transform]:
+    """Rigid :class:`Transform` objects of read-only joint matrices: what
+    ``Transform._trusted`` makes, without its per-call ``setflags`` (the rows of
+    :meth:`JointKernel.matrices_at <framegraph._kinematics.JointKernel.matrices_at>`
+    are read-only already) and call, on the joint-state hot path."""
+    new, cls, rigid = object.__new__, Transform, _RIGID
+    out = []
+    for m in matrices:
+        T = new(cls)
+        T._matrix, T._kind, T._drift = m, rigid, None
+        out.append(T)
+    return out
 
 
 def robots(graph) -> list[RobotInfo]:
