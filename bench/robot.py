@@ -12,12 +12,14 @@ the fixed joints ``panda_joint8`` and ``panda_hand_joint`` up to the tool frame
 ``panda_hand``. Each update draws 7 positions within the joint limits (seeded).
 
 * **framegraph**: ``set_joint_positions(graph, "panda", {7 names: q}, stamp)`` (names
-  checked, limits checked, the 7 joint transforms computed from the URDF, 7 samples
-  written) then ``graph.lookup("panda_link0", "panda_hand")`` at the latest time; also
+  checked, limits checked, the joint transforms computed from the URDF, and the Panda's
+  two finger joints, not named, held at the new stamp: 9 samples written in one write)
+  then ``graph.lookup("panda_link0", "panda_hand")`` at the latest time; also
   ``set_joint_states`` (the ``PUT /joint_states`` path: names resolved across robots);
-  and, as a breakdown, ``set_joint_positions`` with the graph's ``set_transform`` and
-  ``lookup`` replaced by no-ops on that graph object (names, limits, the joint matrices
-  and the samples built: the robot layer's own cost);
+  and, as a breakdown, ``set_joint_positions`` with the graph write
+  (``framegraph._apply.add_samples``, as ``framegraph.robots`` calls it) and the graph's
+  ``lookup`` replaced by no-ops (names, limits, the joint matrices and the Transforms
+  built: the robot layer's own cost);
 * **tf2**: ROS's ``tf2_py.BufferCore`` under ``/usr/bin/python3`` (``bench/_tf2_robot_worker.py``)
   given the 7 joint transforms precomputed (it has no URDF): 7 ``set_transform`` + one
   ``lookup_transform_core``, with the ``TransformStamped`` messages built beforehand
@@ -46,9 +48,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+import framegraph.robots  # noqa: E402
 from framegraph import FrameGraph  # noqa: E402
+from framegraph._apply import add_samples as _add_samples  # noqa: E402
 from framegraph.quaternion import quat_from_matrix  # noqa: E402
 from framegraph.robots import add_robot, robot, set_joint_positions, set_joint_states  # noqa: E402
+from framegraph.stamps import seconds_to_ns  # noqa: E402
 from framegraph.urdf import parse_urdf  # noqa: E402
 
 SYSTEM_PYTHON = "/usr/bin/python3"
@@ -131,7 +136,7 @@ def time_framegraph(urdf, names, qs, stamps, passes, states: bool, own_work_only
         g = FrameGraph()
         add_robot(g, urdf)
         if own_work_only:  # the breakdown row: no graph write, no lookup
-            g.set_transform = lambda *a, **k: False
+            framegraph.robots.add_samples = lambda *a, **k: True
             g.lookup = lambda *a, **k: None
         updates = [dict(zip(names, q.tolist(), strict=True)) for q in qs]
         stamp_list = stamps.tolist()
@@ -149,7 +154,10 @@ def time_framegraph(urdf, names, qs, stamps, passes, states: bool, own_work_only
                 last = lookup(BASE, TOOL)
         out.append(_clock() - start)
         gc.unfreeze()
+        framegraph.robots.add_samples = _add_samples
         assert robot(g, "panda").joint("panda_joint1").stamp == stamp_list[-1]
+        if not own_work_only:  # the last update reached the graph
+            assert g.samples("panda_link0", "panda_link1")[-1][0] == seconds_to_ns(stamp_list[-1])
     out = out[1:]
     return statistics.median(out) / len(qs) * 1e6, [p / len(qs) * 1e6 for p in out], last
 

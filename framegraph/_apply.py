@@ -123,19 +123,19 @@ def add_samples(g, keys, transforms, stamp: float):
         return None
     edges = g._topo.edges
     chosen = []
-    for key, T in zip(keys, transforms, strict=True):
-        e = edges.get(key)
-        if e is None or e.history is None or (T._kind is _PROJ) is not e.projection:
-            return None
-        chosen.append(e)
-    with g._lock:  # checked again under the lock: every sample goes in, or none
+    with g._lock:  # checked under the lock: every sample goes in, or none
         oldest = ns + g._cache_ns
-        for key, e in zip(keys, chosen, strict=True):
-            h = e.history
-            if edges.get(key) is not e or h is None or (h.stamps and oldest < h.stamps[-1]):
+        for key, T in zip(keys, transforms, strict=True):
+            e = edges.get(key)  # keys are normalized names: a hit proves the names valid
+            if e is None:
                 return None
+            h = e.history
+            if h is None or (T._kind is _PROJ) is not e.projection \
+                    or (h.stamps and oldest < h.stamps[-1]):
+                return None
+            chosen.append(e)
         mono = _monotonic()
-        for e, T in zip(chosen, transforms, strict=True):
+        for e, T in zip(chosen, transforms):  # (zip checked the lengths above)
             e.history.insert(Sample(ns, T))
             e.last_arrival = mono
             e.arrival_wall = None
