@@ -135,7 +135,7 @@ def add_samples(g, keys, transforms, stamp: float):
                 return None
             chosen.append(e)
         mono = _monotonic()
-        for e, T in zip(chosen, transforms):  # (zip checked the lengths above)
+        for e, T in zip(chosen, transforms, strict=True):
             e.history.insert(Sample(ns, T))
             e.last_arrival = mono
             e.arrival_wall = None

@@ -268,6 +268,28 @@ def test_joints_not_named_hold_their_position_at_the_new_stamp():
     np.testing.assert_allclose(res.matrix, u.get_transform("ee_link", "base_link"), atol=1e-9)
 
 
+def test_a_joint_state_is_one_write_with_or_without_a_journal(tmp_path):
+    # every joint's sample (the named ones, and those held at the stamp) in one version and
+    # one notification; the same records, in the store too, when the graph has a journal
+    for journal in (None, SQLiteStore(str(tmp_path / "s.db"))):
+        g = FrameGraph(journal=journal)
+        add_robot(g, urdf_path("ur5_robot.urdf"))
+        batches = []
+        g.subscribe_changes(lambda v, changes: batches.append((v, changes)))  # noqa: B023
+        before = g.version
+        set_joint_positions(g, "ur5", {"elbow_joint": 0.5, "wrist_1_joint": -0.25}, 100.0)
+        assert g.version == before + 1 and len(batches) == 1
+        joints = [j for j in robot(g, "ur5").joints if j.position is not None]
+        assert len(joints) == 6
+        assert sorted((c.parent, c.child, c.stamp_ns) for c in batches[0][1]) == sorted(
+            (j.parent, j.child, 100_000_000_000) for j in joints)
+        if journal is not None:  # the journal holds the same samples
+            stored = [c for c in journal.load() if getattr(c, "stamp_ns", None) == 100 * 10**9]
+            assert sorted((c.parent, c.child) for c in stored) == sorted(
+                (j.parent, j.child) for j in joints)
+            journal.close()
+
+
 def test_an_older_joint_state_does_not_become_the_current_position():
     g = FrameGraph()
     add_robot(g, SMALL_URDF)
