@@ -30,6 +30,7 @@ from collections.abc import Callable, Iterable, Iterator
 from ._apply import add_leaf, apply, set_existing
 from ._evaluate import evaluate
 from ._graph_methods import GeometryMethods, RobotMethods
+from ._graph_reads import ReadMethods
 from ._resolver import Resolver
 from ._topology import Topology
 from ._validation import as_scalar
@@ -89,7 +90,7 @@ def _retry_conflicts(method):
 _CONFLICT_RETRIES = 50
 
 
-class FrameGraph(GeometryMethods, RobotMethods):
+class FrameGraph(ReadMethods, GeometryMethods, RobotMethods):
     """A thread-safe graph of named frames whose edges hold homogeneous transforms.
 
     Parameters
@@ -185,74 +186,6 @@ class FrameGraph(GeometryMethods, RobotMethods):
         r = self._resolver
         return {"entries": len(r.cache), "bytes": r.nbytes + r.anchor_bytes,
                 "max_bytes": r.max_bytes, "anchors": r.anchored}
-
-    def frames(self) -> list[FrameInfo]:
-        """Every frame, sorted by name."""
-        with self._lock:
-            frames = self._topo.frames
-            return [self._frame_info(frames[n]) for n in sorted(frames)]
-
-    # names and edge keys without building every FrameInfo/EdgeInfo under the lock, so the
-    # service can page through a big graph (api/routers/_pages.py)
-    def frame_names(self) -> list[str]:
-        """Every frame name (unsorted), copied under the lock."""
-        with self._lock:
-            return list(self._topo.frames)
-
-    def edge_keys(self) -> list[tuple[str, str]]:
-        """Every edge as ``(parent, child)`` (unsorted), copied under the lock."""
-        with self._lock:
-            return list(self._topo.edges)
-
-    def frame(self, name: str) -> FrameInfo:
-        """One frame (:class:`FrameNotFoundError` if unknown)."""
-        name = normalize_frame_name(name)
-        with self._lock:
-            self._require_frame(name)
-            return self._frame_info(self._topo.frames[name])
-
-    def edges(self) -> list[EdgeInfo]:
-        """Every edge, sorted by ``(parent, child)``."""
-        with self._lock:
-            now = _monotonic()
-            edges = self._topo.edges
-            return [self._edge_info(edges[k], now) for k in sorted(edges)]
-
-    def edge(self, parent: str, child: str) -> EdgeInfo:
-        """One edge (:class:`EdgeNotFoundError` if there is none)."""
-        parent, child = normalize_frame_name(parent, "parent"), normalize_frame_name(child, "child")
-        with self._lock:
-            return self._edge_info(self._require_edge(parent, child), _monotonic())
-
-    def samples(self, parent: str, child: str) -> list[tuple[int, Transform]]:
-        """The history of a dynamic edge: ``(stamp_ns, transform)`` per sample, oldest
-        first (empty for a static edge or a cleared history)."""
-        parent, child = normalize_frame_name(parent, "parent"), normalize_frame_name(child, "child")
-        with self._lock:
-            h = self._require_edge(parent, child).history
-            return [] if h is None else [(s.stamp, s.transform) for s in h.samples]
-
-    def _snapshot(self):
-        """``(frames, edges, samples)`` of one state of the graph: FrameInfo and EdgeInfo
-        lists sorted by name, and every dynamic edge's ``(stamp_ns, transform)`` list."""
-        with self._lock:
-            now = _monotonic()
-            topo = self._topo
-            frames = [self._frame_info(topo.frames[n]) for n in sorted(topo.frames)]
-            edges = [self._edge_info(topo.edges[k], now) for k in sorted(topo.edges)]
-            samples = {k: [(s.stamp, s.transform) for s in e.history.samples]
-                       for k, e in topo.edges.items() if e.history is not None}
-        return frames, edges, samples
-
-    def stale_edges(self) -> list[EdgeInfo]:
-        """Dynamic edges whose newest sample is older than their time-to-live."""
-        return [e for e in self.edges() if e.stale]
-
-    def path(self, target: str, source: str) -> list[str]:
-        """The frames from ``target`` to ``source`` a lookup composes along (tree edges)."""
-        target, source = self._pair(target, source)
-        with self._lock:
-            return list(self._resolver.hops(target, source)[0])
 
     def subscribe(self, listener: Callable[[int], None]) -> Callable[[], None]:
         """Call ``listener(version)`` after every applied write; returns an unsubscribe."""
@@ -504,39 +437,6 @@ class FrameGraph(GeometryMethods, RobotMethods):
         for i, n in enumerate(names):
             self._require_frame(n, f"path[{i}]")
         return names
-
-    def check_consistency(self, time=None):
-        """One report per redundant edge; see :mod:`framegraph.consistency`."""
-        from .consistency import check_consistency
-
-        return check_consistency(self, time)
-
-    # ------------------------------------------------------------------ serialisation
-    def to_dict(self) -> dict:
-        """JSON-safe snapshot (frames, kinds, roles, static values, histories)."""
-        from .serialize import graph_to_dict
-
-        return graph_to_dict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict, **kwargs) -> FrameGraph:
-        """Rebuild a graph from :meth:`to_dict` output, validated like ordinary writes: a
-        snapshot they would refuse raises, naming the frame or edge, and builds nothing."""
-        from .serialize import graph_from_dict
-
-        return graph_from_dict(data, cls, **kwargs)
-
-    def to_node_link(self) -> dict:
-        """networkx-style node-link JSON of the frames and edges."""
-        from .serialize import graph_to_node_link
-
-        return graph_to_node_link(self)
-
-    def to_dot(self) -> str:
-        """Graphviz DOT text (no Graphviz needed); redundant edges dashed."""
-        from .serialize import graph_to_dot
-
-        return graph_to_dot(self)
 
     # ================================================================== internals
     def _pair(self, target, source) -> tuple[str, str]:
