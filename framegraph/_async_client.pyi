@@ -49,6 +49,49 @@ class AsyncClient:
     async def robots(self) -> list: ...
     async def robot(self, name: str) -> object: ...
     async def remove_robot(self, name: str) -> None: ...
+    async def transform_points(
+        self,
+        target: str,
+        source: str,
+        points,
+        time: float | None = ...,
+    ) -> np.ndarray: ...
+    async def transform_homogeneous(
+        self,
+        target: str,
+        source: str,
+        points,
+        time: float | None = ...,
+    ) -> np.ndarray: ...
+    async def transform_vectors(
+        self,
+        target: str,
+        source: str,
+        vectors,
+        time: float | None = ...,
+    ) -> np.ndarray: ...
+    async def transform_planes(
+        self,
+        target: str,
+        source: str,
+        planes,
+        time: float | None = ...,
+    ) -> np.ndarray: ...
+    async def project(
+        self,
+        image: str,
+        source: str,
+        points,
+        time: float | None = ...,
+    ) -> Projection: ...
+    async def backproject(
+        self,
+        image: str,
+        pixels,
+        target: str,
+        plane=...,
+        time: float | None = ...,
+    ) -> Rays | PlaneHits: ...
     async def set_transform(
         self,
         parent: str,
@@ -104,47 +147,4 @@ class AsyncClient:
         source_time: float,
         fixed: str,
     ) -> LookupResult: ...
-    async def transform_points(
-        self,
-        target: str,
-        source: str,
-        points,
-        time: float | None = ...,
-    ) -> np.ndarray: ...
-    async def transform_homogeneous(
-        self,
-        target: str,
-        source: str,
-        points,
-        time: float | None = ...,
-    ) -> np.ndarray: ...
-    async def transform_vectors(
-        self,
-        target: str,
-        source: str,
-        vectors,
-        time: float | None = ...,
-    ) -> np.ndarray: ...
-    async def transform_planes(
-        self,
-        target: str,
-        source: str,
-        planes,
-        time: float | None = ...,
-    ) -> np.ndarray: ...
-    async def project(
-        self,
-        image: str,
-        source: str,
-        points,
-        time: float | None = ...,
-    ) -> Projection: ...
-    async def backproject(
-        self,
-        image: str,
-        pixels,
-        target: str,
-        plane=...,
-        time: float | None = ...,
-    ) -> Rays | PlaneHits: ...
     async def check_consistency(self, time: float | None = ...) -> list[LoopReport]: ...

@@ -10,22 +10,27 @@ building and response parsing.
 
 from __future__ import annotations
 
-import io
-import json
 import math
-from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from collections.abc import Iterable
 from typing import Any
 from urllib.parse import quote
 
 import httpx
 import numpy as np
 
-from ._responses import json_of
+from ._geometry_client import GEOMETRY_OPERATIONS, GeometryOperations
+from ._requests import (
+    _JSON,
+    NPY,
+    _json,
+    _json_body,
+    _names,
+    _opt_float,
+    _params,
+    _Request,
+)
 from ._robot_client import ROBOT_OPERATIONS, RobotOperations
-from ._validation import as_batch, as_scalar
 from ._writes import Item, parse_items
-from .camera import PlaneHits, Projection, Rays
 from .consistency import LoopReport
 from .errors import (
     FrameGraphError,
@@ -42,55 +47,6 @@ from .wire import transform_to_wire
 
 __all__ = ["NPY", "_Operations", "_Request", "_OPERATIONS"]
 
-NPY = "application/x-npy"
-_JSON = "application/json"
-_TIME_HEADER = "x-framegraph-time"
-
-
-# ============================================================================ requests
-@dataclass(frozen=True, slots=True)
-class _Request:
-    """What to send and how to read the answer (shared by the sync and async executors)."""
-
-    method: str
-    path: str
-    parse: Callable[[httpx.Response], Any]
-    params: dict[str, Any] | None = None
-    body: bytes | None = None
-    content_type: str | None = None
-    accept: str = _JSON
-    extra_timeout: float = 0.0   # a lookup with ``wait`` may legitimately take that long
-
-
-def _json_body(obj) -> bytes:
-    try:
-        return json.dumps(obj, allow_nan=False, separators=(",", ":")).encode()
-    except ValueError as exc:  # NaN or inf slipped through
-        raise InvalidInputError(f"request body is not JSON-safe: {exc}", field="body") from None
-
-
-def _npy_bytes(arr: np.ndarray) -> bytes:
-    buf = io.BytesIO()
-    np.lib.format.write_array(buf, np.ascontiguousarray(arr, dtype=np.float64),
-                              allow_pickle=False)
-    return buf.getvalue()
-
-
-def _params(**kw) -> dict[str, Any]:
-    """Query parameters without the None ones (floats keep every digit: ``repr``)."""
-    return {k: (repr(float(v)) if isinstance(v, float) else v)
-            for k, v in kw.items() if v is not None}
-
-
-def _opt_float(value, name: str) -> float | None:
-    return None if value is None else as_scalar(value, name)
-
-
-def _names(*pairs) -> list[str]:
-    """Validate frame names here, so a bad one raises InvalidFrameNameError as locally."""
-    return [normalize_frame_name(name, field) for name, field in pairs]
-
-
 def _frame_path(prefix: str, name) -> str:
     """``/frames/<name>`` with each segment quoted (``.`` and ``..`` too: never resolved)."""
     name = normalize_frame_name(name)
@@ -100,27 +56,6 @@ def _frame_path(prefix: str, name) -> str:
 
 
 # ============================================================================ answers
-_json = json_of
-
-
-def _npy(resp: httpx.Response) -> np.ndarray:
-    if resp.headers.get("content-type", "").split(";")[0].strip().lower() != NPY:
-        raise ServiceUnavailableError(f"{resp.request.url} did not answer with a .npy array",
-                                      url=str(resp.request.url))
-    return np.load(io.BytesIO(resp.content), allow_pickle=False)
-
-
-def _header_time(resp: httpx.Response) -> float | None:
-    t = resp.headers.get(_TIME_HEADER, "")
-    return float(t) if t else None
-
-
-def _rows(data, width: int) -> np.ndarray:
-    """JSON rows as float64 (null becomes NaN); an empty list keeps its width."""
-    a = np.array(data, dtype=np.float64)
-    return a.reshape(0, width) if a.size == 0 else a
-
-
 def _transform(matrix, kind) -> Transform:
     m = np.array(matrix, dtype=np.float64)
     if m.shape not in ((4, 4), (3, 4)):
@@ -211,9 +146,10 @@ def _operation(fn):
 
 
 _OPERATIONS.extend(ROBOT_OPERATIONS)  # robots: framegraph/_robot_client.py
+_OPERATIONS.extend(GEOMETRY_OPERATIONS)  # points, planes, pixels: framegraph/_geometry_client.py
 
 
-class _Operations(RobotOperations):
+class _Operations(GeometryOperations, RobotOperations):
     """The methods, written once: each builds a request; ``_send`` runs it (sync or async)."""
 
     _request = _Request  # for the operations of the mixins
@@ -255,31 +191,6 @@ class _Operations(RobotOperations):
         return ServiceUnavailableError(
             f"framegraph service at {self.base_url} is unavailable: {req.method} {url} "
             f"{what} ({type(exc).__name__}: {exc})", url=url)
-
-    # -- array bodies --------------------------------------------------------------------
-    def _array_request(self, path: str, field: str, arr: np.ndarray, names: dict[str, Any],
-                       time, parse_json, parse_npy) -> _Request:
-        """JSON, or .npy (names in the query) when ``arr`` has more than the threshold rows."""
-        if len(arr) > self.npy_threshold:
-            return _Request("POST", path, parse_npy, params=_params(**names, time=time),
-                            body=_npy_bytes(arr), content_type=NPY, accept=NPY)
-        body = {**names, field: arr.tolist(), "time": time}
-        return _Request("POST", path, parse_json, body=_json_body(body), content_type=_JSON)
-
-    def _mapping(self, path, field, target, source, values, time, widths, out_field,
-                 names=("target", "source")):
-        target, source = _names((target, names[0]), (source, names[1]))
-        arr, single = as_batch(values, field, widths)
-        time = _opt_float(time, "time")
-        width = arr.shape[1]
-
-        def finish(out: np.ndarray):
-            return out[0] if single else out
-
-        return self._send(self._array_request(
-            path, field, arr, dict(zip(names, (target, source), strict=True)), time,
-            lambda r: finish(_rows(_json(r)[out_field], width)),
-            lambda r: finish(_npy(r))))
 
     # -- writes --------------------------------------------------------------------------
     @_operation
@@ -475,119 +386,6 @@ class _Operations(RobotOperations):
             params=_params(target=target, target_time=_opt_float(target_time, "target_time"),
                            source=source, source_time=_opt_float(source_time, "source_time"),
                            fixed=fixed)))
-
-    # -- geometry ------------------------------------------------------------------------
-    @_operation
-    def transform_points(self, target: str, source: str, points, time: float | None = None
-                         ) -> np.ndarray:
-        """Points ``(N, 3)`` (or homogeneous ``(N, 4)``) of ``source`` in ``target``.
-
-        Examples
-        --------
-        >>> c.transform_points("world", "camera", [[1.0, 0.0, 0.0]])   # doctest: +SKIP
-        array([[1., 1., 0.]])
-        """
-        return self._mapping("/points", "points", target, source, points, time, (3, 4),
-                             "points")
-
-    @_operation
-    def transform_homogeneous(self, target: str, source: str, points,
-                              time: float | None = None) -> np.ndarray:
-        """Homogeneous points ``(N, 4)``; rows with ``h = 0`` are directions."""
-        return self._mapping("/points", "points", target, source, points, time, 4, "points")
-
-    @_operation
-    def transform_vectors(self, target: str, source: str, vectors, time: float | None = None
-                          ) -> np.ndarray:
-        """Direction vectors ``(N, 3)``: rotated (linear part), never translated."""
-        return self._mapping("/vectors", "vectors", target, source, vectors, time, 3,
-                             "vectors")
-
-    @_operation
-    def transform_planes(self, target: str, source: str, planes, time: float | None = None
-                         ) -> np.ndarray:
-        """Planes ``[nx, ny, nz, d]`` (``n . x + d = 0``) of ``source`` in ``target``."""
-        return self._mapping("/planes", "planes", target, source, planes, time, 4, "planes")
-
-    @_operation
-    def project(self, image: str, source: str, points, time: float | None = None
-                ) -> Projection:
-        """Pixels and depth of points of ``source`` in the image frame ``image``.
-
-        Examples
-        --------
-        >>> p = c.project("image", "table", [[0.0, 0.0, 0.0]])   # doctest: +SKIP
-        >>> p.pixels, p.in_front                                  # doctest: +SKIP
-        (array([[320., 240.]]), array([ True]))
-        """
-        image, source = _names((image, "image"), (source, "source"))
-        arr, _ = as_batch(points, "points", 3)
-        time = _opt_float(time, "time")
-
-        def from_json(r):
-            d = _json(r)
-            return Projection(_rows(d["pixels"], 2), np.array(d["depth"], dtype=np.float64),
-                              np.array(d["in_front"], dtype=bool).reshape(-1), d["time"])
-
-        def from_npy(r):
-            a = _npy(r)
-            return Projection(np.ascontiguousarray(a[:, :2]), np.ascontiguousarray(a[:, 2]),
-                              a[:, 3] != 0, _header_time(r))
-
-        return self._send(self._array_request("/project", "points", arr,
-                                              {"image": image, "source": source}, time,
-                                              from_json, from_npy))
-
-    @_operation
-    def backproject(self, image: str, pixels, target: str, plane=None,
-                    time: float | None = None) -> Rays | PlaneHits:
-        """Rays (or, with ``plane = (frame, [nx, ny, nz, d])``, plane hits) in ``target``.
-
-        Without a plane, large pixel arrays travel as .npy both ways; with a plane the
-        request is JSON (the plane has no query form) and a large answer comes back as .npy.
-
-        Examples
-        --------
-        >>> hits = c.backproject("image", [[320, 240]], "table", ("table", [0, 0, 1, 0]))
-        ... # doctest: +SKIP
-        >>> hits.points.round(12), hits.hit                       # doctest: +SKIP
-        (array([[0., 0., 0.]]), array([ True]))
-        """
-        image, target = _names((image, "image"), (target, "target"))
-        arr, _ = as_batch(pixels, "pixels", 2)
-        time = _opt_float(time, "time")
-        names = {"image": image, "target": target}
-        if plane is None:
-            def rays_json(r):
-                d = _json(r)
-                return Rays(_rows(d["origins"], 3), _rows(d["directions"], 3), d["time"])
-
-            def rays_npy(r):
-                a = _npy(r)
-                return Rays(np.ascontiguousarray(a[:, :3]), np.ascontiguousarray(a[:, 3:]),
-                            _header_time(r))
-
-            return self._send(self._array_request("/backproject", "pixels", arr, names, time,
-                                                  rays_json, rays_npy))
-        if not isinstance(plane, (tuple, list)) or len(plane) != 2:
-            raise InvalidInputError("plane must be (frame, [nx, ny, nz, d])", field="plane")
-        frame, coeffs = plane
-        (frame,) = _names((frame, "plane.frame"))
-        coeffs = np.asarray(coeffs, dtype=np.float64).reshape(-1).tolist()
-        big = len(arr) > self.npy_threshold
-
-        def hits(r):
-            if big:
-                a = _npy(r)
-                return PlaneHits(np.ascontiguousarray(a[:, :3]), a[:, 3] != 0, _header_time(r))
-            d = _json(r)
-            return PlaneHits(_rows(d["points"], 3), np.array(d["hit"], dtype=bool).reshape(-1),
-                             d["time"])
-
-        body = {**names, "pixels": arr.tolist(), "plane": {"frame": frame, "plane": coeffs},
-                "time": time}
-        return self._send(_Request("POST", "/backproject", hits, body=_json_body(body),
-                                   content_type=_JSON, accept=NPY if big else _JSON))
 
     @_operation
     def check_consistency(self, time: float | None = None) -> list[LoopReport]:
