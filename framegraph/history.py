@@ -30,6 +30,7 @@ from bisect import bisect_left
 
 import numpy as np
 
+from ._scalar import slerp_constants
 from .quaternion import _quat_from_rows as _quat_of  # Shepperd on one 3x3, float math
 from .stamps import NS_PER_S
 from .transform import Transform, TransformKind
@@ -38,7 +39,7 @@ __all__ = ["EdgeHistory", "Sample", "qts_matrix"]
 
 _RIGID, _SIMILARITY = TransformKind.RIGID, TransformKind.SIMILARITY
 _PROJECTIVE = TransformKind.PROJECTIVE
-_sin, _acos, _sqrt = math.sin, math.acos, math.sqrt
+_sin, _sqrt = math.sin, math.sqrt
 
 
 class Sample:
@@ -252,15 +253,9 @@ def _interval(a: Sample, b: Sample, pa, pb) -> tuple:
     that the linear blend is exact to rounding.
     """
     (ax, ay, az, aw), ta, sa = pa
-    (bx, by, bz, bw), tb, sb = pb
-    dot = ax * bx + ay * by + az * bz + aw * bw
-    if dot < 0.0:  # q and -q are one rotation: take the short way round
-        bx, by, bz, bw, dot = -bx, -by, -bz, -bw, -dot
-    if dot > 0.9999999:
-        omega = inv_so = None
-    else:
-        omega = _acos(min(dot, 1.0))
-        inv_so = 1.0 / _sin(omega)
+    qb, tb, sb = pb
+    # b flipped to the short arc; omega = inv_so = None above NLERP_ABOVE (one formula)
+    bx, by, bz, bw, omega, inv_so = slerp_constants((ax, ay, az, aw), qb)
     return (a.stamp, 1.0 / (b.stamp - a.stamp), ax, ay, az, aw, bx, by, bz, bw, omega, inv_so,
             ta[0], ta[1], ta[2], tb[0] - ta[0], tb[1] - ta[1], tb[2] - ta[2], sa, sb - sa,
             _wider(a.transform._kind, b.transform._kind))
