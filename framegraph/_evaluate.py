@@ -131,6 +131,21 @@ def evaluate(plan: Plan, t: int | None, default_ttl: float | None):
     dynamic = plan.dynamic
     now = None
     exact = True  # whether every dynamic edge has a sample exactly at t
+    if t is None and dynamic and _compose_quat_c is not None and default_ttl is None:
+        # the latest common time is the oldest newest sample; the C loop checks every
+        # span against it (falling back, None, when they share no time)
+        for e in dynamic:
+            stamps = e.history.stamps
+            if e.ttl is not None or not stamps:
+                break
+            last = stamps[-1]
+            if t is None or last < t:
+                t = last
+        else:
+            r = _compose_c(plan, t)
+            if r is not None:
+                return r[0], r[1], t
+        t = None  # a time-to-live to check, a cleared history, or a fall-back: in full
     if t is None:
         first = None
         for e in dynamic:  # one pass: time-to-live, the latest common time, coverage
@@ -161,7 +176,17 @@ def evaluate(plan: Plan, t: int | None, default_ttl: float | None):
                 f"but another edge ends at {_s(t)} s", parent=e.parent, child=e.child,
                 time=_s(t), time_ns=t, available=[_s(h.stamps[0]), _s(h.stamps[-1])])
     else:
-        for e in dynamic:
+        if _compose_quat_c is not None and default_ttl is None:
+            # the C loop checks each history's span itself and falls back (None) outside
+            # it; with no time-to-live to check, nothing else must be looked at first
+            for e in dynamic:
+                if e.ttl is not None:
+                    break
+            else:
+                r = _compose_c(plan, t)
+                if r is not None:
+                    return r[0], r[1], t
+        for e in dynamic:  # (and after a fall-back: the checks raise the right error)
             ttl = e.ttl if e.ttl is not None else default_ttl
             if ttl is not None:
                 if now is None:
@@ -241,21 +266,34 @@ def _outside(e: Edge, t: int) -> ExtrapolationError:
 
 
 # ---------------------------------------------------------------------- quaternion loop
-def compose_quat(plan: Plan, t: int):
-    """The plan's product at ``t`` as unit quaternion, translation and scale in float
-    math (one matrix at the end), for plans of rigid and similarity steps only; None
-    when a step is of another kind (the caller's general loop then runs). The caller
-    checked that every history covers ``t``."""
+def _compose_c(plan: Plan, t: int):
+    """The C loop alone, before any check of the histories: ``(matrix, kind)``, or None
+    when it falls back (a span that does not cover ``t``, a step of another kind, ...);
+    the caller then checks in full and raises or runs the Python loops."""
     qsteps = plan.qsteps
     if qsteps is None:
         qsteps = plan.qsteps = _quat_steps(plan.steps)
     if qsteps is False:
         return None
+    out = _empty44()
+    kind = _compose_quat_c(qsteps, t, out, _SIMILARITY, _RIGID)
+    return None if kind is None else (out, kind)
+
+
+def compose_quat(plan: Plan, t: int):
+    """The plan's product at ``t`` as unit quaternion, translation and scale in float
+    math (one matrix at the end), for plans of rigid and similarity steps only; None
+    when a step is of another kind (the caller's general loop then runs). The caller
+    checked that every history covers ``t``."""
     if _compose_quat_c is not None:  # the loop below, in C (framegraph/_speedups.c)
-        out = _empty44()
-        kind = _compose_quat_c(qsteps, t, out, _SIMILARITY, _RIGID)
-        if kind is not None:
-            return out, kind
+        r = _compose_c(plan, t)
+        if r is not None:
+            return r
+    qsteps = plan.qsteps
+    if qsteps is None:
+        qsteps = plan.qsteps = _quat_steps(plan.steps)
+    if qsteps is False:
+        return None
     qx = qy = qz = tx = ty = tz = 0.0
     qw = sc = 1.0
     kind = _RIGID
