@@ -37,3 +37,22 @@ def test_a_working_compiler_builds_the_extension_without_the_warning(tmp_path):
     assert "was not built" not in proc.stderr
     assert list((tmp_path / "lib").rglob("_speedups*.so"))
     assert list((tmp_path / "lib").rglob("_ckernels*.so"))
+
+
+def test_the_build_installs_the_service_as_framegraph_service_with_its_static_files(tmp_path):
+    """What a wheel (and the Docker image's ``pip install .``) gets from pyproject's
+    ``package-dir``: ``framegraph_service`` from the api/ folder, its static files, no
+    top-level ``api``."""
+    proc = subprocess.run([sys.executable, "setup.py", "-q", "build_py", "--build-lib",
+                           str(tmp_path)], cwd=ROOT, capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    top = sorted(p.name for p in tmp_path.iterdir())
+    assert "framegraph_service" in top and "framegraph" in top and "api" not in top, top
+    service = tmp_path / "framegraph_service"
+    for rel in ("app.py", "routers/uploads.py", "stream/hub.py", "static/ui/index.html"):
+        assert (service / rel).is_file(), rel
+    vendored = {p.relative_to(ROOT / "api") for p in (ROOT / "api" / "static").rglob("*")
+                if p.is_file()}
+    built = {p.relative_to(service) for p in (service / "static").rglob("*") if p.is_file()}
+    assert vendored <= built, sorted(map(str, vendored - built))[:5]
