@@ -4,8 +4,7 @@ FastAPI parses a route's body before it runs the route's dependencies, so a depe
 alone answers an unauthenticated write with a malformed body 422 (and reads the body of
 anyone). :class:`AuthMiddleware` classifies every request by method and path, checks the
 token with :func:`framegraph_service.deps.check_token` (the same check the route dependencies
-make), and
-refuses before the application sees the request.
+make), and refuses before the application sees the request.
 
 * open: ``GET``/``HEAD`` of ``/health``, of the documentation (``/docs``,
   ``/docs/oauth2-redirect``, ``/redoc``, ``/openapi.json``) and of the pages that hold no

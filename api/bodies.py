@@ -2,8 +2,7 @@
 
 ``PUT /transforms`` (:class:`~framegraph_service.schemas.TransformIn`), ``POST /transforms/batch``
 (:class:`~framegraph_service.schemas.TransformBatch`) and a ``tf2_msgs/TFMessage`` all become the
-dict
-items of :meth:`~framegraph.graph.FrameGraph.set_transforms` here, so a stream message
+dict items of :meth:`~framegraph.graph.FrameGraph.set_transforms` here, so a stream message
 is validated exactly as the REST body of the same form.
 """
 

@@ -75,8 +75,7 @@ def check_token(settings: Settings, authorization: str | None, *, write: bool) -
     """Raise :class:`UnauthorizedError` unless ``authorization`` may read (or write).
 
     The one token check of the service: :class:`framegraph_service.auth.AuthMiddleware` calls it
-    before
-    a request's body is read, and :func:`require_read` / :func:`require_write` call it as
+    before a request's body is read, and :func:`require_read` / :func:`require_write` call it as
     route dependencies. Writes need ``FRAMEGRAPH_TOKEN`` when it is set; reads need
     ``FRAMEGRAPH_READ_TOKEN`` (or the write token) when that is set.
     """

@@ -1,8 +1,7 @@
 """The service's Prometheus metrics: one :class:`ServiceMetrics` per application.
 
 ``GET /metrics`` (:mod:`framegraph_service.routers.metrics`) renders the application's registry in
-the
-Prometheus text format. What is measured:
+the Prometheus text format. What is measured:
 
 * requests: ``framegraph_http_requests_total{method, route, status}`` and the latency
   histogram ``framegraph_http_request_duration_seconds{method, route}`` (``route`` is the
@@ -97,8 +96,7 @@ class _RequestStats:
     """Request counts, latency histograms, open connections and auth failures.
 
     Updated by :class:`framegraph_service.observe.ObserveMiddleware` on the event loop (one thread,
-    so
-    plain ``+=`` suffices); read by the scrape in another thread from snapshots
+    so plain ``+=`` suffices); read by the scrape in another thread from snapshots
     (``list(d.items())`` is one step under the GIL).
     """
 

@@ -2,16 +2,14 @@
 
 :class:`ObserveMiddleware` is the outermost layer of the application, so it sees every
 answer, the 401s of :class:`framegraph_service.auth.AuthMiddleware` and the 413s of the body limit
-too.
-Per request it logs, at info level on the logger ``framegraph.access``::
+too. Per request it logs, at info level on the logger ``framegraph.access``::
 
     GET /lookup 200 0.8ms id=4f0c... frames=world,camera
 
 ``frames`` are the frame names of the query (``target``, ``source``, ``parent``, ``child``,
 ``frame``) and of the path (``/frames/<name>``), and for writes the edges written (reported
 by the routes with :func:`framegraph_service.metrics.note_write`). An auth failure is logged at
-warning
-level, with the same frame names. Headers are never logged, so no token is.
+warning level, with the same frame names. Headers are never logged, so no token is.
 
 The request id is the caller's ``X-Request-ID`` (when it is 1 to 128 printable ASCII
 characters without spaces), else a new random one; the response carries it back.

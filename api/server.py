@@ -229,8 +229,8 @@ def _guard(app, settings) -> tuple[ConnectionGuard, int]:
 
 def uvicorn_config(app, settings, *, port: int | None = None, guard_app=None, **kwargs):
     """A ``uvicorn.Config`` for ``app``: the service's WebSocket settings, its connection
-    guard (``guard_app``'s, default ``app``'s), and the logging framegraph_service.logs
-    configured."""
+    guard (``guard_app``'s, default ``app``'s), and the logging
+    framegraph_service.logs configured."""
     import uvicorn
 
     guard, backlog = _guard(guard_app or app, settings)

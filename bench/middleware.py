@@ -1,5 +1,4 @@
-"""Per-request cost of :class:`framegraph_service.observe.ObserveMiddleware` (request id, metrics,
-log line).
+"""Per-request cost of the service's ``ObserveMiddleware`` (request id, metrics, log line).
 
 Direct ASGI calls in a loop, around a trivial app: the app alone, a middleware that only
 wraps ``send``, and ObserveMiddleware (its log line disabled, as at ``--log-level

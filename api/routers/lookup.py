@@ -16,8 +16,7 @@ from ._common import ERRORS, json_response, split_path
 
 # The lookup routes take the graph and settings from ``request.app.state`` and check read
 # access in an async dependency: FastAPI runs sync dependencies (framegraph_service.deps) in the
-# thread
-# pool, three hand-offs per request that cost more than the lookup.
+# thread pool, three hand-offs per request that cost more than the lookup.
 router = APIRouter(tags=["lookup"], responses=ERRORS, dependencies=[Depends(require_read)])
 
 _NOT_YET = (FrameNotFoundError, NoPathError, ExtrapolationError)
