@@ -76,7 +76,7 @@ ERROR_CODES: dict[tuple[str, str], tuple[str, ...]] = {
     ("POST", "/transforms/uploads/{upload}"): (*_WRITE, "invalid_input", "invalid_transform",
                                                "upload_not_found"),
     ("POST", "/transforms/uploads/{upload}/commit"): (*_WRITE, *_SET, "upload_not_found"),
-    ("DELETE", "/transforms/uploads/{upload}"): (*_WRITE, "upload_not_found"),
+    ("DELETE", "/transforms/uploads/{upload}"): (*_WRITE, "invalid_input", "upload_not_found"),
 }
 
 _CODE_TEXT = {
@@ -163,8 +163,9 @@ DESCRIPTIONS: dict[tuple[str, str], str] = {
     "at its stamp (lookups interpolate between joint states).",
     ("POST", "/transforms/uploads"): "Open an upload, for a batch above max_batch: send its "
     "parts, then commit them as one atomic write (one store transaction).",
-    ("POST", "/transforms/uploads/{upload}"): "Stage one part (at most max_batch transforms, "
-    "validated now); nothing is applied before the commit.",
+    ("POST", "/transforms/uploads/{upload}"): "Stage one part (at most max_batch transforms; "
+    "its schema and transforms are checked now, the tree rules and limits at the commit); "
+    "nothing is applied before the commit.",
     ("POST", "/transforms/uploads/{upload}/commit"): "Apply every staged transform at once, "
     "all or none; the upload is closed either way.",
     ("DELETE", "/transforms/uploads/{upload}"): "Discard an upload; nothing is applied.",

@@ -62,8 +62,9 @@ class Settings(BaseSettings):
     max_uploads: int = Field(16, gt=0, description=(
         "Most staged uploads (/transforms/uploads: batches above max_batch in parts) open "
         "at once."))
-    max_upload_items: int = Field(200_000, gt=0, description=(
-        "Most transforms staged in all open uploads together."))
+    max_upload_items: int = Field(50_000, gt=0, description=(
+        "Most transforms staged in all open uploads together (a commit applies its upload "
+        "in one write, holding the graph's lock meanwhile: ~1 s per 20,000 transforms)."))
     upload_ttl: float = Field(300.0, gt=0, description=(
         "Seconds without a part after which an open upload is dropped."))
     max_frames: int = Field(100_000, gt=0, description="Most frames in the graph.")

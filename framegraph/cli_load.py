@@ -9,11 +9,13 @@
 * Atomicity: into a store (``--store``) every transform of the file is one
   ``set_transforms`` call on the local graph, i.e. one store transaction, whatever its
   size. Into a service the file is one ``POST /transforms/batch`` when it fits; when the
-  service refuses it for its ``max_batch`` limit (413 ``payload_too_large``), the file goes
-  through a staged upload (``/transforms/uploads``): parts of ``max_batch`` transforms,
-  each validated as it arrives and none applied, then one commit that applies them all in
-  one store transaction, all or nothing. Readers never see part of the file; a failure
-  (a bad part, a refused commit, an interrupt) discards the upload and changes nothing.
+  service refuses it for its ``max_batch`` or body-size limit (413 ``payload_too_large``),
+  the transforms go through a staged upload (``/transforms/uploads``): parts within both
+  limits, each checked as it arrives (its schema and transforms) and none applied, then one
+  commit that applies them all in one store transaction, all or nothing (the tree rules,
+  stamps and ``max_edges`` are checked there). Readers never see part of the transforms; a
+  refused part or commit, or an interrupt, discards the upload and changes nothing. The
+  file's frames (kinds, descriptions) are set after the transforms, one call each.
 """
 
 from __future__ import annotations
@@ -273,36 +275,80 @@ def format_diff(d: dict[str, list]) -> str:
 
 
 # ----------------------------------------------------------------------------- load
+_BYTE_LIMITS = ("max_json_bytes", "max_body_bytes")
+_PART_BYTES = 4 * 1024 * 1024  # a part's JSON when the service's byte limit is not known
+
+
 def _load_remote(c, items: list, frames: list[dict], args) -> None:
     try:
         c.set_transforms(items)  # one atomic batch first: a refused file changes nothing
     except LimitExceededError as exc:
-        chunk = exc.details.get("maximum")
-        if exc.details.get("limit") != "max_batch" or not isinstance(chunk, int) or chunk < 1:
+        limit, maximum = exc.details.get("limit"), exc.details.get("maximum")
+        if limit not in ("max_batch", *_BYTE_LIMITS) or not isinstance(maximum, int) \
+                or maximum < 1:
             raise
-        _load_chunked(c, items, chunk, args)
+        if limit == "max_batch":
+            _load_staged(c, items, maximum, _PART_BYTES, args)
+        else:
+            _load_staged(c, items, None, int(maximum * 0.9), args)
     for f in frames:
         c.add_frame(f["name"], f.get("kind", "spatial"), f.get("description"))
 
 
-def _load_chunked(c, items: list, chunk: int, args) -> None:
-    """Send ``items`` as a staged upload in parts of ``chunk``; commit them as one write."""
+def _part_end(sizes: list[int], i: int, max_items: int | None, max_bytes: int) -> int:
+    """The end of the part that starts at ``i``: at most ``max_items`` bodies and about
+    ``max_bytes`` of JSON (at least one body)."""
+    j, total = i, 32  # the envelope: {"transforms":[...]}
+    while j < len(sizes) and (j == i or ((max_items is None or j - i < max_items)
+                                         and total + sizes[j] <= max_bytes)):
+        total += sizes[j]
+        j += 1
+    return j
+
+
+def _load_staged(c, items: list, max_items: int | None, max_bytes: int, args) -> None:
+    """Send ``items`` as a staged upload (parts within the service's item and byte
+    limits, learnt from its 413s); commit them as one write."""
     from ._client_ops import _item_body, _json, _json_body, _none, _Request
     from ._writes import parse_items
+    from .errors import ServiceUnavailableError
 
     bodies = [_item_body(it) for it in parse_items(items, False, False)]
+    sizes = [len(_json_body(b)) + 1 for b in bodies]
     opened = c._send(_Request("POST", "/transforms/uploads", _json))
     path = f"/transforms/uploads/{opened['id']}"
     committed = False
     try:
         with _progress(args, len(bodies), "uploading") as bar:
-            for start in range(0, len(bodies), chunk):
-                part = {"transforms": bodies[start:start + chunk]}
-                c._send(_Request("POST", path, _json, body=_json_body(part),
-                                 content_type="application/json"))
-                bar.update(len(part["transforms"]))
+            i = 0
+            while i < len(bodies):
+                j = _part_end(sizes, i, max_items, max_bytes)
+                try:
+                    c._send(_Request("POST", path, _json, content_type="application/json",
+                                     body=_json_body({"transforms": bodies[i:j]})))
+                except LimitExceededError as exc:  # a smaller part, if the limit says how
+                    limit, maximum = exc.details.get("limit"), exc.details.get("maximum")
+                    if limit == "max_batch" and isinstance(maximum, int) \
+                            and 1 <= maximum < j - i:
+                        max_items = maximum
+                        continue
+                    if limit in _BYTE_LIMITS and isinstance(maximum, int) \
+                            and j - i > 1 and int(maximum * 0.9) < max_bytes:
+                        max_bytes = int(maximum * 0.9)
+                        continue
+                    raise
+                bar.update(j - i)
+                i = j
         committed = True  # the commit closes the upload whatever its outcome
-        c._send(_Request("POST", path + "/commit", _json))
+        try:  # one write of every item: give it time (about 0.2 ms an item, loaded)
+            c._send(_Request("POST", path + "/commit", _json,
+                             extra_timeout=max(30.0, 2e-4 * len(bodies))))
+        except ServiceUnavailableError as exc:
+            raise ServiceUnavailableError(
+                f"the commit of {len(bodies)} transforms got no answer ({exc.message}); the "
+                "service may still have applied them all (it applies all or none): check "
+                "with 'framegraph dump' or GET /transforms before loading again",
+                **exc.details) from None
     finally:
         if not committed:  # expired or gone already: nothing was applied either way
             with contextlib.suppress(FrameGraphError):

@@ -124,3 +124,11 @@ def test_an_idle_upload_expires():
     with pytest.raises(UploadNotFoundError, match="expired after 10 s"):
         up.count(uid)
     assert up.add(up.open(), [{}] * 100) == 100  # its items were released
+
+
+def test_the_module_example_runs():
+    import doctest
+
+    import framegraph_service.uploads as mod
+
+    assert doctest.testmod(mod, raise_on_error=True).attempted >= 3

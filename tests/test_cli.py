@@ -250,6 +250,28 @@ def test_a_server_load_beyond_max_batch_is_one_staged_upload(tmp_path):
 
 
 @pytest.mark.server
+def test_a_server_load_beyond_the_body_limit_goes_in_parts_that_fit(tmp_path):
+    # 300 transforms are ~100 KB of JSON: one batch is refused for max_json_bytes (not
+    # max_batch), so the tool learns the byte limit and sends parts below it
+    with running_server(tmp_path, max_json_bytes=20_000) as url:
+        f = _cal(tmp_path / "cal.yaml", 300)
+        assert main(["load", str(f), "--url", url]) == 0
+        edges = httpx.get(f"{url}/transforms").json()["transforms"]
+    assert sorted(e["child"] for e in edges) == sorted(f"c{i}" for i in range(300))
+    assert {e["matrix"][0][3] for e in edges} == {float(i) for i in range(300)}
+
+
+def test_a_part_end_respects_both_the_item_and_the_byte_bound():
+    from framegraph.cli_load import _part_end
+
+    sizes = [10] * 20
+    assert _part_end(sizes, 0, 5, 10_000) == 5
+    assert _part_end(sizes, 0, None, 32 + 70) == 7
+    assert _part_end(sizes, 18, 5, 10_000) == 20
+    assert _part_end([500], 0, 5, 100) == 1  # one body always goes (the service judges it)
+
+
+@pytest.mark.server
 def test_a_refused_upload_commit_changes_nothing(tmp_path, capsys):
     with running_server(tmp_path, max_batch=10, max_edges=22) as url:
         assert main(["load", str(_cal(tmp_path / "a.yaml", 2)), "--url", url]) == 0
