@@ -5,15 +5,15 @@ from __future__ import annotations
 import json
 
 import numpy as np
+from fastapi import Request
 from fastapi.responses import Response
 
 from framegraph.errors import InvalidInputError, LimitExceededError
 
 from ..schemas import ErrorOut
 
-__all__ = ["json_response", "rows", "finite", "rows_nullable", "check_batch", "ERRORS",
-           "stamp_value",
-           "split_path"]
+__all__ = ["json_response", "version_etag", "not_modified", "rows", "finite", "rows_nullable",
+           "check_batch", "ERRORS", "stamp_value", "split_path"]
 
 
 def stamp_value(value):
@@ -33,6 +33,29 @@ def json_response(content, status_code: int = 200) -> Response:
     """A JSON response without FastAPI's per-field re-encoding (content is JSON-safe)."""
     body = json.dumps(content, allow_nan=False, separators=(",", ":"))
     return Response(body, status_code=status_code, media_type="application/json")
+
+
+def version_etag(request: Request, graph) -> str:
+    """A weak ETag naming the graph's state: this service run and its version (read it
+    before the answer is built, so that a write meanwhile only makes the tag older)."""
+    return f'W/"{request.app.state.streams.hub.epoch}-{graph.version}"'
+
+
+def not_modified(request: Request, etag: str) -> Response | None:
+    """A 304 when ``If-None-Match`` names ``etag`` (weak comparison, or ``*``), else None.
+
+    The tag covers the stored values; an answer's ``age`` and ``stale`` are as of when it
+    was built, so a client showing ages reads unconditionally now and then.
+    """
+    header = request.headers.get("if-none-match")
+    if not header:
+        return None
+    want = etag.removeprefix("W/")
+    for tag in header.split(","):
+        tag = tag.strip()
+        if tag == "*" or tag.removeprefix("W/") == want:
+            return Response(status_code=304, headers={"ETag": etag, "Cache-Control": "no-cache"})
+    return None
 
 
 def finite(arr: np.ndarray, field: str = "result") -> np.ndarray:

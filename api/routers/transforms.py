@@ -13,7 +13,7 @@ from ..bodies import batch_items, put_items
 from ..deps import AppSettings, Graph, require_read, require_write
 from ..metrics import note_write
 from ..schemas import NAME_Q, BatchOut, EdgeOut, EdgesOut, TransformBatch, TransformIn
-from ._common import ERRORS, json_response
+from ._common import ERRORS, json_response, not_modified, version_etag
 from ._pages import CURSOR_PATTERN, MAX_LIMIT, edges_page
 
 router = APIRouter(tags=["transforms"], responses=ERRORS)
@@ -66,18 +66,31 @@ def post_batch(body: TransformBatch, graph: Graph, settings: AppSettings, reques
 
 @router.get("/transforms", response_model=EdgesOut | EdgeOut,
             dependencies=[Depends(require_read)],
+            responses={304: {"description": "If-None-Match names the current ETag: no edge "
+                                            "changed (no body)"}},
             summary="All edges, or one with parent and child",
             description="All edges sorted by (parent, child); with `limit` (or `cursor`), one "
-                        "page and the `next_cursor` of the next one (null after the last).")
-async def get_transforms(graph: Graph, parent: str = Query(None, **NAME_Q),
+                        "page and the `next_cursor` of the next one (null after the last). "
+                        "The whole list carries an `ETag` (the graph's version): sent back "
+                        "in `If-None-Match`, it gives a 304 with no body while no edge "
+                        "changed (ages and staleness are as of the answer).")
+async def get_transforms(graph: Graph, request: Request, parent: str = Query(None, **NAME_Q),
                          child: str = Query(None, **NAME_Q),
                          limit: int = Query(None, ge=1, le=MAX_LIMIT,
                                             description="Most edges in this page."),
                          cursor: str = Query(None, max_length=4096, pattern=CURSOR_PATTERN,
                                              description="next_cursor of the previous page.")):
     if parent is None and child is None:
+        whole = limit is None and cursor is None
+        etag = version_etag(request, graph) if whole else None
+        if whole and (unchanged := not_modified(request, etag)):
+            return unchanged
         body = await run_in_threadpool(edges_page, graph, limit, cursor)
-        return await run_in_threadpool(json_response, body)
+        out = await run_in_threadpool(json_response, body)
+        if whole:
+            out.headers["ETag"] = etag
+            out.headers["Cache-Control"] = "no-cache"
+        return out
     if parent is None or child is None:
         raise InvalidInputError("give both 'parent' and 'child' to read one edge, or neither",
                                 field="parent" if parent is None else "child")

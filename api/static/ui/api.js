@@ -35,7 +35,16 @@ export function url(path, params) {
 }
 
 export async function getJSON(path, params, { signal } = {}) {
-  const resp = await fetch(url(path, params), { headers: headers(), signal, cache: "no-store" });
+  return (await getJSONIfChanged(path, params, null, { signal })).body;
+}
+
+// A conditional read: with the ETag of an earlier answer, { notModified: true } when the
+// service answers 304 (nothing changed: no body sent); else { body, etag }.
+export async function getJSONIfChanged(path, params, etag, { signal } = {}) {
+  const h = headers();
+  if (etag) h["If-None-Match"] = etag;
+  const resp = await fetch(url(path, params), { headers: h, signal, cache: "no-store" });
+  if (resp.status === 304) return { notModified: true, body: null, etag };
   let body = null;
   try {
     body = await resp.json();
@@ -46,5 +55,5 @@ export async function getJSON(path, params, { signal } = {}) {
     const err = (body && body.error) || {};
     throw new ApiError(resp.status, err.code || "http_error", err.message || `${resp.status} ${resp.statusText}`);
   }
-  return body;
+  return { notModified: false, body, etag: resp.headers.get("ETag") };
 }

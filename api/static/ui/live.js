@@ -1,30 +1,43 @@
 // Live updates: the service's change stream when it has one, polling as the fallback.
 //
 // The stream is server-sent events from GET /events?changes=1, read with fetch() (not
-// EventSource) so that the request carries the Authorization header. Every event (or
-// every poll tick) calls onTick(); the page then reads the graph once, coalescing
-// bursts. Polling runs at 10 Hz while there is no stream, and at 1 Hz under a stream as
-// a safety net.
+// EventSource) so that the request carries the Authorization header. Each chunk of
+// events read calls onChanges(records) with the change records it held (the page moves
+// a triad from a record at once, without asking the service); a resync or a record it
+// cannot read calls onTick() (the page reads the graph). Under a stream, onTick() also
+// runs once a second as a safety net (ages, staleness).
+//
+// Without a stream (or with ?live=polling in the page's address) onTick() runs POLL_MS
+// after the previous read finished (never two at once; after as long as the read took
+// when that was longer; once a second in a hidden tab): the page's reads are conditional
+// (If-None-Match), so a poll that finds nothing changed costs the service a 304 and no
+// body.
 
 import { headers, url } from "./api.js";
 
-const POLL_MS = 100;
+export const POLL_MS = 50;
+const POLL_MAX_MS = 1000;
 const SAFETY_MS = 1000;
 const RETRY_MAX_MS = 30000;
 
 export class Live {
-  constructor(onTick, onMode) {
+  // onTick(): read the graph, returns a promise; onChanges(records); onMode(mode)
+  constructor({ onTick, onChanges, onMode, streamAllowed = true }) {
     this.onTick = onTick;
+    this.onChanges = onChanges;
     this.onMode = onMode;
+    this.streamAllowed = streamAllowed;
     this.mode = null;
     this.timer = null;
+    this.pollMs = POLL_MS;
     this.retryMs = 2000;
     this.abort = null;
+    this.generation = 0; // a restart ends the previous poll chain
   }
 
   start() {
-    this._poll(POLL_MS, "polling");
-    this._stream();
+    this._poll("polling");
+    if (this.streamAllowed) this._stream();
   }
 
   restart() {
@@ -33,10 +46,29 @@ export class Live {
     this.start();
   }
 
-  _poll(ms, mode) {
-    clearInterval(this.timer);
-    this.timer = setInterval(() => this.onTick(), ms);
+  // One chain of reads: the next starts pollMs after the previous finished; pollMs grows
+  // with a slow answer so that a loaded service is not asked faster than it answers.
+  _poll(mode) {
+    clearTimeout(this.timer);
+    const gen = ++this.generation;
     this._setMode(mode);
+    const every = mode === "stream" ? SAFETY_MS : POLL_MS;
+    const tick = async () => {
+      if (gen !== this.generation) return;
+      const t0 = performance.now();
+      try {
+        await this.onTick();
+      } catch {
+        // the page shows its own errors
+      }
+      if (gen !== this.generation) return;
+      const took = performance.now() - t0;
+      // a hidden tab reads seldom; a slow answer waits as long again (half the time idle)
+      const base = document.hidden ? POLL_MAX_MS : every;
+      this.pollMs = Math.min(POLL_MAX_MS, Math.max(base, took));
+      this.timer = setTimeout(tick, this.pollMs);
+    };
+    this.timer = setTimeout(tick, mode === "stream" ? SAFETY_MS : 0);
   }
 
   _setMode(mode) {
@@ -60,8 +92,9 @@ export class Live {
       if (resp.body) resp.body.cancel().catch(() => {});
       return this._retry(abort);
     }
-    this._poll(SAFETY_MS, "stream");
+    this._poll("stream");
     this.retryMs = 2000;
+    this.onTick(); // what changed while the stream was being set up
     const reader = resp.body.pipeThrough(new TextDecoderStream()).getReader();
     let buf = "";
     try {
@@ -69,15 +102,26 @@ export class Live {
         const { value, done } = await reader.read();
         if (done) break;
         buf += value;
-        // an event ends with a blank line; a data line in it means a change
+        // an event ends with a blank line
+        const records = [];
+        let unknown = false;
         let end;
-        let changed = false;
         while ((end = buf.search(/\r?\n\r?\n/)) >= 0) {
           const block = buf.slice(0, end);
           buf = buf.slice(end).replace(/^\r?\n\r?\n/, "");
-          if (/^data:/m.test(block)) changed = true;
+          const ev = parseEvent(block);
+          if (ev.event === "change" && ev.data) {
+            try {
+              records.push(JSON.parse(ev.data).change);
+            } catch {
+              unknown = true;
+            }
+          } else if (ev.data) {
+            unknown = true; // resync_required, or an event this page does not know
+          }
         }
-        if (changed) this.onTick();
+        if (records.length) this.onChanges(records);
+        if (unknown) this.onTick();
       }
     } catch {
       // the stream broke; fall back below
@@ -87,11 +131,26 @@ export class Live {
 
   _retry(abort) {
     if (abort.signal.aborted && this.abort !== abort) return; // replaced by restart()
-    this._poll(POLL_MS, "polling");
+    this._poll("polling");
     const ms = this.retryMs;
     this.retryMs = Math.min(this.retryMs * 2, RETRY_MAX_MS);
     setTimeout(() => {
       if (this.abort === abort) this._stream();
     }, ms);
   }
+}
+
+// One server-sent event's fields: { event, data } (data lines joined by newlines).
+export function parseEvent(block) {
+  let event = "message";
+  const data = [];
+  for (const line of block.split(/\r?\n/)) {
+    if (line.startsWith(":")) continue;
+    const i = line.indexOf(":");
+    const field = i < 0 ? line : line.slice(0, i);
+    const value = i < 0 ? "" : line.slice(i + 1).replace(/^ /, "");
+    if (field === "event") event = value;
+    else if (field === "data") data.push(value);
+  }
+  return { event, data: data.length ? data.join("\n") : null };
 }

@@ -1,14 +1,16 @@
 // /ui: wires the model, the tree panel, the 3D view and the live updates together.
 
-import { ApiError, getJSON, getToken, setToken } from "./api.js";
-import { Live } from "./live.js";
-import { Model } from "./model.js";
+import { ApiError, getJSON, getJSONIfChanged, getToken, setToken } from "./api.js";
+import { Live, POLL_MS } from "./live.js";
+import { edgeKey, Model } from "./model.js";
 import { FrameView } from "./scene.js";
 import { showDetails, TreePanel } from "./tree.js";
 
 const FIXED_KEY = "framegraph.fixed";
 const CONSISTENCY_MS = 500;
-const MIN_REFRESH_MS = 30; // a fast change stream is read at most ~30 times a second
+const MIN_REFRESH_MS = 30; // the graph is read at most ~30 times a second
+const FULL_MS = 1000; // an unconditional read of the edges at least this often
+const META_MS = 250; // under a stream: the edges' samples, rates and ages this often
 
 const $ = (id) => document.getElementById(id);
 const model = new Model();
@@ -24,6 +26,11 @@ let needFit = true;
 let needsToken = false; // a 401: wait for the token instead of asking 10 times a second
 let lastStart = 0;
 let timer = null;
+let edgesEtag = null;
+let lastFull = 0;
+let loopsBusy = false;
+let metaTimer = null;
+const moved = new Map(); // edgeKey -> { rec, at }: moved from the stream at `at`
 
 const view = new FrameView($("view"), { onPick: (name) => select(name) });
 const tree = new TreePanel($("tree"), $("filter"), { onSelect: (name) => select(name) });
@@ -42,8 +49,10 @@ function fillFixed() {
   if (fixed) fixedSelect.value = fixed;
 }
 
-// Read the graph once: edges every time, frames when the edge set changed, loop
-// residuals at most every CONSISTENCY_MS. Calls that arrive meanwhile coalesce.
+// Read the graph once: edges every time (a conditional read: a 304 when nothing changed,
+// but an answer at least every FULL_MS, for ages and staleness), frames when the edge
+// set changed, loop residuals at most every CONSISTENCY_MS (not waited for: the triads
+// move without them). Calls that arrive meanwhile coalesce.
 async function refresh({ force = false } = {}) {
   if (needsToken && !force) return;
   if (busy) {
@@ -55,39 +64,34 @@ async function refresh({ force = false } = {}) {
     if (!timer) timer = setTimeout(() => { timer = null; refresh(); }, wait);
     return;
   }
-  lastStart = performance.now();
+  const started = performance.now();
+  lastStart = started;
   busy = true;
   try {
-    const now = performance.now();
-    const loopsDue = now - lastConsistency > CONSISTENCY_MS;
-    if (loopsDue) lastConsistency = now;
-    // the edges and (when due) the loops in parallel; frames only when the edges changed
-    const [edgesBody, loopsBody] = await Promise.all([
-      getJSON("/transforms"), loopsDue ? getJSON("/consistency") : null]);
-    const edges = edgesBody.transforms;
+    const conditional = !force && model.frames.length && started - lastFull < FULL_MS;
+    const got = await getJSONIfChanged("/transforms", null, conditional ? edgesEtag : null);
+    if (got.notModified) {
+      needsToken = false;
+      if (started - lastConsistency > CONSISTENCY_MS && model.redundant.length) readLoops();
+      return;
+    }
+    edgesEtag = got.etag;
+    lastFull = started;
+    const edges = got.body.transforms;
     const edgeSet = JSON.stringify(edges.map((e) => [e.parent, e.child]));
-    if (edgeSet !== framesTopology || !model.frames.length) {
-      const [framesBody, newLoops] = await Promise.all([
-        getJSON("/frames"), loopsDue ? null : getJSON("/consistency")]);
-      model.setFrames(framesBody.frames);
-      if (newLoops) model.setLoops(newLoops.loops);
+    const topologyChanged = edgeSet !== framesTopology || !model.frames.length;
+    if (topologyChanged) {
+      model.setFrames((await getJSON("/frames")).frames);
       framesTopology = edgeSet;
     }
-    if (loopsBody) model.setLoops(loopsBody.loops);
     model.setEdges(edges);
-    fillFixed();
-    tree.update(model);
-    if (fixed) {
-      view.update(model, fixed);
-      if (needFit) {
-        needFit = false;
-        if (view.fit()) view.update(model, fixed);
-        view.fit();
-      }
+    // a record from the stream that arrived after this read started may be newer
+    for (const [key, { rec, at }] of moved) {
+      if (at < started) moved.delete(key);
+      else model.applySetEdge(rec);
     }
-    if (selected) details(); // its lookup does not hold up the next refresh
-    const away = model.frames.filter((f) => f.kind !== "image" && !view.positions.has(f.name));
-    setStatus(away.length ? `not connected to ${fixed}: ${away.map((f) => f.name).join(", ")}` : "");
+    if (topologyChanged || started - lastConsistency > CONSISTENCY_MS) readLoops();
+    show();
     needsToken = false;
     document.body.dataset.ready = "1";
   } catch (err) {
@@ -106,6 +110,60 @@ async function refresh({ force = false } = {}) {
       refresh();
     }
   }
+}
+
+// The loop residuals (GET /consistency), one read at a time; the view follows when they come.
+function readLoops() {
+  if (loopsBusy) return;
+  loopsBusy = true;
+  lastConsistency = performance.now();
+  getJSON("/consistency").then((body) => {
+    model.setLoops(body.loops);
+    show();
+  }).catch(() => {}).finally(() => { loopsBusy = false; });
+}
+
+// Show the model: the fixed-frame list, the tree, the 3D view, the selected frame.
+function show({ treeToo = true } = {}) {
+  if (!model.frames.length) return;
+  fillFixed();
+  if (treeToo) tree.update(model);
+  if (fixed) {
+    view.update(model, fixed);
+    if (needFit) {
+      needFit = false;
+      if (view.fit()) view.update(model, fixed);
+      view.fit();
+    }
+  }
+  if (selected) details(); // its lookup does not hold up the next refresh
+  const away = model.frames.filter((f) => f.kind !== "image" && !view.positions.has(f.name));
+  setStatus(away.length ? `not connected to ${fixed}: ${away.map((f) => f.name).join(", ")}` : "");
+}
+
+// Change records from the stream: a known edge moves at once (no read); anything else
+// (a new edge or frame, a removal, a robot) reads the graph. The edges' other fields
+// (samples, rate, age) follow in a read at most every META_MS.
+function applyChanges(records) {
+  if (!model.frames.length || needsToken) return refresh();
+  const at = performance.now();
+  let full = false;
+  let any = false;
+  for (const rec of records) {
+    if (rec && rec.type === "SetEdge" && model.applySetEdge(rec)) {
+      moved.set(edgeKey(rec), { rec, at });
+      any = true;
+    } else {
+      full = true;
+    }
+  }
+  if (any && !full) show({ treeToo: false });
+  if (full) {
+    refresh();
+  } else if (!metaTimer) {
+    metaTimer = setTimeout(() => { metaTimer = null; refresh(); }, META_MS);
+  }
+  return null;
 }
 
 let detailsBusy = false;
@@ -160,10 +218,17 @@ $("fit").addEventListener("click", () => {
   refresh();
 });
 
-const live = new Live(() => refresh(), (mode) => {
-  const badge = $("live");
-  badge.textContent = mode === "stream" ? "live: stream" : "live: polling 10 Hz";
-  badge.className = `badge ${mode}`;
+// ?live=polling: no stream (as behind a proxy that buffers server-sent events)
+const streamAllowed = new URLSearchParams(location.search).get("live") !== "polling";
+const live = new Live({
+  onTick: () => refresh(),
+  onChanges: (records) => applyChanges(records),
+  onMode: (mode) => {
+    const badge = $("live");
+    badge.textContent = mode === "stream" ? "live: stream" : `live: polling every ${POLL_MS} ms`;
+    badge.className = `badge ${mode}`;
+  },
+  streamAllowed,
 });
 
 $("token").value = getToken();
@@ -185,6 +250,8 @@ window.framegraphView = {
   screenPosition: (name) => view.screenPosition(name),
   frames: () => [...view.positions.keys()],
   version: () => view.version,
+  draws: () => view.draws,
+  mode: () => live.mode,
   fixed: () => fixed,
   select,
 };

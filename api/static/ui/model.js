@@ -90,6 +90,7 @@ export class Model {
     this.redundant = [];         // redundant edges, each with .residual
     this.images = new Map();     // image frame -> its projection edge (image -> camera)
     this.topology = "";
+    this.byKey = new Map();      // edgeKey -> edge
   }
 
   setFrames(frames) {
@@ -108,6 +109,7 @@ export class Model {
       spatialParents.set(f.name, (f.parents || []).filter((p) => this.kinds.get(p) !== "image").sort());
     }
     this.edges = edges.map((e) => ({ ...e, role: edgeRole(e, this.kinds, spatialParents), rate: edgeRate(e) }));
+    this.byKey = new Map(this.edges.map((e) => [edgeKey(e), e]));
     this.treeParent = new Map();
     this.children = new Map();
     this.redundant = [];
@@ -134,6 +136,23 @@ export class Model {
       this.frames.map((f) => [f.name, f.kind]),
       this.edges.map((e) => [e.parent, e.child, e.role, e.kind]),
     ]);
+  }
+
+  // Move an edge the page knows from a change record (SetEdge of the change stream):
+  // true when its matrix is now the record's; false when the record needs a full read
+  // (a new edge, another kind) or is older than the edge's newest sample (ignored).
+  applySetEdge(rec) {
+    const e = this.byKey.get(edgeKey(rec));
+    if (!e || !Array.isArray(rec.matrix) || (e.kind && rec.kind !== e.kind)) return false;
+    const ns = rec.stamp_ns;
+    if (ns != null && e.last_stamp_ns != null && ns < e.last_stamp_ns) return true; // older
+    e.matrix = rec.matrix;
+    e.kind = rec.kind;
+    if (ns != null) {
+      e.last_stamp_ns = ns;
+      e.last_stamp = ns / 1e9;
+    }
+    return true;
   }
 
   _residuals() {

@@ -79,14 +79,28 @@ export class FrameView {
     this.raycaster = new THREE.Raycaster();
     this.renderer.domElement.addEventListener("click", (ev) => this._click(ev));
     new ResizeObserver(() => this._resize()).observe(container);
+    this.dirty = true; // draw at the next animation frame
+    this.draws = 0;
     this._resize();
+    // Draw on demand: an animation frame draws only when the scene changed or the camera
+    // moves (orbit, zoom, damping). A software-GL canvas drawn 60 times a second would
+    // keep a core busy and delay the page's own work (a change arriving, its fetch).
     const loop = () => {
-      this.controls.update();
-      this.renderer.render(this.scene, this.camera);
-      this.labels.render(this.scene, this.camera);
+      const moved = this.controls.update();
+      if (moved || this.dirty) {
+        this.dirty = false;
+        this.renderer.render(this.scene, this.camera);
+        this.labels.render(this.scene, this.camera);
+        this.draws += 1;
+      }
       requestAnimationFrame(loop);
     };
     requestAnimationFrame(loop);
+  }
+
+  // Ask for a drawing at the next animation frame.
+  redraw() {
+    this.dirty = true;
   }
 
   _resize() {
@@ -96,6 +110,7 @@ export class FrameView {
     this.labels.setSize(w, h);
     this.camera.aspect = w / h;
     this.camera.updateProjectionMatrix();
+    this.dirty = true;
   }
 
   _triad(length, opacity = 1) {
@@ -287,6 +302,7 @@ export class FrameView {
     }
     this._sweep();
     this.version += 1;
+    this.dirty = true;
   }
 
   select(name) {
@@ -294,6 +310,7 @@ export class FrameView {
     for (const [n, f] of this.frames) {
       f.sphere.material.color.set(n === name ? 0xffd24a : f.stale ? 0xf0a040 : 0xf0f0f0);
     }
+    this.dirty = true;
   }
 
   // Look at every frame; triads are sized to the scene once here (not on updates, so
@@ -311,6 +328,7 @@ export class FrameView {
       for (const name of [...this.frames.keys()]) this._dropFrame(name);
       this.seen = new Set();
       this._sweep();
+      this.dirty = true;
       return true; // the caller updates again to rebuild the triads at the new size
     }
     this.controls.target.copy(sphere.center);
@@ -321,6 +339,7 @@ export class FrameView {
     this.camera.updateProjectionMatrix();
     this.controls.update();
     this.grid.scale.setScalar(Math.max(1, Math.ceil(r)) / 5 * 2);
+    this.dirty = true;
     return false;
   }
 
