@@ -75,16 +75,19 @@ def one_round(browser, url: str, c: httpx.Client, mode: str, moves: int,
     page.wait_for_function(f"() => window.framegraphView.mode() === '{mode}'", timeout=10_000)
     page.wait_for_timeout(1000)
     badge = page.inner_text("#live")
+    # the robot's y now (whatever the last round left): each move puts it elsewhere
+    y = c.get("/transforms", params={"parent": "world", "child": "robot"}).json()["matrix"][1][3]
     before, t_start = transforms_reads(c), time.time()
     out = []
-    for i in range(moves):
+    for _ in range(moves):
         page.evaluate("() => { window.__fgArmed = false; window.__fgSeen = null;"
                       f" ({WATCH})().then((t) => {{ window.__fgSeen = t; }}); }}")
         page.wait_for_function("() => window.__fgArmed")
         page.wait_for_timeout(rng.uniform(0, 100))  # any phase of the poll
+        y = 0.3 if y == 0.0 else 0.0
         t0 = time.time()
         c.put("/transforms", json={"parent": "world", "child": "robot",
-                                   "translation": [1.0, 0.3 if i % 2 == 0 else 0.0, 0.0],
+                                   "translation": [1.0, y, 0.0],
                                    "rotation": {"quaternion": Q}}).raise_for_status()
         page.wait_for_function("() => window.__fgSeen !== null", timeout=10_000)
         out.append(page.evaluate("() => window.__fgSeen") - t0)

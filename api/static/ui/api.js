@@ -2,6 +2,7 @@
 // (kept in sessionStorage: typed once per browser tab session, never sent elsewhere).
 
 const TOKEN_KEY = "framegraph.token";
+const READ_TIMEOUT_MS = 15000;
 const BASE = new URL("./", document.baseURI); // the service's root (the page is BASE/ui)
 
 export class ApiError extends Error {
@@ -43,7 +44,9 @@ export async function getJSON(path, params, { signal } = {}) {
 export async function getJSONIfChanged(path, params, etag, { signal } = {}) {
   const h = headers();
   if (etag) h["If-None-Match"] = etag;
-  const resp = await fetch(url(path, params), { headers: h, signal, cache: "no-store" });
+  // a read the service never answers must not stop the page's polling for good
+  const sig = signal || AbortSignal.timeout(READ_TIMEOUT_MS);
+  const resp = await fetch(url(path, params), { headers: h, signal: sig, cache: "no-store" });
   if (resp.status === 304) return { notModified: true, body: null, etag };
   let body = null;
   try {

@@ -7,9 +7,9 @@
 // cannot read calls onTick() (the page reads the graph). Under a stream, onTick() also
 // runs once a second as a safety net (ages, staleness).
 //
-// Without a stream (or with ?live=polling in the page's address) onTick() runs POLL_MS
-// after the previous read finished (never two at once; after as long as the read took
-// when that was longer; once a second in a hidden tab): the page's reads are conditional
+// Without a stream (or with ?live=polling in the page's address) onTick() runs every
+// POLL_MS, never two at once (a read slower than POLL_MS is followed by as long a
+// pause; a hidden tab reads once a second): the page's reads are conditional
 // (If-None-Match), so a poll that finds nothing changed costs the service a 304 and no
 // body.
 
@@ -46,8 +46,8 @@ export class Live {
     this.start();
   }
 
-  // One chain of reads: the next starts pollMs after the previous finished; pollMs grows
-  // with a slow answer so that a loaded service is not asked faster than it answers.
+  // One chain of reads, the next pollMs after the previous finished: a loaded service is
+  // not asked faster than it answers.
   _poll(mode) {
     clearTimeout(this.timer);
     const gen = ++this.generation;
@@ -63,9 +63,10 @@ export class Live {
       }
       if (gen !== this.generation) return;
       const took = performance.now() - t0;
-      // a hidden tab reads seldom; a slow answer waits as long again (half the time idle)
+      // reads start `every` ms apart; a slow answer waits as long again (half the time
+      // idle); a hidden tab reads once a second
       const base = document.hidden ? POLL_MAX_MS : every;
-      this.pollMs = Math.min(POLL_MAX_MS, Math.max(base, took));
+      this.pollMs = Math.min(POLL_MAX_MS, Math.max(base - took, took));
       this.timer = setTimeout(tick, this.pollMs);
     };
     this.timer = setTimeout(tick, mode === "stream" ? SAFETY_MS : 0);
