@@ -6,6 +6,7 @@ is missing outside CI (``CI`` unset); in CI they must be there.
 
 from __future__ import annotations
 
+import colorsys
 import re
 from urllib.parse import urlsplit
 
@@ -25,6 +26,7 @@ from tests.ui_helpers import (
     move_robot,
     next_frames,
     put,
+    redundant_matrix,
     saved_on_failure,
     screen_position,
     window,
@@ -162,6 +164,68 @@ def test_redundant_edge_shows_its_residual(ui, server, request):
         assert "redundant" in text
         label = page.locator(".label3d.residual[data-edge='table->camera']")
         assert label.count() == 1 and "residual 0.04" in label.inner_text()
+
+
+def hide_labels(page) -> None:
+    """Hide the 3D view's name labels (DOM drawn over the canvas) for a check of its pixels."""
+    page.evaluate("() => document.querySelectorAll('#view > div')"
+                  ".forEach((d) => { d.style.visibility = 'hidden'; })")
+
+
+def test_redundant_edge_is_coloured_by_its_residual(ui, request):
+    """The dashed line from table to where its calibration puts the camera: 4 cm of the
+    5 cm that make it full red is orange, not the grey of "no residual"."""
+    page = ui.page
+    with saved_on_failure(page, request.node.name, ui):
+        page.wait_for_selector(".label3d.residual[data-edge='table->camera']",
+                               timeout=TIMEOUT_MS)
+        m = np.array(redundant_matrix(0.04))
+        ghost = [1.0 + m[0, 3], m[1, 3], m[2, 3]]  # T_world_table is a shift by x = 1
+        hide_labels(page)
+        next_frames(page)
+        img = canvas_pixels(page)
+        a = np.array(screen_position(page, "table"), dtype=float)
+        g = page.evaluate("(p) => window.framegraphView.project(p)", ghost)
+        b = np.array([g["x"], g["y"]])
+        pixels = []
+        for f in np.linspace(0.3, 0.85, 23):  # away from the table's triad
+            x, y = a + f * (b - a)
+            win = window(img, (round(x), round(y)), r=2).reshape(-1, 3)
+            # coloured pixels only (the grid and the tree lines are grey)
+            pixels += [p for p in win if p.max() - p.min() > 40]
+        assert len(pixels) > 5, "no coloured line between the table and the ghost triad"
+        hue = colorsys.rgb_to_hsv(*(np.median(pixels, axis=0) / 255))[0] * 360
+        # the scale runs from green (120 deg, agreeing) to red (0 deg, 5 cm off): 4 cm is
+        # about 24 deg
+        assert 10 < hue < 40, (hue, np.median(pixels, axis=0))
+
+
+def test_image_frame_is_drawn_as_a_camera_frustum(ui, request):
+    page = ui.page
+    with saved_on_failure(page, request.node.name, ui):
+        assert page.locator(".label3d.image").all_inner_texts() == ["image"]
+        hide_labels(page)
+        next_frames(page)
+        img = canvas_pixels(page)
+        x, y = screen_position(page, "camera")
+        near = img[max(0, y - 120):y + 120, max(0, x - 120):x + 120].reshape(-1, 3)
+        purple = (np.abs(near - np.array([0xC8, 0xA0, 0xF0])).max(axis=-1) < 40).sum()
+        assert purple > 30, f"{purple} pixels of the frustum's colour near the camera"
+
+
+def test_a_dynamic_edge_shows_its_rate_and_buffer(ui, writer, request):
+    page = ui.page
+    with saved_on_failure(page, request.node.name, ui):
+        for i in range(5):  # 10 Hz in the stamps
+            put(writer, "world", "drone", translation=[0.5, -0.5, 0.5 + 0.01 * i],
+                rotation={"quaternion": IDENTITY_Q}, stamp=100.0 + 0.1 * i)
+        info = "#tree li[data-frame='drone'] .edge-info"
+        page.wait_for_function("(s) => { const e = document.querySelector(s);"
+                               " return e && e.textContent.includes('buffer 5'); }", arg=info,
+                               timeout=TIMEOUT_MS)
+        text = page.locator(info).first.inner_text()
+        assert "rigid · tree · dynamic · 10 Hz · age" in text, text
+        assert writer.delete("/frames/drone").status_code == 204
 
 
 def test_click_a_frame_shows_its_pose_and_edges(ui, request):

@@ -248,6 +248,7 @@ $("token-clear").addEventListener("click", () => {
 // for tests and the curious: the canvas position of a frame, what the view shows
 window.framegraphView = {
   screenPosition: (name) => view.screenPosition(name),
+  project: (xyz) => view.project(xyz),
   frames: () => [...view.positions.keys()],
   version: () => view.version,
   draws: () => view.draws,

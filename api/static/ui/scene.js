@@ -346,7 +346,11 @@ export class FrameView {
   // Canvas pixel (CSS pixels from the canvas' top left) of a frame's origin, or null.
   screenPosition(name) {
     const p = this.positions.get(name);
-    if (!p) return null;
+    return p ? this.project(p) : null;
+  }
+
+  // Canvas pixel of a point [x, y, z] in the fixed frame.
+  project(p) {
     this.camera.updateMatrixWorld();
     const v = new THREE.Vector3(...p).project(this.camera);
     const w = this.renderer.domElement.clientWidth;
