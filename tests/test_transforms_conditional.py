@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import threading
+import time
+
 import httpx
 import pytest
 
@@ -74,3 +77,47 @@ def test_a_conditional_read_still_needs_the_token(server, c):
     r = httpx.get(f"{server}/transforms", headers={"If-None-Match": etag,
                                                    "Authorization": f"Bearer {READ}"})
     assert r.status_code == 304
+
+
+def test_a_held_read_answers_when_a_write_lands(c):
+    """``wait`` with the current ETag: a long poll, answered by the next write (not the
+    deadline, which would be a 304)."""
+    put(c, "robot", 1.0)
+    etag = c.get("/transforms").headers["ETag"]
+    answer: list[httpx.Response] = []
+
+    def read() -> None:
+        answer.append(c.get("/transforms", params={"wait": 25},
+                            headers={"If-None-Match": etag}, timeout=60))
+
+    reader = threading.Thread(target=read)
+    reader.start()
+    # the write must land while the read is held: wait until the service counts it
+    for _ in range(400):
+        if 'kind="transforms_wait"} 1.0' in c.get("/metrics").text:
+            break
+        time.sleep(0.05)
+    else:
+        pytest.fail("the read was never held (framegraph_subscriptions{kind=transforms_wait})")
+    put(c, "robot", 3.0)
+    reader.join(60)
+    (r,) = answer
+    assert r.status_code == 200, r.text
+    assert r.headers["ETag"] != etag
+    robot = next(e for e in r.json()["transforms"] if e["child"] == "robot")
+    assert robot["matrix"][0][3] == 3.0
+
+
+def test_a_held_read_without_a_write_is_a_304(c):
+    etag = c.get("/transforms").headers["ETag"]
+    r = c.get("/transforms", params={"wait": 0.2}, headers={"If-None-Match": etag})
+    assert r.status_code == 304 and r.content == b""
+    # without a matching tag, wait does not hold the answer
+    assert c.get("/transforms", params={"wait": 25}).status_code == 200
+
+
+@pytest.mark.parametrize("wait, says", [(-1, "wait"), (3600, "max_wait"), ("soon", "wait")])
+def test_a_bad_wait_is_refused_by_name(c, wait, says):
+    r = c.get("/transforms", params={"wait": wait})
+    assert r.status_code == 422, r.text
+    assert says in r.text

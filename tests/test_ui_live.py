@@ -104,8 +104,8 @@ def test_an_idle_page_does_not_redraw_every_frame(ui, request):
 
 
 def test_polling_without_a_stream_uses_conditional_reads(browser, server, writer, request):
-    """With GET /events broken (a proxy buffering it), the page polls: moves still show, and
-    a poll that finds nothing changed is a 304."""
+    """With GET /events broken (a proxy buffering it), the page polls: moves still show, the
+    reads are long polls with If-None-Match, and one that finds nothing changed is a 304."""
     with opened(browser, server, request.node.name, refuse="**/events?*") as rec:
         page = rec.page
         with saved_on_failure(page, request.node.name, rec):
@@ -120,7 +120,9 @@ def test_polling_without_a_stream_uses_conditional_reads(browser, server, writer
                 page.wait_for_timeout(100)
             assert 304 in codes and 200 in codes, codes
             reads = paths(rec, "/transforms")
-            assert any("if-none-match" in h for _u, h in reads), reads[-3:]
+            # conditional long polls: the service holds them until a write lands
+            held = [u for u, h in reads if "if-none-match" in h and "wait=" in u]
+            assert held, reads[-3:]
             move_robot(writer, 0.0, stamp=15.0)
 
 

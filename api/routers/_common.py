@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import json
 
 import numpy as np
@@ -12,8 +13,8 @@ from framegraph.errors import InvalidInputError, LimitExceededError
 
 from ..schemas import ErrorOut
 
-__all__ = ["json_response", "version_etag", "not_modified", "rows", "finite", "rows_nullable",
-           "check_batch", "ERRORS", "stamp_value", "split_path"]
+__all__ = ["json_response", "version_etag", "not_modified", "version_after", "rows", "finite",
+           "rows_nullable", "check_batch", "ERRORS", "stamp_value", "split_path"]
 
 
 def stamp_value(value):
@@ -56,6 +57,31 @@ def not_modified(request: Request, etag: str) -> Response | None:
         if tag == "*" or tag.removeprefix("W/") == want:
             return Response(status_code=304, headers={"ETag": etag, "Cache-Control": "no-cache"})
     return None
+
+
+async def version_after(request: Request, graph, etag: str, wait: float) -> str:
+    """The graph's ETag once it differs from ``etag``, or after ``wait`` seconds.
+
+    Waits on an asyncio event set from the graph's change listener (no worker thread held):
+    a conditional read with ``wait`` is a long poll that answers as soon as a write lands.
+    """
+    loop = asyncio.get_running_loop()
+    changed = asyncio.Event()
+    unsubscribe = graph.subscribe(lambda _v: loop.call_soon_threadsafe(changed.set))
+    deadline = loop.time() + wait
+    try:
+        while (now := version_etag(request, graph)) == etag:
+            remaining = deadline - loop.time()
+            if remaining <= 0:
+                break
+            changed.clear()
+            try:
+                await asyncio.wait_for(changed.wait(), remaining)
+            except TimeoutError:
+                break
+        return version_etag(request, graph) if now == etag else now
+    finally:
+        unsubscribe()
 
 
 def finite(arr: np.ndarray, field: str = "result") -> np.ndarray:

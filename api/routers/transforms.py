@@ -11,10 +11,11 @@ from framegraph.wire import edge_to_wire
 
 from ..bodies import batch_items, put_items
 from ..deps import AppSettings, Graph, require_read, require_write
-from ..metrics import note_write
+from ..metrics import note_write, subscription
 from ..schemas import NAME_Q, BatchOut, EdgeOut, EdgesOut, TransformBatch, TransformIn
-from ._common import ERRORS, json_response, not_modified, version_etag
+from ._common import ERRORS, json_response, not_modified, version_after, version_etag
 from ._pages import CURSOR_PATTERN, MAX_LIMIT, edges_page
+from .lookup import _check_wait
 
 router = APIRouter(tags=["transforms"], responses=ERRORS)
 
@@ -79,10 +80,18 @@ async def get_transforms(graph: Graph, request: Request, parent: str = Query(Non
                          limit: int = Query(None, ge=1, le=MAX_LIMIT,
                                             description="Most edges in this page."),
                          cursor: str = Query(None, max_length=4096, pattern=CURSOR_PATTERN,
-                                             description="next_cursor of the previous page.")):
+                                             description="next_cursor of the previous page."),
+                         wait: float = Query(0.0, ge=0, description=(
+                             "With If-None-Match naming the current ETag: seconds to hold "
+                             "the 304 while no write lands (a long poll; at most the "
+                             "max_wait setting)"))):
+    wait = _check_wait(wait, request.app.state.settings)
     if parent is None and child is None:
         whole = limit is None and cursor is None
         etag = version_etag(request, graph) if whole else None
+        if whole and wait and not_modified(request, etag):
+            with subscription(request.app, "transforms_wait"):
+                etag = await version_after(request, graph, etag, wait)
         if whole and (unchanged := not_modified(request, etag)):
             return unchanged
         body = await run_in_threadpool(edges_page, graph, limit, cursor)

@@ -7,11 +7,13 @@
 // cannot read calls onTick() (the page reads the graph). Under a stream, onTick() also
 // runs once a second as a safety net (ages, staleness).
 //
-// Without a stream (or with ?live=polling in the page's address) onTick() runs every
-// POLL_MS, never two at once (a read slower than POLL_MS is followed by as long a
-// pause; a hidden tab reads once a second): the page's reads are conditional
-// (If-None-Match), so a poll that finds nothing changed costs the service a 304 and no
-// body.
+// Without a stream (or with ?live=polling in the page's address) onTick(true) runs in
+// one chain, never two at once: the page's reads are conditional (If-None-Match) long
+// polls that the service holds until a write lands (then answers) or for a second (then
+// a 304 and no body); the next follows POLL_MS after. A read that was not held (an
+// unconditional one, or a service that does not hold) is followed by the next POLL_MS
+// after it started, or by as long a pause as it took when that was longer; a hidden tab
+// reads once a second.
 
 import { headers, url } from "./api.js";
 
@@ -56,17 +58,20 @@ export class Live {
     const tick = async () => {
       if (gen !== this.generation) return;
       const t0 = performance.now();
+      let res = null;
       try {
-        await this.onTick();
+        res = await this.onTick(mode === "polling");
       } catch {
         // the page shows its own errors
       }
       if (gen !== this.generation) return;
       const took = performance.now() - t0;
       // reads start `every` ms apart; a slow answer waits as long again (half the time
-      // idle); a hidden tab reads once a second
+      // idle); a read the service held (a long poll) is followed by the next at once; a
+      // hidden tab reads once a second
       const base = document.hidden ? POLL_MAX_MS : every;
-      this.pollMs = Math.min(POLL_MAX_MS, Math.max(base - took, took));
+      this.pollMs = res === "held" && !document.hidden ? every
+        : Math.min(POLL_MAX_MS, Math.max(base - took, took));
       this.timer = setTimeout(tick, this.pollMs);
     };
     this.timer = setTimeout(tick, mode === "stream" ? SAFETY_MS : 0);

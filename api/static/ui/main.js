@@ -1,7 +1,7 @@
 // /ui: wires the model, the tree panel, the 3D view and the live updates together.
 
 import { ApiError, getJSON, getJSONIfChanged, getToken, setToken } from "./api.js";
-import { Live, POLL_MS } from "./live.js";
+import { Live } from "./live.js";
 import { edgeKey, Model } from "./model.js";
 import { FrameView } from "./scene.js";
 import { showDetails, TreePanel } from "./tree.js";
@@ -11,6 +11,7 @@ const CONSISTENCY_MS = 500;
 const MIN_REFRESH_MS = 30; // the graph is read at most ~30 times a second
 const FULL_MS = 1000; // an unconditional read of the edges at least this often
 const META_MS = 250; // under a stream: the edges' samples, rates and ages this often
+const LONG_POLL_S = 1; // polling: how long the service may hold a read while nothing changes
 
 const $ = (id) => document.getElementById(id);
 const model = new Model();
@@ -50,10 +51,11 @@ function fillFixed() {
 }
 
 // Read the graph once: edges every time (a conditional read: a 304 when nothing changed,
-// but an answer at least every FULL_MS, for ages and staleness), frames when the edge
-// set changed, loop residuals at most every CONSISTENCY_MS (not waited for: the triads
-// move without them). Calls that arrive meanwhile coalesce.
-async function refresh({ force = false } = {}) {
+// but an answer at least every FULL_MS, for ages and staleness; with longPoll the service
+// holds it up to LONG_POLL_S until a write lands, and the answer is "held"), frames when
+// the edge set changed, loop residuals at most every CONSISTENCY_MS (not waited for: the
+// triads move without them). Calls that arrive meanwhile coalesce.
+async function refresh({ force = false, longPoll = false } = {}) {
   if (needsToken && !force) return;
   if (busy) {
     again = true;
@@ -67,9 +69,14 @@ async function refresh({ force = false } = {}) {
   const started = performance.now();
   lastStart = started;
   busy = true;
+  let result = null;
   try {
-    const conditional = !force && model.frames.length && started - lastFull < FULL_MS;
-    const got = await getJSONIfChanged("/transforms", null, conditional ? edgesEtag : null);
+    const conditional = !force && model.frames.length && edgesEtag && started - lastFull < FULL_MS;
+    // polling: the service holds a conditional read until a write lands (a long poll)
+    const held = conditional && longPoll;
+    const got = await getJSONIfChanged("/transforms", held ? { wait: LONG_POLL_S } : null,
+      conditional ? edgesEtag : null);
+    if (held) result = "held";
     if (got.notModified) {
       needsToken = false;
       if (started - lastConsistency > CONSISTENCY_MS && model.redundant.length) readLoops();
@@ -110,6 +117,7 @@ async function refresh({ force = false } = {}) {
       refresh();
     }
   }
+  return result;
 }
 
 // The loop residuals (GET /consistency), one read at a time; the view follows when they come.
@@ -211,6 +219,7 @@ fixedSelect.addEventListener("change", () => {
   fixed = fixedSelect.value;
   sessionStorage.setItem(FIXED_KEY, fixed);
   needFit = true;
+  show(); // from the data at hand: a read may be held by the service for a while
   refresh();
 });
 $("fit").addEventListener("click", () => {
@@ -221,11 +230,11 @@ $("fit").addEventListener("click", () => {
 // ?live=polling: no stream (as behind a proxy that buffers server-sent events)
 const streamAllowed = new URLSearchParams(location.search).get("live") !== "polling";
 const live = new Live({
-  onTick: () => refresh(),
+  onTick: (longPoll) => refresh({ longPoll }),
   onChanges: (records) => applyChanges(records),
   onMode: (mode) => {
     const badge = $("live");
-    badge.textContent = mode === "stream" ? "live: stream" : `live: polling every ${POLL_MS} ms`;
+    badge.textContent = mode === "stream" ? "live: stream" : "live: polling";
     badge.className = `badge ${mode}`;
   },
   streamAllowed,
