@@ -10,10 +10,10 @@
 // Without a stream (or with ?live=polling in the page's address) onTick(true) runs in
 // one chain, never two at once: the page's reads are conditional (If-None-Match) long
 // polls that the service holds until a write lands (then answers) or for a second (then
-// a 304 and no body); the next follows POLL_MS after. A read that was not held (an
-// unconditional one, or a service that does not hold) is followed by the next POLL_MS
-// after it started, or by as long a pause as it took when that was longer; a hidden tab
-// reads once a second.
+// a 304 and no body); the next follows POLL_MS after (also after the unconditional read
+// the page makes once a second for ages). With a service that does not tag its answers,
+// a read is followed by the next POLL_MS after it started, or by as long a pause as it
+// took when that was longer. A hidden tab reads once a second.
 
 import { headers, url } from "./api.js";
 
@@ -67,8 +67,8 @@ export class Live {
       if (gen !== this.generation) return;
       const took = performance.now() - t0;
       // reads start `every` ms apart; a slow answer waits as long again (half the time
-      // idle); a read the service held (a long poll) is followed by the next at once; a
-      // hidden tab reads once a second
+      // idle); when the service holds the page's reads (long polls) the next follows
+      // `every` ms after; a hidden tab reads once a second
       const base = document.hidden ? POLL_MAX_MS : every;
       this.pollMs = res === "held" && !document.hidden ? every
         : Math.min(POLL_MAX_MS, Math.max(base - took, took));

@@ -52,9 +52,10 @@ function fillFixed() {
 
 // Read the graph once: edges every time (a conditional read: a 304 when nothing changed,
 // but an answer at least every FULL_MS, for ages and staleness; with longPoll the service
-// holds it up to LONG_POLL_S until a write lands, and the answer is "held"), frames when
-// the edge set changed, loop residuals at most every CONSISTENCY_MS (not waited for: the
-// triads move without them). Calls that arrive meanwhile coalesce.
+// holds it up to LONG_POLL_S until a write lands, and the answer "held" says the next poll
+// will be held too), frames when the edge set changed, loop residuals at most every
+// CONSISTENCY_MS (not waited for: the triads move without them). Calls that arrive
+// meanwhile coalesce.
 async function refresh({ force = false, longPoll = false } = {}) {
   if (needsToken && !force) return;
   if (busy) {
@@ -69,38 +70,18 @@ async function refresh({ force = false, longPoll = false } = {}) {
   const started = performance.now();
   lastStart = started;
   busy = true;
-  let result = null;
   try {
     const conditional = !force && model.frames.length && edgesEtag && started - lastFull < FULL_MS;
     // polling: the service holds a conditional read until a write lands (a long poll)
     const held = conditional && longPoll;
     const got = await getJSONIfChanged("/transforms", held ? { wait: LONG_POLL_S } : null,
       conditional ? edgesEtag : null);
-    if (held) result = "held";
     if (got.notModified) {
-      needsToken = false;
       if (started - lastConsistency > CONSISTENCY_MS && model.redundant.length) readLoops();
-      return;
+    } else {
+      await takeEdges(got, started);
     }
-    edgesEtag = got.etag;
-    lastFull = started;
-    const edges = got.body.transforms;
-    const edgeSet = JSON.stringify(edges.map((e) => [e.parent, e.child]));
-    const topologyChanged = edgeSet !== framesTopology || !model.frames.length;
-    if (topologyChanged) {
-      model.setFrames((await getJSON("/frames")).frames);
-      framesTopology = edgeSet;
-    }
-    model.setEdges(edges);
-    // a record from the stream that arrived after this read started may be newer
-    for (const [key, { rec, at }] of moved) {
-      if (at < started) moved.delete(key);
-      else model.applySetEdge(rec);
-    }
-    if (topologyChanged || started - lastConsistency > CONSISTENCY_MS) readLoops();
-    show();
     needsToken = false;
-    document.body.dataset.ready = "1";
   } catch (err) {
     if (err instanceof ApiError && err.status === 401) {
       needsToken = true;
@@ -117,7 +98,30 @@ async function refresh({ force = false, longPoll = false } = {}) {
       refresh();
     }
   }
-  return result;
+  // the service tags its answers, so the next poll is a long poll it holds: go on at once
+  return longPoll && edgesEtag ? "held" : null;
+}
+
+// A GET /transforms answer (read from `started`) into the model, and on the page.
+async function takeEdges(got, started) {
+  edgesEtag = got.etag;
+  lastFull = started;
+  const edges = got.body.transforms;
+  const edgeSet = JSON.stringify(edges.map((e) => [e.parent, e.child]));
+  const topologyChanged = edgeSet !== framesTopology || !model.frames.length;
+  if (topologyChanged) {
+    model.setFrames((await getJSON("/frames")).frames);
+    framesTopology = edgeSet;
+  }
+  model.setEdges(edges);
+  // a record from the stream that arrived after this read started may be newer
+  for (const [key, { rec, at }] of moved) {
+    if (at < started) moved.delete(key);
+    else model.applySetEdge(rec);
+  }
+  if (topologyChanged || started - lastConsistency > CONSISTENCY_MS) readLoops();
+  show();
+  document.body.dataset.ready = "1";
 }
 
 // The loop residuals (GET /consistency), one read at a time; the view follows when they come.
