@@ -228,7 +228,7 @@ fixedSelect.addEventListener("change", () => {
 });
 $("fit").addEventListener("click", () => {
   needFit = true;
-  refresh();
+  show();
 });
 
 // ?live=polling: no stream (as behind a proxy that buffers server-sent events)
