@@ -12,12 +12,13 @@
 // polls that the service holds until a write lands (then answers) or for a second (then
 // a 304 and no body); the next follows POLL_MS after (also after the unconditional read
 // the page makes once a second for ages). With a service that does not tag its answers,
-// a read is followed by the next POLL_MS after it started, or by as long a pause as it
-// took when that was longer. A hidden tab reads once a second.
+// a read is followed by the next UNTAGGED_POLL_MS after it started, or by as long a pause
+// as it took when that was longer. A hidden tab reads once a second.
 
 import { headers, url } from "./api.js";
 
 export const POLL_MS = 50;
+const UNTAGGED_POLL_MS = 100; // a service without ETags: every read is a whole answer
 const POLL_MAX_MS = 1000;
 const SAFETY_MS = 1000;
 const RETRY_MAX_MS = 30000;
@@ -54,7 +55,7 @@ export class Live {
     clearTimeout(this.timer);
     const gen = ++this.generation;
     this._setMode(mode);
-    const every = mode === "stream" ? SAFETY_MS : POLL_MS;
+    const every = mode === "stream" ? SAFETY_MS : UNTAGGED_POLL_MS;
     const tick = async () => {
       if (gen !== this.generation) return;
       const t0 = performance.now();
@@ -66,11 +67,11 @@ export class Live {
       }
       if (gen !== this.generation) return;
       const took = performance.now() - t0;
-      // reads start `every` ms apart; a slow answer waits as long again (half the time
-      // idle); when the service holds the page's reads (long polls) the next follows
-      // `every` ms after; a hidden tab reads once a second
+      // when the service holds the page's reads (long polls) the next follows POLL_MS
+      // after; else reads start `every` ms apart, and a slow answer waits as long again
+      // (half the time idle); a hidden tab reads once a second
       const base = document.hidden ? POLL_MAX_MS : every;
-      this.pollMs = res === "held" && !document.hidden ? every
+      this.pollMs = res === "held" && !document.hidden ? POLL_MS
         : Math.min(POLL_MAX_MS, Math.max(base - took, took));
       this.timer = setTimeout(tick, this.pollMs);
     };
