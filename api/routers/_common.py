@@ -2,18 +2,19 @@
 
 from __future__ import annotations
 
+import asyncio
 import json
 
 import numpy as np
+from fastapi import Request
 from fastapi.responses import Response
 
 from framegraph.errors import InvalidInputError, LimitExceededError
 
 from ..schemas import ErrorOut
 
-__all__ = ["json_response", "rows", "finite", "rows_nullable", "check_batch", "ERRORS",
-           "stamp_value",
-           "split_path"]
+__all__ = ["json_response", "version_etag", "not_modified", "version_after", "rows", "finite",
+           "rows_nullable", "check_batch", "ERRORS", "stamp_value", "split_path"]
 
 
 def stamp_value(value):
@@ -33,6 +34,54 @@ def json_response(content, status_code: int = 200) -> Response:
     """A JSON response without FastAPI's per-field re-encoding (content is JSON-safe)."""
     body = json.dumps(content, allow_nan=False, separators=(",", ":"))
     return Response(body, status_code=status_code, media_type="application/json")
+
+
+def version_etag(request: Request, graph) -> str:
+    """A weak ETag naming the graph's state: this service run and its version (read it
+    before the answer is built, so that a write meanwhile only makes the tag older)."""
+    return f'W/"{request.app.state.streams.hub.epoch}-{graph.version}"'
+
+
+def not_modified(request: Request, etag: str) -> Response | None:
+    """A 304 when ``If-None-Match`` names ``etag`` (weak comparison, or ``*``), else None.
+
+    The tag covers the stored values; an answer's ``age`` and ``stale`` are as of when it
+    was built, so a client showing ages reads unconditionally now and then.
+    """
+    header = request.headers.get("if-none-match")
+    if not header:
+        return None
+    want = etag.removeprefix("W/")
+    for tag in header.split(","):
+        tag = tag.strip()
+        if tag == "*" or tag.removeprefix("W/") == want:
+            return Response(status_code=304, headers={"ETag": etag, "Cache-Control": "no-cache"})
+    return None
+
+
+async def version_after(request: Request, graph, etag: str, wait: float) -> str:
+    """The graph's ETag once it differs from ``etag``, or after ``wait`` seconds.
+
+    Waits on an asyncio event set from the graph's change listener (no worker thread held):
+    a conditional read with ``wait`` is a long poll that answers as soon as a write lands.
+    """
+    loop = asyncio.get_running_loop()
+    changed = asyncio.Event()
+    unsubscribe = graph.subscribe(lambda _v: loop.call_soon_threadsafe(changed.set))
+    deadline = loop.time() + wait
+    try:
+        while (now := version_etag(request, graph)) == etag:
+            remaining = deadline - loop.time()
+            if remaining <= 0:
+                break
+            changed.clear()
+            try:
+                await asyncio.wait_for(changed.wait(), remaining)
+            except TimeoutError:
+                break
+        return version_etag(request, graph) if now == etag else now
+    finally:
+        unsubscribe()
 
 
 def finite(arr: np.ndarray, field: str = "result") -> np.ndarray:
