@@ -201,18 +201,23 @@ class _Overlay:
         return bool(f is not None and f.children) or name in self.new_parents
 
 
-def prepare_edges(topo, items: list[Item], cache_duration_ns: int
+def prepare_edges(topo, items: list[Item], cache_duration_ns: int, *, first: int = 0
                   ) -> tuple[list[Change], list[bool], int]:
-    """The changes for ``items``: ``(changes, created per item, net new edges)``."""
+    """The changes for ``items``: ``(changes, created per item, net new edges)``.
+
+    ``first``: the items before it were validated already (earlier writes of a group
+    commit, :mod:`framegraph._group`); messages number the items from it, as the write
+    that sent them does.
+    """
     ov = _Overlay(topo)
     changes: list[Change] = []
     created: list[bool] = []
     new_edges = 0
     now = _time.time()
-    many = len(items) > 1
+    many = len(items) - first > 1
     for i, it in enumerate(items):
         P, C, T = it.parent, it.child, it.T
-        where = f"transforms[{i}] ({P} -> {C})" if many else f"edge {P} -> {C}"
+        where = f"transforms[{i - first}] ({P} -> {C})" if many else f"edge {P} -> {C}"
         pk, ck = ov.kind(P), ov.kind(C)
         proj = T._kind is _PROJ
         if proj:

@@ -30,6 +30,7 @@ from collections.abc import Callable, Iterable, Iterator
 from ._apply import add_leaf, apply, set_existing
 from ._evaluate import evaluate
 from ._graph_methods import GeometryMethods, RobotMethods
+from ._group import check_write_limits, group_for
 from ._resolver import Resolver
 from ._topology import Topology
 from ._validation import as_scalar
@@ -152,6 +153,7 @@ class FrameGraph(GeometryMethods, RobotMethods):
         self._write_lock = threading.Lock()
         self._lock = threading.Lock()
         self._version = 0
+        self._group_commit = None  # a journal with group_commit: see _group.py
         self._listeners: list[Callable[[int], None]] = []
         self._change_listeners: list[Callable[[int, list], None]] = []
 
@@ -361,7 +363,6 @@ class FrameGraph(GeometryMethods, RobotMethods):
                 "stamp_ns": stamp_ns, "ttl": ttl, "role": role}
         return self.set_transforms([item], reparent=reparent, replace=replace)[0]
 
-    @_retry_conflicts
     def set_transforms(self, items: Iterable, *, reparent: bool = False,
                        replace: bool = False) -> list[bool]:
         """Apply many edge updates atomically: all of them, or (on any error) none.
@@ -370,15 +371,19 @@ class FrameGraph(GeometryMethods, RobotMethods):
         the keys ``parent, child, transform, stamp, stamp_ns, ttl, role, reparent,
         replace``; a dict's ``reparent`` / ``replace`` (True/False) override the keywords
         for that item. Items apply in order. Returns, per item, whether its edge is new.
+        With a journal that groups commits (the Redis store), concurrent calls share
+        store transactions (:mod:`framegraph._group`); each call stays all or nothing.
         """
         parsed = parse_items(items, reparent, replace)
+        if getattr(self.journal, "group_commit", False):
+            return group_for(self).submit(parsed)
+        return self._set_parsed(parsed)
+
+    @_retry_conflicts
+    def _set_parsed(self, parsed) -> list[bool]:
         with self._write_lock:
             changes, created, new_edges = prepare_edges(self._topo, parsed, self._cache_ns)
-            if self.max_frames is not None:
-                adds = sum(1 for c in changes if c.__class__ is AddFrame)
-                self._check_limit("frames", len(self._topo.frames) + adds, self.max_frames)
-            if self.max_edges is not None:
-                self._check_limit("edges", len(self._topo.edges) + new_edges, self.max_edges)
+            check_write_limits(self, changes, new_edges)
             self._commit(changes)
         return created
 

@@ -104,6 +104,7 @@ class RedisStore:
     """
 
     applies_writes = False  # the graph applies its own writes (see attach)
+    group_commit = True  # one call carries many writes (framegraph._group)
 
     def __init__(self, url: str):
         try:
