@@ -65,13 +65,18 @@ def group_for(graph) -> GroupCommit:
 class _Write:
     """One writer's items and, once done, its outcome."""
 
-    __slots__ = ("items", "created", "error", "done")
+    __slots__ = ("items", "created", "error", "done", "event")
 
     def __init__(self, items: list[Item]):
         self.items = items
         self.created: list[bool] | None = None
         self.error: BaseException | None = None
         self.done = False
+        self.event = threading.Event()  # set when done, or when handed the lead
+
+    def finish(self, created=None, error=None) -> None:
+        self.created, self.error, self.done = created, error, True
+        self.event.set()
 
 
 class GroupCommit:
@@ -96,9 +101,9 @@ class GroupCommit:
         self.max_items = int(max_items)
         self.calls = 0
         self.writes = 0
-        self._cv = threading.Condition()
+        self._lock = threading.Lock()
         self._queue: list[_Write] = []
-        self._busy = False
+        self._busy = False  # a leader is running calls
 
     def submit(self, items: list[Item]) -> list[bool]:
         """Commit one write's parsed items atomically; per item, whether its edge is new.
@@ -107,26 +112,33 @@ class GroupCommit:
         carried it failed (then it was not acknowledged).
         """
         w = _Write(items)
-        cv = self._cv
-        with cv:
+        with self._lock:
             self._queue.append(w)
-            while True:
-                while self._busy and not w.done:
-                    cv.wait()
-                if w.done:
-                    break
-                self._busy = True  # this thread leads the next call
-                batch = self._take()
-                cv.release()
-                try:
-                    self._run(batch)
-                finally:
-                    cv.acquire()
-                    self._busy = False
-                    cv.notify_all()
+            lead = not self._busy
+            self._busy = True
+        if not lead:
+            w.event.wait()  # done, or handed the lead by the previous leader
+        if not w.done:
+            self._lead(w)
         if w.error is not None:
             raise w.error
         return w.created
+
+    def _lead(self, w: _Write) -> None:
+        """Run calls until ``w`` is done, then hand the lead to the oldest waiter (one
+        wake-up per write, no herd)."""
+        try:
+            while not w.done:
+                with self._lock:
+                    batch = self._take()
+                self._run(batch)
+        finally:
+            with self._lock:
+                nxt = self._queue[0] if self._queue else None
+                if nxt is None:
+                    self._busy = False
+            if nxt is not None:
+                nxt.event.set()
 
     def _take(self) -> list[_Write]:
         batch, count, q = [], 0, self._queue
@@ -159,21 +171,21 @@ class GroupCommit:
                 if accepted:
                     self.calls += 1
                     self.writes += len(accepted)
+                for w, error in refused:
+                    w.finish(error=error)
                 i = 0
                 for w in accepted:
-                    w.created = created[i:i + len(w.items)]
+                    w.finish(created[i:i + len(w.items)])
                     i += len(w.items)
-                    w.done = True
                 return
         except BaseException as exc:  # the store failed: no write of the call was acked
-            for w in batch:  # (those validation refused get their own error below)
+            for w, error in refused:  # (refused by validation: their own error)
+                w.finish(error=error)
+            for w in batch:
                 if not w.done:
-                    w.error, w.done = exc, True
+                    w.finish(error=exc)
             if not isinstance(exc, Exception):
                 raise
-        finally:
-            for w, error in refused:
-                w.error, w.done = error, True
 
     def _validate(self, batch: list[_Write]):
         """``(accepted writes, [(refused write, its error)], the accepted writes' changes,

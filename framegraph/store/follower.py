@@ -92,20 +92,23 @@ class Follower(threading.Thread):
     def _check_position(self) -> str | None:
         """After (re)connecting: why the graph cannot simply follow on, or None."""
         r, k = self._conn, self.store.keys
+        # the replica's position first, both parts together (local writes move it while
+        # this runs): the store's version read after it is never below it unless the
+        # store went back
+        applied, token = self.store.position()
         version, epoch = r.get(k["version"]), r.hget(k["meta"], "epoch")
         version = int(version or 0)
         epoch = (epoch or b"").decode()
-        applied = self.store.applied or 0
         if epoch != self.store.epoch:
             return "the store was wiped or replaced (a new epoch)"
         if version < applied:
             return f"the store went back to version {version} (this replica had {applied})"
-        if applied > 0 and self.store.token:
+        if applied > 0 and token:
             # the entry of the version this replica holds must be the write it applied
             # (a store that lost writes, e.g. without appendfsync always, and took new ones
             # since, reuses their versions)
             entry = r.xrange(k["stream"], f"{applied}-0", f"{applied}-0")
-            if entry and entry[0][1].get(b"w", b"").decode() != self.store.token:
+            if entry and entry[0][1].get(b"w", b"").decode() != token:
                 return f"the store's write at version {applied} is not the one this " \
                     "replica applied (it lost writes)"
         return None

@@ -278,6 +278,12 @@ class RedisStore:
             self._seen.wait_for(lambda: self._applied is None
                                 or self._applied >= self._conflict_version, timeout)
 
+    def position(self) -> tuple[int, str]:
+        """``(version, token)`` of the write the attached graph reflects, read together
+        (0 and '' before :meth:`attach`)."""
+        with self._seen:
+            return self._applied or 0, self.token
+
     @property
     def applied(self) -> int | None:
         """The store version the attached graph reflects (None before :meth:`attach`)."""
