@@ -34,6 +34,8 @@ from collections import OrderedDict
 
 from uvicorn.protocols.http.h11_impl import H11Protocol
 
+from .workers import inherited_socket
+
 __all__ = ["GuardedH11Protocol", "ConnectionGuard", "serve", "uvicorn_config", "raise_fd_limit",
            "FD_RESERVE"]
 
@@ -265,8 +267,17 @@ def serve(app, settings, *, log_level: str = "info") -> int:
                                            log_level=log_level)))
     failed = []
 
+    def sockets(server) -> list | None:
+        """A worker of ``serve --workers N`` serves its supervisor's socket, taking one
+        connection per wake-up (framegraph_service.workers)."""
+        sock = inherited_socket(server.config.port)
+        if sock is None:
+            return None
+        server.config.backlog = 1
+        return [sock]
+
     async def run() -> None:
-        tasks = [asyncio.ensure_future(s.serve()) for s in extra]
+        tasks = [asyncio.ensure_future(s.serve(sockets(s))) for s in extra]
 
         def done(task: asyncio.Future) -> None:
             if not task.cancelled() and task.exception() is not None:
@@ -276,7 +287,7 @@ def serve(app, settings, *, log_level: str = "info") -> int:
         for t in tasks:
             t.add_done_callback(done)
         try:
-            await main.serve()
+            await main.serve(sockets(main))
         finally:
             for s in extra:
                 s.should_exit = True

@@ -3,8 +3,9 @@
 Run from the repository root (needs redis-server and redis-benchmark; haproxy for the
 balancer figures)::
 
-    .venv/bin/python bench/scale.py                 # about a minute and a half
+    .venv/bin/python bench/scale.py                 # about two minutes
     .venv/bin/python bench/scale.py --seconds 2     # quicker
+    .venv/bin/python bench/scale.py --repeat 5 --only lookups   # medians of 5 runs
 
 It starts a real redis-server (temporary directory, ``--appendonly yes --appendfsync
 always``) and real ``python -m framegraph serve`` processes on it, all on 127.0.0.1:
@@ -17,7 +18,9 @@ always``) and real ``python -m framegraph serve`` processes on it, all on 127.0.
 2. **Durable writes**: ``PUT /transforms`` (a new sample of a dynamic edge per request)
    from 1 and 50 concurrent clients to one replica, and to three replicas (the clients
    spread over them), against bare ``SET`` of ``redis-benchmark`` on the same Redis
-   (``-c 1`` and ``-c 50``); and the store alone (:meth:`RedisStore.write` from 1 and 50
+   (``-c 1`` and ``-c 50``); one replica's write path without HTTP
+   (:meth:`FrameGraph.set_transform` from 1 and 50 threads, group commit on and off, with
+   the mean writes per store call); and the store alone (:meth:`RedisStore.write` from 1 and 50
    threads, unconditional, no graph) to show where the time goes. Target: >= 50% of the
    bare figure.
 3. **Change propagation** between replicas: a ``GET /lookup?...&wait=`` waiting on
@@ -286,6 +289,42 @@ def store_writes(url: str, threads: int, seconds: float) -> float:
     return sum(counts) / dt
 
 
+def graph_writes(url: str, threads: int, seconds: float, grouped: bool) -> tuple[float, float]:
+    """:meth:`FrameGraph.set_transform` (a new sample per call) from ``threads`` threads on
+    one graph attached to the store: the replica's write path without HTTP, with group
+    commit on or off. Returns (writes/s, mean writes per store call)."""
+    from framegraph.graph import FrameGraph
+    from framegraph.store import open_store
+    from framegraph.transform import Transform
+
+    store = open_store(url)
+    graph = FrameGraph()
+    store.attach(graph)
+    store.group_commit = grouped
+    T = Transform.from_translation([1, 2, 3])
+    counts = [0] * threads
+    version0 = store.version()
+    stop_at = time.perf_counter() + seconds
+
+    def run(j):
+        i = 0
+        while time.perf_counter() < stop_at:
+            i += 1
+            graph.set_transform("odom", f"gw{j}", T, 1000.0 + i / 1000)
+            counts[j] += 1
+
+    t0 = time.perf_counter()
+    ts = [threading.Thread(target=run, args=(j,)) for j in range(threads)]
+    for t in ts:
+        t.start()
+    for t in ts:
+        t.join()
+    dt = time.perf_counter() - t0
+    calls = store.version() - version0
+    store.close()
+    return sum(counts) / dt, sum(counts) / max(calls, 1)
+
+
 # ----------------------------------------------------------------------------- propagation
 def http_propagation(url_a: str, url_b: str, n: int) -> dict:
     lags = []
@@ -346,24 +385,64 @@ def inprocess_propagation(url: str, n: int) -> dict:
 
 
 # ----------------------------------------------------------------------------- main
+def _load() -> str:
+    return f"{os.getloadavg()[0]:.1f}"
+
+
+class Table:
+    """Rows of repeated measurements: each row's figures over the repeats, its median."""
+
+    def __init__(self):
+        self.rows: dict[str, dict] = {}
+
+    def add(self, name: str, value: float, unit: str = "/s", note: str = "") -> None:
+        row = self.rows.setdefault(name, {"values": [], "loads": [], "unit": unit,
+                                          "notes": []})
+        row["values"].append(value)
+        row["loads"].append(_load())
+        if note:
+            row["notes"].append(note)
+        print(f"{name}: {value:,.2f}{unit} (load {row['loads'][-1]}) {note}", flush=True)
+
+    def median(self, name: str) -> float:
+        return statistics.median(self.rows[name]["values"])
+
+    def print(self, extra: list[tuple[str, str, str]]) -> None:
+        print("\n| measurement | median | runs (load average) |\n|---|---|---|")
+        for name, row in self.rows.items():
+            runs = ", ".join(f"{v:,.0f} ({ld})" if row["unit"] == "/s" else
+                             f"{v:.2f} ({ld})" for v, ld in zip(row["values"], row["loads"],
+                                                                strict=True))
+            med = self.median(name)
+            fig = f"{med:,.0f}{row['unit']}" if row["unit"] == "/s" else f"{med:.2f}{row['unit']}"
+            print(f"| {name} | {fig} | {runs} |")
+        for row in extra:
+            print("| " + " | ".join(row) + " |")
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--seconds", type=float, default=4.0, help="per throughput run")
     p.add_argument("--conc", type=int, default=32, help="lookup connections")
     p.add_argument("--propagation", type=int, default=200, help="propagation samples")
+    p.add_argument("--repeat", type=int, default=1,
+                   help="runs of each measurement, interleaved (the table gives medians)")
+    p.add_argument("--only", choices=("lookups", "writes", "propagation"), action="append",
+                   help="run only these parts (repeatable)")
     args = p.parse_args()
+    parts = set(args.only or ("lookups", "writes", "propagation"))
     for tool in ("redis-server", "redis-benchmark"):
         if shutil.which(tool) is None:
             print(f"{tool} is not installed (apt-get install redis-server redis-tools)")
             return 1
     tmp = Path(tempfile.mkdtemp(prefix="fg-scale-"))
     procs = Procs(tmp)
-    rows = []
+    table, extra = Table(), []
     try:
         rport = start_redis(procs)
         store = f"redis://127.0.0.1:{rport}/0"
-        print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} "
-              "(shared with other jobs); redis-server with appendfsync always", flush=True)
+        print(f"machine: {os.cpu_count()} CPUs, load average {_load()} (shared with other "
+              "jobs); redis-server with appendfsync always", flush=True)
         # the 4-edge static path of the demo
         seed, _, seed_url = start_serve(procs, store, 1, "seed")
         with httpx.Client(base_url=seed_url) as c:
@@ -373,63 +452,72 @@ def main() -> int:
         procs.stop(seed)
         lookup = [get_request("/lookup?target=A&source=E")] * args.conc
 
-        results = {}
-        for workers in (1, 2):
-            proc, port, _url = start_serve(procs, store, workers, f"w{workers}")
-            load(port, lookup[:4], 0.5)  # warm-up
-            results[workers] = load(port, lookup, args.seconds)
-            procs.stop(proc)
-            r = results[workers]
-            rows.append((f"lookups, serve --workers {workers}", f"{r['rps']:,.0f}/s",
-                         f"p50 {r['p50']:.1f} ms, p99 {r['p99']:.1f} ms"))
-            print(rows[-1], flush=True)
-        ratio = results[2]["rps"] / results[1]["rps"]
-        rows.append(("lookups, 2 workers / 1 worker", f"{ratio:.2f}x",
-                     "target >= 1.6x: " + ("ok" if ratio >= 1.6 else "MISSED")))
-        print(rows[-1], flush=True)
+        if "lookups" in parts:
+            for _ in range(args.repeat):
+                rps = {}
+                for workers in (1, 2):
+                    proc, port, _url = start_serve(procs, store, workers, f"w{workers}")
+                    load(port, lookup[:4], 0.5)  # warm-up
+                    r = load(port, lookup, args.seconds)
+                    procs.stop(proc)
+                    rps[workers] = r["rps"]
+                    table.add(f"lookups, serve --workers {workers}", r["rps"],
+                              note=f"p50 {r['p50']:.1f} ms, p99 {r['p99']:.1f} ms")
+                table.add("lookups, 2 workers / 1 worker (same run)", rps[2] / rps[1], "x")
 
         reps = [start_serve(procs, store, 1, f"replica{i}") for i in range(3)]
-        hport = start_haproxy(procs, [r[1] for r in reps])
-        if hport is None:
-            rows.append(("lookups, 3 replicas behind haproxy", "n/a", "haproxy not installed"))
-        else:
-            load(hport, lookup[:4], 0.5)
-            r = load(hport, lookup, args.seconds)
-            rows.append(("lookups, 3 replicas behind haproxy", f"{r['rps']:,.0f}/s",
-                         f"p50 {r['p50']:.1f} ms, p99 {r['p99']:.1f} ms"))
-        print(rows[-1], flush=True)
+        if "lookups" in parts:
+            hport = start_haproxy(procs, [r[1] for r in reps])
+            if hport is None:
+                extra.append(("lookups, 3 replicas behind haproxy", "n/a",
+                              "haproxy not installed"))
+            else:
+                load(hport, lookup[:4], 0.5)
+                for _ in range(args.repeat):
+                    r = load(hport, lookup, args.seconds)
+                    table.add("lookups, 3 replicas behind haproxy", r["rps"],
+                              note=f"p50 {r['p50']:.1f} ms, p99 {r['p99']:.1f} ms")
 
-        for clients in (1, 50):
-            bare = redis_benchmark(rport, clients, 3000 if clients == 1 else 30000)
-            one = write_load([reps[0][1]], clients, args.seconds, f"one{clients}_")
-            three = write_load([r[1] for r in reps], clients, args.seconds, f"three{clients}_")
-            st = store_writes(store, clients, args.seconds)
-            rows.append((f"bare redis SET, {clients} client(s)", f"{bare:,.0f}/s", ""))
-            rows.append((f"PUT /transforms, {clients} client(s), 1 replica",
-                         f"{one['rps']:,.0f}/s", f"{one['rps'] / bare:.0%} of bare; "
-                         f"p50 {one['p50']:.1f} ms, p99 {one['p99']:.1f} ms"))
-            rows.append((f"PUT /transforms, {clients} client(s), 3 replicas",
-                         f"{three['rps']:,.0f}/s", f"{three['rps'] / bare:.0%} of bare; "
-                         f"p50 {three['p50']:.1f} ms, p99 {three['p99']:.1f} ms"))
-            rows.append((f"RedisStore.write, {clients} thread(s), no graph", f"{st:,.0f}/s",
-                         f"{st / bare:.0%} of bare"))
-            for row in rows[-4:]:
-                print(row, flush=True)
+        if "writes" in parts:
+            for rep in range(args.repeat):
+                for clients in (1, 50):
+                    bare = redis_benchmark(rport, clients, 3000 if clients == 1 else 30000)
+                    table.add(f"bare redis SET, {clients} client(s)", bare)
+                    one = write_load([reps[0][1]], clients, args.seconds, f"o{rep}_{clients}_")
+                    table.add(f"PUT /transforms, {clients} client(s), 1 replica", one["rps"],
+                              note=f"{one['rps'] / bare:.0%} of bare; p50 {one['p50']:.1f} ms")
+                    three = write_load([r[1] for r in reps], clients, args.seconds,
+                                       f"t{rep}_{clients}_")
+                    table.add(f"PUT /transforms, {clients} client(s), 3 replicas",
+                              three["rps"], note=f"{three['rps'] / bare:.0%} of bare")
+                    for grouped in (True, False):
+                        rate, size = graph_writes(store, clients, args.seconds, grouped)
+                        what = "group commit" if grouped else "group commit off"
+                        table.add(f"FrameGraph.set_transform, {clients} thread(s), {what}",
+                                  rate, note=f"{rate / bare:.0%} of bare; {size:.1f} writes "
+                                  "per store call")
+                    st = store_writes(store, clients, args.seconds)
+                    table.add(f"RedisStore.write, {clients} thread(s), no graph", st,
+                              note=f"{st / bare:.0%} of bare")
+            for clients in (1, 50):
+                bare = table.median(f"bare redis SET, {clients} client(s)")
+                for name in (f"PUT /transforms, {clients} client(s), 1 replica",
+                             f"PUT /transforms, {clients} client(s), 3 replicas",
+                             f"FrameGraph.set_transform, {clients} thread(s), group commit"):
+                    extra.append((f"{name} / bare (medians)",
+                                  f"{table.median(name) / bare:.0%}", "target >= 50%"))
 
-        r = http_propagation(reps[0][2], reps[1][2], args.propagation)
-        rows.append(("propagation A ack -> B wait answers (HTTP)", f"p50 {r['p50']:.2f} ms",
-                     f"p99 {r['p99']:.2f} ms"))
-        print(rows[-1], flush=True)
-        r = inprocess_propagation(store, args.propagation)
-        rows.append(("propagation write -> other graph's listener (in process)",
-                     f"p50 {r['p50']:.2f} ms", f"p99 {r['p99']:.2f} ms"))
-        print(rows[-1], flush=True)
+        if "propagation" in parts:
+            r = http_propagation(reps[0][2], reps[1][2], args.propagation)
+            extra.append(("propagation A ack -> B wait answers (HTTP)",
+                          f"p50 {r['p50']:.2f} ms", f"p99 {r['p99']:.2f} ms (load {_load()})"))
+            r = inprocess_propagation(store, args.propagation)
+            extra.append(("propagation write -> other graph's listener (in process)",
+                          f"p50 {r['p50']:.2f} ms", f"p99 {r['p99']:.2f} ms (load {_load()})"))
     finally:
         procs.close()
         shutil.rmtree(tmp, ignore_errors=True)
-    print("\n| measurement | figure | notes |\n|---|---|---|")
-    for row in rows:
-        print("| " + " | ".join(row) + " |")
+    table.print(extra)
     return 0
 
 

@@ -109,21 +109,17 @@ def cmd_serve(args) -> int:
                 f"with {'no store' if settings.store == ':memory:' else 'an SQLite file'} "
                 "each worker process would hold its own copy of the graph and never see "
                 "the writes the other workers take", field="workers")
-        # each worker builds its app from the environment
-        # (framegraph_service.app:create_app, a factory)
+        # each worker (framegraph_service.workers) reads its settings from the environment
         for key, value in overrides.items():
             os.environ[f"FRAMEGRAPH_{key.upper()}"] = "true" if value is True else str(value)
         from .store.redis_store import RedisStore
 
         RedisStore(settings.store).close()  # fail here, in one line, if Redis is not there
-        import uvicorn
+        from framegraph_service.workers import supervise
 
         print(f"framegraph: serving on http://{settings.host}:{settings.port} with {workers} "
               f"worker processes (store: {where}; docs at /docs)", file=sys.stderr, flush=True)
-        uvicorn.run("framegraph_service.app:create_app", factory=True, workers=workers,
-                    host=settings.host, port=settings.port, log_level=settings.log_level,
-                    access_log=False, log_config=None)
-        return 0
+        return supervise(settings, workers)
     app = create_app(settings)
     print(f"framegraph {app.version}: serving on http://{settings.host}:{settings.port} "
           f"(store: {where}; docs at /docs)", file=sys.stderr, flush=True)

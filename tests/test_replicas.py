@@ -395,7 +395,7 @@ def _spawned_workers(pid: int) -> list[int]:
     out = []
     for child in Path(f"/proc/{pid}/task/{pid}/children").read_text().split():
         cmdline = Path(f"/proc/{child}/cmdline").read_bytes().replace(b"\0", b" ")
-        if b"spawn_main" in cmdline:
+        if b"framegraph serve" in cmdline:  # (framegraph_service.workers)
             out.append(int(child))
     return out
 
