@@ -196,6 +196,37 @@ def load(port: int, requests: list[bytes], seconds: float) -> dict:
             "p99": lat[int(0.99 * (len(lat) - 1))] * 1e3}
 
 
+def connection_split(port: int) -> str:
+    """How the established connections to ``port`` spread over processes ("20+12"), by
+    ``ss -tnp``; '' without ss."""
+    if shutil.which("ss") is None:
+        return ""
+    out = subprocess.run(["ss", "-tnpH", "state", "established", f"( sport = :{port} )"],
+                         capture_output=True, text=True).stdout
+    pids: dict[str, int] = {}
+    for line in out.splitlines():
+        i = line.find("pid=")
+        if i >= 0:
+            pid = line[i + 4:].split(",")[0]
+            pids[pid] = pids.get(pid, 0) + 1
+    return "+".join(str(n) for n in sorted(pids.values(), reverse=True))
+
+
+def tree_cpu(pid: int) -> float:
+    """CPU seconds (user + system) used so far by process ``pid`` and its children
+    (a ``serve --workers`` supervisor and its workers), from /proc."""
+    tick = os.sysconf("SC_CLK_TCK")
+    total, todo = 0.0, [pid]
+    while todo:
+        p = todo.pop()
+        with contextlib.suppress(OSError):
+            stat = Path(f"/proc/{p}/stat").read_text()
+            fields = stat[stat.rindex(")") + 2:].split()
+            total += (int(fields[11]) + int(fields[12])) / tick  # utime, stime
+            todo += [int(c) for c in Path(f"/proc/{p}/task/{p}/children").read_text().split()]
+    return total
+
+
 def get_request(path: str) -> bytes:
     return f"GET {path} HTTP/1.1\r\nHost: bench\r\n\r\n".encode()
 
@@ -408,6 +439,7 @@ class Table:
         return statistics.median(self.rows[name]["values"])
 
     def print(self, extra: list[tuple[str, str, str]]) -> None:
+        """The Markdown table: median and every run with its load average."""
         print("\n| measurement | median | runs (load average) |\n|---|---|---|")
         for name, row in self.rows.items():
             runs = ", ".join(f"{v:,.0f} ({ld})" if row["unit"] == "/s" else
@@ -458,11 +490,24 @@ def main() -> int:
                 for workers in (1, 2):
                     proc, port, _url = start_serve(procs, store, workers, f"w{workers}")
                     load(port, lookup[:4], 0.5)  # warm-up
+                    split = []  # connections per worker, mid-run
+                    timer = threading.Timer(args.seconds / 2, lambda p=port, out=split:
+                                            out.append(connection_split(p)))
+                    timer.start()
+                    cpu0, own0, t0 = tree_cpu(proc.pid), time.process_time(), time.perf_counter()
                     r = load(port, lookup, args.seconds)
+                    cpu, own = tree_cpu(proc.pid) - cpu0, time.process_time() - own0
+                    wall = time.perf_counter() - t0
+                    timer.join()
                     procs.stop(proc)
                     rps[workers] = r["rps"]
                     table.add(f"lookups, serve --workers {workers}", r["rps"],
-                              note=f"p50 {r['p50']:.1f} ms, p99 {r['p99']:.1f} ms")
+                              note=f"p50 {r['p50']:.1f} ms, p99 {r['p99']:.1f} ms; "
+                              f"connections per worker {split[0] if split else '?'}; "
+                              f"server {cpu / wall:.2f} cores, load generator "
+                              f"{own / wall:.2f} cores")
+                    table.add(f"server CPU per lookup, --workers {workers}",
+                              cpu / (r["rps"] * wall) * 1e6, " us")
                 table.add("lookups, 2 workers / 1 worker (same run)", rps[2] / rps[1], "x")
 
         reps = [start_serve(procs, store, 1, f"replica{i}") for i in range(3)]
