@@ -29,12 +29,13 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import os
 import resource
 from collections import OrderedDict
 
 from uvicorn.protocols.http.h11_impl import H11Protocol
 
-from .workers import inherited_socket
+from .workers import REUSE_PORT_ENV, reuse_port_socket
 
 __all__ = ["GuardedH11Protocol", "ConnectionGuard", "serve", "uvicorn_config", "raise_fd_limit",
            "FD_RESERVE"]
@@ -268,13 +269,11 @@ def serve(app, settings, *, log_level: str = "info") -> int:
     failed = []
 
     def sockets(server) -> list | None:
-        """A worker of ``serve --workers N`` serves its supervisor's socket, taking one
-        connection per wake-up (framegraph_service.workers)."""
-        sock = inherited_socket(server.config.port)
-        if sock is None:
+        """A worker of ``serve --workers N`` binds its ports with SO_REUSEPORT, as its
+        siblings do (framegraph_service.workers)."""
+        if os.environ.get(REUSE_PORT_ENV) != "1":
             return None
-        server.config.backlog = 1
-        return [sock]
+        return [reuse_port_socket(server.config.host, server.config.port)]
 
     async def run() -> None:
         tasks = [asyncio.ensure_future(s.serve(sockets(s))) for s in extra]

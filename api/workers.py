@@ -1,24 +1,26 @@
-"""``framegraph serve --workers N``: N single-process servers sharing the listening sockets.
+"""``framegraph serve --workers N``: N single-process servers on one port (SO_REUSEPORT).
 
 Each worker is ``python -m framegraph serve`` as it runs without ``--workers`` (the
 connection guard and its timeouts, the rosbridge port; its settings come from the
-``FRAMEGRAPH_*`` environment). This process (the supervisor) binds the listening sockets
-(so a port already taken fails here, once) and the workers inherit them
-(``_FRAMEGRAPH_LISTEN_FDS``, :func:`inherited_socket`); a worker takes **one** connection
-each time its event loop finds the socket readable, so the workers share a burst of new
-connections, and an idle worker takes more of them than a busy one.
+``FRAMEGRAPH_*`` environment), started with ``_FRAMEGRAPH_REUSE_PORT=1``: it binds its
+own listening sockets with ``SO_REUSEPORT`` (:func:`reuse_port_socket`) and the kernel
+spreads new connections over the workers by a hash of their addresses, whichever worker
+the scheduler runs first.
 
-Why not uvicorn's ``workers=``: it shares the socket too, but an asyncio loop accepts
-every connection that is waiting when it wakes up (up to the listen backlog), so one
-worker takes most of a burst (measured: 23, 30, 29 and 29 of 32 connections opened at
-once went to one of two workers) while the other idles; a few long-lived clients
-(robots, dashboards) could all end up on one worker. It also served without the
-connection guard. ``SO_REUSEPORT`` (one socket per worker) balances by a hash, but sends
-connections to a stalled worker, and resets those queued on a worker that dies.
+Why not one shared listening socket (uvicorn's ``workers=``): an asyncio loop accepts
+every connection that is waiting when it wakes up, so the worker that runs first takes
+most of a burst (measured: 23, 30, 29 and 29 of 32 connections opened at once went to
+one of two workers; 32 of 32 in a bench run even when each worker took one connection
+per wake-up, on a loaded machine) and the other idles; a few long-lived clients (robots,
+dashboards) could all end up on one worker. uvicorn's workers also served without the
+connection guard. The price of ``SO_REUSEPORT``: a stalled worker still gets its share of
+new connections, and those waiting in the queue of a worker that dies are reset; a
+second ``serve --workers`` of the same user on the same port joins the first instead of
+failing (a single-process server on that port fails to bind, and makes this one fail).
 
-The supervisor forwards SIGINT and SIGTERM to the workers and waits for them, restarts a
-worker that dies after it ran for a while, and stops them all (exit status 1) when one
-dies at start (a bad setting, Redis gone).
+This process (the supervisor) forwards SIGINT and SIGTERM to the workers and waits for
+them, restarts a worker that dies after it ran for a while, and stops them all (exit
+status 1) when one dies at start (the port taken, a bad setting).
 """
 
 from __future__ import annotations
@@ -32,46 +34,27 @@ import sys
 import threading
 import time
 
-__all__ = ["LISTEN_FDS_ENV", "inherited_socket", "supervise"]
+__all__ = ["REUSE_PORT_ENV", "reuse_port_socket", "supervise"]
 
 log = logging.getLogger("framegraph.api")
 
-LISTEN_FDS_ENV = "_FRAMEGRAPH_LISTEN_FDS"  # "port=fd,port=fd" of the inherited sockets
-BACKLOG = 1024
+REUSE_PORT_ENV = "_FRAMEGRAPH_REUSE_PORT"
 START_GRACE = 10.0  # seconds: a worker that dies sooner failed to start (no restart)
 STOP_TIMEOUT = 15.0
 
 
-class _OneAtATime(socket.socket):
-    """An inherited listening socket: asyncio calls ``listen(backlog)`` with the backlog
-    it also uses as the most connections to accept per wake-up; the workers pass 1 and
-    this keeps the kernel's queue at :data:`BACKLOG`."""
-
-    def listen(self, _backlog: int = BACKLOG) -> None:
-        super().listen(BACKLOG)
-
-
-def inherited_socket(port: int) -> socket.socket | None:
-    """In a worker: the supervisor's listening socket of ``port`` (None when this process
-    is not a worker of ``serve --workers``)."""
-    for pair in os.environ.get(LISTEN_FDS_ENV, "").split(","):
-        p, _, fd = pair.partition("=")
-        if p and int(p) == port:
-            return _OneAtATime(fileno=int(fd))
-    return None
-
-
-def _listen(host: str, port: int) -> socket.socket:
+def reuse_port_socket(host: str, port: int) -> socket.socket:
+    """A TCP socket bound to ``(host, port)`` with ``SO_REUSEPORT``, not listening yet
+    (uvicorn's server listens on it)."""
     family = socket.AF_INET6 if ":" in host else socket.AF_INET
     sock = socket.socket(family, socket.SOCK_STREAM)
     try:
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
         sock.bind((host, port))
-        sock.listen(BACKLOG)
     except OSError:
         sock.close()
         raise
-    sock.set_inheritable(True)
     return sock
 
 
@@ -85,24 +68,13 @@ def _die_with_parent() -> None:  # pragma: no cover - runs in the child
         pass
 
 
-def supervise(settings, workers: int) -> int:
-    """Bind ``settings``' ports, run ``workers`` worker processes on them until SIGINT
-    or SIGTERM; the exit status."""
-    ports = [settings.port] + ([settings.rosbridge_port]
-                               if settings.rosbridge_port is not None else [])
-    try:
-        socks = [_listen(settings.host, port) for port in ports]
-    except OSError as exc:
-        print(f"framegraph: cannot listen on {settings.host}: {exc}", file=sys.stderr,
-              flush=True)
-        return 1
+def supervise(workers: int) -> int:
+    """Run ``workers`` worker processes until SIGINT or SIGTERM; the exit status."""
     argv = [sys.executable, "-m", "framegraph", "serve"]
-    env = dict(os.environ, **{LISTEN_FDS_ENV: ",".join(
-        f"{port}={sock.fileno()}" for port, sock in zip(ports, socks, strict=True))})
-    fds = tuple(sock.fileno() for sock in socks)
+    env = dict(os.environ, **{REUSE_PORT_ENV: "1"})
 
     def start() -> tuple[subprocess.Popen, float]:
-        return subprocess.Popen(argv, env=env, stdin=subprocess.DEVNULL, pass_fds=fds,
+        return subprocess.Popen(argv, env=env, stdin=subprocess.DEVNULL,
                                 preexec_fn=_die_with_parent), time.monotonic()
 
     stop = threading.Event()
@@ -137,6 +109,4 @@ def supervise(settings, workers: int) -> int:
                 p.wait()
         for s, handler in previous.items():
             signal.signal(s, handler)
-        for sock in socks:
-            sock.close()
     return status

@@ -119,7 +119,7 @@ def cmd_serve(args) -> int:
 
         print(f"framegraph: serving on http://{settings.host}:{settings.port} with {workers} "
               f"worker processes (store: {where}; docs at /docs)", file=sys.stderr, flush=True)
-        return supervise(settings, workers)
+        return supervise(workers)
     app = create_app(settings)
     print(f"framegraph {app.version}: serving on http://{settings.host}:{settings.port} "
           f"(store: {where}; docs at /docs)", file=sys.stderr, flush=True)

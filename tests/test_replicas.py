@@ -22,10 +22,16 @@ assertions).
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import random
+import re
+import shutil
 import signal
+import socket
 import statistics
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -400,12 +406,42 @@ def _spawned_workers(pid: int) -> list[int]:
     return out
 
 
+def _connection_to(port: int, pid: int, deadline: float) -> socket.socket:
+    """A connection to ``port`` that worker ``pid`` accepted (SO_REUSEPORT picks the
+    worker by a hash of the addresses: connect until one lands there; ``ss`` tells)."""
+    while True:
+        assert time.monotonic() < deadline, f"no connection reached worker {pid}"
+        sock = socket.create_connection(("127.0.0.1", port), timeout=10.0)
+        local, owner = sock.getsockname()[1], None
+        while owner is None and time.monotonic() < deadline:
+            out = subprocess.run(["ss", "-tnpH", "state", "established",
+                                  f"( sport = :{port} and dport = :{local} )"],
+                                 capture_output=True, text=True).stdout
+            m = re.search(r"pid=(\d+)", out)
+            owner = int(m.group(1)) if m else time.sleep(0.02)
+        if owner == pid:
+            return sock
+        sock.close()
+
+
+def _request(sock: socket.socket, method: str, path: str, body=None) -> tuple[int, dict]:
+    """One HTTP/1.1 request on a kept-alive raw connection: (status, JSON body)."""
+    data = b"" if body is None else json.dumps(body).encode()
+    sock.sendall(f"{method} {path} HTTP/1.1\r\nHost: test\r\nContent-Type: application/json"
+                 f"\r\nContent-Length: {len(data)}\r\n\r\n".encode() + data)
+    f = sock.makefile("rb")
+    status, length = int(f.readline().split()[1]), 0
+    while (line := f.readline()) not in (b"\r\n", b""):
+        key, _, value = line.decode("latin-1").partition(":")
+        length = int(value) if key.lower() == "content-length" else length
+    return status, json.loads(f.read(length)) if length else {}
+
+
 def test_serve_with_two_workers_shares_the_store(tmp_path, redis_server):
     """Two worker processes on one port: a write taken by one worker is read from the
-    other (each is paused in turn, so the other must answer)."""
-    import subprocess
-    import sys
-
+    other (over connections each worker accepted, as ``ss`` shows)."""
+    if shutil.which("ss") is None:
+        pytest.skip("ss (iproute2) is not installed")
     from api_helpers import REPO, _die_with_parent, _stop, _wait_healthy, free_port
 
     port = free_port()
@@ -419,6 +455,7 @@ def test_serve_with_two_workers_shares_the_store(tmp_path, redis_server):
              "--log-level", "warning"], cwd=REPO, env=env, stdout=out,
             stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent)
     url = f"http://127.0.0.1:{port}"
+    conns = []
     try:
         assert _wait_healthy(proc, url, log), log.read_text()
         deadline = time.monotonic() + 30
@@ -426,28 +463,32 @@ def test_serve_with_two_workers_shares_the_store(tmp_path, redis_server):
             assert time.monotonic() < deadline, log.read_text()
             time.sleep(0.1)
         assert len(workers) == 2
-        for i, (stopped, _running) in enumerate([workers, workers[::-1]]):
-            os.kill(stopped, signal.SIGSTOP)
-            try:
-                with httpx.Client(base_url=url, timeout=10.0) as c:  # the running worker
-                    assert _put(c, "world", f"via{i}", float(i)).status_code == 201
-            finally:
-                os.kill(stopped, signal.SIGCONT)
-        for i, (stopped, running) in enumerate([workers[::-1], workers]):
-            # now the other worker answers: it must have the write the first one took
-            os.kill(stopped, signal.SIGSTOP)
-            try:
-                deadline = time.monotonic() + CONVERGE_TIMEOUT
-                while True:
-                    with httpx.Client(base_url=url, timeout=10.0) as c:
-                        if _edge_x(c, "world", f"via{i}") == float(i):
-                            break
-                    assert time.monotonic() < deadline, f"worker {running} never saw via{i}"
-                    time.sleep(0.05)
-            finally:
-                os.kill(stopped, signal.SIGCONT)
+        deadline = time.monotonic() + CONVERGE_TIMEOUT
+        while not all(_healthy_on(port, w, deadline, conns) for w in workers):
+            time.sleep(0.1)  # (a worker answers once its app is up)
+        first, second = (_connection_to(port, w, deadline) for w in workers)
+        conns += [first, second]
+        for i, (writer, reader) in enumerate([(first, second), (second, first)]):
+            status, body = _request(writer, "PUT", "/transforms", {
+                "parent": "world", "child": f"via{i}", "translation": [float(i), 0.0, 0.0],
+                "rotation": {"rpy": [0.0, 0.0, 0.0]}})
+            assert status == 201, body
+            while True:  # the other worker must have the write this one took
+                status, body = _request(reader, "GET", f"/transforms?parent=world&child=via{i}")
+                if status == 200 and body["matrix"][0][3] == float(i):
+                    break
+                assert time.monotonic() < deadline, f"the other worker never saw via{i}"
+                time.sleep(0.05)
     finally:
+        for c in conns:
+            c.close()
         _stop(proc)
+
+
+def _healthy_on(port: int, pid: int, deadline: float, conns: list) -> bool:
+    sock = _connection_to(port, pid, deadline)
+    conns.append(sock)
+    return _request(sock, "GET", "/health")[0] == 200
 
 
 # ----------------------------------------------------------------------------- lost writes
