@@ -18,7 +18,10 @@ Prometheus text format. What is measured:
   ``framegraph_edge_rate_hz``, ``framegraph_edge_age_seconds``, ``framegraph_edge_stale`` and
   ``framegraph_edge_delay_seconds`` (arrival wall clock minus the sample's stamp);
 * the store: ``framegraph_store_commit_seconds`` (histogram of journal commits),
-  ``framegraph_store_commit_failures_total`` and ``framegraph_store_size_bytes``.
+  ``framegraph_store_commit_failures_total`` and ``framegraph_store_size_bytes``; with a
+  store that groups commits (Redis), ``framegraph_store_group_calls_total`` and
+  ``framegraph_store_group_writes_total`` (store calls of the group commit, and the
+  writes they carried: their ratio is the mean group size).
 
 Other parts of the service report to it with the functions here: :func:`note_write` after a
 write (frame names for the request's log line, arrival delays for the edge metrics) and
@@ -40,7 +43,7 @@ from collections.abc import Iterable, Iterator
 from typing import Any
 
 from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, disable_created_metrics
-from prometheus_client.core import GaugeMetricFamily
+from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily
 
 from framegraph.names import normalize_frame_name
 
@@ -229,6 +232,12 @@ class _GraphCollector:
         yield from (rate, age, is_stale, delay)
         yield _gauge("framegraph_edge_series_omitted", "Dynamic edges left out of the per-edge "
                      "metrics (setting metrics_max_edges).", len(dynamic) - len(shown))
+        group = getattr(graph, "_group_commit", None)
+        if group is not None:
+            yield CounterMetricFamily("framegraph_store_group_calls", "Store calls of the "
+                                      "group commit.", value=group.calls)
+            yield CounterMetricFamily("framegraph_store_group_writes", "Writes the group "
+                                      "commit's store calls carried.", value=group.writes)
         size = owner.store_size()
         if size is not None:
             yield _gauge("framegraph_store_size_bytes", "Bytes of the store's files on disk.",

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import signal
 import threading
 import time
@@ -292,6 +293,10 @@ def test_acknowledged_writes_survive_kill_9_of_the_replica_and_of_redis(tmp_path
             assert time.monotonic() < deadline, "replica 1 never came back in step"
             time.sleep(0.05)
         _wait_all(other, acked + acked2)
+        metrics = other.get("/metrics").text  # the flood's writes shared store calls
+        calls, writes = (float(re.search(rf"^framegraph_store_group_{what}_total (\S+)$",
+                                         metrics, re.M).group(1)) for what in ("calls", "writes"))
+        assert writes >= len(acked2) and 0 < calls <= writes
         # and a replica started now, from the store alone, holds them all too
         _proc, url2 = stack.enter_context(server_process(tmp_path / "r2", store=redis.url))
         with httpx.Client(base_url=url2, timeout=15.0) as fresh:
