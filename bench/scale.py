@@ -399,9 +399,14 @@ def main() -> int:
                 for clients in (1, 50):
                     bare = redis_benchmark(rport, clients, 3000 if clients == 1 else 30000)
                     table.add(f"bare redis SET, {clients} client(s)", bare)
+                    cpu0, t0 = tree_cpu(reps[0][0].pid), time.perf_counter()
                     one = write_load([reps[0][1]], clients, args.seconds, f"o{rep}_{clients}_")
+                    cpu, wall = tree_cpu(reps[0][0].pid) - cpu0, time.perf_counter() - t0
                     table.add(f"PUT /transforms, {clients} client(s), 1 replica", one["rps"],
-                              note=f"{one['rps'] / bare:.0%} of bare; p50 {one['p50']:.1f} ms")
+                              note=f"{one['rps'] / bare:.0%} of bare; p50 {one['p50']:.1f} ms; "
+                              f"server {cpu / wall:.2f} cores")
+                    table.add(f"server CPU per PUT, {clients} client(s), 1 replica",
+                              cpu / (one["rps"] * wall) * 1e6, " us")
                     three = write_load([r[1] for r in reps], clients, args.seconds,
                                        f"t{rep}_{clients}_")
                     table.add(f"PUT /transforms, {clients} client(s), 3 replicas",
