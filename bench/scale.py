@@ -6,6 +6,7 @@ balancer figures)::
     .venv/bin/python bench/scale.py                 # about two minutes
     .venv/bin/python bench/scale.py --seconds 2     # quicker
     .venv/bin/python bench/scale.py --repeat 5 --only lookups   # medians of 5 runs
+    .venv/bin/python bench/scale.py --only stores --repeat 2    # CPU per PUT by store
 
 It starts a real redis-server (temporary directory, ``--appendonly yes --appendfsync
 always``) and real ``python -m framegraph serve`` processes on it, all on 127.0.0.1:
@@ -330,10 +331,10 @@ def main() -> int:
     p.add_argument("--propagation", type=int, default=200, help="propagation samples")
     p.add_argument("--repeat", type=int, default=1,
                    help="runs of each measurement, interleaved (the table gives medians)")
-    p.add_argument("--only", choices=("lookups", "writes", "propagation"), action="append",
-                   help="run only these parts (repeatable)")
+    p.add_argument("--only", choices=("lookups", "writes", "stores", "propagation"),
+                   action="append", help="run only these parts (repeatable)")
     args = p.parse_args()
-    parts = set(args.only or ("lookups", "writes", "propagation"))
+    parts = set(args.only or ("lookups", "writes", "propagation"))  # (stores: asked for)
     for tool in ("redis-server", "redis-benchmark"):
         if shutil.which(tool) is None:
             print(f"{tool} is not installed (apt-get install redis-server redis-tools)")
@@ -427,6 +428,19 @@ def main() -> int:
                              f"FrameGraph.set_transform, {clients} thread(s), group commit"):
                     extra.append((f"{name} / bare (medians)",
                                   f"{table.median(name) / bare:.0%}", "target >= 50%"))
+
+        if "stores" in parts:  # what a PUT costs a replica, by store (HTTP included)
+            for rep in range(args.repeat):
+                for kind, where in ((":memory:", ":memory:"), ("redis", f"{store}?prefix=s{rep}"),
+                                    ("sqlite", str(tmp / f"s{rep}.db"))):
+                    proc, port, _url = start_serve(procs, where, 1, f"store{rep}{kind[1:]}")
+                    cpu0, t0 = tree_cpu(proc.pid), time.perf_counter()
+                    r = write_load([port], 50, args.seconds, f"s{rep}_")
+                    cpu, wall = tree_cpu(proc.pid) - cpu0, time.perf_counter() - t0
+                    procs.stop(proc)
+                    table.add(f"PUT /transforms, 50 clients, store {kind}", r["rps"])
+                    table.add(f"server CPU per PUT, 50 clients, store {kind}",
+                              cpu / (r["rps"] * wall) * 1e6, " us")
 
         if "propagation" in parts:
             r = http_propagation(reps[0][2], reps[1][2], args.propagation)
