@@ -18,7 +18,7 @@ import httpx
 ROOT = Path(__file__).resolve().parent.parent
 
 __all__ = ["Procs", "connection_split", "free_port", "start_haproxy", "start_redis",
-           "start_serve", "tree_cpu", "wait_http"]
+           "start_serve", "tree_cpu", "tree_switches", "wait_http"]
 
 
 def free_port() -> int:
@@ -153,5 +153,20 @@ def tree_cpu(pid: int) -> float:
             stat = Path(f"/proc/{p}/stat").read_text()
             fields = stat[stat.rindex(")") + 2:].split()
             total += (int(fields[11]) + int(fields[12])) / tick  # utime, stime
+            todo += [int(c) for c in Path(f"/proc/{p}/task/{p}/children").read_text().split()]
+    return total
+
+
+def tree_switches(pid: int) -> int:
+    """Context switches (voluntary and not) so far of every thread of process ``pid`` and
+    its children, from /proc."""
+    total, todo = 0, [pid]
+    while todo:
+        p = todo.pop()
+        with contextlib.suppress(OSError):
+            for task in Path(f"/proc/{p}/task").iterdir():
+                for line in (task / "status").read_text().splitlines():
+                    if line.endswith("ctxt_switches:") or "ctxt_switches:" in line:
+                        total += int(line.split()[1])
             todo += [int(c) for c in Path(f"/proc/{p}/task/{p}/children").read_text().split()]
     return total

@@ -60,6 +60,7 @@ from _scale_procs import (  # noqa: E402
     start_redis,
     start_serve,
     tree_cpu,
+    tree_switches,
 )
 
 
@@ -367,8 +368,10 @@ def main() -> int:
                                             out.append(connection_split(p)))
                     timer.start()
                     cpu0, own0, t0 = tree_cpu(proc.pid), time.process_time(), time.perf_counter()
+                    sw0 = tree_switches(proc.pid)
                     r = load(port, lookup, args.seconds)
                     cpu, own = tree_cpu(proc.pid) - cpu0, time.process_time() - own0
+                    switches = tree_switches(proc.pid) - sw0
                     wall = time.perf_counter() - t0
                     timer.join()
                     procs.stop(proc)
@@ -380,6 +383,8 @@ def main() -> int:
                               f"{own / wall:.2f} cores")
                     table.add(f"server CPU per lookup, --workers {workers}",
                               cpu / (r["rps"] * wall) * 1e6, " us")
+                    table.add(f"server context switches per lookup, --workers {workers}",
+                              switches / (r["rps"] * wall), "")
                 table.add("lookups, 2 workers / 1 worker (same run)", rps[2] / rps[1], "x")
 
         reps = [start_serve(procs, store, 1, f"replica{i}") for i in range(3)]
