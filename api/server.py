@@ -29,10 +29,13 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import os
 import resource
 from collections import OrderedDict
 
 from uvicorn.protocols.http.h11_impl import H11Protocol
+
+from .workers import REUSE_PORT_ENV, reuse_port_socket
 
 __all__ = ["GuardedH11Protocol", "ConnectionGuard", "serve", "uvicorn_config", "raise_fd_limit",
            "FD_RESERVE"]
@@ -265,8 +268,15 @@ def serve(app, settings, *, log_level: str = "info") -> int:
                                            log_level=log_level)))
     failed = []
 
+    def sockets(server) -> list | None:
+        """A worker of ``serve --workers N`` binds its ports with SO_REUSEPORT, as its
+        siblings do (framegraph_service.workers)."""
+        if os.environ.get(REUSE_PORT_ENV) != "1":
+            return None
+        return [reuse_port_socket(server.config.host, server.config.port)]
+
     async def run() -> None:
-        tasks = [asyncio.ensure_future(s.serve()) for s in extra]
+        tasks = [asyncio.ensure_future(s.serve(sockets(s))) for s in extra]
 
         def done(task: asyncio.Future) -> None:
             if not task.cancelled() and task.exception() is not None:
@@ -276,7 +286,7 @@ def serve(app, settings, *, log_level: str = "info") -> int:
         for t in tasks:
             t.add_done_callback(done)
         try:
-            await main.serve()
+            await main.serve(sockets(main))
         finally:
             for s in extra:
                 s.should_exit = True

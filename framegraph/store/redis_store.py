@@ -104,6 +104,7 @@ class RedisStore:
     """
 
     applies_writes = False  # the graph applies its own writes (see attach)
+    group_commit = True  # one call carries many writes (framegraph._group)
 
     def __init__(self, url: str):
         try:
@@ -276,6 +277,12 @@ class RedisStore:
         with self._seen:
             self._seen.wait_for(lambda: self._applied is None
                                 or self._applied >= self._conflict_version, timeout)
+
+    def position(self) -> tuple[int, str]:
+        """``(version, token)`` of the write the attached graph reflects, read together
+        (0 and '' before :meth:`attach`)."""
+        with self._seen:
+            return self._applied or 0, self.token
 
     @property
     def applied(self) -> int | None:
