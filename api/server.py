@@ -238,7 +238,9 @@ def uvicorn_config(app, settings, *, port: int | None = None, guard_app=None, **
     return uvicorn.Config(app, host=settings.host,
                           port=settings.port if port is None else port,
                           ws_ping_interval=settings.ws_ping_interval,
-                          ws_ping_timeout=settings.ws_ping_timeout, access_log=False,
+                          ws_ping_timeout=settings.ws_ping_timeout,
+                          ws_per_message_deflate=settings.ws_per_message_deflate,
+                          access_log=False,
                           http=GuardedH11Protocol.bind(guard),
                           timeout_keep_alive=settings.keep_alive_timeout, backlog=backlog,
                           **kwargs)

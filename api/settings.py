@@ -93,6 +93,9 @@ class Settings(BaseSettings):
                                     "WebSocket pings (heartbeat).")
     ws_ping_timeout: float = Field(20.0, gt=0, description="Seconds a WebSocket client may "
                                    "leave a ping unanswered before it is closed.")
+    ws_per_message_deflate: bool = Field(
+        False, description="Accept WebSocket per-message compression when a client offers it "
+        "(off: small JSON frames on a LAN cost more CPU compressed than they save).")
     stream_commit_delay: float = Field(
         0.001, ge=0, le=1.0, description="Longest a stream write waits for others to share "
         "its commit (s): group commit, one fsync for many acks.")

@@ -1,7 +1,7 @@
 """Stream benchmark: a 6-joint arm over one /ws socket with durable acks, subscribers
 following ``world -> tool``, against REST batches and a bare WebSocket echo.
 
-    python bench/stream.py [--seconds 3] [--store DIR]
+    python bench/stream.py [--seconds 3] [--repeat 3] [--store DIR]
 
 Starts ``python -m framegraph serve`` (an SQLite store on disk: every ack is an fsync'd
 transaction, shared by group commit; ``FRAMEGRAPH_STREAM_BENCH=true`` exposes ``/ws/echo``)
@@ -13,7 +13,13 @@ and measures, in one run:
 * the same at 1 kHz with one commit per message (``max_batch=6``: no group commit);
 * publish -> subscriber receipt latency p50/p99 at 100 Hz with 1, 10 and 100 subscribers;
 * the same publisher over ``POST /transforms/batch``, one request per tick, back to back;
-* ``/ws/echo`` round trips of the same message (the ceiling of one socket).
+* ``/ws/echo`` round trips of the same message (the ceiling of one socket);
+* the disk's floor: a bare SQLite commit loop with the store's settings (one fsync'd
+  transaction per iteration), in the same run, so ack times can be read against it;
+* the 1 kHz and 100 Hz cases on a server without a store (``--store :memory:``).
+
+With ``--repeat N`` every case runs N times (interleaved) and the table gives medians, with
+the range of the 1-minute load average seen at the end of each case.
 """
 
 from __future__ import annotations
@@ -50,10 +56,12 @@ _BASE = [1000.0]  # stamps grow from run to run, so each run's samples are the n
 JOINTS = ["world", "base", "l1", "l2", "l3", "l4", "tool"]
 
 
-def start(store: Path, **env) -> tuple[subprocess.Popen, str]:
+def start(store: Path | str, **env) -> tuple[subprocess.Popen, str]:
     port = free_port()
     e = {**os.environ, "FRAMEGRAPH_STREAM_BENCH": "true", "PYTHONPATH": str(ROOT),
          **{f"FRAMEGRAPH_{k.upper()}": str(v) for k, v in env.items()}}
+    if isinstance(store, Path):
+        store.parent.mkdir(parents=True, exist_ok=True)
     proc = subprocess.Popen([sys.executable, "-m", "framegraph", "serve", "--port", str(port),
                              "--store", str(store), "--log-level", "warning"], env=e,
                             cwd=ROOT)
@@ -86,7 +94,8 @@ async def _subscribers(url: str, n: int, seconds: float, out) -> list:
     subscribed = [0]
 
     async def one():
-        async with websockets.connect(url.replace("http", "ws") + "/ws", max_queue=None) as ws:
+        async with websockets.connect(url.replace("http", "ws") + "/ws", max_queue=None,
+                                  compression=None) as ws:
             await ws.send(json.dumps({"op": "subscribe", "id": "s",
                                       "lookup": {"target": "world", "source": "tool"}}))
             await ws.recv()  # the ack
@@ -135,7 +144,8 @@ async def arm(url: str, rate: float | None, seconds: float, n_subs: int, window:
     sent_at: dict = {}
     acks: list = []
     stamps: dict = {}
-    async with websockets.connect(url.replace("http", "ws") + "/ws", max_queue=None) as ws:
+    async with websockets.connect(url.replace("http", "ws") + "/ws", max_queue=None,
+                                  compression=None) as ws:
         sem = asyncio.Semaphore(window)
 
         async def reader():
@@ -191,7 +201,8 @@ async def rest_batches(url: str, seconds: float):
 async def echo(url: str, seconds: float):
     text = json.dumps({"op": "publish", "id": 1, **tick_body(0, 1.0)})
     times = []
-    async with websockets.connect(url.replace("http", "ws") + "/ws/echo") as ws:
+    async with websockets.connect(url.replace("http", "ws") + "/ws/echo",
+                                  compression=None) as ws:
         t0 = time.perf_counter()
         while time.perf_counter() - t0 < seconds:
             t = time.perf_counter()
@@ -201,50 +212,121 @@ async def echo(url: str, seconds: float):
     return len(times) / seconds, times
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--seconds", type=float, default=3.0)
-    ap.add_argument("--store", default=None, help="directory of the store (default: a temp dir)")
-    args = ap.parse_args()
-    d = Path(args.store or tempfile.mkdtemp(prefix="fg-bench-"))
-    rows = []
-    S = args.seconds
+def fsync_loop(path: Path, seconds: float):
+    """The disk's floor: a bare SQLite loop (WAL, ``synchronous=FULL``, the store's
+    settings), one small upsert per committed transaction; commits/s and commit times."""
+    import sqlite3
 
-    def row(name, rate, acks=None, lat=None, extra=""):
-        a = f"ack p50 {pct(acks, 50):.2f} ms, p99 {pct(acks, 99):.2f}, max {pct(acks, 100):.2f}" \
-            if acks else ""
-        lt = f"receipt p50 {pct(lat, 50):.2f} ms, p99 {pct(lat, 99):.2f} ({len(lat)})" \
-            if lat else ""
-        rows.append(f"| {name} | {rate} | {a} | {lt} | {extra} |")
-        print(rows[-1], flush=True)
+    db = sqlite3.connect(str(path), isolation_level=None)
+    db.execute("PRAGMA journal_mode=WAL")
+    db.execute("PRAGMA synchronous=FULL")
+    db.execute("CREATE TABLE IF NOT EXISTS t (k INTEGER PRIMARY KEY, v TEXT)")
+    times = []
+    t0 = time.perf_counter()
+    k = 0
+    while time.perf_counter() - t0 < seconds:
+        t = time.perf_counter()
+        db.execute("BEGIN IMMEDIATE")
+        db.execute("INSERT INTO t (k, v) VALUES (?, ?) ON CONFLICT(k) DO UPDATE SET v = "
+                   "excluded.v", (k % 6, json.dumps([k] * 16)))
+        db.execute("COMMIT")
+        times.append(time.perf_counter() - t)
+        k += 1
+    db.close()
+    return k / (time.perf_counter() - t0), times
 
+
+def loadavg() -> str:
+    try:
+        return Path("/proc/loadavg").read_text().split()[0]
+    except OSError:  # not Linux
+        return "?"
+
+
+def one_run(d: Path, S: float, record) -> None:
+    """Every case once, in this order (servers started afresh per store)."""
+    d.mkdir(parents=True, exist_ok=True)
+    r, times = fsync_loop(d / "fsync.db", S)
+    record("bare SQLite commit loop (fsync floor)", f"{r:,.0f} commits/s", times)
     proc, url = start(d / "group.db")
     try:
         r, acks, lat = asyncio.run(arm(url, 1000, S, 10))
-        row("arm 1 kHz, 10 subscribers, group commit", f"{r:,.0f} samples/s", acks, lat)
+        record("arm 1 kHz, 10 subscribers, group commit", f"{r:,.0f} samples/s", acks, lat)
         r, acks, lat = asyncio.run(arm(url, None, S, 10))
-        row("arm flat out (window 500), 10 subscribers", f"{r:,.0f} samples/s", acks, lat)
+        record("arm flat out (window 500), 10 subscribers", f"{r:,.0f} samples/s", acks, lat)
         for n in (1, 10, 100):
             r, acks, lat = asyncio.run(arm(url, 100, S, n))
-            row(f"arm 100 Hz, {n} subscribers", f"{r:,.0f} samples/s", acks, lat)
+            record(f"arm 100 Hz, {n} subscribers", f"{r:,.0f} samples/s", acks, lat)
         r, times = asyncio.run(rest_batches(url, S))
-        row("REST POST /transforms/batch, one per tick", f"{r:,.0f} ticks/s "
-            f"({6 * r:,.0f} samples/s)", times)
+        record("REST POST /transforms/batch, one per tick", f"{r:,.0f} ticks/s "
+               f"({6 * r:,.0f} samples/s)", times)
         r, times = asyncio.run(echo(url, S))
-        row("/ws/echo round trip (ceiling)", f"{r:,.0f} msgs/s", times)
+        record("/ws/echo round trip (ceiling)", f"{r:,.0f} msgs/s", times)
     finally:
         proc.terminate()
         proc.wait()
     proc, url = start(d / "single.db", max_batch=6)
     try:
         r, acks, lat = asyncio.run(arm(url, 1000, S, 10))
-        row("arm 1 kHz, 10 subscribers, one commit per message", f"{r:,.0f} samples/s",
-            acks, lat)
+        record("arm 1 kHz, 10 subscribers, one commit per message", f"{r:,.0f} samples/s",
+               acks, lat)
     finally:
         proc.terminate()
         proc.wait()
-    print("\n".join(["| case | rate | acks (publish -> durable ack) | world->tool receipt | |",
-                     "|---|---|---|---|---|", *rows]))
+    proc, url = start(":memory:")
+    try:
+        r, acks, lat = asyncio.run(arm(url, 1000, S, 10))
+        record("in memory: arm 1 kHz, 10 subscribers", f"{r:,.0f} samples/s", acks, lat)
+        r, acks, lat = asyncio.run(arm(url, 100, S, 10))
+        record("in memory: arm 100 Hz, 10 subscribers", f"{r:,.0f} samples/s", acks, lat)
+    finally:
+        proc.terminate()
+        proc.wait()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seconds", type=float, default=3.0)
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="runs of every case; the table gives the medians over runs")
+    ap.add_argument("--store", default=None, help="directory of the store (default: a temp dir)")
+    args = ap.parse_args()
+    d = Path(args.store or tempfile.mkdtemp(prefix="fg-bench-"))
+    runs: dict[str, list[dict]] = {}
+
+    def record(name, rate, acks=None, lat=None):
+        m = {"rate": rate, "rate_value": float(rate.split()[0].replace(",", "")),
+             "load": float(loadavg()) if loadavg() != "?" else float("nan")}
+        if acks:
+            m.update(ack50=pct(acks, 50), ack99=pct(acks, 99), ackmax=pct(acks, 100))
+        if lat:
+            m.update(rec50=pct(lat, 50), rec99=pct(lat, 99), n=len(lat))
+        runs.setdefault(name, []).append(m)
+        print(f"run {len(runs[name])}: {name}: {rate}; " + ", ".join(
+            f"{k} {v:.2f}" for k, v in m.items() if k not in ("rate", "rate_value")),
+            flush=True)
+
+    for i in range(args.repeat):
+        one_run(d / f"run{i}", args.seconds, record)
+
+    def med(ms, key):
+        xs = [m[key] for m in ms if key in m]
+        return float(np.median(xs)) if xs else None
+
+    lines = [f"medians of {args.repeat} run(s), {args.seconds:g} s per case",
+             "| case | rate | publish -> durable ack (commit for the floor) "
+             "| publish -> subscriber receipt (world -> tool) | load average |",
+             "|---|---|---|---|---|"]
+    for name, ms in runs.items():
+        rate = sorted(ms, key=lambda m: m["rate_value"])[len(ms) // 2]["rate"]
+        a = (f"p50 {med(ms, 'ack50'):.2f} ms, p99 {med(ms, 'ack99'):.2f}, "
+             f"max {med(ms, 'ackmax'):.2f}") if med(ms, "ack50") is not None else ""
+        lt = (f"p50 {med(ms, 'rec50'):.2f} ms, p99 {med(ms, 'rec99'):.2f} "
+              f"({med(ms, 'n'):.0f})") if med(ms, "rec50") is not None else ""
+        loads = "-".join(f"{x:.1f}" for x in (min(m["load"] for m in ms),
+                                               max(m["load"] for m in ms)))
+        lines.append(f"| {name} | {rate} | {a} | {lt} | {loads} |")
+    print("\n".join(lines))
 
 
 if __name__ == "__main__":

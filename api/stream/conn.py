@@ -133,6 +133,7 @@ class Outbox:
 
     async def run(self) -> None:
         """Send until the socket closes; raises :class:`TooSlowError` for a stalled reader."""
+        loop = asyncio.get_running_loop()
         while True:
             await self._ready.wait()
             self._ready.clear()
@@ -140,12 +141,16 @@ class Outbox:
                 batch = self._next_batch()
                 if not batch:
                     break
-                for text in batch:
-                    try:
-                        await asyncio.wait_for(self.ws.send_text(text), self.max_lag)
-                    except TimeoutError:
-                        raise TooSlowError(f"subscriber too slow: a message stayed unread for "
-                                      f"{self.max_lag:g} s (setting stream_max_lag)") from None
+                try:
+                    # one deadline, moved on before each send: no task per message (as
+                    # wait_for would make), still at most max_lag for any one message
+                    async with asyncio.timeout(None) as deadline:
+                        for text in batch:
+                            deadline.reschedule(loop.time() + self.max_lag)
+                            await self.ws.send_text(text)
+                except TimeoutError:
+                    raise TooSlowError(f"subscriber too slow: a message stayed unread for "
+                                       f"{self.max_lag:g} s (setting stream_max_lag)") from None
                 if self._replies or self._latest or self._feeds:
                     await asyncio.sleep(0)  # let the receiver and the hub in between
 
