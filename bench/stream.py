@@ -56,15 +56,16 @@ _BASE = [1000.0]  # stamps grow from run to run, so each run's samples are the n
 JOINTS = ["world", "base", "l1", "l2", "l3", "l4", "tool"]
 
 
-def start(store: Path | str, **env) -> tuple[subprocess.Popen, str]:
+def start(store: Path | str, root: Path = ROOT, **env) -> tuple[subprocess.Popen, str]:
+    """``framegraph serve`` of the source tree ``root`` on ``store``; (process, URL)."""
     port = free_port()
-    e = {**os.environ, "FRAMEGRAPH_STREAM_BENCH": "true", "PYTHONPATH": str(ROOT),
+    e = {**os.environ, "FRAMEGRAPH_STREAM_BENCH": "true", "PYTHONPATH": str(root),
          **{f"FRAMEGRAPH_{k.upper()}": str(v) for k, v in env.items()}}
     if isinstance(store, Path):
         store.parent.mkdir(parents=True, exist_ok=True)
     proc = subprocess.Popen([sys.executable, "-m", "framegraph", "serve", "--port", str(port),
                              "--store", str(store), "--log-level", "warning"], env=e,
-                            cwd=ROOT)
+                            cwd=root)
     url = f"http://127.0.0.1:{port}"
     for _ in range(200):
         try:
@@ -243,9 +244,19 @@ def loadavg() -> str:
         return "?"
 
 
-def one_run(d: Path, S: float, record) -> None:
+def one_run(d: Path, S: float, record, baseline: Path | None = None) -> None:
     """Every case once, in this order (servers started afresh per store)."""
     d.mkdir(parents=True, exist_ok=True)
+    if baseline is not None:  # the same cases on the tree we compare against, first
+        proc, url = start(d / "baseline.db", root=baseline)
+        try:
+            r, acks, lat = asyncio.run(arm(url, 1000, S, 10))
+            record("baseline: arm 1 kHz, 10 subscribers", f"{r:,.0f} samples/s", acks, lat)
+            r, acks, lat = asyncio.run(arm(url, 100, S, 10))
+            record("baseline: arm 100 Hz, 10 subscribers", f"{r:,.0f} samples/s", acks, lat)
+        finally:
+            proc.terminate()
+            proc.wait()
     r, times = fsync_loop(d / "fsync.db", S)
     record("bare SQLite commit loop (fsync floor)", f"{r:,.0f} commits/s", times)
     proc, url = start(d / "group.db")
@@ -290,6 +301,9 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=1,
                     help="runs of every case; the table gives the medians over runs")
     ap.add_argument("--store", default=None, help="directory of the store (default: a temp dir)")
+    ap.add_argument("--baseline", default=None, help="another source tree (e.g. from git "
+                    "archive, with framegraph_service -> api linked) whose server runs the "
+                    "1 kHz and 100 Hz cases too, in the same runs")
     args = ap.parse_args()
     d = Path(args.store or tempfile.mkdtemp(prefix="fg-bench-"))
     runs: dict[str, list[dict]] = {}
@@ -307,7 +321,8 @@ def main() -> None:
             flush=True)
 
     for i in range(args.repeat):
-        one_run(d / f"run{i}", args.seconds, record)
+        one_run(d / f"run{i}", args.seconds, record,
+                Path(args.baseline).resolve() if args.baseline else None)
 
     def med(ms, key):
         xs = [m[key] for m in ms if key in m]
