@@ -9,13 +9,15 @@ is validated exactly as the REST body of the same form.
 
 from __future__ import annotations
 
+import math
+import re
 from typing import Any
 
 from framegraph.errors import FrameGraphError, InvalidInputError, InvalidTransformError
 from framegraph.wire import tf_message_items, transform_from_wire
 
 from .routers._common import check_batch, stamp_value
-from .schemas import TFMessage, TransformBatch, TransformIn
+from .schemas import FRAME_NAME_PATTERN, STAMP_MAX, TFMessage, TransformBatch, TransformIn
 
 __all__ = ["item_of", "put_items", "batch_items", "tf_items", "publish_items"]
 
@@ -67,6 +69,64 @@ def tf_items(msg: dict | TFMessage, settings, *, static: bool) -> list[dict]:
             for item in tf_message_items(msg.model_dump(), static=static)]
 
 
+_NAME = re.compile(FRAME_NAME_PATTERN)
+_PLAIN_KEYS = frozenset(("parent", "child", "translation", "rotation", "stamp"))
+_XYZW = frozenset("xyzw")
+
+
+def _num(v) -> bool:
+    return (type(v) is float or type(v) is int) and math.isfinite(v)
+
+
+def _plain_item(raw) -> dict | None:
+    """The item of the commonest stream body, without pydantic: ``{parent, child,
+    translation?, rotation: {quaternion: {x, y, z, w}}, stamp?}`` with finite numbers, valid
+    names and a unit quaternion. Anything else (or anything wrong) is None, and the caller
+    takes the full path, which gives the REST errors; what this accepts, that path accepts
+    and turns into the same item (tests/test_stream_bodies.py)."""
+    if type(raw) is not dict or not raw.keys() <= _PLAIN_KEYS:
+        return None
+    parent, child = raw.get("parent"), raw.get("child")
+    if type(parent) is not str or type(child) is not str or len(parent) > 256 \
+            or len(child) > 256 or not _NAME.fullmatch(parent) or not _NAME.fullmatch(child):
+        return None
+    rot, t, stamp = raw.get("rotation"), raw.get("translation"), raw.get("stamp")
+    if type(rot) is not dict or len(rot) != 1 or type(q := rot.get("quaternion")) is not dict \
+            or q.keys() != _XYZW or not all(map(_num, q.values())):
+        return None
+    if t is not None and (type(t) is not list or len(t) != 3 or not all(map(_num, t))):
+        return None
+    if stamp is not None and not (_num(stamp) and -STAMP_MAX <= stamp <= STAMP_MAX):
+        return None
+    body = {"rotation": {"quaternion": {k: float(v) for k, v in q.items()}}}
+    if t is not None:
+        body["translation"] = [float(v) for v in t]
+    try:
+        T = transform_from_wire(body)
+    except FrameGraphError:
+        return None  # e.g. not a unit quaternion: the full path says so
+    return {"parent": parent, "child": child, "transform": T,
+            "stamp": None if stamp is None else float(stamp), "ttl": None, "role": None,
+            "reparent": False, "replace": False}
+
+
+def _plain_items(body: dict[str, Any], settings) -> list[dict] | None:
+    """:func:`publish_items` of a plain body (see :func:`_plain_item`), or None."""
+    if "transforms" not in body:
+        item = _plain_item(body)
+        return None if item is None else [item]
+    raws = body["transforms"]
+    if len(body) != 1 or type(raws) is not list or len(raws) > settings.max_batch:
+        return None
+    items = []
+    for raw in raws:
+        item = _plain_item(raw)
+        if item is None:
+            return None
+        items.append(item)
+    return items
+
+
 def publish_items(body: dict[str, Any], settings) -> list[dict]:
     """The items of a stream ``publish`` message body (the message without ``op``/``id``).
 
@@ -74,8 +134,12 @@ def publish_items(body: dict[str, Any], settings) -> list[dict]:
     ``POST /transforms/batch`` body (``{"transforms": [...]}``), or the first wrapped as
     ``{"transform": {...}}``. Raises :class:`~pydantic.ValidationError` (answered as
     ``invalid_input`` by :func:`framegraph_service.errors.validation_error_object`) or a library
-    error.
+    error. The commonest body (quaternion, translation, stamp) skips pydantic
+    (:func:`_plain_item`): a 6-joint arm at 1 kHz is 6,000 items a second.
     """
+    items = _plain_items(body, settings)
+    if items is not None:
+        return items
     if "transforms" in body:
         return batch_items(TransformBatch.model_validate(body), settings)
     if "transform" in body and "parent" not in body:

@@ -56,6 +56,18 @@ _BASE = [1000.0]  # stamps grow from run to run, so each run's samples are the n
 JOINTS = ["world", "base", "l1", "l2", "l3", "l4", "tool"]
 
 
+_SERVER_PID = [0]
+
+
+def server_cpu() -> float:
+    """CPU seconds (user + system) the running server used so far (Linux; else nan)."""
+    try:
+        fields = Path(f"/proc/{_SERVER_PID[0]}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return float("nan")
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def start(store: Path | str, root: Path = ROOT, **env) -> tuple[subprocess.Popen, str]:
     """``framegraph serve`` of the source tree ``root`` on ``store``; (process, URL)."""
     port = free_port()
@@ -67,6 +79,7 @@ def start(store: Path | str, root: Path = ROOT, **env) -> tuple[subprocess.Popen
                              "--store", str(store), "--log-level", "warning"], env=e,
                             cwd=root)
     url = f"http://127.0.0.1:{port}"
+    _SERVER_PID[0] = proc.pid
     for _ in range(200):
         try:
             if httpx.get(f"{url}/health").status_code == 200:
@@ -124,7 +137,8 @@ def _subscriber_process(url: str, n: int, seconds: float, out) -> None:
 
 
 async def arm(url: str, rate: float | None, seconds: float, n_subs: int, window: int = 500):
-    """Publish the arm; returns (samples/s, ack ages, receipt latencies).
+    """Publish the arm; returns (samples/s, ack ages, receipt latencies, server CPU
+    microseconds per publish message, subscriber pushes included).
 
     The subscribers run in another process (their JSON parsing would otherwise slow the
     publisher); receipt times are CLOCK_MONOTONIC in both, so they compare.
@@ -159,6 +173,7 @@ async def arm(url: str, rate: float | None, seconds: float, n_subs: int, window:
                     raise RuntimeError(msg)
 
         rd = asyncio.ensure_future(reader())
+        cpu0 = server_cpu()
         t0 = time.monotonic()
         k = 0
         while time.monotonic() - t0 < seconds:
@@ -175,6 +190,7 @@ async def arm(url: str, rate: float | None, seconds: float, n_subs: int, window:
         while sent_at:
             await asyncio.sleep(0.01)
         elapsed = time.monotonic() - t0
+        cpu = (server_cpu() - cpu0) / max(k, 1) * 1e6
         rd.cancel()
         _BASE[0] += k * 1e-3 + 1.0  # the next run's stamps are newer
     received = []
@@ -182,7 +198,7 @@ async def arm(url: str, rate: float | None, seconds: float, n_subs: int, window:
         received += here.recv()
         p.join()
     lat = [t - stamps[s] for t, s in received if s in stamps]
-    return 6 * k / elapsed, acks, lat
+    return 6 * k / elapsed, acks, lat, cpu
 
 
 async def rest_batches(url: str, seconds: float):
@@ -250,10 +266,10 @@ def one_run(d: Path, S: float, record, baseline: Path | None = None) -> None:
     if baseline is not None:  # the same cases on the tree we compare against, first
         proc, url = start(d / "baseline.db", root=baseline)
         try:
-            r, acks, lat = asyncio.run(arm(url, 1000, S, 10))
-            record("baseline: arm 1 kHz, 10 subscribers", f"{r:,.0f} samples/s", acks, lat)
-            r, acks, lat = asyncio.run(arm(url, 100, S, 10))
-            record("baseline: arm 100 Hz, 10 subscribers", f"{r:,.0f} samples/s", acks, lat)
+            r, acks, lat, cpu = asyncio.run(arm(url, 1000, S, 10))
+            record("baseline: arm 1 kHz, 10 subscribers", f"{r:,.0f} samples/s", acks, lat, cpu)
+            r, acks, lat, cpu = asyncio.run(arm(url, 100, S, 10))
+            record("baseline: arm 100 Hz, 10 subscribers", f"{r:,.0f} samples/s", acks, lat, cpu)
         finally:
             proc.terminate()
             proc.wait()
@@ -261,13 +277,13 @@ def one_run(d: Path, S: float, record, baseline: Path | None = None) -> None:
     record("bare SQLite commit loop (fsync floor)", f"{r:,.0f} commits/s", times)
     proc, url = start(d / "group.db")
     try:
-        r, acks, lat = asyncio.run(arm(url, 1000, S, 10))
-        record("arm 1 kHz, 10 subscribers, group commit", f"{r:,.0f} samples/s", acks, lat)
-        r, acks, lat = asyncio.run(arm(url, None, S, 10))
-        record("arm flat out (window 500), 10 subscribers", f"{r:,.0f} samples/s", acks, lat)
+        r, acks, lat, cpu = asyncio.run(arm(url, 1000, S, 10))
+        record("arm 1 kHz, 10 subscribers, group commit", f"{r:,.0f} samples/s", acks, lat, cpu)
+        r, acks, lat, cpu = asyncio.run(arm(url, None, S, 10))
+        record("arm flat out (window 500), 10 subscribers", f"{r:,.0f} samples/s", acks, lat, cpu)
         for n in (1, 10, 100):
-            r, acks, lat = asyncio.run(arm(url, 100, S, n))
-            record(f"arm 100 Hz, {n} subscribers", f"{r:,.0f} samples/s", acks, lat)
+            r, acks, lat, cpu = asyncio.run(arm(url, 100, S, n))
+            record(f"arm 100 Hz, {n} subscribers", f"{r:,.0f} samples/s", acks, lat, cpu)
         r, times = asyncio.run(rest_batches(url, S))
         record("REST POST /transforms/batch, one per tick", f"{r:,.0f} ticks/s "
                f"({6 * r:,.0f} samples/s)", times)
@@ -278,18 +294,18 @@ def one_run(d: Path, S: float, record, baseline: Path | None = None) -> None:
         proc.wait()
     proc, url = start(d / "single.db", max_batch=6)
     try:
-        r, acks, lat = asyncio.run(arm(url, 1000, S, 10))
+        r, acks, lat, cpu = asyncio.run(arm(url, 1000, S, 10))
         record("arm 1 kHz, 10 subscribers, one commit per message", f"{r:,.0f} samples/s",
-               acks, lat)
+               acks, lat, cpu)
     finally:
         proc.terminate()
         proc.wait()
     proc, url = start(":memory:")
     try:
-        r, acks, lat = asyncio.run(arm(url, 1000, S, 10))
-        record("in memory: arm 1 kHz, 10 subscribers", f"{r:,.0f} samples/s", acks, lat)
-        r, acks, lat = asyncio.run(arm(url, 100, S, 10))
-        record("in memory: arm 100 Hz, 10 subscribers", f"{r:,.0f} samples/s", acks, lat)
+        r, acks, lat, cpu = asyncio.run(arm(url, 1000, S, 10))
+        record("in memory: arm 1 kHz, 10 subscribers", f"{r:,.0f} samples/s", acks, lat, cpu)
+        r, acks, lat, cpu = asyncio.run(arm(url, 100, S, 10))
+        record("in memory: arm 100 Hz, 10 subscribers", f"{r:,.0f} samples/s", acks, lat, cpu)
     finally:
         proc.terminate()
         proc.wait()
@@ -308,9 +324,11 @@ def main() -> None:
     d = Path(args.store or tempfile.mkdtemp(prefix="fg-bench-"))
     runs: dict[str, list[dict]] = {}
 
-    def record(name, rate, acks=None, lat=None):
+    def record(name, rate, acks=None, lat=None, cpu=None):
         m = {"rate": rate, "rate_value": float(rate.split()[0].replace(",", "")),
              "load": float(loadavg()) if loadavg() != "?" else float("nan")}
+        if cpu is not None:
+            m["cpu_us"] = cpu
         if acks:
             m.update(ack50=pct(acks, 50), ack99=pct(acks, 99), ackmax=pct(acks, 100))
         if lat:
@@ -330,8 +348,9 @@ def main() -> None:
 
     lines = [f"medians of {args.repeat} run(s), {args.seconds:g} s per case",
              "| case | rate | publish -> durable ack (commit for the floor) "
-             "| publish -> subscriber receipt (world -> tool) | load average |",
-             "|---|---|---|---|---|"]
+             "| publish -> subscriber receipt (world -> tool) | server CPU per message "
+             "| load average |",
+             "|---|---|---|---|---|---|"]
     for name, ms in runs.items():
         rate = sorted(ms, key=lambda m: m["rate_value"])[len(ms) // 2]["rate"]
         a = (f"p50 {med(ms, 'ack50'):.2f} ms, p99 {med(ms, 'ack99'):.2f}, "
@@ -340,7 +359,8 @@ def main() -> None:
               f"({med(ms, 'n'):.0f})") if med(ms, "rec50") is not None else ""
         loads = "-".join(f"{x:.1f}" for x in (min(m["load"] for m in ms),
                                                max(m["load"] for m in ms)))
-        lines.append(f"| {name} | {rate} | {a} | {lt} | {loads} |")
+        cpu = f"{med(ms, 'cpu_us'):.0f} us" if med(ms, "cpu_us") is not None else ""
+        lines.append(f"| {name} | {rate} | {a} | {lt} | {cpu} | {loads} |")
     print("\n".join(lines))
 
 
