@@ -260,19 +260,33 @@ def loadavg() -> str:
         return "?"
 
 
-def one_run(d: Path, S: float, record, baseline: Path | None = None) -> None:
-    """Every case once, in this order (servers started afresh per store)."""
+def pair(root: Path, store: Path, S: float, record, label: str) -> None:
+    """The 1 kHz and 100 Hz arm with 10 subscribers on the server of tree ``root``."""
+    proc, url = start(store, root=root)
+    try:
+        r, acks, lat, cpu = asyncio.run(arm(url, 1000, S, 10))
+        record(f"{label}arm 1 kHz, 10 subscribers", f"{r:,.0f} samples/s", acks, lat, cpu)
+        r, acks, lat, cpu = asyncio.run(arm(url, 100, S, 10))
+        record(f"{label}arm 100 Hz, 10 subscribers", f"{r:,.0f} samples/s", acks, lat, cpu)
+    finally:
+        proc.terminate()
+        proc.wait()
+
+
+def one_run(d: Path, S: float, record, baseline: Path | None = None,
+            compare_only: bool = False, turn: int = 0) -> None:
+    """Every case once, in this order (servers started afresh per store); with
+    ``compare_only``, the baseline pair and this tree's, in alternating order."""
     d.mkdir(parents=True, exist_ok=True)
+    if compare_only:
+        sides = [(baseline, "baseline: "), (ROOT, "this tree: ")]
+        for root, label in sides[::-1] if turn % 2 else sides:
+            pair(root, d / f"{label[:4]}.db", S, record, label)
+        r, times = fsync_loop(d / "fsync.db", S)
+        record("bare SQLite commit loop (fsync floor)", f"{r:,.0f} commits/s", times)
+        return
     if baseline is not None:  # the same cases on the tree we compare against, first
-        proc, url = start(d / "baseline.db", root=baseline)
-        try:
-            r, acks, lat, cpu = asyncio.run(arm(url, 1000, S, 10))
-            record("baseline: arm 1 kHz, 10 subscribers", f"{r:,.0f} samples/s", acks, lat, cpu)
-            r, acks, lat, cpu = asyncio.run(arm(url, 100, S, 10))
-            record("baseline: arm 100 Hz, 10 subscribers", f"{r:,.0f} samples/s", acks, lat, cpu)
-        finally:
-            proc.terminate()
-            proc.wait()
+        pair(baseline, d / "baseline.db", S, record, "baseline: ")
     r, times = fsync_loop(d / "fsync.db", S)
     record("bare SQLite commit loop (fsync floor)", f"{r:,.0f} commits/s", times)
     proc, url = start(d / "group.db")
@@ -320,7 +334,12 @@ def main() -> None:
     ap.add_argument("--baseline", default=None, help="another source tree (e.g. from git "
                     "archive, with framegraph_service -> api linked) whose server runs the "
                     "1 kHz and 100 Hz cases too, in the same runs")
+    ap.add_argument("--compare-only", action="store_true",
+                    help="only the 1 kHz and 100 Hz pair on --baseline and on this tree "
+                    "(alternating which goes first), and the fsync floor")
     args = ap.parse_args()
+    if args.compare_only and not args.baseline:
+        ap.error("--compare-only needs --baseline TREE")
     d = Path(args.store or tempfile.mkdtemp(prefix="fg-bench-"))
     runs: dict[str, list[dict]] = {}
 
@@ -340,7 +359,8 @@ def main() -> None:
 
     for i in range(args.repeat):
         one_run(d / f"run{i}", args.seconds, record,
-                Path(args.baseline).resolve() if args.baseline else None)
+                Path(args.baseline).resolve() if args.baseline else None,
+                args.compare_only, i)
 
     def med(ms, key):
         xs = [m[key] for m in ms if key in m]
