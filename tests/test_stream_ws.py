@@ -280,3 +280,15 @@ def test_heartbeat_closes_a_silent_client(tmp_path):
             for _ in range(5):
                 assert sync_point(ws) == []
                 time.sleep(0.2)
+
+
+def test_per_message_compression_is_declined_unless_enabled(tmp_path):
+    """Small JSON frames cost more CPU deflated than they save: off by default."""
+    for enabled, want in ((False, None), (True, "permessage-deflate")):
+        (tmp_path / str(enabled)).mkdir()
+        with running_server(tmp_path / str(enabled), ws_per_message_deflate=enabled) as url, \
+                open_ws(url) as ws:  # websockets offers permessage-deflate by default
+            ext = ws.response.headers.get("Sec-WebSocket-Extensions")
+            assert (ext and ext.split(";")[0].strip()) == want, ext
+            send(ws, op="ping", id=1)
+            assert recv(ws) == {"op": "pong", "id": 1}
