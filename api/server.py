@@ -22,6 +22,10 @@ a time (slowloris) or its body slowly is never closed, and ``limit_concurrency``
 
 A connection past a deadline gets ``408 Request Timeout`` (when no response has started)
 and is closed.
+
+:class:`QueuedWebSocketProtocol` is uvicorn's WebSocket protocol without its pause after
+every received message: it stops reading a socket only once ``READ_HIGH_WATER`` messages
+wait unread, so a stream publisher at 1 kHz costs no two ``epoll_ctl`` calls a message.
 """
 
 from __future__ import annotations
@@ -33,9 +37,10 @@ import resource
 from collections import OrderedDict
 
 from uvicorn.protocols.http.h11_impl import H11Protocol
+from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIOProtocol
 
-__all__ = ["GuardedH11Protocol", "ConnectionGuard", "serve", "uvicorn_config", "raise_fd_limit",
-           "FD_RESERVE"]
+__all__ = ["GuardedH11Protocol", "QueuedWebSocketProtocol", "ConnectionGuard", "serve",
+           "uvicorn_config", "raise_fd_limit", "FD_RESERVE"]
 
 log = logging.getLogger("framegraph.api")
 
@@ -207,6 +212,30 @@ class GuardedH11Protocol(H11Protocol):
             self._arm(self.guard.header_timeout, self.guard.idle)
 
 
+READ_HIGH_WATER = 64  # messages a socket may have waiting unread before reads pause
+
+
+class QueuedWebSocketProtocol(WebSocketsSansIOProtocol):
+    """uvicorn's WebSocket protocol, pausing reads at ``READ_HIGH_WATER`` unread messages.
+
+    uvicorn pauses the transport after each message and resumes it when the app reads
+    one (two ``epoll_ctl`` system calls a message: a quarter of the loop's busy time for a
+    1 kHz publisher). Here ``read_paused`` reads as true while fewer than
+    ``READ_HIGH_WATER`` messages wait, so uvicorn's own code pauses only past that mark
+    (its resume of a transport that is not paused does nothing); the memory a socket may
+    hold stays bounded.
+    """
+
+    @property
+    def read_paused(self) -> bool:
+        queue = getattr(self, "queue", None)
+        return self._paused or (queue is not None and queue.qsize() < READ_HIGH_WATER)
+
+    @read_paused.setter
+    def read_paused(self, value: bool) -> None:
+        self._paused = bool(value)
+
+
 def _guard(app, settings) -> tuple[ConnectionGuard, int]:
     """The connection guard of ``app`` (made once) and the listen backlog."""
     guard = getattr(app.state, "connection_guard", None)
@@ -241,7 +270,7 @@ def uvicorn_config(app, settings, *, port: int | None = None, guard_app=None, **
                           ws_ping_timeout=settings.ws_ping_timeout,
                           ws_per_message_deflate=settings.ws_per_message_deflate,
                           access_log=False,
-                          http=GuardedH11Protocol.bind(guard),
+                          http=GuardedH11Protocol.bind(guard), ws=QueuedWebSocketProtocol,
                           timeout_keep_alive=settings.keep_alive_timeout, backlog=backlog,
                           **kwargs)
 

@@ -125,3 +125,19 @@ def test_frames_and_static_edges_survive_a_restart(tmp_path):
         res = http.get("/lookup", params={"target": "world", "source": "robot1/cam"}).json()
         np.testing.assert_allclose(res["matrix"], M1 @ M2, atol=1e-12)
         expect_error(http.get("/frames/gone"), 404, "frame_not_found")
+
+
+def test_websocket_reads_pause_past_the_high_water_mark_and_resume(tmp_path):
+    """``QueuedWebSocketProtocol``: a burst far past ``READ_HIGH_WATER`` messages, sent
+    before any answer is read, is answered completely and in order."""
+    import json
+
+    from framegraph_service.server import READ_HIGH_WATER
+    from stream_helpers import open_ws
+
+    burst = 20 * READ_HIGH_WATER
+    with running_server(tmp_path) as url, open_ws(url) as ws:
+        for i in range(burst):
+            ws.send(json.dumps({"op": "ping", "id": i}))
+        got = [json.loads(ws.recv(timeout=30))["id"] for _ in range(burst)]
+    assert got == list(range(burst))
