@@ -39,7 +39,8 @@ class AsyncClient(_Operations):
                  transport: httpx.AsyncBaseTransport | None = None):
         super().__init__(base_url, token, timeout, npy_threshold)
         self._http = httpx.AsyncClient(base_url=self.base_url, headers=self._headers,
-                                       timeout=self.timeout, transport=transport)
+                                       timeout=self.timeout, transport=transport,
+                                       verify=self._verify)
 
     async def _send(self, req: _Request):
         try:

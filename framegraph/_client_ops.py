@@ -159,6 +159,10 @@ class _Operations(GeometryOperations, RobotOperations):
         self.base_url = str(base_url).rstrip("/")
         self.timeout = float(timeout)
         self.npy_threshold = int(npy_threshold)
+        # a plain-HTTP service needs no TLS context, whose CA bundle costs ~50 ms at each
+        # start of a client (the requests go only to base_url, and redirects are not
+        # followed); an https URL verifies certificates as usual
+        self._verify = not self.base_url.lower().startswith("http://")
         self._headers = {"User-Agent": "framegraph-client", "Accept": _JSON}
         if token:
             # bytes: httpx encodes str header values as ASCII, and a token may be any UTF-8

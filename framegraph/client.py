@@ -93,7 +93,8 @@ class Client(_Operations):
                  npy_threshold: int = 10_000, transport: httpx.BaseTransport | None = None):
         super().__init__(base_url, token, timeout, npy_threshold)
         self._http = httpx.Client(base_url=self.base_url, headers=self._headers,
-                                  timeout=self.timeout, transport=transport)
+                                  timeout=self.timeout, transport=transport,
+                                  verify=self._verify)
 
     def _send(self, req: _Request):
         try:
