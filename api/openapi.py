@@ -59,8 +59,8 @@ ERROR_CODES: dict[tuple[str, str], tuple[str, ...]] = {
     ("POST", "/tf"): (*_WRITE, *_SET),
     ("POST", "/tf_static"): (*_WRITE, *_SET),
     ("GET", "/tf"): (*_READ, "invalid_input", *_LOOKUP),
-    ("GET", "/graph"): _READ,
-    ("GET", "/graph.dot"): _READ,
+    ("GET", "/graph"): (*_READ, "invalid_input"),  # (limit, cursor)
+    ("GET", "/graph.dot"): (*_READ, "payload_too_large"),  # (more than DOT_MAX_FRAMES)
     ("GET", "/consistency"): (*_READ, "invalid_input"),
     ("GET", "/metrics"): _READ,
     ("GET", "/graph.svg"): (*_READ, "unavailable"),
@@ -76,7 +76,8 @@ ERROR_CODES: dict[tuple[str, str], tuple[str, ...]] = {
 
 _CODE_TEXT = {
     "unauthorized": "a bearer token is required (or the one given is wrong)",
-    "payload_too_large": "a configured limit was hit (body size, batch, rows, frames, edges)",
+    "payload_too_large": "a configured limit was hit (body size, batch, rows, frames, edges, "
+                         "the frames of a /graph.dot)",
     "store_error": "the store could not be written; nothing changed",
     "invalid_input": "a parameter or body field is malformed (the message names it)",
     "invalid_transform": "the transform is not what its kind claims (e.g. not a rotation)",

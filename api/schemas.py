@@ -334,6 +334,8 @@ class LoopOut(BaseModel):
 
 class ConsistencyOut(BaseModel):
     loops: list[LoopOut]
+    next_cursor: str | None = Field(None, description="Only with limit or cursor: the cursor "
+                                                      "of the next page, null after the last.")
 
 
 # ---------------------------------------------------------------- ROS messages (rosbridge JSON)

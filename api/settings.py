@@ -72,6 +72,8 @@ class Settings(BaseSettings):
     default_ttl: float | None = Field(None, gt=0,
                                       description="Default time-to-live of dynamic edges (s).")
     max_wait: float = Field(30.0, ge=0, description="Longest 'wait' a lookup may ask for (s).")
+    max_dot_frames: int = Field(10_000, gt=0, description=(
+        "Most frames GET /graph.dot answers (one document, not paged; GET /graph pages)."))
     demo: Literal["notes", "lab"] | None = Field(
         None, description="Demo frames loaded into an empty graph at start: 'notes' (the course "
         "notes' example; also 'true') or 'lab' (an arm, cameras, a table, joint motion).")

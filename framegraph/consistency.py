@@ -22,10 +22,11 @@ import numpy as np
 from ._evaluate import build_plan, evaluate
 from .errors import FrameGraphError
 from .quaternion import _axis_angle, _from_matrix
+from .records import EdgeRole
 from .rotations import nearest_rotation
 from .stamps import seconds_or_none, to_ns
 
-__all__ = ["LoopReport", "check_consistency"]
+__all__ = ["LoopReport", "check_consistency", "check_loops", "redundant_edge_keys"]
 
 
 @dataclass(frozen=True)
@@ -68,37 +69,55 @@ class LoopReport:
 
 
 def check_consistency(graph, time=None) -> list[LoopReport]:
-    """One :class:`LoopReport` per redundant edge of ``graph``, sorted by edge."""
+    """One :class:`LoopReport` per redundant edge of ``graph``, sorted by edge (one state
+    of the graph: the lock is held throughout)."""
+    t = None if time is None else to_ns(time, "time")
+    with graph._lock:
+        edges = sorted(graph._topo.redundant_edges(), key=lambda e: (e.parent, e.child))
+        return [_report(graph, e, t) for e in edges]
+
+
+def redundant_edge_keys(graph) -> list[tuple[str, str]]:
+    """Every redundant edge as ``(parent, child)`` (unsorted), copied under the lock."""
+    with graph._lock:
+        return [(e.parent, e.child) for e in graph._topo.redundant_edges()]
+
+
+def check_loops(graph, keys, time=None) -> list[LoopReport]:
+    """The reports of the redundant edges ``keys``, in their order, taking the lock once
+    per edge (so a long report never holds every lookup); an edge removed, or no longer
+    redundant, since the keys were read is left out."""
     t = None if time is None else to_ns(time, "time")
     reports = []
-    with graph._lock:
-        resolver = graph._resolver
-        edges = sorted(graph._topo.redundant_edges(), key=lambda e: (e.parent, e.child))
-        for e in edges:
-            P, C = e.parent, e.child
-            try:
-                path, hops = resolver.hops(C, P)
-            except FrameGraphError as exc:
-                reports.append(LoopReport(P, C, (C, P), None, None, None, None, t, exc.message))
-                continue
-            tree_path = tuple(reversed(path))
-            try:
-                plan = build_plan((*path, C), [*hops, (e, False)])  # not cached
-                if plan.matrix is not None:
-                    m, used = plan.matrix, None
-                else:
-                    m, _, used = evaluate(plan, t, graph.default_ttl)
-            except FrameGraphError as exc:
-                reports.append(LoopReport(P, C, path, tree_path, None, None, None, t,
-                                          exc.message))
-                continue
-            if not np.isfinite(m).all():
-                reports.append(LoopReport(P, C, path, tree_path, None, None, None, used,
-                                          "the composed loop overflows float64"))
-                continue
-            R = nearest_rotation(m[:3, :3])
-            _, angle = _axis_angle(_from_matrix(R))
-            reports.append(LoopReport(
-                P, C, path, tree_path, float(np.linalg.norm(m[:3, 3])),
-                float(np.rad2deg(angle)), float(np.max(np.abs(m - np.eye(4)))), used))
+    for key in keys:
+        with graph._lock:
+            e = graph._topo.edges.get(tuple(key))
+            if e is not None and e.role is not EdgeRole.TREE:
+                reports.append(_report(graph, e, t))
     return reports
+
+
+def _report(graph, e, t: int | None) -> LoopReport:
+    """The loop report of redundant edge ``e`` (the caller holds the lock)."""
+    resolver = graph._resolver
+    P, C = e.parent, e.child
+    try:
+        path, hops = resolver.hops(C, P)
+    except FrameGraphError as exc:
+        return LoopReport(P, C, (C, P), None, None, None, None, t, exc.message)
+    tree_path = tuple(reversed(path))
+    try:
+        plan = build_plan((*path, C), [*hops, (e, False)])  # not cached
+        if plan.matrix is not None:
+            m, used = plan.matrix, None
+        else:
+            m, _, used = evaluate(plan, t, graph.default_ttl)
+    except FrameGraphError as exc:
+        return LoopReport(P, C, path, tree_path, None, None, None, t, exc.message)
+    if not np.isfinite(m).all():
+        return LoopReport(P, C, path, tree_path, None, None, None, used,
+                          "the composed loop overflows float64")
+    R = nearest_rotation(m[:3, :3])
+    _, angle = _axis_angle(_from_matrix(R))
+    return LoopReport(P, C, path, tree_path, float(np.linalg.norm(m[:3, 3])),
+                      float(np.rad2deg(angle)), float(np.max(np.abs(m - np.eye(4)))), used)

@@ -19,7 +19,9 @@ from .records import frame_kind as _frame_kind
 from .stamps import to_ns
 from .transform import Transform
 
-__all__ = ["graph_to_dict", "graph_from_dict", "graph_to_node_link", "graph_to_dot"]
+__all__ = ["graph_to_dict", "graph_from_dict", "graph_to_node_link", "graph_to_dot",
+           "NODE_LINK_HEAD", "node_link_node", "node_link_edge", "dot_text", "dot_node",
+           "dot_edge"]
 
 FORMAT = "framegraph/2"
 _FORMATS = ("framegraph/1", FORMAT)  # /1: float-second stamps, no roles
@@ -137,14 +139,23 @@ def _stamp_ns(sample: dict) -> int:
 def graph_to_node_link(graph) -> dict:
     """networkx's node-link JSON (``nodes``, ``edges``) of the frames and edges."""
     frames, edges, _ = graph._snapshot()
-    return {"directed": True, "multigraph": False, "graph": {},
-            "nodes": [{"id": f.name, "kind": str(f.kind), "description": f.description,
-                       "parent": f.parent} for f in frames],
-            "edges": [{"source": e.parent, "target": e.child, "role": e.role.value,
-                       "static": e.static,
-                       "kind": None if e.transform is None else e.transform.kind.value,
-                       "matrix": None if e.transform is None else e.transform.matrix.tolist()}
-                      for e in edges]}
+    return {**NODE_LINK_HEAD, "nodes": [node_link_node(f) for f in frames],
+            "edges": [node_link_edge(e) for e in edges]}
+
+
+NODE_LINK_HEAD = {"directed": True, "multigraph": False, "graph": {}}
+
+
+def node_link_node(f) -> dict:
+    """One frame (a :class:`~framegraph.records.FrameInfo`) as a node-link node."""
+    return {"id": f.name, "kind": str(f.kind), "description": f.description, "parent": f.parent}
+
+
+def node_link_edge(e) -> dict:
+    """One edge (an :class:`~framegraph.records.EdgeInfo`) as a node-link edge."""
+    return {"source": e.parent, "target": e.child, "role": e.role.value, "static": e.static,
+            "kind": None if e.transform is None else e.transform.kind.value,
+            "matrix": None if e.transform is None else e.transform.matrix.tolist()}
 
 
 def _q(name: str) -> str:
@@ -152,20 +163,29 @@ def _q(name: str) -> str:
 
 
 def graph_to_dot(graph) -> str:
+    """Graphviz DOT text of the frames and edges (redundant edges dashed, grey)."""
     frames, edges, _ = graph._snapshot()
-    lines = ["digraph framegraph {", "  rankdir=TB;"]
-    for f in frames:
-        shape = "box" if str(f.kind) == "image" else "ellipse"
-        lines.append(f"  {_q(f.name)} [shape={shape}];")
-    for e in edges:
-        kind = "cleared" if e.transform is None else e.transform.kind.value
-        label = kind + ("" if e.static else f", dynamic ({e.samples} samples)")
-        style = "solid" if e.static else "dashed"
-        extra = ""
-        if e.role.value == "redundant":
-            label += ", redundant"
-            style, extra = "dashed", ", color=gray40, constraint=false"
-        lines.append(f"  {_q(e.parent)} -> {_q(e.child)} [label={_q(label)}, style={style}"
-                     f"{extra}];")
-    lines.append("}")
-    return "\n".join(lines) + "\n"
+    return dot_text([dot_node(f) for f in frames] + [dot_edge(e) for e in edges])
+
+
+def dot_text(lines: list[str]) -> str:
+    """The DOT document around node and edge ``lines`` (:func:`dot_node`, :func:`dot_edge`)."""
+    return "\n".join(["digraph framegraph {", "  rankdir=TB;", *lines, "}"]) + "\n"
+
+
+def dot_node(f) -> str:
+    """One frame's DOT line."""
+    shape = "box" if str(f.kind) == "image" else "ellipse"
+    return f"  {_q(f.name)} [shape={shape}];"
+
+
+def dot_edge(e) -> str:
+    """One edge's DOT line."""
+    kind = "cleared" if e.transform is None else e.transform.kind.value
+    label = kind + ("" if e.static else f", dynamic ({e.samples} samples)")
+    style = "solid" if e.static else "dashed"
+    extra = ""
+    if e.role.value == "redundant":
+        label += ", redundant"
+        style, extra = "dashed", ", color=gray40, constraint=false"
+    return f"  {_q(e.parent)} -> {_q(e.child)} [label={_q(label)}, style={style}{extra}];"

@@ -168,14 +168,16 @@ def test_frames_and_transforms_page_through_the_whole_graph(tmp_path):
 
 
 def test_health_answers_while_a_big_frames_read_runs(tmp_path):
-    """/health is answered while the server builds a big /frames answer (before its headers
-    go out): on the event loop, the build would let no other request through."""
+    """/health is answered while the server builds a big /frames (/transforms, /graph,
+    /graph.dot) answer (before its headers go out): on the event loop, the build would let
+    no other request through."""
     frames = 30_000
-    with running_server(tmp_path, store=":memory:", max_batch=10_000) as url, \
+    with running_server(tmp_path, store=":memory:", max_batch=10_000,
+                        max_dot_frames=frames + 1) as url, \
             httpx.Client(base_url=url, timeout=120) as c:
         _fill(c, frames)
         host, port = url.removeprefix("http://").split(":")
-        for route in ("/frames", "/transforms"):
+        for route in ("/frames", "/transforms", "/graph", "/graph.dot"):
             first_byte = threading.Event()
             big = socket.create_connection((host, int(port)), timeout=120)
 

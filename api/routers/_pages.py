@@ -2,7 +2,10 @@
 
 A page is computed from the sorted names (or edge keys) and one short graph call per
 item, so no single call holds the graph lock (and with it every lookup) for long. The
-cursor is opaque: URL-safe base64 of the last item's key, JSON-encoded.
+cursor is opaque: URL-safe base64 of the last item's key, JSON-encoded. The answer is
+encoded in pieces (:func:`chunked_json_response`), so the worker thread gives the event
+loop the GIL between them. ``/graph.dot`` is not paged (one DOT document) but capped at
+the setting ``max_dot_frames`` (default :data:`DOT_MAX_FRAMES`) frames.
 """
 
 from __future__ import annotations
@@ -12,13 +15,32 @@ import binascii
 import bisect
 import json
 
-from framegraph.errors import EdgeNotFoundError, FrameNotFoundError, InvalidInputError
+from fastapi.responses import Response
+
+from framegraph.consistency import check_loops, redundant_edge_keys
+from framegraph.errors import (
+    EdgeNotFoundError,
+    FrameNotFoundError,
+    InvalidInputError,
+    LimitExceededError,
+)
+from framegraph.serialize import (
+    NODE_LINK_HEAD,
+    dot_edge,
+    dot_node,
+    dot_text,
+    node_link_edge,
+    node_link_node,
+)
 from framegraph.wire import edge_to_wire, frame_to_wire
 
-__all__ = ["encode_cursor", "decode_cursor", "frames_page", "edges_page", "MAX_LIMIT",
+__all__ = ["encode_cursor", "decode_cursor", "frames_page", "edges_page", "graph_page",
+           "loops_page", "dot_document", "chunked_json_response", "MAX_LIMIT", "DOT_MAX_FRAMES",
            "CURSOR_PATTERN"]
 
 MAX_LIMIT = 10_000
+DOT_MAX_FRAMES = 10_000  # the default of max_dot_frames (api/settings.py)
+_CHUNK = 256  # list items encoded per json.dumps call
 CURSOR_PATTERN = r"^[A-Za-z0-9_-]+$"  # URL-safe base64 without padding
 
 
@@ -53,40 +75,109 @@ def _window(keys: list, cursor, limit: int | None) -> tuple[list, object]:
     return keys[start:end], nxt
 
 
-def frames_page(graph, limit: int | None, cursor: str | None) -> dict:
-    """``{"frames": [...]}``, with ``"next_cursor"`` when ``limit`` or ``cursor`` is given."""
+def _frames_after(cursor: str | None):
     after = decode_cursor(cursor) if cursor is not None else None
     if after is not None and not isinstance(after, str):
         raise InvalidInputError("cursor is not a frames cursor", field="cursor")
-    names, nxt = _window(graph.frame_names(), after, limit)
+    return after
+
+
+def _edge_after(cursor: str | None, what: str):
+    after = decode_cursor(cursor) if cursor is not None else None
+    if after is not None:
+        if not (isinstance(after, list) and len(after) == 2
+                and all(isinstance(v, str) for v in after)):
+            raise InvalidInputError(f"cursor is not a {what} cursor", field="cursor")
+        after = tuple(after)
+    return after
+
+
+def _infos(call, keys) -> list:
+    """``call(*key)`` per key, leaving out what was removed since the keys were read."""
     out = []
-    for name in names:
+    for key in keys:
         try:
-            out.append(frame_to_wire(graph.frame(name)))
-        except FrameNotFoundError:  # removed since the names were read
+            out.append(call(*key))
+        except (EdgeNotFoundError, FrameNotFoundError):
             continue
-    body: dict = {"frames": out}
+    return out
+
+
+def _paged(body: dict, limit, cursor, nxt) -> dict:
     if limit is not None or cursor is not None:
         body["next_cursor"] = encode_cursor(nxt) if nxt is not None else None
     return body
 
 
+def chunked_json_response(body: dict) -> Response:
+    """``body`` as compact JSON, its top-level lists encoded ``_CHUNK`` items per call.
+
+    The same bytes as one ``json.dumps``; but one call on a 100,000-item list would hold
+    the GIL (and so the event loop) until it is done.
+    """
+    parts = []
+    for key, value in body.items():
+        if isinstance(value, list):
+            pieces = [json.dumps(value[i:i + _CHUNK], allow_nan=False,
+                                 separators=(",", ":"))[1:-1]
+                      for i in range(0, len(value), _CHUNK)]
+            text = "[" + ",".join(pieces) + "]"
+        else:
+            text = json.dumps(value, allow_nan=False, separators=(",", ":"))
+        parts.append(json.dumps(key) + ":" + text)
+    return Response("{" + ",".join(parts) + "}", media_type="application/json")
+
+
+def frames_page(graph, limit: int | None, cursor: str | None) -> dict:
+    """``{"frames": [...]}``, with ``"next_cursor"`` when ``limit`` or ``cursor`` is given."""
+    names, nxt = _window(graph.frame_names(), _frames_after(cursor), limit)
+    out = [frame_to_wire(f) for f in _infos(graph.frame, [(n,) for n in names])]
+    return _paged({"frames": out}, limit, cursor, nxt)
+
+
 def edges_page(graph, limit: int | None, cursor: str | None) -> dict:
     """``{"transforms": [...]}``, with ``"next_cursor"`` when ``limit``/``cursor`` is given."""
-    after = decode_cursor(cursor) if cursor is not None else None
-    if after is not None:
-        if not (isinstance(after, list) and len(after) == 2
-                and all(isinstance(v, str) for v in after)):
-            raise InvalidInputError("cursor is not a transforms cursor", field="cursor")
-        after = tuple(after)
-    keys, nxt = _window(graph.edge_keys(), after, limit)
-    out = []
-    for parent, child in keys:
-        try:
-            out.append(edge_to_wire(graph.edge(parent, child)))
-        except (EdgeNotFoundError, FrameNotFoundError):
-            continue
-    body: dict = {"transforms": out}
-    if limit is not None or cursor is not None:
-        body["next_cursor"] = encode_cursor(list(nxt)) if nxt is not None else None
-    return body
+    keys, nxt = _window(graph.edge_keys(), _edge_after(cursor, "transforms"), limit)
+    out = [edge_to_wire(e) for e in _infos(graph.edge, keys)]
+    return _paged({"transforms": out}, limit, cursor, None if nxt is None else list(nxt))
+
+
+def graph_page(graph, limit: int | None, cursor: str | None) -> dict:
+    """networkx node-link JSON; with ``limit``/``cursor``, the nodes of one page of frames
+    (by name) and the edges into them (each edge is in the page of its child), and
+    ``"next_cursor"``."""
+    names, nxt = _window(graph.frame_names(), _frames_after(cursor), limit)
+    frames = _infos(graph.frame, [(n,) for n in names])
+    if limit is None and cursor is None:
+        keys = sorted(graph.edge_keys())
+    else:
+        keys = [(p, f.name) for f in frames for p in sorted(f.parents)]
+    edges = _infos(graph.edge, keys)
+    body = {**NODE_LINK_HEAD, "nodes": [node_link_node(f) for f in frames],
+            "edges": [node_link_edge(e) for e in edges]}
+    return _paged(body, limit, cursor, nxt)
+
+
+def loops_page(graph, time, limit: int | None, cursor: str | None) -> dict:
+    """``{"loops": [...]}`` of the redundant edges by (parent, child), one lock hold per
+    loop; with ``"next_cursor"`` when ``limit``/``cursor`` is given."""
+    keys, nxt = _window(redundant_edge_keys(graph), _edge_after(cursor, "consistency"), limit)
+    loops = [r.to_dict() for r in check_loops(graph, keys, time)]
+    return _paged({"loops": loops}, limit, cursor, None if nxt is None else list(nxt))
+
+
+def dot_document(graph, max_frames: int) -> str:
+    """The whole graph as DOT, built one frame and one edge at a time; 413 beyond
+    ``max_frames`` frames (setting ``max_dot_frames``), naming the limit and where to read
+    the rest."""
+    names = sorted(graph.frame_names())
+    if len(names) > max_frames:
+        raise LimitExceededError(
+            f"the graph has {len(names)} frames; /graph.dot answers at most {max_frames} "
+            "(setting max_dot_frames; a bigger DOT file is too big to lay out): read the "
+            "graph in pages with GET /graph?limit=1000 and its next_cursor (node-link JSON), "
+            "or with GET /frames and GET /transforms", limit="max_dot_frames",
+            maximum=max_frames)
+    frames = _infos(graph.frame, [(n,) for n in names])
+    edges = _infos(graph.edge, sorted(graph.edge_keys()))
+    return dot_text([dot_node(f) for f in frames] + [dot_edge(e) for e in edges])

@@ -10,7 +10,7 @@ from framegraph.wire import frame_to_wire
 from ..deps import Graph, require_read, require_write
 from ..schemas import NAME_Q, FrameIn, FrameOut, FramesOut
 from ._common import ERRORS, json_response
-from ._pages import CURSOR_PATTERN, MAX_LIMIT, frames_page
+from ._pages import CURSOR_PATTERN, MAX_LIMIT, chunked_json_response, frames_page
 
 router = APIRouter(tags=["frames"], responses=ERRORS)
 
@@ -25,7 +25,7 @@ async def list_frames(graph: Graph,
                       cursor: str = Query(None, max_length=4096, pattern=CURSOR_PATTERN,
                                           description="next_cursor of the previous page.")):
     body = await run_in_threadpool(frames_page, graph, limit, cursor)
-    return await run_in_threadpool(json_response, body)
+    return await run_in_threadpool(chunked_json_response, body)
 
 
 @router.get("/frames/{name:path}", response_model=FrameOut,

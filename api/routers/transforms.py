@@ -14,7 +14,7 @@ from ..deps import AppSettings, Graph, require_read, require_write
 from ..metrics import note_write
 from ..schemas import NAME_Q, BatchOut, EdgeOut, EdgesOut, TransformBatch, TransformIn
 from ._common import ERRORS, json_response
-from ._pages import CURSOR_PATTERN, MAX_LIMIT, edges_page
+from ._pages import CURSOR_PATTERN, MAX_LIMIT, chunked_json_response, edges_page
 
 router = APIRouter(tags=["transforms"], responses=ERRORS)
 
@@ -77,7 +77,7 @@ async def get_transforms(graph: Graph, parent: str = Query(None, **NAME_Q),
                                              description="next_cursor of the previous page.")):
     if parent is None and child is None:
         body = await run_in_threadpool(edges_page, graph, limit, cursor)
-        return await run_in_threadpool(json_response, body)
+        return await run_in_threadpool(chunked_json_response, body)
     if parent is None or child is None:
         raise InvalidInputError("give both 'parent' and 'child' to read one edge, or neither",
                                 field="parent" if parent is None else "child")
