@@ -61,9 +61,9 @@ SEMANTIC = {
     ("invalid_input", "path"),  # a path starts at the target and ends at the source
     ("invalid_input", "transform"),  # a transform body needs a matrix, rotation, translation...
     ("invalid_urdf", None), ("joint_limit", None),  # a usable URDF; positions within limits
-    ("invalid_input", "body"),  # a robot body is URDF XML or JSON with 'urdf'
-    ("invalid_input", "position"),  # one joint position per joint name
-    ("invalid_input", "xyz"), ("invalid_input", "rpy"),  # a mount's xyz/rpy: 3 finite numbers
+    # as many JointState positions as names (no JSON Schema keyword relates two lengths;
+    # the robot body's minLength and the xyz/rpy pattern are in the schema now)
+    ("invalid_input", "position"),
 }
 
 DEMO_FRAMES = ("A", "B", "C", "D", "E", "table", "camera", "image")

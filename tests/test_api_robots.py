@@ -262,3 +262,37 @@ def test_the_json_form_takes_a_translation_alone():
         assert r.status_code == 201, r.text
         np.testing.assert_allclose(lookup(c, "world", "base")["translation"], [1, 2, 3])
         assert r.json()["joints"][0]["position"] == 0.5
+
+
+def test_the_schema_states_the_robot_rules_the_service_enforces(tmp_path):
+    """The published pattern of xyz/rpy agrees with the service on every sample; an empty
+    robot body and repeated joint names are schema violations too."""
+    import re
+
+    with running_server(tmp_path, store=":memory:") as url, \
+            httpx.Client(base_url=url, timeout=30) as c:
+        spec = c.get("/openapi.json").json()
+        post = spec["paths"]["/v1/robots"]["post"]
+        params = {p["name"]: p["schema"] for p in post["parameters"]}
+        assert params["xyz"]["pattern"] == params["rpy"]["pattern"]
+        pattern = params["xyz"]["pattern"]
+        content = post["requestBody"]["content"]
+        assert content["application/xml"]["schema"]["minLength"] == 1
+        assert content["application/json"]["schema"]["properties"]["urdf"]["minLength"] == 1
+        names = spec["components"]["schemas"]["JointState"]["properties"]["name"]
+        assert names["uniqueItems"] is True
+        samples = ["0,0,0.5", "1 2 3", " 1 , 2 ,3 ", "1e5,-2,+3", ".5,5.,-0", "1,,2,3",
+                   "inf,0,0", "nan 0 0", "1,2", "1,2,3,4", "", "1e999,0,0", "1_0,0,0",
+                   "\u0661,2,3", "0x1,0,0", "1\t2\t3", "9" * 30 + "e99,0,0"]
+        for i, text in enumerate(samples):
+            r = c.post("/robots", content=SMALL_URDF, headers=XML,
+                       params={"name": f"r{i}", "prefix": f"r{i}/", "parent": "world",
+                               "xyz": text})
+            ok = re.fullmatch(pattern.removeprefix("^").removesuffix("$"), text) is not None
+            assert r.status_code == (201 if ok else 422), (text, r.status_code, r.text)
+            if not ok:
+                err = expect_error(r, 422, "invalid_input")
+                assert err["field"] == "xyz" and "3 numbers" in err["message"], err
+        expect_error(c.post("/robots", content=b"", headers=XML), 422, "invalid_input")
+        err = expect_error(c.post("/robots", json={"urdf": ""}), 422, "invalid_input")
+        assert err["field"] == "urdf"

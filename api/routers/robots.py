@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import json
+import re
 import time
 
 from fastapi import APIRouter, Depends, Query, Request
 from fastapi.responses import Response
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, Field
 from starlette.concurrency import run_in_threadpool
 
 from framegraph import robots as lib
@@ -28,7 +29,7 @@ class RobotIn(BaseModel):
     """The JSON form of ``POST /robots``; the XML form takes these as query parameters."""
 
     model_config = ConfigDict(extra="forbid")
-    urdf: str
+    urdf: str = Field(min_length=1, description="The URDF XML text.")
     name: str | None = None
     prefix: str = ""
     parent: str | None = None
@@ -89,8 +90,10 @@ class JointState(BaseModel):
         "header": {"stamp": {"sec": 12, "nanosec": 500000000}},
         "name": ["shoulder_pan_joint", "elbow_joint"], "position": [0.5, -1.2]}]})
     header: JointStateHeader | None = None
-    name: list[str]
-    position: list[float]
+    name: list[str] = Field(json_schema_extra={"uniqueItems": True},
+                            description="Joint names, each once.")
+    position: list[float] = Field(description="One position per name, in name's order "
+                                              "(radians or metres).")
     velocity: list[float] | None = None
     effort: list[float] | None = None
 
@@ -102,9 +105,24 @@ class JointStatesOut(BaseModel):
 
 
 _POST_BODY = {"requestBody": {"required": True, "content": {
-    "application/xml": {"schema": {"type": "string"},
+    "application/xml": {"schema": {"type": "string", "minLength": 1},
                         "example": '<robot name="arm"><link name="base"/></robot>'},
     "application/json": {"schema": RobotIn.model_json_schema()}}}}
+
+
+# a number of at most 30 + 30 digits and a 2-digit exponent (so always finite), and three
+# of them apart by commas or spaces: the published pattern of the xyz and rpy queries
+_NUMBER = r"[+-]?(?:[0-9]{1,30}(?:\.[0-9]{0,30})?|\.[0-9]{1,30})(?:[eE][+-]?[0-9]{1,2})?"
+_SEP = r"(?:[ ]*,[ ]*|[ ]+)"
+_TRIPLE = rf"[ ]*{_NUMBER}{_SEP}{_NUMBER}{_SEP}{_NUMBER}[ ]*"
+TRIPLE_PATTERN = rf"^{_TRIPLE}$"
+
+
+def _triple_query(what: str):
+    # the pattern is published (json_schema_extra) and checked in _query_transform, which
+    # says what is wrong in the service's words rather than pydantic's "should match"
+    return Query(None, max_length=200, json_schema_extra={"pattern": TRIPLE_PATTERN},
+                 description=f"{what}: 3 numbers apart by commas or spaces (e.g. 0,0,0.5).")
 
 
 def _query_transform(xyz: str | None, rpy: str | None) -> Transform | None:
@@ -112,14 +130,13 @@ def _query_transform(xyz: str | None, rpy: str | None) -> Transform | None:
         return None
     parts = []
     for field, text in (("xyz", xyz), ("rpy", rpy)):
-        try:
-            values = [float(v) for v in (text or "0 0 0").replace(",", " ").split()]
-        except ValueError:
-            values = []
-        if len(values) != 3 or not all(abs(v) < float("inf") for v in values):
-            raise InvalidInputError(f"{field}={text!r} must be 3 finite numbers (e.g. "
-                                    f"{field}=0,0,0.5)", field=field)
-        parts.append(values)
+        if text is None:
+            parts.append([0.0, 0.0, 0.0])
+            continue
+        if not re.fullmatch(_TRIPLE, text):
+            raise InvalidInputError(f"{field}={text!r} must be 3 numbers apart by commas or "
+                                    f"spaces (e.g. {field}=0,0,0.5)", field=field)
+        parts.append([float(v) for v in text.replace(",", " ").split()])
     return Transform(origin_matrix(*parts), "rigid")
 
 
@@ -151,7 +168,9 @@ def _json_options(raw: bytes) -> dict:
                          "prefix, parent, transform, initial}`.")
 async def post_robot(request: Request, graph: Graph, name: str | None = Query(None),
                      prefix: str = Query(""), parent: str | None = Query(None),
-                     xyz: str | None = Query(None), rpy: str | None = Query(None)):
+                     xyz: str | None = _triple_query("T_parent_root's translation"),
+                     rpy: str | None = _triple_query("T_parent_root's roll, pitch, yaw "
+                                                     "(radians)")):
     raw = await request.body()  # under the service's body-size limit
     ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
     if ctype == "application/json" or ctype.endswith("+json"):
