@@ -3,9 +3,10 @@
 ``json.loads`` turns each number of ``[[0.1, 0.2, 0.3], ...]`` into a float object and
 each row into a list: ~170 bytes per row, 7 to 40 times the body. :func:`parse_rows`
 finds the rows array of a geometry body, checks its grammar with one regular expression
-(possessive, so without backtracking state), and has numpy read the numbers in 1 MiB
-pieces straight into one float64 array; the rest of the body (names, time, plane) is
-parsed by ``json.loads`` with the array cut out. Anything unusual (duplicate keys, mixed
+(possessive, so without backtracking state), and has numpy read the numbers in 256 KiB
+pieces straight into one float64 array, in place in the body (no copy of the array's
+text); the rest of the body (names, time, plane) is parsed by ``json.loads`` with the
+array cut out. Anything unusual (duplicate keys, mixed
 widths, a nested field of the same name) returns None, and the caller parses the body
 the ordinary way, which gives the precise error. :func:`stream_rows` writes an answer's
 rows in pieces too.
@@ -22,7 +23,7 @@ __all__ = ["parse_rows", "stream_rows"]
 
 _NUM = rb"-?+(?:0|[1-9][0-9]*+)(?:\.[0-9]++)?+(?:[eE][+-]?+[0-9]++)?+"
 _SPAN = re.compile(rb"\[[0-9eE+\-.,\s\[\]]*\]")
-_PIECE = 1 << 20
+_PIECE = 1 << 18  # text per numpy call (as float64, a piece of one-digit numbers is 4x it)
 _BRACKETS = bytes.maketrans(b"[]", b"  ")
 _GRAMMAR: dict[int, re.Pattern] = {}
 
@@ -52,24 +53,24 @@ def parse_rows(raw: bytes, field: str, widths: tuple[int, ...]):
     span = _SPAN.match(raw, m.end())
     if span is None:
         return None
-    text = span.group(0)
-    width = next((w for w in widths if _grammar(w).fullmatch(text)), None)
+    a, b = span.span()  # the array is read in place: no copy of the body's biggest part
+    width = next((w for w in widths if _grammar(w).fullmatch(raw, a, b)), None)
     if width is None:
         return None
     try:
-        obj = json.loads(raw[:span.start()] + b"[]" + raw[span.end():])
+        obj = json.loads(raw[:a] + b"[]" + raw[b:])
     except (ValueError, UnicodeDecodeError, RecursionError):
         return None
     if not isinstance(obj, dict) or obj.get(field) != []:
         return None
-    rows = text.count(b"[") - 1
+    rows = raw.count(b"[", a, b) - 1
     out = np.empty(rows * width, dtype=np.float64)
     filled = 0
-    start = 1
-    while start < len(text) - 1:
-        end = text.find(b"]", min(len(text) - 1, start + _PIECE))
-        end = len(text) - 1 if end < 0 else end + 1
-        piece = text[start:end].translate(_BRACKETS).decode("ascii").strip().strip(",")
+    start, stop = a + 1, b - 1  # inside the outer brackets
+    while start < stop:
+        end = raw.find(b"]", min(stop, start + _PIECE), stop)
+        end = stop if end < 0 else end + 1
+        piece = raw[start:end].translate(_BRACKETS).decode("ascii").strip().strip(",")
         if piece:
             values = np.fromstring(piece, dtype=np.float64, sep=",")
             out[filled:filled + values.size] = values
@@ -80,7 +81,7 @@ def parse_rows(raw: bytes, field: str, widths: tuple[int, ...]):
     return obj, out.reshape(rows, width)
 
 
-def stream_rows(head: dict, field: str, arr: np.ndarray, tail: dict, rows: int = 20_000):
+def stream_rows(head: dict, field: str, arr: np.ndarray, tail: dict, rows: int = 10_000):
     """The bytes of ``{**head, field: arr rows, **tail}`` as JSON, ``rows`` rows at a time.
 
     Examples

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import multiprocessing as mp
 import os
@@ -109,6 +110,28 @@ def _worker(port: int, count: int, slow: bool, source: str, seconds: float, queu
     queue.put((source, slow, 0, counters[1]))
 
 
+def _cpu_seconds(pids: list[int]) -> float:
+    """User + system CPU seconds of these processes so far (Linux /proc)."""
+    total = 0
+    for pid in pids:
+        try:
+            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        total += int(fields[11]) + int(fields[12])  # utime, stime
+    return total / os.sysconf("SC_CLK_TCK")
+
+
+def _served_by(pid: int) -> int:
+    """The server under ``py-spy record``: its child process."""
+    for _ in range(100):
+        kids = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+        if kids:
+            return int(kids[0])
+        time.sleep(0.1)
+    return pid
+
+
 def _percentiles(samples: list[float]) -> dict:
     s = sorted(samples)
     pick = lambda q: s[min(len(s) - 1, int(q * len(s)))] * 1000  # noqa: E731
@@ -144,6 +167,9 @@ def main() -> int:
                     help="seconds to let the flood build up before measuring")
     ap.add_argument("--max-connections", type=int, help="the server's max_connections")
     ap.add_argument("--header-timeout", type=float, help="the server's header_timeout")
+    ap.add_argument("--py-spy", metavar="FILE", help="record the server with py-spy (a "
+                    "flame graph SVG; speedscope JSON for FILE.json, collapsed stacks for "
+                    "FILE.txt)")
     args = ap.parse_args()
     limit = _raise_nofile()
     port = _free_port()
@@ -153,11 +179,16 @@ def main() -> int:
         env["FRAMEGRAPH_MAX_CONNECTIONS"] = str(args.max_connections)
     if args.header_timeout:
         env["FRAMEGRAPH_HEADER_TIMEOUT"] = str(args.header_timeout)
-    server = subprocess.Popen([sys.executable, "-m", "framegraph", "serve", "--demo", "--store",
-                               ":memory:", "--port", str(port), "--log-level", "error"],
-                              cwd=REPO, env=env, stdout=subprocess.DEVNULL,
+    cmd = [sys.executable, "-m", "framegraph", "serve", "--demo", "--store", ":memory:",
+           "--port", str(port), "--log-level", "error"]
+    if args.py_spy:
+        fmt = {".json": "speedscope", ".txt": "raw"}.get(Path(args.py_spy).suffix, "flamegraph")
+        cmd = [str(Path(sys.executable).with_name("py-spy")), "record", "-r", "100", "-f", fmt,
+               "-o", str(Path(args.py_spy).resolve()), "--", *cmd]
+    server = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL)
     url = f"http://127.0.0.1:{port}"
+    server_pid = server.pid
     workers = []
     queue: mp.Queue = mp.Queue()
     try:
@@ -167,6 +198,7 @@ def main() -> int:
                 break
             except httpx.TransportError:
                 time.sleep(0.1)
+        server_pid = _served_by(server.pid) if args.py_spy else server.pid
         # the normal client connects before the flood, as a lab client keeps its connection
         kept = httpx.Client(base_url=url, timeout=30)
         kept.get("/health")
@@ -195,6 +227,8 @@ def main() -> int:
             assert r.status_code == 200, r.text
 
         results = {}
+        cpu_before = {"server": _cpu_seconds([server_pid]),
+                      "flood": _cpu_seconds([p.pid for p in workers]), "wall": time.monotonic()}
         try:
             results["health, kept-alive"] = _time(lambda: kept.get("/health"), args.requests,
                                                   deadline)
@@ -218,19 +252,25 @@ def main() -> int:
         results["health, new connection"] = _time(lambda: fresh("/health"), n, deadline)
         results["lookup, new connection"] = _time(
             lambda: fresh("/lookup?target=A&source=camera"), n, deadline)
+        wall = time.monotonic() - cpu_before["wall"]
+        cpu = {"server": _cpu_seconds([server_pid]) - cpu_before["server"],
+               "flood": _cpu_seconds([p.pid for p in workers]) - cpu_before["flood"]}
         while not queue.empty():
             source, slow, open_, closed = queue.get()
             state[source] = (slow, open_, closed)
         flood = {"idle_open": sum(o for s, o, _ in state.values() if not s),
                  "slowloris_open": sum(o for s, o, _ in state.values() if s),
                  "closed_by_server": sum(c for _, _, c in state.values())}
-        rss = int(Path(f"/proc/{server.pid}/status").read_text().split("VmRSS:")[1].split()[0])
+        rss = int(Path(f"/proc/{server_pid}/status").read_text().split("VmRSS:")[1].split()[0])
         print(json.dumps({"asked": {"idle": args.idle, "slowloris": args.slowloris,
                                     "max_connections": args.max_connections,
                                     "header_timeout": args.header_timeout},
                           "client_fd_limit": limit, "flood_when_measured": flood,
                           "server_rss_mb": round(rss / 1024, 1),
                           "failed_requests": len(FAILED), "first_failures": FAILED[:3],
+                          "cpu_share_while_measuring": {k: round(v / wall, 2)
+                                                        for k, v in cpu.items()},
+                          "loadavg": Path("/proc/loadavg").read_text().split()[:3],
                           "latency": {k: _percentiles(v) for k, v in results.items() if v}},
                          indent=2))
     finally:
@@ -238,7 +278,9 @@ def main() -> int:
             p.terminate()
         for p in workers:
             p.join(timeout=10)
-        server.send_signal(signal.SIGTERM)
+        # (under py-spy: the server itself, so that py-spy sees it end and writes its file)
+        with contextlib.suppress(OSError):
+            os.kill(server_pid, signal.SIGTERM)
         try:
             server.wait(timeout=20)
         except subprocess.TimeoutExpired:

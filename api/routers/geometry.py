@@ -16,7 +16,7 @@ from fastapi.responses import StreamingResponse
 from pydantic import BaseModel, ValidationError
 from starlette.concurrency import run_in_threadpool
 
-from framegraph.errors import InvalidInputError, LimitExceededError
+from framegraph.errors import FrameGraphError, InvalidInputError, LimitExceededError
 from framegraph.names import normalize_frame_name
 from framegraph.wire import as_points_array
 
@@ -41,6 +41,7 @@ from ..schemas import (
 from ._common import ERRORS, finite, json_response, rows, rows_nullable, split_path, stamp_value
 
 STREAM_ROWS = 20_000  # answers of more rows are streamed
+IN_PLACE_ROWS = 65_536  # answers of more rows are written over their input, piece by piece
 
 router = APIRouter(tags=["geometry"], responses=ERRORS, dependencies=[Depends(require_read)])
 
@@ -95,7 +96,11 @@ def _validation_message(exc: ValidationError) -> tuple[str, str]:
 async def _parse(request: Request, model: type[BaseModel], field: str,
                  widths: tuple[int, ...], names: tuple[str, ...]):
     settings = request.app.state.settings
-    raw = await request.body()
+    # read as a stream, not with request.body(), which keeps the bytes on the request: once
+    # parsed, the body is garbage before the answer is computed (api/jsonrows.py)
+    chunks = [chunk async for chunk in request.stream()]
+    raw = chunks[0] if len(chunks) == 1 else b"".join(chunks)
+    del chunks
 
     def meta_from(obj: dict):
         try:
@@ -175,6 +180,28 @@ def _no_booleans(data: list, field: str) -> None:
                                     field=field, index=i)
 
 
+def _over(fn, arr: np.ndarray, rows: int = IN_PLACE_ROWS) -> np.ndarray:
+    """``fn(arr)`` for a row-wise ``fn``; for a big array, written over ``arr`` a piece of
+    ``rows`` rows at a time, so the answer needs no second ``(N, w)`` array.
+
+    A first pass only computes each piece, so that an error (a non-finite row, a zero
+    normal) is raised by ``fn(arr)`` on the untouched array, naming the row in the whole
+    batch; the second pass writes.
+    """
+    if len(arr) <= rows or not arr.flags.writeable or arr.dtype != np.float64:
+        return fn(arr)
+    for i in range(0, len(arr), rows):
+        try:
+            piece = fn(arr[i:i + rows])
+        except FrameGraphError:
+            return fn(arr)
+        if piece.shape != arr[i:i + rows].shape or piece.dtype != np.float64:
+            return fn(arr)
+    for i in range(0, len(arr), rows):
+        arr[i:i + rows] = fn(arr[i:i + rows])
+    return arr
+
+
 def _time_header(t) -> dict:
     return {"X-Framegraph-Time": "" if t is None else repr(float(t))}
 
@@ -185,7 +212,8 @@ async def _map(request: Request, model: type[BaseModel], field: str, widths: tup
     meta, arr = await _parse(request, model, field, widths, ("target", "source"))
     res = request.app.state.graph.lookup(meta.target, meta.source, stamp_value(meta.time),
                                          path=meta.path)
-    out = await run_in_threadpool(getattr(res.transform, action), arr)
+    out = await run_in_threadpool(_over, getattr(res.transform, action), arr)
+    del arr
     if wants_npy(request):
         return npy_response(out, _time_header(res.time))
     if len(out) > STREAM_ROWS:  # written in pieces, off the loop: no object per number
