@@ -22,6 +22,15 @@ a time (slowloris) or its body slowly is never closed, and ``limit_concurrency``
 
 A connection past a deadline gets ``408 Request Timeout`` (when no response has started)
 and is closed.
+
+The deadlines cost no timer per connection: every connection waiting on one of the two
+deadlines sits in an ordered pool of that deadline (``fresh`` and ``idle`` for the
+header deadline, ``body`` for the body one), appended when armed; one timeout per pool
+means each pool is in deadline order, so one sweep timer per server (armed for the
+earliest deadline) closes the expired connections from the pools' heads. 18,700 open
+connections are then 18,700 pool entries rather than 18,700 timer handles in the event
+loop's heap, each with its bound method and context (objects the cyclic garbage
+collector walks at every full collection).
 """
 
 from __future__ import annotations
@@ -65,7 +74,8 @@ class ConnectionGuard:
     """The limits and the bookkeeping shared by every connection of one server.
 
     ``fresh`` holds connections that have not sent a complete request yet, ``idle`` the
-    kept-alive ones between requests, both oldest first.
+    kept-alive ones between requests (both on the header deadline), ``body`` those
+    sending a body (on the body deadline); each oldest first, which is deadline order.
     """
 
     def __init__(self, *, header_timeout: float, body_timeout: float, max_connections: int):
@@ -74,9 +84,44 @@ class ConnectionGuard:
         self.max_connections = int(max_connections)
         self.fresh: OrderedDict[int, GuardedH11Protocol] = OrderedDict()
         self.idle: OrderedDict[int, GuardedH11Protocol] = OrderedDict()
+        self.body: OrderedDict[int, GuardedH11Protocol] = OrderedDict()
         self.open = 0
         self.closed_by_timeout = 0
         self.closed_by_cap = 0
+        self._sweep: asyncio.TimerHandle | None = None
+        self._sweep_at = float("inf")
+
+    def arm(self, proto: GuardedH11Protocol, pool: OrderedDict, seconds: float) -> None:
+        """Put ``proto`` at the end of ``pool`` with a deadline ``seconds`` from now."""
+        loop = proto.loop
+        proto._deadline = deadline = loop.time() + seconds
+        pool[id(proto)] = proto
+        proto._pool = pool
+        if deadline < self._sweep_at:  # only the first arm of an empty pool lands here
+            self._schedule(loop, deadline)
+
+    def _schedule(self, loop, when: float) -> None:
+        if self._sweep is not None:
+            self._sweep.cancel()
+        self._sweep_at = when
+        self._sweep = loop.call_at(when, self._expire, loop)
+
+    def _expire(self, loop) -> None:
+        """Close every connection past its deadline; sleep until the next one."""
+        self._sweep, self._sweep_at = None, float("inf")
+        now = loop.time()
+        nxt = float("inf")
+        for pool in (self.fresh, self.idle, self.body):
+            while pool:
+                proto = next(iter(pool.values()))
+                if proto._deadline > now + 1e-3:  # (call_at may run a hair early)
+                    nxt = min(nxt, proto._deadline)
+                    break
+                self.closed_by_timeout += 1
+                proto._close(timeout_answer=True)  # leaves the pool
+                pool.pop(id(proto), None)
+        if nxt != float("inf"):
+            self._schedule(loop, nxt)
 
     def evict_for(self, newcomer: GuardedH11Protocol) -> bool:
         """Make room for ``newcomer``: close the oldest waiting connection; False if none."""
@@ -104,27 +149,15 @@ class GuardedH11Protocol(H11Protocol):
         return type("GuardedH11Protocol", (cls,), {"guard": guard})
 
     # ------------------------------------------------------------------ deadlines
-    def _arm(self, seconds: float, pool: OrderedDict | None) -> None:
+    def _arm(self, seconds: float, pool: OrderedDict) -> None:
         self._disarm()
-        self._timer = self.loop.call_later(seconds, self._expired)
-        if pool is not None:
-            pool[id(self)] = self
-            self._pool = pool
+        self.guard.arm(self, pool, seconds)
 
     def _disarm(self) -> None:
-        timer = getattr(self, "_timer", None)
-        if timer is not None:
-            timer.cancel()
-            self._timer = None
-        pool = getattr(self, "_pool", None)
+        pool = self._pool
         if pool is not None:
             pool.pop(id(self), None)
             self._pool = None
-
-    def _expired(self) -> None:
-        self._timer = None
-        self.guard.closed_by_timeout += 1
-        self._close(timeout_answer=True)
 
     def _close(self, *, timeout_answer: bool) -> None:
         self._disarm()
@@ -151,16 +184,17 @@ class GuardedH11Protocol(H11Protocol):
             # a new request's headers are in
             self._seen_cycle = cycle
             if cycle.more_body:
-                self._arm(self.guard.body_timeout, None)
+                self._arm(self.guard.body_timeout, self.guard.body)
             else:
                 self._disarm()
-        elif cycle is not None and not cycle.more_body and self._pool is None \
-                and self._timer is not None:
+        elif cycle is not None and not cycle.more_body and self._pool is self.guard.body:
             self._disarm()  # the body is in: the application has it now
 
     # ------------------------------------------------------------------ uvicorn hooks
+    _pool: OrderedDict | None = None  # the deadline pool this connection waits in
+    _deadline = 0.0  # loop.time() of its deadline there
+
     def connection_made(self, transport) -> None:
-        self._timer = None
         self._pool = None
         self._seen_cycle = None
         self._upgraded = False
