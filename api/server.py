@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import gc
 import logging
 import resource
 from collections import OrderedDict
@@ -44,11 +45,12 @@ from collections import OrderedDict
 from uvicorn.protocols.http.h11_impl import H11Protocol
 
 __all__ = ["GuardedH11Protocol", "ConnectionGuard", "serve", "uvicorn_config", "raise_fd_limit",
-           "FD_RESERVE"]
+           "tune_gc", "FD_RESERVE", "GC_FULL_AFTER"]
 
 log = logging.getLogger("framegraph.api")
 
 FD_RESERVE = 256  # descriptors kept for the store, logs, the thread pool's needs
+GC_FULL_AFTER = 100  # young (generation 1) collections between two full ones; CPython: 10
 BACKLOG = 1024  # the listening socket's queue of connections not yet accepted
 _TIMEOUT_BODY = (b'{"error":{"code":"request_timeout","message":"the request was not received '
                  b'in time (settings header_timeout, body_timeout); the connection is closed"}}')
@@ -68,6 +70,24 @@ def raise_fd_limit() -> int:
         except (ValueError, OSError):
             pass
     return soft
+
+
+def tune_gc() -> None:
+    """Freeze what start-up made and make full garbage collections ten times rarer.
+
+    A full collection walks every object the collector tracks, with the event loop
+    stopped, and each open connection has ~21 (uvicorn's protocol, h11's state machine,
+    asyncio's transport and selector key...): at 18,700 connections that is ~500,000
+    objects, ~1 s on this loaded 2-core machine. CPython starts one whenever the
+    long-lived objects grew by a quarter and ten young collections passed, so ~9 times
+    while a flood of connections builds up, and again under every reconnect storm. Frozen
+    (start-up: modules, the app, a loaded graph) objects are never walked again; cyclic
+    garbage among older objects waits longer for a full collection (memory, not answers).
+    """
+    gc.collect()
+    gc.freeze()
+    young, middle, _ = gc.get_threshold()
+    gc.set_threshold(young, middle, GC_FULL_AFTER)
 
 
 class ConnectionGuard:
@@ -292,6 +312,7 @@ def serve(app, settings, *, log_level: str = "info") -> int:
             yield
 
     main = uvicorn.Server(uvicorn_config(app, settings, log_level=log_level))
+    tune_gc()
     extra = []
     if settings.rosbridge_port is not None:
         extra.append(_Quiet(uvicorn_config(rosbridge_app(app), settings, guard_app=app,

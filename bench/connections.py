@@ -227,6 +227,7 @@ def main() -> int:
             assert r.status_code == 200, r.text
 
         results = {}
+        window = [time.time()]
         cpu_before = {"server": _cpu_seconds([server_pid]),
                       "flood": _cpu_seconds([p.pid for p in workers]), "wall": time.monotonic()}
         try:
@@ -253,6 +254,7 @@ def main() -> int:
         results["lookup, new connection"] = _time(
             lambda: fresh("/lookup?target=A&source=camera"), n, deadline)
         wall = time.monotonic() - cpu_before["wall"]
+        window.append(time.time())
         cpu = {"server": _cpu_seconds([server_pid]) - cpu_before["server"],
                "flood": _cpu_seconds([p.pid for p in workers]) - cpu_before["flood"]}
         while not queue.empty():
@@ -271,6 +273,7 @@ def main() -> int:
                           "cpu_share_while_measuring": {k: round(v / wall, 2)
                                                         for k, v in cpu.items()},
                           "loadavg": Path("/proc/loadavg").read_text().split()[:3],
+                          "measured_epoch": [round(t, 2) for t in window],
                           "latency": {k: _percentiles(v) for k, v in results.items() if v}},
                          indent=2))
     finally:

@@ -111,6 +111,7 @@ def test_a_partial_request_gets_a_408(tmp_path):
 
 def test_a_slow_body_is_cut_off(tmp_path):
     with running_server(tmp_path, body_timeout=1, header_timeout=30) as url:
+        waiting = _connect(url)  # on the (later) header deadline, armed before the bodies'
         socks = [_connect(url) for _ in range(20)]
         try:
             for s in socks:
@@ -124,10 +125,25 @@ def test_a_slow_body_is_cut_off(tmp_path):
 
             left = _wait_all_closed(socks, dribble)
             assert not left, f"{len(left)} slow bodies were never cut off"
+            assert not _closed_by_server(waiting)  # its deadline is another pool's
             assert httpx.get(f"{url}/transforms", timeout=10).json() == {"transforms": []}
         finally:
-            for s in socks:
+            for s in [waiting, *socks]:
                 s.close()
+
+
+def test_tune_gc_freezes_start_up_objects_and_makes_full_collections_rarer():
+    """A full collection walks every tracked object (~21 per open connection); serve()
+    calls tune_gc before it accepts any."""
+    import subprocess
+    import sys
+
+    code = ("import gc; from framegraph_service.server import tune_gc, GC_FULL_AFTER; "
+            "before = gc.get_threshold(); tune_gc(); "
+            "print(before[2], gc.get_threshold()[2] == GC_FULL_AFTER, gc.get_freeze_count() > 0)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, check=True).stdout.split()
+    assert out == ["10", "True", "True"], out
 
 
 def test_the_connection_cap_closes_the_oldest_idle_connection(tmp_path):
