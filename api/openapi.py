@@ -63,8 +63,8 @@ ERROR_CODES: dict[tuple[str, str], tuple[str, ...]] = {
     ("GET", "/graph.dot"): (*_READ, "payload_too_large"),  # (more than DOT_MAX_FRAMES)
     ("GET", "/consistency"): (*_READ, "invalid_input"),
     ("GET", "/metrics"): _READ,
-    ("GET", "/graph.svg"): (*_READ, "unavailable"),
-    ("GET", "/graph.pdf"): (*_READ, "unavailable"),
+    ("GET", "/graph.svg"): (*_READ, "unavailable", "payload_too_large"),
+    ("GET", "/graph.pdf"): (*_READ, "unavailable", "payload_too_large"),
     ("POST", "/robots"): (*_WRITE, "invalid_input", "invalid_urdf", "robot_conflict",
                           "joint_limit", *_SET),
     ("GET", "/robots"): _READ,

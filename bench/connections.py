@@ -12,6 +12,9 @@ bounded by ``--seconds``.
     python bench/connections.py --idle 2000 --slowloris 200 --seconds 30
     python bench/connections.py --idle 17000 --slowloris 1700 --max-connections 18500 \
         --header-timeout 120       # as many as stay open under a 20,000-descriptor limit
+
+``--flood-nice 10`` runs the flood processes at a lower priority (an attacker elsewhere
+costs this machine no CPU); ``--py-spy FILE`` records the server.
 """
 
 from __future__ import annotations
@@ -95,8 +98,11 @@ async def _flood(port: int, count: int, slow: bool, source: str, seconds: float,
     await asyncio.gather(*(one() for _ in range(count)))
 
 
-def _worker(port: int, count: int, slow: bool, source: str, seconds: float, queue) -> None:
+def _worker(port: int, count: int, slow: bool, source: str, seconds: float, queue,
+            nice: int = 0) -> None:
     _raise_nofile()
+    if nice:
+        os.nice(nice)
     counters = [0, 0]  # connects, closes seen
 
     async def main():
@@ -165,8 +171,14 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=90.0, help="bound of the whole flood")
     ap.add_argument("--settle", type=float, default=20.0,
                     help="seconds to let the flood build up before measuring")
+    ap.add_argument("--until-open", action="store_true",
+                    help="end the settling as soon as 99%% of the flood is open (at most "
+                         "--settle seconds)")
     ap.add_argument("--max-connections", type=int, help="the server's max_connections")
     ap.add_argument("--header-timeout", type=float, help="the server's header_timeout")
+    ap.add_argument("--flood-nice", type=int, default=0, metavar="N",
+                    help="run the flood processes at this niceness (an attacker on another "
+                         "machine takes none of this one's CPU)")
     ap.add_argument("--py-spy", metavar="FILE", help="record the server with py-spy (a "
                     "flame graph SVG; speedscope JSON for FILE.json, collapsed stacks for "
                     "FILE.txt)")
@@ -210,16 +222,20 @@ def main() -> int:
         for i, (count, slow) in enumerate(jobs):
             source = f"127.0.{1 + i // 250}.{2 + i % 250}"
             p = mp.Process(target=_worker, args=(port, count, slow, source, args.seconds,
-                                                 queue), daemon=True)
+                                                 queue, args.flood_nice), daemon=True)
             p.start()
             workers.append(p)
         start = time.monotonic()
         state: dict = {}
+        asked = args.idle + args.slowloris
         while time.monotonic() - start < args.settle:
             while not queue.empty():
                 source, slow, open_, _closed = queue.get()
                 state[source] = (slow, open_, _closed)
+            if args.until_open and sum(o for _, o, _ in state.values()) >= 0.99 * asked:
+                break  # the flood is (nearly) all open: measure now
             time.sleep(0.5)
+        settled = round(time.monotonic() - start, 1)
         deadline = start + args.seconds - 5
 
         def lookup(c):
@@ -266,7 +282,8 @@ def main() -> int:
         rss = int(Path(f"/proc/{server_pid}/status").read_text().split("VmRSS:")[1].split()[0])
         print(json.dumps({"asked": {"idle": args.idle, "slowloris": args.slowloris,
                                     "max_connections": args.max_connections,
-                                    "header_timeout": args.header_timeout},
+                                    "header_timeout": args.header_timeout,
+                                    "flood_nice": args.flood_nice},
                           "client_fd_limit": limit, "flood_when_measured": flood,
                           "server_rss_mb": round(rss / 1024, 1),
                           "failed_requests": len(FAILED), "first_failures": FAILED[:3],
@@ -274,6 +291,7 @@ def main() -> int:
                                                         for k, v in cpu.items()},
                           "loadavg": Path("/proc/loadavg").read_text().split()[:3],
                           "measured_epoch": [round(t, 2) for t in window],
+                          "settled_seconds": settled,
                           "latency": {k: _percentiles(v) for k, v in results.items() if v}},
                          indent=2))
     finally:

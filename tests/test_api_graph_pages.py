@@ -1,5 +1,6 @@
 """The whole-graph exports of the real service: ``GET /graph`` and ``GET /consistency`` in
-pages (``limit``, ``cursor``), ``GET /graph.dot`` capped at ``max_dot_frames``."""
+pages (``limit``, ``cursor``), ``GET /graph.dot`` (and the Graphviz pictures) capped at
+``max_dot_frames``."""
 
 from __future__ import annotations
 
@@ -90,4 +91,7 @@ def test_graph_dot_is_capped_with_an_error_that_says_where_the_rest_is(tmp_path)
         err = expect_error(c.get("/graph.dot"), 413, "payload_too_large")
         assert str(FRAMES + 2) in err["message"] and str(FRAMES + 1) in err["message"]
         assert "max_dot_frames" in err["message"] and "/graph?limit=" in err["message"]
+        for fmt in ("svg", "pdf"):  # the Graphviz pictures have the same cap
+            err = expect_error(c.get(f"/graph.{fmt}"), 413, "payload_too_large")
+            assert f"/graph.{fmt} answers at most {FRAMES + 1}" in err["message"]
         assert c.get("/graph", params={"limit": 1000}).status_code == 200

@@ -35,8 +35,8 @@ from framegraph.serialize import (
 from framegraph.wire import edge_to_wire, frame_to_wire
 
 __all__ = ["encode_cursor", "decode_cursor", "frames_page", "edges_page", "graph_page",
-           "loops_page", "dot_document", "chunked_json_response", "MAX_LIMIT", "DOT_MAX_FRAMES",
-           "CURSOR_PATTERN"]
+           "loops_page", "dot_document", "check_picture_size", "chunked_json_response",
+           "MAX_LIMIT", "DOT_MAX_FRAMES", "CURSOR_PATTERN"]
 
 MAX_LIMIT = 10_000
 DOT_MAX_FRAMES = 10_000  # the default of max_dot_frames (api/settings.py)
@@ -166,18 +166,24 @@ def loops_page(graph, time, limit: int | None, cursor: str | None) -> dict:
     return _paged({"loops": loops}, limit, cursor, None if nxt is None else list(nxt))
 
 
-def dot_document(graph, max_frames: int) -> str:
-    """The whole graph as DOT, built one frame and one edge at a time; 413 beyond
-    ``max_frames`` frames (setting ``max_dot_frames``), naming the limit and where to read
-    the rest."""
+def check_picture_size(graph, max_frames: int, route: str = "/graph.dot") -> list[str]:
+    """The sorted frame names; 413 when there are more than ``max_frames`` (setting
+    ``max_dot_frames``), naming the limit and where to read the graph instead."""
     names = sorted(graph.frame_names())
     if len(names) > max_frames:
         raise LimitExceededError(
-            f"the graph has {len(names)} frames; /graph.dot answers at most {max_frames} "
-            "(setting max_dot_frames; a bigger DOT file is too big to lay out): read the "
+            f"the graph has {len(names)} frames; {route} answers at most {max_frames} "
+            "(setting max_dot_frames; a bigger graph is too big to lay out): read the "
             "graph in pages with GET /graph?limit=1000 and its next_cursor (node-link JSON), "
             "or with GET /frames and GET /transforms", limit="max_dot_frames",
             maximum=max_frames)
+    return names
+
+
+def dot_document(graph, max_frames: int) -> str:
+    """The whole graph as DOT, built one frame and one edge at a time; 413 beyond
+    ``max_frames`` frames (:func:`check_picture_size`)."""
+    names = check_picture_size(graph, max_frames)
     frames = _infos(graph.frame, [(n,) for n in names])
     edges = _infos(graph.edge, sorted(graph.edge_keys()))
     return dot_text([dot_node(f) for f in frames] + [dot_edge(e) for e in edges])
