@@ -2,10 +2,13 @@
 
 A page is computed from the sorted names (or edge keys) and one short graph call per
 item, so no single call holds the graph lock (and with it every lookup) for long. The
-cursor is opaque: URL-safe base64 of the last item's key, JSON-encoded. The answer is
-encoded in pieces (:func:`chunked_json_response`), so the worker thread gives the event
-loop the GIL between them. ``/graph.dot`` is not paged (one DOT document) but capped at
-the setting ``max_dot_frames`` (default :data:`DOT_MAX_FRAMES`) frames.
+cursor is opaque: URL-safe base64 of the last item's key, JSON-encoded. The items of an
+answer are made lazily and encoded in pieces (:func:`chunked_json_response`), so the
+worker thread gives the event loop the GIL between pieces, and the answer is never
+100,000 dicts at once: a build of that many objects sets off full garbage collections
+that stop every thread (~1 s at 100,000 frames on this machine). ``/graph.dot`` is not
+paged (one DOT document) but capped at the setting ``max_dot_frames`` (default
+:data:`DOT_MAX_FRAMES`) frames.
 """
 
 from __future__ import annotations
@@ -14,6 +17,8 @@ import base64
 import binascii
 import bisect
 import json
+from collections.abc import Iterator
+from itertools import islice
 
 from fastapi.responses import Response
 
@@ -92,15 +97,14 @@ def _edge_after(cursor: str | None, what: str):
     return after
 
 
-def _infos(call, keys) -> list:
-    """``call(*key)`` per key, leaving out what was removed since the keys were read."""
-    out = []
+def _infos(call, keys):
+    """``call(*key)`` per key, lazily, leaving out what was removed since the keys were
+    read."""
     for key in keys:
         try:
-            out.append(call(*key))
+            yield call(*key)
         except (EdgeNotFoundError, FrameNotFoundError):
             continue
-    return out
 
 
 def _paged(body: dict, limit, cursor, nxt) -> dict:
@@ -110,17 +114,20 @@ def _paged(body: dict, limit, cursor, nxt) -> dict:
 
 
 def chunked_json_response(body: dict) -> Response:
-    """``body`` as compact JSON, its top-level lists encoded ``_CHUNK`` items per call.
+    """``body`` as compact JSON, its top-level lists (or iterators) encoded ``_CHUNK``
+    items per call.
 
     The same bytes as one ``json.dumps``; but one call on a 100,000-item list would hold
-    the GIL (and so the event loop) until it is done.
+    the GIL (and so the event loop) until it is done, and an iterator's items are made
+    and dropped a piece at a time.
     """
     parts = []
     for key, value in body.items():
-        if isinstance(value, list):
-            pieces = [json.dumps(value[i:i + _CHUNK], allow_nan=False,
-                                 separators=(",", ":"))[1:-1]
-                      for i in range(0, len(value), _CHUNK)]
+        if isinstance(value, (list, Iterator)):
+            items = iter(value)
+            pieces = []
+            while piece := list(islice(items, _CHUNK)):
+                pieces.append(json.dumps(piece, allow_nan=False, separators=(",", ":"))[1:-1])
             text = "[" + ",".join(pieces) + "]"
         else:
             text = json.dumps(value, allow_nan=False, separators=(",", ":"))
@@ -131,14 +138,14 @@ def chunked_json_response(body: dict) -> Response:
 def frames_page(graph, limit: int | None, cursor: str | None) -> dict:
     """``{"frames": [...]}``, with ``"next_cursor"`` when ``limit`` or ``cursor`` is given."""
     names, nxt = _window(graph.frame_names(), _frames_after(cursor), limit)
-    out = [frame_to_wire(f) for f in _infos(graph.frame, [(n,) for n in names])]
+    out = (frame_to_wire(f) for f in _infos(graph.frame, ((n,) for n in names)))
     return _paged({"frames": out}, limit, cursor, nxt)
 
 
 def edges_page(graph, limit: int | None, cursor: str | None) -> dict:
     """``{"transforms": [...]}``, with ``"next_cursor"`` when ``limit``/``cursor`` is given."""
     keys, nxt = _window(graph.edge_keys(), _edge_after(cursor, "transforms"), limit)
-    out = [edge_to_wire(e) for e in _infos(graph.edge, keys)]
+    out = (edge_to_wire(e) for e in _infos(graph.edge, keys))
     return _paged({"transforms": out}, limit, cursor, None if nxt is None else list(nxt))
 
 
@@ -147,14 +154,14 @@ def graph_page(graph, limit: int | None, cursor: str | None) -> dict:
     (by name) and the edges into them (each edge is in the page of its child), and
     ``"next_cursor"``."""
     names, nxt = _window(graph.frame_names(), _frames_after(cursor), limit)
-    frames = _infos(graph.frame, [(n,) for n in names])
     if limit is None and cursor is None:
+        frames = _infos(graph.frame, ((n,) for n in names))
         keys = sorted(graph.edge_keys())
-    else:
+    else:  # one page (at most MAX_LIMIT frames)
+        frames = list(_infos(graph.frame, ((n,) for n in names)))
         keys = [(p, f.name) for f in frames for p in sorted(f.parents)]
-    edges = _infos(graph.edge, keys)
-    body = {**NODE_LINK_HEAD, "nodes": [node_link_node(f) for f in frames],
-            "edges": [node_link_edge(e) for e in edges]}
+    body = {**NODE_LINK_HEAD, "nodes": (node_link_node(f) for f in frames),
+            "edges": (node_link_edge(e) for e in _infos(graph.edge, keys))}
     return _paged(body, limit, cursor, nxt)
 
 
@@ -184,6 +191,6 @@ def dot_document(graph, max_frames: int) -> str:
     """The whole graph as DOT, built one frame and one edge at a time; 413 beyond
     ``max_frames`` frames (:func:`check_picture_size`)."""
     names = check_picture_size(graph, max_frames)
-    frames = _infos(graph.frame, [(n,) for n in names])
-    edges = _infos(graph.edge, sorted(graph.edge_keys()))
-    return dot_text([dot_node(f) for f in frames] + [dot_edge(e) for e in edges])
+    lines = [dot_node(f) for f in _infos(graph.frame, ((n,) for n in names))]
+    lines += [dot_edge(e) for e in _infos(graph.edge, sorted(graph.edge_keys()))]
+    return dot_text(lines)
