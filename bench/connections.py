@@ -179,9 +179,9 @@ def main() -> int:
     ap.add_argument("--flood-nice", type=int, default=0, metavar="N",
                     help="run the flood processes at this niceness (an attacker on another "
                          "machine takes none of this one's CPU)")
-    ap.add_argument("--py-spy", metavar="FILE", help="record the server with py-spy (a "
-                    "flame graph SVG; speedscope JSON for FILE.json, collapsed stacks for "
-                    "FILE.txt)")
+    ap.add_argument("--py-spy", metavar="FILE",
+                    help="record the server with py-spy (pip install py-spy): a flame graph "
+                         "SVG; speedscope JSON for FILE.json, collapsed stacks for FILE.txt")
     args = ap.parse_args()
     limit = _raise_nofile()
     port = _free_port()
