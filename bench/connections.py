@@ -12,12 +12,16 @@ bounded by ``--seconds``.
     python bench/connections.py --idle 2000 --slowloris 200 --seconds 30
     python bench/connections.py --idle 17000 --slowloris 1700 --max-connections 18500 \
         --header-timeout 120       # as many as stay open under a 20,000-descriptor limit
+
+``--flood-nice 10`` runs the flood processes at a lower priority (an attacker elsewhere
+costs this machine no CPU); ``--py-spy FILE`` records the server.
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import multiprocessing as mp
 import os
@@ -94,8 +98,11 @@ async def _flood(port: int, count: int, slow: bool, source: str, seconds: float,
     await asyncio.gather(*(one() for _ in range(count)))
 
 
-def _worker(port: int, count: int, slow: bool, source: str, seconds: float, queue) -> None:
+def _worker(port: int, count: int, slow: bool, source: str, seconds: float, queue,
+            nice: int = 0) -> None:
     _raise_nofile()
+    if nice:
+        os.nice(nice)
     counters = [0, 0]  # connects, closes seen
 
     async def main():
@@ -107,6 +114,28 @@ def _worker(port: int, count: int, slow: bool, source: str, seconds: float, queu
 
     asyncio.run(main())
     queue.put((source, slow, 0, counters[1]))
+
+
+def _cpu_seconds(pids: list[int]) -> float:
+    """User + system CPU seconds of these processes so far (Linux /proc)."""
+    total = 0
+    for pid in pids:
+        try:
+            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        total += int(fields[11]) + int(fields[12])  # utime, stime
+    return total / os.sysconf("SC_CLK_TCK")
+
+
+def _served_by(pid: int) -> int:
+    """The server under ``py-spy record``: its child process."""
+    for _ in range(100):
+        kids = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+        if kids:
+            return int(kids[0])
+        time.sleep(0.1)
+    return pid
 
 
 def _percentiles(samples: list[float]) -> dict:
@@ -142,8 +171,17 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=90.0, help="bound of the whole flood")
     ap.add_argument("--settle", type=float, default=20.0,
                     help="seconds to let the flood build up before measuring")
+    ap.add_argument("--until-open", action="store_true",
+                    help="end the settling as soon as 99%% of the flood is open (at most "
+                         "--settle seconds)")
     ap.add_argument("--max-connections", type=int, help="the server's max_connections")
     ap.add_argument("--header-timeout", type=float, help="the server's header_timeout")
+    ap.add_argument("--flood-nice", type=int, default=0, metavar="N",
+                    help="run the flood processes at this niceness (an attacker on another "
+                         "machine takes none of this one's CPU)")
+    ap.add_argument("--py-spy", metavar="FILE",
+                    help="record the server with py-spy (pip install py-spy): a flame graph "
+                         "SVG; speedscope JSON for FILE.json, collapsed stacks for FILE.txt")
     args = ap.parse_args()
     limit = _raise_nofile()
     port = _free_port()
@@ -153,11 +191,16 @@ def main() -> int:
         env["FRAMEGRAPH_MAX_CONNECTIONS"] = str(args.max_connections)
     if args.header_timeout:
         env["FRAMEGRAPH_HEADER_TIMEOUT"] = str(args.header_timeout)
-    server = subprocess.Popen([sys.executable, "-m", "framegraph", "serve", "--demo", "--store",
-                               ":memory:", "--port", str(port), "--log-level", "error"],
-                              cwd=REPO, env=env, stdout=subprocess.DEVNULL,
+    cmd = [sys.executable, "-m", "framegraph", "serve", "--demo", "--store", ":memory:",
+           "--port", str(port), "--log-level", "error"]
+    if args.py_spy:
+        fmt = {".json": "speedscope", ".txt": "raw"}.get(Path(args.py_spy).suffix, "flamegraph")
+        cmd = [str(Path(sys.executable).with_name("py-spy")), "record", "-r", "100", "-f", fmt,
+               "-o", str(Path(args.py_spy).resolve()), "--", *cmd]
+    server = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL)
     url = f"http://127.0.0.1:{port}"
+    server_pid = server.pid
     workers = []
     queue: mp.Queue = mp.Queue()
     try:
@@ -167,6 +210,7 @@ def main() -> int:
                 break
             except httpx.TransportError:
                 time.sleep(0.1)
+        server_pid = _served_by(server.pid) if args.py_spy else server.pid
         # the normal client connects before the flood, as a lab client keeps its connection
         kept = httpx.Client(base_url=url, timeout=30)
         kept.get("/health")
@@ -178,16 +222,20 @@ def main() -> int:
         for i, (count, slow) in enumerate(jobs):
             source = f"127.0.{1 + i // 250}.{2 + i % 250}"
             p = mp.Process(target=_worker, args=(port, count, slow, source, args.seconds,
-                                                 queue), daemon=True)
+                                                 queue, args.flood_nice), daemon=True)
             p.start()
             workers.append(p)
         start = time.monotonic()
         state: dict = {}
+        asked = args.idle + args.slowloris
         while time.monotonic() - start < args.settle:
             while not queue.empty():
                 source, slow, open_, _closed = queue.get()
                 state[source] = (slow, open_, _closed)
+            if args.until_open and sum(o for _, o, _ in state.values()) >= 0.99 * asked:
+                break  # the flood is (nearly) all open: measure now
             time.sleep(0.5)
+        settled = round(time.monotonic() - start, 1)
         deadline = start + args.seconds - 5
 
         def lookup(c):
@@ -195,6 +243,9 @@ def main() -> int:
             assert r.status_code == 200, r.text
 
         results = {}
+        window = [time.time()]
+        cpu_before = {"server": _cpu_seconds([server_pid]),
+                      "flood": _cpu_seconds([p.pid for p in workers]), "wall": time.monotonic()}
         try:
             results["health, kept-alive"] = _time(lambda: kept.get("/health"), args.requests,
                                                   deadline)
@@ -218,19 +269,29 @@ def main() -> int:
         results["health, new connection"] = _time(lambda: fresh("/health"), n, deadline)
         results["lookup, new connection"] = _time(
             lambda: fresh("/lookup?target=A&source=camera"), n, deadline)
+        wall = time.monotonic() - cpu_before["wall"]
+        window.append(time.time())
+        cpu = {"server": _cpu_seconds([server_pid]) - cpu_before["server"],
+               "flood": _cpu_seconds([p.pid for p in workers]) - cpu_before["flood"]}
         while not queue.empty():
             source, slow, open_, closed = queue.get()
             state[source] = (slow, open_, closed)
         flood = {"idle_open": sum(o for s, o, _ in state.values() if not s),
                  "slowloris_open": sum(o for s, o, _ in state.values() if s),
                  "closed_by_server": sum(c for _, _, c in state.values())}
-        rss = int(Path(f"/proc/{server.pid}/status").read_text().split("VmRSS:")[1].split()[0])
+        rss = int(Path(f"/proc/{server_pid}/status").read_text().split("VmRSS:")[1].split()[0])
         print(json.dumps({"asked": {"idle": args.idle, "slowloris": args.slowloris,
                                     "max_connections": args.max_connections,
-                                    "header_timeout": args.header_timeout},
+                                    "header_timeout": args.header_timeout,
+                                    "flood_nice": args.flood_nice},
                           "client_fd_limit": limit, "flood_when_measured": flood,
                           "server_rss_mb": round(rss / 1024, 1),
                           "failed_requests": len(FAILED), "first_failures": FAILED[:3],
+                          "cpu_share_while_measuring": {k: round(v / wall, 2)
+                                                        for k, v in cpu.items()},
+                          "loadavg": Path("/proc/loadavg").read_text().split()[:3],
+                          "measured_epoch": [round(t, 2) for t in window],
+                          "settled_seconds": settled,
                           "latency": {k: _percentiles(v) for k, v in results.items() if v}},
                          indent=2))
     finally:
@@ -238,7 +299,9 @@ def main() -> int:
             p.terminate()
         for p in workers:
             p.join(timeout=10)
-        server.send_signal(signal.SIGTERM)
+        # (under py-spy: the server itself, so that py-spy sees it end and writes its file)
+        with contextlib.suppress(OSError):
+            os.kill(server_pid, signal.SIGTERM)
         try:
             server.wait(timeout=20)
         except subprocess.TimeoutExpired:

@@ -14,7 +14,7 @@ from ..deps import AppSettings, Graph, require_read, require_write
 from ..metrics import note_write, subscription
 from ..schemas import NAME_Q, BatchOut, EdgeOut, EdgesOut, TransformBatch, TransformIn
 from ._common import ERRORS, json_response, not_modified, version_after, version_etag
-from ._pages import CURSOR_PATTERN, MAX_LIMIT, edges_page
+from ._pages import CURSOR_PATTERN, MAX_LIMIT, chunked_json_response, edges_page
 from .lookup import _check_wait
 
 router = APIRouter(tags=["transforms"], responses=ERRORS)
@@ -95,7 +95,7 @@ async def get_transforms(graph: Graph, request: Request, parent: str = Query(Non
         if whole and (unchanged := not_modified(request, etag)):
             return unchanged
         body = await run_in_threadpool(edges_page, graph, limit, cursor)
-        out = await run_in_threadpool(json_response, body)
+        out = await run_in_threadpool(chunked_json_response, body)
         if whole:
             out.headers["ETag"] = etag
             out.headers["Cache-Control"] = "no-cache"
