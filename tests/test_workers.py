@@ -157,3 +157,33 @@ def test_a_taken_port_stops_the_supervisor(tmp_path, redis_server):
                            capture_output=True, text=True, timeout=120)
     assert r.returncode == 1, r.stderr
     assert "exited with 1 at start; stopping the others" in r.stderr, r.stderr
+
+
+def test_a_workers_accepted_connections_get_tcp_nodelay():
+    """asyncio sets TCP_NODELAY only on sockets whose proto is TCP; the SO_REUSEPORT socket
+    a worker listens on must say so, or every response in two writes waits ~40 ms for the
+    client's delayed ACK."""
+    import asyncio
+    import socket
+
+    from framegraph_service.workers import reuse_port_socket
+
+    async def accepted_nodelay() -> int:
+        sock = reuse_port_socket("127.0.0.1", 0)
+        seen = asyncio.get_running_loop().create_future()
+
+        def on_client(reader, writer):
+            raw = writer.get_extra_info("socket")
+            seen.set_result(raw.getsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY))
+            writer.close()
+
+        server = await asyncio.start_server(on_client, sock=sock)
+        _, writer = await asyncio.open_connection(*sock.getsockname()[:2])
+        try:
+            return await asyncio.wait_for(seen, 10)
+        finally:
+            writer.close()
+            server.close()
+            await server.wait_closed()
+
+    assert asyncio.run(accepted_nodelay()) != 0
