@@ -64,7 +64,7 @@ class Settings(BaseSettings):
         "at once."))
     max_upload_items: int = Field(50_000, gt=0, description=(
         "Most transforms staged in all open uploads together (a commit applies its upload "
-        "in one write, holding the graph's lock meanwhile: ~1 s per 20,000 transforms)."))
+        "in one write, holding the graph's write lock meanwhile: ~1 s per 20,000 transforms)."))
     upload_ttl: float = Field(300.0, gt=0, description=(
         "Seconds without a part after which an open upload is dropped."))
     max_frames: int = Field(100_000, gt=0, description="Most frames in the graph.")

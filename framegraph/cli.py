@@ -574,9 +574,7 @@ def _quiet_broken_pipe() -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    if argv is None:  # run as the command (not main([...]) in a program that may want httpx's)
-        # httpx imports its own command line at import (click, rich and pygments, when they
-        # are installed): ~70 ms of CPU at each start of a command that never uses it
+    if argv is None:  # as the command: skip httpx's own CLI (click, rich...: ~70 ms of CPU)
         sys.modules.setdefault("httpx._main", None)  # type: ignore[arg-type]
     args = build_parser().parse_args(argv)
     args.from_command_line = argv is None

@@ -340,7 +340,7 @@ def _load_staged(c, items: list, max_items: int | None, max_bytes: int, args) ->
                 bar.update(j - i)
                 i = j
         committed = True  # the commit closes the upload whatever its outcome
-        try:  # one write of every item: give it time (about 0.2 ms an item, loaded)
+        try:  # one write of every item: give it time (47 us an item measured idle; 4x that)
             c._send(_Request("POST", path + "/commit", _json,
                              extra_timeout=max(30.0, 2e-4 * len(bodies))))
         except ServiceUnavailableError as exc:

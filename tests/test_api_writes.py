@@ -18,24 +18,12 @@ from framegraph.errors import EdgeNotFoundError, StoreError
 from framegraph.graph import FrameGraph
 from framegraph.transform import Transform
 
-TOKEN = "w-token-review"
-READ_TOKEN = "r-token-review"
 RIGID = {"translation": [0.1, 0.2, 0.3], "rotation": {"rpy": [0.0, 0.0, 0.5]}}
 IDENTITY_Q = [0.0, 0.0, 0.0, 1.0]
 
 
-def _auth(token: str) -> dict:
-    return {"Authorization": f"Bearer {token}"}
-
-
-def _unauthorized(r) -> dict:
-    err = expect_error(r, 401, "unauthorized")
-    assert r.headers.get("www-authenticate", "").lower().startswith("bearer"), r.headers
-    return err
-
-
-def _edges(c, token: str = TOKEN) -> set[tuple[str, str]]:
-    r = c.get("/transforms", headers=_auth(token))
+def _edges(c) -> set[tuple[str, str]]:
+    r = c.get("/transforms")
     assert r.status_code == 200, r.text
     return {(e["parent"], e["child"]) for e in r.json()["transforms"]}
 
