@@ -25,6 +25,7 @@ import httpx
 import pytest
 from api_helpers import server_process
 from redis_helpers import RedisServer, require_redis_server
+from redis_helpers import redis_server as started_redis
 
 from framegraph.errors import EdgeKindConflictError, LimitExceededError, ParentConflictError
 from framegraph.graph import FrameGraph
@@ -37,12 +38,8 @@ BOUND = 30.0  # seconds any wait may take
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
     require_redis_server()
-    s = RedisServer(tmp_path_factory.mktemp("redis"))
-    s.start()
-    try:
+    with started_redis(tmp_path_factory.mktemp("redis")) as s:
         yield s
-    finally:
-        s.stop()
 
 
 _n = iter(range(10**6))

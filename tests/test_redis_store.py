@@ -13,7 +13,8 @@ import time
 
 import numpy as np
 import pytest
-from redis_helpers import RedisServer, require_redis_server
+from redis_helpers import redis_server as started_redis
+from redis_helpers import require_redis_server
 
 from framegraph.changes import AddFrame, SetEdge
 from framegraph.errors import InvalidInputError, LimitExceededError, StoreError
@@ -29,12 +30,8 @@ BOUND = 20.0  # seconds any wait may take (a bound, not an assertion)
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
     require_redis_server()
-    s = RedisServer(tmp_path_factory.mktemp("redis"))
-    s.start()
-    try:
+    with started_redis(tmp_path_factory.mktemp("redis")) as s:
         yield s
-    finally:
-        s.stop()
 
 
 _n = iter(range(10**6))

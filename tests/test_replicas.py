@@ -34,6 +34,7 @@ import httpx
 import pytest
 from api_helpers import server_process
 from redis_helpers import RedisServer, require_redis_server
+from redis_helpers import redis_server as started_redis
 from test_durability import Op, State, Workload, _check_restart, _diff, _read_state
 
 pytestmark = pytest.mark.server
@@ -45,12 +46,8 @@ HEALTH_TIMEOUT = 30.0
 @pytest.fixture
 def redis_server(tmp_path):
     require_redis_server()
-    server = RedisServer(tmp_path / "redis")
-    server.start()
-    try:
+    with started_redis(tmp_path / "redis") as server:
         yield server
-    finally:
-        server.stop()
 
 
 class Replicas:

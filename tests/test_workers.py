@@ -21,7 +21,8 @@ from pathlib import Path
 
 import pytest
 from api_helpers import REPO, _die_with_parent, _stop, _wait_healthy, free_port
-from redis_helpers import RedisServer, require_redis_server
+from redis_helpers import redis_server as started_redis
+from redis_helpers import require_redis_server
 
 pytestmark = pytest.mark.server
 
@@ -31,12 +32,8 @@ CONVERGE_TIMEOUT = 30.0  # seconds (a bound, not an assertion)
 @pytest.fixture
 def redis_server(tmp_path):
     require_redis_server()
-    server = RedisServer(tmp_path / "redis")
-    server.start()
-    try:
+    with started_redis(tmp_path / "redis") as server:
         yield server
-    finally:
-        server.stop()
 
 
 def _env() -> dict:
