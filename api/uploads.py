@@ -112,8 +112,3 @@ class Uploads:
     def discard(self, uid: str) -> None:
         """Close ``uid`` without applying anything."""
         self.take(uid)
-
-    def count(self, uid: str) -> int:
-        """How many transforms ``uid`` holds (it must be open)."""
-        with self._lock:
-            return len(self._get(uid, self._clock()).items)

@@ -122,7 +122,7 @@ def test_an_idle_upload_expires():
     assert up.add(uid, [{}]) == 6  # a part renews the upload
     now[0] = 19.5
     with pytest.raises(UploadNotFoundError, match="expired after 10 s"):
-        up.count(uid)
+        up.take(uid)
     assert up.add(up.open(), [{}] * 100) == 100  # its items were released
 
 
