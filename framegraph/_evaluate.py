@@ -157,7 +157,7 @@ def evaluate(plan: Plan, t: int | None, default_ttl: float | None):
             stamps = e.history.stamps
             if not stamps:
                 raise _cleared(e)
-            last, start = stamps[-1], stamps[0]
+            last, start = stamps[-1], stamps[e.history.head]
             if t is None:
                 t, first = last, start
             else:
@@ -168,13 +168,13 @@ def evaluate(plan: Plan, t: int | None, default_ttl: float | None):
                 if start > first:
                     first = start
         if first > t:
-            e = next(e for e in dynamic if e.history.stamps[0] > t)
+            e = next(e for e in dynamic if e.history.first > t)
             h = e.history
             raise ExtrapolationError(
                 f"edges on the path {' -> '.join(plan.path)} have no common time: edge "
-                f"{e.name} has data only from {_s(h.stamps[0])} to {_s(h.stamps[-1])} s, "
+                f"{e.name} has data only from {_s(h.first)} to {_s(h.stamps[-1])} s, "
                 f"but another edge ends at {_s(t)} s", parent=e.parent, child=e.child,
-                time=_s(t), time_ns=t, available=[_s(h.stamps[0]), _s(h.stamps[-1])])
+                time=_s(t), time_ns=t, available=[_s(h.first), _s(h.stamps[-1])])
     else:
         if _compose_quat_c is not None and default_ttl is None:
             # the C loop checks each history's span itself and falls back (None) outside
@@ -196,10 +196,10 @@ def evaluate(plan: Plan, t: int | None, default_ttl: float | None):
             stamps = h.stamps
             if not stamps:
                 raise _cleared(e)
-            if not stamps[0] <= t <= stamps[-1]:
+            if not stamps[h.head] <= t <= stamps[-1]:
                 raise _outside(e, t)
             if exact and stamps[-1] != t and (_compose_quat_c is not None
-                                              or stamps[bisect_left(stamps, t)] != t):
+                                              or stamps[bisect_left(stamps, t, h.head)] != t):
                 exact = False  # (with the C loop, which brackets by itself: no bisect here)
     if not exact or _compose_quat_c is not None:
         # interpolated edges: the quaternion loop (C, else Python); every sample exact:
@@ -254,15 +254,14 @@ def _cleared(e: Edge) -> ExtrapolationError:
 
 def _outside(e: Edge, t: int) -> ExtrapolationError:
     h = e.history
-    side = "past" if t < h.stamps[0] else "future"
+    side = "past" if t < h.first else "future"
     why = f"; {h.why_missing(t)}" if side == "past" else ""
     return ExtrapolationError(
         f"lookup at time {_s(t)} s would require extrapolation into the {side} on edge "
-        f"{e.name}: its samples span [{_s(h.stamps[0])}, {_s(h.stamps[-1])}] s{why}",
+        f"{e.name}: its samples span [{_s(h.first)}, {_s(h.stamps[-1])}] s{why}",
         parent=e.parent, child=e.child, time=_s(t), time_ns=t,
-        available=[_s(h.stamps[0]), _s(h.stamps[-1])],
-        dropped_by=h.dropped_by if side == "past" and h.dropped_until is not None
-        and h.dropped_from <= t <= h.dropped_until else None)
+        available=[_s(h.first), _s(h.stamps[-1])],
+        dropped_by=h.dropped_at(t) if side == "past" else None)
 
 
 # ---------------------------------------------------------------------- quaternion loop

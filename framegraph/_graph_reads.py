@@ -69,7 +69,7 @@ class ReadMethods:
         parent, child = normalize_frame_name(parent, "parent"), normalize_frame_name(child, "child")
         with self._lock:
             h = self._require_edge(parent, child).history
-            return [] if h is None else [(s.stamp, s.transform) for s in h.samples]
+            return [] if h is None else [(s.stamp, s.transform) for s in h.live()]
 
     def _snapshot(self):
         """``(frames, edges, samples)`` of one state of the graph: FrameInfo and EdgeInfo
@@ -79,7 +79,7 @@ class ReadMethods:
             topo = self._topo
             frames = [self._frame_info(topo.frames[n]) for n in sorted(topo.frames)]
             edges = [self._edge_info(topo.edges[k], now) for k in sorted(topo.edges)]
-            samples = {k: [(s.stamp, s.transform) for s in e.history.samples]
+            samples = {k: [(s.stamp, s.transform) for s in e.history.live()]
                        for k, e in topo.edges.items() if e.history is not None}
         return frames, edges, samples
 

@@ -8,7 +8,8 @@
  * converted up front):
  *
  *   steps  list; per static run a 9-tuple (x, y, z, w, tx, ty, tz, s, kind), per
- *          dynamic edge a 2-tuple (edge, inverted); edge.history is an EdgeHistory
+ *          dynamic edge a 2-tuple (edge, inverted); edge.history is an EdgeHistory,
+ *          whose live samples are stamps[head:] and samples[head:]
  *   time   integer nanoseconds (history stamps are int nanoseconds too)
  *   out    a writable C-contiguous buffer of 16 doubles (a 4x4 float64 array): the
  *          product T = [s R(q) | t; 0 0 0 1], row-major
@@ -29,8 +30,8 @@
 #include <Python.h>
 #include <math.h>
 
-static PyObject *s_history, *s_stamps, *s_samples, *s_next, *s_parts, *s_transform, *s_kind,
-    *s_matrix;
+static PyObject *s_history, *s_stamps, *s_samples, *s_head, *s_next, *s_parts, *s_transform,
+    *s_kind, *s_matrix;
 static PyObject *k_rigid;  /* the `rigid` kind of the call in progress (borrowed) */
 
 /* A rigid sample's own quaternion and translation, from its 4x4 matrix: Shepperd's method,
@@ -146,14 +147,26 @@ static int edge_at(PyObject *edge, long long t, double *q, double *v, double *s,
     Py_ssize_t n = PyList_GET_SIZE(stamps);
     if (n == 0 || PyList_GET_SIZE(samples) != n)
         goto done;
+    /* the first live sample: history.head (the items before it were dropped) */
+    PyObject *head_obj = PyObject_GetAttr(h, s_head);
+    if (head_obj == NULL) {
+        rc = -1;
+        goto done;
+    }
+    Py_ssize_t head = PyLong_CheckExact(head_obj) ? PyLong_AsSsize_t(head_obj) : -1;
+    Py_DECREF(head_obj);
+    if (head < 0 || head >= n) {
+        rc = PyErr_Occurred() ? -1 : 0;
+        goto done;
+    }
     long long first, last, si;
-    if (list_ll(stamps, 0, &first) < 0 || list_ll(stamps, n - 1, &last) < 0) {
+    if (list_ll(stamps, head, &first) < 0 || list_ll(stamps, n - 1, &last) < 0) {
         rc = -1;
         goto done;
     }
     if (!(first <= t && t <= last))
         goto done;  /* the Python path raises the extrapolation error */
-    Py_ssize_t lo = 0, hi = n;  /* bisect_left */
+    Py_ssize_t lo = head, hi = n;  /* bisect_left over the live samples */
     while (lo < hi) {
         Py_ssize_t mid = (lo + hi) / 2;
         long long m;
@@ -401,12 +414,13 @@ PyMODINIT_FUNC PyInit__speedups(void)
     s_history = PyUnicode_InternFromString("history");
     s_stamps = PyUnicode_InternFromString("stamps");
     s_samples = PyUnicode_InternFromString("samples");
+    s_head = PyUnicode_InternFromString("head");
     s_next = PyUnicode_InternFromString("_next");
     s_parts = PyUnicode_InternFromString("_parts");
     s_transform = PyUnicode_InternFromString("transform");
     s_kind = PyUnicode_InternFromString("kind");
     s_matrix = PyUnicode_InternFromString("_matrix");
-    if (!s_history || !s_stamps || !s_samples || !s_next || !s_parts || !s_transform ||
+    if (!s_history || !s_stamps || !s_samples || !s_head || !s_next || !s_parts || !s_transform ||
         !s_kind || !s_matrix)
         return NULL;
     return PyModule_Create(&module);

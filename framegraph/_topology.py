@@ -66,7 +66,7 @@ class Edge:
                             False, self.role)
         age = now - self.last_arrival
         return EdgeInfo(self.parent, self.child, h.samples[-1].transform, False, len(h),
-                        h.stamps[0], h.stamps[-1], ttl, age, ttl is not None and age > ttl,
+                        h.first, h.stamps[-1], ttl, age, ttl is not None and age > ttl,
                         self.role)
 
 

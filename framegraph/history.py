@@ -16,7 +16,12 @@ The layout the optional C evaluator (``framegraph/_speedups.c``) reads, and noth
 else may change without changing it:
 
 * ``EdgeHistory.stamps``: a list of ``int`` (nanoseconds), sorted; ``EdgeHistory.samples``
-  the list of :class:`Sample` at those stamps;
+  the list of :class:`Sample` at those stamps; ``EdgeHistory.head`` (an ``int``) the
+  index of the first live sample: ``stamps[head:]`` and ``samples[head:]`` are the
+  history, the items before ``head`` were dropped by a bound and are kept only until the
+  next compaction (so that a steady stream drops its oldest sample without shifting both
+  lists by one at every insert). A non-empty ``stamps`` always has a live sample (the
+  newest is never dropped);
 * ``Sample._parts``: ``((x, y, z, w), (tx, ty, tz), s)`` of floats once decomposed
   (None before, False for kinds without a quaternion); ``Sample.transform.kind``;
 * ``Sample._next``: ``(next_sample, constants)`` once the interval up to the next sample
@@ -40,6 +45,10 @@ __all__ = ["EdgeHistory", "Sample", "qts_matrix"]
 _RIGID, _SIMILARITY = TransformKind.RIGID, TransformKind.SIMILARITY
 _PROJECTIVE = TransformKind.PROJECTIVE
 _sin, _sqrt = math.sin, math.sqrt
+# dropped samples are forgotten (both lists shifted) once there are at least this many,
+# and at least 1 / _COMPACT_RATIO of the lists: amortized, a few ns per dropped sample,
+# for at most 1 / _COMPACT_RATIO more list slots than live samples
+_COMPACT_MIN, _COMPACT_RATIO = 16, 8
 
 
 class Sample:
@@ -83,12 +92,13 @@ class Sample:
 class EdgeHistory:
     """Bounded, sorted samples of one dynamic edge."""
 
-    __slots__ = ("stamps", "samples", "cache_duration_ns", "max_samples", "dropped_by",
-                 "dropped_until", "dropped_from")
+    __slots__ = ("stamps", "samples", "head", "cache_duration_ns", "max_samples",
+                 "dropped_by", "dropped_until", "dropped_from")
 
     def __init__(self, cache_duration_ns: int, max_samples: int):
         self.stamps: list[int] = []
         self.samples: list[Sample] = []
+        self.head = 0  # the first live sample (see the module docstring)
         self.cache_duration_ns = cache_duration_ns
         self.max_samples = max_samples
         self.dropped_by: str | None = None  # "cache_duration" or "max_samples"
@@ -96,11 +106,11 @@ class EdgeHistory:
         self.dropped_from: int | None = None  # the oldest stamp a bound dropped
 
     def __len__(self) -> int:
-        return len(self.stamps)
+        return len(self.stamps) - self.head
 
     @property
     def first(self) -> int:
-        return self.stamps[0]
+        return self.stamps[self.head]
 
     @property
     def last(self) -> int:
@@ -114,9 +124,14 @@ class EdgeHistory:
         """Whether a sample at ``stamp`` would fall outside the cache window at once."""
         return bool(self.stamps) and stamp < self.stamps[-1] - self.cache_duration_ns
 
+    def live(self) -> list[Sample]:
+        """The samples, oldest first (a new list)."""
+        return self.samples[self.head:]
+
     def clear(self) -> None:
         self.stamps.clear()
         self.samples.clear()
+        self.head = 0
         self.dropped_by = self.dropped_until = self.dropped_from = None
 
     def insert(self, sample: Sample) -> None:
@@ -126,48 +141,71 @@ class EdgeHistory:
         if not stamps or stamp > stamps[-1]:  # the usual case: a newer sample, appended
             stamps.append(stamp)
             self.samples.append(sample)
+            head = self.head
             horizon = stamp - self.cache_duration_ns
-            if stamps[0] < horizon and stamps[1] >= horizon and len(stamps) <= self.max_samples:
+            if stamps[head] < horizon and stamps[head + 1] >= horizon \
+                    and len(stamps) - head <= self.max_samples:
                 # a stream at a steady rate: the oldest sample leaves as this one arrives
-                self.dropped_by, self.dropped_until = "cache_duration", stamps[0]
+                self.dropped_by, self.dropped_until = "cache_duration", stamps[head]
                 if self.dropped_from is None:
-                    self.dropped_from = stamps[0]
-                del stamps[0]
-                del self.samples[0]
+                    self.dropped_from = stamps[head]
+                self.head = head = head + 1
+                if head >= _COMPACT_MIN and head * _COMPACT_RATIO >= len(stamps):
+                    self._compact()
                 return
         else:
-            i = bisect_left(stamps, stamp)
+            head = self.head
+            i = bisect_left(stamps, stamp, head)
             if stamps[i] == stamp:
                 self.samples[i] = sample
-                prev = self.samples[i - 1] if i else None
-                if prev is not None:
-                    prev._next = None
+                if i > head:
+                    self.samples[i - 1]._next = None
                 return
             stamps.insert(i, stamp)
             self.samples.insert(i, sample)
-            if i:
+            if i > head:
                 self.samples[i - 1]._next = None  # its interval now ends at this sample
-        if stamps[0] < stamps[-1] - self.cache_duration_ns or len(stamps) > self.max_samples:
+        head = self.head
+        if stamps[head] < stamps[-1] - self.cache_duration_ns \
+                or len(stamps) - head > self.max_samples:
             self._prune()
 
     def _prune(self) -> None:
-        stamps = self.stamps
-        by_age = bisect_left(stamps, stamps[-1] - self.cache_duration_ns)
+        stamps, head = self.stamps, self.head
+        by_age = bisect_left(stamps, stamps[-1] - self.cache_duration_ns, head)
         by_count = len(stamps) - self.max_samples
         drop = max(by_age, by_count)
-        if drop > 0:
+        if drop > head:
             self.dropped_by = "max_samples" if by_count > by_age else "cache_duration"
             self.dropped_until = stamps[drop - 1]
             if self.dropped_from is None:
-                self.dropped_from = stamps[0]
-            del stamps[:drop]
-            del self.samples[:drop]
+                self.dropped_from = stamps[head]
+            self.head = drop
+            if drop >= _COMPACT_MIN and drop * _COMPACT_RATIO >= len(stamps):
+                self._compact()
+
+    def _compact(self) -> None:
+        """Forget the dropped samples before ``head`` (amortized: see ``insert``)."""
+        head = self.head
+        del self.stamps[:head]
+        del self.samples[:head]
+        self.head = 0
+
+    def dropped_at(self, t: int) -> str | None:
+        """The bound that dropped the data a time ``t`` before the first sample needs
+        (``"cache_duration"`` or ``"max_samples"``; a time between the newest dropped
+        sample and the first kept one needed the dropped one), or None if no sample that
+        old ever arrived."""
+        if self.dropped_until is not None and self.dropped_from <= t:
+            return self.dropped_by
+        return None
 
     def why_missing(self, t: int) -> str:
         """Why there is no data at ``t`` before the first sample: the bound that dropped
         it, or that none ever arrived (a sentence for the extrapolation error)."""
-        if self.dropped_until is not None and self.dropped_from <= t <= self.dropped_until:
-            if self.dropped_by == "max_samples":
+        by = self.dropped_at(t)
+        if by is not None:
+            if by == "max_samples":
                 return (f"older samples were dropped by the sample bound max_samples="
                         f"{self.max_samples}")
             return (f"older samples were dropped by cache_duration="
@@ -175,7 +213,8 @@ class EdgeHistory:
         return "no sample that old ever arrived"
 
     def covers(self, t: int) -> bool:
-        return bool(self.stamps) and self.stamps[0] <= t <= self.stamps[-1]
+        stamps = self.stamps
+        return bool(stamps) and stamps[self.head] <= t <= stamps[-1]
 
     # ------------------------------------------------------------------ values at t
     def at_qts(self, t: int):
@@ -184,7 +223,7 @@ class EdgeHistory:
         otherwise (caller checked ``covers(t)``). The slerp constants of each interval
         are computed once and kept on its first sample."""
         stamps = self.stamps
-        i = bisect_left(stamps, t)
+        i = bisect_left(stamps, t, self.head)
         samples = self.samples
         if stamps[i] == t:
             smp = samples[i]
@@ -216,7 +255,7 @@ class EdgeHistory:
         """The matrix and kind at ``t`` (caller checked ``covers(t)``); a sample's own
         matrix (read-only) at its exact stamp."""
         stamps = self.stamps
-        i = bisect_left(stamps, t)
+        i = bisect_left(stamps, t, self.head)
         if stamps[i] == t:
             T = self.samples[i].transform
             return T._matrix, T._kind
