@@ -93,7 +93,7 @@ def set_existing(g, parent, child, T: Transform, stamp, stamp_ns):
         g._notify(version, None)
     return False
 
-def add_samples(g, keys, transforms, stamp: float):
+def add_samples(g, keys, transforms, stamp: float, parts=None):
     """Fast path of ``set_transforms`` for new samples of existing dynamic edges at one
     stamp: all of them under one lock, one version, one listener notification (one
     batch of ``SetEdge`` records), with nothing to journal.
@@ -107,6 +107,9 @@ def add_samples(g, keys, transforms, stamp: float):
         ``T_parent_child`` of each new sample (trusted, not projections).
     stamp : float
         Seconds, the stamp of every sample.
+    parts : list, optional
+        Each sample's ``Sample._parts`` (rotation, translation, scale), when the caller
+        computed them as ``Sample.parts()`` would (the robot's joint kernel in C).
 
     Returns
     -------
@@ -135,8 +138,8 @@ def add_samples(g, keys, transforms, stamp: float):
                 return None
             chosen.append(e)
         mono = _monotonic()
-        for e, T in zip(chosen, transforms, strict=True):
-            e.history.insert(Sample(ns, T))
+        for e, T, p in zip(chosen, transforms, parts or [None] * len(chosen), strict=True):
+            e.history.insert(Sample(ns, T, p))
             e.last_arrival = mono
             e.arrival_wall = None
         g._version += 1

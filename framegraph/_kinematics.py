@@ -17,6 +17,11 @@ import math
 
 import numpy as np
 
+try:  # optional C build of the whole-arm product (framegraph/_speedups.c joint_poses)
+    from ._speedups import joint_poses as _joint_poses_c
+except ImportError:  # pragma: no cover - built without a C compiler
+    _joint_poses_c = None
+
 __all__ = ["JointKernel"]
 
 
@@ -74,13 +79,33 @@ class JointKernel:
 
         When ``index`` names half the joints or more (a joint state of a whole arm), every
         joint's matrix is one product over the joints in order (no gather of the basis),
-        and the ones asked for are picked; otherwise :meth:`matrices` of those alone. The
-        float math of a joint is the same either way.
+        and the ones asked for are picked (in C when it was built: see
+        :meth:`poses_at`); otherwise :meth:`matrices` of those alone.
+        """
+        return self.poses_at(index, q)[0]
+
+    def poses_at(self, index, q) -> tuple[list[np.ndarray], list | None]:
+        """:meth:`matrices_at`, and each matrix's rotation and translation as
+        ``Sample._parts`` holds them (``((x, y, z, w), (tx, ty, tz), 1.0)``, the
+        quaternion as ``Sample.parts()`` would compute it from the matrix) when the C
+        speedups compute both in one pass (else None: samples decompose lazily).
+
+        With the C build, the sum ``P + cos q U + sin q V + q W`` is taken in that order
+        per element; numpy's batched product may sum in another order (a difference of
+        an ulp or so, far below the 1e-9 the forward kinematics is checked to).
         """
         basis = self.basis
         n = len(basis)
         if 2 * len(index) < n or len(q) != n:
-            return list(self.matrices(index, [q[i] for i in index]))
+            return list(self.matrices(index, [q[i] for i in index])), None
+        if _joint_poses_c is not None and q.__class__ is list:
+            out = np.empty((n, 4, 4))
+            parts = _joint_poses_c(basis, q, out)
+            out.setflags(write=False)
+            rows = list(out)
+            if index == self.order:
+                return rows, parts
+            return [rows[i] for i in index], [parts[i] for i in index]
         cos, sin = math.cos, math.sin
         coef = []
         for x in q:
@@ -88,7 +113,7 @@ class JointKernel:
         out = np.matmul(np.array(coef).reshape(n, 1, 4), basis).reshape(n, 4, 4)
         out.setflags(write=False)
         rows = list(out)
-        return rows if index == self.order else [rows[i] for i in index]
+        return (rows if index == self.order else [rows[i] for i in index]), None
 
     def position(self, i: int, matrix, near: float = 0.0) -> float:
         """The position of joint ``i`` that gives ``matrix`` (its newest edge value).

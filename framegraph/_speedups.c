@@ -1,6 +1,9 @@
-/* framegraph._speedups: the quaternion evaluator of a path plan, in C.
+/* framegraph._speedups: the hot loops of a live robot's frames, in C.
  *
- * One function, compose_quat(steps, time, out, similarity, rigid): the same float
+ * Three functions, each the mirror of a Python reference that stays the fallback:
+ * append_sample (EdgeHistory.insert's append case, framegraph/history.py), joint_poses
+ * (JointKernel's joint matrices, framegraph/_kinematics.py), each described where it is
+ * defined below, and compose_quat(steps, time, out, similarity, rigid): the same float
  * operations, in the same order, as the pure-Python loop of compose_quat
  * (framegraph/_evaluate.py), which stays the reference and the fallback. It reads the
  * plan's quaternion steps and the edges' histories in the layout documented at the top
@@ -28,11 +31,42 @@
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <limits.h>
 #include <math.h>
 
 static PyObject *s_history, *s_stamps, *s_samples, *s_head, *s_next, *s_parts, *s_transform,
     *s_kind, *s_matrix;
 static PyObject *k_rigid;  /* the `rigid` kind of the call in progress (borrowed) */
+
+/* The unit quaternion (x, y, z, w), w >= 0, of the rotation of a row-major 4x4 matrix m:
+ * Shepperd's method, the same operations in the same order as quaternion._quat_from_rows
+ * (scale 1). The one C copy of the formula: rigid_parts and joint_poses use it. */
+static void shepperd(const double *m, double *q)
+{
+    double a = m[0], b = m[1], c = m[2], d = m[4], e = m[5], f = m[6];
+    double g = m[8], h = m[9], i = m[10];
+    double tr = a + e + i, x, y, z, w;
+    if (tr >= a && tr >= e && tr >= i) {
+        double w4 = 2.0 * sqrt(1.0 + tr);
+        x = (h - f) / w4; y = (c - g) / w4; z = (d - b) / w4; w = 0.25 * w4;
+    }
+    else if (a >= e && a >= i) {
+        double x4 = 2.0 * sqrt(1.0 + a - e - i);
+        x = 0.25 * x4; y = (b + d) / x4; z = (c + g) / x4; w = (h - f) / x4;
+    }
+    else if (e >= i) {
+        double y4 = 2.0 * sqrt(1.0 - a + e - i);
+        x = (b + d) / y4; y = 0.25 * y4; z = (f + h) / y4; w = (c - g) / y4;
+    }
+    else {
+        double z4 = 2.0 * sqrt(1.0 - a - e + i);
+        x = (c + g) / z4; y = (f + h) / z4; z = 0.25 * z4; w = (d - b) / z4;
+    }
+    double n = sqrt(x * x + y * y + z * z + w * w);
+    if (w < 0)
+        n = -n;
+    q[0] = x / n; q[1] = y / n; q[2] = z / n; q[3] = w / n;
+}
 
 /* A rigid sample's own quaternion and translation, from its 4x4 matrix: Shepperd's method,
  * the same operations in the same order as quaternion._quat_from_rows (scale 1), which
@@ -65,29 +99,7 @@ static int rigid_parts(PyObject *smp, double *q, double *v, PyObject **kind)
              view.format[0] == 'd' && view.format[1] == 0;
     if (ok) {
         const double *m = (const double *)view.buf;
-        double a = m[0], b = m[1], c = m[2], d = m[4], e = m[5], f = m[6];
-        double g = m[8], h = m[9], i = m[10];
-        double tr = a + e + i, x, y, z, w;
-        if (tr >= a && tr >= e && tr >= i) {
-            double w4 = 2.0 * sqrt(1.0 + tr);
-            x = (h - f) / w4; y = (c - g) / w4; z = (d - b) / w4; w = 0.25 * w4;
-        }
-        else if (a >= e && a >= i) {
-            double x4 = 2.0 * sqrt(1.0 + a - e - i);
-            x = 0.25 * x4; y = (b + d) / x4; z = (c + g) / x4; w = (h - f) / x4;
-        }
-        else if (e >= i) {
-            double y4 = 2.0 * sqrt(1.0 - a + e - i);
-            x = (b + d) / y4; y = 0.25 * y4; z = (f + h) / y4; w = (c - g) / y4;
-        }
-        else {
-            double z4 = 2.0 * sqrt(1.0 - a - e + i);
-            x = (c + g) / z4; y = (f + h) / z4; z = 0.25 * z4; w = (d - b) / z4;
-        }
-        double n = sqrt(x * x + y * y + z * z + w * w);
-        if (w < 0)
-            n = -n;
-        q[0] = x / n; q[1] = y / n; q[2] = z / n; q[3] = w / n;
+        shepperd(m, q);
         v[0] = m[3]; v[1] = m[7]; v[2] = m[11];
         *kind = k_rigid;
     }
@@ -396,10 +408,184 @@ static PyObject *compose_quat(PyObject *Py_UNUSED(self), PyObject *args)
     return res;
 }
 
+/* ---------------------------------------------------------------- append_sample
+ * append_sample(history, sample) -> bool: EdgeHistory.insert's usual case in C, the same
+ * steps as the Python code of framegraph/history.py (which stays the reference and the
+ * fallback): when the sample is newer than the newest one, append its stamp and itself,
+ * then drop the oldest live sample by moving `head` on (a stream at a steady rate), or
+ * call the history's own _prune / _compact. False, with nothing changed, when Python must
+ * insert (an older or equal stamp, or anything unexpected). */
+static int attr_ll(PyObject *o, PyObject *name, long long *out)
+{
+    PyObject *v = PyObject_GetAttr(o, name);
+    if (v == NULL)
+        return -1;
+    int rc = PyLong_CheckExact(v) ? 0 : -1;
+    if (rc == 0) {
+        *out = PyLong_AsLongLong(v);
+        rc = (*out == -1 && PyErr_Occurred()) ? -1 : 0;
+    }
+    Py_DECREF(v);
+    return rc;
+}
+
+static PyObject *s_stamp, *s_cache_duration_ns, *s_max_samples, *s_dropped_by,
+    *s_dropped_until, *s_dropped_from, *s_prune, *s_compact, *v_cache_duration;
+
+enum { COMPACT_MIN = 16, COMPACT_RATIO = 8 };  /* history._COMPACT_MIN, _COMPACT_RATIO */
+
+static PyObject *call_method(PyObject *h, PyObject *name)
+{
+    PyObject *r = PyObject_CallMethodNoArgs(h, name);
+    if (r == NULL)
+        return NULL;
+    Py_DECREF(r);
+    Py_RETURN_TRUE;
+}
+
+static PyObject *append_sample(PyObject *Py_UNUSED(self), PyObject *args)
+{
+    PyObject *h, *smp;
+    if (!PyArg_ParseTuple(args, "OO:append_sample", &h, &smp))
+        return NULL;
+    PyObject *stamp_obj = PyObject_GetAttr(smp, s_stamp);
+    if (stamp_obj == NULL)
+        return NULL;
+    PyObject *stamps = PyObject_GetAttr(h, s_stamps), *samples = PyObject_GetAttr(h, s_samples);
+    PyObject *res = NULL;
+    long long stamp, head, dur, max_samples, last, first;
+    if (stamps == NULL || samples == NULL)
+        goto done;
+    if (!PyLong_CheckExact(stamp_obj) || !PyList_CheckExact(stamps) ||
+        !PyList_CheckExact(samples) || PyList_GET_SIZE(samples) != PyList_GET_SIZE(stamps))
+        goto fall_back;
+    stamp = PyLong_AsLongLong(stamp_obj);
+    if (stamp == -1 && PyErr_Occurred())
+        goto fall_back;
+    Py_ssize_t n = PyList_GET_SIZE(stamps);
+    if (attr_ll(h, s_head, &head) < 0 || attr_ll(h, s_cache_duration_ns, &dur) < 0 ||
+        attr_ll(h, s_max_samples, &max_samples) < 0)
+        goto fall_back;
+    if (n > 0) {
+        if (list_ll(stamps, n - 1, &last) < 0)
+            goto fall_back;
+        if (stamp <= last || head < 0 || head >= n)
+            goto fall_back;  /* not newer: the Python insert (bisect, replace) */
+    }
+    else if (head != 0)
+        goto fall_back;
+    if (PyList_Append(stamps, stamp_obj) < 0 || PyList_Append(samples, smp) < 0)
+        goto done;  /* (out of memory) */
+    n += 1;
+    long long horizon;
+    if (__builtin_sub_overflow(stamp, dur, &horizon))
+        horizon = dur > 0 ? LLONG_MIN : LLONG_MAX;
+    if (list_ll(stamps, (Py_ssize_t)head, &first) < 0)
+        goto done;
+    if (first < horizon) {
+        long long second;
+        if (list_ll(stamps, (Py_ssize_t)head + 1, &second) < 0)
+            goto done;
+        if (second >= horizon && n - head <= max_samples) {
+            /* the oldest live sample leaves as this one arrives */
+            PyObject *oldest = PyList_GET_ITEM(stamps, (Py_ssize_t)head);
+            PyObject *from = PyObject_GetAttr(h, s_dropped_from);
+            if (from == NULL)
+                goto done;
+            int none = from == Py_None;
+            Py_DECREF(from);
+            if (PyObject_SetAttr(h, s_dropped_by, v_cache_duration) < 0 ||
+                PyObject_SetAttr(h, s_dropped_until, oldest) < 0 ||
+                (none && PyObject_SetAttr(h, s_dropped_from, oldest) < 0))
+                goto done;
+            head += 1;
+            PyObject *hv = PyLong_FromLongLong(head);
+            if (hv == NULL || PyObject_SetAttr(h, s_head, hv) < 0) {
+                Py_XDECREF(hv);
+                goto done;
+            }
+            Py_DECREF(hv);
+            if (head >= COMPACT_MIN && head * COMPACT_RATIO >= n)
+                res = call_method(h, s_compact);
+            else
+                res = Py_NewRef(Py_True);
+            goto done;
+        }
+        res = call_method(h, s_prune);
+        goto done;
+    }
+    res = n - head > max_samples ? call_method(h, s_prune) : Py_NewRef(Py_True);
+    goto done;
+fall_back:
+    PyErr_Clear();
+    res = Py_NewRef(Py_False);
+done:
+    Py_DECREF(stamp_obj);
+    Py_XDECREF(stamps);
+    Py_XDECREF(samples);
+    return res;
+}
+
+/* ---------------------------------------------------------------- joint_poses
+ * joint_poses(basis, q, out) -> list: the matrices and rotations of n moving joints at
+ * positions q, framegraph._kinematics.JointKernel's formula T(q) = P + cos q U + sin q V
+ * + q W (basis: n x 4 x 16 doubles, the rows P, U, V, W of each joint, C-contiguous; q a
+ * list of n floats). Writes the n row-major 4x4 matrices into out (n x 16 doubles) and
+ * returns, per joint, ((x, y, z, w), (tx, ty, tz), 1.0): the quaternion of the matrix by
+ * shepperd (what Sample.parts() computes from it) and its translation, the layout of
+ * Sample._parts. */
+static PyObject *joint_poses(PyObject *Py_UNUSED(self), PyObject *args)
+{
+    Py_buffer basis = {0}, out = {0};
+    PyObject *q, *result = NULL;
+    if (!PyArg_ParseTuple(args, "y*O!w*:joint_poses", &basis, &PyList_Type, &q, &out))
+        return NULL;
+    Py_ssize_t n = PyList_GET_SIZE(q);
+    if (!PyBuffer_IsContiguous(&basis, 'C') || !PyBuffer_IsContiguous(&out, 'C') ||
+        basis.len != n * 64 * (Py_ssize_t)sizeof(double) ||
+        out.len != n * 16 * (Py_ssize_t)sizeof(double)) {
+        PyErr_SetString(PyExc_ValueError, "joint_poses needs basis (n x 64 doubles), q (n "
+                        "floats) and out (n x 16 doubles), C-contiguous");
+        goto done;
+    }
+    result = PyList_New(n);
+    if (result == NULL)
+        goto done;
+    const double *b = (const double *)basis.buf;
+    double *m = (double *)out.buf;
+    for (Py_ssize_t k = 0; k < n; k++, b += 64, m += 16) {
+        double x = PyFloat_AsDouble(PyList_GET_ITEM(q, k));
+        if (x == -1.0 && PyErr_Occurred()) {
+            Py_CLEAR(result);
+            goto done;
+        }
+        double c = cos(x), s = sin(x);
+        for (int j = 0; j < 16; j++)
+            m[j] = ((b[j] + c * b[16 + j]) + s * b[32 + j]) + x * b[48 + j];
+        double qq[4];
+        shepperd(m, qq);
+        PyObject *parts = Py_BuildValue("((dddd)(ddd)d)", qq[0], qq[1], qq[2], qq[3], m[3], m[7],
+                                        m[11], 1.0);
+        if (parts == NULL) {
+            Py_CLEAR(result);
+            goto done;
+        }
+        PyList_SET_ITEM(result, k, parts);
+    }
+done:
+    PyBuffer_Release(&basis);
+    PyBuffer_Release(&out);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"compose_quat", compose_quat, METH_VARARGS,
      "compose_quat(steps, time, out, similarity, rigid) -> kind or None\n\n"
      "framegraph._evaluate.compose_quat's loop in C (see the module source)."},
+    {"append_sample", append_sample, METH_VARARGS,
+     "append_sample(history, sample) -> bool\n\nEdgeHistory.insert's append case in C."},
+    {"joint_poses", joint_poses, METH_VARARGS,
+     "joint_poses(basis, q, out) -> list of parts\n\nJointKernel's matrices in C."},
     {NULL, NULL, 0, NULL},
 };
 
@@ -420,6 +606,18 @@ PyMODINIT_FUNC PyInit__speedups(void)
     s_transform = PyUnicode_InternFromString("transform");
     s_kind = PyUnicode_InternFromString("kind");
     s_matrix = PyUnicode_InternFromString("_matrix");
+    s_stamp = PyUnicode_InternFromString("stamp");
+    s_cache_duration_ns = PyUnicode_InternFromString("cache_duration_ns");
+    s_max_samples = PyUnicode_InternFromString("max_samples");
+    s_dropped_by = PyUnicode_InternFromString("dropped_by");
+    s_dropped_until = PyUnicode_InternFromString("dropped_until");
+    s_dropped_from = PyUnicode_InternFromString("dropped_from");
+    s_prune = PyUnicode_InternFromString("_prune");
+    s_compact = PyUnicode_InternFromString("_compact");
+    v_cache_duration = PyUnicode_InternFromString("cache_duration");
+    if (!s_stamp || !s_cache_duration_ns || !s_max_samples || !s_dropped_by ||
+        !s_dropped_until || !s_dropped_from || !s_prune || !s_compact || !v_cache_duration)
+        return NULL;
     if (!s_history || !s_stamps || !s_samples || !s_head || !s_next || !s_parts || !s_transform ||
         !s_kind || !s_matrix)
         return NULL;

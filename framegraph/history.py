@@ -40,6 +40,11 @@ from .quaternion import _quat_from_rows as _quat_of  # Shepperd on one 3x3, floa
 from .stamps import NS_PER_S
 from .transform import Transform, TransformKind
 
+try:  # optional C build of insert's append case (framegraph/_speedups.c); same steps
+    from ._speedups import append_sample as _append_c
+except ImportError:  # pragma: no cover - built without a C compiler
+    _append_c = None
+
 __all__ = ["EdgeHistory", "Sample", "qts_matrix"]
 
 _RIGID, _SIMILARITY = TransformKind.RIGID, TransformKind.SIMILARITY
@@ -60,10 +65,10 @@ class Sample:
 
     __slots__ = ("stamp", "transform", "_parts", "_flat", "_next")
 
-    def __init__(self, stamp: int, transform: Transform):
+    def __init__(self, stamp: int, transform: Transform, parts=None):
         self.stamp = stamp
         self.transform = transform
-        self._parts = None
+        self._parts = parts  # (given when the caller computed them, as parts() would)
         self._flat = None
         self._next = None  # (next sample, slerp constants of the interval up to it)
 
@@ -136,6 +141,8 @@ class EdgeHistory:
 
     def insert(self, sample: Sample) -> None:
         """Insert (or replace at an equal stamp); prune by age and by count."""
+        if _append_c is not None and _append_c(self, sample):
+            return  # the append case below, in C
         stamps = self.stamps
         stamp = sample.stamp
         if not stamps or stamp > stamps[-1]:  # the usual case: a newer sample, appended

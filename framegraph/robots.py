@@ -345,19 +345,21 @@ def _write(graph, reg, batches, stamp, robot_name) -> None:
         plans.append((model, idx, q))
     if unknown:
         raise _unknown(unknown, robot_name)
-    keys, transforms = [], []
+    keys, transforms, parts = [], [], []
     fast = graph.journal is None  # the batch fast path: no journal, no sample older than ours
     for model, idx, q in plans:
         if not idx:
             continue
         edge_keys = model.edge_keys
         keys += [edge_keys[i] for i in idx]
-        transforms += _transforms(model.kernel.matrices_at(idx, q))
+        mats, p = model.kernel.poses_at(idx, q)
+        transforms += _transforms(mats)
+        parts = None if p is None or parts is None else parts + p
         if fast and max(model.stamps) > stamp:  # (a joint has a newer sample)
             fast = False
     # every sample in one write: one lock, one version, one notification (add_samples);
     # the general path (journal, validation, its errors) when the fast one declines
-    if keys and not (fast and add_samples(graph, keys, transforms, stamp)):
+    if keys and not (fast and add_samples(graph, keys, transforms, stamp, parts)):
         graph.set_transforms([(p, c, T, stamp)
                               for (p, c), T in zip(keys, transforms, strict=True)])
     hints = []

@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation, Slerp
 
 import framegraph._evaluate as evaluate_module
+import framegraph.history as history_module
 from framegraph import ExtrapolationError, FrameGraph, Transform
 from framegraph.history import EdgeHistory, Sample
 
@@ -40,8 +41,18 @@ def _reference(events, duration, max_samples):
 
 @settings(max_examples=200, deadline=None)
 @given(steps=st.lists(st.integers(-30, 40), min_size=1, max_size=400),
-       duration=st.integers(0, 200), max_samples=st.integers(1, 60))
-def test_the_live_samples_are_those_of_the_reference_model(steps, duration, max_samples):
+       duration=st.integers(0, 200), max_samples=st.integers(1, 60), c_insert=st.booleans())
+def test_the_live_samples_are_those_of_the_reference_model(steps, duration, max_samples,
+                                                           c_insert):
+    """In Python, and with insert's append case in C (framegraph._speedups.append_sample)
+    when it was built."""
+    with pytest.MonkeyPatch.context() as m:
+        if not c_insert:
+            m.setattr(history_module, "_append_c", None)
+        _check_against_reference(steps, duration, max_samples)
+
+
+def _check_against_reference(steps, duration, max_samples):
     # mostly a forward stream (positive steps), with late, equal and repeated stamps
     events, t = [], 1000
     for d in steps:
@@ -58,6 +69,8 @@ def test_the_live_samples_are_those_of_the_reference_model(steps, duration, max_
         assert (h.first, h.last) == (want[0], want[-1])
         assert h.covers(want[0]) and h.covers(want[-1]) and not h.covers(want[0] - 1)
         assert h.head * 8 <= max(len(h.stamps), 16 * 8)  # the dead prefix stays bounded
+        if h.dropped_by is not None:
+            assert h.dropped_from <= h.dropped_until < h.first
 
 
 def test_a_long_stream_drops_its_oldest_samples_without_a_shift_per_insert():
