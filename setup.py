@@ -1,6 +1,7 @@
 """Build script for the optional C speedups (everything else is in pyproject.toml).
 
-``framegraph._speedups`` is the quaternion path evaluator in C, ``framegraph._ckernels``
+``framegraph._speedups`` is the quaternion path evaluator, a history's sample append
+and a robot's joint matrices in C, ``framegraph._ckernels``
 the one-pass point transform of ``Transform.apply``. Both are optional: without a C
 compiler the build skips them and framegraph runs the same math in Python/numpy
 (``framegraph.speedups_enabled()`` says which). A failed compile does not fail the

@@ -177,7 +177,7 @@ __all__ += ["Client", "AsyncClient"]
 
 def speedups_enabled() -> bool:
     """Whether the optional C modules were built and import: ``framegraph._speedups`` (the
-    path evaluator) and ``framegraph._ckernels`` (``Transform.apply``'s one-pass loop).
+    path evaluator, a history's sample append, a robot's joint matrices) and ``framegraph._ckernels`` (``Transform.apply``'s one-pass loop).
 
     Without them (no C compiler at install time: ``pip install -v`` then prints a line
     ``WARNING: framegraph._speedups was not built``) framegraph runs the same math in
