@@ -295,7 +295,7 @@ class Resolver:
         (None when one is too deep to keep)."""
         a = t.anchor or self._fill_anchor(t)
         b = s.anchor or self._fill_anchor(s)
-        if a[0] is not b[0] or not a[3] + b[3] <= _ANCHOR_REACH:
+        if a[0] != b[0] or not a[3] + b[3] <= _ANCHOR_REACH:
             return None  # (not <=: a NaN reach, from an overflow, is no shortcut either)
         W = a[1]
         if W is None:  # the target is the anchor
@@ -311,7 +311,10 @@ class Resolver:
 
     def _fill_anchor(self, f: Frame):
         """The anchor entry of ``f`` and of its ancestors up to one that has an entry:
-        ``(anchor frame, W or None (identity), W^-1 or None, reach, chain or None)``."""
+        ``(anchor frame's name, W or None (identity), W^-1 or None, reach, chain or
+        None)``: only names, floats and arrays, so that the collector stops tracking the
+        entry after its first scan (a big tree's anchors would otherwise make every full
+        collection longer, and more frequent while they fill)."""
         chain = []
         n = f
         while True:
@@ -321,7 +324,7 @@ class Resolver:
             e = n.up
             T = None if e is None else e.static
             if T is None or T._kind is not _RIGID or not _orthonormal(T._matrix):
-                a = n.anchor = (n, None, None, 0.0, (n.name,))  # an anchor: W = identity
+                a = n.anchor = (n.name, None, None, 0.0, (n.name,))  # an anchor: W = identity
                 self.anchored += 1
                 self.anchor_bytes += _ANCHOR_BYTES
                 break
