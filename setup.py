@@ -1,9 +1,10 @@
 """Build script for the optional C speedups (everything else is in pyproject.toml).
 
-``framegraph._speedups`` is the quaternion path evaluator, a history's sample append
-and a robot's joint matrices in C, ``framegraph._ckernels``
-the one-pass point transform of ``Transform.apply``. Both are optional: without a C
-compiler the build skips them and framegraph runs the same math in Python/numpy
+``framegraph._speedups`` is the quaternion path evaluator and a history's sample
+append in C, ``framegraph._ckernels`` the one-pass point transform of
+``Transform.apply`` and a robot's joint matrices (both include ``_shepperd.h``). Both
+are optional: without a C compiler the build skips them and framegraph runs the same
+math in Python/numpy
 (``framegraph.speedups_enabled()`` says which). A failed compile does not fail the
 install, but it is said: ``pip install -v`` shows a line starting with
 ``WARNING: framegraph._speedups was not built`` (or ``framegraph._ckernels``).
@@ -44,7 +45,9 @@ def _warn(exc: BaseException, name: str = "framegraph._speedups") -> None:
 
 
 setup(ext_modules=[Extension("framegraph._speedups", ["framegraph/_speedups.c"],
+                             depends=["framegraph/_shepperd.h"],
                              extra_compile_args=flags, optional=True),
                    Extension("framegraph._ckernels", ["framegraph/_ckernels.c"],
+                             depends=["framegraph/_shepperd.h"],
                              extra_compile_args=flags, optional=True)],
       cmdclass={"build_ext": OptionalBuildExt})

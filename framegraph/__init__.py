@@ -176,8 +176,9 @@ __all__ += ["Client", "AsyncClient"]
 
 
 def speedups_enabled() -> bool:
-    """Whether the optional C modules were built and import: ``framegraph._speedups`` (the
-    path evaluator, a history's sample append, a robot's joint matrices) and ``framegraph._ckernels`` (``Transform.apply``'s one-pass loop).
+    """Whether the optional C modules were built and import: ``framegraph._speedups``
+    (the path evaluator, a history's sample append) and ``framegraph._ckernels``
+    (``Transform.apply``'s one-pass loop, a robot's joint matrices).
 
     Without them (no C compiler at install time: ``pip install -v`` then prints a line
     ``WARNING: framegraph._speedups was not built``) framegraph runs the same math in

@@ -1,6 +1,7 @@
 /* framegraph._ckernels: batch kernels that numpy cannot do in one pass over memory.
  *
- * One function, apply_affine(m, points, out): out = points @ A.T + t for a spatial
+ * joint_poses (a whole arm's joint matrices and rotations, described where it is defined
+ * below), and apply_affine(m, points, out): out = points @ A.T + t for a spatial
  * transform whose top three rows are m = [A | t] (12 doubles, row-major), points and
  * out (N, 3) float64 arrays. It reads each point once and writes each result once, so
  * it runs at the speed of a copy of the same bytes (a BLAS product plus a separate
@@ -22,6 +23,8 @@
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+
+#include "_shepperd.h"
 
 static PyObject *apply_affine(PyObject *self, PyObject *args)
 {
@@ -72,11 +75,66 @@ done:
     return result;
 }
 
+/* ---------------------------------------------------------------- joint_poses
+ * joint_poses(basis, q, out) -> list: the matrices and rotations of n moving joints at
+ * positions q, framegraph._kinematics.JointKernel's formula T(q) = P + cos q U + sin q V
+ * + q W (basis: n x 4 x 16 doubles, the rows P, U, V, W of each joint, C-contiguous; q a
+ * list of n floats). Writes the n row-major 4x4 matrices into out (n x 16 doubles) and
+ * returns, per joint, ((x, y, z, w), (tx, ty, tz), 1.0): the quaternion of the matrix by
+ * shepperd (what Sample.parts() computes from it) and its translation, the layout of
+ * Sample._parts. */
+static PyObject *joint_poses(PyObject *Py_UNUSED(self), PyObject *args)
+{
+    Py_buffer basis = {0}, out = {0};
+    PyObject *q, *result = NULL;
+    if (!PyArg_ParseTuple(args, "y*O!w*:joint_poses", &basis, &PyList_Type, &q, &out))
+        return NULL;
+    Py_ssize_t n = PyList_GET_SIZE(q);
+    if (!PyBuffer_IsContiguous(&basis, 'C') || !PyBuffer_IsContiguous(&out, 'C') ||
+        basis.len != n * 64 * (Py_ssize_t)sizeof(double) ||
+        out.len != n * 16 * (Py_ssize_t)sizeof(double)) {
+        PyErr_SetString(PyExc_ValueError, "joint_poses needs basis (n x 64 doubles), q (n "
+                        "floats) and out (n x 16 doubles), C-contiguous");
+        goto done;
+    }
+    result = PyList_New(n);
+    if (result == NULL)
+        goto done;
+    const double *b = (const double *)basis.buf;
+    double *m = (double *)out.buf;
+    for (Py_ssize_t k = 0; k < n; k++, b += 64, m += 16) {
+        double x = PyFloat_AsDouble(PyList_GET_ITEM(q, k));
+        if (x == -1.0 && PyErr_Occurred()) {
+            Py_CLEAR(result);
+            goto done;
+        }
+        double c = cos(x), s = sin(x);
+        for (int j = 0; j < 16; j++)
+            m[j] = ((b[j] + c * b[16 + j]) + s * b[32 + j]) + x * b[48 + j];
+        double qq[4];
+        shepperd(m, qq);
+        PyObject *parts = Py_BuildValue("((dddd)(ddd)d)", qq[0], qq[1], qq[2], qq[3], m[3], m[7],
+                                        m[11], 1.0);
+        if (parts == NULL) {
+            Py_CLEAR(result);
+            goto done;
+        }
+        PyList_SET_ITEM(result, k, parts);
+    }
+done:
+    PyBuffer_Release(&basis);
+    PyBuffer_Release(&out);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"apply_affine", apply_affine, METH_VARARGS,
      "apply_affine(m, points, out) -> bool: out = points @ A.T + t for m = [A | t] (12 "
      "doubles, row-major), points and out C-contiguous (N, 3) float64; True when every "
      "coordinate of points is finite. The GIL is released."},
+    {"joint_poses", joint_poses, METH_VARARGS,
+     "joint_poses(basis, q, out) -> list of parts: JointKernel's joint matrices in one "
+     "pass (see the source)."},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_ckernels",

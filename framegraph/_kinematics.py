@@ -17,8 +17,8 @@ import math
 
 import numpy as np
 
-try:  # optional C build of the whole-arm product (framegraph/_speedups.c joint_poses)
-    from ._speedups import joint_poses as _joint_poses_c
+try:  # optional C build of the whole-arm product (framegraph/_ckernels.c joint_poses)
+    from ._ckernels import joint_poses as _joint_poses_c
 except ImportError:  # pragma: no cover - built without a C compiler
     _joint_poses_c = None
 

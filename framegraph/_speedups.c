@@ -1,9 +1,9 @@
 /* framegraph._speedups: the hot loops of a live robot's frames, in C.
  *
- * Three functions, each the mirror of a Python reference that stays the fallback:
- * append_sample (EdgeHistory.insert's append case, framegraph/history.py), joint_poses
- * (JointKernel's joint matrices, framegraph/_kinematics.py), each described where it is
- * defined below, and compose_quat(steps, time, out, similarity, rigid): the same float
+ * Two functions, each the mirror of a Python reference that stays the fallback:
+ * append_sample (EdgeHistory.insert's append case, framegraph/history.py), described
+ * where it is defined below, and compose_quat(steps, time, out, similarity, rigid): the
+ * same float
  * operations, in the same order, as the pure-Python loop of compose_quat
  * (framegraph/_evaluate.py), which stays the reference and the fallback. It reads the
  * plan's quaternion steps and the edges' histories in the layout documented at the top
@@ -34,39 +34,11 @@
 #include <limits.h>
 #include <math.h>
 
+#include "_shepperd.h"
+
 static PyObject *s_history, *s_stamps, *s_samples, *s_head, *s_next, *s_parts, *s_transform,
     *s_kind, *s_matrix;
 static PyObject *k_rigid;  /* the `rigid` kind of the call in progress (borrowed) */
-
-/* The unit quaternion (x, y, z, w), w >= 0, of the rotation of a row-major 4x4 matrix m:
- * Shepperd's method, the same operations in the same order as quaternion._quat_from_rows
- * (scale 1). The one C copy of the formula: rigid_parts and joint_poses use it. */
-static void shepperd(const double *m, double *q)
-{
-    double a = m[0], b = m[1], c = m[2], d = m[4], e = m[5], f = m[6];
-    double g = m[8], h = m[9], i = m[10];
-    double tr = a + e + i, x, y, z, w;
-    if (tr >= a && tr >= e && tr >= i) {
-        double w4 = 2.0 * sqrt(1.0 + tr);
-        x = (h - f) / w4; y = (c - g) / w4; z = (d - b) / w4; w = 0.25 * w4;
-    }
-    else if (a >= e && a >= i) {
-        double x4 = 2.0 * sqrt(1.0 + a - e - i);
-        x = 0.25 * x4; y = (b + d) / x4; z = (c + g) / x4; w = (h - f) / x4;
-    }
-    else if (e >= i) {
-        double y4 = 2.0 * sqrt(1.0 - a + e - i);
-        x = (b + d) / y4; y = 0.25 * y4; z = (f + h) / y4; w = (c - g) / y4;
-    }
-    else {
-        double z4 = 2.0 * sqrt(1.0 - a - e + i);
-        x = (c + g) / z4; y = (f + h) / z4; z = 0.25 * z4; w = (d - b) / z4;
-    }
-    double n = sqrt(x * x + y * y + z * z + w * w);
-    if (w < 0)
-        n = -n;
-    q[0] = x / n; q[1] = y / n; q[2] = z / n; q[3] = w / n;
-}
 
 /* A rigid sample's own quaternion and translation, from its 4x4 matrix: Shepperd's method,
  * the same operations in the same order as quaternion._quat_from_rows (scale 1), which
@@ -526,66 +498,12 @@ done:
     return res;
 }
 
-/* ---------------------------------------------------------------- joint_poses
- * joint_poses(basis, q, out) -> list: the matrices and rotations of n moving joints at
- * positions q, framegraph._kinematics.JointKernel's formula T(q) = P + cos q U + sin q V
- * + q W (basis: n x 4 x 16 doubles, the rows P, U, V, W of each joint, C-contiguous; q a
- * list of n floats). Writes the n row-major 4x4 matrices into out (n x 16 doubles) and
- * returns, per joint, ((x, y, z, w), (tx, ty, tz), 1.0): the quaternion of the matrix by
- * shepperd (what Sample.parts() computes from it) and its translation, the layout of
- * Sample._parts. */
-static PyObject *joint_poses(PyObject *Py_UNUSED(self), PyObject *args)
-{
-    Py_buffer basis = {0}, out = {0};
-    PyObject *q, *result = NULL;
-    if (!PyArg_ParseTuple(args, "y*O!w*:joint_poses", &basis, &PyList_Type, &q, &out))
-        return NULL;
-    Py_ssize_t n = PyList_GET_SIZE(q);
-    if (!PyBuffer_IsContiguous(&basis, 'C') || !PyBuffer_IsContiguous(&out, 'C') ||
-        basis.len != n * 64 * (Py_ssize_t)sizeof(double) ||
-        out.len != n * 16 * (Py_ssize_t)sizeof(double)) {
-        PyErr_SetString(PyExc_ValueError, "joint_poses needs basis (n x 64 doubles), q (n "
-                        "floats) and out (n x 16 doubles), C-contiguous");
-        goto done;
-    }
-    result = PyList_New(n);
-    if (result == NULL)
-        goto done;
-    const double *b = (const double *)basis.buf;
-    double *m = (double *)out.buf;
-    for (Py_ssize_t k = 0; k < n; k++, b += 64, m += 16) {
-        double x = PyFloat_AsDouble(PyList_GET_ITEM(q, k));
-        if (x == -1.0 && PyErr_Occurred()) {
-            Py_CLEAR(result);
-            goto done;
-        }
-        double c = cos(x), s = sin(x);
-        for (int j = 0; j < 16; j++)
-            m[j] = ((b[j] + c * b[16 + j]) + s * b[32 + j]) + x * b[48 + j];
-        double qq[4];
-        shepperd(m, qq);
-        PyObject *parts = Py_BuildValue("((dddd)(ddd)d)", qq[0], qq[1], qq[2], qq[3], m[3], m[7],
-                                        m[11], 1.0);
-        if (parts == NULL) {
-            Py_CLEAR(result);
-            goto done;
-        }
-        PyList_SET_ITEM(result, k, parts);
-    }
-done:
-    PyBuffer_Release(&basis);
-    PyBuffer_Release(&out);
-    return result;
-}
-
 static PyMethodDef methods[] = {
     {"compose_quat", compose_quat, METH_VARARGS,
      "compose_quat(steps, time, out, similarity, rigid) -> kind or None\n\n"
      "framegraph._evaluate.compose_quat's loop in C (see the module source)."},
     {"append_sample", append_sample, METH_VARARGS,
      "append_sample(history, sample) -> bool\n\nEdgeHistory.insert's append case in C."},
-    {"joint_poses", joint_poses, METH_VARARGS,
-     "joint_poses(basis, q, out) -> list of parts\n\nJointKernel's matrices in C."},
     {NULL, NULL, 0, NULL},
 };
 
