@@ -92,14 +92,26 @@ static int item_double(PyObject *tup, Py_ssize_t i, double *out)
     return (*out == -1.0 && PyErr_Occurred()) ? -1 : 0;
 }
 
-/* Item i of a list (or tuple) of ints as a long long; -1 with an exception set. */
+/* An int as a long long (int64 nanoseconds); -1 with an exception set. PyLong_AsLong
+ * where a long has 64 bits: CPython 3.11's PyLong_AsLongLong converts an int of more
+ * than one 30-bit digit (every epoch stamp) byte by byte, ~7x the instructions, and
+ * the bisect of a lookup converts ~10 stamps per edge. */
+static inline long long as_ll(PyObject *o)
+{
+#if LONG_MAX == LLONG_MAX
+    return PyLong_AsLong(o);
+#else
+    return PyLong_AsLongLong(o);
+#endif
+}
+
 static int item_ll(PyObject *o, long long *out)
 {
     if (!PyLong_CheckExact(o)) {
         PyErr_SetString(PyExc_TypeError, "stamps must be int nanoseconds");
         return -1;
     }
-    *out = PyLong_AsLongLong(o);
+    *out = as_ll(o);
     return (*out == -1 && PyErr_Occurred()) ? -1 : 0;
 }
 
@@ -394,7 +406,7 @@ static int attr_ll(PyObject *o, PyObject *name, long long *out)
         return -1;
     int rc = PyLong_CheckExact(v) ? 0 : -1;
     if (rc == 0) {
-        *out = PyLong_AsLongLong(v);
+        *out = as_ll(v);
         rc = (*out == -1 && PyErr_Occurred()) ? -1 : 0;
     }
     Py_DECREF(v);
@@ -415,11 +427,14 @@ static PyObject *call_method(PyObject *h, PyObject *name)
     Py_RETURN_TRUE;
 }
 
-static PyObject *append_sample(PyObject *Py_UNUSED(self), PyObject *args)
+static PyObject *append_sample(PyObject *Py_UNUSED(self), PyObject *const *args,
+                               Py_ssize_t nargs)
 {
-    PyObject *h, *smp;
-    if (!PyArg_ParseTuple(args, "OO:append_sample", &h, &smp))
+    if (nargs != 2) {
+        PyErr_SetString(PyExc_TypeError, "append_sample(history, sample) takes 2 arguments");
         return NULL;
+    }
+    PyObject *h = args[0], *smp = args[1];
     PyObject *stamp_obj = PyObject_GetAttr(smp, s_stamp);
     if (stamp_obj == NULL)
         return NULL;
@@ -431,7 +446,7 @@ static PyObject *append_sample(PyObject *Py_UNUSED(self), PyObject *args)
     if (!PyLong_CheckExact(stamp_obj) || !PyList_CheckExact(stamps) ||
         !PyList_CheckExact(samples) || PyList_GET_SIZE(samples) != PyList_GET_SIZE(stamps))
         goto fall_back;
-    stamp = PyLong_AsLongLong(stamp_obj);
+    stamp = as_ll(stamp_obj);
     if (stamp == -1 && PyErr_Occurred())
         goto fall_back;
     Py_ssize_t n = PyList_GET_SIZE(stamps);
@@ -502,7 +517,7 @@ static PyMethodDef methods[] = {
     {"compose_quat", compose_quat, METH_VARARGS,
      "compose_quat(steps, time, out, similarity, rigid) -> kind or None\n\n"
      "framegraph._evaluate.compose_quat's loop in C (see the module source)."},
-    {"append_sample", append_sample, METH_VARARGS,
+    {"append_sample", (PyCFunction)(void (*)(void))append_sample, METH_FASTCALL,
      "append_sample(history, sample) -> bool\n\nEdgeHistory.insert's append case in C."},
     {NULL, NULL, 0, NULL},
 };
