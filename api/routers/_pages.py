@@ -3,11 +3,14 @@
 A page is computed from the sorted names (or edge keys) and one short graph call per
 item, so no single call holds the graph lock (and with it every lookup) for long. The
 cursor is opaque: URL-safe base64 of the last item's key, JSON-encoded. The items of an
-answer are made lazily and encoded in pieces (:func:`chunked_json_response`), so the
-worker thread gives the event loop the GIL between pieces, and the answer is never
-100,000 dicts at once: a build of that many objects sets off full garbage collections
-that stop every thread (~1 s at 100,000 frames on this machine). ``/graph.dot`` is not
-paged (one DOT document) but capped at the setting ``max_dot_frames`` (default
+answer are made lazily and each is encoded as soon as it is made
+(:func:`chunked_json_response`), so the worker thread gives the event loop the GIL
+between items, and no more than one item's objects are alive at once: the garbage
+collector counts objects made and not yet freed, and a piece of 256 items (~1,500
+objects) set off a young collection each, whose survivors it promoted, and every few
+whole-graph reads a full collection that walked the whole graph with every thread
+stopped (170-280 ms at 100,000 frames on this machine). ``/graph.dot`` is not paged (one
+DOT document) but capped at the setting ``max_dot_frames`` (default
 :data:`DOT_MAX_FRAMES`) frames.
 """
 
@@ -18,7 +21,6 @@ import binascii
 import bisect
 import json
 from collections.abc import Iterator
-from itertools import islice
 
 from fastapi.responses import Response
 
@@ -45,7 +47,7 @@ __all__ = ["encode_cursor", "decode_cursor", "frames_page", "edges_page", "graph
 
 MAX_LIMIT = 10_000
 DOT_MAX_FRAMES = 10_000  # the default of max_dot_frames (api/settings.py)
-_CHUNK = 256  # list items encoded per json.dumps call
+_encode = json.JSONEncoder(allow_nan=False, separators=(",", ":")).encode  # as json.dumps
 CURSOR_PATTERN = r"^[A-Za-z0-9_-]+$"  # URL-safe base64 without padding
 
 
@@ -114,23 +116,21 @@ def _paged(body: dict, limit, cursor, nxt) -> dict:
 
 
 def chunked_json_response(body: dict) -> Response:
-    """``body`` as compact JSON, its top-level lists (or iterators) encoded ``_CHUNK``
-    items per call.
+    """``body`` as compact JSON, the items of its top-level lists (or iterators) encoded
+    one per call, each as soon as it is made.
 
     The same bytes as one ``json.dumps``; but one call on a 100,000-item list would hold
-    the GIL (and so the event loop) until it is done, and an iterator's items are made
-    and dropped a piece at a time.
+    the GIL (and so the event loop) until it is done, and a list of items (or a piece
+    of them) made before encoding keeps enough objects alive to set off the garbage
+    collector (see the module's docstring); one encoded item is a string, which the
+    collector does not track.
     """
     parts = []
     for key, value in body.items():
         if isinstance(value, (list, Iterator)):
-            items = iter(value)
-            pieces = []
-            while piece := list(islice(items, _CHUNK)):
-                pieces.append(json.dumps(piece, allow_nan=False, separators=(",", ":"))[1:-1])
-            text = "[" + ",".join(pieces) + "]"
+            text = "[" + ",".join([_encode(item) for item in value]) + "]"
         else:
-            text = json.dumps(value, allow_nan=False, separators=(",", ":"))
+            text = _encode(value)
         parts.append(json.dumps(key) + ":" + text)
     return Response("{" + ",".join(parts) + "}", media_type="application/json")
 
