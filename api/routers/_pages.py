@@ -3,14 +3,14 @@
 A page is computed from the sorted names (or edge keys) and one short graph call per
 item, so no single call holds the graph lock (and with it every lookup) for long. The
 cursor is opaque: URL-safe base64 of the last item's key, JSON-encoded. The items of an
-answer are made lazily and each is encoded as soon as it is made
-(:func:`chunked_json_response`), so the worker thread gives the event loop the GIL
-between items, and no more than one item's objects are alive at once: the garbage
-collector counts objects made and not yet freed, and a piece of 256 items (~1,500
-objects) set off a young collection each, whose survivors it promoted, and every few
-whole-graph reads a full collection that walked the whole graph with every thread
-stopped (170-280 ms at 100,000 frames on this machine). ``/graph.dot`` is not paged (one
-DOT document) but capped at the setting ``max_dot_frames`` (default
+answer are made lazily, each encoded as soon as it is made, and streamed in pieces made
+in the thread pool (:func:`chunked_json_response`), so no C call lasts longer than one
+item's encoding or one piece's write, and no more than one item's objects are alive at
+once: the garbage collector counts objects made and not yet freed, and a piece of 256
+items (~1,500 objects) set off a young collection each, whose survivors it promoted, and
+every few whole-graph reads a full collection that walked the whole graph with every
+thread stopped (170-280 ms at 100,000 frames on this machine). ``/graph.dot`` is not
+paged (one DOT document) but capped at the setting ``max_dot_frames`` (default
 :data:`DOT_MAX_FRAMES`) frames.
 """
 
@@ -22,7 +22,7 @@ import bisect
 import json
 from collections.abc import Iterator
 
-from fastapi.responses import Response
+from fastapi.responses import StreamingResponse
 
 from framegraph.consistency import check_loops, redundant_edge_keys
 from framegraph.errors import (
@@ -43,10 +43,12 @@ from framegraph.wire import edge_to_wire, frame_to_wire
 
 __all__ = ["encode_cursor", "decode_cursor", "frames_page", "edges_page", "graph_page",
            "loops_page", "dot_document", "check_picture_size", "chunked_json_response",
+           "json_pieces", "PIECE_BYTES",
            "MAX_LIMIT", "DOT_MAX_FRAMES", "CURSOR_PATTERN"]
 
 MAX_LIMIT = 10_000
 DOT_MAX_FRAMES = 10_000  # the default of max_dot_frames (api/settings.py)
+PIECE_BYTES = 256 * 1024  # bytes of a streamed answer per write
 _encode = json.JSONEncoder(allow_nan=False, separators=(",", ":")).encode  # as json.dumps
 CURSOR_PATTERN = r"^[A-Za-z0-9_-]+$"  # URL-safe base64 without padding
 
@@ -115,24 +117,48 @@ def _paged(body: dict, limit, cursor, nxt) -> dict:
     return body
 
 
-def chunked_json_response(body: dict) -> Response:
-    """``body`` as compact JSON, the items of its top-level lists (or iterators) encoded
-    one per call, each as soon as it is made.
+def json_pieces(body: dict, size: int = PIECE_BYTES) -> Iterator[bytes]:
+    """``body`` as compact JSON, in pieces of about ``size`` bytes (the last one shorter);
+    joined, the same bytes as one ``json.dumps``.
 
-    The same bytes as one ``json.dumps``; but one call on a 100,000-item list would hold
-    the GIL (and so the event loop) until it is done, and a list of items (or a piece
-    of them) made before encoding keeps enough objects alive to set off the garbage
-    collector (see the module's docstring); one encoded item is a string, which the
-    collector does not track.
+    The items of its top-level lists (or iterators) are encoded one per call, each as
+    soon as it is made: one call on a 100,000-item list would hold the GIL (and so the
+    event loop) until it is done, and a list of items (or a piece of them) made before
+    encoding keeps enough objects alive to set off the garbage collector (see the
+    module's docstring); an encoded item is a string, which the collector does not track.
     """
-    parts = []
-    for key, value in body.items():
-        if isinstance(value, (list, Iterator)):
-            text = "[" + ",".join([_encode(item) for item in value]) + "]"
-        else:
-            text = _encode(value)
-        parts.append(json.dumps(key) + ":" + text)
-    return Response("{" + ",".join(parts) + "}", media_type="application/json")
+    out, n = ["{"], 1
+    for i, (key, value) in enumerate(body.items()):
+        out.append(("," if i else "") + json.dumps(key) + ":")
+        if not isinstance(value, (list, Iterator)):
+            out.append(_encode(value))
+            continue
+        sep = "["
+        for item in value:
+            text = _encode(item)
+            out.append(sep)
+            out.append(text)
+            sep = ","
+            n += len(text) + 1
+            if n >= size:
+                yield "".join(out).encode()
+                out, n = [], 0
+        out.append("[]" if sep == "[" else "]")
+    out.append("}")
+    yield "".join(out).encode()
+
+
+def chunked_json_response(body: dict) -> StreamingResponse:
+    """``body`` streamed as compact JSON (:func:`json_pieces`), each piece made in a worker
+    thread when the connection can take it (Starlette runs a plain iterator's ``next`` in
+    the thread pool).
+
+    The event loop writes ``PIECE_BYTES`` at a time: the answer is never one string (and
+    its bytes, and h11's copy, and the socket buffer's: four copies of 23-29 MB for the
+    unpaged ``/graph`` and ``/transforms``), and no write copies more than one piece.
+    Without ``Content-Length`` (chunked transfer encoding).
+    """
+    return StreamingResponse(json_pieces(body), media_type="application/json")
 
 
 def frames_page(graph, limit: int | None, cursor: str | None) -> dict:
