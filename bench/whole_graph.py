@@ -4,9 +4,18 @@ Starts ``python -m framegraph serve`` on 127.0.0.1 with an empty in-memory store
 binary tree of 100,000 frames (and 10 redundant edges), then for each read (none, the
 unpaged /frames, /transforms, /graph, /consistency and /graph.dot, and one 10,000-item
 page of /frames and /graph) times kept-alive ``GET /health`` requests for as long as the
-read takes, and prints the read's time and size and the /health p50 and max. Loopback.
+read takes, and prints the read's time and size and the /health p50, p99 and max.
+Loopback.
 
-    python bench/whole_graph.py
+A shared virtual machine stops every process now and then (on this one: ~100 ms, a few
+times in 10 s, with the steal time of /proc/stat rising), so the max of a few seconds of
+/health says little about the service. A probe process that sleeps 1 ms in a loop records
+each time it woke more than 20 ms late (``machine_stalls``); ``health_over_50ms`` counts
+the /health answers slower than 50 ms, ``..._outside_stalls`` those of them during which
+the probe saw no stall, and ``health_max_outside_stalls_ms`` the slowest of those: what
+the service itself held the client for.
+
+    python bench/whole_graph.py [--runs N]
 """
 
 from __future__ import annotations
@@ -30,6 +39,16 @@ REPO = Path(__file__).resolve().parent.parent
 FRAMES = 100_000
 BATCH = 10_000
 EYE = [[1.0, 0, 0, 0], [0, 1.0, 0, 0], [0, 0, 1.0, 0], [0, 0, 0, 1.0]]
+PROBE = """
+import sys, time
+last = time.time()
+while True:
+    time.sleep(0.001)
+    now = time.time()
+    if now - last > 0.02:
+        print(f"{last:.4f} {now:.4f}", flush=True)
+    last = now
+"""
 READS = ["(none)", "/frames", "/transforms", "/graph", "/consistency", "/graph.dot",
          "/frames?limit=10000", "/graph?limit=10000"]
 
@@ -46,7 +65,7 @@ def _fill(c: httpx.Client) -> None:
         assert r.status_code == 200, r.text[:200]
 
 
-def _during(url: str, c: httpx.Client, route: str) -> dict:
+def _during(url: str, c: httpx.Client, route: str, stalls) -> dict:
     done, info = threading.Event(), {}
 
     def big():
@@ -62,17 +81,42 @@ def _during(url: str, c: httpx.Client, route: str) -> dict:
 
     th = threading.Thread(target=big)
     th.start()
-    lat = []
+    lat, spans = [], []
     while not done.is_set():
-        t = time.perf_counter()
+        t, w = time.perf_counter(), time.time()
         c.get("/health")
         lat.append((time.perf_counter() - t) * 1000)
+        spans.append((w, time.time()))
     th.join()
+    time.sleep(0.1)  # the probe's last lines
+    gaps = [g for g in stalls() if g[1] > spans[0][0] and g[0] < spans[-1][1]]
+    clear = [not any(g0 < b and g1 > a for g0, g1 in gaps) for a, b in spans]
+    outside = [ms for ms, ok in zip(lat, clear, strict=True) if ok]
     return {**info, "health_n": len(lat), "health_p50_ms": round(statistics.median(lat), 1),
-            "health_max_ms": round(max(lat), 1)}
+            "health_p99_ms": round(sorted(lat)[int(0.99 * (len(lat) - 1))], 1),
+            "health_max_ms": round(max(lat), 1), "machine_stalls": len(gaps),
+            "machine_stall_max_ms": round(max((g1 - g0) * 1000 for g0, g1 in gaps), 1)
+            if gaps else 0, "health_over_50ms": sum(ms > 50 for ms in lat),
+            "health_over_50ms_outside_stalls": sum(ms > 50 for ms in outside),
+            "health_max_outside_stalls_ms": round(max(outside, default=0), 1)}
+
+
+def _stall_probe():
+    """The sleeping probe process, and a function returning the stalls it saw so far."""
+    probe = subprocess.Popen([sys.executable, "-c", PROBE], stdout=subprocess.PIPE, text=True)
+    seen: list[tuple[float, float]] = []
+
+    def read():
+        for line in probe.stdout:
+            a, b = line.split()
+            seen.append((float(a), float(b)))
+
+    threading.Thread(target=read, daemon=True).start()
+    return probe, lambda: list(seen)
 
 
 def main() -> int:
+    runs = int(sys.argv[sys.argv.index("--runs") + 1]) if "--runs" in sys.argv else 1
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
@@ -82,6 +126,7 @@ def main() -> int:
                              "--port", str(port), "--log-level", "error"], cwd=REPO, env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     url = f"http://127.0.0.1:{port}"
+    probe, stalls = _stall_probe()
     try:
         for _ in range(200):
             try:
@@ -91,10 +136,13 @@ def main() -> int:
                 time.sleep(0.1)
         with httpx.Client(base_url=url, timeout=300) as c:
             _fill(c)
-            out = {route: _during(url, c, route) for route in READS}
-        out["loadavg"] = Path("/proc/loadavg").read_text().split()[:3]
-        print(json.dumps(out, indent=1))
+            for run in range(runs):
+                out = {route: _during(url, c, route, stalls) for route in READS}
+                out["loadavg"] = Path("/proc/loadavg").read_text().split()[:3]
+                out["run"] = run + 1
+                print(json.dumps(out, indent=1), flush=True)
     finally:
+        probe.terminate()
         proc.terminate()
         proc.wait(timeout=30)
     return 0
