@@ -15,6 +15,10 @@ the /health answers slower than 50 ms, ``..._outside_stalls`` those of them duri
 the probe saw no stall, and ``health_max_outside_stalls_ms`` the slowest of those: what
 the service itself held the client for.
 
+The server runs with a ``gc.callbacks`` hook that writes each full (generation 2)
+collection's start and end to a file; ``full_gcs`` and ``full_gc_max_ms`` are those that
+overlapped the read (each stops every thread of the server while it walks the heap).
+
     python bench/whole_graph.py [--runs N]
 """
 
@@ -26,6 +30,7 @@ import socket
 import statistics
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -49,6 +54,20 @@ while True:
         print(f"{last:.4f} {now:.4f}", flush=True)
     last = now
 """
+SERVE = """
+import gc, runpy, sys, time
+out = open(sys.argv.pop(1), "a", buffering=1)
+began = [0.0]
+def note(phase, info):
+    if info["generation"] == 2:
+        if phase == "start":
+            began[0] = time.time()
+        else:
+            out.write(f"{began[0]:.4f} {time.time():.4f}\\n")
+gc.callbacks.append(note)
+sys.argv[0] = "framegraph"
+runpy.run_module("framegraph", run_name="__main__")
+"""
 READS = ["(none)", "/frames", "/transforms", "/graph", "/consistency", "/graph.dot",
          "/frames?limit=10000", "/graph?limit=10000"]
 
@@ -65,7 +84,7 @@ def _fill(c: httpx.Client) -> None:
         assert r.status_code == 200, r.text[:200]
 
 
-def _during(url: str, c: httpx.Client, route: str, stalls) -> dict:
+def _during(url: str, c: httpx.Client, route: str, stalls, gc_log: Path) -> dict:
     done, info = threading.Event(), {}
 
     def big():
@@ -90,6 +109,9 @@ def _during(url: str, c: httpx.Client, route: str, stalls) -> dict:
     th.join()
     time.sleep(0.1)  # the probe's last lines
     gaps = [g for g in stalls() if g[1] > spans[0][0] and g[0] < spans[-1][1]]
+    fulls = [(float(a), float(b)) for a, b in (line.split() for line in
+                                                gc_log.read_text().splitlines())]
+    fulls = [(a, b) for a, b in fulls if b > spans[0][0] and a < spans[-1][1]]
     clear = [not any(g0 < b and g1 > a for g0, g1 in gaps) for a, b in spans]
     outside = [ms for ms, ok in zip(lat, clear, strict=True) if ok]
     return {**info, "health_n": len(lat), "health_p50_ms": round(statistics.median(lat), 1),
@@ -98,7 +120,9 @@ def _during(url: str, c: httpx.Client, route: str, stalls) -> dict:
             "machine_stall_max_ms": round(max((g1 - g0) * 1000 for g0, g1 in gaps), 1)
             if gaps else 0, "health_over_50ms": sum(ms > 50 for ms in lat),
             "health_over_50ms_outside_stalls": sum(ms > 50 for ms in outside),
-            "health_max_outside_stalls_ms": round(max(outside, default=0), 1)}
+            "health_max_outside_stalls_ms": round(max(outside, default=0), 1),
+            "full_gcs": len(fulls),
+            "full_gc_max_ms": round(max(((b - a) * 1000 for a, b in fulls), default=0), 1)}
 
 
 def _stall_probe():
@@ -122,9 +146,11 @@ def main() -> int:
         port = s.getsockname()[1]
     env = {k: v for k, v in os.environ.items() if not k.startswith("FRAMEGRAPH_")}
     env.update(PYTHONPATH=str(REPO), FRAMEGRAPH_MAX_BATCH=str(BATCH + 10))
-    proc = subprocess.Popen([sys.executable, "-m", "framegraph", "serve", "--store", ":memory:",
-                             "--port", str(port), "--log-level", "error"], cwd=REPO, env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    gc_log = Path(tempfile.mkdtemp()) / "full_gcs.txt"
+    gc_log.write_text("")
+    proc = subprocess.Popen([sys.executable, "-c", SERVE, str(gc_log), "serve", "--store",
+                             ":memory:", "--port", str(port), "--log-level", "error"],
+                            cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     url = f"http://127.0.0.1:{port}"
     probe, stalls = _stall_probe()
     try:
@@ -137,7 +163,7 @@ def main() -> int:
         with httpx.Client(base_url=url, timeout=300) as c:
             _fill(c)
             for run in range(runs):
-                out = {route: _during(url, c, route, stalls) for route in READS}
+                out = {route: _during(url, c, route, stalls, gc_log) for route in READS}
                 out["loadavg"] = Path("/proc/loadavg").read_text().split()[:3]
                 out["run"] = run + 1
                 print(json.dumps(out, indent=1), flush=True)
