@@ -4,10 +4,13 @@ pages (``limit``, ``cursor``), ``GET /graph.dot`` (and the Graphviz pictures) ca
 
 from __future__ import annotations
 
+import json
+
 import httpx
 import numpy as np
 import pytest
 from api_helpers import expect_error, running_server
+from framegraph_service.routers._pages import PIECE_BYTES
 
 pytestmark = pytest.mark.server
 
@@ -95,3 +98,31 @@ def test_graph_dot_is_capped_with_an_error_that_says_where_the_rest_is(tmp_path)
             err = expect_error(c.get(f"/graph.{fmt}"), 413, "payload_too_large")
             assert f"/graph.{fmt} answers at most {FRAMES + 1}" in err["message"]
         assert c.get("/graph", params={"limit": 1000}).status_code == 200
+
+
+def test_whole_graph_answers_stream_the_bytes_of_one_compact_json_document(tmp_path):
+    """The unpaged /frames, /transforms and /graph, and a page, are streamed (chunked, no
+    Content-Length) in pieces, and the pieces are the bytes one compact ``json.dumps`` of
+    the answer writes (so a client sees the same document as before)."""
+    with running_server(tmp_path, store=":memory:") as url, \
+            httpx.Client(base_url=url, timeout=60) as c:
+        items = [{"parent": "root" if i == 0 else f"f{(i - 1) // 2}", "child": f"f{i}",
+                  "matrix": EYE} for i in range(3000)]
+        items.append({"parent": "f0", "child": "cam/left_1.x", "matrix": EYE})
+        assert c.post("/transforms/batch", json={"transforms": items}).status_code == 200
+        r = c.put("/frames/f0", json={"description": "caméra \u2028 \"q\" \\"})  # escapes
+        assert r.status_code == 200, r.text
+        for route, params, key in (("/frames", {}, "frames"), ("/transforms", {}, "transforms"),
+                                   ("/graph", {}, "edges"), ("/frames", {"limit": 2600},
+                                                             "frames")):
+            with c.stream("GET", route, params=params) as r:
+                assert r.status_code == 200
+                assert r.headers["content-type"] == "application/json"
+                assert r.headers.get("transfer-encoding") == "chunked"
+                assert "content-length" not in r.headers
+                body = r.read()
+            doc = json.loads(body)
+            assert len(body) > PIECE_BYTES  # more than one piece
+            assert body == json.dumps(doc, allow_nan=False, separators=(",", ":")).encode()
+            assert len(doc[key]) in (2600, 3001, 3002)
+        assert c.get("/transforms").json() == c.get("/transforms").json()  # same each read

@@ -168,9 +168,9 @@ def test_frames_and_transforms_page_through_the_whole_graph(tmp_path):
 
 
 def test_health_answers_while_a_big_frames_read_runs(tmp_path):
-    """/health is answered while the server builds a big /frames (/transforms, /graph,
-    /graph.dot) answer (before its headers go out): on the event loop, the build would let
-    no other request through."""
+    """/health is answered while the server builds and sends a big /frames (/transforms,
+    /graph, /graph.dot) answer: on the event loop, the build would let no other request
+    through until the whole answer is out."""
     frames = 30_000
     with running_server(tmp_path, store=":memory:", max_batch=10_000,
                         max_dot_frames=frames + 1) as url, \
@@ -178,31 +178,30 @@ def test_health_answers_while_a_big_frames_read_runs(tmp_path):
         _fill(c, frames)
         host, port = url.removeprefix("http://").split(":")
         for route in ("/frames", "/transforms", "/graph", "/graph.dot"):
-            first_byte = threading.Event()
+            received = threading.Event()
             big = socket.create_connection((host, int(port)), timeout=120)
 
-            def read_answer(big=big, first_byte=first_byte):
-                big.recv(1)  # the server has built the answer and started sending
-                first_byte.set()
+            def read_answer(big=big, received=received):
                 with contextlib.suppress(OSError):
-                    while big.recv(1 << 20):
-                        pass
+                    while big.recv(1 << 16):  # slowly enough for the answer to take a while
+                        time.sleep(0.001)
+                received.set()
 
             reader = threading.Thread(target=read_answer)
             reader.start()
             # the big request reaches the server before any of the /health requests below
             big.sendall(b"GET %s HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n"
                         % route.encode())
-            answered_before = 0
+            answered_during = 0
             deadline = time.monotonic() + 120
-            while not first_byte.is_set() and time.monotonic() < deadline:
+            while not received.is_set() and time.monotonic() < deadline:
                 r = c.get("/health")
                 assert r.status_code == 200
-                if not first_byte.is_set():
-                    answered_before += 1
+                if not received.is_set():
+                    answered_during += 1
             reader.join(timeout=120)
             big.close()
-            assert answered_before >= 2, (route, answered_before)
+            assert answered_during >= 2, (route, answered_during)
 
 
 # ----------------------------------------------------------------------------- HTTP
