@@ -242,6 +242,33 @@ class _GraphCollector:
                          size)
 
 
+class _ConnectionCollector:
+    """The connection guard's figures (:mod:`framegraph_service.server`), when it serves."""
+
+    def __init__(self, owner: ServiceMetrics):
+        self.owner = owner
+
+    def describe(self):
+        return []
+
+    def collect(self):
+        guard = getattr(self.owner.app_state, "connection_guard", None)
+        if guard is None:
+            return
+        yield _gauge("framegraph_connections", "Open HTTP connections (WebSockets not "
+                     "counted).", guard.open)
+        yield _gauge("framegraph_connections_max", "The cap on open connections (setting "
+                     "max_connections, at most the file-descriptor limit less a reserve).",
+                     guard.max_connections)
+        closed = CounterMetricFamily("framegraph_connections_closed", "Connections the "
+                                     "server closed: a header or body deadline passed "
+                                     "(timeout), or a newcomer needed the room (cap).",
+                                     labels=["reason"])
+        closed.add_metric(["timeout"], guard.closed_by_timeout)
+        closed.add_metric(["cap"], guard.closed_by_cap)
+        yield closed
+
+
 def _gauge(name: str, doc: str, value: float) -> GaugeMetricFamily:
     return GaugeMetricFamily(name, doc, value=value)
 
@@ -280,6 +307,7 @@ class ServiceMetrics:
         self.subscriptions.labels("lookup_wait")
         r.register(self.http)
         r.register(_GraphCollector(self))
+        r.register(_ConnectionCollector(self))
 
     @property
     def graph(self):

@@ -67,6 +67,14 @@ def _lookup_ok(client: httpx.Client) -> None:
     assert r.json()["path"][0] == "A"
 
 
+def _metrics(client: httpx.Client) -> dict[str, float]:
+    """The samples of ``GET /metrics``: ``{'name{labels}': value}``."""
+    r = client.get("/metrics")
+    assert r.status_code == 200
+    return {line.rsplit(" ", 1)[0]: float(line.rsplit(" ", 1)[1])
+            for line in r.text.splitlines() if line and not line.startswith("#")}
+
+
 def test_idle_and_slowloris_connections_are_closed_and_clients_still_served(tmp_path):
     with running_server(tmp_path, demo=True, header_timeout=1.5, keep_alive_timeout=1) as url:
         idle = [_connect(url) for _ in range(IDLE)]
@@ -87,6 +95,10 @@ def test_idle_and_slowloris_connections_are_closed_and_clients_still_served(tmp_
                 assert not left, f"{len(left)} of {IDLE + SLOWLORIS} idle or slowloris " \
                     "connections were still open"
                 _lookup_ok(client)
+                seen = _metrics(client)
+                assert seen['framegraph_connections_closed_total{reason="timeout"}'] >= \
+                    IDLE + SLOWLORIS
+                assert seen["framegraph_connections"] >= 1  # this client's
         finally:
             for s in idle + slow:
                 s.close()
@@ -162,6 +174,11 @@ def test_the_connection_cap_closes_the_oldest_idle_connection(tmp_path):
                 time.sleep(0.2)
             assert closed >= len(idle) - cap, (closed, len(idle), cap)
             assert not _closed_by_server(idle[-1]), "the newest idle connection was closed"
+            with httpx.Client(base_url=url, timeout=10.0) as client:
+                seen = _metrics(client)
+            assert seen["framegraph_connections_max"] == cap
+            assert seen['framegraph_connections_closed_total{reason="cap"}'] >= len(idle) - cap
+            assert seen["framegraph_connections"] <= cap
         finally:
             for s in idle:
                 s.close()
