@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import errno
 import json
 import multiprocessing as mp
 import os
@@ -59,8 +60,9 @@ def _free_port() -> int:
 
 
 async def _flood(port: int, count: int, slow: bool, source: str, seconds: float,
-                 counters) -> None:
-    """Keep ``count`` sockets open until ``seconds`` have passed; count reconnects."""
+                 counters, failures: dict) -> None:
+    """Keep ``count`` sockets open until ``seconds`` have passed; count reconnects and the
+    connects that failed (by errno name)."""
     loop = asyncio.get_running_loop()
     deadline = time.monotonic() + seconds
 
@@ -71,8 +73,10 @@ async def _flood(port: int, count: int, slow: bool, source: str, seconds: float,
                 sock.setblocking(False)
                 sock.bind((source, 0))
                 await asyncio.wait_for(loop.sock_connect(sock, ("127.0.0.1", port)), 10)
-            except (OSError, TimeoutError):
+            except (OSError, TimeoutError) as exc:
                 sock.close()
+                name = errno.errorcode.get(getattr(exc, "errno", None) or 0, type(exc).__name__)
+                failures[name] = failures.get(name, 0) + 1
                 await asyncio.sleep(0.5)
                 continue
             counters[0] += 1
@@ -104,16 +108,18 @@ def _worker(port: int, count: int, slow: bool, source: str, seconds: float, queu
     if nice:
         os.nice(nice)
     counters = [0, 0]  # connects, closes seen
+    failures: dict[str, int] = {}
 
     async def main():
-        task = asyncio.create_task(_flood(port, count, slow, source, seconds, counters))
+        task = asyncio.create_task(_flood(port, count, slow, source, seconds, counters,
+                                          failures))
         while not task.done():
-            queue.put((source, slow, counters[0] - counters[1], counters[1]))
+            queue.put((source, slow, counters[0] - counters[1], counters[1], dict(failures)))
             await asyncio.sleep(1.0)
         await task
 
     asyncio.run(main())
-    queue.put((source, slow, 0, counters[1]))
+    queue.put((source, slow, 0, counters[1], dict(failures)))
 
 
 def _cpu_seconds(pids: list[int]) -> float:
@@ -136,6 +142,25 @@ def _served_by(pid: int) -> int:
             return int(kids[0])
         time.sleep(0.1)
     return pid
+
+
+def _fds(pid: int) -> int:
+    """Descriptors the process holds now (its sockets, and a few files)."""
+    try:
+        return len(os.listdir(f"/proc/{pid}/fd"))
+    except OSError:
+        return -1
+
+
+def _guard_figures(client: httpx.Client) -> dict:
+    """The server's connection figures from ``GET /metrics`` (its connection guard)."""
+    out = {}
+    for line in client.get("/metrics").text.splitlines():
+        if line.startswith("framegraph_connections"):
+            name, value = line.rsplit(" ", 1)
+            out[name.removeprefix("framegraph_connections").lstrip("_") or "open"] = \
+                int(float(value))
+    return out
 
 
 def _percentiles(samples: list[float]) -> dict:
@@ -230,27 +255,38 @@ def main() -> int:
         asked = args.idle + args.slowloris
         while time.monotonic() - start < args.settle:
             while not queue.empty():
-                source, slow, open_, _closed = queue.get()
-                state[source] = (slow, open_, _closed)
-            if args.until_open and sum(o for _, o, _ in state.values()) >= 0.99 * asked:
+                source, slow, open_, _closed, fails = queue.get()
+                state[source] = (slow, open_, _closed, fails)
+            if args.until_open and sum(v[1] for v in state.values()) >= 0.99 * asked:
                 break  # the flood is (nearly) all open: measure now
             time.sleep(0.5)
         settled = round(time.monotonic() - start, 1)
         deadline = start + args.seconds - 5
 
         def lookup(c):
-            r = c.get("/lookup", params={"target": "A", "source": "camera"})
+            r = c("/lookup", params={"target": "A", "source": "camera"})
             assert r.status_code == 200, r.text
 
         results = {}
+        ports: set = set()  # the kept-alive client's local ports: one unless it reconnected
+
+        def kept_get(path, **kw):
+            r = kept.get(path, **kw)
+            stream = r.extensions.get("network_stream")
+            if stream is not None:
+                ports.add(stream.get_extra_info("client_addr"))
+            return r
+
+        server_before = {"fds": _fds(server_pid), **_guard_figures(kept)}
         window = [time.time()]
         cpu_before = {"server": _cpu_seconds([server_pid]),
                       "flood": _cpu_seconds([p.pid for p in workers]), "wall": time.monotonic()}
         try:
-            results["health, kept-alive"] = _time(lambda: kept.get("/health"), args.requests,
+            results["health, kept-alive"] = _time(lambda: kept_get("/health"), args.requests,
                                                   deadline)
-            results["lookup, kept-alive"] = _time(lambda: lookup(kept), args.requests,
+            results["lookup, kept-alive"] = _time(lambda: lookup(kept_get), args.requests,
                                                   deadline)
+            server_after = {"fds": _fds(server_pid), **_guard_figures(kept)}
         finally:
             kept.close()
 
@@ -269,22 +305,32 @@ def main() -> int:
         results["health, new connection"] = _time(lambda: fresh("/health"), n, deadline)
         results["lookup, new connection"] = _time(
             lambda: fresh("/lookup?target=A&source=camera"), n, deadline)
+        server_end = _fds(server_pid)
         wall = time.monotonic() - cpu_before["wall"]
         window.append(time.time())
         cpu = {"server": _cpu_seconds([server_pid]) - cpu_before["server"],
                "flood": _cpu_seconds([p.pid for p in workers]) - cpu_before["flood"]}
         while not queue.empty():
-            source, slow, open_, closed = queue.get()
-            state[source] = (slow, open_, closed)
-        flood = {"idle_open": sum(o for s, o, _ in state.values() if not s),
-                 "slowloris_open": sum(o for s, o, _ in state.values() if s),
-                 "closed_by_server": sum(c for _, _, c in state.values())}
+            source, slow, open_, closed, fails = queue.get()
+            state[source] = (slow, open_, closed, fails)
+        failures: dict[str, int] = {}
+        for *_, fails in state.values():
+            for name, n_ in fails.items():
+                failures[name] = failures.get(name, 0) + n_
+        flood = {"idle_open": sum(v[1] for v in state.values() if not v[0]),
+                 "slowloris_open": sum(v[1] for v in state.values() if v[0]),
+                 "closed_by_server": sum(v[2] for v in state.values()),
+                 "connect_failures": failures}
         rss = int(Path(f"/proc/{server_pid}/status").read_text().split("VmRSS:")[1].split()[0])
         print(json.dumps({"asked": {"idle": args.idle, "slowloris": args.slowloris,
                                     "max_connections": args.max_connections,
                                     "header_timeout": args.header_timeout,
                                     "flood_nice": args.flood_nice},
                           "client_fd_limit": limit, "flood_when_measured": flood,
+                          "server": {"kept_alive_measuring_started": server_before,
+                                     "kept_alive_measuring_ended": server_after,
+                                     "fds_when_new_connections_ended": server_end,
+                                     "kept_alive_client_connections": len(ports)},
                           "server_rss_mb": round(rss / 1024, 1),
                           "failed_requests": len(FAILED), "first_failures": FAILED[:3],
                           "cpu_share_while_measuring": {k: round(v / wall, 2)
