@@ -5,8 +5,11 @@ Starts ``python -m framegraph serve --demo`` on 127.0.0.1, then worker processes
 one header line every few seconds and never finish; a socket the server closes is
 opened again a second later, so the flood stays near its size for the whole run. Meanwhile the main
 process times ``--requests`` GETs of /health and of /lookup, each on a kept-alive client
-and each on a new connection, and prints the percentiles. Loopback only; every loop is
-bounded by ``--seconds``.
+and each on a new connection (each of the four an equal share of the time left, so a slow
+one leaves the others their turn), and prints the percentiles, with the server's side: its
+descriptors, open connections and those it closed by timeout and by the cap (``GET
+/metrics``), and the flood's failed connects. Loopback only; every loop is bounded by
+``--seconds``.
 
     python bench/connections.py                      # 20,000 idle + 2,000 slowloris
     python bench/connections.py --idle 2000 --slowloris 200 --seconds 30
@@ -144,6 +147,19 @@ def _served_by(pid: int) -> int:
     return pid
 
 
+def _flood_state(state: dict) -> dict:
+    """The flood as its workers last reported it: sockets open, closed by the server, and
+    the connects that failed, by errno name (all since the flood began)."""
+    failures: dict[str, int] = {}
+    for *_, fails in state.values():
+        for name, n in fails.items():
+            failures[name] = failures.get(name, 0) + n
+    return {"idle_open": sum(v[1] for v in state.values() if not v[0]),
+            "slowloris_open": sum(v[1] for v in state.values() if v[0]),
+            "closed_by_server": sum(v[2] for v in state.values()),
+            "connect_failures": failures}
+
+
 def _fds(pid: int) -> int:
     """Descriptors the process holds now (its sockets, and a few files)."""
     try:
@@ -262,6 +278,13 @@ def main() -> int:
             time.sleep(0.5)
         settled = round(time.monotonic() - start, 1)
         deadline = start + args.seconds - 5
+        flood_started = _flood_state(state)
+
+        def share(left: int) -> float:
+            """The deadline of the next of ``left`` measurements: an equal share of the
+            time that is left, so a slow one leaves the others their turn."""
+            now = time.monotonic()
+            return now + max(0.0, deadline - now) / left
 
         def lookup(c):
             r = c("/lookup", params={"target": "A", "source": "camera"})
@@ -283,9 +306,9 @@ def main() -> int:
                       "flood": _cpu_seconds([p.pid for p in workers]), "wall": time.monotonic()}
         try:
             results["health, kept-alive"] = _time(lambda: kept_get("/health"), args.requests,
-                                                  deadline)
+                                                  share(4))
             results["lookup, kept-alive"] = _time(lambda: lookup(kept_get), args.requests,
-                                                  deadline)
+                                                  share(3))
             server_after = {"fds": _fds(server_pid), **_guard_figures(kept)}
         finally:
             kept.close()
@@ -302,9 +325,9 @@ def main() -> int:
             assert data.startswith(b"HTTP/1.1 200 "), data[:200]
 
         n = max(1, args.requests // 5)
-        results["health, new connection"] = _time(lambda: fresh("/health"), n, deadline)
+        results["health, new connection"] = _time(lambda: fresh("/health"), n, share(2))
         results["lookup, new connection"] = _time(
-            lambda: fresh("/lookup?target=A&source=camera"), n, deadline)
+            lambda: fresh("/lookup?target=A&source=camera"), n, share(1))
         server_end = _fds(server_pid)
         wall = time.monotonic() - cpu_before["wall"]
         window.append(time.time())
@@ -313,20 +336,13 @@ def main() -> int:
         while not queue.empty():
             source, slow, open_, closed, fails = queue.get()
             state[source] = (slow, open_, closed, fails)
-        failures: dict[str, int] = {}
-        for *_, fails in state.values():
-            for name, n_ in fails.items():
-                failures[name] = failures.get(name, 0) + n_
-        flood = {"idle_open": sum(v[1] for v in state.values() if not v[0]),
-                 "slowloris_open": sum(v[1] for v in state.values() if v[0]),
-                 "closed_by_server": sum(v[2] for v in state.values()),
-                 "connect_failures": failures}
+        flood = {"measuring_started": flood_started, "measuring_ended": _flood_state(state)}
         rss = int(Path(f"/proc/{server_pid}/status").read_text().split("VmRSS:")[1].split()[0])
         print(json.dumps({"asked": {"idle": args.idle, "slowloris": args.slowloris,
                                     "max_connections": args.max_connections,
                                     "header_timeout": args.header_timeout,
                                     "flood_nice": args.flood_nice},
-                          "client_fd_limit": limit, "flood_when_measured": flood,
+                          "client_fd_limit": limit, "flood": flood,
                           "server": {"kept_alive_measuring_started": server_before,
                                      "kept_alive_measuring_ended": server_after,
                                      "fds_when_new_connections_ended": server_end,
