@@ -9,7 +9,7 @@ item's encoding or one piece's write, and no more than one item's objects are al
 once: the garbage collector counts objects made and not yet freed, and a piece of 256
 items (~1,500 objects) set off a young collection each, whose survivors it promoted, and
 every few whole-graph reads a full collection that walked the whole graph with every
-thread stopped (170-280 ms at 100,000 frames on this machine). ``/graph.dot`` is not
+thread stopped (170-510 ms at 100,000 frames on this machine). ``/graph.dot`` is not
 paged (one DOT document) but capped at the setting ``max_dot_frames`` (default
 :data:`DOT_MAX_FRAMES`) frames.
 """
