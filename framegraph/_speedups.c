@@ -35,6 +35,96 @@
 #include <math.h>
 
 #include "_shepperd.h"
+#include "structmember.h"
+
+/* Direct reads and writes of the __slots__ of the classes this module reads (Edge,
+ * EdgeHistory, Sample, Transform), bound once by bind_slots(kind, type) at import (see
+ * framegraph/history.py and framegraph/_topology.py): a slot of an object of exactly the
+ * bound type is read at its offset, as CPython's own member descriptor does, instead of
+ * through an attribute lookup (a type's MRO, a descriptor call: ~20x the instructions);
+ * any other object, or a module never bound, goes through the attribute as before. */
+typedef struct {
+    PyTypeObject *type;
+    Py_ssize_t offset;
+} slot_t;
+
+enum { SL_EDGE_HISTORY, SL_H_STAMPS, SL_H_SAMPLES, SL_H_HEAD, SL_H_DURATION, SL_H_MAX,
+       SL_H_DROPPED_BY, SL_H_DROPPED_UNTIL, SL_H_DROPPED_FROM, SL_S_STAMP, SL_S_TRANSFORM,
+       SL_S_PARTS, SL_S_NEXT, SL_T_KIND, SL_T_MATRIX, SL_COUNT };
+
+static const struct {
+    const char *kind, *name;
+} slot_names[SL_COUNT] = {
+    {"edge", "history"}, {"history", "stamps"}, {"history", "samples"}, {"history", "head"},
+    {"history", "cache_duration_ns"}, {"history", "max_samples"}, {"history", "dropped_by"},
+    {"history", "dropped_until"}, {"history", "dropped_from"}, {"sample", "stamp"},
+    {"sample", "transform"}, {"sample", "_parts"}, {"sample", "_next"},
+    {"transform", "_kind"}, {"transform", "_matrix"},
+};
+static slot_t slots[SL_COUNT];
+
+/* Slot `id` of o as a new reference (NULL with an exception if unset). */
+static inline PyObject *get_slot(PyObject *o, int id, PyObject *name)
+{
+    const slot_t *sl = &slots[id];
+    if (sl->type != NULL && Py_TYPE(o) == sl->type) {
+        PyObject *v = *(PyObject **)((char *)o + sl->offset);
+        if (v != NULL) {
+            Py_INCREF(v);
+            return v;
+        }
+    }
+    return PyObject_GetAttr(o, name);
+}
+
+static inline int set_slot(PyObject *o, int id, PyObject *name, PyObject *v)
+{
+    const slot_t *sl = &slots[id];
+    if (sl->type != NULL && Py_TYPE(o) == sl->type) {
+        PyObject **p = (PyObject **)((char *)o + sl->offset), *old = *p;
+        Py_INCREF(v);
+        *p = v;
+        Py_XDECREF(old);
+        return 0;
+    }
+    return PyObject_SetAttr(o, name, v);
+}
+
+static PyObject *bind_slots(PyObject *Py_UNUSED(self), PyObject *args)
+{
+    const char *kind;
+    PyObject *type;
+    if (!PyArg_ParseTuple(args, "sO!:bind_slots", &kind, &PyType_Type, &type))
+        return NULL;
+    int found = 0;
+    for (int i = 0; i < SL_COUNT; i++) {
+        if (strcmp(slot_names[i].kind, kind) != 0)
+            continue;
+        PyObject *d = PyObject_GetAttrString(type, slot_names[i].name);
+        if (d == NULL)
+            return NULL;
+        int ok = Py_IS_TYPE(d, &PyMemberDescr_Type) &&
+                 ((PyMemberDescrObject *)d)->d_member->type == T_OBJECT_EX &&
+                 !(((PyMemberDescrObject *)d)->d_member->flags & READONLY);
+        Py_ssize_t offset = ok ? ((PyMemberDescrObject *)d)->d_member->offset : 0;
+        Py_DECREF(d);
+        if (!ok) {
+            PyErr_Format(PyExc_TypeError, "%s.%s is not a writable __slots__ member",
+                         ((PyTypeObject *)type)->tp_name, slot_names[i].name);
+            return NULL;
+        }
+        Py_INCREF(type);
+        Py_XDECREF((PyObject *)slots[i].type);
+        slots[i].type = (PyTypeObject *)type;
+        slots[i].offset = offset;
+        found++;
+    }
+    if (!found) {
+        PyErr_Format(PyExc_ValueError, "bind_slots: unknown kind %s", kind);
+        return NULL;
+    }
+    Py_RETURN_NONE;
+}
 
 static PyObject *s_history, *s_stamps, *s_samples, *s_head, *s_next, *s_parts, *s_transform,
     *s_kind, *s_matrix;
@@ -45,10 +135,10 @@ static PyObject *k_rigid;  /* the `rigid` kind of the call in progress (borrowed
  * Sample.parts() would use. 1: done, 0: fall back (not rigid, not a 4x4 float64). */
 static int rigid_parts(PyObject *smp, double *q, double *v, PyObject **kind)
 {
-    PyObject *T = PyObject_GetAttr(smp, s_transform);
+    PyObject *T = get_slot(smp, SL_S_TRANSFORM, s_transform);
     if (T == NULL)
         return -1;
-    PyObject *k = PyObject_GetAttr(T, s_kind);
+    PyObject *k = get_slot(T, SL_T_KIND, s_kind);
     if (k == NULL) {
         Py_DECREF(T);
         return -1;
@@ -58,7 +148,7 @@ static int rigid_parts(PyObject *smp, double *q, double *v, PyObject **kind)
         Py_DECREF(T);
         return 0;
     }
-    PyObject *mat = PyObject_GetAttr(T, s_matrix);
+    PyObject *mat = get_slot(T, SL_T_MATRIX, s_matrix);
     Py_DECREF(T);
     if (mat == NULL)
         return -1;
@@ -127,13 +217,13 @@ static int edge_at(PyObject *edge, long long t, double *q, double *v, double *s,
 {
     int rc = 0;
     PyObject *h = NULL, *stamps = NULL, *samples = NULL, *a = NULL, *nxt = NULL;
-    h = PyObject_GetAttr(edge, s_history);
+    h = get_slot(edge, SL_EDGE_HISTORY, s_history);
     if (h == NULL)
         return -1;
     if (h == Py_None)
         goto done;
-    stamps = PyObject_GetAttr(h, s_stamps);
-    samples = PyObject_GetAttr(h, s_samples);
+    stamps = get_slot(h, SL_H_STAMPS, s_stamps);
+    samples = get_slot(h, SL_H_SAMPLES, s_samples);
     if (stamps == NULL || samples == NULL) {
         rc = -1;
         goto done;
@@ -144,7 +234,7 @@ static int edge_at(PyObject *edge, long long t, double *q, double *v, double *s,
     if (n == 0 || PyList_GET_SIZE(samples) != n)
         goto done;
     /* the first live sample: history.head (the items before it were dropped) */
-    PyObject *head_obj = PyObject_GetAttr(h, s_head);
+    PyObject *head_obj = get_slot(h, SL_H_HEAD, s_head);
     if (head_obj == NULL) {
         rc = -1;
         goto done;
@@ -181,7 +271,7 @@ static int edge_at(PyObject *edge, long long t, double *q, double *v, double *s,
     }
     if (si == t) {  /* exactly at a sample: its own parts ((x, y, z, w), (tx, ty, tz), s) */
         PyObject *smp = PyList_GET_ITEM(samples, lo);
-        PyObject *parts = PyObject_GetAttr(smp, s_parts);
+        PyObject *parts = get_slot(smp, SL_S_PARTS, s_parts);
         if (parts == NULL) {
             rc = -1;
             goto done;
@@ -211,12 +301,12 @@ static int edge_at(PyObject *edge, long long t, double *q, double *v, double *s,
             rc = PyErr_Occurred() ? -1 : 0;
             goto done;
         }
-        PyObject *T = PyObject_GetAttr(smp, s_transform);
+        PyObject *T = get_slot(smp, SL_S_TRANSFORM, s_transform);
         if (T == NULL) {
             rc = -1;
             goto done;
         }
-        PyObject *k = PyObject_GetAttr(T, s_kind);
+        PyObject *k = get_slot(T, SL_T_KIND, s_kind);
         Py_DECREF(T);
         if (k == NULL) {
             rc = -1;
@@ -231,7 +321,7 @@ static int edge_at(PyObject *edge, long long t, double *q, double *v, double *s,
      * sample as (next sample, constants) by history._interval */
     a = PyList_GET_ITEM(samples, lo - 1);
     Py_INCREF(a);
-    nxt = PyObject_GetAttr(a, s_next);
+    nxt = get_slot(a, SL_S_NEXT, s_next);
     if (nxt == NULL) {
         rc = -1;
         goto done;
@@ -399,9 +489,9 @@ static PyObject *compose_quat(PyObject *Py_UNUSED(self), PyObject *args)
  * then drop the oldest live sample by moving `head` on (a stream at a steady rate), or
  * call the history's own _prune / _compact. False, with nothing changed, when Python must
  * insert (an older or equal stamp, or anything unexpected). */
-static int attr_ll(PyObject *o, PyObject *name, long long *out)
+static int attr_ll(PyObject *o, int id, PyObject *name, long long *out)
 {
-    PyObject *v = PyObject_GetAttr(o, name);
+    PyObject *v = get_slot(o, id, name);
     if (v == NULL)
         return -1;
     int rc = PyLong_CheckExact(v) ? 0 : -1;
@@ -435,10 +525,11 @@ static PyObject *append_sample(PyObject *Py_UNUSED(self), PyObject *const *args,
         return NULL;
     }
     PyObject *h = args[0], *smp = args[1];
-    PyObject *stamp_obj = PyObject_GetAttr(smp, s_stamp);
+    PyObject *stamp_obj = get_slot(smp, SL_S_STAMP, s_stamp);
     if (stamp_obj == NULL)
         return NULL;
-    PyObject *stamps = PyObject_GetAttr(h, s_stamps), *samples = PyObject_GetAttr(h, s_samples);
+    PyObject *stamps = get_slot(h, SL_H_STAMPS, s_stamps);
+    PyObject *samples = get_slot(h, SL_H_SAMPLES, s_samples);
     PyObject *res = NULL;
     long long stamp, head, dur, max_samples, last, first;
     if (stamps == NULL || samples == NULL)
@@ -450,8 +541,9 @@ static PyObject *append_sample(PyObject *Py_UNUSED(self), PyObject *const *args,
     if (stamp == -1 && PyErr_Occurred())
         goto fall_back;
     Py_ssize_t n = PyList_GET_SIZE(stamps);
-    if (attr_ll(h, s_head, &head) < 0 || attr_ll(h, s_cache_duration_ns, &dur) < 0 ||
-        attr_ll(h, s_max_samples, &max_samples) < 0)
+    if (attr_ll(h, SL_H_HEAD, s_head, &head) < 0 ||
+        attr_ll(h, SL_H_DURATION, s_cache_duration_ns, &dur) < 0 ||
+        attr_ll(h, SL_H_MAX, s_max_samples, &max_samples) < 0)
         goto fall_back;
     if (n > 0) {
         if (list_ll(stamps, n - 1, &last) < 0)
@@ -476,18 +568,18 @@ static PyObject *append_sample(PyObject *Py_UNUSED(self), PyObject *const *args,
         if (second >= horizon && n - head <= max_samples) {
             /* the oldest live sample leaves as this one arrives */
             PyObject *oldest = PyList_GET_ITEM(stamps, (Py_ssize_t)head);
-            PyObject *from = PyObject_GetAttr(h, s_dropped_from);
+            PyObject *from = get_slot(h, SL_H_DROPPED_FROM, s_dropped_from);
             if (from == NULL)
                 goto done;
             int none = from == Py_None;
             Py_DECREF(from);
-            if (PyObject_SetAttr(h, s_dropped_by, v_cache_duration) < 0 ||
-                PyObject_SetAttr(h, s_dropped_until, oldest) < 0 ||
-                (none && PyObject_SetAttr(h, s_dropped_from, oldest) < 0))
+            if (set_slot(h, SL_H_DROPPED_BY, s_dropped_by, v_cache_duration) < 0 ||
+                set_slot(h, SL_H_DROPPED_UNTIL, s_dropped_until, oldest) < 0 ||
+                (none && set_slot(h, SL_H_DROPPED_FROM, s_dropped_from, oldest) < 0))
                 goto done;
             head += 1;
             PyObject *hv = PyLong_FromLongLong(head);
-            if (hv == NULL || PyObject_SetAttr(h, s_head, hv) < 0) {
+            if (hv == NULL || set_slot(h, SL_H_HEAD, s_head, hv) < 0) {
                 Py_XDECREF(hv);
                 goto done;
             }
@@ -517,6 +609,9 @@ static PyMethodDef methods[] = {
     {"compose_quat", compose_quat, METH_VARARGS,
      "compose_quat(steps, time, out, similarity, rigid) -> kind or None\n\n"
      "framegraph._evaluate.compose_quat's loop in C (see the module source)."},
+    {"bind_slots", bind_slots, METH_VARARGS,
+     "bind_slots(kind, type): read the slots of `type` (edge, history, sample, transform) "
+     "directly (see the source)."},
     {"append_sample", (PyCFunction)(void (*)(void))append_sample, METH_FASTCALL,
      "append_sample(history, sample) -> bool\n\nEdgeHistory.insert's append case in C."},
     {NULL, NULL, 0, NULL},

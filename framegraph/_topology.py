@@ -13,7 +13,7 @@ parent, no cycle, the image rules) before it reaches here. It raises nothing.
 
 from __future__ import annotations
 
-from .history import EdgeHistory
+from .history import EdgeHistory, _bind_slots
 from .records import EdgeInfo, EdgeRole, FrameInfo, FrameKind
 from .transform import Transform
 
@@ -68,6 +68,10 @@ class Edge:
         return EdgeInfo(self.parent, self.child, h.samples[-1].transform, False, len(h),
                         h.first, h.stamps[-1], ttl, age, ttl is not None and age > ttl,
                         self.role)
+
+
+if _bind_slots is not None:  # the C evaluator reads Edge.history at its offset
+    _bind_slots("edge", Edge)
 
 
 class Frame:

@@ -42,8 +42,9 @@ from .transform import Transform, TransformKind
 
 try:  # optional C build of insert's append case (framegraph/_speedups.c); same steps
     from ._speedups import append_sample as _append_c
+    from ._speedups import bind_slots as _bind_slots
 except ImportError:  # pragma: no cover - built without a C compiler
-    _append_c = None
+    _append_c = _bind_slots = None
 
 __all__ = ["EdgeHistory", "Sample", "qts_matrix"]
 
@@ -305,3 +306,9 @@ def _interval(a: Sample, b: Sample, pa, pb) -> tuple:
     return (a.stamp, 1.0 / (b.stamp - a.stamp), ax, ay, az, aw, bx, by, bz, bw, omega, inv_so,
             ta[0], ta[1], ta[2], tb[0] - ta[0], tb[1] - ta[1], tb[2] - ta[2], sa, sb - sa,
             _wider(a.transform._kind, b.transform._kind))
+
+
+if _bind_slots is not None:  # the C code reads these classes' slots at their offsets
+    _bind_slots("history", EdgeHistory)
+    _bind_slots("sample", Sample)
+    _bind_slots("transform", Transform)
