@@ -20,14 +20,14 @@ import numpy as np
 from ._writes import parse_stamp
 from .changes import AddFrame, Change, ClearDynamic, RemoveEdge, RemoveFrame, SetEdge
 from .errors import InvalidInputError
-from .history import EdgeHistory, Sample
+from .history import EdgeHistory, Sample, insert_joint_samples
 from .names import _CACHE as _NAMES  # validated name -> normalized name
 from .names import normalize_frame_name
 from .records import EdgeRole, FrameKind
 from .stamps import seconds_to_ns
 from .transform import Transform, TransformKind
 
-__all__ = ["apply", "set_existing", "add_leaf", "add_samples"]
+__all__ = ["apply", "set_existing", "add_leaf", "add_samples", "add_joint_samples"]
 
 _PROJ = TransformKind.PROJECTION
 _SPATIAL, _IMAGE = FrameKind.SPATIAL, FrameKind.IMAGE
@@ -93,7 +93,7 @@ def set_existing(g, parent, child, T: Transform, stamp, stamp_ns):
         g._notify(version, None)
     return False
 
-def add_samples(g, keys, transforms, stamp: float, parts=None):
+def add_samples(g, keys, transforms, stamp: float):
     """Fast path of ``set_transforms`` for new samples of existing dynamic edges at one
     stamp: all of them under one lock, one version, one listener notification (one
     batch of ``SetEdge`` records), with nothing to journal.
@@ -107,9 +107,6 @@ def add_samples(g, keys, transforms, stamp: float, parts=None):
         ``T_parent_child`` of each new sample (trusted, not projections).
     stamp : float
         Seconds, the stamp of every sample.
-    parts : list, optional
-        Each sample's ``Sample._parts`` (rotation, translation, scale), when the caller
-        computed them as ``Sample.parts()`` would (the robot's joint kernel in C).
 
     Returns
     -------
@@ -120,35 +117,68 @@ def add_samples(g, keys, transforms, stamp: float, parts=None):
     """
     if g.journal is not None or type(stamp) is not float:
         return None
+    ns = _stamp_ns(stamp)
+    if ns is None:
+        return None
+    samples = [Sample(ns, T) for T in transforms]
+
+    def insert(histories):
+        for h, smp in zip(histories, samples, strict=True):
+            h.insert(smp)
+        return samples
+
+    return _add(g, keys, ns, insert, [T._kind is _PROJ for T in transforms])
+
+
+def add_joint_samples(g, keys, parts, stamp: float):
+    """:func:`add_samples` for a robot's joints (:mod:`framegraph.robots`): each sample a
+    :class:`~framegraph.history.JointSample` made from the joint's rotation and
+    translation (``parts``, as ``Sample._parts``; rigid), its Transform built only when
+    read. Same rules and answer as :func:`add_samples`."""
+    if g.journal is not None or type(stamp) is not float:
+        return None
+    ns = _stamp_ns(stamp)
+    if ns is None:
+        return None
+    return _add(g, keys, ns, lambda histories: insert_joint_samples(histories, ns, parts),
+                None)
+
+
+def _stamp_ns(stamp: float) -> int | None:
     try:
-        ns = seconds_to_ns(stamp)
+        return seconds_to_ns(stamp)
     except InvalidInputError:
         return None
+
+
+def _add(g, keys, ns: int, insert, projections) -> bool | None:
+    """New samples at ``ns`` of the edges ``keys`` under one lock, every one or none:
+    ``insert(histories)`` inserts one into each history and returns them."""
     edges = g._topo.edges
     chosen = []
     with g._lock:  # checked under the lock: every sample goes in, or none
         oldest = ns + g._cache_ns
-        for key, T in zip(keys, transforms, strict=True):
+        for i, key in enumerate(keys):
             e = edges.get(key)  # keys are normalized names: a hit proves the names valid
             if e is None:
                 return None
             h = e.history
-            if h is None or (T._kind is _PROJ) is not e.projection \
+            if h is None or e.projection is not (projections is not None and projections[i]) \
                     or (h.stamps and oldest < h.stamps[-1]):
                 return None
             chosen.append(e)
+        samples = insert([e.history for e in chosen])
         mono = _monotonic()
-        for e, T, p in zip(chosen, transforms, parts or [None] * len(chosen), strict=True):
-            e.history.insert(Sample(ns, T, p))
+        for e in chosen:
             e.last_arrival = mono
             e.arrival_wall = None
         g._version += 1
         version = g._version
     if g._change_listeners:
         wall = _wall()
-        g._notify(version, [SetEdge(p, c, T._matrix, T._kind.value, ns, None, e.role.value,
-                                    wall)
-                            for (p, c), T, e in zip(keys, transforms, chosen, strict=True)])
+        g._notify(version, [SetEdge(p, c, smp.transform._matrix, smp.kind.value, ns, None,
+                                    e.role.value, wall)
+                            for (p, c), smp, e in zip(keys, samples, chosen, strict=True)])
     elif g._listeners:
         g._notify(version, None)
     return True

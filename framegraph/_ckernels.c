@@ -76,13 +76,12 @@ done:
 }
 
 /* ---------------------------------------------------------------- joint_poses
- * joint_poses(basis, q, out) -> list: the matrices and rotations of n moving joints at
- * positions q, framegraph._kinematics.JointKernel's formula T(q) = P + cos q U + sin q V
- * + q W (basis: n x 4 x 16 doubles, the rows P, U, V, W of each joint, C-contiguous; q a
- * list of n floats). Writes the n row-major 4x4 matrices into out (n x 16 doubles) and
- * returns, per joint, ((x, y, z, w), (tx, ty, tz), 1.0): the quaternion of the matrix by
- * shepperd (what Sample.parts() computes from it) and its translation, the layout of
- * Sample._parts. */
+ * joint_poses(basis, q) -> list: the rotations and translations of n moving joints at
+ * positions q, by framegraph._kinematics.JointKernel's formula T(q) = P + cos q U +
+ * sin q V + q W (basis: n x 4 x 16 doubles, the rows P, U, V, W of each joint,
+ * C-contiguous; q a list of n floats): per joint ((x, y, z, w), (tx, ty, tz), 1.0), the
+ * quaternion of the matrix T(q) by shepperd (what Sample.parts() computes from that
+ * matrix) and its translation, the layout of Sample._parts. */
 /* ((x, y, z, w), (tx, ty, tz), 1.0) of a quaternion and a 4x4 matrix's translation,
  * built directly (Py_BuildValue parses its format on every call: ~10x the cost). */
 static PyObject *parts_tuple(const double *q, const double *m)
@@ -117,24 +116,22 @@ fail:
 
 static PyObject *joint_poses(PyObject *Py_UNUSED(self), PyObject *args)
 {
-    Py_buffer basis = {0}, out = {0};
+    Py_buffer basis = {0};
     PyObject *q, *result = NULL;
-    if (!PyArg_ParseTuple(args, "y*O!w*:joint_poses", &basis, &PyList_Type, &q, &out))
+    if (!PyArg_ParseTuple(args, "y*O!:joint_poses", &basis, &PyList_Type, &q))
         return NULL;
     Py_ssize_t n = PyList_GET_SIZE(q);
-    if (!PyBuffer_IsContiguous(&basis, 'C') || !PyBuffer_IsContiguous(&out, 'C') ||
-        basis.len != n * 64 * (Py_ssize_t)sizeof(double) ||
-        out.len != n * 16 * (Py_ssize_t)sizeof(double)) {
-        PyErr_SetString(PyExc_ValueError, "joint_poses needs basis (n x 64 doubles), q (n "
-                        "floats) and out (n x 16 doubles), C-contiguous");
+    if (!PyBuffer_IsContiguous(&basis, 'C') || basis.len != n * 64 * (Py_ssize_t)sizeof(double)) {
+        PyErr_SetString(PyExc_ValueError, "joint_poses needs basis (n x 64 doubles, "
+                        "C-contiguous) and q (a list of n floats)");
         goto done;
     }
     result = PyList_New(n);
     if (result == NULL)
         goto done;
     const double *b = (const double *)basis.buf;
-    double *m = (double *)out.buf;
-    for (Py_ssize_t k = 0; k < n; k++, b += 64, m += 16) {
+    double m[16];
+    for (Py_ssize_t k = 0; k < n; k++, b += 64) {
         double x = PyFloat_AsDouble(PyList_GET_ITEM(q, k));
         if (x == -1.0 && PyErr_Occurred()) {
             Py_CLEAR(result);
@@ -154,7 +151,6 @@ static PyObject *joint_poses(PyObject *Py_UNUSED(self), PyObject *args)
     }
 done:
     PyBuffer_Release(&basis);
-    PyBuffer_Release(&out);
     return result;
 }
 
@@ -164,8 +160,8 @@ static PyMethodDef methods[] = {
      "doubles, row-major), points and out C-contiguous (N, 3) float64; True when every "
      "coordinate of points is finite. The GIL is released."},
     {"joint_poses", joint_poses, METH_VARARGS,
-     "joint_poses(basis, q, out) -> list of parts: JointKernel's joint matrices in one "
-     "pass (see the source)."},
+     "joint_poses(basis, q) -> list of parts: JointKernel's joint rotations and "
+     "translations in one pass (see the source)."},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_ckernels",

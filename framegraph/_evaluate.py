@@ -334,7 +334,7 @@ def _quat_steps(steps):
     for step in steps:
         m, k = step
         if m.__class__ is Edge:
-            nk = m.history.samples[-1].transform._kind if m.history.samples else None
+            nk = m.history.samples[-1].kind if m.history.samples else None
             if nk is not _RIGID and nk is not _SIMILARITY:
                 return False
             out.append(step)

@@ -79,33 +79,13 @@ class JointKernel:
 
         When ``index`` names half the joints or more (a joint state of a whole arm), every
         joint's matrix is one product over the joints in order (no gather of the basis),
-        and the ones asked for are picked (in C when it was built: see
-        :meth:`poses_at`); otherwise :meth:`matrices` of those alone.
-        """
-        return self.poses_at(index, q)[0]
-
-    def poses_at(self, index, q) -> tuple[list[np.ndarray], list | None]:
-        """:meth:`matrices_at`, and each matrix's rotation and translation as
-        ``Sample._parts`` holds them (``((x, y, z, w), (tx, ty, tz), 1.0)``, the
-        quaternion as ``Sample.parts()`` would compute it from the matrix) when the C
-        speedups compute both in one pass (else None: samples decompose lazily).
-
-        With the C build, the sum ``P + cos q U + sin q V + q W`` is taken in that order
-        per element; numpy's batched product may sum in another order (a difference of
-        an ulp or so, far below the 1e-9 the forward kinematics is checked to).
+        and the ones asked for are picked; otherwise :meth:`matrices` of those alone. The
+        float math of a joint is the same either way.
         """
         basis = self.basis
         n = len(basis)
         if 2 * len(index) < n or len(q) != n:
-            return list(self.matrices(index, [q[i] for i in index])), None
-        if _joint_poses_c is not None and q.__class__ is list:
-            out = np.empty((n, 4, 4))
-            parts = _joint_poses_c(basis, q, out)
-            out.setflags(write=False)
-            rows = list(out)
-            if index == self.order:
-                return rows, parts
-            return [rows[i] for i in index], [parts[i] for i in index]
+            return list(self.matrices(index, [q[i] for i in index]))
         cos, sin = math.cos, math.sin
         coef = []
         for x in q:
@@ -113,7 +93,22 @@ class JointKernel:
         out = np.matmul(np.array(coef).reshape(n, 1, 4), basis).reshape(n, 4, 4)
         out.setflags(write=False)
         rows = list(out)
-        return (rows if index == self.order else [rows[i] for i in index]), None
+        return rows if index == self.order else [rows[i] for i in index]
+
+    def parts_at(self, index, q) -> list | None:
+        """What :meth:`matrices_at` gives, as ``Sample._parts``: per joint
+        ``((x, y, z, w), (tx, ty, tz), 1.0)``, the matrix's unit quaternion (as
+        ``Sample.parts()`` computes it from that matrix) and its translation; computed in
+        C in one pass (``framegraph/_ckernels.c``: the sum ``P + cos q U + sin q V + q W``
+        per element in that order, numpy's product may differ by an ulp). None without
+        the C build, or when :meth:`matrices_at` would take the joints alone.
+        """
+        n = len(self.basis)
+        if _joint_poses_c is None or 2 * len(index) < n or len(q) != n \
+                or q.__class__ is not list:
+            return None
+        parts = _joint_poses_c(self.basis, q)
+        return parts if index == self.order else [parts[i] for i in index]
 
     def position(self, i: int, matrix, near: float = 0.0) -> float:
         """The position of joint ``i`` that gives ``matrix`` (its newest edge value).

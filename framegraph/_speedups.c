@@ -44,13 +44,13 @@
  * through an attribute lookup (a type's MRO, a descriptor call: ~20x the instructions);
  * any other object, or a module never bound, goes through the attribute as before. */
 typedef struct {
-    PyTypeObject *type;
+    PyTypeObject *types[2];  /* a class and a subclass with no slots of its own */
     Py_ssize_t offset;
 } slot_t;
 
 enum { SL_EDGE_HISTORY, SL_H_STAMPS, SL_H_SAMPLES, SL_H_HEAD, SL_H_DURATION, SL_H_MAX,
        SL_H_DROPPED_BY, SL_H_DROPPED_UNTIL, SL_H_DROPPED_FROM, SL_S_STAMP, SL_S_TRANSFORM,
-       SL_S_PARTS, SL_S_NEXT, SL_T_KIND, SL_T_MATRIX, SL_COUNT };
+       SL_S_KIND, SL_S_PARTS, SL_S_FLAT, SL_S_NEXT, SL_T_KIND, SL_T_MATRIX, SL_COUNT };
 
 static const struct {
     const char *kind, *name;
@@ -58,7 +58,8 @@ static const struct {
     {"edge", "history"}, {"history", "stamps"}, {"history", "samples"}, {"history", "head"},
     {"history", "cache_duration_ns"}, {"history", "max_samples"}, {"history", "dropped_by"},
     {"history", "dropped_until"}, {"history", "dropped_from"}, {"sample", "stamp"},
-    {"sample", "transform"}, {"sample", "_parts"}, {"sample", "_next"},
+    {"sample", "transform"}, {"sample", "kind"}, {"sample", "_parts"}, {"sample", "_flat"},
+    {"sample", "_next"},
     {"transform", "_kind"}, {"transform", "_matrix"},
 };
 static slot_t slots[SL_COUNT];
@@ -67,7 +68,8 @@ static slot_t slots[SL_COUNT];
 static inline PyObject *get_slot(PyObject *o, int id, PyObject *name)
 {
     const slot_t *sl = &slots[id];
-    if (sl->type != NULL && Py_TYPE(o) == sl->type) {
+    PyTypeObject *t = Py_TYPE(o);
+    if (t != NULL && (t == sl->types[0] || t == sl->types[1])) {
         PyObject *v = *(PyObject **)((char *)o + sl->offset);
         if (v != NULL) {
             Py_INCREF(v);
@@ -80,7 +82,8 @@ static inline PyObject *get_slot(PyObject *o, int id, PyObject *name)
 static inline int set_slot(PyObject *o, int id, PyObject *name, PyObject *v)
 {
     const slot_t *sl = &slots[id];
-    if (sl->type != NULL && Py_TYPE(o) == sl->type) {
+    PyTypeObject *t = Py_TYPE(o);
+    if (t == sl->types[0] || t == sl->types[1]) {
         PyObject **p = (PyObject **)((char *)o + sl->offset), *old = *p;
         Py_INCREF(v);
         *p = v;
@@ -100,9 +103,20 @@ static PyObject *bind_slots(PyObject *Py_UNUSED(self), PyObject *args)
     for (int i = 0; i < SL_COUNT; i++) {
         if (strcmp(slot_names[i].kind, kind) != 0)
             continue;
-        PyObject *d = PyObject_GetAttrString(type, slot_names[i].name);
-        if (d == NULL)
+        /* the member descriptor of the class that declares the slot (a subclass may
+         * put a property over it, as JointSample does over Sample.transform) */
+        PyObject *mro = ((PyTypeObject *)type)->tp_mro, *d = NULL;
+        for (Py_ssize_t j = 0; mro != NULL && j < PyTuple_GET_SIZE(mro) && d == NULL; j++) {
+            PyObject *dict = ((PyTypeObject *)PyTuple_GET_ITEM(mro, j))->tp_dict;
+            PyObject *v = dict ? PyDict_GetItemString(dict, slot_names[i].name) : NULL;
+            if (v != NULL && Py_IS_TYPE(v, &PyMemberDescr_Type))
+                d = Py_NewRef(v);
+        }
+        if (d == NULL) {
+            PyErr_Format(PyExc_TypeError, "%s has no slot %s", ((PyTypeObject *)type)->tp_name,
+                         slot_names[i].name);
             return NULL;
+        }
         int ok = Py_IS_TYPE(d, &PyMemberDescr_Type) &&
                  ((PyMemberDescrObject *)d)->d_member->type == T_OBJECT_EX &&
                  !(((PyMemberDescrObject *)d)->d_member->flags & READONLY);
@@ -113,10 +127,20 @@ static PyObject *bind_slots(PyObject *Py_UNUSED(self), PyObject *args)
                          ((PyTypeObject *)type)->tp_name, slot_names[i].name);
             return NULL;
         }
+        /* a second type (a subclass) shares the first one's offset, else replaces it */
+        int second = slots[i].types[0] != NULL && slots[i].offset == offset &&
+                     slots[i].types[0] != (PyTypeObject *)type;
         Py_INCREF(type);
-        Py_XDECREF((PyObject *)slots[i].type);
-        slots[i].type = (PyTypeObject *)type;
-        slots[i].offset = offset;
+        if (second) {
+            Py_XDECREF((PyObject *)slots[i].types[1]);
+            slots[i].types[1] = (PyTypeObject *)type;
+        }
+        else {
+            Py_XDECREF((PyObject *)slots[i].types[0]);
+            Py_CLEAR(slots[i].types[1]);
+            slots[i].types[0] = (PyTypeObject *)type;
+            slots[i].offset = offset;
+        }
         found++;
     }
     if (!found) {
@@ -301,13 +325,7 @@ static int edge_at(PyObject *edge, long long t, double *q, double *v, double *s,
             rc = PyErr_Occurred() ? -1 : 0;
             goto done;
         }
-        PyObject *T = get_slot(smp, SL_S_TRANSFORM, s_transform);
-        if (T == NULL) {
-            rc = -1;
-            goto done;
-        }
-        PyObject *k = get_slot(T, SL_T_KIND, s_kind);
-        Py_DECREF(T);
+        PyObject *k = get_slot(smp, SL_S_KIND, s_kind);
         if (k == NULL) {
             rc = -1;
             goto done;
@@ -503,7 +521,7 @@ static int attr_ll(PyObject *o, int id, PyObject *name, long long *out)
     return rc;
 }
 
-static PyObject *s_stamp, *s_cache_duration_ns, *s_max_samples, *s_dropped_by,
+static PyObject *s_flat, *s_insert, *s_stamp, *s_cache_duration_ns, *s_max_samples, *s_dropped_by,
     *s_dropped_until, *s_dropped_from, *s_prune, *s_compact, *v_cache_duration;
 
 enum { COMPACT_MIN = 16, COMPACT_RATIO = 8 };  /* history._COMPACT_MIN, _COMPACT_RATIO */
@@ -517,20 +535,16 @@ static PyObject *call_method(PyObject *h, PyObject *name)
     Py_RETURN_TRUE;
 }
 
-static PyObject *append_sample(PyObject *Py_UNUSED(self), PyObject *const *args,
-                               Py_ssize_t nargs)
+/* 1: appended; 0: Python must insert (nothing changed); -1: an error is set. */
+static int append_one(PyObject *h, PyObject *smp)
 {
-    if (nargs != 2) {
-        PyErr_SetString(PyExc_TypeError, "append_sample(history, sample) takes 2 arguments");
-        return NULL;
-    }
-    PyObject *h = args[0], *smp = args[1];
     PyObject *stamp_obj = get_slot(smp, SL_S_STAMP, s_stamp);
     if (stamp_obj == NULL)
-        return NULL;
+        return -1;
     PyObject *stamps = get_slot(h, SL_H_STAMPS, s_stamps);
     PyObject *samples = get_slot(h, SL_H_SAMPLES, s_samples);
     PyObject *res = NULL;
+    int rc = -1;
     long long stamp, head, dur, max_samples, last, first;
     if (stamps == NULL || samples == NULL)
         goto done;
@@ -588,21 +602,85 @@ static PyObject *append_sample(PyObject *Py_UNUSED(self), PyObject *const *args,
                 res = call_method(h, s_compact);
             else
                 res = Py_NewRef(Py_True);
-            goto done;
+            goto finish;
         }
         res = call_method(h, s_prune);
-        goto done;
+        goto finish;
     }
     res = n - head > max_samples ? call_method(h, s_prune) : Py_NewRef(Py_True);
+finish:
+    rc = res == NULL ? -1 : 1;
+    Py_XDECREF(res);
     goto done;
 fall_back:
     PyErr_Clear();
-    res = Py_NewRef(Py_False);
+    rc = 0;
 done:
     Py_DECREF(stamp_obj);
     Py_XDECREF(stamps);
     Py_XDECREF(samples);
-    return res;
+    return rc;
+}
+
+static PyObject *append_sample(PyObject *Py_UNUSED(self), PyObject *const *args,
+                               Py_ssize_t nargs)
+{
+    if (nargs != 2) {
+        PyErr_SetString(PyExc_TypeError, "append_sample(history, sample) takes 2 arguments");
+        return NULL;
+    }
+    int rc = append_one(args[0], args[1]);
+    return rc < 0 ? NULL : PyBool_FromLong(rc);
+}
+
+/* ---------------------------------------------------------------- joint_samples
+ * joint_samples(histories, cls, stamp, kind, parts) -> list: one new sample of class cls
+ * (framegraph.history.JointSample) per history, each with that stamp (an int), kind and
+ * its item of parts (as JointSample.__init__ sets them, whose steps these are), inserted:
+ * by append_one, else by the history's own insert. The caller checked every history
+ * under the graph's lock, as framegraph._apply.add_joint_samples does. */
+static PyObject *joint_samples(PyObject *Py_UNUSED(self), PyObject *const *args,
+                               Py_ssize_t nargs)
+{
+    if (nargs != 5 || !PyList_CheckExact(args[0]) || !PyType_Check(args[1]) ||
+        !PyLong_CheckExact(args[2]) || !PyList_CheckExact(args[4]) ||
+        PyList_GET_SIZE(args[0]) != PyList_GET_SIZE(args[4])) {
+        PyErr_SetString(PyExc_TypeError, "joint_samples(histories, cls, stamp, kind, parts): "
+                        "two lists of one length, a type and an int");
+        return NULL;
+    }
+    PyObject *histories = args[0], *stamp = args[2], *kind = args[3], *parts = args[4];
+    PyTypeObject *cls = (PyTypeObject *)args[1];
+    Py_ssize_t n = PyList_GET_SIZE(histories);
+    PyObject *out = PyList_New(n);
+    if (out == NULL)
+        return NULL;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *smp = cls->tp_alloc(cls, 0);
+        if (smp == NULL)
+            goto fail;
+        PyList_SET_ITEM(out, i, smp);
+        if (set_slot(smp, SL_S_STAMP, s_stamp, stamp) < 0 ||
+            set_slot(smp, SL_S_KIND, s_kind, kind) < 0 ||
+            set_slot(smp, SL_S_PARTS, s_parts, PyList_GET_ITEM(parts, i)) < 0 ||
+            set_slot(smp, SL_S_FLAT, s_flat, Py_None) < 0 ||
+            set_slot(smp, SL_S_NEXT, s_next, Py_None) < 0)
+            goto fail;
+        PyObject *h = PyList_GET_ITEM(histories, i);
+        int rc = append_one(h, smp);
+        if (rc < 0)
+            goto fail;
+        if (rc == 0) {
+            PyObject *r = PyObject_CallMethodOneArg(h, s_insert, smp);
+            if (r == NULL)
+                goto fail;
+            Py_DECREF(r);
+        }
+    }
+    return out;
+fail:
+    Py_DECREF(out);
+    return NULL;
 }
 
 static PyMethodDef methods[] = {
@@ -614,6 +692,8 @@ static PyMethodDef methods[] = {
      "directly (see the source)."},
     {"append_sample", (PyCFunction)(void (*)(void))append_sample, METH_FASTCALL,
      "append_sample(history, sample) -> bool\n\nEdgeHistory.insert's append case in C."},
+    {"joint_samples", (PyCFunction)(void (*)(void))joint_samples, METH_FASTCALL,
+     "joint_samples(histories, cls, stamp, kind, parts) -> list of the new samples"},
     {NULL, NULL, 0, NULL},
 };
 
@@ -634,6 +714,8 @@ PyMODINIT_FUNC PyInit__speedups(void)
     s_transform = PyUnicode_InternFromString("transform");
     s_kind = PyUnicode_InternFromString("kind");
     s_matrix = PyUnicode_InternFromString("_matrix");
+    s_flat = PyUnicode_InternFromString("_flat");
+    s_insert = PyUnicode_InternFromString("insert");
     s_stamp = PyUnicode_InternFromString("stamp");
     s_cache_duration_ns = PyUnicode_InternFromString("cache_duration_ns");
     s_max_samples = PyUnicode_InternFromString("max_samples");
@@ -643,7 +725,7 @@ PyMODINIT_FUNC PyInit__speedups(void)
     s_prune = PyUnicode_InternFromString("_prune");
     s_compact = PyUnicode_InternFromString("_compact");
     v_cache_duration = PyUnicode_InternFromString("cache_duration");
-    if (!s_stamp || !s_cache_duration_ns || !s_max_samples || !s_dropped_by ||
+    if (!s_flat || !s_insert || !s_stamp || !s_cache_duration_ns || !s_max_samples || !s_dropped_by ||
         !s_dropped_until || !s_dropped_from || !s_prune || !s_compact || !v_cache_duration)
         return NULL;
     if (!s_history || !s_stamps || !s_samples || !s_head || !s_next || !s_parts || !s_transform ||

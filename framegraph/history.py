@@ -23,7 +23,10 @@ else may change without changing it:
   lists by one at every insert). A non-empty ``stamps`` always has a live sample (the
   newest is never dropped);
 * ``Sample._parts``: ``((x, y, z, w), (tx, ty, tz), s)`` of floats once decomposed
-  (None before, False for kinds without a quaternion); ``Sample.transform.kind``;
+  (None before, False for kinds without a quaternion); ``Sample.kind``, its transform's
+  kind; ``Sample.transform``, read only when ``_parts`` is not a tuple (a
+  :class:`JointSample` has parts from the start and its transform slot is empty until
+  first read);
 * ``Sample._next``: ``(next_sample, constants)`` once the interval up to the next sample
   was needed, ``constants`` the 21-tuple of :func:`_interval` (its item 0 the int stamp).
 """
@@ -43,10 +46,11 @@ from .transform import Transform, TransformKind
 try:  # optional C build of insert's append case (framegraph/_speedups.c); same steps
     from ._speedups import append_sample as _append_c
     from ._speedups import bind_slots as _bind_slots
+    from ._speedups import joint_samples as _joint_samples_c
 except ImportError:  # pragma: no cover - built without a C compiler
-    _append_c = _bind_slots = None
+    _append_c = _bind_slots = _joint_samples_c = None
 
-__all__ = ["EdgeHistory", "Sample", "qts_matrix"]
+__all__ = ["EdgeHistory", "JointSample", "Sample", "insert_joint_samples", "qts_matrix"]
 
 _RIGID, _SIMILARITY = TransformKind.RIGID, TransformKind.SIMILARITY
 _PROJECTIVE = TransformKind.PROJECTIVE
@@ -64,11 +68,12 @@ class Sample:
     interpolation needs them, so a high-rate stream of samples costs little.
     """
 
-    __slots__ = ("stamp", "transform", "_parts", "_flat", "_next")
+    __slots__ = ("stamp", "transform", "kind", "_parts", "_flat", "_next")
 
     def __init__(self, stamp: int, transform: Transform, parts=None):
         self.stamp = stamp
         self.transform = transform
+        self.kind = transform._kind
         self._parts = parts  # (given when the caller computed them, as parts() would)
         self._flat = None
         self._next = None  # (next sample, slerp constants of the interval up to it)
@@ -93,6 +98,47 @@ class Sample:
             else:
                 self._parts = False
         return self._parts or None
+
+
+class JointSample(Sample):
+    """A robot joint's sample (:mod:`framegraph.robots`), made from its rotation and
+    translation (``_parts``, rigid): its :class:`Transform` is built from them the first
+    time it is read, so a joint state of a whole arm makes no 4x4 array per joint until
+    something asks for one (lookups compose the parts)."""
+
+    __slots__ = ()
+
+    def __init__(self, stamp: int, parts):  # (Sample's own slots; no transform yet)
+        self.stamp = stamp
+        self.kind = _RIGID
+        self._parts = parts
+        self._flat = None
+        self._next = None
+
+    @property
+    def transform(self) -> Transform:  # noqa: D102 - Sample.transform, made on first read
+        try:
+            return _TRANSFORM_SLOT.__get__(self, Sample)
+        except AttributeError:
+            (x, y, z, w), (tx, ty, tz), s = self._parts
+            T = Transform._trusted(qts_matrix(x, y, z, w, tx, ty, tz, s), _RIGID)
+            _TRANSFORM_SLOT.__set__(self, T)
+            return T
+
+
+_TRANSFORM_SLOT = Sample.__dict__["transform"]  # the slot under JointSample.transform
+
+
+def insert_joint_samples(histories, stamp: int, parts) -> list[JointSample]:
+    """A new :class:`JointSample` at ``stamp`` (int nanoseconds) from each item of
+    ``parts``, inserted into each of ``histories`` (in C when it was built:
+    ``framegraph._speedups.joint_samples``, the same steps); the samples made."""
+    if _joint_samples_c is not None:
+        return _joint_samples_c(histories, JointSample, stamp, _RIGID, parts)
+    samples = [JointSample(stamp, p) for p in parts]
+    for h, smp in zip(histories, samples, strict=True):
+        h.insert(smp)
+    return samples
 
 
 class EdgeHistory:
@@ -239,7 +285,7 @@ class EdgeHistory:
             if p is None:
                 return None
             (x, y, z, w), (tx, ty, tz), sc = p
-            return x, y, z, w, tx, ty, tz, sc, smp.transform._kind
+            return x, y, z, w, tx, ty, tz, sc, smp.kind
         a, b = samples[i - 1], samples[i]
         nxt = a._next
         if nxt is None or nxt[0] is not b:
@@ -305,10 +351,11 @@ def _interval(a: Sample, b: Sample, pa, pb) -> tuple:
     bx, by, bz, bw, omega, inv_so = slerp_constants((ax, ay, az, aw), qb)
     return (a.stamp, 1.0 / (b.stamp - a.stamp), ax, ay, az, aw, bx, by, bz, bw, omega, inv_so,
             ta[0], ta[1], ta[2], tb[0] - ta[0], tb[1] - ta[1], tb[2] - ta[2], sa, sb - sa,
-            _wider(a.transform._kind, b.transform._kind))
+            _wider(a.kind, b.kind))
 
 
 if _bind_slots is not None:  # the C code reads these classes' slots at their offsets
     _bind_slots("history", EdgeHistory)
     _bind_slots("sample", Sample)
+    _bind_slots("sample", JointSample)
     _bind_slots("transform", Transform)

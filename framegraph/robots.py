@@ -50,7 +50,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from ._apply import add_samples
+from ._apply import add_joint_samples, add_samples
 from ._robot_model import LIMIT_TOLERANCE, JointInfo, RobotInfo, RobotModel
 from .changes import AddRobot, RemoveFrame, RemoveRobot, RobotJointHints
 from .errors import (
@@ -345,23 +345,29 @@ def _write(graph, reg, batches, stamp, robot_name) -> None:
         plans.append((model, idx, q))
     if unknown:
         raise _unknown(unknown, robot_name)
-    keys, transforms, parts = [], [], []
+    keys, parts = [], []
     fast = graph.journal is None  # the batch fast path: no journal, no sample older than ours
     for model, idx, q in plans:
         if not idx:
             continue
         edge_keys = model.edge_keys
         keys += [edge_keys[i] for i in idx]
-        mats, p = model.kernel.poses_at(idx, q)
-        transforms += _transforms(mats)
-        parts = None if p is None or parts is None else parts + p
+        if parts is not None:  # the joints' rotations (C): samples need no 4x4 arrays
+            p = model.kernel.parts_at(idx, q)
+            parts = None if p is None else parts + p
         if fast and max(model.stamps) > stamp:  # (a joint has a newer sample)
             fast = False
     # every sample in one write: one lock, one version, one notification (add_samples);
     # the general path (journal, validation, its errors) when the fast one declines
-    if keys and not (fast and add_samples(graph, keys, transforms, stamp, parts)):
-        graph.set_transforms([(p, c, T, stamp)
-                              for (p, c), T in zip(keys, transforms, strict=True)])
+    if keys and not (fast and parts is not None
+                     and add_joint_samples(graph, keys, parts, stamp)):
+        transforms = []
+        for model, idx, q in plans:
+            if idx:
+                transforms += _transforms(model.kernel.matrices_at(idx, q))
+        if not (fast and add_samples(graph, keys, transforms, stamp)):
+            graph.set_transforms([(p, c, T, stamp)
+                                  for (p, c), T in zip(keys, transforms, strict=True)])
     hints = []
     pi = math.pi
     for model, idx, q in plans:

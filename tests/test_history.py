@@ -128,3 +128,26 @@ def test_lookups_through_a_moved_head_match_slerp_and_refuse_dropped_times(c_loo
     with pytest.raises(ExtrapolationError, match="dropped by cache_duration"):
         g.lookup("world", "tool", time_ns=live[0] - 1)
     assert g.lookup("world", "tool", time_ns=live[0]).time_ns == live[0]
+
+
+@pytest.mark.parametrize("c_insert", [True, False])
+def test_joint_samples_build_their_transform_from_their_parts_when_read(c_insert, monkeypatch):
+    if not c_insert:
+        monkeypatch.setattr(history_module, "_joint_samples_c", None)
+        monkeypatch.setattr(history_module, "_append_c", None)
+    rot = _rotations(30, 11)
+    parts = [(tuple(r.as_quat().tolist()), (0.1 * i, -0.2, 0.3), 1.0) for i, r in enumerate(rot)]
+    h = EdgeHistory(10**8, 10_000)
+    made = []
+    for i, p in enumerate(parts):
+        made += history_module.insert_joint_samples([h], 10**9 + i * 10**7, [p])
+    assert len(h) == 11 and [s.stamp for s in h.live()] == [10**9 + i * 10**7
+                                                            for i in range(19, 30)]
+    s = h.newest
+    assert s is made[-1] and s.kind is s.transform.kind and s.parts() == parts[-1]
+    T = s.transform
+    assert T is s.transform  # built once
+    assert np.allclose(T.rotation, rot[-1].as_matrix(), atol=1e-15)
+    assert np.allclose(T.translation, parts[-1][1], atol=0)
+    with pytest.raises(AttributeError):
+        s.transform = T  # (read-only: a joint sample's value is its parts)

@@ -1,8 +1,8 @@
 """JointKernel (framegraph/_kinematics.py): joint matrices ``origin @ motion(axis, q)``.
 
 Checked against Rodrigues' rotation (scipy) on random joints, and the C build of the
-whole-arm product (``framegraph._speedups.joint_poses``) against the numpy one, with the
-rotations it hands to samples equal to what ``Sample.parts()`` computes from the matrix.
+whole-arm rotations (``framegraph._ckernels.joint_poses``, what joint-state samples are
+made of) against what ``Sample.parts()`` computes from the numpy matrix.
 """
 
 from __future__ import annotations
@@ -59,22 +59,24 @@ def test_joint_matrices_are_origin_times_motion(seed, n):
 
 @settings(max_examples=60, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 9))
-def test_the_c_product_matches_numpy_and_gives_the_samples_parts(seed, n):
+def test_the_c_parts_are_those_a_sample_of_the_numpy_matrix_computes(seed, n):
+    """``parts_at`` (C) against ``matrices_at`` (numpy): the rotation a sample of that
+    matrix would decompose to (to an ulp: the two sum P + cos q U + sin q V + q W in
+    their own orders), and the matrix's translation."""
     if kinematics_module._joint_poses_c is None:
         pytest.skip("built without a C compiler")
     joints, rng = _joints(seed, n)
     kernel = JointKernel(joints)
     q = rng.uniform(-4, 4, n).tolist()
     index = list(range(n))
-    rows, parts = kernel.poses_at(index, q)
-    with pytest.MonkeyPatch.context() as m:
-        m.setattr(kinematics_module, "_joint_poses_c", None)
-        py_rows, py_parts = kernel.poses_at(index, q)
-    assert py_parts is None and len(parts) == n
-    for a, b, p in zip(rows, py_rows, parts, strict=True):
-        assert np.allclose(a, b, rtol=0, atol=1e-15)
-        # what a sample of this matrix would decompose to, bit for bit
-        assert p == Sample(0, Transform(a)).parts()
+    parts = kernel.parts_at(index, q)
+    assert len(parts) == n
+    for m, p in zip(kernel.matrices_at(index, q), parts, strict=True):
+        (qa, ta, sa), (qb, tb, sb) = p, Sample(0, Transform(m)).parts()
+        assert sa == sb == 1.0
+        assert np.allclose(qa, qb, rtol=0, atol=1e-15) and np.allclose(ta, tb, rtol=0, atol=1e-15)
+    if n > 2:  # one joint of many: the numpy gather of matrices_at, not the C pass
+        assert kernel.parts_at([0], q) is None
 
 
 def test_an_unsupported_call_is_refused_with_a_clear_error():
@@ -82,4 +84,4 @@ def test_an_unsupported_call_is_refused_with_a_clear_error():
         pytest.skip("built without a C compiler")
     kernel = JointKernel(_joints(1, 3)[0])
     with pytest.raises(ValueError, match="joint_poses needs basis"):
-        kinematics_module._joint_poses_c(kernel.basis, [0.0, 0.0], np.empty((3, 4, 4)))
+        kinematics_module._joint_poses_c(kernel.basis, [0.0, 0.0])

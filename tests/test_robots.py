@@ -450,3 +450,38 @@ def test_random_chains_match_the_composed_product(joints):
             motion[:3, :3] = Rotation.from_rotvec(q * a).as_matrix()
         T = T @ origin @ motion
         np.testing.assert_allclose(g.lookup("l0", f"l{i + 1}").matrix, T, atol=1e-9)
+
+
+def test_joint_states_give_the_same_poses_with_and_without_the_c_joint_samples(monkeypatch):
+    """A joint state of a whole arm becomes rotation-and-translation samples built in C
+    (``framegraph._ckernels.joint_poses``, ``JointSample``); without the C build it goes
+    through 4x4 matrices. Both give every link the same pose, and the same history."""
+    import framegraph._kinematics as kinematics_module
+
+    if kinematics_module._joint_poses_c is None:
+        pytest.skip("built without a C compiler")
+    urdf = urdf_path("panda.urdf").read_text()
+    rng = np.random.default_rng(5)
+    graphs = []
+    for c_build in (True, False):
+        with monkeypatch.context() as m:
+            if not c_build:
+                m.setattr(kinematics_module, "_joint_poses_c", None)
+            g = FrameGraph()
+            info = add_robot(g, urdf)
+            arm = [j for j in info.joints if j.type == "revolute"]
+            rng = np.random.default_rng(5)
+            for k in range(5):
+                q = {j.name: float(rng.uniform(j.limits.lower, j.limits.upper)) for j in arm}
+                set_joint_positions(g, "panda", q, stamp=100.0 + k)
+        graphs.append(g)
+    fast, slow = graphs
+    for link in ("panda_link3", "panda_hand", "panda_leftfinger"):
+        for t in (None, 102.0, 102.25, 103.7):
+            a, b = fast.lookup("panda_link0", link, t), slow.lookup("panda_link0", link, t)
+            assert a.time_ns == b.time_ns
+            np.testing.assert_allclose(a.transform.matrix, b.transform.matrix, atol=1e-14)
+    (sa, Ta), (sb, Tb) = fast.samples("panda_link3", "panda_link4")[-1], \
+        slow.samples("panda_link3", "panda_link4")[-1]
+    assert sa == sb and np.allclose(Ta.matrix, Tb.matrix, atol=1e-14)
+    assert fast.edge("panda_link3", "panda_link4").samples == 5  # (the start at 0: too old)
