@@ -75,6 +75,28 @@ def test_messages_queued_together_share_a_transaction_acked_after_commit(tmp_pat
     assert _stored_stamps(path) == {f"j{j}": float(k + 1) for j, k in newest.items()}
 
 
+def test_an_isolated_message_commits_without_waiting_for_company(tmp_path):
+    """A message with none before it for a while (a 100 Hz publisher) is committed at once;
+    ``max_delay`` (here far longer than the test is given) only holds dense traffic."""
+    store = SQLiteStore(str(tmp_path / "s.db"))
+    graph = FrameGraph(journal=store)
+
+    async def main():
+        committer = GroupCommitter(graph, max_delay=3600.0, max_items=10_000)
+        committer.start()
+        first = await asyncio.wait_for(committer.submit([_item(0, 0)]), TIMEOUT)
+        transactions = committer.transactions
+        await committer.stop()
+        return first, transactions
+
+    try:
+        first, transactions = asyncio.run(main())
+    finally:
+        store.close()
+    assert first == [True] and transactions == 1
+    assert _stored_stamps(tmp_path / "s.db") == {"j0": 1.0}
+
+
 def test_a_bad_message_in_a_shared_transaction_fails_alone(tmp_path):
     store = SQLiteStore(str(tmp_path / "s.db"))
     graph = FrameGraph(journal=store)

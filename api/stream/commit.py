@@ -4,9 +4,11 @@ Every ``publish`` of every socket (and rosbridge ``/tf`` message) goes to one
 :class:`GroupCommitter`. Messages that arrive while a commit is in flight wait for it and
 then go together, as one :meth:`FrameGraph.set_transforms` call (one store transaction);
 a message arriving when the committer is idle waits at most ``max_delay`` seconds for
-company. If the combined call fails, each message of it is applied alone, so one bad
-message fails only itself. A message's future resolves once its transaction is
-committed: an ack is as durable as a REST answer.
+company, but only while messages come densely (the one before it arrived less than
+``2 * max_delay`` earlier): an isolated message (a 100 Hz publisher) has no company to
+wait for and commits at once. If the combined call fails, each message of it is applied
+alone, so one bad message fails only itself. A message's future resolves once its
+transaction is committed: an ack is as durable as a REST answer.
 """
 
 from __future__ import annotations
@@ -31,7 +33,8 @@ class GroupCommitter:
     ----------
     graph : FrameGraph
     max_delay : float
-        Longest wait (s) of a message that finds the committer idle; 0 commits at once.
+        Longest wait (s) of a message that finds the committer idle, when the message
+        before it came less than ``2 * max_delay`` earlier; 0 always commits at once.
     max_items : int
         Most items in one transaction (the rest wait for the next).
     """
@@ -43,6 +46,8 @@ class GroupCommitter:
         self._queue: deque[tuple[list, asyncio.Future]] = deque()
         self._queued_items = 0
         self._wake: asyncio.Event | None = None
+        self._last_submit = -1e9  # loop time of the latest submit
+        self._dense = False       # the latest submit came within 2 * max_delay of the one before
         self._task: asyncio.Task | None = None
         # one thread: transactions are serial anyway, and REST keeps the shared pool
         self._executor = ThreadPoolExecutor(1, thread_name_prefix="framegraph-commit")
@@ -65,7 +70,11 @@ class GroupCommitter:
     def submit(self, items: list) -> asyncio.Future:
         """Queue one message's items (applied atomically); the future gives, per item,
         whether its edge is new, or raises the message's error."""
-        fut = asyncio.get_running_loop().create_future()
+        loop = asyncio.get_running_loop()
+        fut = loop.create_future()
+        now = loop.time()
+        self._dense = now - self._last_submit < 2 * self.max_delay
+        self._last_submit = now
         self._queue.append((items, fut))
         self._queued_items += len(items)
         self._wake.set()
@@ -78,7 +87,7 @@ class GroupCommitter:
             self._wake.clear()
             if not self._queue:
                 continue
-            if self.max_delay > 0 and self._queued_items < self.max_items:
+            if self._dense and self._queued_items < self.max_items:
                 await asyncio.sleep(self.max_delay)  # idle: let a few more arrive
             while self._queue:
                 batch = self._take()
