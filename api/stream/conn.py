@@ -4,7 +4,8 @@
 pushes of a subscription are keyed, so an unsent push is replaced by a newer one
 (coalescing); change feeds are read by cursor from the hub's window when the socket can
 take more. A send that cannot complete within ``max_lag`` seconds (the reader stopped
-reading) closes the socket with code 1013 and a reason that says so.
+reading) closes the socket with code 1013 and a reason that says so; one timer per
+``max_lag`` seconds of sending watches for that, not one per message.
 """
 
 from __future__ import annotations
@@ -95,6 +96,10 @@ class Outbox:
         self._feeds: dict = {}  # key -> callable(limit) -> list[str] (may raise TooSlowError)
         self._ready = asyncio.Event()
         self.closed = False
+        self._task: asyncio.Task | None = None  # the task in run()
+        self._sending_since: float | None = None  # loop time the send under way began
+        self._watch: asyncio.TimerHandle | None = None
+        self._stalled = False
 
     def reply(self, text: str) -> None:
         self._replies.append(text)
@@ -134,25 +139,50 @@ class Outbox:
     async def run(self) -> None:
         """Send until the socket closes; raises :class:`TooSlowError` for a stalled reader."""
         loop = asyncio.get_running_loop()
-        while True:
-            await self._ready.wait()
-            self._ready.clear()
+        self._task = asyncio.current_task()
+        try:
             while True:
-                batch = self._next_batch()
-                if not batch:
-                    break
-                try:
-                    # one deadline, moved on before each send: no task per message (as
-                    # wait_for would make), still at most max_lag for any one message
-                    async with asyncio.timeout(None) as deadline:
-                        for text in batch:
-                            deadline.reschedule(loop.time() + self.max_lag)
+                await self._ready.wait()
+                self._ready.clear()
+                while True:
+                    batch = self._next_batch()
+                    if not batch:
+                        break
+                    for text in batch:
+                        self._sending_since = loop.time()
+                        if self._watch is None:
+                            self._watch = loop.call_at(self._sending_since + self.max_lag,
+                                                       self._check)
+                        try:
                             await self.ws.send_text(text)
-                except TimeoutError:
-                    raise TooSlowError(f"subscriber too slow: a message stayed unread for "
-                                       f"{self.max_lag:g} s (setting stream_max_lag)") from None
-                if self._replies or self._latest or self._feeds:
-                    await asyncio.sleep(0)  # let the receiver and the hub in between
+                        except asyncio.CancelledError:
+                            if self._stalled:
+                                raise TooSlowError(
+                                    f"subscriber too slow: a message stayed unread for "
+                                    f"{self.max_lag:g} s (setting stream_max_lag)") from None
+                            raise
+                    self._sending_since = None
+                    if self._replies or self._latest or self._feeds:
+                        await asyncio.sleep(0)  # let the receiver and the hub in between
+        finally:
+            if self._watch is not None:
+                self._watch.cancel()
+                self._watch = None
+
+    def _check(self) -> None:
+        """The stall watch: no timer per message (a send hardly ever waits), one per
+        ``max_lag`` while sending; a send that started ``max_lag`` ago and still waits (the
+        reader stopped reading) ends :meth:`run` with :class:`TooSlowError`."""
+        self._watch = None
+        since = self._sending_since
+        if since is None or self._task is None:
+            return  # idle: the next send arms the watch again
+        loop = asyncio.get_running_loop()
+        if loop.time() - since >= self.max_lag:
+            self._stalled = True
+            self._task.cancel()
+        else:
+            self._watch = loop.call_at(since + self.max_lag, self._check)
 
     async def close(self, code: int, reason: str) -> None:
         """Close with ``code`` and ``reason``; the close frame queues behind what the
