@@ -175,8 +175,17 @@ class LookupBoard:
             return shared_text[0]
 
         now = self._now()
+        # without thresholds, whether a push is due depends only on what was pushed last,
+        # and a group's subscriptions mostly pushed the same result: decide once for those
+        same: dict[int, bool] = {}
         for sub in subs:
-            if not sub.wants(res):
+            if sub.thresholds:
+                wanted = sub.wants(res)
+            else:
+                wanted = same.get(id(sub.last))
+                if wanted is None:
+                    wanted = same[id(sub.last)] = sub.wants(res)
+            if not wanted:
                 continue
             due = sub.last_push + sub.min_interval
             if now < due:  # too soon: push the newest value when the interval ends
