@@ -13,7 +13,7 @@ import re
 from typing import Any
 
 from framegraph.errors import FrameGraphError, InvalidInputError, InvalidTransformError
-from framegraph.wire import tf_message_items, transform_from_wire
+from framegraph.wire import _rigid_from_quaternion_floats, tf_message_items, transform_from_wire
 
 from .routers._common import check_batch, stamp_value
 from .schemas import FRAME_NAME_PATTERN, STAMP_MAX, TFMessage, TransformBatch, TransformIn
@@ -97,13 +97,14 @@ def _plain_item(raw) -> dict | None:
         return None
     if stamp is not None and not (_num(stamp) and -STAMP_MAX <= stamp <= STAMP_MAX):
         return None
-    body = {"rotation": {"quaternion": {k: float(v) for k, v in q.items()}}}
-    if t is not None:
-        body["translation"] = [float(v) for v in t]
-    try:
-        T = transform_from_wire(body)
-    except FrameGraphError:
-        return None  # e.g. not a unit quaternion: the full path says so
+    # what transform_from_wire does with this body, without its checks of the body's
+    # form (done above): the quaternion formula, or None (e.g. not a unit quaternion: the
+    # full path says so)
+    T = _rigid_from_quaternion_floats(
+        {"x": float(q["x"]), "y": float(q["y"]), "z": float(q["z"]), "w": float(q["w"])},
+        None if t is None else [float(v) for v in t])
+    if T is None:
+        return None
     return {"parent": parent, "child": child, "transform": T,
             "stamp": None if stamp is None else float(stamp), "ttl": None, "role": None,
             "reparent": False, "replace": False}
