@@ -108,7 +108,8 @@ class Settings(BaseSettings):
         "(off: small JSON frames on a LAN cost more CPU compressed than they save).")
     stream_commit_delay: float = Field(
         0.001, ge=0, le=1.0, description="Longest a stream write waits for others to share "
-        "its commit (s): group commit, one fsync for many acks.")
+        "its commit (s): group commit, one fsync for many acks. Only a write that came less "
+        "than twice this after the one before it waits; an isolated write commits at once.")
     stream_change_window: int = Field(
         50_000, gt=0, description="Change records kept for 'since' resumes (about 0.5 KB each).")
     stream_max_lag: float = Field(
