@@ -57,6 +57,9 @@ JOINTS = ["world", "base", "l1", "l2", "l3", "l4", "tool"]
 
 
 _SERVER_PID = [0]
+# of the latest arm(): per publish, publish -> the first subscriber's receipt (the server's
+# fan-out and the network, without the subscribers' process handling the others first)
+FIRST_RECEIPTS: list = []
 
 
 def server_cpu() -> float:
@@ -198,6 +201,11 @@ async def arm(url: str, rate: float | None, seconds: float, n_subs: int, window:
         received += here.recv()
         p.join()
     lat = [t - stamps[s] for t, s in received if s in stamps]
+    first: dict = {}  # per publish, the earliest receipt of any subscriber
+    for t, s in received:
+        if s in stamps and (s not in first or t < first[s]):
+            first[s] = t
+    FIRST_RECEIPTS[:] = [t - stamps[s] for s, t in first.items()]
     return 6 * k / elapsed, acks, lat, cpu
 
 
@@ -351,7 +359,8 @@ def main() -> None:
         if acks:
             m.update(ack50=pct(acks, 50), ack99=pct(acks, 99), ackmax=pct(acks, 100))
         if lat:
-            m.update(rec50=pct(lat, 50), rec99=pct(lat, 99), n=len(lat))
+            m.update(rec50=pct(lat, 50), rec99=pct(lat, 99), n=len(lat),
+                     first50=pct(FIRST_RECEIPTS, 50), first99=pct(FIRST_RECEIPTS, 99))
         runs.setdefault(name, []).append(m)
         print(f"run {len(runs[name])}: {name}: {rate}; " + ", ".join(
             f"{k} {v:.2f}" for k, v in m.items() if k not in ("rate", "rate_value")),
