@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import re
+import sys
 from typing import Any
 
 from framegraph.errors import FrameGraphError, InvalidInputError, InvalidTransformError
@@ -73,8 +74,15 @@ _PLAIN_KEYS = frozenset(("parent", "child", "translation", "rotation", "stamp"))
 _XYZW = frozenset("xyzw")
 
 
+_FLOAT_MAX = sys.float_info.max
+
+
 def _num(v) -> bool:
-    return (type(v) is float or type(v) is int) and math.isfinite(v)
+    """A finite float, or an int a float can hold (math.isfinite of a 400-digit int
+    would raise OverflowError: such a number is left to the full path's error)."""
+    if type(v) is float:
+        return math.isfinite(v)
+    return type(v) is int and -_FLOAT_MAX <= v <= _FLOAT_MAX
 
 
 def _plain_item(raw) -> dict | None:

@@ -73,6 +73,8 @@ BAD = {
     "extra field": {**edge([0, 0, 0, 1]), "colour": "red"},
     "two translations": {"transforms": [edge([0, 0, 0, 1], [0, 0])]},
     "one bad in a batch": {"transforms": [edge([0, 0, 0, 1]), edge([0, 0, 0, 1], None, "x")]},
+    "400-digit translation": edge([0, 0, 0, 1], [10**400, 0, 0]),
+    "400-digit stamp": edge([0, 0, 0, 1], [0, 0, 0], -(10**400)),
 }
 
 
