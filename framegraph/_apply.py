@@ -46,8 +46,10 @@ def set_existing(g, parent, child, T: Transform, stamp, stamp_ns):
     key = (parent, child)
     edges = g._topo.edges
     try:
-        e = edges[key]  # keys are normalized names: a hit proves the names valid
-    except (KeyError, TypeError):
+        e = edges.get(key)  # keys are normalized names: a hit proves the names valid
+    except TypeError:  # (an unhashable name: the general path explains)
+        return None
+    if e is None:  # (a new edge: no exception raised, the miss is the common case too)
         return None
     if (T._kind is _PROJ) is not e.projection:
         return None
@@ -190,14 +192,15 @@ def add_leaf(g, parent, child, T: Transform, stamp, stamp_ns):
     frame has no parent and no child). True when it applied the write; None when the
     general path must."""
     names = _NAMES
+    try:  # names validated before (a new child's name, usually, is not)
+        p_name, c_name = names.get(parent), names.get(child)
+    except TypeError:
+        return None
     try:
-        parent, child = names[parent], names[child]  # names validated before
-    except (KeyError, TypeError):
-        try:
-            parent = normalize_frame_name(parent, "parent")
-            child = normalize_frame_name(child, "child")
-        except InvalidInputError:
-            return None
+        parent = p_name if p_name is not None else normalize_frame_name(parent, "parent")
+        child = c_name if c_name is not None else normalize_frame_name(child, "child")
+    except InvalidInputError:
+        return None
     frames = g._topo.frames
     if child in frames or parent == child or T._kind is _PROJ:
         return None
