@@ -17,7 +17,8 @@ the fixed joints ``panda_joint8`` and ``panda_hand_joint`` up to the tool frame
   then ``graph.lookup("panda_link0", "panda_hand")`` at the latest time; also
   ``set_joint_states`` (the ``PUT /joint_states`` path: names resolved across robots);
   and, as a breakdown, ``set_joint_positions`` with the graph write
-  (``framegraph._apply.add_samples``, as ``framegraph.robots`` calls it) and the graph's
+  (``framegraph._apply.add_joint_samples`` and ``add_samples``, as ``framegraph.robots``
+  calls them) and the graph's
   ``lookup`` replaced by no-ops (names, limits, the joint matrices and the Transforms
   built: the robot layer's own cost);
 * **tf2**: ROS's ``tf2_py.BufferCore`` under ``/usr/bin/python3`` (``bench/_tf2_robot_worker.py``)
@@ -50,6 +51,7 @@ sys.path.insert(0, str(ROOT))
 
 import framegraph.robots  # noqa: E402
 from framegraph import FrameGraph  # noqa: E402
+from framegraph._apply import add_joint_samples as _add_joint_samples  # noqa: E402
 from framegraph._apply import add_samples as _add_samples  # noqa: E402
 from framegraph.quaternion import quat_from_matrix  # noqa: E402
 from framegraph.robots import add_robot, robot, set_joint_positions, set_joint_states  # noqa: E402
@@ -137,6 +139,7 @@ def time_framegraph(urdf, names, qs, stamps, passes, states: bool, own_work_only
         add_robot(g, urdf)
         if own_work_only:  # the breakdown row: no graph write, no lookup
             framegraph.robots.add_samples = lambda *a, **k: True
+            framegraph.robots.add_joint_samples = lambda *a, **k: True
             g.lookup = lambda *a, **k: None
         updates = [dict(zip(names, q.tolist(), strict=True)) for q in qs]
         stamp_list = stamps.tolist()
@@ -155,6 +158,7 @@ def time_framegraph(urdf, names, qs, stamps, passes, states: bool, own_work_only
         out.append(_clock() - start)
         gc.unfreeze()
         framegraph.robots.add_samples = _add_samples
+        framegraph.robots.add_joint_samples = _add_joint_samples
         assert robot(g, "panda").joint("panda_joint1").stamp == stamp_list[-1]
         if not own_work_only:  # the last update reached the graph
             assert g.samples("panda_link0", "panda_link1")[-1][0] == seconds_to_ns(stamp_list[-1])

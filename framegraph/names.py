@@ -61,7 +61,7 @@ def normalize_frame_name(name, field: str = "frame") -> str:
 # name in a small graph; in a larger one only with the few names next to it in sorted
 # order, by prefix and by suffix (case folded), from an index kept by NameIndex.
 _SUGGEST_ALL = 200
-_NEIGHBOURS = 3  # names taken on each side of the missing one, per ordering
+_NEIGHBOURS = 2  # names taken on each side of the missing one, per ordering
 _RECENT_MAX = 64  # names added or removed since the index was sorted, before a re-sort
 
 
