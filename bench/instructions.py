@@ -41,7 +41,8 @@ WORKLOADS = ["arm", "robot", "interpolated", "leaf"]
 
 def count(python: str, script: Path, workload: str, built: int, run: int) -> int:
     """Instructions of one process (valgrind's ``Collected`` line)."""
-    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}  # (BLAS threads spin: not counted)
+    # BLAS threads spin (not our work); a fixed hash seed makes dict layouts repeatable
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "PYTHONHASHSEED": "0"}
     proc = subprocess.run(["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null",
                            python, str(script), workload, str(built), str(run)],
                           capture_output=True, text=True, env=env, timeout=1800)
