@@ -70,11 +70,11 @@ class Sample:
 
     __slots__ = ("stamp", "transform", "kind", "_parts", "_flat", "_next")
 
-    def __init__(self, stamp: int, transform: Transform, parts=None):
+    def __init__(self, stamp: int, transform: Transform):
         self.stamp = stamp
         self.transform = transform
         self.kind = transform._kind
-        self._parts = parts  # (given when the caller computed them, as parts() would)
+        self._parts = None
         self._flat = None
         self._next = None  # (next sample, slerp constants of the interval up to it)
 
