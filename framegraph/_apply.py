@@ -95,6 +95,7 @@ def set_existing(g, parent, child, T: Transform, stamp, stamp_ns):
         g._notify(version, None)
     return False
 
+
 def add_samples(g, keys, transforms, stamp: float):
     """Fast path of ``set_transforms`` for new samples of existing dynamic edges at one
     stamp: all of them under one lock, one version, one listener notification (one
