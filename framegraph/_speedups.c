@@ -1,10 +1,9 @@
 /* framegraph._speedups: the hot loops of a live robot's frames, in C.
  *
- * Two functions, each the mirror of a Python reference that stays the fallback:
- * append_sample (EdgeHistory.insert's append case, framegraph/history.py), described
- * where it is defined below, and compose_quat(steps, time, out, similarity, rigid): the
- * same float
- * operations, in the same order, as the pure-Python loop of compose_quat
+ * Its functions are each the mirror of a Python reference that stays the fallback:
+ * append_sample and joint_samples (a history's appends, _append.c), bind_slots (_slots.c,
+ * see _slots.h), and here compose_quat(steps, time, out, similarity, rigid): the same
+ * float operations, in the same order, as the pure-Python loop of compose_quat
  * (framegraph/_evaluate.py), which stays the reference and the fallback. It reads the
  * plan's quaternion steps and the edges' histories in the layout documented at the top
  * of framegraph/history.py (Python lists, tuples, ints and floats; nothing is copied or
@@ -29,129 +28,12 @@
  * Built with -ffp-contract=off (see setup.py) so that no multiply-add is fused: the
  * results are those of the Python loop, bit for bit (tests/test_speedups.py).
  */
-#define PY_SSIZE_T_CLEAN
-#include <Python.h>
-#include <limits.h>
+#include "_slots.h"
+
 #include <math.h>
 
 #include "_shepperd.h"
-#include "structmember.h"
 
-/* Direct reads and writes of the __slots__ of the classes this module reads (Edge,
- * EdgeHistory, Sample, Transform), bound once by bind_slots(kind, type) at import (see
- * framegraph/history.py and framegraph/_topology.py): a slot of an object of exactly the
- * bound type is read at its offset, as CPython's own member descriptor does, instead of
- * through an attribute lookup (a type's MRO, a descriptor call: ~20x the instructions);
- * any other object, or a module never bound, goes through the attribute as before. */
-typedef struct {
-    PyTypeObject *types[2];  /* a class and a subclass with no slots of its own */
-    Py_ssize_t offset;
-} slot_t;
-
-enum { SL_EDGE_HISTORY, SL_H_STAMPS, SL_H_SAMPLES, SL_H_HEAD, SL_H_DURATION, SL_H_MAX,
-       SL_H_DROPPED_BY, SL_H_DROPPED_UNTIL, SL_H_DROPPED_FROM, SL_S_STAMP, SL_S_TRANSFORM,
-       SL_S_KIND, SL_S_PARTS, SL_S_FLAT, SL_S_NEXT, SL_T_KIND, SL_T_MATRIX, SL_COUNT };
-
-static const struct {
-    const char *kind, *name;
-} slot_names[SL_COUNT] = {
-    {"edge", "history"}, {"history", "stamps"}, {"history", "samples"}, {"history", "head"},
-    {"history", "cache_duration_ns"}, {"history", "max_samples"}, {"history", "dropped_by"},
-    {"history", "dropped_until"}, {"history", "dropped_from"}, {"sample", "stamp"},
-    {"sample", "transform"}, {"sample", "kind"}, {"sample", "_parts"}, {"sample", "_flat"},
-    {"sample", "_next"},
-    {"transform", "_kind"}, {"transform", "_matrix"},
-};
-static slot_t slots[SL_COUNT];
-
-/* Slot `id` of o as a new reference (NULL with an exception if unset). */
-static inline PyObject *get_slot(PyObject *o, int id, PyObject *name)
-{
-    const slot_t *sl = &slots[id];
-    PyTypeObject *t = Py_TYPE(o);
-    if (t != NULL && (t == sl->types[0] || t == sl->types[1])) {
-        PyObject *v = *(PyObject **)((char *)o + sl->offset);
-        if (v != NULL) {
-            Py_INCREF(v);
-            return v;
-        }
-    }
-    return PyObject_GetAttr(o, name);
-}
-
-static inline int set_slot(PyObject *o, int id, PyObject *name, PyObject *v)
-{
-    const slot_t *sl = &slots[id];
-    PyTypeObject *t = Py_TYPE(o);
-    if (t == sl->types[0] || t == sl->types[1]) {
-        PyObject **p = (PyObject **)((char *)o + sl->offset), *old = *p;
-        Py_INCREF(v);
-        *p = v;
-        Py_XDECREF(old);
-        return 0;
-    }
-    return PyObject_SetAttr(o, name, v);
-}
-
-static PyObject *bind_slots(PyObject *Py_UNUSED(self), PyObject *args)
-{
-    const char *kind;
-    PyObject *type;
-    if (!PyArg_ParseTuple(args, "sO!:bind_slots", &kind, &PyType_Type, &type))
-        return NULL;
-    int found = 0;
-    for (int i = 0; i < SL_COUNT; i++) {
-        if (strcmp(slot_names[i].kind, kind) != 0)
-            continue;
-        /* the member descriptor of the class that declares the slot (a subclass may
-         * put a property over it, as JointSample does over Sample.transform) */
-        PyObject *mro = ((PyTypeObject *)type)->tp_mro, *d = NULL;
-        for (Py_ssize_t j = 0; mro != NULL && j < PyTuple_GET_SIZE(mro) && d == NULL; j++) {
-            PyObject *dict = ((PyTypeObject *)PyTuple_GET_ITEM(mro, j))->tp_dict;
-            PyObject *v = dict ? PyDict_GetItemString(dict, slot_names[i].name) : NULL;
-            if (v != NULL && Py_IS_TYPE(v, &PyMemberDescr_Type))
-                d = Py_NewRef(v);
-        }
-        if (d == NULL) {
-            PyErr_Format(PyExc_TypeError, "%s has no slot %s", ((PyTypeObject *)type)->tp_name,
-                         slot_names[i].name);
-            return NULL;
-        }
-        int ok = Py_IS_TYPE(d, &PyMemberDescr_Type) &&
-                 ((PyMemberDescrObject *)d)->d_member->type == T_OBJECT_EX &&
-                 !(((PyMemberDescrObject *)d)->d_member->flags & READONLY);
-        Py_ssize_t offset = ok ? ((PyMemberDescrObject *)d)->d_member->offset : 0;
-        Py_DECREF(d);
-        if (!ok) {
-            PyErr_Format(PyExc_TypeError, "%s.%s is not a writable __slots__ member",
-                         ((PyTypeObject *)type)->tp_name, slot_names[i].name);
-            return NULL;
-        }
-        /* a second type (a subclass) shares the first one's offset, else replaces it */
-        int second = slots[i].types[0] != NULL && slots[i].offset == offset &&
-                     slots[i].types[0] != (PyTypeObject *)type;
-        Py_INCREF(type);
-        if (second) {
-            Py_XDECREF((PyObject *)slots[i].types[1]);
-            slots[i].types[1] = (PyTypeObject *)type;
-        }
-        else {
-            Py_XDECREF((PyObject *)slots[i].types[0]);
-            Py_CLEAR(slots[i].types[1]);
-            slots[i].types[0] = (PyTypeObject *)type;
-            slots[i].offset = offset;
-        }
-        found++;
-    }
-    if (!found) {
-        PyErr_Format(PyExc_ValueError, "bind_slots: unknown kind %s", kind);
-        return NULL;
-    }
-    Py_RETURN_NONE;
-}
-
-static PyObject *s_history, *s_stamps, *s_samples, *s_head, *s_next, *s_parts, *s_transform,
-    *s_kind, *s_matrix;
 static PyObject *k_rigid;  /* the `rigid` kind of the call in progress (borrowed) */
 
 /* A rigid sample's own quaternion and translation, from its 4x4 matrix: Shepperd's method,
@@ -159,10 +41,10 @@ static PyObject *k_rigid;  /* the `rigid` kind of the call in progress (borrowed
  * Sample.parts() would use. 1: done, 0: fall back (not rigid, not a 4x4 float64). */
 static int rigid_parts(PyObject *smp, double *q, double *v, PyObject **kind)
 {
-    PyObject *T = get_slot(smp, SL_S_TRANSFORM, s_transform);
+    PyObject *T = get_slot(smp, SL_S_TRANSFORM);
     if (T == NULL)
         return -1;
-    PyObject *k = get_slot(T, SL_T_KIND, s_kind);
+    PyObject *k = get_slot(T, SL_T_KIND);
     if (k == NULL) {
         Py_DECREF(T);
         return -1;
@@ -172,7 +54,7 @@ static int rigid_parts(PyObject *smp, double *q, double *v, PyObject **kind)
         Py_DECREF(T);
         return 0;
     }
-    PyObject *mat = get_slot(T, SL_T_MATRIX, s_matrix);
+    PyObject *mat = get_slot(T, SL_T_MATRIX);
     Py_DECREF(T);
     if (mat == NULL)
         return -1;
@@ -206,34 +88,6 @@ static int item_double(PyObject *tup, Py_ssize_t i, double *out)
     return (*out == -1.0 && PyErr_Occurred()) ? -1 : 0;
 }
 
-/* An int as a long long (int64 nanoseconds); -1 with an exception set. PyLong_AsLong
- * where a long has 64 bits: CPython 3.11's PyLong_AsLongLong converts an int of more
- * than one 30-bit digit (every epoch stamp) byte by byte, ~7x the instructions, and
- * the bisect of a lookup converts ~10 stamps per edge. */
-static inline long long as_ll(PyObject *o)
-{
-#if LONG_MAX == LLONG_MAX
-    return PyLong_AsLong(o);
-#else
-    return PyLong_AsLongLong(o);
-#endif
-}
-
-static int item_ll(PyObject *o, long long *out)
-{
-    if (!PyLong_CheckExact(o)) {
-        PyErr_SetString(PyExc_TypeError, "stamps must be int nanoseconds");
-        return -1;
-    }
-    *out = as_ll(o);
-    return (*out == -1 && PyErr_Occurred()) ? -1 : 0;
-}
-
-static int list_ll(PyObject *list, Py_ssize_t i, long long *out)
-{
-    return item_ll(PyList_GET_ITEM(list, i), out);
-}
-
 /* One dynamic edge at time t as unit quaternion, translation, scale and kind (a
  * borrowed reference, kept alive by the history). 1: done, 0: fall back, -1: error. */
 static int edge_at(PyObject *edge, long long t, double *q, double *v, double *s,
@@ -241,13 +95,13 @@ static int edge_at(PyObject *edge, long long t, double *q, double *v, double *s,
 {
     int rc = 0;
     PyObject *h = NULL, *stamps = NULL, *samples = NULL, *a = NULL, *nxt = NULL;
-    h = get_slot(edge, SL_EDGE_HISTORY, s_history);
+    h = get_slot(edge, SL_EDGE_HISTORY);
     if (h == NULL)
         return -1;
     if (h == Py_None)
         goto done;
-    stamps = get_slot(h, SL_H_STAMPS, s_stamps);
-    samples = get_slot(h, SL_H_SAMPLES, s_samples);
+    stamps = get_slot(h, SL_H_STAMPS);
+    samples = get_slot(h, SL_H_SAMPLES);
     if (stamps == NULL || samples == NULL) {
         rc = -1;
         goto done;
@@ -258,7 +112,7 @@ static int edge_at(PyObject *edge, long long t, double *q, double *v, double *s,
     if (n == 0 || PyList_GET_SIZE(samples) != n)
         goto done;
     /* the first live sample: history.head (the items before it were dropped) */
-    PyObject *head_obj = get_slot(h, SL_H_HEAD, s_head);
+    PyObject *head_obj = get_slot(h, SL_H_HEAD);
     if (head_obj == NULL) {
         rc = -1;
         goto done;
@@ -295,7 +149,7 @@ static int edge_at(PyObject *edge, long long t, double *q, double *v, double *s,
     }
     if (si == t) {  /* exactly at a sample: its own parts ((x, y, z, w), (tx, ty, tz), s) */
         PyObject *smp = PyList_GET_ITEM(samples, lo);
-        PyObject *parts = get_slot(smp, SL_S_PARTS, s_parts);
+        PyObject *parts = get_slot(smp, SL_S_PARTS);
         if (parts == NULL) {
             rc = -1;
             goto done;
@@ -325,7 +179,7 @@ static int edge_at(PyObject *edge, long long t, double *q, double *v, double *s,
             rc = PyErr_Occurred() ? -1 : 0;
             goto done;
         }
-        PyObject *k = get_slot(smp, SL_S_KIND, s_kind);
+        PyObject *k = get_slot(smp, SL_S_KIND);
         if (k == NULL) {
             rc = -1;
             goto done;
@@ -339,7 +193,7 @@ static int edge_at(PyObject *edge, long long t, double *q, double *v, double *s,
      * sample as (next sample, constants) by history._interval */
     a = PyList_GET_ITEM(samples, lo - 1);
     Py_INCREF(a);
-    nxt = get_slot(a, SL_S_NEXT, s_next);
+    nxt = get_slot(a, SL_S_NEXT);
     if (nxt == NULL) {
         rc = -1;
         goto done;
@@ -500,236 +354,30 @@ static PyObject *compose_quat(PyObject *Py_UNUSED(self), PyObject *args)
     return res;
 }
 
-/* ---------------------------------------------------------------- append_sample
- * append_sample(history, sample) -> bool: EdgeHistory.insert's usual case in C, the same
- * steps as the Python code of framegraph/history.py (which stays the reference and the
- * fallback): when the sample is newer than the newest one, append its stamp and itself,
- * then drop the oldest live sample by moving `head` on (a stream at a steady rate), or
- * call the history's own _prune / _compact. False, with nothing changed, when Python must
- * insert (an older or equal stamp, or anything unexpected). */
-static int attr_ll(PyObject *o, int id, PyObject *name, long long *out)
-{
-    PyObject *v = get_slot(o, id, name);
-    if (v == NULL)
-        return -1;
-    int rc = PyLong_CheckExact(v) ? 0 : -1;
-    if (rc == 0) {
-        *out = as_ll(v);
-        rc = (*out == -1 && PyErr_Occurred()) ? -1 : 0;
-    }
-    Py_DECREF(v);
-    return rc;
-}
-
-static PyObject *s_flat, *s_insert, *s_stamp, *s_cache_duration_ns, *s_max_samples, *s_dropped_by,
-    *s_dropped_until, *s_dropped_from, *s_prune, *s_compact, *v_cache_duration;
-
-enum { COMPACT_MIN = 16, COMPACT_RATIO = 8 };  /* history._COMPACT_MIN, _COMPACT_RATIO */
-
-static PyObject *call_method(PyObject *h, PyObject *name)
-{
-    PyObject *r = PyObject_CallMethodNoArgs(h, name);
-    if (r == NULL)
-        return NULL;
-    Py_DECREF(r);
-    Py_RETURN_TRUE;
-}
-
-/* 1: appended; 0: Python must insert (nothing changed); -1: an error is set. */
-static int append_one(PyObject *h, PyObject *smp)
-{
-    PyObject *stamp_obj = get_slot(smp, SL_S_STAMP, s_stamp);
-    if (stamp_obj == NULL)
-        return -1;
-    PyObject *stamps = get_slot(h, SL_H_STAMPS, s_stamps);
-    PyObject *samples = get_slot(h, SL_H_SAMPLES, s_samples);
-    PyObject *res = NULL;
-    int rc = -1;
-    long long stamp, head, dur, max_samples, last, first;
-    if (stamps == NULL || samples == NULL)
-        goto done;
-    if (!PyLong_CheckExact(stamp_obj) || !PyList_CheckExact(stamps) ||
-        !PyList_CheckExact(samples) || PyList_GET_SIZE(samples) != PyList_GET_SIZE(stamps))
-        goto fall_back;
-    stamp = as_ll(stamp_obj);
-    if (stamp == -1 && PyErr_Occurred())
-        goto fall_back;
-    Py_ssize_t n = PyList_GET_SIZE(stamps);
-    if (attr_ll(h, SL_H_HEAD, s_head, &head) < 0 ||
-        attr_ll(h, SL_H_DURATION, s_cache_duration_ns, &dur) < 0 ||
-        attr_ll(h, SL_H_MAX, s_max_samples, &max_samples) < 0)
-        goto fall_back;
-    if (n > 0) {
-        if (list_ll(stamps, n - 1, &last) < 0)
-            goto fall_back;
-        if (stamp <= last || head < 0 || head >= n)
-            goto fall_back;  /* not newer: the Python insert (bisect, replace) */
-    }
-    else if (head != 0)
-        goto fall_back;
-    if (PyList_Append(stamps, stamp_obj) < 0 || PyList_Append(samples, smp) < 0)
-        goto done;  /* (out of memory) */
-    n += 1;
-    long long horizon;
-    if (__builtin_sub_overflow(stamp, dur, &horizon))
-        horizon = dur > 0 ? LLONG_MIN : LLONG_MAX;
-    if (list_ll(stamps, (Py_ssize_t)head, &first) < 0)
-        goto done;
-    if (first < horizon) {
-        long long second;
-        if (list_ll(stamps, (Py_ssize_t)head + 1, &second) < 0)
-            goto done;
-        if (second >= horizon && n - head <= max_samples) {
-            /* the oldest live sample leaves as this one arrives */
-            PyObject *oldest = PyList_GET_ITEM(stamps, (Py_ssize_t)head);
-            PyObject *from = get_slot(h, SL_H_DROPPED_FROM, s_dropped_from);
-            if (from == NULL)
-                goto done;
-            int none = from == Py_None;
-            Py_DECREF(from);
-            if (set_slot(h, SL_H_DROPPED_BY, s_dropped_by, v_cache_duration) < 0 ||
-                set_slot(h, SL_H_DROPPED_UNTIL, s_dropped_until, oldest) < 0 ||
-                (none && set_slot(h, SL_H_DROPPED_FROM, s_dropped_from, oldest) < 0))
-                goto done;
-            head += 1;
-            PyObject *hv = PyLong_FromLongLong(head);
-            if (hv == NULL || set_slot(h, SL_H_HEAD, s_head, hv) < 0) {
-                Py_XDECREF(hv);
-                goto done;
-            }
-            Py_DECREF(hv);
-            if (head >= COMPACT_MIN && head * COMPACT_RATIO >= n)
-                res = call_method(h, s_compact);
-            else
-                res = Py_NewRef(Py_True);
-            goto finish;
-        }
-        res = call_method(h, s_prune);
-        goto finish;
-    }
-    res = n - head > max_samples ? call_method(h, s_prune) : Py_NewRef(Py_True);
-finish:
-    rc = res == NULL ? -1 : 1;
-    Py_XDECREF(res);
-    goto done;
-fall_back:
-    PyErr_Clear();
-    rc = 0;
-done:
-    Py_DECREF(stamp_obj);
-    Py_XDECREF(stamps);
-    Py_XDECREF(samples);
-    return rc;
-}
-
-static PyObject *append_sample(PyObject *Py_UNUSED(self), PyObject *const *args,
-                               Py_ssize_t nargs)
-{
-    if (nargs != 2) {
-        PyErr_SetString(PyExc_TypeError, "append_sample(history, sample) takes 2 arguments");
-        return NULL;
-    }
-    int rc = append_one(args[0], args[1]);
-    return rc < 0 ? NULL : PyBool_FromLong(rc);
-}
-
-/* ---------------------------------------------------------------- joint_samples
- * joint_samples(histories, cls, stamp, kind, parts) -> list: one new sample of class cls
- * (framegraph.history.JointSample) per history, each with that stamp (an int), kind and
- * its item of parts (as JointSample.__init__ sets them, whose steps these are), inserted:
- * by append_one, else by the history's own insert. The caller checked every history
- * under the graph's lock, as framegraph._apply.add_joint_samples does. */
-static PyObject *joint_samples(PyObject *Py_UNUSED(self), PyObject *const *args,
-                               Py_ssize_t nargs)
-{
-    if (nargs != 5 || !PyList_CheckExact(args[0]) || !PyType_Check(args[1]) ||
-        !PyLong_CheckExact(args[2]) || !PyList_CheckExact(args[4]) ||
-        PyList_GET_SIZE(args[0]) != PyList_GET_SIZE(args[4])) {
-        PyErr_SetString(PyExc_TypeError, "joint_samples(histories, cls, stamp, kind, parts): "
-                        "two lists of one length, a type and an int");
-        return NULL;
-    }
-    PyObject *histories = args[0], *stamp = args[2], *kind = args[3], *parts = args[4];
-    PyTypeObject *cls = (PyTypeObject *)args[1];
-    Py_ssize_t n = PyList_GET_SIZE(histories);
-    PyObject *out = PyList_New(n);
-    if (out == NULL)
-        return NULL;
-    for (Py_ssize_t i = 0; i < n; i++) {
-        PyObject *smp = cls->tp_alloc(cls, 0);
-        if (smp == NULL)
-            goto fail;
-        PyList_SET_ITEM(out, i, smp);
-        if (set_slot(smp, SL_S_STAMP, s_stamp, stamp) < 0 ||
-            set_slot(smp, SL_S_KIND, s_kind, kind) < 0 ||
-            set_slot(smp, SL_S_PARTS, s_parts, PyList_GET_ITEM(parts, i)) < 0 ||
-            set_slot(smp, SL_S_FLAT, s_flat, Py_None) < 0 ||
-            set_slot(smp, SL_S_NEXT, s_next, Py_None) < 0)
-            goto fail;
-        PyObject *h = PyList_GET_ITEM(histories, i);
-        int rc = append_one(h, smp);
-        if (rc < 0)
-            goto fail;
-        if (rc == 0) {
-            PyObject *r = PyObject_CallMethodOneArg(h, s_insert, smp);
-            if (r == NULL)
-                goto fail;
-            Py_DECREF(r);
-        }
-    }
-    return out;
-fail:
-    Py_DECREF(out);
-    return NULL;
-}
-
 static PyMethodDef methods[] = {
     {"compose_quat", compose_quat, METH_VARARGS,
      "compose_quat(steps, time, out, similarity, rigid) -> kind or None\n\n"
      "framegraph._evaluate.compose_quat's loop in C (see the module source)."},
-    {"bind_slots", bind_slots, METH_VARARGS,
+    {"bind_slots", fg_bind_slots, METH_VARARGS,
      "bind_slots(kind, type): read the slots of `type` (edge, history, sample, transform) "
      "directly (see the source)."},
-    {"append_sample", (PyCFunction)(void (*)(void))append_sample, METH_FASTCALL,
+    {"append_sample", (PyCFunction)(void (*)(void))fg_append_sample, METH_FASTCALL,
      "append_sample(history, sample) -> bool\n\nEdgeHistory.insert's append case in C."},
-    {"joint_samples", (PyCFunction)(void (*)(void))joint_samples, METH_FASTCALL,
+    {"joint_samples", (PyCFunction)(void (*)(void))fg_joint_samples, METH_FASTCALL,
      "joint_samples(histories, cls, stamp, kind, parts) -> list of the new samples"},
     {NULL, NULL, 0, NULL},
 };
 
 static struct PyModuleDef module = {
     PyModuleDef_HEAD_INIT, "framegraph._speedups",
-    "The quaternion path evaluator in C (optional; framegraph works without it).", -1,
+    "The path evaluator and a history's appends in C (optional; framegraph works without "
+    "them).", -1,
     methods, NULL, NULL, NULL, NULL,
 };
 
 PyMODINIT_FUNC PyInit__speedups(void)
 {
-    s_history = PyUnicode_InternFromString("history");
-    s_stamps = PyUnicode_InternFromString("stamps");
-    s_samples = PyUnicode_InternFromString("samples");
-    s_head = PyUnicode_InternFromString("head");
-    s_next = PyUnicode_InternFromString("_next");
-    s_parts = PyUnicode_InternFromString("_parts");
-    s_transform = PyUnicode_InternFromString("transform");
-    s_kind = PyUnicode_InternFromString("kind");
-    s_matrix = PyUnicode_InternFromString("_matrix");
-    s_flat = PyUnicode_InternFromString("_flat");
-    s_insert = PyUnicode_InternFromString("insert");
-    s_stamp = PyUnicode_InternFromString("stamp");
-    s_cache_duration_ns = PyUnicode_InternFromString("cache_duration_ns");
-    s_max_samples = PyUnicode_InternFromString("max_samples");
-    s_dropped_by = PyUnicode_InternFromString("dropped_by");
-    s_dropped_until = PyUnicode_InternFromString("dropped_until");
-    s_dropped_from = PyUnicode_InternFromString("dropped_from");
-    s_prune = PyUnicode_InternFromString("_prune");
-    s_compact = PyUnicode_InternFromString("_compact");
-    v_cache_duration = PyUnicode_InternFromString("cache_duration");
-    if (!s_flat || !s_insert || !s_stamp || !s_cache_duration_ns || !s_max_samples || !s_dropped_by ||
-        !s_dropped_until || !s_dropped_from || !s_prune || !s_compact || !v_cache_duration)
-        return NULL;
-    if (!s_history || !s_stamps || !s_samples || !s_head || !s_next || !s_parts || !s_transform ||
-        !s_kind || !s_matrix)
+    if (fg_slots_init() < 0 || fg_append_init() < 0)
         return NULL;
     return PyModule_Create(&module);
 }

@@ -43,7 +43,7 @@ from .quaternion import _quat_from_rows as _quat_of  # Shepperd on one 3x3, floa
 from .stamps import NS_PER_S
 from .transform import Transform, TransformKind
 
-try:  # optional C build of insert's append case (framegraph/_speedups.c); same steps
+try:  # optional C build of insert's append case (framegraph/_append.c); same steps
     from ._speedups import append_sample as _append_c
     from ._speedups import bind_slots as _bind_slots
     from ._speedups import joint_samples as _joint_samples_c
