@@ -345,18 +345,20 @@ def _write(graph, reg, batches, stamp, robot_name) -> None:
         plans.append((model, idx, q))
     if unknown:
         raise _unknown(unknown, robot_name)
-    keys, parts = [], []
+    keys = []
     fast = graph.journal is None  # the batch fast path: no journal, no sample older than ours
-    for model, idx, q in plans:
+    for model, idx, _ in plans:
         if not idx:
             continue
         edge_keys = model.edge_keys
         keys += [edge_keys[i] for i in idx]
-        if parts is not None:  # the joints' rotations (C): samples need no 4x4 arrays
-            p = model.kernel.parts_at(idx, q)
-            parts = None if p is None else parts + p
         if fast and max(model.stamps) > stamp:  # (a joint has a newer sample)
             fast = False
+    parts = [] if fast else None
+    for model, idx, q in plans:  # the joints' rotations (C): samples need no 4x4 arrays
+        if idx and parts is not None:
+            p = model.kernel.parts_at(idx, q)
+            parts = None if p is None else parts + p
     # every sample in one write: one lock, one version, one notification (add_samples);
     # the general path (journal, validation, its errors) when the fast one declines
     if keys and not (fast and parts is not None
