@@ -44,8 +44,9 @@ def _warn(exc: BaseException, name: str = "framegraph._speedups") -> None:
     print(line, file=sys.stderr, flush=True)
 
 
-setup(ext_modules=[Extension("framegraph._speedups", ["framegraph/_speedups.c", "framegraph/_slots.c",
-                                                   "framegraph/_append.c"],
+SPEEDUPS = ["framegraph/_speedups.c", "framegraph/_slots.c", "framegraph/_append.c"]
+
+setup(ext_modules=[Extension("framegraph._speedups", SPEEDUPS,
                              depends=["framegraph/_shepperd.h", "framegraph/_slots.h"],
                              extra_compile_args=flags, optional=True),
                    Extension("framegraph._ckernels", ["framegraph/_ckernels.c"],
