@@ -485,3 +485,22 @@ def test_joint_states_give_the_same_poses_with_and_without_the_c_joint_samples(m
         slow.samples("panda_link3", "panda_link4")[-1]
     assert sa == sb and np.allclose(Ta.matrix, Tb.matrix, atol=1e-14)
     assert fast.edge("panda_link3", "panda_link4").samples == 5  # (the start at 0: too old)
+
+
+def test_change_listeners_get_each_joint_samples_matrix():
+    """A joint state on the fast path (no journal) notifies one SetEdge per joint sample
+    whose matrix is the sample's (a JointSample builds its matrix when the record needs it)."""
+    g = FrameGraph()
+    add_robot(g, urdf_path("panda.urdf").read_text())
+    records = []
+    g.subscribe_changes(lambda version, changes: records.extend(changes))
+    set_joint_positions(g, "panda", {"panda_joint1": 0.5, "panda_joint2": -0.3}, stamp=10.0)
+    assert len(records) == 9  # the 7 arm joints and the 2 finger joints, one stamp
+    for r in records:
+        stamp_ns, T = g.samples(r.parent, r.child)[-1]
+        assert r.stamp_ns == stamp_ns == 10 * 10**9
+        np.testing.assert_array_equal(r.matrix, T.matrix)
+    m = g.lookup("panda_link0", "panda_link1").transform.matrix
+    np.testing.assert_allclose(m[:2, :2], [[np.cos(0.5), -np.sin(0.5)], [np.sin(0.5),
+                                                                        np.cos(0.5)]],
+                               atol=1e-15)
