@@ -20,7 +20,8 @@ Workloads (the same shapes on both sides):
 * ``leaf``: a static leaf added under a random frame of a 1,000-frame tree, then a lookup
   of a random pair of its frames.
 
-    python bench/instructions.py                    # every workload, N = 1000 (~4 min)
+    python bench/instructions.py                    # every workload, N = 1000
+    python bench/instructions.py --n 500            # (4 min 20 s here, load ~2)
     python bench/instructions.py --only robot arm --n 500
 """
 

@@ -118,19 +118,13 @@ def add_samples(g, keys, transforms, stamp: float):
         must: a journal, an unknown or static edge, a projection mismatch, a stamp out of
         range or older than an edge's cache window (the general path then explains).
     """
-    if g.journal is not None or type(stamp) is not float:
-        return None
-    ns = _stamp_ns(stamp)
-    if ns is None:
-        return None
-    samples = [Sample(ns, T) for T in transforms]
-
-    def insert(histories):
+    def insert(histories, ns):
+        samples = [Sample(ns, T) for T in transforms]
         for h, smp in zip(histories, samples, strict=True):
             h.insert(smp)
         return samples
 
-    return _add(g, keys, ns, insert, [T._kind is _PROJ for T in transforms])
+    return _add(g, keys, stamp, insert, [T._kind is _PROJ for T in transforms])
 
 
 def add_joint_samples(g, keys, parts, stamp: float):
@@ -138,25 +132,20 @@ def add_joint_samples(g, keys, parts, stamp: float):
     :class:`~framegraph.history.JointSample` made from the joint's rotation and
     translation (``parts``, as ``Sample._parts``; rigid), its Transform built only when
     read. Same rules and answer as :func:`add_samples`."""
-    if g.journal is not None or type(stamp) is not float:
-        return None
-    ns = _stamp_ns(stamp)
-    if ns is None:
-        return None
-    return _add(g, keys, ns, lambda histories: insert_joint_samples(histories, ns, parts),
+    return _add(g, keys, stamp, lambda histories, ns: insert_joint_samples(histories, ns, parts),
                 None)
 
 
-def _stamp_ns(stamp: float) -> int | None:
+def _add(g, keys, stamp: float, insert, projections) -> bool | None:
+    """New samples at ``stamp`` of the edges ``keys`` under one lock, every one or none:
+    ``insert(histories, ns)`` inserts one into each history and returns them. None (nothing
+    changed) when the general path must (see :func:`add_samples`)."""
+    if g.journal is not None or type(stamp) is not float:
+        return None
     try:
-        return seconds_to_ns(stamp)
+        ns = seconds_to_ns(stamp)
     except InvalidInputError:
         return None
-
-
-def _add(g, keys, ns: int, insert, projections) -> bool | None:
-    """New samples at ``ns`` of the edges ``keys`` under one lock, every one or none:
-    ``insert(histories)`` inserts one into each history and returns them."""
     edges = g._topo.edges
     chosen = []
     with g._lock:  # checked under the lock: every sample goes in, or none
@@ -170,7 +159,7 @@ def _add(g, keys, ns: int, insert, projections) -> bool | None:
                     or (h.stamps and oldest < h.stamps[-1]):
                 return None
             chosen.append(e)
-        samples = insert([e.history for e in chosen])
+        samples = insert([e.history for e in chosen], ns)
         mono = _monotonic()
         for e in chosen:
             e.last_arrival = mono

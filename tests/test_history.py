@@ -111,7 +111,7 @@ def test_lookups_through_a_moved_head_match_slerp_and_refuse_dropped_times(c_loo
     _stream(g, rot, stamps, 0.5)
     g.set_transform("arm", "tool", Transform.from_translation([0, 0, 0.1]))
     h = g._topo.edges[("world", "arm")].history
-    assert h.head > 0 or len(h.stamps) == len(h)  # (a moved head, or one just compacted)
+    assert h.dropped_by == "cache_duration" and h.dropped_until < h.first  # (4 s dropped)
     live = [s for s in stamps if s >= stamps[-1] - 10**9]
     assert g.edge("world", "arm").samples == len(live) == len(h)
     assert [s for s, _ in g.samples("world", "arm")] == live
