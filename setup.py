@@ -18,6 +18,17 @@ from setuptools.command.build_ext import build_ext
 # no fused multiply-add: the C loop must give the Python loop's results bit for bit
 flags = [] if sys.platform == "win32" else ["-O2", "-ffp-contract=off"]
 
+# numpy's headers (a build requirement, pyproject.toml) let the C code read a 4x4 array's
+# data through numpy's own accessors instead of the buffer protocol (see _slots.h); without
+# them (an install with no build isolation and no numpy) it uses the buffer protocol.
+try:
+    import numpy
+except ImportError:  # pragma: no cover
+    numpy_headers = {}
+else:
+    numpy_headers = {"include_dirs": [numpy.get_include()],
+                     "define_macros": [("FG_NUMPY_HEADERS", "1")]}
+
 
 class OptionalBuildExt(build_ext):
     """``build_ext`` that reports a failed compile of an optional extension loudly."""
@@ -44,11 +55,12 @@ def _warn(exc: BaseException, name: str = "framegraph._speedups") -> None:
     print(line, file=sys.stderr, flush=True)
 
 
-SPEEDUPS = ["framegraph/_speedups.c", "framegraph/_slots.c", "framegraph/_append.c"]
+SPEEDUPS = ["framegraph/_speedups.c", "framegraph/_slots.c", "framegraph/_append.c",
+            "framegraph/_walk.c"]
 
 setup(ext_modules=[Extension("framegraph._speedups", SPEEDUPS,
                              depends=["framegraph/_shepperd.h", "framegraph/_slots.h"],
-                             extra_compile_args=flags, optional=True),
+                             extra_compile_args=flags, optional=True, **numpy_headers),
                    Extension("framegraph._ckernels", ["framegraph/_ckernels.c"],
                              depends=["framegraph/_shepperd.h"],
                              extra_compile_args=flags, optional=True)],

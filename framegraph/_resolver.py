@@ -28,6 +28,8 @@ answer and its registrations): past the bound the oldest answers go first.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from ._evaluate import Plan, build_plan, evaluate
@@ -35,6 +37,11 @@ from ._topology import Edge, Frame, Topology
 from .errors import EdgeNotFoundError, NoPathError, NotInvertibleError
 from .records import EdgeRole, FrameKind, LookupResult, _LazyPath
 from .transform import Transform, TransformKind
+
+try:  # optional C walk of an all-static rigid tree path (the Python path is the reference)
+    from ._speedups import walk_static as _walk_static
+except ImportError:  # pragma: no cover - built without a C compiler
+    _walk_static = None
 
 __all__ = ["Resolver"]
 
@@ -48,6 +55,7 @@ _HOP_BYTES = 200  # per edge of its path: path, steps, registration (measured ~1
 _ANCHOR_BYTES = 700  # per frame with an anchor (W, W^-1, chain)
 _SEEN_MAX = 100_000
 _LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
+_empty44 = functools.partial(np.empty, (4, 4))
 
 
 class Resolver:
@@ -146,30 +154,15 @@ class Resolver:
             target_roots=[rt], source_roots=[rs])
 
     # ------------------------------------------------------------------ answers
-    def plan(self, target: str, source: str) -> Plan:
-        """The cached plan of ``(target, source)``, resolved and cached if new."""
-        key = (target, source)
-        plan = self.cache.get(key)
-        if plan is not None:
-            return plan
-        frames = self.topo.frames
-        t, s = frames[target], frames[source]
-        if (t is not s and t.kind is _SPATIAL and s.kind is _SPATIAL
-                and s.parent is not t and t.parent is not s):  # (one edge: its own matrix)
-            r = self._anchor_product(t, s)
-            if r is not None:
-                return self._anchored_plan(key, *r)
-        path, hops = self.hops(target, source)
-        plan = build_plan(path, hops)
-        if plan.matrix is not None:
-            plan.result = LookupResult(Transform._trusted(plan.matrix, plan.kind), target,
-                                       source, path, None)
-        self._store(key, plan)
-        return plan
-
     def lookup(self, target: str, source: str, t: int | None,
                default_ttl: float | None) -> LookupResult:
-        plan = self.plan(target, source)
+        key = (target, source)
+        plan = self.cache.get(key)
+        if plan is None:
+            r = self._shortcut(key)
+            if r is not None:
+                return r
+            plan = self._resolve(key)
         if plan.result is not None:
             return plan.result
         m, kind, used = evaluate(plan, t, default_ttl)
@@ -183,27 +176,55 @@ class Resolver:
         m, kind, used = evaluate(plan, t, default_ttl)
         return LookupResult(Transform._trusted(m, kind), path[0], path[-1], path, used)
 
-    def _anchored_plan(self, key, m: np.ndarray, chains) -> Plan:
-        """A static plan answered by an anchor product; cached from its second lookup on
-        (one-off pairs in a big tree would fill the cache, and the GC's scans with it)."""
-        m.flags.writeable = False
-        plan = Plan(None, None, (), None)
-        plan.matrix, plan.kind = m, _RIGID
-        seen = self.seen
-        if key in seen:
-            seen.discard(key)
-            path = _LazyPath(*chains).resolve() if chains else self.hops(*key)[0]
-            plan.path = path
-            plan.result = LookupResult(Transform._trusted(m, _RIGID), key[0], key[1], path, None)
-            plan.edges = self._path_edges(path)
-            self._store(key, plan)
-            return plan
-        if len(seen) >= _SEEN_MAX:
-            seen.clear()
-        seen.add(key)
-        path = _LazyPath(*chains) if chains else self.hops(*key)[0]
-        plan.result = LookupResult(Transform._trusted(m, _RIGID), key[0], key[1], path, None)
+    def _resolve(self, key) -> Plan:
+        """The plan of a pair not cached: its tree path, built and cached."""
+        path, hops = self.hops(*key)
+        plan = build_plan(path, hops)
+        if plan.matrix is not None:
+            plan.result = LookupResult(Transform._trusted(plan.matrix, plan.kind), key[0],
+                                       key[1], path, None)
+        self._store(key, plan)
         return plan
+
+    def _shortcut(self, key) -> LookupResult | None:
+        """The answer of a pair not cached whose path is static and rigid, without a plan:
+        walked in C (frames not met yet) or an anchor product; None when the pair needs
+        its plan (a dynamic or non-rigid edge, two trees, one edge: its own matrix)."""
+        frames = self.topo.frames
+        t, s = frames[key[0]], frames[key[1]]
+        if (t is s or t.kind is not _SPATIAL or s.kind is not _SPATIAL
+                or s.parent is t or t.parent is s):
+            return None
+        if _walk_static is not None and (t.anchor is None or s.anchor is None):
+            m = _empty44()  # its matrix, left read-only
+            chains = _walk_static(t, s, m, _RIGID)
+            if chains is not None:
+                return self._answer(key, m, chains)
+        r = self._anchor_product(t, s)
+        if r is None:
+            return None
+        m, chains = r
+        m.setflags(write=False)
+        return self._answer(key, m, chains)
+
+    def _answer(self, key, m: np.ndarray, chains) -> LookupResult:
+        """The answer of a static rigid pair (``m`` read-only); cached from its second
+        lookup on (one-off pairs in a big tree would fill the cache, and the GC's scans
+        with it)."""
+        seen = self.seen
+        if key not in seen:
+            if len(seen) >= _SEEN_MAX:
+                seen.clear()
+            seen.add(key)
+            path = _LazyPath(*chains) if chains else self.hops(*key)[0]
+            return LookupResult(Transform._frozen(m, _RIGID), key[0], key[1], path, None)
+        seen.discard(key)
+        path = _LazyPath(*chains).resolve() if chains else self.hops(*key)[0]
+        plan = Plan(path, None, (), self._path_edges(path))
+        plan.matrix, plan.kind = m, _RIGID
+        plan.result = LookupResult(Transform._frozen(m, _RIGID), key[0], key[1], path, None)
+        self._store(key, plan)
+        return plan.result
 
     def _path_edges(self, path) -> list[Edge]:
         frames = self.topo.frames

@@ -5,6 +5,77 @@
 
 #include "structmember.h"
 
+#ifdef FG_NUMPY_HEADERS
+#define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
+#include <numpy/ndarraytypes.h>
+
+static PyTypeObject *ndarray_type;  /* numpy.ndarray (set by fg_slots_init) */
+
+/* o's data when o is exactly a numpy.ndarray of 4x4 native float64, C-contiguous and
+ * aligned (and writeable if asked), else NULL. */
+static double *array44(PyObject *o, int writable)
+{
+    if (ndarray_type == NULL || Py_TYPE(o) != ndarray_type)
+        return NULL;
+    PyArrayObject *a = (PyArrayObject *)o;
+    int need = NPY_ARRAY_C_CONTIGUOUS | NPY_ARRAY_ALIGNED | (writable ? NPY_ARRAY_WRITEABLE : 0);
+    if (PyArray_NDIM(a) != 2 || PyArray_DIMS(a)[0] != 4 || PyArray_DIMS(a)[1] != 4 ||
+        (PyArray_FLAGS(a) & need) != need || PyArray_DESCR(a)->type_num != NPY_DOUBLE ||
+        !PyArray_ISNOTSWAPPED(a))
+        return NULL;
+    return (double *)PyArray_DATA(a);
+}
+#endif
+
+int fg_read44(PyObject *o, double *dst, int n)
+{
+#ifdef FG_NUMPY_HEADERS
+    const double *d = array44(o, 0);
+    if (d != NULL) {
+        memcpy(dst, d, (size_t)n * sizeof(double));
+        return 1;
+    }
+#endif
+    Py_buffer view;
+    if (PyObject_GetBuffer(o, &view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0)
+        return -1;
+    int ok = view.len == 16 * (Py_ssize_t)sizeof(double) && view.format != NULL &&
+             view.format[0] == 'd' && view.format[1] == 0;
+    if (ok)
+        memcpy(dst, view.buf, (size_t)n * sizeof(double));
+    PyBuffer_Release(&view);
+    return ok;
+}
+
+int fg_write44(PyObject *o, const double *src, int freeze)
+{
+#ifdef FG_NUMPY_HEADERS
+    double *d = array44(o, 1);
+    if (d != NULL) {
+        memcpy(d, src, 16 * sizeof(double));
+        if (freeze)
+            PyArray_CLEARFLAGS((PyArrayObject *)o, NPY_ARRAY_WRITEABLE);
+        return 0;
+    }
+#endif
+    Py_buffer view;
+    if (PyObject_GetBuffer(o, &view, PyBUF_WRITABLE | PyBUF_C_CONTIGUOUS) < 0)
+        return -1;
+    if (view.len != 16 * (Py_ssize_t)sizeof(double) || view.itemsize != sizeof(double)) {
+        PyBuffer_Release(&view);
+        PyErr_SetString(PyExc_ValueError, "out must hold 16 float64 values (a 4x4 array)");
+        return -1;
+    }
+    memcpy(view.buf, src, 16 * sizeof(double));
+    PyBuffer_Release(&view);
+    if (!freeze)
+        return 0;
+    PyObject *flags = PyObject_GetAttrString(o, "flags");
+    int rc = flags == NULL ? -1 : PyObject_SetAttrString(flags, "writeable", Py_False);
+    Py_XDECREF(flags);
+    return rc;
+}
+
 fg_slot fg_slots[SL_COUNT];
 
 static const struct {
@@ -15,7 +86,8 @@ static const struct {
     {"history", "dropped_until"}, {"history", "dropped_from"}, {"sample", "stamp"},
     {"sample", "transform"}, {"sample", "kind"}, {"sample", "_parts"}, {"sample", "_flat"},
     {"sample", "_next"},
-    {"transform", "_kind"}, {"transform", "_matrix"},
+    {"transform", "_kind"}, {"transform", "_matrix"}, {"transform", "_drift"},
+    {"edge", "static"}, {"frame", "name"}, {"frame", "up"}, {"frame", "parent"},
 };
 /* The slots' names, interned, for the attribute fall-back of a type never bound. */
 int fg_slots_init(void)
@@ -25,6 +97,16 @@ int fg_slots_init(void)
         if (fg_slots[i].name == NULL)
             return -1;
     }
+#ifdef FG_NUMPY_HEADERS
+    PyObject *np = PyImport_ImportModule("numpy");
+    PyObject *t = np == NULL ? NULL : PyObject_GetAttrString(np, "ndarray");
+    Py_XDECREF(np);
+    if (t == NULL || !PyType_Check(t)) {
+        Py_XDECREF(t);
+        return -1;
+    }
+    ndarray_type = (PyTypeObject *)t;  /* (kept for the module's life) */
+#endif
     return 0;
 }
 

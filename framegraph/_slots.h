@@ -1,15 +1,15 @@
 /* framegraph/_slots.h: what the parts of framegraph._speedups share.
  *
  * The direct reads and writes of the __slots__ of the classes the C code reads (Edge,
- * EdgeHistory, Sample and JointSample, Transform), bound once by bind_slots(kind, type)
+ * EdgeHistory, Sample and JointSample, Transform, Frame), bound once by bind_slots(kind, type)
  * at import (framegraph/history.py, framegraph/_topology.py): a slot of an object of
  * exactly a bound type is read at its offset, as CPython's own member descriptor does,
  * instead of through an attribute lookup (a type's MRO, a descriptor call: ~20x the
  * instructions); any other object, or a type never bound, goes through the attribute
  * of the slot's name. And the int64 conversions of stamps.
  *
- * _slots.c binds; _append.c (a history's appends) and _speedups.c (the evaluator, the
- * module) read. */
+ * _slots.c binds; _append.c (a history's appends), _walk.c (a static tree path) and
+ * _speedups.c (the evaluator, the module) read. */
 #ifndef FRAMEGRAPH_SLOTS_H
 #define FRAMEGRAPH_SLOTS_H
 
@@ -25,7 +25,8 @@ typedef struct {
 
 enum { SL_EDGE_HISTORY, SL_H_STAMPS, SL_H_SAMPLES, SL_H_HEAD, SL_H_DURATION, SL_H_MAX,
        SL_H_DROPPED_BY, SL_H_DROPPED_UNTIL, SL_H_DROPPED_FROM, SL_S_STAMP, SL_S_TRANSFORM,
-       SL_S_KIND, SL_S_PARTS, SL_S_FLAT, SL_S_NEXT, SL_T_KIND, SL_T_MATRIX, SL_COUNT };
+       SL_S_KIND, SL_S_PARTS, SL_S_FLAT, SL_S_NEXT, SL_T_KIND, SL_T_MATRIX, SL_T_DRIFT,
+       SL_EDGE_STATIC, SL_F_NAME, SL_F_UP, SL_F_PARENT, SL_COUNT };
 
 extern fg_slot fg_slots[SL_COUNT];
 
@@ -86,6 +87,18 @@ static inline int list_ll(PyObject *list, Py_ssize_t i, long long *out)
     return item_ll(PyList_GET_ITEM(list, i), out);
 }
 
+/* 4x4 float64 arrays (Transform._matrix, the `out` arrays): fg_read44 copies the first
+ * n of the 16 doubles (row-major) of o into dst: 1 done, 0 o is not a C-contiguous 4x4
+ * float64 array (nothing set), -1 an exception set. fg_write44 writes 16 doubles into o,
+ * then with `freeze` makes o read-only (a numpy array's writeable flag): 0 done, -1 an
+ * exception set (a ValueError naming the layout). Both read numpy's array
+ * struct through numpy's own accessors (numpy/ndarraytypes.h: no C-API table needed)
+ * when the module was built with numpy's headers (FG_NUMPY_HEADERS, see setup.py) and
+ * o is exactly a numpy.ndarray; anything else goes through the buffer protocol (numpy's
+ * builds a format string and mallocs at each call: ~100 ns, a fifth of a tree hop). */
+int fg_read44(PyObject *o, double *dst, int n);
+int fg_write44(PyObject *o, const double *src, int freeze);
+
 /* _slots.c */
 int fg_slots_init(void);
 PyObject *fg_bind_slots(PyObject *self, PyObject *args);
@@ -94,5 +107,8 @@ PyObject *fg_bind_slots(PyObject *self, PyObject *args);
 int fg_append_init(void);
 PyObject *fg_append_sample(PyObject *self, PyObject *const *args, Py_ssize_t nargs);
 PyObject *fg_joint_samples(PyObject *self, PyObject *const *args, Py_ssize_t nargs);
+
+/* _walk.c */
+PyObject *fg_walk_static(PyObject *self, PyObject *const *args, Py_ssize_t nargs);
 
 #endif

@@ -1,9 +1,9 @@
 /* framegraph._speedups: the hot loops of a live robot's frames, in C.
  *
  * Its functions are each the mirror of a Python reference that stays the fallback:
- * append_sample and joint_samples (a history's appends, _append.c), bind_slots (_slots.c,
- * see _slots.h), and here compose_quat(steps, time, out, similarity, rigid): the same
- * float operations, in the same order, as the pure-Python loop of compose_quat
+ * append_sample and joint_samples (a history's appends, _append.c), walk_static (a static
+ * tree path, _walk.c), bind_slots (_slots.c, see _slots.h), and here
+ * compose_quat(steps, time, out, similarity, rigid): the same float operations, in the same order, as the pure-Python loop of compose_quat
  * (framegraph/_evaluate.py), which stays the reference and the fallback. It reads the
  * plan's quaternion steps and the edges' histories in the layout documented at the top
  * of framegraph/history.py (Python lists, tuples, ints and floats; nothing is copied or
@@ -58,21 +58,14 @@ static int rigid_parts(PyObject *smp, double *q, double *v, PyObject **kind)
     Py_DECREF(T);
     if (mat == NULL)
         return -1;
-    Py_buffer view;
-    if (PyObject_GetBuffer(mat, &view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) {
-        Py_DECREF(mat);
-        return -1;
-    }
-    int ok = view.len == 16 * (Py_ssize_t)sizeof(double) && view.format != NULL &&
-             view.format[0] == 'd' && view.format[1] == 0;
-    if (ok) {
-        const double *m = (const double *)view.buf;
+    double m[12];
+    int ok = fg_read44(mat, m, 12);
+    Py_DECREF(mat);
+    if (ok == 1) {
         shepperd(m, q);
         v[0] = m[3]; v[1] = m[7]; v[2] = m[11];
         *kind = k_rigid;
     }
-    PyBuffer_Release(&view);
-    Py_DECREF(mat);
     return ok;
 }
 
@@ -275,7 +268,7 @@ static PyObject *compose_quat(PyObject *Py_UNUSED(self), PyObject *args)
     for (Py_ssize_t i = 0; i < n; i++) {
         PyObject *step = PyList_GET_ITEM(steps, i);
         double x, y, z, w, vx, vy, vz, s;
-        PyObject *kind;
+        PyObject *kind = NULL;
         if (!PyTuple_CheckExact(step))
             Py_RETURN_NONE;
         Py_ssize_t len = PyTuple_GET_SIZE(step);
@@ -332,15 +325,7 @@ static PyObject *compose_quat(PyObject *Py_UNUSED(self), PyObject *args)
     double x = qx * nrm, y = qy * nrm, z = qz * nrm, w = qw * nrm;
     double xx = x * x, yy = y * y, zz = z * z, xy = x * y, xz = x * z, yz = y * z;
     double wx = w * x, wy = w * y, wz = w * z;
-    Py_buffer view;
-    if (PyObject_GetBuffer(out, &view, PyBUF_WRITABLE | PyBUF_C_CONTIGUOUS) < 0)
-        return NULL;
-    if (view.len != 16 * (Py_ssize_t)sizeof(double) || view.itemsize != sizeof(double)) {
-        PyBuffer_Release(&view);
-        PyErr_SetString(PyExc_ValueError, "out must hold 16 float64 values (a 4x4 array)");
-        return NULL;
-    }
-    double *m = (double *)view.buf;
+    double m[16];
     m[0] = sc * (1 - 2 * (yy + zz)); m[1] = sc * 2 * (xy - wz); m[2] = sc * 2 * (xz + wy);
     m[3] = tx;
     m[4] = sc * 2 * (xy + wz); m[5] = sc * (1 - 2 * (xx + zz)); m[6] = sc * 2 * (yz - wx);
@@ -348,7 +333,8 @@ static PyObject *compose_quat(PyObject *Py_UNUSED(self), PyObject *args)
     m[8] = sc * 2 * (xz - wy); m[9] = sc * 2 * (yz + wx); m[10] = sc * (1 - 2 * (xx + yy));
     m[11] = tz;
     m[12] = 0.0; m[13] = 0.0; m[14] = 0.0; m[15] = 1.0;
-    PyBuffer_Release(&view);
+    if (fg_write44(out, m, 0) < 0)
+        return NULL;
     PyObject *res = similar ? similarity : rigid;
     Py_INCREF(res);
     return res;
@@ -365,6 +351,9 @@ static PyMethodDef methods[] = {
      "append_sample(history, sample) -> bool\n\nEdgeHistory.insert's append case in C."},
     {"joint_samples", (PyCFunction)(void (*)(void))fg_joint_samples, METH_FASTCALL,
      "joint_samples(histories, cls, stamp, kind, parts) -> list of the new samples"},
+    {"walk_static", (PyCFunction)(void (*)(void))fg_walk_static, METH_FASTCALL,
+     "walk_static(target, source, out, rigid) -> (chain_t, chain_s) or None\n\n"
+     "A static rigid tree path composed in one walk (_walk.c)."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -70,7 +70,7 @@ class Edge:
                         self.role)
 
 
-if _bind_slots is not None:  # the C evaluator reads Edge.history at its offset
+if _bind_slots is not None:  # the C code reads Edge.history and .static at their offsets
     _bind_slots("edge", Edge)
 
 
@@ -94,6 +94,10 @@ class Frame:
         """The frame as a :class:`FrameInfo` record."""
         return FrameInfo(self.name, self.kind, tuple(sorted(self.inc)), tuple(sorted(self.out)),
                          self.description, None if self.parent is None else self.parent.name)
+
+
+if _bind_slots is not None:  # the C tree walk reads Frame.name, .up and .parent
+    _bind_slots("frame", Frame)
 
 
 class Topology:

@@ -149,6 +149,15 @@ class Transform:
         obj._drift = drift
         return obj
 
+    @classmethod
+    def _frozen(cls, matrix: np.ndarray, kind: TransformKind) -> Transform:
+        """:meth:`_trusted` of a matrix already read-only (hot paths only)."""
+        obj = cls.__new__(cls)
+        obj._matrix = matrix
+        obj._kind = kind
+        obj._drift = None
+        return obj
+
     # constructors -----------------------------------------------------------------------
     @classmethod
     def from_matrix(cls, matrix, kind=None, *, atol: float = DEFAULT_ATOL) -> Transform:

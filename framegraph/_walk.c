@@ -1,0 +1,172 @@
+/* framegraph._speedups, part: a static tree path composed in one walk (see _slots.h).
+ *
+ * walk_static(target, source, out, rigid) -> (chain_t, chain_s) or None
+ *
+ * The C form of what the resolver does for a pair whose path is all static rigid tree
+ * edges (framegraph/_resolver.py: Resolver.hops, then framegraph/_evaluate.py:
+ * build_plan), in the layout of framegraph/_topology.py:
+ *
+ *   target, source  Frame objects (spatial); Frame.parent is the tree parent (a Frame or
+ *                   None), Frame.up the tree edge into it (an Edge), Frame.name a str
+ *   Edge.static     a Transform (or None for a dynamic edge)
+ *   Transform       _kind (the TransformKind member `rigid` is passed in), _matrix a
+ *                   C-contiguous 4x4 float64 buffer (row-major, last row 0 0 0 1),
+ *                   _drift None or a float (the bound |R^T R - I|_F carried by products)
+ *   out             a writable C-contiguous 4x4 float64 array, left read-only when
+ *                   written (a Transform's matrix is)
+ *
+ * It climbs from both frames to their root (at most WALK_MAX frames each), finds their
+ * common ancestor, and writes T_target_source into out: the path's matrices multiplied
+ * left to right (post-multiplication, as the notes compose a path), target first. The
+ * edges on the target's side are walked against their direction: each is inverted in
+ * closed form, [R^T | -R^T t] (framegraph/_scalar.py: invert_flat, the same operation
+ * order), which Transform.inverse uses for a rigid rotation within RIGID_DRIFT_LIMIT
+ * (1e-13) of orthonormal; a rotation drifted further (Transform.inverse would first
+ * renormalise it) is left to Python. It returns the two name chains, (target, ...,
+ * ancestor) and (source, ..., ancestor), as _LazyPath (framegraph/records.py) takes
+ * them.
+ *
+ * It returns None, having written nothing, whenever Python must answer instead: a frame
+ * deeper than WALK_MAX, two trees, an edge that is dynamic, not rigid or drifted, an
+ * object of a type whose slots were not bound. None never means an error; the Python
+ * path raises the errors. It runs no Python code (the caller holds the graph's lock).
+ */
+#include "_slots.h"
+
+#include <math.h>
+#include <string.h>
+
+#define WALK_MAX 64
+
+/* Slot `id` of o, borrowed, when o's type is bound (NULL: unset, or not bound). */
+static inline PyObject *slot_of(PyObject *o, int id)
+{
+    const fg_slot *sl = &fg_slots[id];
+    PyTypeObject *t = Py_TYPE(o);
+    if (t == sl->types[0] || t == sl->types[1])
+        return *(PyObject **)((char *)o + sl->offset);
+    return NULL;
+}
+
+/* o and its ancestors, o first (borrowed); their number, or -1 past WALK_MAX or on an
+ * unbound type. */
+static int climb(PyObject *o, PyObject **chain)
+{
+    int n = 0;
+    while (o != Py_None) {
+        if (o == NULL || n == WALK_MAX)
+            return -1;
+        chain[n++] = o;
+        o = slot_of(o, SL_F_PARENT);
+    }
+    return n;
+}
+
+/* The 3x4 rows of frame f's tree edge into it, checked static and rigid; `inverted`
+ * also checks the rotation orthonormal within the drift limit and inverts it. 1: done,
+ * 0: Python must answer. */
+static int edge_rows(PyObject *f, PyObject *rigid, int inverted, double *m)
+{
+    PyObject *e = slot_of(f, SL_F_UP);
+    PyObject *T = e == NULL ? NULL : slot_of(e, SL_EDGE_STATIC);
+    if (T == NULL || T == Py_None || slot_of(T, SL_T_KIND) != rigid)
+        return 0;
+    PyObject *mat = slot_of(T, SL_T_MATRIX), *drift = slot_of(T, SL_T_DRIFT);
+    if (mat == NULL || drift == NULL)
+        return 0;
+    if (drift != Py_None && !(PyFloat_CheckExact(drift) && PyFloat_AS_DOUBLE(drift) <= 1e-13))
+        return 0;
+    int ok = fg_read44(mat, m, 12);
+    if (ok < 0)
+        PyErr_Clear();
+    if (ok != 1 || !inverted)
+        return ok == 1;
+    double a = m[0], b = m[1], c = m[2], tx = m[3], d = m[4], g = m[5], h = m[6], ty = m[7];
+    double i = m[8], j = m[9], k = m[10], tz = m[11];
+    /* orth_residual (framegraph/_scalar.py), strictly inside the limit */
+    double c00 = a * a + d * d + i * i - 1.0, c11 = b * b + g * g + j * j - 1.0;
+    double c22 = c * c + h * h + k * k - 1.0, c01 = a * b + d * g + i * j;
+    double c02 = a * c + d * h + i * k, c12 = b * c + g * h + j * k;
+    double r = sqrt(c00 * c00 + c11 * c11 + c22 * c22 +
+                    2.0 * (c01 * c01 + c02 * c02 + c12 * c12));
+    if (!(r <= 0.5e-13))
+        return 0;
+    m[0] = a; m[1] = d; m[2] = i; m[3] = -(a * tx + d * ty + i * tz);
+    m[4] = b; m[5] = g; m[6] = j; m[7] = -(b * tx + g * ty + j * tz);
+    m[8] = c; m[9] = h; m[10] = k; m[11] = -(c * tx + h * ty + k * tz);
+    return 1;
+}
+
+/* acc = acc . m, both 3x4 rows of 4x4 affine matrices (last row 0 0 0 1). */
+static void post_multiply(double *acc, const double *m)
+{
+    for (int r = 0; r < 3; r++) {
+        double x = acc[4 * r], y = acc[4 * r + 1], z = acc[4 * r + 2], w = acc[4 * r + 3];
+        for (int c = 0; c < 3; c++)
+            acc[4 * r + c] = x * m[c] + y * m[4 + c] + z * m[8 + c];
+        acc[4 * r + 3] = x * m[3] + y * m[7] + z * m[11] + w;
+    }
+}
+
+static PyObject *names(PyObject **chain, int n)
+{
+    PyObject *t = PyTuple_New(n);
+    if (t == NULL)
+        return NULL;
+    for (int i = 0; i < n; i++) {
+        PyObject *name = slot_of(chain[i], SL_F_NAME);
+        Py_INCREF(name);  /* (checked set by the caller) */
+        PyTuple_SET_ITEM(t, i, name);
+    }
+    return t;
+}
+
+PyObject *fg_walk_static(PyObject *Py_UNUSED(self), PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 4) {
+        PyErr_SetString(PyExc_TypeError, "walk_static(target, source, out, rigid)");
+        return NULL;
+    }
+    PyObject *ft[WALK_MAX], *fs[WALK_MAX];
+    int nt = climb(args[0], ft), ns = climb(args[1], fs);
+    if (nt <= 0 || ns <= 0 || ft[nt - 1] != fs[ns - 1])
+        Py_RETURN_NONE;  /* too deep, or two trees */
+    /* below the common ancestor: ft[0 .. it-1] and fs[0 .. is-1] */
+    int it = nt - 1, is = ns - 1;
+    while (it > 0 && is > 0 && ft[it - 1] == fs[is - 1]) {
+        it--;
+        is--;
+    }
+    for (int i = 0; i <= it; i++)
+        if (slot_of(ft[i], SL_F_NAME) == NULL)
+            Py_RETURN_NONE;
+    for (int i = 0; i <= is; i++)
+        if (slot_of(fs[i], SL_F_NAME) == NULL)
+            Py_RETURN_NONE;
+    double acc[12] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0}, m[12];
+    int first = 1;
+    for (int i = 0; i < it + is; i++) {
+        int up = i < it;  /* the target's side, walked upward against each edge */
+        if (!edge_rows(up ? ft[i] : fs[it + is - 1 - i], args[3], up, m))
+            Py_RETURN_NONE;
+        if (first)
+            memcpy(acc, m, sizeof acc);
+        else
+            post_multiply(acc, m);
+        first = 0;
+    }
+    double out[16];
+    memcpy(out, acc, sizeof acc);
+    out[12] = 0.0; out[13] = 0.0; out[14] = 0.0; out[15] = 1.0;
+    if (fg_write44(args[2], out, 1) < 0)
+        return NULL;
+    PyObject *a = names(ft, it + 1), *b = a == NULL ? NULL : names(fs, is + 1);
+    if (b == NULL) {
+        Py_XDECREF(a);
+        return NULL;
+    }
+    PyObject *res = PyTuple_Pack(2, a, b);
+    Py_DECREF(a);
+    Py_DECREF(b);
+    return res;
+}
