@@ -15,6 +15,12 @@ asked), and a new edge changes no existing path (the tree edges form a forest, s
 leaf or a join of two trees adds paths without changing any). Failed lookups are never
 cached.
 
+The walk. A pair not cached whose frames have no anchor yet and whose path is static
+and rigid is composed by ``framegraph._speedups.walk_static`` (``_walk.c``) in one pass
+along its path, as ``hops`` + ``build_plan`` would (the Python reference, which answers
+whenever the walk declines: a dynamic, non-rigid or drifted edge, two trees, a frame
+more than 64 deep). It fills nothing: a one-off pair in a big tree costs its hops in C.
+
 Anchors. While the edges above a frame are static and rigid, the frame keeps
 ``W = T_anchor_frame`` (the anchor: the top of that run), so a pair never seen before
 below one anchor costs one product ``W_target^-1 W_source``. A rigid edge whose
@@ -33,6 +39,7 @@ import functools
 import numpy as np
 
 from ._evaluate import Plan, build_plan, evaluate
+from ._scalar import invert_flat
 from ._topology import Edge, Frame, Topology
 from .errors import EdgeNotFoundError, NoPathError, NotInvertibleError
 from .records import EdgeRole, FrameKind, LookupResult, _LazyPath
@@ -54,7 +61,7 @@ _ENTRY_BYTES = 1500  # a cached answer: plan, result, transform, matrix, key, di
 _HOP_BYTES = 200  # per edge of its path: path, steps, registration (measured ~130, +slack)
 _ANCHOR_BYTES = 700  # per frame with an anchor (W, W^-1, chain)
 _SEEN_MAX = 100_000
-_LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
+_LAST_ROW = (0.0, 0.0, 0.0, 1.0)
 _empty44 = functools.partial(np.empty, (4, 4))
 
 
@@ -363,12 +370,9 @@ class Resolver:
 
 
 def _rigid_inverse(W: np.ndarray) -> np.ndarray:
-    R = W[:3, :3]
-    out = np.empty((4, 4))
-    out[:3, :3] = R.T
-    out[:3, 3] = -(R.T @ W[:3, 3])
-    out[3] = _LAST_ROW
-    return out
+    """``W^-1`` of an anchor's rigid ``W`` (orthonormal: see the module docstring), by the
+    closed form of :func:`framegraph._scalar.invert_flat`."""
+    return np.array(invert_flat(W[:3].ravel().tolist()) + _LAST_ROW).reshape(4, 4)
 
 
 def _orthonormal(m: np.ndarray) -> bool:
