@@ -93,13 +93,9 @@ def canonical(x: float, y: float, z: float, w: float) -> tuple[float, float, flo
 
 def quat_to_flat9(x: float, y: float, z: float, w: float) -> tuple[float, ...]:
     """``R(q)`` of a unit quaternion as 9 floats, row-major (the entries of
-    :func:`qts_to_flat12` with ``s = 1``, bit for bit)."""
-    xx, yy, zz = x * x, y * y, z * z
-    xy, xz, yz = x * y, x * z, y * z
-    wx, wy, wz = w * x, w * y, w * z
-    return (1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy),
-            2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx),
-            2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy))
+    :func:`qts_to_flat12` with ``s = 1``, bit for bit: ``1.0 * v`` is ``v``)."""
+    f = qts_to_flat12(x, y, z, w, 0.0, 0.0, 0.0, 1.0)
+    return f[0:3] + f[4:7] + f[8:11]
 
 
 def qts_to_flat12(x: float, y: float, z: float, w: float, tx: float, ty: float, tz: float,

@@ -38,7 +38,7 @@ from bisect import bisect_left
 
 import numpy as np
 
-from ._scalar import slerp_constants
+from ._scalar import qts_to_flat12, slerp_constants
 from .quaternion import _quat_from_rows as _quat_of  # Shepperd on one 3x3, float math
 from .stamps import NS_PER_S
 from .transform import Transform, TransformKind
@@ -51,6 +51,8 @@ except ImportError:  # pragma: no cover - built without a C compiler
     _append_c = _bind_slots = _joint_samples_c = None
 
 __all__ = ["EdgeHistory", "JointSample", "Sample", "insert_joint_samples", "qts_matrix"]
+
+_LAST_ROW = (0.0, 0.0, 0.0, 1.0)
 
 _RIGID, _SIMILARITY = TransformKind.RIGID, TransformKind.SIMILARITY
 _PROJECTIVE = TransformKind.PROJECTIVE
@@ -323,14 +325,9 @@ class EdgeHistory:
 
 
 def qts_matrix(x, y, z, w, tx, ty, tz, s) -> np.ndarray:
-    """``[s R(q) | t; 0 0 0 1]`` of a unit quaternion (4x4 array)."""
-    xx, yy, zz, xy, xz, yz = x * x, y * y, z * z, x * y, x * z, y * z
-    wx, wy, wz = w * x, w * y, w * z
-    return np.array((
-        s * (1 - 2 * (yy + zz)), s * 2 * (xy - wz), s * 2 * (xz + wy), tx,
-        s * 2 * (xy + wz), s * (1 - 2 * (xx + zz)), s * 2 * (yz - wx), ty,
-        s * 2 * (xz - wy), s * 2 * (yz + wx), s * (1 - 2 * (xx + yy)), tz,
-        0.0, 0.0, 0.0, 1.0)).reshape(4, 4)
+    """``[s R(q) | t; 0 0 0 1]`` of a unit quaternion (4x4 array): the entries of
+    :func:`framegraph._scalar.qts_to_flat12`."""
+    return np.array(qts_to_flat12(x, y, z, w, tx, ty, tz, s) + _LAST_ROW).reshape(4, 4)
 
 
 def _wider(ka: TransformKind, kb: TransformKind) -> TransformKind:

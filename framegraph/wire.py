@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from ._scalar import canonical, quat_from_rows, rpy_from_quat
+from ._scalar import canonical, qts_to_flat12, quat_from_rows, rpy_from_quat
 from .errors import InvalidInputError, InvalidTransformError
 from .rotations import euler_from_quat
 from .stamps import ros_time, to_ns
@@ -156,8 +156,9 @@ def _rigid_from_quaternion_floats(q, t) -> Transform | None:
     the plain case (named fields, finite numbers, unit norm within
     ``QUATERNION_UNIT_ATOL``, a translation of three numbers or none); anything else
     returns None and takes the general path, which raises the errors it always raised.
-    The quaternion is normalised as ``from_quaternion`` does; the matrix is its formula
-    (quaternion._to_matrix_into), so the two agree to rounding (tests/test_stream_wire.py).
+    The quaternion is normalised as ``from_quaternion`` does; the matrix is the one scalar
+    formula (:func:`framegraph._scalar.qts_to_flat12`), so the two agree to rounding
+    (tests/test_stream_wire.py).
     """
     from .transform import QUATERNION_UNIT_ATOL
 
@@ -176,16 +177,8 @@ def _rigid_from_quaternion_floats(q, t) -> Transform | None:
     n = math.sqrt(x * x + y * y + z * z + w * w)
     if not abs(n - 1.0) <= QUATERNION_UNIT_ATOL:
         return None
-    x, y, z, w = x / n, y / n, z / n, w / n
-    s = 2.0 / (x * x + y * y + z * z + w * w)
-    xs, ys, zs = x * s, y * s, z * s
-    wx, wy, wz = w * xs, w * ys, w * zs
-    xx, xy, xz = x * xs, x * ys, x * zs
-    yy, yz, zz = y * ys, y * zs, z * zs
-    m = np.array([[1.0 - (yy + zz), xy - wz, xz + wy, float(t[0])],
-                  [xy + wz, 1.0 - (xx + zz), yz - wx, float(t[1])],
-                  [xz - wy, yz + wx, 1.0 - (xx + yy), float(t[2])],
-                  [0.0, 0.0, 0.0, 1.0]])
+    m = np.array(qts_to_flat12(x / n, y / n, z / n, w / n, float(t[0]), float(t[1]),
+                               float(t[2]), 1.0) + (0.0, 0.0, 0.0, 1.0)).reshape(4, 4)
     return Transform._trusted(m, TransformKind.RIGID)
 
 
