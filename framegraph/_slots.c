@@ -27,6 +27,16 @@ static double *array44(PyObject *o, int writable)
 }
 #endif
 
+const double *fg_array44(PyObject *o)
+{
+#ifdef FG_NUMPY_HEADERS
+    return array44(o, 0);
+#else
+    (void)o;
+    return NULL;
+#endif
+}
+
 int fg_read44(PyObject *o, double *dst, int n)
 {
 #ifdef FG_NUMPY_HEADERS

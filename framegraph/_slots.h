@@ -97,6 +97,9 @@ static inline int list_ll(PyObject *list, Py_ssize_t i, long long *out)
  * o is exactly a numpy.ndarray; anything else goes through the buffer protocol (numpy's
  * builds a format string and mallocs at each call: ~100 ns, a fifth of a tree hop). */
 int fg_read44(PyObject *o, double *dst, int n);
+/* The 16 doubles of o in place when numpy's accessors can read them (see above), else
+ * NULL (then fg_read44 reads them through the buffer protocol). */
+const double *fg_array44(PyObject *o);
 int fg_write44(PyObject *o, const double *src, int freeze);
 
 /* _slots.c */

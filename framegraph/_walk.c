@@ -62,38 +62,75 @@ static int climb(PyObject *o, PyObject **chain)
     return n;
 }
 
-/* The 3x4 rows of frame f's tree edge into it, checked static and rigid; `inverted`
- * also checks the rotation orthonormal within the drift limit and inverts it. 1: done,
- * 0: Python must answer. */
-static int edge_rows(PyObject *f, PyObject *rigid, int inverted, double *m)
+/* One step of the path: the frame whose tree edge it walks, whether against the edge,
+ * and what is read of the edge, in turn. */
+typedef struct {
+    PyObject *frame, *T, *mat;
+    const double *data;  /* the matrix's 16 doubles, when read through numpy's header */
+    int inverted;
+} hop;
+
+/* The hops' matrices, read level by level (every edge, then every transform, then every
+ * array, then their data) so that the memory reads of one level overlap across hops
+ * instead of queueing hop after hop: in a big tree each object is a cache miss. 1: all
+ * static and rigid, 0: Python must answer. */
+static int read_hops(hop *h, int n, PyObject *rigid)
 {
-    PyObject *e = slot_of(f, SL_F_UP);
-    PyObject *T = e == NULL ? NULL : slot_of(e, SL_EDGE_STATIC);
-    if (T == NULL || T == Py_None || slot_of(T, SL_T_KIND) != rigid)
-        return 0;
-    PyObject *mat = slot_of(T, SL_T_MATRIX), *drift = slot_of(T, SL_T_DRIFT);
-    if (mat == NULL || drift == NULL)
-        return 0;
-    if (drift != Py_None && !(PyFloat_CheckExact(drift) && PyFloat_AS_DOUBLE(drift) <= 1e-13))
-        return 0;
-    int ok = fg_read44(mat, m, 12);
-    if (ok < 0)
-        PyErr_Clear();
-    if (ok != 1 || !inverted)
-        return ok == 1;
-    double a = m[0], b = m[1], c = m[2], tx = m[3], d = m[4], g = m[5], h = m[6], ty = m[7];
+    for (int i = 0; i < n; i++) {
+        PyObject *e = slot_of(h[i].frame, SL_F_UP);
+        h[i].T = e == NULL ? NULL : slot_of(e, SL_EDGE_STATIC);
+        if (h[i].T == NULL || h[i].T == Py_None)
+            return 0;
+    }
+    for (int i = 0; i < n; i++) {
+        PyObject *T = h[i].T, *drift = slot_of(T, SL_T_DRIFT);
+        h[i].mat = slot_of(T, SL_T_MATRIX);
+        if (slot_of(T, SL_T_KIND) != rigid || h[i].mat == NULL || drift == NULL)
+            return 0;
+        if (drift != Py_None &&
+            !(PyFloat_CheckExact(drift) && PyFloat_AS_DOUBLE(drift) <= 1e-13))
+            return 0;
+    }
+    for (int i = 0; i < n; i++)
+        h[i].data = fg_array44(h[i].mat);
+#if defined(__GNUC__)
+    for (int i = 0; i < n; i++)
+        if (h[i].data != NULL) {
+            __builtin_prefetch(h[i].data);
+            __builtin_prefetch(h[i].data + 8);
+        }
+#endif
+    return 1;
+}
+
+/* The 3x4 rows of hop h, inverted when walked against its edge: then its rotation must
+ * be orthonormal within the drift limit. 1: done, 0: Python must answer. */
+static int hop_rows(const hop *h, double *m)
+{
+    if (h->data != NULL)
+        memcpy(m, h->data, 12 * sizeof(double));
+    else {
+        int ok = fg_read44(h->mat, m, 12);
+        if (ok < 0)
+            PyErr_Clear();
+        if (ok != 1)
+            return 0;
+    }
+    if (!h->inverted)
+        return 1;
+    double a = m[0], b = m[1], c = m[2], tx = m[3], d = m[4], g = m[5], k6 = m[6], ty = m[7];
     double i = m[8], j = m[9], k = m[10], tz = m[11];
     /* orth_residual (framegraph/_scalar.py), strictly inside the limit */
     double c00 = a * a + d * d + i * i - 1.0, c11 = b * b + g * g + j * j - 1.0;
-    double c22 = c * c + h * h + k * k - 1.0, c01 = a * b + d * g + i * j;
-    double c02 = a * c + d * h + i * k, c12 = b * c + g * h + j * k;
+    double c22 = c * c + k6 * k6 + k * k - 1.0, c01 = a * b + d * g + i * j;
+    double c02 = a * c + d * k6 + i * k, c12 = b * c + g * k6 + j * k;
     double r = sqrt(c00 * c00 + c11 * c11 + c22 * c22 +
                     2.0 * (c01 * c01 + c02 * c02 + c12 * c12));
     if (!(r <= 0.5e-13))
         return 0;
     m[0] = a; m[1] = d; m[2] = i; m[3] = -(a * tx + d * ty + i * tz);
     m[4] = b; m[5] = g; m[6] = j; m[7] = -(b * tx + g * ty + j * tz);
-    m[8] = c; m[9] = h; m[10] = k; m[11] = -(c * tx + h * ty + k * tz);
+    m[8] = c; m[9] = k6; m[10] = k; m[11] = -(c * tx + k6 * ty + k * tz);
     return 1;
 }
 
@@ -143,17 +180,22 @@ PyObject *fg_walk_static(PyObject *Py_UNUSED(self), PyObject *const *args, Py_ss
     for (int i = 0; i <= is; i++)
         if (slot_of(fs[i], SL_F_NAME) == NULL)
             Py_RETURN_NONE;
+    hop h[2 * WALK_MAX];
+    int n = it + is;
+    for (int i = 0; i < n; i++) {
+        h[i].inverted = i < it;  /* the target's side, walked upward against each edge */
+        h[i].frame = i < it ? ft[i] : fs[n - 1 - i];
+    }
+    if (!read_hops(h, n, args[3]))
+        Py_RETURN_NONE;
     double acc[12] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0}, m[12];
-    int first = 1;
-    for (int i = 0; i < it + is; i++) {
-        int up = i < it;  /* the target's side, walked upward against each edge */
-        if (!edge_rows(up ? ft[i] : fs[it + is - 1 - i], args[3], up, m))
+    for (int i = 0; i < n; i++) {
+        if (!hop_rows(&h[i], m))
             Py_RETURN_NONE;
-        if (first)
+        if (i == 0)
             memcpy(acc, m, sizeof acc);
         else
             post_multiply(acc, m);
-        first = 0;
     }
     double out[16];
     memcpy(out, acc, sizeof acc);
