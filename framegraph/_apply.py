@@ -212,9 +212,9 @@ def add_leaf(g, parent, child, T: Transform, stamp, stamp_ns):
         topo = g._topo
         if p is None:
             topo.add_frame(parent, _SPATIAL, None)
-            g._names.add(parent)
+            g._names.changed(parent)
         topo.add_frame(child, _SPATIAL, None)
-        g._names.add(child)
+        g._names.changed(child)
         e = topo.add_edge(parent, child, _TREE)
         if ns is None:
             e.static = T
@@ -269,7 +269,7 @@ def apply(g, changes: list[Change], replay: bool = False) -> None:
             kind = _FKIND[c.kind]
             if f is None:
                 topo.add_frame(c.name, kind, c.description)
-                g._names.add(c.name)
+                g._names.changed(c.name)
             else:
                 if kind is not f.kind and (f.inc or f.out):  # (only replayed records)
                     for e in [*f.inc.values(), *f.out.values()]:
@@ -289,7 +289,7 @@ def apply(g, changes: list[Change], replay: bool = False) -> None:
                 for e in [*f.inc.values(), *f.out.values()]:
                     resolver.edge_changed(e)
                 topo.remove_frame(c.name)
-                g._names.remove(c.name)
+                g._names.changed(c.name)
         elif cls is ClearDynamic:
             chosen = (topo.edges.values() if c.edges is None
                       else [topo.edges[k] for k in c.edges if k in topo.edges])
@@ -305,7 +305,7 @@ def _new_edge(g, c: SetEdge, replay: bool):
         if name not in topo.frames:
             kind = _IMAGE if name == c.parent and c.kind == "projection" else _SPATIAL
             topo.add_frame(name, kind, None)
-            g._names.add(name)
+            g._names.changed(name)
     role = _ROLES[c.role]
     p, ch = topo.frames[c.parent], topo.frames[c.child]
     # a store from before roles: a second parent, or a loop, becomes redundant

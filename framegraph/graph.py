@@ -148,7 +148,7 @@ class FrameGraph(ReadMethods, GeometryMethods, RobotMethods):
         self._topo = Topology()
         self._resolver = Resolver(self._topo, int(cache_bytes))
         self._cache = self._resolver.cache  # read without the lock by lookup's hot path
-        self._names = NameIndex()
+        self._names = NameIndex(self._topo.frames)
         # Writers serialise on _write_lock (validate, journal, apply); _lock guards the
         # in-memory state only while a write is applied, so readers never wait on I/O.
         self._write_lock = threading.Lock()

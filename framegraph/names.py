@@ -67,24 +67,26 @@ _RECENT_MAX = 64  # names added or removed since the index was sorted, before a 
 
 def close_names(name: str, names) -> list[str]:
     """Up to three frame names close to ``name`` (a missing frame), best first."""
-    index = NameIndex()
-    for n in names:
-        index.add(n)
-    return index.close(name)
+    return NameIndex(dict.fromkeys(names)).close(name)
 
 
 class NameIndex:
-    """The frame names, kept for suggestions that cost little however many there are.
+    """Suggestions for a missing frame name that cost little however many frames there are.
 
-    Two sorted lists (by the case-folded name and by its reverse) are rebuilt lazily,
-    when a suggestion is asked for and more than a few names changed since; the names
-    next to a missing one in either order are the candidates difflib ranks.
+    ``names`` is the live mapping (or set) of the graph's frame names, the topology's own
+    (not a copy: a new frame costs the index one entry in its change set). Two sorted
+    lists (by the case-folded name and by its reverse) are rebuilt lazily, when a
+    suggestion is asked for and more than a few names changed since; the names next to a
+    missing one in either order, and those changed since, are the candidates difflib
+    ranks. The change set is bounded: past ``_RECENT_MAX`` names the sorted lists are
+    dropped (rebuilt at the next suggestion), so a graph whose names churn and that is
+    never asked for one keeps nothing.
     """
 
     __slots__ = ("_names", "_by_prefix", "_by_suffix", "_changed")
 
-    def __init__(self):
-        self._names: set[str] = set()
+    def __init__(self, names):
+        self._names = names
         self._by_prefix: list[tuple[str, str]] = []
         self._by_suffix: list[tuple[str, str]] = []
         self._changed: set[str] = set()
@@ -92,19 +94,19 @@ class NameIndex:
     def __len__(self) -> int:
         return len(self._names)
 
-    def add(self, name: str) -> None:
-        self._names.add(name)
-        self._changed.add(name)
-
-    def remove(self, name: str) -> None:
-        self._names.discard(name)
-        self._changed.add(name)
+    def changed(self, name: str) -> None:
+        """``name`` was added to or removed from the names."""
+        changed = self._changed
+        if len(changed) >= _RECENT_MAX:
+            changed.clear()
+            self._by_prefix = self._by_suffix = []
+        changed.add(name)
 
     def close(self, name: str) -> list[str]:
         names = self._names
         if len(names) <= _SUGGEST_ALL:
             return difflib.get_close_matches(name, sorted(names), n=3, cutoff=0.6)
-        if len(self._changed) > _RECENT_MAX or not self._by_prefix:
+        if not self._by_prefix:
             self._by_prefix = sorted((n.casefold(), n) for n in names)
             self._by_suffix = sorted((n.casefold()[::-1], n) for n in names)
             self._changed = set()

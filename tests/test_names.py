@@ -76,3 +76,34 @@ def test_suggestions_in_a_small_graph_still_consider_every_name():
     assert ei.value.details["suggestions"] == [] and "did you mean" not in str(ei.value)
 
 
+
+
+def test_suggestions_follow_frames_added_and_removed_after_the_index_was_sorted():
+    g = FrameGraph()
+    T = Transform.from_translation([0.1, 0, 0])
+    g.set_transforms([("world", f"link_{i:04d}", T) for i in range(400)])
+    with pytest.raises(FrameNotFoundError):
+        g.lookup("world", "nothing_like_it")  # the sorted index is built here
+    g.set_transform("world", "robot9/wrist_camera", T)  # added after the sort
+    g.remove_frame("link_0007")  # removed after it
+    with pytest.raises(FrameNotFoundError) as exc:
+        g.lookup("world", "robot9/wrist_camra")
+    assert exc.value.details["suggestions"][0] == "robot9/wrist_camera"
+    with pytest.raises(FrameNotFoundError) as exc:
+        g.lookup("world", "link_0007")
+    assert "link_0007" not in exc.value.details["suggestions"]
+    for k in range(300):  # many changes since: the index starts again, still right
+        g.set_transform("world", f"churn_{k}", T)
+        g.remove_frame(f"churn_{k}")
+    with pytest.raises(FrameNotFoundError) as exc:
+        g.lookup("world", "churn_5")
+    assert all(not s.startswith("churn_") for s in exc.value.details["suggestions"])
+
+
+def test_the_name_index_keeps_no_more_than_a_few_changes_when_never_asked():
+    g = FrameGraph()
+    T = Transform.from_translation([0.1, 0, 0])
+    for k in range(2000):  # names churn; no lookup of a missing frame ever sorts them
+        g.set_transform("world", f"tmp_{k}", T)
+        g.remove_frame(f"tmp_{k}")
+    assert len(g._names._changed) <= 64
