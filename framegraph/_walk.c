@@ -48,18 +48,29 @@ static inline PyObject *slot_of(PyObject *o, int id)
     return NULL;
 }
 
-/* o and its ancestors, o first (borrowed); their number, or -1 past WALK_MAX or on an
- * unbound type. */
-static int climb(PyObject *o, PyObject **chain)
+/* a and b and their ancestors, each first in its chain (borrowed): both climbed in the
+ * same loop, so that the cache misses of the two chains overlap. 0, or -1 past
+ * WALK_MAX or on an unbound type. */
+static int climb(PyObject *a, PyObject **ca, int *na, PyObject *b, PyObject **cb, int *nb)
 {
-    int n = 0;
-    while (o != Py_None) {
-        if (o == NULL || n == WALK_MAX)
-            return -1;
-        chain[n++] = o;
-        o = slot_of(o, SL_F_PARENT);
+    int i = 0, j = 0;
+    while (a != Py_None || b != Py_None) {
+        if (a != Py_None) {
+            if (a == NULL || i == WALK_MAX)
+                return -1;
+            ca[i++] = a;
+            a = slot_of(a, SL_F_PARENT);
+        }
+        if (b != Py_None) {
+            if (b == NULL || j == WALK_MAX)
+                return -1;
+            cb[j++] = b;
+            b = slot_of(b, SL_F_PARENT);
+        }
     }
-    return n;
+    *na = i;
+    *nb = j;
+    return 0;
 }
 
 /* One step of the path: the frame whose tree edge it walks, whether against the edge,
@@ -165,8 +176,9 @@ PyObject *fg_walk_static(PyObject *Py_UNUSED(self), PyObject *const *args, Py_ss
         return NULL;
     }
     PyObject *ft[WALK_MAX], *fs[WALK_MAX];
-    int nt = climb(args[0], ft), ns = climb(args[1], fs);
-    if (nt <= 0 || ns <= 0 || ft[nt - 1] != fs[ns - 1])
+    int nt = 0, ns = 0;
+    if (climb(args[0], ft, &nt, args[1], fs, &ns) < 0 || nt == 0 || ns == 0 ||
+        ft[nt - 1] != fs[ns - 1])
         Py_RETURN_NONE;  /* too deep, or two trees */
     /* below the common ancestor: ft[0 .. it-1] and fs[0 .. is-1] */
     int it = nt - 1, is = ns - 1;
