@@ -46,9 +46,12 @@ from .records import EdgeRole, FrameKind, LookupResult, _LazyPath
 from .transform import Transform, TransformKind
 
 try:  # optional C walk of an all-static rigid tree path (the Python path is the reference)
+    from ._speedups import bind_slots as _bind_slots
     from ._speedups import walk_static as _walk_static
 except ImportError:  # pragma: no cover - built without a C compiler
     _walk_static = None
+else:  # the walk makes a first answer's _LazyPath itself (see framegraph/_walk.c)
+    _bind_slots("lazypath", _LazyPath)
 
 __all__ = ["Resolver"]
 
@@ -204,9 +207,18 @@ class Resolver:
             return None
         if _walk_static is not None and (t.anchor is None or s.anchor is None):
             m = _empty44()  # its matrix, left read-only
-            chains = _walk_static(t, s, m, _RIGID)
-            if chains is not None:
-                return self._answer(key, m, chains)
+            seen = self.seen
+            if key not in seen:  # met the first time: the walk makes the answer itself
+                r = _walk_static(t, s, m, _RIGID, LookupResult)
+                if r is not None:
+                    if len(seen) >= _SEEN_MAX:
+                        seen.clear()
+                    seen.add(key)
+                    return r
+            else:
+                chains = _walk_static(t, s, m, _RIGID)
+                if chains is not None:
+                    return self._answer(key, m, chains)
         r = self._anchor_product(t, s)
         if r is None:
             return None

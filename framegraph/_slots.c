@@ -98,6 +98,7 @@ static const struct {
     {"sample", "_next"},
     {"transform", "_kind"}, {"transform", "_matrix"}, {"transform", "_drift"},
     {"edge", "static"}, {"frame", "name"}, {"frame", "up"}, {"frame", "parent"},
+    {"lazypath", "a"}, {"lazypath", "b"},
 };
 /* The slots' names, interned, for the attribute fall-back of a type never bound. */
 int fg_slots_init(void)

@@ -1,7 +1,7 @@
 /* framegraph/_slots.h: what the parts of framegraph._speedups share.
  *
  * The direct reads and writes of the __slots__ of the classes the C code reads (Edge,
- * EdgeHistory, Sample and JointSample, Transform, Frame), bound once by bind_slots(kind, type)
+ * EdgeHistory, Sample and JointSample, Transform, Frame, records._LazyPath), bound once by bind_slots(kind, type)
  * at import (framegraph/history.py, framegraph/_topology.py): a slot of an object of
  * exactly a bound type is read at its offset, as CPython's own member descriptor does,
  * instead of through an attribute lookup (a type's MRO, a descriptor call: ~20x the
@@ -26,7 +26,7 @@ typedef struct {
 enum { SL_EDGE_HISTORY, SL_H_STAMPS, SL_H_SAMPLES, SL_H_HEAD, SL_H_DURATION, SL_H_MAX,
        SL_H_DROPPED_BY, SL_H_DROPPED_UNTIL, SL_H_DROPPED_FROM, SL_S_STAMP, SL_S_TRANSFORM,
        SL_S_KIND, SL_S_PARTS, SL_S_FLAT, SL_S_NEXT, SL_T_KIND, SL_T_MATRIX, SL_T_DRIFT,
-       SL_EDGE_STATIC, SL_F_NAME, SL_F_UP, SL_F_PARENT, SL_COUNT };
+       SL_EDGE_STATIC, SL_F_NAME, SL_F_UP, SL_F_PARENT, SL_LP_A, SL_LP_B, SL_COUNT };
 
 extern fg_slot fg_slots[SL_COUNT];
 

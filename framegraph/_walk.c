@@ -1,6 +1,7 @@
 /* framegraph._speedups, part: a static tree path composed in one walk (see _slots.h).
  *
- * walk_static(target, source, out, rigid) -> (chain_t, chain_s) or None
+ * walk_static(target, source, out, rigid[, result]) -> (chain_t, chain_s), or the
+ *                                                  answer, or None
  *
  * The C form of what the resolver does for a pair whose path is all static rigid tree
  * edges (framegraph/_resolver.py: Resolver.hops, then framegraph/_evaluate.py:
@@ -25,6 +26,16 @@
  * renormalise it) is left to Python. It returns the two name chains, (target, ...,
  * ancestor) and (source, ..., ancestor), as _LazyPath (framegraph/records.py) takes
  * them.
+ *
+ * Given `result` (the LookupResult class, framegraph/records.py), it returns the
+ * answer itself instead of the chains, as Resolver._answer makes it for a pair met the
+ * first time: LookupResult(Transform(out, rigid), target, source, _LazyPath(chain_t,
+ * chain_s), None), that is the tuple (transform, target name, source name, [lazy path],
+ * None), the Transform with its slots _matrix = out, _kind = rigid, _drift = None (what
+ * Transform._frozen sets), the _LazyPath with its slots a and b. The three types are
+ * the ones bound by bind_slots ("transform", "lazypath") and `result`, allocated by
+ * their tp_alloc as object.__new__ and tuple.__new__ do; without a bound type it
+ * returns the chains.
  *
  * It returns None, having written nothing, whenever Python must answer instead: a frame
  * deeper than WALK_MAX, two trees, an edge that is dynamic, not rigid or drifted, an
@@ -169,10 +180,48 @@ static PyObject *names(PyObject **chain, int n)
     return t;
 }
 
+/* The answer LookupResult(Transform(m, rigid), a[0], b[0], [_LazyPath(a, b)], None) (see
+ * the top); steals a and b. */
+static PyObject *answer(PyTypeObject *rt, PyTypeObject *tt, PyTypeObject *lt, PyObject *m,
+                        PyObject *rigid, PyObject *a, PyObject *b)
+{
+    PyObject *T = NULL, *lp = NULL, *cell = NULL, *res = NULL;
+    if (!PyType_IsSubtype(rt, &PyTuple_Type)) {
+        PyErr_SetString(PyExc_TypeError, "walk_static: result must be a tuple subclass");
+        goto done;
+    }
+    T = tt->tp_alloc(tt, 0);
+    lp = T == NULL ? NULL : lt->tp_alloc(lt, 0);
+    cell = lp == NULL ? NULL : PyList_New(1);
+    if (cell == NULL || set_slot(T, SL_T_MATRIX, m) < 0 || set_slot(T, SL_T_KIND, rigid) < 0 ||
+        set_slot(T, SL_T_DRIFT, Py_None) < 0 || set_slot(lp, SL_LP_A, a) < 0 ||
+        set_slot(lp, SL_LP_B, b) < 0)
+        goto done;
+    res = rt->tp_alloc(rt, 5);
+    if (res == NULL)
+        goto done;
+    PyList_SET_ITEM(cell, 0, lp);
+    lp = NULL;
+    PyTuple_SET_ITEM(res, 0, T);
+    T = NULL;
+    PyTuple_SET_ITEM(res, 1, Py_NewRef(PyTuple_GET_ITEM(a, 0)));
+    PyTuple_SET_ITEM(res, 2, Py_NewRef(PyTuple_GET_ITEM(b, 0)));
+    PyTuple_SET_ITEM(res, 3, cell);
+    cell = NULL;
+    PyTuple_SET_ITEM(res, 4, Py_NewRef(Py_None));
+done:
+    Py_XDECREF(T);
+    Py_XDECREF(lp);
+    Py_XDECREF(cell);
+    Py_DECREF(a);
+    Py_DECREF(b);
+    return res;
+}
+
 PyObject *fg_walk_static(PyObject *Py_UNUSED(self), PyObject *const *args, Py_ssize_t nargs)
 {
-    if (nargs != 4) {
-        PyErr_SetString(PyExc_TypeError, "walk_static(target, source, out, rigid)");
+    if (nargs != 4 && !(nargs == 5 && (args[4] == Py_None || PyType_Check(args[4])))) {
+        PyErr_SetString(PyExc_TypeError, "walk_static(target, source, out, rigid[, result])");
         return NULL;
     }
     PyObject *ft[WALK_MAX], *fs[WALK_MAX];
@@ -219,8 +268,12 @@ PyObject *fg_walk_static(PyObject *Py_UNUSED(self), PyObject *const *args, Py_ss
         Py_XDECREF(a);
         return NULL;
     }
-    PyObject *res = PyTuple_Pack(2, a, b);
-    Py_DECREF(a);
-    Py_DECREF(b);
-    return res;
+    PyTypeObject *tt = fg_slots[SL_T_MATRIX].types[0], *lt = fg_slots[SL_LP_A].types[0];
+    if (nargs < 5 || args[4] == Py_None || tt == NULL || lt == NULL) {
+        PyObject *res = PyTuple_Pack(2, a, b);
+        Py_DECREF(a);
+        Py_DECREF(b);
+        return res;
+    }
+    return answer((PyTypeObject *)args[4], tt, lt, args[2], args[3], a, b);
 }

@@ -173,3 +173,29 @@ def test_a_walked_answer_is_cached_from_its_second_lookup_and_dropped_with_its_e
     again = g.lookup("f40", "f45")
     assert again is not second
     np.testing.assert_allclose(again.matrix, _reference(g, "f40", "f45")[1], atol=1e-12)
+
+
+def test_the_walk_makes_the_first_answer_as_the_resolver_does():
+    import pickle
+
+    from framegraph.records import LookupResult
+
+    g, names, rng = _tree(40, 7)
+    frames = g._topo.frames
+    for a, b in rng.choice(names, (20, 2)):
+        if a == b:
+            continue
+        a, b = str(a), str(b)
+        m = np.empty((4, 4))
+        r = walk_static(frames[a], frames[b], m, RIGID, LookupResult)
+        path, want = _reference(g, a, b)
+        assert type(r) is LookupResult and r.target == a and r.source == b
+        assert r.path == path and r.time_ns is None and r.time is None
+        assert r.transform.kind is RIGID and r.transform.matrix is m
+        np.testing.assert_allclose(r.matrix, want, rtol=0, atol=1e-12)
+        assert r.transform.isclose(Transform(want))  # a Transform like any other
+        assert (r.transform @ r.transform.inverse()).isclose(Transform.identity())
+        back = pickle.loads(pickle.dumps(r))
+        assert back.path == path and np.array_equal(back.matrix, r.matrix)
+    with pytest.raises(TypeError, match="tuple subclass"):
+        walk_static(frames["f1"], frames["f3"], np.empty((4, 4)), RIGID, dict)
