@@ -60,16 +60,16 @@ def test_lookup_at_reads_both_halves_under_one_lock_hold(monkeypatch):
     lock = g._lock = _CountingLock()
     calls = []
     resolver = type(g._resolver)
-    real_plan = resolver.plan
+    real_lookup = resolver.lookup
 
-    def plan(self, target, source):
+    def lookup(self, target, source, t, default_ttl):
         calls.append((target, source, lock.holds, lock.locked()))
-        return real_plan(self, target, source)
+        return real_lookup(self, target, source, t, default_ttl)
 
-    monkeypatch.setattr(resolver, "plan", plan)
+    monkeypatch.setattr(resolver, "lookup", lookup)
     res = g.lookup_at("cam", 1.0, "cam", 3.0, "world")
     assert [c[:2] for c in calls] == [("cam", "world"), ("world", "cam")]
-    assert all(c[3] for c in calls)  # planned with the lock held...
+    assert all(c[3] for c in calls)  # resolved with the lock held...
     assert calls[0][2] == calls[1][2]  # ...and held once for both halves
     g._lock = threading.Lock()
     expected = g.lookup("cam", "world", 1.0).matrix @ g.lookup("world", "cam", 3.0).matrix
