@@ -25,37 +25,27 @@ a spatial transform is a projection.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from ._kernels import apply_affine, orthonormalize
+from . import _transform_parts as _parts
 from ._kernels import canonical as _canonical
 from ._kernels import from_matrix as _from_matrix
+from ._kernels import orthonormalize
 from ._kinds import _SPATIAL, TransformKind, _parse_kind, _similarity_scale, _verify
 from ._kinds import infer_kind as infer_kind
-from ._scalar import invert_flat, orth_residual, quat_to_flat9
+from ._scalar import invert_flat, orth_residual
+from ._transform_actions import map_planes, map_points, map_vectors, pixels_and_depth
 from ._validation import (
     DEFAULT_ATOL,
     as_batch,
     as_float_array,
-    as_scalar,
     as_tolerance,
     check_class_options,
     readonly,
 )
-from ._validation import check_unit_quat as _check_unit
 from .errors import InvalidInputError, InvalidTransformError, NotInvertibleError
-from .homogeneous import _dehomogenize
 from .quaternion import Quaternion
-from .rotations import (
-    check_rotation,
-    euler_from_quat,
-    matrix_from_axis_angle,
-    matrix_from_euler,
-    matrix_from_rotvec,
-    rotvec_from_quat,
-)
+from .rotations import euler_from_quat, rotvec_from_quat
 
 __all__ = ["Transform", "TransformKind", "QUATERNION_UNIT_ATOL", "MAX_CONDITION",
            "RIGID_DRIFT_LIMIT"]
@@ -170,41 +160,11 @@ class Transform:
         return cls._trusted(np.eye(4), TransformKind.RIGID, 0.0)
 
     @classmethod
-    def _compose_parts(cls, R: np.ndarray, translation, scale, kind=None) -> Transform:
-        s = as_scalar(scale, "scale", positive=True)
-        t = np.zeros(3) if translation is None else as_float_array(
-            translation, "translation", last_dims=(3,))
-        if t.shape != (3,):
-            raise InvalidInputError(f"translation must have shape (3,); got {t.shape}",
-                                    field="translation")
-        m = np.eye(4)
-        m[:3, :3] = s * R
-        m[:3, 3] = t
-        if not np.isfinite(m).all():  # e.g. a rotation vector whose norm overflows
-            raise InvalidTransformError(
-                "the rotation (or scale) is not finite: an angle or rotation vector too large "
-                f"to represent (rotation block {np.round(m[:3, :3], 6).tolist()})",
-                field="rotation")
-        inferred = TransformKind.RIGID if s == 1.0 else TransformKind.SIMILARITY
-        k = _parse_kind(kind)
-        if k is not None and k.rank < inferred.rank:
-            raise InvalidTransformError(
-                f"kind {k.value} was declared but scale = {s:g} makes a similarity",
-                field="kind", value=k.value)
-        if k is TransformKind.PROJECTION:
-            raise InvalidTransformError("a rotation and translation cannot make a projection",
-                                        field="kind", value=k.value)
-        return cls._trusted(m, k or inferred)
-
-    @classmethod
     def from_rotation_matrix(cls, rotation, translation=None, *, scale: float = 1.0,
                              atol: float = DEFAULT_ATOL, kind=None) -> Transform:
         """``[s R t; 0 1]`` from a 3x3 rotation matrix (validated within ``atol``)."""
-        R = check_rotation(rotation, atol=atol, name="rotation")
-        if R.shape != (3, 3):
-            raise InvalidTransformError(f"rotation must have shape (3, 3); got {R.shape}",
-                                        field="rotation")
-        return cls._compose_parts(R, translation, scale, kind)
+        R = _parts.rotation_from_matrix(rotation, atol)
+        return cls._trusted(*_parts.spatial_matrix(R, translation, scale, kind))
 
     @classmethod
     def from_quaternion(cls, quaternion, translation=None, *, scalar_first: bool = False,
@@ -215,81 +175,46 @@ class Transform:
         A quaternion off unit norm by more than ``unit_atol`` is an error; within it, it
         is normalised.
         """
-        if isinstance(quaternion, Quaternion):
-            q = quaternion.as_array()
-        else:
-            q = as_float_array(quaternion, "quaternion")
-            if q.shape != (4,):
-                raise InvalidInputError(f"quaternion must have shape (4,); got {q.shape}",
-                                        field="quaternion")
-            if scalar_first:
-                q = q[[1, 2, 3, 0]]
-        x, y, z, w = q.tolist()
-        n = math.sqrt(x * x + y * y + z * z + w * w)
-        if not abs(n - 1.0) <= unit_atol:
-            _check_unit(q, unit_atol)  # raises, naming the norm
-        if n == 0.0:
-            raise InvalidInputError("the zero quaternion is no rotation", field="quaternion")
-        R = np.array(quat_to_flat9(x / n, y / n, z / n, w / n)).reshape(3, 3)
-        return cls._compose_parts(R, translation, scale, kind)
+        R = _parts.rotation_from_quaternion(quaternion, scalar_first, unit_atol)
+        return cls._trusted(*_parts.spatial_matrix(R, translation, scale, kind))
 
     @classmethod
     def from_rpy(cls, rpy, translation=None, *, degrees: bool = False, scale: float = 1.0,
                  kind=None) -> Transform:
         """Roll, pitch, yaw about fixed axes: ``R = Rz(yaw) Ry(pitch) Rx(roll)``."""
-        a = as_float_array(rpy, "rpy")
-        if a.shape != (3,):
-            raise InvalidInputError(f"rpy must have shape (3,); got {a.shape}", field="rpy")
-        return cls._compose_parts(matrix_from_euler("xyz", a, degrees=degrees), translation,
-                                  scale, kind)
+        R = _parts.rotation_from_rpy(rpy, degrees)
+        return cls._trusted(*_parts.spatial_matrix(R, translation, scale, kind))
 
     @classmethod
     def from_euler(cls, seq: str, angles, translation=None, *, degrees: bool = False,
                    scale: float = 1.0, kind=None) -> Transform:
         """Euler angles, scipy's rule: lowercase extrinsic, uppercase intrinsic."""
-        a = as_float_array(angles, "angles")
-        if a.shape != (3,):
-            raise InvalidInputError(f"angles must have shape (3,); got {a.shape}",
-                                    field="angles")
-        return cls._compose_parts(matrix_from_euler(seq, a, degrees=degrees), translation,
-                                  scale, kind)
+        R = _parts.rotation_from_euler(seq, angles, degrees)
+        return cls._trusted(*_parts.spatial_matrix(R, translation, scale, kind))
 
     @classmethod
     def from_axis_angle(cls, axis, angle: float, translation=None, *, degrees: bool = False,
                         scale: float = 1.0, kind=None) -> Transform:
         """A rotation of ``angle`` about ``axis`` (non-zero, normalised here)."""
-        ang = as_scalar(angle, "angle")
-        axis = as_float_array(axis, "axis")
-        if axis.shape != (3,):
-            raise InvalidInputError(f"axis must have shape (3,); got {axis.shape}",
-                                    field="axis")
-        return cls._compose_parts(matrix_from_axis_angle(axis, ang, degrees=degrees),
-                                  translation, scale, kind)
+        R = _parts.rotation_from_axis_angle(axis, angle, degrees)
+        return cls._trusted(*_parts.spatial_matrix(R, translation, scale, kind))
 
     @classmethod
     def from_rotvec(cls, rotvec, translation=None, *, degrees: bool = False,
                     scale: float = 1.0, kind=None) -> Transform:
         """A rotation vector ``theta n``."""
-        v = as_float_array(rotvec, "rotvec")
-        if v.shape != (3,):
-            raise InvalidInputError(f"rotvec must have shape (3,); got {v.shape}",
-                                    field="rotvec")
-        return cls._compose_parts(matrix_from_rotvec(v, degrees=degrees), translation,
-                                  scale, kind)
+        R = _parts.rotation_from_rotvec(rotvec, degrees)
+        return cls._trusted(*_parts.spatial_matrix(R, translation, scale, kind))
 
     @classmethod
     def from_translation(cls, translation) -> Transform:
         """A pure translation ``[I t; 0 1]`` (section D)."""
-        return cls._compose_parts(np.eye(3), translation, 1.0)
+        return cls._trusted(*_parts.spatial_matrix(np.eye(3), translation, 1.0))
 
     @classmethod
     def from_scale(cls, sx: float, sy: float | None = None, sz: float | None = None) -> Transform:
         """Scaling ``diag(sx, sy, sz, 1)`` (section J): a similarity only when uniform."""
-        sy = sx if sy is None else sy
-        sz = sx if sz is None else sz
-        s = [as_scalar(sx, "scale sx"), as_scalar(sy, "scale sy"), as_scalar(sz, "scale sz")]
-        m = np.diag([*s, 1.0])
-        return cls(m)
+        return cls(_parts.scaling_matrix(sx, sy, sz))
 
     @classmethod
     def from_intrinsics(cls, fx: float, fy: float, cx: float, cy: float,
@@ -299,12 +224,7 @@ class Transform:
         It maps camera-frame points to homogeneous pixels ``[u, v, s]`` with ``s`` the
         depth along the optical axis (+z).
         """
-        fx = as_scalar(fx, "fx", positive=True)
-        fy = as_scalar(fy, "fy", positive=True)
-        m = np.zeros((3, 4))
-        m[0, :3] = [fx, as_scalar(skew, "skew"), as_scalar(cx, "cx")]
-        m[1, 1:3] = [fy, as_scalar(cy, "cy")]
-        m[2, 2] = 1.0
+        m = _parts.pinhole_matrix(fx, fy, cx, cy, skew)
         return cls._trusted(m, TransformKind.PROJECTION)
 
     # readers ------------------------------------------------------------------------------
@@ -493,18 +413,7 @@ class Transform:
     def _apply(self, p: np.ndarray, name: str | None = None) -> np.ndarray:
         """``apply`` on a trusted float ``(N, 3|4)`` array; with ``name``, a non-finite
         coordinate of ``p`` is the error that names it."""
-        m, k = self._matrix, self._kind
-        if p.shape[1] == 4:
-            if name is not None:
-                as_float_array(p, name)
-            return (m @ p.T).T
-        out, finite = apply_affine(m, p)  # A p + t in one pass (also [A | b], projections)
-        if name is not None and not finite:
-            as_float_array(p, name)  # None (unchecked) or False: raises, naming the entry
-        if k is TransformKind.PROJECTIVE:
-            h = p @ m[3, :3] + m[3, 3]
-            out = _dehomogenize(np.concatenate([out, h[:, None]], axis=1), "transformed points")
-        return out
+        return map_points(self._matrix, self._kind, p, name)
 
     def apply_vectors(self, vectors) -> np.ndarray:
         """Map direction vectors ``(N, 3)``: the linear part only, no translation.
@@ -514,7 +423,7 @@ class Transform:
         """
         self._require(_SPATIAL, "apply_vectors")
         v, single = as_batch(vectors, "vectors", 3)
-        out = (self._matrix[:3, :3] @ v.T).T
+        out = map_vectors(self._matrix, v)
         return out[0] if single else out
 
     def apply_planes(self, planes) -> np.ndarray:
@@ -525,21 +434,7 @@ class Transform:
         length (``d`` scaled with them).
         """
         p, single = as_batch(planes, "planes", 4)
-        nrm = np.linalg.norm(p[:, :3], axis=1)
-        if np.any(nrm == 0):
-            row = int(np.argmax(nrm == 0))
-            raise InvalidInputError(f"planes row {row} has a zero normal [0, 0, 0]; a plane "
-                                    "needs a non-zero normal", field="planes", index=row)
-        p = p / nrm[:, None]
-        if self._kind is TransformKind.RIGID:
-            R, t = self._matrix[:3, :3], self._matrix[:3, 3]
-            n2 = p[:, :3] @ R.T
-            out = np.empty_like(p)
-            out[:, :3] = n2
-            out[:, 3] = p[:, 3] - n2 @ t
-        else:
-            out = p @ self.inverse()._matrix   # (T^-T pi)^T = pi^T T^-1
-            out /= np.linalg.norm(out[:, :3], axis=1)[:, None]
+        out = map_planes(self._matrix, self._kind, p, lambda: self.inverse()._matrix)
         return out[0] if single else out
 
     def project(self, points) -> tuple[np.ndarray, np.ndarray]:
@@ -549,10 +444,7 @@ class Transform:
         """
         self._require((TransformKind.PROJECTION,), "project")
         p, single = as_batch(points, "points", 3)
-        uvs = self._apply(p)
-        s = uvs[:, 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            pix = uvs[:, :2] / np.where(s == 0, np.nan, s)[:, None]
+        pix, s = pixels_and_depth(self._apply(p))
         return (pix[0], s[0]) if single else (pix, s)
 
     # comparison / display -----------------------------------------------------------------
