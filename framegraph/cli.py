@@ -9,24 +9,26 @@ each. Commands that talk to a running service take ``--url`` (default
 ``$FRAMEGRAPH_URL`` or ``http://127.0.0.1:8000``) and ``--token`` (default
 ``$FRAMEGRAPH_TOKEN``); ``load`` and ``dump`` can work on a store file directly with
 ``--store``.
+
+This module builds the parser and runs the command; the commands live by idea:
+:mod:`framegraph.cli_serve` (``serve``), :mod:`framegraph.cli_inspect` (``lookup``,
+``echo-changes``, ``tree``, ``check``, ``view-frames``), :mod:`framegraph.cli_tools`
+(``monitor``, ``static``), :mod:`framegraph.cli_load` (``load``, ``dump`` of calibration
+files) and :mod:`framegraph.store.commands` (``store``). They reach a graph through the
+two factories here: a client of a running service, or a local graph over a store.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
-import time
 from pathlib import Path
 
-from .cli_tools import (
-    add_monitor_parser,
-    add_static_parser,
-    cmd_monitor,
-    cmd_static,
-    exit_when_stdout_closes,
-)
+from .cli_inspect import cmd_check, cmd_echo_changes, cmd_lookup, cmd_tree, cmd_view_frames
+from .cli_inspect import format_lookup as _format_lookup  # noqa: F401 (re-exported, old name)
+from .cli_serve import cmd_serve
+from .cli_tools import add_monitor_parser, add_static_parser, cmd_monitor, cmd_static
 from .errors import FrameGraphError, InvalidInputError
 
 __all__ = ["main"]
@@ -35,103 +37,7 @@ DEFAULT_URL = "http://127.0.0.1:8000"
 CALIBRATION_FORMAT = "framegraph-calibration/1"
 
 
-# ----------------------------------------------------------------------------- serve
-# serve options that are settings, with their types (the command line overrides FRAMEGRAPH_*)
-_SERVE_SETTINGS = ("host", "port", "store", "token", "token_file", "read_token",
-                   "read_token_file", "max_body_bytes", "max_json_bytes", "header_timeout",
-                   "body_timeout", "keep_alive_timeout", "max_connections", "log_level",
-                   "log_format", "rosbridge_port")
-_SECRET_OPTIONS = ("token", "read_token")
-
-
-def _hide_tokens(args) -> None:
-    """Re-run ``serve`` with ``--token``/``--read-token`` moved into the environment.
-
-    A command line is readable by every user of the machine (``ps``, /proc/PID/cmdline);
-    the environment of a process only by its user. ``exec`` replaces the command line
-    (same process id) before the service starts. The files or the environment variables
-    are still the better way: the token is visible for the few milliseconds until here.
-    """
-    given = {k: getattr(args, k) for k in _SECRET_OPTIONS if getattr(args, k) is not None}
-    if not given or not getattr(args, "from_command_line", False):
-        return
-    env = dict(os.environ)
-    env.update({f"FRAMEGRAPH_{k.upper()}": v for k, v in given.items()})
-    argv = [sys.executable, "-m", "framegraph", "serve"]
-    for key in _SERVE_SETTINGS:
-        value = getattr(args, key, None)
-        if value is not None and key not in _SECRET_OPTIONS:
-            argv += [f"--{key.replace('_', '-')}", str(value)]
-    if args.demo:
-        argv += ["--demo", str(args.demo)]
-    if getattr(args, "no_motion", False):
-        argv.append("--no-motion")
-    if getattr(args, "workers", None) is not None:
-        argv += ["--workers", str(args.workers)]
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os.execve(sys.executable, argv, env)
-
-
-def cmd_serve(args) -> int:
-    _hide_tokens(args)
-    from framegraph_service import Settings, create_app
-    from framegraph_service.logs import configure_logging
-
-    overrides = {}
-    for key in _SERVE_SETTINGS:
-        value = getattr(args, key, None)
-        if value is not None:
-            overrides[key] = value
-    if args.demo:
-        overrides["demo"] = args.demo
-    if getattr(args, "no_motion", False):
-        overrides["demo_motion"] = False
-    try:
-        settings = Settings(**overrides)
-    except ValueError as exc:  # pydantic's ValidationError: one line per problem, joined
-        problems = "; ".join(f"{'.'.join(map(str, e['loc'])) or 'settings'}: {e['msg']}"
-                             for e in getattr(exc, "errors", lambda: [])()) or str(exc)
-        raise InvalidInputError(f"invalid settings: {problems}") from None
-    configure_logging(settings.log_level, settings.log_format)
-    from .store.redis_store import _redacted, is_redis_url
-
-    shared = is_redis_url(settings.store)
-    where = "in memory (nothing kept)" if settings.store == ":memory:" else \
-        _redacted(settings.store) if shared else os.path.abspath(settings.store)
-    workers = args.workers
-    if workers is not None and workers < 1:
-        raise InvalidInputError(f"--workers must be at least 1; got {workers}", field="workers")
-    if workers is not None and workers > 1:
-        if not shared:
-            raise InvalidInputError(
-                f"--workers {workers} needs a shared store (--store redis://host:port/db): "
-                f"with {'no store' if settings.store == ':memory:' else 'an SQLite file'} "
-                "each worker process would hold its own copy of the graph and never see "
-                "the writes the other workers take", field="workers")
-        # each worker (framegraph_service.workers) reads its settings from the environment
-        for key, value in overrides.items():
-            os.environ[f"FRAMEGRAPH_{key.upper()}"] = "true" if value is True else str(value)
-        from .store.redis_store import RedisStore
-
-        RedisStore(settings.store).close()  # fail here, in one line, if Redis is not there
-        from framegraph_service.workers import supervise
-
-        print(f"framegraph: serving on http://{settings.host}:{settings.port} with {workers} "
-              f"worker processes (store: {where}; docs at /docs)", file=sys.stderr, flush=True)
-        return supervise(workers)
-    app = create_app(settings)
-    print(f"framegraph {app.version}: serving on http://{settings.host}:{settings.port} "
-          f"(store: {where}; docs at /docs)", file=sys.stderr, flush=True)
-    if settings.rosbridge_port is not None:
-        print(f"framegraph: rosbridge on ws://{settings.host}:{settings.rosbridge_port}/",
-              file=sys.stderr, flush=True)
-    from framegraph_service.server import serve
-
-    # (uvicorn keeps the logging configure_logging set up: see framegraph_service.server)
-    return serve(app, settings, log_level=settings.log_level)
-
-
+# ----------------------------------------------------------------------------- demo
 def cmd_demo(args) -> int:
     from .demo import worked_example
 
@@ -139,187 +45,16 @@ def cmd_demo(args) -> int:
     return 0
 
 
-# ----------------------------------------------------------------------------- remote
+# ----------------------------------------------------------------------------- a graph to work on
 def _client(args):
+    """The client of the running service that ``--url``, ``--token``, ``--timeout`` name."""
     from .client import Client
 
     return Client(args.url, token=args.token, timeout=args.timeout)
 
 
-def _format_lookup(res) -> str:
-    T = res.transform
-    lines = [f"- At time {res.time if res.time is not None else 'static'}, "
-             f"path: {' -> '.join(res.path)}", f"- Kind: {T.kind.value}"]
-    if T.kind.value == "rigid":
-        import warnings
-
-        q = T.as_quaternion()
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            rpy = T.as_rpy(degrees=True)
-        t = T.translation
-        lines += [f"- Translation: [{t[0]:.6f}, {t[1]:.6f}, {t[2]:.6f}]",
-                  f"- Rotation: in Quaternion [x, y, z, w] [{q[0]:.6f}, {q[1]:.6f}, "
-                  f"{q[2]:.6f}, {q[3]:.6f}]",
-                  f"            in RPY (degree) [{rpy[0]:.3f}, {rpy[1]:.3f}, {rpy[2]:.3f}]"]
-    lines.append("- Matrix:")
-    lines += ["  " + " ".join(f"{v:10.6f}" for v in row) for row in T.matrix]
-    return "\n".join(lines)
-
-
-def cmd_lookup(args) -> int:
-    if args.watch and args.time is None:
-        return _watch_lookup(args)
-    with _client(args) as c:
-        count = 0
-        while True:
-            res = c.lookup(args.target, args.source, args.time)
-            print(f"T_{res.target}_{res.source}  ({res.target} <- {res.source})")
-            print(_format_lookup(res), flush=True)
-            count += 1
-            if not args.watch or (args.count and count >= args.count):
-                return 0
-            time.sleep(1.0 / args.rate)
-
-
-def _watch_lookup(args) -> int:
-    """``lookup --watch``: follow the pair over the stream (pushed on change, at most
-    ``--rate`` Hz), not by polling."""
-    exit_when_stdout_closes()
-    with _client(args) as c, c.stream() as s:
-        count = 0
-        it = s.lookups(args.target, args.source, max_rate_hz=args.rate)
-        while True:
-            try:
-                res = next(it)
-            except FrameGraphError as exc:  # not resolvable yet: say so and keep following
-                print(f"waiting: {exc.message}", file=sys.stderr, flush=True)
-                continue
-            print(f"T_{res.target}_{res.source}  ({res.target} <- {res.source})")
-            print(_format_lookup(res), flush=True)
-            count += 1
-            if args.count and count >= args.count:
-                return 0
-
-
-def cmd_echo_changes(args) -> int:
-    """Print the change feed, one JSON line per record (``seq``, ``version``, ``change``)."""
-    from .wire import change_to_wire
-
-    exit_when_stdout_closes()
-    with _client(args) as c, c.stream() as s:
-        for count, ev in enumerate(s.changes(since=args.since), 1):
-            line = {"seq": ev.seq, "version": ev.version}
-            if ev.resync_required:
-                line["resync_required"] = True
-            else:
-                line["change"] = change_to_wire(ev.change)
-            print(json.dumps(line), flush=True)
-            if args.count and count >= args.count:
-                return 0
-    return 0
-
-
-_MAX_INDENT = 64  # deeper lines keep this indentation and say their depth
-
-
-def _edge_desc(e: dict) -> str:
-    kind = e.get("kind", "?")
-    if e.get("static"):
-        desc = f"{kind}, static"
-    else:
-        desc = f"{kind}, dynamic, {e.get('samples', 0)} samples" + \
-            (", STALE" if e.get("stale") else "")
-    return desc + (", redundant" if e.get("role") == "redundant" else "")
-
-
-def _tree_lines(frames: list[dict], edges: dict) -> list[str]:
-    """The indented tree, walked with an explicit stack (any depth, no recursion)."""
-    by_name = {f["name"]: f for f in frames}
-    roots = [f["name"] for f in frames if not f["parents"]]
-    lines: list[str] = []
-    shown: set[str] = set()
-
-    def walk(root: str) -> None:
-        stack: list[tuple[str, int, str | None]] = [(root, 0, None)]
-        while stack:
-            name, depth, via = stack.pop()
-            f = by_name[name]
-            tag = f" [{f['kind']}]" if f["kind"] != "spatial" else ""
-            edge = f"  ({via})" if via else ""
-            again = name in shown
-            indent = "  " * min(depth, _MAX_INDENT)
-            if depth > _MAX_INDENT:
-                indent += f"[depth {depth}] "
-            lines.append(indent + name + tag + edge + ("  (see above)" if again else ""))
-            if again:
-                continue
-            shown.add(name)
-            for child in reversed(f["children"]):  # popped in the listed order
-                stack.append((child, depth + 1, _edge_desc(edges.get((name, child), {}))))
-
-    for r in sorted(roots):
-        walk(r)
-    for f in frames:  # frames only on loops of parents
-        if f["name"] not in shown:
-            walk(f["name"])
-    return lines
-
-
-def cmd_tree(args) -> int:
-    with _client(args) as c:
-        frames = c.frames_raw()
-        edges = {(e["parent"], e["child"]): e for e in c.edges_raw()}
-    if not frames:
-        print("(no frames)")
-        return 0
-    print("\n".join(_tree_lines(frames, edges)))
-    return 0
-
-
-def cmd_check(args) -> int:
-    with _client(args) as c:
-        loops = c.check_consistency()
-    if not loops:
-        print("no loops: nothing to check (the graph is a forest)")
-        return 0
-    worst = 0
-    for r in loops:
-        name = " -> ".join(r.frames + (r.frames[0],))
-        if r.error:
-            print(f"loop {name}: could not be composed: {r.error}")
-            worst = 1
-            continue
-        ok = r.translation_error <= args.max_translation and \
-            r.rotation_error_deg <= args.max_rotation
-        print(f"loop {name}: translation error {r.translation_error:.6g}, rotation error "
-              f"{r.rotation_error_deg:.6g} deg  {'ok' if ok else 'EXCEEDS TOLERANCE'}")
-        worst = max(worst, 0 if ok else 1)
-    return worst
-
-
-def cmd_view_frames(args) -> int:
-    from .view_frames import FORMATS, frames_dot, render_dot
-
-    fmt = args.format or Path(args.output).suffix.lstrip(".").lower()
-    if fmt not in (*FORMATS, "dot"):
-        raise InvalidInputError(f"cannot tell the picture format of {args.output!r}; name the "
-                                f"file .{', .'.join(FORMATS)} or .dot, or give --format")
-    if args.store:
-        graph, store = _local_graph(args.store)
-        store.close()
-        dot = frames_dot(graph)
-    else:
-        with _client(args) as c:
-            dot = frames_dot(c)
-    data = dot.encode() if fmt == "dot" else render_dot(dot, fmt)
-    Path(args.output).write_bytes(data)
-    print(f"wrote {args.output} ({fmt}, {len(data)} bytes)")
-    return 0
-
-
-# ----------------------------------------------------------------------------- load / dump
 def _local_graph(store_path: str):
+    """A graph over the store ``--store`` names (a file, or redis://), and the store."""
     from .graph import FrameGraph
     from .robots import restore
     from .store import SQLiteStore
@@ -338,6 +73,7 @@ def _local_graph(store_path: str):
     return graph, store
 
 
+# ----------------------------------------------------------------------------- load / dump
 def _is_urdf(path: str) -> bool:
     """A ``.urdf`` file, or XML whose top element is ``<robot``: a robot, not a calibration."""
     if path.lower().endswith(".urdf"):
@@ -494,17 +230,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="most prints per second for --watch (default 1)")
     p.add_argument("--count", type=int, default=0, help="stop --watch after N lookups")
     _remote(p)
-    p.set_defaults(func=cmd_lookup)
+    p.set_defaults(func=lambda a: cmd_lookup(a, _client))
 
     p = sub.add_parser("echo-changes", help="print the change feed (one JSON line a record)")
     p.add_argument("--since", type=int, help="resume after this sequence number")
     p.add_argument("--count", type=int, default=0, help="stop after N records")
     _remote(p)
-    p.set_defaults(func=cmd_echo_changes)
+    p.set_defaults(func=lambda a: cmd_echo_changes(a, _client))
 
     p = sub.add_parser("tree", help="print the frames as an indented tree")
     _remote(p)
-    p.set_defaults(func=cmd_tree)
+    p.set_defaults(func=lambda a: cmd_tree(a, _client))
 
     p = add_monitor_parser(sub, _remote, _positive)
     p.set_defaults(func=lambda a: cmd_monitor(a, _client))
@@ -518,7 +254,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-rotation", type=float, default=0.1,
                    help="tolerated rotation residual in degrees (default %(default)s)")
     _remote(p)
-    p.set_defaults(func=cmd_check)
+    p.set_defaults(func=lambda a: cmd_check(a, _client))
 
     p = sub.add_parser("view-frames", help="draw the frame tree (svg, pdf, png; like ROS's "
                        "view_frames)", description="Draw the frame tree top-down with Graphviz "
@@ -531,7 +267,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="picture format (default: from the output's suffix)")
     p.add_argument("--store", help="read this store file instead of a running service")
     _remote(p)
-    p.set_defaults(func=cmd_view_frames)
+    p.set_defaults(func=lambda a: cmd_view_frames(a, _client, _local_graph))
 
     p = sub.add_parser("load", help="load static frames from a calibration file (YAML/JSON), "
                        "or a robot from a URDF")
@@ -594,6 +330,3 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())
-
-
-
