@@ -16,22 +16,24 @@ and ``lookup(..., path=[...])`` walks it when asked to.
 
 This module is the facade: it validates (:mod:`framegraph._writes`), journals, applies
 to the topology (:mod:`framegraph._topology`) and asks the resolver
-(:mod:`framegraph._resolver`) for answers.
+(:mod:`framegraph._resolver`) for answers; it tells listeners about each write
+(:mod:`framegraph._listeners`) and retries a write a shared store refused as stale
+(:mod:`framegraph._conflict_retry`).
 """
 
 from __future__ import annotations
 
-import contextlib
-import functools
 import threading
 import time as _time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable
 
 from ._apply import add_leaf, apply, set_existing
+from ._conflict_retry import retry_conflicts
 from ._evaluate import evaluate
 from ._graph_methods import GeometryMethods, RobotMethods
 from ._graph_reads import ReadMethods
 from ._group import check_write_limits, group_for
+from ._listeners import ListenerMethods
 from ._resolver import Resolver
 from ._topology import Topology
 from ._validation import as_scalar
@@ -42,7 +44,6 @@ from .errors import (
     FrameNotFoundError,
     InvalidInputError,
     LimitExceededError,
-    WriteConflictError,
 )
 from .names import _CACHE as _NAMES  # validated name -> normalized name
 from .names import NameIndex, normalize_frame_name
@@ -63,35 +64,7 @@ _FKIND = {k.value: k for k in FrameKind}
 _ROLES = {k.value: k for k in EdgeRole}
 
 
-def _retry_conflicts(method):
-    """Re-validate and retry a write its journal refused as validated against a stale
-    version (another replica of a shared store wrote first): after the journal's
-    ``catch_up()`` (outside the locks) the write runs again on the newer state."""
-
-    @functools.wraps(method)
-    def retrying(self, *args, **kwargs):
-        # a generator of items is read once: keep its items for the retries
-        args = tuple(list(a) if isinstance(a, Iterator) else a for a in args)
-        for attempt in range(_CONFLICT_RETRIES):
-            try:
-                return method(self, *args, **kwargs)
-            except WriteConflictError:
-                if attempt == _CONFLICT_RETRIES - 1:
-                    raise
-                catch_up = getattr(self.journal, "catch_up", None)
-                if catch_up is not None:
-                    catch_up()
-                if attempt >= 3:  # a hot contest: let the other replicas' writers through
-                    _time.sleep(0.0005 * attempt)
-        raise AssertionError("unreachable")  # pragma: no cover
-
-    return retrying
-
-
-_CONFLICT_RETRIES = 50
-
-
-class FrameGraph(ReadMethods, GeometryMethods, RobotMethods):
+class FrameGraph(ReadMethods, GeometryMethods, RobotMethods, ListenerMethods):
     """A thread-safe graph of named frames whose edges hold homogeneous transforms.
 
     Parameters
@@ -189,23 +162,13 @@ class FrameGraph(ReadMethods, GeometryMethods, RobotMethods):
         return {"entries": len(r.cache), "bytes": r.nbytes + r.anchor_bytes,
                 "max_bytes": r.max_bytes, "anchors": r.anchored}
 
-    def subscribe(self, listener: Callable[[int], None]) -> Callable[[], None]:
-        """Call ``listener(version)`` after every applied write; returns an unsubscribe."""
-        return _subscribe(self._listeners, listener)
-
-    def subscribe_changes(self, listener: Callable[[int, list], None]) -> Callable[[], None]:
-        """Call ``listener(version, changes)`` with the change records of every applied
-        write (live, replayed or replicated), in apply order, outside the locks; returns
-        an unsubscribe."""
-        return _subscribe(self._change_listeners, listener)
-
     # ------------------------------------------------------------------ writes
     def add_frame(self, name: str, kind: str | FrameKind = FrameKind.SPATIAL,
                   description: str | None = None) -> bool:
         """Create a frame (True) or replace its kind and description (False)."""
         return self._add_frames([(name, kind, description)])[0]
 
-    @_retry_conflicts
+    @retry_conflicts
     def _add_frames(self, frames) -> list[bool]:
         """:meth:`add_frame` for many ``(name, kind, description)`` at once, atomically
         (all are validated before any is written); per frame, whether it is new."""
@@ -236,7 +199,7 @@ class FrameGraph(ReadMethods, GeometryMethods, RobotMethods):
             self._commit([AddFrame(name, kind.value, d) for name, kind, d in parsed])
         return created
 
-    @_retry_conflicts
+    @retry_conflicts
     def remove_frame(self, name: str) -> None:
         """Remove a frame and every edge touching it."""
         name = normalize_frame_name(name)
@@ -244,7 +207,7 @@ class FrameGraph(ReadMethods, GeometryMethods, RobotMethods):
             self._require_frame(name)
             self._commit([RemoveFrame(name)])
 
-    @_retry_conflicts
+    @retry_conflicts
     def remove_transform(self, parent: str, child: str) -> None:
         """Remove the edge ``parent -> child`` (its frames stay)."""
         parent, child = normalize_frame_name(parent, "parent"), normalize_frame_name(child, "child")
@@ -312,7 +275,7 @@ class FrameGraph(ReadMethods, GeometryMethods, RobotMethods):
             return group_for(self).submit(parsed)
         return self._set_parsed(parsed)
 
-    @_retry_conflicts
+    @retry_conflicts
     def _set_parsed(self, parsed) -> list[bool]:
         with self._write_lock:
             changes, created, new_edges = prepare_edges(self._topo, parsed, self._cache_ns)
@@ -320,20 +283,20 @@ class FrameGraph(ReadMethods, GeometryMethods, RobotMethods):
             self._commit(changes)
         return created
 
-    @_retry_conflicts
+    @retry_conflicts
     def clear(self) -> None:
         """Remove every frame and edge."""
         with self._write_lock:
             self._commit([RemoveFrame(n) for n in sorted(self._topo.frames)])
 
-    @_retry_conflicts
+    @retry_conflicts
     def clear_dynamic(self) -> None:
         """Empty the history of every dynamic edge at once (the edges stay, dynamic):
         for bag replays and clock jumps, after which older stamps are accepted again."""
         with self._write_lock:
             self._commit([ClearDynamic()])
 
-    @_retry_conflicts
+    @retry_conflicts
     def apply_changes(self, changes: list[Change], *, journal: bool = False) -> None:
         """Replay change records (e.g. from a store); ``journal=False`` skips the journal.
 
@@ -485,26 +448,6 @@ class FrameGraph(ReadMethods, GeometryMethods, RobotMethods):
             apply(self, changes)
             version = self._version
         self._notify(version, changes)
-
-    def _notify(self, version: int, changes) -> None:
-        """Tell listeners about the new version (outside the locks, so they may read)."""
-        for listener in list(self._listeners):
-            with contextlib.suppress(Exception):  # a listener must never break a write
-                listener(version)
-        if changes is not None:
-            for listener in list(self._change_listeners):
-                with contextlib.suppress(Exception):
-                    listener(version, changes)
-
-def _subscribe(listeners: list, listener) -> Callable[[], None]:
-    listeners.append(listener)
-
-    def unsubscribe() -> None:
-        with contextlib.suppress(ValueError):
-            listeners.remove(listener)
-
-    return unsubscribe
-
 
 
 _frame_kind = frame_kind  # (the name serialize.py imported before)
