@@ -46,9 +46,9 @@ class ListenerMethods:
             with contextlib.suppress(Exception):  # a listener must never break a write
                 listener(version)
         if changes is not None:
-            for listener in list(self._change_listeners):
+            for change_listener in list(self._change_listeners):
                 with contextlib.suppress(Exception):
-                    listener(version, changes)
+                    change_listener(version, changes)
 
 
 def _subscribe(listeners: list, listener) -> Callable[[], None]:
