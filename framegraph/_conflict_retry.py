@@ -22,12 +22,9 @@ import functools
 import time as _time
 from collections.abc import Iterator
 
-from .errors import WriteConflictError
+from .errors import CONFLICT_RETRIES, WriteConflictError
 
 __all__ = ["retry_conflicts", "CONFLICT_RETRIES"]
-
-CONFLICT_RETRIES = 50
-"""Attempts of a write before its last :class:`WriteConflictError` is the caller's."""
 
 
 def retry_conflicts(method):

@@ -31,11 +31,10 @@ import time as _time
 
 from ._writes import Item, prepare_edges
 from .changes import AddFrame
-from .errors import FrameGraphError, WriteConflictError
+from .errors import CONFLICT_RETRIES, FrameGraphError, WriteConflictError
 
 __all__ = ["GroupCommit", "check_write_limits", "group_for"]
 
-CONFLICT_RETRIES = 50
 MAX_ITEMS = 4096  # most items in one store call (a larger queue waits for the next)
 
 

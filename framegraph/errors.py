@@ -235,6 +235,9 @@ class WriteConflictError(StoreError):
     code = "write_conflict"
 
 
+CONFLICT_RETRIES = 50  # how often a write is re-validated and retried before that error
+
+
 class InvalidURDFError(InvalidInputError):
     """A robot description is not a URDF this library can use (names the element)."""
 

@@ -24,7 +24,6 @@ to the topology (:mod:`framegraph._topology`) and asks the resolver
 from __future__ import annotations
 
 import threading
-import time as _time
 from collections.abc import Callable, Iterable
 
 from ._apply import add_leaf, apply, set_existing
@@ -49,19 +48,11 @@ from .names import _CACHE as _NAMES  # validated name -> normalized name
 from .names import NameIndex, normalize_frame_name
 from .records import EdgeInfo, EdgeRole, FrameInfo, FrameKind, LookupResult, frame_kind
 from .stamps import duration_ns
-from .transform import Transform, TransformKind
+from .transform import Transform
 
 __all__ = ["FrameGraph", "FrameKind", "FrameInfo", "EdgeInfo", "EdgeRole", "LookupResult"]
 
-_PROJ = TransformKind.PROJECTION
-_SPATIAL, _IMAGE = FrameKind.SPATIAL, FrameKind.IMAGE
-_TREE, _REDUNDANT = EdgeRole.TREE, EdgeRole.REDUNDANT
-_monotonic, _wall = _time.monotonic, _time.time
 DEFAULT_CACHE_BYTES = 64 * 1024 * 1024
-# enum members by value (a dict lookup: an enum call costs ~10x more on the write path)
-_TKIND = {k.value: k for k in TransformKind}
-_FKIND = {k.value: k for k in FrameKind}
-_ROLES = {k.value: k for k in EdgeRole}
 
 
 class FrameGraph(ReadMethods, GeometryMethods, RobotMethods, ListenerMethods):
@@ -450,4 +441,3 @@ class FrameGraph(ReadMethods, GeometryMethods, RobotMethods, ListenerMethods):
         self._notify(version, changes)
 
 
-_frame_kind = frame_kind  # (the name serialize.py imported before)
