@@ -207,13 +207,10 @@ class Resolver:
             return None
         if _walk_static is not None and (t.anchor is None or s.anchor is None):
             m = _empty44()  # its matrix, left read-only
-            seen = self.seen
-            if key not in seen:  # met the first time: the walk makes the answer itself
+            if key not in self.seen:  # met the first time: the walk makes the answer itself
                 r = _walk_static(t, s, m, _RIGID, LookupResult)
                 if r is not None:
-                    if len(seen) >= _SEEN_MAX:
-                        seen.clear()
-                    seen.add(key)
+                    self._remember(key)
                     return r
             else:
                 chains = _walk_static(t, s, m, _RIGID)
@@ -230,20 +227,25 @@ class Resolver:
         """The answer of a static rigid pair (``m`` read-only); cached from its second
         lookup on (one-off pairs in a big tree would fill the cache, and the GC's scans
         with it)."""
-        seen = self.seen
-        if key not in seen:
-            if len(seen) >= _SEEN_MAX:
-                seen.clear()
-            seen.add(key)
+        if key not in self.seen:
+            self._remember(key)
             path = _LazyPath(*chains) if chains else self.hops(*key)[0]
             return LookupResult(Transform._frozen(m, _RIGID), key[0], key[1], path, None)
-        seen.discard(key)
+        self.seen.discard(key)
         path = _LazyPath(*chains).resolve() if chains else self.hops(*key)[0]
         plan = Plan(path, None, (), self._path_edges(path))
         plan.matrix, plan.kind = m, _RIGID
         plan.result = LookupResult(Transform._frozen(m, _RIGID), key[0], key[1], path, None)
         self._store(key, plan)
         return plan.result
+
+    def _remember(self, key) -> None:
+        """Note a pair answered once without a plan (a bounded set: past ``_SEEN_MAX``
+        pairs it starts again, and a pair then forgotten is cached one lookup later)."""
+        seen = self.seen
+        if len(seen) >= _SEEN_MAX:
+            seen.clear()
+        seen.add(key)
 
     def _path_edges(self, path) -> list[Edge]:
         frames = self.topo.frames
