@@ -267,6 +267,18 @@ class _ConnectionCollector:
         closed.add_metric(["timeout"], guard.closed_by_timeout)
         closed.add_metric(["cap"], guard.closed_by_cap)
         yield closed
+        yield CounterMetricFamily("framegraph_connections_accepted", "Connections accepted.",
+                                  value=guard.accepted)
+        yield _gauge("framegraph_connections_waiting", "Connections the kernel has "
+                     "completed that wait to be accepted (listen queue; the server stops "
+                     "accepting at the cap).", guard.waiting())
+        yield _gauge("framegraph_connections_accept_paused", "1 while the server does not "
+                     "accept (at the cap, or out of file descriptors), else 0.",
+                     0 if guard.paused_since is None else 1)
+        yield CounterMetricFamily("framegraph_connections_accept_paused_seconds",
+                                  "Seconds the server did not accept (at the cap, or out "
+                                  "of file descriptors).",
+                                  value=guard.paused_seconds(time.monotonic()))
 
 
 def _gauge(name: str, doc: str, value: float) -> GaugeMetricFamily:

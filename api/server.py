@@ -13,15 +13,27 @@ a time (slowloris) or its body slowly is never closed, and ``limit_concurrency``
 
 * a header deadline (``header_timeout``): from the connection's start, and from the end
   of each response, to the end of the next request's headers;
-* a body deadline (``body_timeout``): from the end of the headers to the end of the body;
-* a cap on open connections (``max_connections``, at most the file-descriptor limit less
-  a reserve of 256 + the listen backlog of 1024): a new connection beyond it closes the
-  oldest connection that has not sent a request yet (else the oldest idle kept-alive
-  one), so idle sockets cannot lock clients out; when every connection is busy, the new
-  one is closed.
+* a body deadline (``body_timeout``): from the end of the headers to the end of the body.
 
 A connection past a deadline gets ``408 Request Timeout`` (when no response has started)
 and is closed.
+
+:class:`GuardedServer` takes the accepting of connections over from asyncio (whose
+selector loop accepts up to the listen backlog, 1,024 sockets, in one pass, and so
+stalls every established connection under a flood) and caps the open connections:
+
+* ``max_connections`` (at most the file-descriptor limit less a reserve of 256): at the
+  cap the server stops reading its listening sockets, so a flood's further connections
+  wait in the kernel's accept queue (or their SYNs are dropped once it is full) and cost
+  the event loop nothing; it reads them again as soon as a connection closes;
+* at most ``ACCEPT_BATCH`` connections are accepted per pass of the loop, and the deadline
+  sweep closes at most ``SWEEP_BATCH`` per pass, so the connections already in are served
+  between two batches whatever the flood does;
+* at the cap a newcomer may still get in by evicting the oldest connection that has not
+  sent a complete request in ``EVICT_MIN_AGE`` seconds, at most ``EVICT_RATE`` a second
+  (a leak of idle sockets cannot lock clients out for a whole ``header_timeout``, and a
+  flood that reconnects at once cannot turn the eviction into an accept-and-close storm);
+  a connection that has completed a request (a kept-alive client) is never evicted.
 
 :class:`QueuedWebSocketProtocol` is uvicorn's WebSocket protocol without its pause after
 every received message: it stops reading a socket only once ``READ_HIGH_WATER`` messages
@@ -41,30 +53,42 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import errno
 import gc
 import logging
 import os
 import resource
+import socket
+import struct
 from collections import OrderedDict
 
+import uvicorn
 from uvicorn.protocols.http.h11_impl import H11Protocol
 from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIOProtocol
 
 from .workers import REUSE_PORT_ENV, reuse_port_socket
 
-__all__ = ["GuardedH11Protocol", "QueuedWebSocketProtocol", "ConnectionGuard", "serve",
-           "uvicorn_config", "raise_fd_limit", "tune_gc", "FD_RESERVE", "GC_FULL_AFTER"]
+__all__ = ["GuardedH11Protocol", "GuardedServer", "QueuedWebSocketProtocol",
+           "ConnectionGuard", "serve", "uvicorn_config", "raise_fd_limit", "tune_gc",
+           "FD_RESERVE", "GC_FULL_AFTER", "ACCEPT_BATCH", "SWEEP_BATCH", "EVICT_MIN_AGE",
+           "EVICT_RATE"]
 
 log = logging.getLogger("framegraph.api")
 
 FD_RESERVE = 256  # descriptors kept for the store, logs, the thread pool's needs
 GC_FULL_AFTER = 100  # young (generation 1) collections between two full ones; CPython: 10
-BACKLOG = 1024  # the listening socket's queue of connections not yet accepted
+BACKLOG = 1024  # the listening socket's queue of connections not yet accepted (the kernel's)
+ACCEPT_BATCH = 16  # connections accepted per pass of the event loop, at most
+SWEEP_BATCH = 64  # connections past a deadline closed per pass of the event loop, at most
+EVICT_MIN_AGE = 1.0  # seconds without a complete request before a connection may be evicted
+EVICT_RATE = 100.0  # evictions per second at most (and at most as many in a burst)
+ACCEPT_RETRY = 1.0  # seconds before accepting again after EMFILE (asyncio waits as long)
 _TIMEOUT_BODY = (b'{"error":{"code":"request_timeout","message":"the request was not received '
                  b'in time (settings header_timeout, body_timeout); the connection is closed"}}')
 _TIMEOUT_RESPONSE = (b"HTTP/1.1 408 Request Timeout\r\ncontent-type: application/json\r\n"
                      b"connection: close\r\ncontent-length: %d\r\n\r\n%s"
                      % (len(_TIMEOUT_BODY), _TIMEOUT_BODY))
+_OUT_OF_DESCRIPTORS = (errno.EMFILE, errno.ENFILE, errno.ENOBUFS, errno.ENOMEM)
 
 
 def raise_fd_limit() -> int:
@@ -98,12 +122,38 @@ def tune_gc() -> None:
     gc.set_threshold(young, middle, GC_FULL_AFTER)
 
 
+class _Listener:
+    """One listening socket the guard accepts from (its own reader on the event loop)."""
+
+    __slots__ = ("loop", "sock", "factory", "reading", "closed")
+
+    def __init__(self, loop, sock: socket.socket, factory):
+        self.loop = loop
+        self.sock = sock
+        self.factory = factory
+        self.reading = False
+        self.closed = False
+
+    def waiting(self) -> int:
+        """Connections the kernel has completed that wait to be accepted (Linux: the
+        listening socket's TCP_INFO ``tcpi_unacked``); 0 where that cannot be read."""
+        try:
+            info = self.sock.getsockopt(socket.IPPROTO_TCP, socket.TCP_INFO, 32)
+            return struct.unpack_from("I", info, 24)[0] if info[0] == 10 else 0  # LISTEN
+        except (OSError, AttributeError, struct.error):
+            return 0
+
+
 class ConnectionGuard:
     """The limits and the bookkeeping shared by every connection of one server.
 
     ``fresh`` holds connections that have not sent a complete request yet, ``idle`` the
     kept-alive ones between requests (both on the header deadline), ``body`` those
     sending a body (on the body deadline); each oldest first, which is deadline order.
+
+    ``open`` counts the HTTP connections made (``connection_made`` to ``connection_lost``),
+    ``pending`` the sockets accepted whose transport is being made: together they are
+    held to ``max_connections`` at accept time.
     """
 
     def __init__(self, *, header_timeout: float, body_timeout: float, max_connections: int):
@@ -114,11 +164,23 @@ class ConnectionGuard:
         self.idle: OrderedDict[int, GuardedH11Protocol] = OrderedDict()
         self.body: OrderedDict[int, GuardedH11Protocol] = OrderedDict()
         self.open = 0
+        self.pending = 0
+        self.accepted = 0
         self.closed_by_timeout = 0
         self.closed_by_cap = 0
-        self._sweep: asyncio.TimerHandle | None = None
+        self.listeners: list[_Listener] = []
+        self.paused_since: float | None = None  # loop.time() accepting stopped, or None
+        self.paused_total = 0.0  # seconds accepting was stopped, the current stop excluded
+        self._sweep: asyncio.Handle | None = None
         self._sweep_at = float("inf")
+        self._tokens = EVICT_RATE  # the eviction budget (a token bucket)
+        self._tokens_at = 0.0
+        self._wake: asyncio.TimerHandle | None = None  # accept again then (paused)
+        self._wake_at = float("inf")
+        self._wake_soon = False
+        self._retry_after = 0.0  # loop.time() before which EMFILE keeps accepting stopped
 
+    # ------------------------------------------------------------------ deadlines
     def arm(self, proto: GuardedH11Protocol, pool: OrderedDict, seconds: float) -> None:
         """Put ``proto`` at the end of ``pool`` with a deadline ``seconds`` from now."""
         loop = proto.loop
@@ -135,36 +197,176 @@ class ConnectionGuard:
         self._sweep = loop.call_at(when, self._expire, loop)
 
     def _expire(self, loop) -> None:
-        """Close every connection past its deadline; sleep until the next one."""
+        """Close the connections past their deadline, ``SWEEP_BATCH`` at most (the rest in
+        the loop's next pass); sleep until the next deadline."""
         self._sweep, self._sweep_at = None, float("inf")
         now = loop.time()
         nxt = float("inf")
+        budget = SWEEP_BATCH
         for pool in (self.fresh, self.idle, self.body):
             while pool:
                 proto = next(iter(pool.values()))
                 if proto._deadline > now + 1e-3:  # (call_at may run a hair early)
                     nxt = min(nxt, proto._deadline)
                     break
+                if budget == 0:
+                    nxt = now
+                    break
+                budget -= 1
                 self.closed_by_timeout += 1
                 proto._close(timeout_answer=True)  # leaves the pool
                 pool.pop(id(proto), None)
-        if nxt != float("inf"):
+        if nxt <= now:  # more expired than one batch: go on after the loop's next poll
+            self._sweep_at = now
+            self._sweep = loop.call_soon(self._expire, loop)
+        elif nxt != float("inf"):
             self._schedule(loop, nxt)
 
-    def evict_for(self, newcomer: GuardedH11Protocol) -> bool:
-        """Make room for ``newcomer``: close the oldest waiting connection; False if none."""
-        for pool in (self.fresh, self.idle):
-            for key, proto in pool.items():
-                if proto is not newcomer:
-                    del pool[key]
-                    self.closed_by_cap += 1
-                    proto._close(timeout_answer=False)
-                    return True
-        return False
+    # ------------------------------------------------------------------ accepting
+    def listen(self, loop, sock: socket.socket, factory) -> None:
+        """Accept from ``sock`` (listening already, asyncio's reader on it replaced)."""
+        loop.remove_reader(sock.fileno())
+        lst = _Listener(loop, sock, factory)
+        self.listeners.append(lst)
+        if self.paused_since is None:
+            self._read(lst)
+
+    def unlisten(self, sock: socket.socket) -> None:
+        """Stop accepting from ``sock`` (the server is shutting down)."""
+        for lst in [x for x in self.listeners if x.sock is sock]:
+            self._unread(lst)
+            lst.closed = True
+            self.listeners.remove(lst)
+
+    def _read(self, lst: _Listener) -> None:
+        if not lst.reading and not lst.closed and lst.sock.fileno() != -1:
+            lst.loop.add_reader(lst.sock.fileno(), self._accept, lst)
+            lst.reading = True
+
+    def _unread(self, lst: _Listener) -> None:
+        if lst.reading:
+            lst.reading = False
+            if lst.sock.fileno() != -1:
+                lst.loop.remove_reader(lst.sock.fileno())
+
+    def waiting(self) -> int:
+        """Connections waiting in the kernel's accept queues of the listening sockets."""
+        return sum(lst.waiting() for lst in self.listeners)
+
+    def paused_seconds(self, now: float) -> float:
+        """Seconds accepting was stopped at the cap (or by EMFILE), until ``now``."""
+        if self.paused_since is None:
+            return self.paused_total
+        return self.paused_total + max(0.0, now - self.paused_since)
+
+    def _full(self) -> bool:
+        return self.open + self.pending >= self.max_connections
+
+    def _evictable_at(self, now: float) -> float:
+        """When a newcomer may next evict: the oldest connection without a complete
+        request is ``EVICT_MIN_AGE`` old and the budget has a token (inf: none to evict)."""
+        if not self.fresh or EVICT_RATE <= 0:
+            return float("inf")
+        self._tokens = min(EVICT_RATE, self._tokens + (now - self._tokens_at) * EVICT_RATE)
+        self._tokens_at = now
+        oldest = next(iter(self.fresh.values()))
+        aged = oldest._deadline - self.header_timeout + EVICT_MIN_AGE
+        funded = now if self._tokens >= 1 else now + (1 - self._tokens) / EVICT_RATE
+        return max(aged, funded)
+
+    def _evict(self) -> None:
+        """Close the oldest connection without a complete request (``_evictable_at`` said
+        one may go now)."""
+        self._tokens -= 1
+        key, proto = next(iter(self.fresh.items()))
+        del self.fresh[key]
+        self.closed_by_cap += 1
+        proto._close(timeout_answer=False)
+
+    def _accept(self, lst: _Listener) -> None:
+        """The listening socket is readable: accept up to ``ACCEPT_BATCH`` connections."""
+        loop = lst.loop
+        for _ in range(ACCEPT_BATCH):
+            full = self._full()
+            if full and self._evictable_at(loop.time()) > loop.time():
+                self._pause(loop)
+                return
+            try:
+                conn, _addr = lst.sock.accept()
+            except (BlockingIOError, InterruptedError, ConnectionAbortedError):
+                return  # the queue is empty
+            except OSError as exc:
+                if exc.errno not in _OUT_OF_DESCRIPTORS:
+                    raise  # the event loop logs it
+                log.warning("accepting a connection failed (%s) with %d open; accepting "
+                            "again in %.0f s", exc, self.open, ACCEPT_RETRY)
+                self._retry_after = loop.time() + ACCEPT_RETRY
+                self._pause(loop)
+                return
+            if full:
+                self._evict()
+            conn.setblocking(False)
+            self.accepted += 1
+            self.pending += 1
+            loop.create_task(self._admit(lst, conn))
+
+    async def _admit(self, lst: _Listener, conn: socket.socket) -> None:
+        try:
+            await lst.loop.connect_accepted_socket(lst.factory, conn)
+        except Exception as exc:  # the peer went away meanwhile, or the protocol failed
+            log.debug("an accepted connection could not be set up: %r", exc)
+            conn.close()
+        finally:
+            self.pending -= 1
+            self.freed(lst.loop)
+
+    def _pause(self, loop) -> None:
+        """Stop reading every listening socket; wake when a newcomer could evict (or
+        EMFILE's wait is over)."""
+        for lst in self.listeners:
+            self._unread(lst)
+        now = loop.time()
+        if self.paused_since is None:
+            self.paused_since = now
+        when = max(self._evictable_at(now), self._retry_after)
+        if when != self._wake_at:
+            if self._wake is not None:
+                self._wake.cancel()
+            self._wake, self._wake_at = None, float("inf")
+            if when != float("inf"):
+                self._wake_at = when
+                self._wake = loop.call_at(when, self._on_timer, loop)
+
+    def _on_timer(self, loop) -> None:
+        self._wake, self._wake_at = None, float("inf")
+        self._wake_up(loop)
+
+    def freed(self, loop) -> None:
+        """A slot may have freed (a connection closed or left the count): accept again,
+        after the callbacks of this pass (one wake-up for many closes)."""
+        if self.paused_since is not None and not self._wake_soon:
+            self._wake_soon = True
+            loop.call_soon(self._wake_up, loop)
+
+    def _wake_up(self, loop) -> None:
+        self._wake_soon = False
+        if self.paused_since is None:
+            return
+        now = loop.time()
+        if now < self._retry_after or (self._full() and self._evictable_at(now) > now):
+            self._pause(loop)  # still full: (re-)arm the timer
+            return
+        if self._wake is not None:
+            self._wake.cancel()
+        self._wake, self._wake_at = None, float("inf")
+        self.paused_total += now - self.paused_since
+        self.paused_since = None
+        for lst in self.listeners:
+            self._read(lst)
 
 
 class GuardedH11Protocol(H11Protocol):
-    """uvicorn's h11 protocol with header and body deadlines and a connection cap.
+    """uvicorn's h11 protocol with header and body deadlines, counted by its guard.
 
     Give it to uvicorn as ``http=GuardedH11Protocol.bind(guard)`` (a subclass bound to
     one :class:`ConnectionGuard`).
@@ -221,26 +423,26 @@ class GuardedH11Protocol(H11Protocol):
     # ------------------------------------------------------------------ uvicorn hooks
     _pool: OrderedDict | None = None  # the deadline pool this connection waits in
     _deadline = 0.0  # loop.time() of its deadline there
+    _counted = False  # in the guard's ``open``
 
     def connection_made(self, transport) -> None:
         self._pool = None
         self._seen_cycle = None
-        self._upgraded = False
         super().connection_made(transport)
         guard = self.guard
         guard.open += 1
-        if guard.open > guard.max_connections and not guard.evict_for(self):
-            guard.closed_by_cap += 1
-            log.warning("connection limit of %d reached with every connection busy; "
-                        "closing a new one (setting max_connections)", guard.max_connections)
-            transport.close()
-            return
+        self._counted = True
         self._arm(guard.header_timeout, guard.fresh)
+
+    def _uncount(self) -> None:
+        if self._counted:
+            self._counted = False
+            self.guard.open -= 1
+            self.guard.freed(self.loop)
 
     def connection_lost(self, exc) -> None:
         self._disarm()
-        if not self._upgraded:
-            self.guard.open -= 1
+        self._uncount()
         super().connection_lost(exc)
 
     def handle_websocket_upgrade(self, event) -> None:
@@ -248,8 +450,7 @@ class GuardedH11Protocol(H11Protocol):
         # timeouts: no deadline of ours may close it, and it leaves our count now (this
         # protocol will not see connection_lost)
         self._disarm()
-        self._upgraded = True
-        self.guard.open -= 1
+        self._uncount()
         super().handle_websocket_upgrade(event)
 
     def data_received(self, data: bytes) -> None:
@@ -267,6 +468,37 @@ class GuardedH11Protocol(H11Protocol):
             # idle until the next request: uvicorn's keep-alive timer closes a silent
             # connection; this deadline one that dribbles a partial request
             self._arm(self.guard.header_timeout, self.guard.idle)
+
+
+class GuardedServer(uvicorn.Server):
+    """uvicorn's server whose listening sockets its connection guard accepts from.
+
+    ``serve(sockets)`` with the sockets bound (uvicorn's ``Config.bind_socket``, or
+    :func:`~framegraph_service.workers.reuse_port_socket`); without sockets it is
+    uvicorn's server as it is (asyncio accepts).
+    """
+
+    async def startup(self, sockets: list[socket.socket] | None = None) -> None:
+        await super().startup(sockets=sockets)
+        guard = getattr(self.config.http_protocol_class, "guard", None)
+        if not self.started or not sockets or guard is None:
+            return
+        loop = asyncio.get_running_loop()
+        config = self.config
+
+        def factory() -> asyncio.Protocol:  # as uvicorn's startup makes its protocols
+            return config.http_protocol_class(config=config, server_state=self.server_state,
+                                              app_state=self.lifespan.state, _loop=loop)
+
+        for sock in sockets:
+            guard.listen(loop, sock, factory)
+
+    async def shutdown(self, sockets: list[socket.socket] | None = None) -> None:
+        guard = getattr(self.config.http_protocol_class, "guard", None)
+        if guard is not None:
+            for sock in sockets or []:
+                guard.unlisten(sock)
+        await super().shutdown(sockets=sockets)
 
 
 READ_HIGH_WATER = 64  # messages a socket may have waiting unread before reads pause
@@ -293,33 +525,27 @@ class QueuedWebSocketProtocol(WebSocketsSansIOProtocol):
         self._paused = bool(value)
 
 
-def _guard(app, settings) -> tuple[ConnectionGuard, int]:
-    """The connection guard of ``app`` (made once) and the listen backlog."""
+def _guard(app, settings) -> ConnectionGuard:
+    """The connection guard of ``app`` (made once)."""
     guard = getattr(app.state, "connection_guard", None)
     if guard is None:
         soft = raise_fd_limit()
         cap = settings.max_connections
-        # asyncio accepts up to `backlog` sockets in one go before a closed one frees its
-        # descriptor: keep that many in reserve too, else accept() fails with EMFILE and
-        # asyncio stops accepting for a second
-        reserve = FD_RESERVE + BACKLOG
-        if cap > soft - reserve:
-            cap = max(1, soft - reserve)
+        if cap > soft - FD_RESERVE:
+            cap = max(1, soft - FD_RESERVE)
             log.warning("max_connections %d exceeds the file-descriptor limit %d less %d kept "
-                        "in reserve; using %d", settings.max_connections, soft, reserve, cap)
+                        "in reserve; using %d", settings.max_connections, soft, FD_RESERVE, cap)
         guard = ConnectionGuard(header_timeout=settings.header_timeout,
                                 body_timeout=settings.body_timeout, max_connections=cap)
         app.state.connection_guard = guard
-    return guard, min(BACKLOG, guard.max_connections)
+    return guard
 
 
 def uvicorn_config(app, settings, *, port: int | None = None, guard_app=None, **kwargs):
     """A ``uvicorn.Config`` for ``app``: the service's WebSocket settings, its connection
     guard (``guard_app``'s, default ``app``'s), and the logging
     framegraph_service.logs configured."""
-    import uvicorn
-
-    guard, backlog = _guard(guard_app or app, settings)
+    guard = _guard(guard_app or app, settings)
     kwargs.setdefault("log_config", None)
     return uvicorn.Config(app, host=settings.host,
                           port=settings.port if port is None else port,
@@ -328,24 +554,22 @@ def uvicorn_config(app, settings, *, port: int | None = None, guard_app=None, **
                           ws_per_message_deflate=settings.ws_per_message_deflate,
                           access_log=False,
                           http=GuardedH11Protocol.bind(guard), ws=QueuedWebSocketProtocol,
-                          timeout_keep_alive=settings.keep_alive_timeout, backlog=backlog,
+                          timeout_keep_alive=settings.keep_alive_timeout, backlog=BACKLOG,
                           **kwargs)
 
 
 def serve(app, settings, *, log_level: str = "info") -> int:
     """Serve ``app`` (and rosbridge on ``settings.rosbridge_port``) until interrupted."""
-    import uvicorn
-
     from .stream import rosbridge_app
 
-    class _Quiet(uvicorn.Server):
+    class _Quiet(GuardedServer):
         """A second server: the main one handles the signals and tells it to stop."""
 
         @contextlib.contextmanager
         def capture_signals(self):
             yield
 
-    main = uvicorn.Server(uvicorn_config(app, settings, log_level=log_level))
+    main = GuardedServer(uvicorn_config(app, settings, log_level=log_level))
     tune_gc()
     extra = []
     if settings.rosbridge_port is not None:
@@ -354,15 +578,19 @@ def serve(app, settings, *, log_level: str = "info") -> int:
                                            log_level=log_level)))
     failed = []
 
-    def sockets(server) -> list | None:
-        """A worker of ``serve --workers N`` binds its ports with SO_REUSEPORT, as its
-        siblings do (framegraph_service.workers)."""
+    def sockets(server) -> list:
+        """The server's bound socket, for its guard to accept from; a worker of ``serve
+        --workers N`` binds its ports with SO_REUSEPORT, as its siblings do
+        (framegraph_service.workers)."""
         if os.environ.get(REUSE_PORT_ENV) != "1":
-            return None
+            return [server.config.bind_socket()]  # (logs "Uvicorn running on ...")
         return [reuse_port_socket(server.config.host, server.config.port)]
 
+    async def serve_on(server) -> None:
+        await server.serve(sockets(server))  # (a port taken exits as uvicorn does: status 3)
+
     async def run() -> None:
-        tasks = [asyncio.ensure_future(s.serve(sockets(s))) for s in extra]
+        tasks = [asyncio.ensure_future(serve_on(s)) for s in extra]
 
         def done(task: asyncio.Future) -> None:
             if not task.cancelled() and task.exception() is not None:
@@ -372,7 +600,7 @@ def serve(app, settings, *, log_level: str = "info") -> int:
         for t in tasks:
             t.add_done_callback(done)
         try:
-            await main.serve(sockets(main))
+            await serve_on(main)
         finally:
             for s in extra:
                 s.should_exit = True

@@ -54,8 +54,11 @@ class Settings(BaseSettings):
                                       description="Seconds an idle kept-alive connection stays "
                                                   "open.")
     max_connections: int = Field(10_000, gt=0,
-                                 description="Most open connections; a new one beyond closes "
-                                             "the oldest that has not sent a request.")
+                                 description="Most open HTTP connections (at most the "
+                                             "file-descriptor limit less 256); beyond, new "
+                                             "ones wait in the kernel's listen queue until "
+                                             "one closes, or evict the oldest that has not "
+                                             "sent a request in 1 s (100 a second at most).")
     max_rows: int = Field(2_000_000, gt=0,
                           description="Most points, vectors, planes or pixels in one request.")
     max_batch: int = Field(10_000, gt=0, description="Most transforms in one batch request.")

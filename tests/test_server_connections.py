@@ -1,18 +1,23 @@
 """Connection limits of the real service (api/server.py), through ``python -m framegraph serve``.
 
 Idle connections and slowloris headers are closed after ``header_timeout``, slow bodies
-after ``body_timeout``, the number of open connections is capped at ``max_connections``
-(the oldest connection that has not sent a request makes room for a new one), and a
-normal client's ``/health`` and ``/lookup`` keep answering meanwhile. An unexpected 500
-keeps the client's connection. CI-sized: a few hundred sockets; ``bench/connections.py``
-has the full figure. Every wait is bounded; nothing asserts a duration.
+after ``body_timeout``, the number of open connections is capped at ``max_connections``:
+at the cap the server stops accepting (newcomers wait in the kernel's queue and get in as
+slots free; the oldest connection without a complete request may make room, at a bounded
+rate, never a kept-alive client), so a flood cannot take the descriptors; a normal
+client's ``/health`` and ``/lookup`` keep answering meanwhile. An unexpected 500 keeps the
+client's connection. CI-sized: a few hundred sockets; ``bench/connections.py`` has the
+full figure. Every wait is bounded; nothing asserts a duration (only lower bounds the
+server enforces, such as the age of an evicted connection).
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import os
 import socket
+import threading
 import time
 
 import httpx
@@ -158,7 +163,7 @@ def test_tune_gc_freezes_start_up_objects_and_makes_full_collections_rarer():
     assert out == ["10", "True", "True"], out
 
 
-def test_the_connection_cap_closes_the_oldest_idle_connection(tmp_path):
+def test_the_connection_cap_evicts_the_oldest_connection_without_a_request(tmp_path):
     cap = 40
     with running_server(tmp_path, demo=True, max_connections=cap, header_timeout=60) as url:
         idle = [_connect(url) for _ in range(3 * cap)]
@@ -236,3 +241,220 @@ def test_an_unexpected_exception_is_a_500_that_does_not_escape_to_the_server():
     asyncio.run(app(scope, receive, send))  # Starlette's own 500 handler re-raises
     start = next(m for m in sent if m["type"] == "http.response.start")
     assert start["status"] == 500
+
+
+# ----------------------------------------------------------------------------- at the cap
+class _KeptAlive:
+    """One raw HTTP/1.1 connection kept across requests: a reconnect cannot hide here (an
+    HTTP client library would open a new connection when the server closed this one)."""
+
+    def __init__(self, url: str):
+        host, port = url.removeprefix("http://").split(":")
+        self.sock = socket.create_connection((host, int(port)), timeout=BOUND)
+        self.file = self.sock.makefile("rb")
+
+    def get(self, target: str) -> tuple[int, bytes]:
+        self.sock.sendall(b"GET %s HTTP/1.1\r\nHost: x\r\n\r\n" % target.encode())
+        status = self.file.readline()
+        assert status, f"the server closed the kept-alive connection (GET {target})"
+        length = 0
+        while (line := self.file.readline()) not in (b"\r\n", b""):
+            if line.lower().startswith(b"content-length:"):
+                length = int(line.split(b":")[1])
+        return int(status.split()[1]), self.file.read(length)
+
+    def served(self) -> None:
+        """``/health`` and ``/lookup`` answer on this connection."""
+        status, body = self.get("/health")
+        assert status == 200 and b'"ok"' in body, (status, body)
+        status, body = self.get("/lookup?target=A&source=camera")
+        assert status == 200 and b'"path"' in body, (status, body)
+
+    def metrics(self) -> dict[str, float]:
+        status, body = self.get("/metrics")
+        assert status == 200, (status, body)
+        return {line.rsplit(" ", 1)[0]: float(line.rsplit(" ", 1)[1])
+                for line in body.decode().splitlines() if line and not line.startswith("#")}
+
+    def close(self) -> None:
+        self.file.close()
+        self.sock.close()
+
+
+def _fds(pid: int) -> int:
+    return len(os.listdir(f"/proc/{pid}/fd"))
+
+
+def _answered(s: socket.socket) -> bytes:
+    """What the server sends ``s`` (that sent a complete request), until it closes or BOUND."""
+    s.setblocking(True)
+    s.settimeout(BOUND)
+    data = b""
+    with contextlib.suppress(OSError):
+        while chunk := s.recv(65536):
+            data += chunk
+    return data
+
+
+def test_a_kept_alive_client_is_never_evicted_and_a_newcomer_gets_in_when_a_slot_frees(
+        tmp_path):
+    """At the cap with every other connection busy, a newcomer waits (in the kernel's
+    queue) instead of closing the kept-alive client, and gets in once a connection ends."""
+    cap = 20
+    with running_server(tmp_path, demo=True, max_connections=cap, header_timeout=60,
+                        body_timeout=60, keep_alive_timeout=60) as url:
+        kept = _KeptAlive(url)
+        busy = []
+        try:
+            kept.served()  # done a request: idle between requests, kept alive
+            for _ in range(cap - 1):  # the rest of the cap: bodies that never end
+                s = _connect(url)
+                s.send(b"PUT /transforms HTTP/1.1\r\nHost: x\r\nContent-Type: application/json"
+                       b"\r\nContent-Length: 1000\r\n\r\n{")
+                busy.append(s)
+            deadline = time.monotonic() + BOUND
+            while kept.metrics()["framegraph_connections"] < cap:
+                assert time.monotonic() < deadline, "the slow bodies never got in"
+                time.sleep(0.1)
+            newcomer = _connect(url)  # the kernel completes it; the server does not take it
+            newcomer.send(b"GET /health HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
+            time.sleep(1.5)  # past EVICT_MIN_AGE: nothing here may be evicted all the same
+            kept.served()  # the same connection: not evicted for the newcomer
+            seen = kept.metrics()
+            assert seen['framegraph_connections_closed_total{reason="cap"}'] == 0, seen
+            assert seen["framegraph_connections"] == cap, seen
+            assert seen["framegraph_connections_accept_paused"] == 1, seen
+            assert seen["framegraph_connections_waiting"] >= 1, seen
+            assert not _closed_by_server(newcomer)  # waiting, not refused
+            busy.pop().close()  # a slot frees: the newcomer gets in and is answered
+            answer = _answered(newcomer)
+            assert answer.startswith(b"HTTP/1.1 200 "), answer[:200]
+            kept.served()
+        finally:
+            kept.close()
+            for s in busy:
+                s.close()
+
+
+def _reconnecting_flood(url: str, count: int, seconds: float, lifetimes: list[float],
+                        stop: threading.Event) -> None:
+    """``count`` sockets that never send a byte, each opened again at once when the server
+    closes it (an attacker's flood); the lifetimes (s, from connect) of those it closed."""
+    host, port = url.removeprefix("http://").split(":")
+    addr = (host, int(port))
+    deadline = time.monotonic() + seconds
+
+    async def one():
+        loop = asyncio.get_running_loop()
+        while time.monotonic() < deadline and not stop.is_set():
+            sock = socket.socket()
+            sock.setblocking(False)
+            try:
+                await asyncio.wait_for(loop.sock_connect(sock, addr), 2)
+            except (OSError, TimeoutError):
+                sock.close()
+                await asyncio.sleep(0.05)
+                continue
+            born = time.monotonic()
+            try:
+                while time.monotonic() < deadline and not stop.is_set():
+                    try:
+                        if not await asyncio.wait_for(loop.sock_recv(sock, 4096), 0.5):
+                            lifetimes.append(time.monotonic() - born)
+                            break
+                    except TimeoutError:
+                        continue
+            except OSError:
+                lifetimes.append(time.monotonic() - born)
+            finally:
+                sock.close()
+
+    async def main():
+        await asyncio.gather(*(one() for _ in range(count)))
+
+    asyncio.run(main())
+
+
+def test_a_reconnecting_flood_beyond_the_cap_cannot_take_the_descriptors_or_churn(tmp_path):
+    """A flood of 5x the cap that reconnects the moment it is closed: the server holds no
+    more sockets than the cap, the rest wait in the kernel's queue; it evicts no connection
+    younger than EVICT_MIN_AGE and at most EVICT_RATE a second (no accept-and-close storm);
+    a kept-alive client is served throughout; and when the flood ends, new clients get in."""
+    from framegraph_service.server import ACCEPT_BATCH, EVICT_MIN_AGE, EVICT_RATE
+
+    cap, flood, seconds = 60, 300, 8.0
+    with server_process(tmp_path, demo=True, max_connections=cap, header_timeout=60,
+                        keep_alive_timeout=60) as (proc, url):
+        kept = _KeptAlive(url)
+        lifetimes: list[float] = []
+        stop = threading.Event()
+        flooder = threading.Thread(target=_reconnecting_flood,
+                                   args=(url, flood, seconds, lifetimes, stop), daemon=True)
+        try:
+            kept.served()
+            base = _fds(proc.pid) - 1  # the server's own descriptors (less the kept client)
+            start = time.monotonic()
+            flooder.start()
+            most = 0
+            paused = False
+            while flooder.is_alive():
+                kept.served()
+                most = max(most, _fds(proc.pid))
+                seen = kept.metrics()
+                paused = paused or seen["framegraph_connections_accept_paused"] == 1
+                assert seen["framegraph_connections"] <= cap, seen
+                time.sleep(0.1)
+            elapsed = time.monotonic() - start
+            seen = kept.metrics()
+        finally:
+            stop.set()
+            flooder.join(timeout=BOUND)
+        try:
+            assert paused, "the server never stopped accepting at the cap"
+            assert most <= base + cap + ACCEPT_BATCH, (most, base, cap)
+            evicted = seen['framegraph_connections_closed_total{reason="cap"}']
+            assert 0 < evicted <= EVICT_RATE * (elapsed + 1), (evicted, elapsed)
+            assert lifetimes, "the flood saw none of its sockets closed"
+            assert min(lifetimes) >= EVICT_MIN_AGE, sorted(lifetimes)[:5]
+            # the flood is gone: its sockets leave, and a new client gets in at once
+            with httpx.Client(base_url=url, timeout=BOUND) as client:
+                _lookup_ok(client)
+            kept.served()
+        finally:
+            kept.close()
+
+
+def test_connections_beyond_the_cap_wait_and_get_in_as_slots_free(tmp_path):
+    """5x the cap of idle and slowloris sockets at once: those beyond the cap wait in the
+    kernel's queue and are taken in as the first ones time out (or are evicted), until
+    every one has been in and was closed; a kept-alive client is served meanwhile."""
+    cap = 30
+    with running_server(tmp_path, demo=True, max_connections=cap, header_timeout=1.5,
+                        keep_alive_timeout=60) as url:
+        kept = _KeptAlive(url)
+        kept.served()
+        idle = [_connect(url) for _ in range(4 * cap)]
+        slow = [_connect(url) for _ in range(cap)]
+        try:
+            for s in slow:
+                s.send(b"GET /health HTTP/1.1\r\nHost: x\r\n")
+
+            def trickle(open_):
+                kept.served()
+                for s in open_:
+                    if s in slow:
+                        with contextlib.suppress(OSError):
+                            s.send(b"X-a: b\r\n")
+
+            left = _wait_all_closed(idle + slow, trickle)
+            assert not left, f"{len(left)} of {5 * cap} sockets were never taken in and closed"
+            seen = kept.metrics()
+            closed = (seen['framegraph_connections_closed_total{reason="timeout"}']
+                      + seen['framegraph_connections_closed_total{reason="cap"}'])
+            assert closed >= 5 * cap, seen
+            assert seen["framegraph_connections_accepted_total"] >= 5 * cap + 1, seen
+            assert seen["framegraph_connections_accept_paused_seconds_total"] > 0, seen
+        finally:
+            kept.close()
+            for s in idle + slow:
+                s.close()
