@@ -17,7 +17,13 @@ descriptors, open connections and those it closed by timeout and by the cap (``G
         --header-timeout 120       # as many as stay open under a 20,000-descriptor limit
 
 ``--flood-nice 10`` runs the flood processes at a lower priority (an attacker elsewhere
-costs this machine no CPU); ``--py-spy FILE`` records the server.
+costs this machine no CPU); ``--py-spy FILE`` records the server. ``--workers N`` serves
+with ``serve --workers N`` on a Redis store (a redis-server started for the run, in a
+temporary directory): N processes, each with its own file-descriptor limit and its own
+``--max-connections``; the figures of ``GET /metrics`` are then those of the kept-alive
+client's worker, the descriptors and CPU those of all the workers.
+
+    python bench/connections.py --workers 2 --max-connections 15000   # 30,000 slots
 """
 
 from __future__ import annotations
@@ -30,10 +36,12 @@ import json
 import multiprocessing as mp
 import os
 import resource
+import shutil
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -160,12 +168,48 @@ def _flood_state(state: dict) -> dict:
             "connect_failures": failures}
 
 
-def _fds(pid: int) -> int:
-    """Descriptors the process holds now (its sockets, and a few files)."""
+def _fds(pids: list[int]) -> int:
+    """Descriptors the processes hold now (their sockets, and a few files)."""
+    total = 0
+    for pid in pids:
+        with contextlib.suppress(OSError):
+            total += len(os.listdir(f"/proc/{pid}/fd"))
+    return total
+
+
+def _load() -> dict:
+    """The machine's load average (1, 5, 15 min) and its CPU pressure (Linux PSI: the
+    share of the last 10 s in which some runnable task waited for a CPU), so that a run
+    on a machine busy with other work shows as such."""
+    out = {"loadavg": Path("/proc/loadavg").read_text().split()[:3]}
+    with contextlib.suppress(OSError, IndexError, ValueError):
+        some = Path("/proc/pressure/cpu").read_text().splitlines()[0]
+        out["cpu_pressure_avg10"] = float(some.split("avg10=")[1].split()[0])
+    return out
+
+
+def _children(pid: int) -> list[int]:
     try:
-        return len(os.listdir(f"/proc/{pid}/fd"))
+        return [int(k) for k in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
     except OSError:
-        return -1
+        return []
+
+
+def _start_redis(tmp: str) -> tuple[subprocess.Popen, int]:
+    """A redis-server on a free loopback port, its data in ``tmp`` (nothing persisted)."""
+    import redis
+
+    port = _free_port()
+    proc = subprocess.Popen(["redis-server", "--port", str(port), "--bind", "127.0.0.1",
+                             "--dir", tmp, "--save", "", "--appendonly", "no"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    for _ in range(300):
+        with contextlib.suppress(redis.RedisError):
+            if redis.Redis(port=port).ping():
+                return proc, port
+        time.sleep(0.05)
+    proc.kill()
+    raise TimeoutError("redis-server did not start")
 
 
 def _guard_figures(client: httpx.Client) -> dict:
@@ -220,20 +264,34 @@ def main() -> int:
     ap.add_argument("--flood-nice", type=int, default=0, metavar="N",
                     help="run the flood processes at this niceness (an attacker on another "
                          "machine takes none of this one's CPU)")
+    ap.add_argument("--workers", type=int, default=1,
+                    help="serve --workers N on a Redis store started for the run")
     ap.add_argument("--py-spy", metavar="FILE",
                     help="record the server with py-spy (pip install py-spy): a flame graph "
                          "SVG; speedscope JSON for FILE.json, collapsed stacks for FILE.txt")
     args = ap.parse_args()
+    if args.workers > 1 and args.py_spy:
+        ap.error("--py-spy records one process: not with --workers")
+    if args.workers > 1 and shutil.which("redis-server") is None:
+        ap.error("--workers needs redis-server (apt-get install redis-server)")
+    load_at_start = _load()
     limit = _raise_nofile()
     port = _free_port()
     env = {k: v for k, v in os.environ.items() if not k.startswith("FRAMEGRAPH_")}
-    env["PYTHONPATH"] = str(REPO)
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO), env.get("PYTHONPATH")]))
     if args.max_connections:
         env["FRAMEGRAPH_MAX_CONNECTIONS"] = str(args.max_connections)
     if args.header_timeout:
         env["FRAMEGRAPH_HEADER_TIMEOUT"] = str(args.header_timeout)
-    cmd = [sys.executable, "-m", "framegraph", "serve", "--demo", "--store", ":memory:",
+    store, redis_proc, tmp = ":memory:", None, None
+    if args.workers > 1:
+        tmp = tempfile.mkdtemp(prefix="fg-connections-")
+        redis_proc, redis_port = _start_redis(tmp)
+        store = f"redis://127.0.0.1:{redis_port}/0"
+    cmd = [sys.executable, "-m", "framegraph", "serve", "--demo", "--store", store,
            "--port", str(port), "--log-level", "error"]
+    if args.workers > 1:
+        cmd += ["--workers", str(args.workers)]
     if args.py_spy:
         fmt = {".json": "speedscope", ".txt": "raw"}.get(Path(args.py_spy).suffix, "flamegraph")
         cmd = [str(Path(sys.executable).with_name("py-spy")), "record", "-r", "100", "-f", fmt,
@@ -242,6 +300,7 @@ def main() -> int:
                               stderr=subprocess.DEVNULL)
     url = f"http://127.0.0.1:{port}"
     server_pid = server.pid
+    served = [server_pid]  # the processes that serve (the workers under --workers)
     workers = []
     queue: mp.Queue = mp.Queue()
     try:
@@ -252,6 +311,14 @@ def main() -> int:
             except httpx.TransportError:
                 time.sleep(0.1)
         server_pid = _served_by(server.pid) if args.py_spy else server.pid
+        served = [server_pid]
+        if args.workers > 1:
+            for _ in range(100):  # every worker up, not just the first
+                served = _children(server.pid)
+                if len(served) >= args.workers:
+                    break
+                time.sleep(0.1)
+            time.sleep(1.0)
         # the normal client connects before the flood, as a lab client keeps its connection
         kept = httpx.Client(base_url=url, timeout=30)
         kept.get("/health")
@@ -300,16 +367,16 @@ def main() -> int:
                 ports.add(stream.get_extra_info("client_addr"))
             return r
 
-        server_before = {"fds": _fds(server_pid), **_guard_figures(kept)}
+        server_before = {"fds": _fds(served), **_guard_figures(kept)}
         window = [time.time()]
-        cpu_before = {"server": _cpu_seconds([server_pid]),
+        cpu_before = {"server": _cpu_seconds(served),
                       "flood": _cpu_seconds([p.pid for p in workers]), "wall": time.monotonic()}
         try:
             results["health, kept-alive"] = _time(lambda: kept_get("/health"), args.requests,
                                                   share(4))
             results["lookup, kept-alive"] = _time(lambda: lookup(kept_get), args.requests,
                                                   share(3))
-            server_after = {"fds": _fds(server_pid), **_guard_figures(kept)}
+            server_after = {"fds": _fds(served), **_guard_figures(kept)}
         finally:
             kept.close()
 
@@ -328,20 +395,22 @@ def main() -> int:
         results["health, new connection"] = _time(lambda: fresh("/health"), n, share(2))
         results["lookup, new connection"] = _time(
             lambda: fresh("/lookup?target=A&source=camera"), n, share(1))
-        server_end = _fds(server_pid)
+        server_end = _fds(served)
         wall = time.monotonic() - cpu_before["wall"]
         window.append(time.time())
-        cpu = {"server": _cpu_seconds([server_pid]) - cpu_before["server"],
+        cpu = {"server": _cpu_seconds(served) - cpu_before["server"],
                "flood": _cpu_seconds([p.pid for p in workers]) - cpu_before["flood"]}
         while not queue.empty():
             source, slow, open_, closed, fails = queue.get()
             state[source] = (slow, open_, closed, fails)
         flood = {"measuring_started": flood_started, "measuring_ended": _flood_state(state)}
-        rss = int(Path(f"/proc/{server_pid}/status").read_text().split("VmRSS:")[1].split()[0])
+        rss = sum(int(Path(f"/proc/{pid}/status").read_text().split("VmRSS:")[1].split()[0])
+                  for pid in served)
         print(json.dumps({"asked": {"idle": args.idle, "slowloris": args.slowloris,
                                     "max_connections": args.max_connections,
                                     "header_timeout": args.header_timeout,
-                                    "flood_nice": args.flood_nice},
+                                    "flood_nice": args.flood_nice,
+                                    "workers": args.workers},
                           "client_fd_limit": limit, "flood": flood,
                           "server": {"kept_alive_measuring_started": server_before,
                                      "kept_alive_measuring_ended": server_after,
@@ -351,7 +420,7 @@ def main() -> int:
                           "failed_requests": len(FAILED), "first_failures": FAILED[:3],
                           "cpu_share_while_measuring": {k: round(v / wall, 2)
                                                         for k, v in cpu.items()},
-                          "loadavg": Path("/proc/loadavg").read_text().split()[:3],
+                          "load_at_start": load_at_start, "load_at_end": _load(),
                           "measured_epoch": [round(t, 2) for t in window],
                           "settled_seconds": settled,
                           "latency": {k: _percentiles(v) for k, v in results.items() if v}},
@@ -368,6 +437,10 @@ def main() -> int:
             server.wait(timeout=20)
         except subprocess.TimeoutExpired:
             server.kill()
+        if redis_proc is not None:
+            redis_proc.terminate()
+            redis_proc.wait(timeout=20)
+            shutil.rmtree(tmp, ignore_errors=True)
     return 0
 
 
