@@ -16,6 +16,13 @@ the Prometheus text format. What is measured:
   ``framegraph_graph_version``, and per dynamic edge (at most ``metrics_max_edges`` of them)
   ``framegraph_edge_rate_hz``, ``framegraph_edge_age_seconds``, ``framegraph_edge_stale`` and
   ``framegraph_edge_delay_seconds`` (arrival wall clock minus the sample's stamp);
+* the connection guard of ``framegraph serve`` (:mod:`framegraph_service.server`):
+  ``framegraph_connections`` and ``framegraph_connections_max`` (open HTTP connections and
+  their cap), ``framegraph_connections_accepted_total``,
+  ``framegraph_connections_closed_total{reason}`` (``timeout``, ``cap``),
+  ``framegraph_connections_waiting`` (in the kernel's listen queue),
+  ``framegraph_connections_accept_paused`` and
+  ``framegraph_connections_accept_paused_seconds_total`` (accepting stopped at the cap);
 * the store: ``framegraph_store_commit_seconds`` (histogram of journal commits),
   ``framegraph_store_commit_failures_total`` and ``framegraph_store_size_bytes``; with a
   store that groups commits (Redis), ``framegraph_store_group_calls_total`` and
