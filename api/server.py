@@ -474,8 +474,8 @@ class GuardedServer(uvicorn.Server):
     """uvicorn's server whose listening sockets its connection guard accepts from.
 
     ``serve(sockets)`` with the sockets bound (uvicorn's ``Config.bind_socket``, or
-    :func:`~framegraph_service.workers.reuse_port_socket`); without sockets it is
-    uvicorn's server as it is (asyncio accepts).
+    :func:`~framegraph_service.workers.reuse_port_socket`), as :func:`serve` does; without
+    sockets asyncio accepts, and the deadlines hold but not the cap.
     """
 
     async def startup(self, sockets: list[socket.socket] | None = None) -> None:
