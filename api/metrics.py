@@ -16,6 +16,13 @@ the Prometheus text format. What is measured:
   ``framegraph_graph_version``, and per dynamic edge (at most ``metrics_max_edges`` of them)
   ``framegraph_edge_rate_hz``, ``framegraph_edge_age_seconds``, ``framegraph_edge_stale`` and
   ``framegraph_edge_delay_seconds`` (arrival wall clock minus the sample's stamp);
+* the connection guard of ``framegraph serve`` (:mod:`framegraph_service.server`):
+  ``framegraph_connections`` and ``framegraph_connections_max`` (open HTTP connections and
+  their cap), ``framegraph_connections_accepted_total``,
+  ``framegraph_connections_closed_total{reason}`` (``timeout``, ``cap``),
+  ``framegraph_connections_waiting`` (in the kernel's listen queue),
+  ``framegraph_connections_accept_paused`` and
+  ``framegraph_connections_accept_paused_seconds_total`` (accepting stopped at the cap);
 * the store: ``framegraph_store_commit_seconds`` (histogram of journal commits),
   ``framegraph_store_commit_failures_total`` and ``framegraph_store_size_bytes``; with a
   store that groups commits (Redis), ``framegraph_store_group_calls_total`` and
@@ -267,6 +274,18 @@ class _ConnectionCollector:
         closed.add_metric(["timeout"], guard.closed_by_timeout)
         closed.add_metric(["cap"], guard.closed_by_cap)
         yield closed
+        yield CounterMetricFamily("framegraph_connections_accepted", "Connections accepted.",
+                                  value=guard.accepted)
+        yield _gauge("framegraph_connections_waiting", "Connections the kernel has "
+                     "completed that wait to be accepted (listen queue; the server stops "
+                     "accepting at the cap).", guard.waiting())
+        yield _gauge("framegraph_connections_accept_paused", "1 while the server does not "
+                     "accept (at the cap, or out of file descriptors), else 0.",
+                     0 if guard.paused_since is None else 1)
+        yield CounterMetricFamily("framegraph_connections_accept_paused_seconds",
+                                  "Seconds the server did not accept (at the cap, or out "
+                                  "of file descriptors).",
+                                  value=guard.paused_seconds(time.monotonic()))
 
 
 def _gauge(name: str, doc: str, value: float) -> GaugeMetricFamily:
