@@ -16,7 +16,7 @@ the Prometheus text format. What is measured:
   ``framegraph_graph_version``, and per dynamic edge (at most ``metrics_max_edges`` of them)
   ``framegraph_edge_rate_hz``, ``framegraph_edge_age_seconds``, ``framegraph_edge_stale`` and
   ``framegraph_edge_delay_seconds`` (arrival wall clock minus the sample's stamp);
-* the connection guard of ``framegraph serve`` (:mod:`framegraph_service.server`):
+* the connection guard of ``framegraph serve`` (:mod:`framegraph_service.guard`):
   ``framegraph_connections`` and ``framegraph_connections_max`` (open HTTP connections and
   their cap), ``framegraph_connections_accepted_total``,
   ``framegraph_connections_closed_total{reason}`` (``timeout``, ``cap``),
@@ -250,7 +250,7 @@ class _GraphCollector:
 
 
 class _ConnectionCollector:
-    """The connection guard's figures (:mod:`framegraph_service.server`), when it serves."""
+    """The connection guard's figures (:mod:`framegraph_service.guard`), when it serves."""
 
     def __init__(self, owner: ServiceMetrics):
         self.owner = owner

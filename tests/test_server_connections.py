@@ -1,4 +1,4 @@
-"""Connection limits of the real service (api/server.py), through ``python -m framegraph serve``.
+"""Connection limits of the real service (api/guard.py), through ``python -m framegraph serve``.
 
 Idle connections and slowloris headers are closed after ``header_timeout``, slow bodies
 after ``body_timeout``, the number of open connections is capped at ``max_connections``:
@@ -380,7 +380,7 @@ def test_a_reconnecting_flood_beyond_the_cap_cannot_take_the_descriptors_or_chur
     more sockets than the cap, the rest wait in the kernel's queue; it evicts no connection
     younger than EVICT_MIN_AGE and at most EVICT_RATE a second (no accept-and-close storm);
     a kept-alive client is served throughout; and when the flood ends, new clients get in."""
-    from framegraph_service.server import ACCEPT_BATCH, EVICT_MIN_AGE, EVICT_RATE
+    from framegraph_service.guard import ACCEPT_BATCH, EVICT_MIN_AGE, EVICT_RATE
 
     cap, flood, seconds = 60, 300, 8.0
     with server_process(tmp_path, demo=True, max_connections=cap, header_timeout=60,
