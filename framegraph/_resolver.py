@@ -18,8 +18,9 @@ cached.
 The walk. A pair not cached whose frames have no anchor yet and whose path is static
 and rigid is composed by ``framegraph._speedups.walk_static`` (``_walk.c``) in one pass
 along its path, as ``hops`` + ``build_plan`` would (the Python reference, which answers
-whenever the walk declines: a dynamic, non-rigid or drifted edge, two trees, a frame
-more than 64 deep). It fills nothing: a one-off pair in a big tree costs its hops in C.
+whenever the walk declines: a dynamic or non-rigid edge, an edge walked against its
+direction drifted past the rigid limit, two trees, a frame more than 64 edges deep). It
+fills nothing: a one-off pair in a big tree costs its hops in C.
 
 Anchors. While the edges above a frame are static and rigid, the frame keeps
 ``W = T_anchor_frame`` (the anchor: the top of that run), so a pair never seen before

@@ -69,9 +69,11 @@ int fg_write44(PyObject *o, const double *src, int freeze)
     }
 #endif
     Py_buffer view;
-    if (PyObject_GetBuffer(o, &view, PyBUF_WRITABLE | PyBUF_C_CONTIGUOUS) < 0)
+    if (PyObject_GetBuffer(o, &view, PyBUF_WRITABLE | PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0)
         return -1;
-    if (view.len != 16 * (Py_ssize_t)sizeof(double) || view.itemsize != sizeof(double)) {
+    if (view.len != 16 * (Py_ssize_t)sizeof(double) || view.itemsize != sizeof(double) ||
+        view.format == NULL || view.format[0] != 'd' || view.format[1] != 0 ||
+        (view.ndim != 2 && view.ndim != 1) || (view.ndim == 2 && view.shape[0] != 4)) {
         PyBuffer_Release(&view);
         PyErr_SetString(PyExc_ValueError, "out must hold 16 float64 values (a 4x4 array)");
         return -1;

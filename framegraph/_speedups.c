@@ -352,7 +352,8 @@ static PyMethodDef methods[] = {
     {"joint_samples", (PyCFunction)(void (*)(void))fg_joint_samples, METH_FASTCALL,
      "joint_samples(histories, cls, stamp, kind, parts) -> list of the new samples"},
     {"walk_static", (PyCFunction)(void (*)(void))fg_walk_static, METH_FASTCALL,
-     "walk_static(target, source, out, rigid) -> (chain_t, chain_s) or None\n\n"
+     "walk_static(target, source, out, rigid[, result]) -> (chain_t, chain_s), the "
+     "answer (a `result`), or None\n\n"
      "A static rigid tree path composed in one walk (_walk.c)."},
     {NULL, NULL, 0, NULL},
 };

@@ -16,14 +16,15 @@
  *   out             a writable C-contiguous 4x4 float64 array, left read-only when
  *                   written (a Transform's matrix is)
  *
- * It climbs from both frames to their root (at most WALK_MAX frames each), finds their
+ * It climbs from both frames to their root (at most 64 edges each), finds their
  * common ancestor, and writes T_target_source into out: the path's matrices multiplied
  * left to right (post-multiplication, as the notes compose a path), target first. The
  * edges on the target's side are walked against their direction: each is inverted in
  * closed form, [R^T | -R^T t] (framegraph/_scalar.py: invert_flat, the same operation
  * order), which Transform.inverse uses for a rigid rotation within RIGID_DRIFT_LIMIT
- * (1e-13) of orthonormal; a rotation drifted further (Transform.inverse would first
- * renormalise it) is left to Python. It returns the two name chains, (target, ...,
+ * (1e-13) of orthonormal by its drift (Transform._drift when known, else measured as
+ * _rigid_drift measures it); a rotation drifted further (Transform.inverse would first
+ * renormalise it) is left to Python. An edge walked in its direction is used as it is. It returns the two name chains, (target, ...,
  * ancestor) and (source, ..., ancestor), as _LazyPath (framegraph/records.py) takes
  * them.
  *
@@ -33,13 +34,15 @@
  * chain_s), None), that is the tuple (transform, target name, source name, [lazy path],
  * None), the Transform with its slots _matrix = out, _kind = rigid, _drift = None (what
  * Transform._frozen sets), the _LazyPath with its slots a and b. The three types are
- * the ones bound by bind_slots ("transform", "lazypath") and `result`, allocated by
- * their tp_alloc as object.__new__ and tuple.__new__ do; without a bound type it
- * returns the chains.
+ * the ones bound by bind_slots ("transform", "lazypath") and `result`: the first two
+ * allocated by their tp_alloc as object.__new__ does, the answer by tuple.__new__
+ * (result, items), as LookupResult.__new__ makes it. With those types not bound it
+ * declines (None). `result` not a tuple subclass is a TypeError, raised before anything
+ * is written.
  *
  * It returns None, having written nothing, whenever Python must answer instead: a frame
- * deeper than WALK_MAX, two trees, an edge that is dynamic, not rigid or drifted, an
- * object of a type whose slots were not bound. None never means an error; the Python
+ * more than 64 edges below its root, two trees, an edge that is dynamic or not rigid, an
+ * inverted edge drifted past the limit, an object of a type whose slots were not bound. None never means an error; the Python
  * path raises the errors. It runs no Python code (the caller holds the graph's lock).
  */
 #include "_slots.h"
@@ -47,7 +50,8 @@
 #include <math.h>
 #include <string.h>
 
-#define WALK_MAX 64
+#define WALK_MAX 65     /* frames in a chain: a frame at most 64 edges below its root */
+#define DRIFT_LIMIT 1e-13  /* framegraph.transform.RIGID_DRIFT_LIMIT */
 
 /* Slot `id` of o, borrowed, when o's type is bound (NULL: unset, or not bound). */
 static inline PyObject *slot_of(PyObject *o, int id)
@@ -89,6 +93,7 @@ static int climb(PyObject *a, PyObject **ca, int *na, PyObject *b, PyObject **cb
 typedef struct {
     PyObject *frame, *T, *mat;
     const double *data;  /* the matrix's 16 doubles, when read through numpy's header */
+    double drift;        /* Transform._drift, or -1 when not known (None: measured here) */
     int inverted;
 } hop;
 
@@ -109,8 +114,14 @@ static int read_hops(hop *h, int n, PyObject *rigid)
         h[i].mat = slot_of(T, SL_T_MATRIX);
         if (slot_of(T, SL_T_KIND) != rigid || h[i].mat == NULL || drift == NULL)
             return 0;
-        if (drift != Py_None &&
-            !(PyFloat_CheckExact(drift) && PyFloat_AS_DOUBLE(drift) <= 1e-13))
+        if (drift == Py_None)
+            h[i].drift = -1.0;
+        else if (PyFloat_CheckExact(drift))
+            h[i].drift = PyFloat_AS_DOUBLE(drift);
+        else
+            return 0;
+        /* Transform.inverse's rule: past the limit it renormalises first (Python's) */
+        if (h[i].inverted && !(h[i].drift <= DRIFT_LIMIT))
             return 0;
     }
     for (int i = 0; i < n; i++)
@@ -142,14 +153,16 @@ static int hop_rows(const hop *h, double *m)
         return 1;
     double a = m[0], b = m[1], c = m[2], tx = m[3], d = m[4], g = m[5], k6 = m[6], ty = m[7];
     double i = m[8], j = m[9], k = m[10], tz = m[11];
-    /* orth_residual (framegraph/_scalar.py), strictly inside the limit */
-    double c00 = a * a + d * d + i * i - 1.0, c11 = b * b + g * g + j * j - 1.0;
-    double c22 = c * c + k6 * k6 + k * k - 1.0, c01 = a * b + d * g + i * j;
-    double c02 = a * c + d * k6 + i * k, c12 = b * c + g * k6 + j * k;
-    double r = sqrt(c00 * c00 + c11 * c11 + c22 * c22 +
-                    2.0 * (c01 * c01 + c02 * c02 + c12 * c12));
-    if (!(r <= 0.5e-13))
-        return 0;
+    if (h->drift < 0.0) {  /* not known: measured as Transform._rigid_drift measures it,
+                            * orth_residual (framegraph/_scalar.py), the same operations */
+        double c00 = a * a + d * d + i * i - 1.0, c11 = b * b + g * g + j * j - 1.0;
+        double c22 = c * c + k6 * k6 + k * k - 1.0, c01 = a * b + d * g + i * j;
+        double c02 = a * c + d * k6 + i * k, c12 = b * c + g * k6 + j * k;
+        double r = sqrt(c00 * c00 + c11 * c11 + c22 * c22 +
+                        2.0 * (c01 * c01 + c02 * c02 + c12 * c12));
+        if (!(r <= DRIFT_LIMIT))
+            return 0;  /* Transform.inverse would renormalise first */
+    }
     m[0] = a; m[1] = d; m[2] = i; m[3] = -(a * tx + d * ty + i * tz);
     m[4] = b; m[5] = g; m[6] = j; m[7] = -(b * tx + g * ty + j * tz);
     m[8] = c; m[9] = k6; m[10] = k; m[11] = -(c * tx + k6 * ty + k * tz);
@@ -185,11 +198,7 @@ static PyObject *names(PyObject **chain, int n)
 static PyObject *answer(PyTypeObject *rt, PyTypeObject *tt, PyTypeObject *lt, PyObject *m,
                         PyObject *rigid, PyObject *a, PyObject *b)
 {
-    PyObject *T = NULL, *lp = NULL, *cell = NULL, *res = NULL;
-    if (!PyType_IsSubtype(rt, &PyTuple_Type)) {
-        PyErr_SetString(PyExc_TypeError, "walk_static: result must be a tuple subclass");
-        goto done;
-    }
+    PyObject *T = NULL, *lp = NULL, *cell = NULL, *items = NULL, *args = NULL, *res = NULL;
     T = tt->tp_alloc(tt, 0);
     lp = T == NULL ? NULL : lt->tp_alloc(lt, 0);
     cell = lp == NULL ? NULL : PyList_New(1);
@@ -197,22 +206,29 @@ static PyObject *answer(PyTypeObject *rt, PyTypeObject *tt, PyTypeObject *lt, Py
         set_slot(T, SL_T_DRIFT, Py_None) < 0 || set_slot(lp, SL_LP_A, a) < 0 ||
         set_slot(lp, SL_LP_B, b) < 0)
         goto done;
-    res = rt->tp_alloc(rt, 5);
-    if (res == NULL)
+    items = PyTuple_New(5);
+    if (items == NULL)
         goto done;
     PyList_SET_ITEM(cell, 0, lp);
     lp = NULL;
-    PyTuple_SET_ITEM(res, 0, T);
+    PyTuple_SET_ITEM(items, 0, T);
     T = NULL;
-    PyTuple_SET_ITEM(res, 1, Py_NewRef(PyTuple_GET_ITEM(a, 0)));
-    PyTuple_SET_ITEM(res, 2, Py_NewRef(PyTuple_GET_ITEM(b, 0)));
-    PyTuple_SET_ITEM(res, 3, cell);
+    PyTuple_SET_ITEM(items, 1, Py_NewRef(PyTuple_GET_ITEM(a, 0)));
+    PyTuple_SET_ITEM(items, 2, Py_NewRef(PyTuple_GET_ITEM(b, 0)));
+    PyTuple_SET_ITEM(items, 3, cell);
     cell = NULL;
-    PyTuple_SET_ITEM(res, 4, Py_NewRef(Py_None));
+    PyTuple_SET_ITEM(items, 4, Py_NewRef(Py_None));
+    /* tuple.__new__(result, items), as LookupResult.__new__ calls it (so the tuple is set
+     * up as CPython sets up any tuple subclass instance) */
+    args = PyTuple_Pack(1, items);
+    if (args != NULL)
+        res = PyTuple_Type.tp_new(rt, args, NULL);
 done:
     Py_XDECREF(T);
     Py_XDECREF(lp);
     Py_XDECREF(cell);
+    Py_XDECREF(items);
+    Py_XDECREF(args);
     Py_DECREF(a);
     Py_DECREF(b);
     return res;
@@ -224,6 +240,15 @@ PyObject *fg_walk_static(PyObject *Py_UNUSED(self), PyObject *const *args, Py_ss
         PyErr_SetString(PyExc_TypeError, "walk_static(target, source, out, rigid[, result])");
         return NULL;
     }
+    /* the answer's types: `result`, and the bound Transform and _LazyPath */
+    PyTypeObject *rt = nargs == 5 && args[4] != Py_None ? (PyTypeObject *)args[4] : NULL;
+    PyTypeObject *tt = fg_slots[SL_T_MATRIX].types[0], *lt = fg_slots[SL_LP_A].types[0];
+    if (rt != NULL && !PyType_IsSubtype(rt, &PyTuple_Type)) {
+        PyErr_SetString(PyExc_TypeError, "walk_static: result must be a tuple subclass");
+        return NULL;
+    }
+    if (rt != NULL && (tt == NULL || lt == NULL))
+        Py_RETURN_NONE;  /* (types not bound: Python makes the answer) */
     PyObject *ft[WALK_MAX], *fs[WALK_MAX];
     int nt = 0, ns = 0;
     if (climb(args[0], ft, &nt, args[1], fs, &ns) < 0 || nt == 0 || ns == 0 ||
@@ -268,12 +293,11 @@ PyObject *fg_walk_static(PyObject *Py_UNUSED(self), PyObject *const *args, Py_ss
         Py_XDECREF(a);
         return NULL;
     }
-    PyTypeObject *tt = fg_slots[SL_T_MATRIX].types[0], *lt = fg_slots[SL_LP_A].types[0];
-    if (nargs < 5 || args[4] == Py_None || tt == NULL || lt == NULL) {
+    if (rt == NULL) {
         PyObject *res = PyTuple_Pack(2, a, b);
         Py_DECREF(a);
         Py_DECREF(b);
         return res;
     }
-    return answer((PyTypeObject *)args[4], tt, lt, args[2], args[3], a, b);
+    return answer(rt, tt, lt, args[2], args[3], a, b);
 }

@@ -75,7 +75,16 @@ def test_the_walk_gives_the_python_path_and_its_product(seed, n, data):
 def test_a_lookup_answers_the_same_with_and_without_the_walk(monkeypatch):
     g, names, rng = _tree(300, 3)
     pairs = [(str(a), str(b)) for a, b in rng.choice(names, (200, 2)) if a != b]
+    answered = []
+
+    def counted(*args):
+        r = walk_static(*args)
+        answered.append(r is not None)
+        return r
+
+    monkeypatch.setattr(resolver_module, "_walk_static", counted)
     walked = {p: g.lookup(*p) for p in pairs}
+    assert sum(answered) >= len(walked) - 20  # the walk answered (one-edge pairs do not ask)
     monkeypatch.setattr(resolver_module, "_walk_static", None)
     h, _, _ = _tree(300, 3)
     und = nx.Graph([(e.parent, e.child) for e in g.edges()])
@@ -130,6 +139,38 @@ def test_a_drifted_rotation_is_walked_forward_only():
     np.testing.assert_allclose(out, _reference(g, "c", "b")[1], atol=1e-12)
 
 
+def _drifted(rng, residual: float) -> np.ndarray:
+    """A rigid matrix whose rotation is off orthonormal by about ``residual``."""
+    m = _rigid(rng)
+    m[:3, :3] *= 1.0 + residual / (2.0 * np.sqrt(3.0))  # |R^T R - I|_F ~ residual
+    return m
+
+
+def test_the_walk_follows_transform_inverse_on_the_drift_limit():
+    """Walked against its direction, an edge is inverted in closed form exactly when
+    Transform.inverse would (its drift within RIGID_DRIFT_LIMIT, 1e-13): just under the
+    limit the walk answers, past it Python does (it renormalises first); walked in its
+    direction, a drifted edge is used as it is."""
+    from framegraph.transform import RIGID_DRIFT_LIMIT
+
+    rng = np.random.default_rng(9)
+    for residual, walked in [(0.8 * RIGID_DRIFT_LIMIT, True), (3 * RIGID_DRIFT_LIMIT, False)]:
+        g = FrameGraph()
+        g.set_transforms([("w", "a", _drifted(rng, residual)), ("w", "c", _rigid(rng))])
+        T = g.edge("w", "a").transform
+        assert T.kind is RIGID
+        assert (T._rigid_drift() <= RIGID_DRIFT_LIMIT) is walked
+        T._drift = None  # measured again by the walk itself
+        chains, out = _walk(g, "a", "c")  # a -> w: the edge against its direction
+        assert (chains is not None) is walked
+        np.testing.assert_allclose(g.lookup("a", "c").matrix, _reference(g, "a", "c")[1],
+                                   atol=1e-12)
+        assert _walk(g, "c", "a")[0] is not None  # c -> w -> a: in its direction
+        T._drift = 1.0  # a carried bound past the limit: the inverse would renormalise
+        _declines(g, "a", "c")
+        assert _walk(g, "c", "a")[0] is not None  # (not inverted: used as it is)
+
+
 def test_the_walk_declines_two_trees_and_a_frame_too_deep():
     rng = np.random.default_rng(3)
     g = FrameGraph()
@@ -137,8 +178,9 @@ def test_the_walk_declines_two_trees_and_a_frame_too_deep():
     _declines(g, "a", "b")
     chain = [f"c{i}" for i in range(70)]
     g.set_transforms([(p, c, _rigid(rng, 0.1)) for p, c in zip(chain, chain[1:], strict=False)])
-    assert _walk(g, "c60", "c3")[0] is not None  # 61 frames up from c60: within the bound
-    _declines(g, "c69", "c67")  # 70 frames up to the root: past it
+    assert _walk(g, "c64", "c3")[0] is not None  # 64 edges below its root: within the bound
+    _declines(g, "c65", "c3")  # 65: past it
+    _declines(g, "c3", "c65")
     np.testing.assert_allclose(g.lookup("c69", "c67").matrix,
                                _reference(g, "c69", "c67")[1], atol=1e-12)  # (anchors)
 
@@ -159,6 +201,8 @@ def test_a_wrong_output_array_is_refused():
     frames = g._topo.frames
     with pytest.raises(ValueError, match="16 float64"):
         walk_static(frames["f1"], frames["f4"], np.empty((3, 4)), RIGID)
+    with pytest.raises(ValueError, match="16 float64"):  # 16 int64s: not doubles
+        walk_static(frames["f1"], frames["f4"], np.empty((4, 4), dtype=np.int64), RIGID)
     with pytest.raises(TypeError):
         walk_static(frames["f1"], frames["f4"], np.empty((4, 4)))
 
@@ -197,5 +241,9 @@ def test_the_walk_makes_the_first_answer_as_the_resolver_does():
         assert (r.transform @ r.transform.inverse()).isclose(Transform.identity())
         back = pickle.loads(pickle.dumps(r))
         assert back.path == path and np.array_equal(back.matrix, r.matrix)
+    with pytest.raises(TypeError):  # like any LookupResult (it holds a list)
+        hash(r)
+    untouched = np.full((4, 4), np.nan)
     with pytest.raises(TypeError, match="tuple subclass"):
-        walk_static(frames["f1"], frames["f3"], np.empty((4, 4)), RIGID, dict)
+        walk_static(frames["f1"], frames["f3"], untouched, RIGID, dict)
+    assert np.isnan(untouched).all() and untouched.flags.writeable  # checked first
