@@ -19,9 +19,9 @@ the same items. The last conflict is the caller's error.
 from __future__ import annotations
 
 import functools
-import time as _time
 from collections.abc import Iterator
 
+from .changes import after_write_conflict
 from .errors import CONFLICT_RETRIES, WriteConflictError
 
 __all__ = ["retry_conflicts", "CONFLICT_RETRIES"]
@@ -42,11 +42,7 @@ def retry_conflicts(method):
             except WriteConflictError:
                 if attempt == CONFLICT_RETRIES - 1:
                     raise
-                catch_up = getattr(self.journal, "catch_up", None)
-                if catch_up is not None:
-                    catch_up()
-                if attempt >= 3:  # a hot contest: let the other replicas' writers through
-                    _time.sleep(0.0005 * attempt)
+                after_write_conflict(self.journal, attempt)
         raise AssertionError("unreachable")  # pragma: no cover
 
     return retrying

@@ -27,10 +27,9 @@ stream entry as one write.
 from __future__ import annotations
 
 import threading
-import time as _time
 
 from ._writes import Item, prepare_edges
-from .changes import AddFrame
+from .changes import AddFrame, after_write_conflict
 from .errors import CONFLICT_RETRIES, FrameGraphError, WriteConflictError
 
 __all__ = ["GroupCommit", "check_write_limits", "group_for"]
@@ -161,11 +160,7 @@ class GroupCommit:
                 except WriteConflictError:
                     if attempt == CONFLICT_RETRIES - 1:
                         raise
-                    catch_up = getattr(g.journal, "catch_up", None)
-                    if catch_up is not None:
-                        catch_up()
-                    if attempt >= 3:  # a hot contest: let the other replicas through
-                        _time.sleep(0.0005 * attempt)
+                    after_write_conflict(g.journal, attempt)
                     continue
                 if accepted:
                     self.calls += 1

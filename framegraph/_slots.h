@@ -95,7 +95,7 @@ static inline int list_ll(PyObject *list, Py_ssize_t i, long long *out)
  * struct through numpy's own accessors (numpy/ndarraytypes.h: no C-API table needed)
  * when the module was built with numpy's headers (FG_NUMPY_HEADERS, see setup.py) and
  * o is exactly a numpy.ndarray; anything else goes through the buffer protocol (numpy's
- * builds a format string and mallocs at each call: ~100 ns, a fifth of a tree hop). */
+ * builds a format string and mallocs at each call: ~50 ns a read, half a tree hop). */
 int fg_read44(PyObject *o, double *dst, int n);
 /* The 16 doubles of o in place when numpy's accessors can read them (see above), else
  * NULL (then fg_read44 reads them through the buffer protocol). */

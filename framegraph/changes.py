@@ -8,6 +8,7 @@ rebuilds the graph.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -121,3 +122,15 @@ class Journal(Protocol):
 
     def write(self, changes: list[Change]) -> None:
         """Commit ``changes`` as one transaction, or raise and commit nothing."""
+
+
+def after_write_conflict(journal, attempt: int) -> None:
+    """What a writer does before trying again a write its journal refused as validated
+    against a stale version (``attempt``: 0 for the first retry): catch up with the
+    store (a shared store's journal has ``catch_up``), and in a hot contest (from the
+    fourth retry on) wait a little, so that the other replicas' writers get through."""
+    catch_up = getattr(journal, "catch_up", None)
+    if catch_up is not None:
+        catch_up()
+    if attempt >= 3:
+        time.sleep(0.0005 * attempt)

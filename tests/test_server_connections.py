@@ -114,12 +114,7 @@ def test_a_partial_request_gets_a_408(tmp_path):
         s = _connect(url)
         try:
             s.send(b"GET /health HTTP/1.1\r\nHo")
-            s.setblocking(True)
-            s.settimeout(BOUND)
-            data = b""
-            with contextlib.suppress(OSError):
-                while chunk := s.recv(4096):
-                    data += chunk
+            data = _answered(s)
         finally:
             s.close()
     assert data.startswith(b"HTTP/1.1 408 "), data
