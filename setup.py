@@ -2,7 +2,8 @@
 
 ``framegraph._speedups`` is the quaternion path evaluator and a history's sample
 append in C, ``framegraph._ckernels`` the one-pass point transform of
-``Transform.apply`` and a robot's joint matrices (both include ``_shepperd.h``). Both
+``Transform.apply`` and a robot's joint matrices (both include ``_shepperd.h`` and
+``_joint_pose.h``). Both
 are optional: without a C compiler the build skips them and framegraph runs the same
 math in Python/numpy
 (``framegraph.speedups_enabled()`` says which). A failed compile does not fail the
@@ -56,12 +57,13 @@ def _warn(exc: BaseException, name: str = "framegraph._speedups") -> None:
 
 
 SPEEDUPS = ["framegraph/_speedups.c", "framegraph/_slots.c", "framegraph/_append.c",
-            "framegraph/_walk.c"]
+            "framegraph/_walk.c", "framegraph/_robot.c"]
 
 setup(ext_modules=[Extension("framegraph._speedups", SPEEDUPS,
-                             depends=["framegraph/_shepperd.h", "framegraph/_slots.h"],
+                             depends=["framegraph/_shepperd.h", "framegraph/_slots.h",
+                                      "framegraph/_joint_pose.h"],
                              extra_compile_args=flags, optional=True, **numpy_headers),
                    Extension("framegraph._ckernels", ["framegraph/_ckernels.c"],
-                             depends=["framegraph/_shepperd.h"],
+                             depends=["framegraph/_shepperd.h", "framegraph/_joint_pose.h"],
                              extra_compile_args=flags, optional=True)],
       cmdclass={"build_ext": OptionalBuildExt})

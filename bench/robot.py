@@ -16,11 +16,9 @@ the fixed joints ``panda_joint8`` and ``panda_hand_joint`` up to the tool frame
   two finger joints, not named, held at the new stamp: 9 samples written in one write)
   then ``graph.lookup("panda_link0", "panda_hand")`` at the latest time; also
   ``set_joint_states`` (the ``PUT /joint_states`` path: names resolved across robots);
-  and, as a breakdown, ``set_joint_positions`` with the graph write
-  (``framegraph._apply.add_joint_samples`` and ``add_samples``, as ``framegraph.robots``
-  calls them) and the graph's
-  ``lookup`` replaced by no-ops (names, limits, the joint matrices and the Transforms
-  built: the robot layer's own cost);
+  and, as a breakdown, ``set_joint_positions`` alone (the graph's ``lookup`` replaced by
+  a no-op). With the C build a joint state is written in one C call
+  (``framegraph/_robot.c``: names, limits, the joint poses, the samples);
 * **tf2**: ROS's ``tf2_py.BufferCore`` under ``/usr/bin/python3`` (``bench/_tf2_robot_worker.py``)
   given the 7 joint transforms precomputed (it has no URDF): 7 ``set_transform`` + one
   ``lookup_transform_core``, with the ``TransformStamped`` messages built beforehand
@@ -49,10 +47,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import framegraph.robots  # noqa: E402
 from framegraph import FrameGraph  # noqa: E402
-from framegraph._apply import add_joint_samples as _add_joint_samples  # noqa: E402
-from framegraph._apply import add_samples as _add_samples  # noqa: E402
 from framegraph.quaternion import quat_from_matrix  # noqa: E402
 from framegraph.robots import add_robot, robot, set_joint_positions, set_joint_states  # noqa: E402
 from framegraph.stamps import seconds_to_ns  # noqa: E402
@@ -132,14 +127,12 @@ def robot_kernel(g):
     return model.kernel, {j.name: i for i, j in enumerate(model.moving)}
 
 
-def time_framegraph(urdf, names, qs, stamps, passes, states: bool, own_work_only=False):
+def time_framegraph(urdf, names, qs, stamps, passes, states: bool, write_only=False):
     out, last = [], None
     for _ in range(passes + 1):
         g = FrameGraph()
         add_robot(g, urdf)
-        if own_work_only:  # the breakdown row: no graph write, no lookup
-            framegraph.robots.add_samples = lambda *a, **k: True
-            framegraph.robots.add_joint_samples = lambda *a, **k: True
+        if write_only:  # the breakdown row: the write alone, no lookup
             g.lookup = lambda *a, **k: None
         updates = [dict(zip(names, q.tolist(), strict=True)) for q in qs]
         stamp_list = stamps.tolist()
@@ -157,11 +150,8 @@ def time_framegraph(urdf, names, qs, stamps, passes, states: bool, own_work_only
                 last = lookup(BASE, TOOL)
         out.append(_clock() - start)
         gc.unfreeze()
-        framegraph.robots.add_samples = _add_samples
-        framegraph.robots.add_joint_samples = _add_joint_samples
         assert robot(g, "panda").joint("panda_joint1").stamp == stamp_list[-1]
-        if not own_work_only:  # the last update reached the graph
-            assert g.samples("panda_link0", "panda_link1")[-1][0] == seconds_to_ns(stamp_list[-1])
+        assert g.samples("panda_link0", "panda_link1")[-1][0] == seconds_to_ns(stamp_list[-1])
     out = out[1:]
     return statistics.median(out) / len(qs) * 1e6, [p / len(qs) * 1e6 for p in out], last
 
@@ -188,7 +178,7 @@ def main(argv=None) -> int:
     workload["passes"] = 1  # per call: one warm-up pass and one timed pass
     # the implementations take turns, pass by pass, so a change of the machine's load
     # falls on all of them
-    fg_runs, st_runs, own_runs, tf2_runs, fg_last = [], [], [], [], None
+    fg_runs, st_runs, write_runs, tf2_runs, fg_last = [], [], [], [], None
     for _ in range(args.passes):
         tf2 = run_tf2(workload)
         if tf2 is not None:
@@ -196,9 +186,9 @@ def main(argv=None) -> int:
         mean, _, fg_last = time_framegraph(urdf, names, qs, stamps, 1, False)
         fg_runs.append(mean)
         st_runs.append(time_framegraph(urdf, names, qs, stamps, 1, True)[0])
-        own_runs.append(time_framegraph(urdf, names, qs, stamps, 1, False, True)[0])
-    fg_mean, st_mean, own_mean = (statistics.median(r) for r in (fg_runs, st_runs, own_runs))
-    fg_passes, st_passes, own_passes = fg_runs, st_runs, own_runs
+        write_runs.append(time_framegraph(urdf, names, qs, stamps, 1, False, True)[0])
+    fg_mean, st_mean, write_mean = (statistics.median(r) for r in (fg_runs, st_runs, write_runs))
+    fg_passes, st_passes, write_passes = fg_runs, st_runs, write_runs
     tf2 = None
     if tf2_runs:
         tf2 = {mode: {"mean_us": statistics.median(r[mode]["mean_us"] for r in tf2_runs),
@@ -215,7 +205,7 @@ def main(argv=None) -> int:
     ref = tf2["prebuilt"]["mean_us"] if tf2 else None
     rows = [("framegraph set_joint_positions + lookup", fg_mean, fg_passes),
             ("framegraph set_joint_states + lookup", st_mean, st_passes),
-            ("  of which framegraph.robots' own work (no write)", own_mean, own_passes)]
+            ("  of which the write alone (no lookup)", write_mean, write_passes)]
     if tf2:
         rows += [("tf2 7 set_transform (prebuilt msgs) + lookup", ref,
                   tf2["prebuilt"]["passes_us"]),

@@ -37,7 +37,7 @@ static PyObject *call_method(PyObject *h, PyObject *name)
 }
 
 /* 1: appended; 0: Python must insert (nothing changed); -1: an error is set. */
-static int append_one(PyObject *h, PyObject *smp)
+int fg_append_one(PyObject *h, PyObject *smp)
 {
     PyObject *stamp_obj = get_slot(smp, SL_S_STAMP);
     if (stamp_obj == NULL)
@@ -130,7 +130,7 @@ PyObject *fg_append_sample(PyObject *Py_UNUSED(self), PyObject *const *args,
         PyErr_SetString(PyExc_TypeError, "append_sample(history, sample) takes 2 arguments");
         return NULL;
     }
-    int rc = append_one(args[0], args[1]);
+    int rc = fg_append_one(args[0], args[1]);
     return rc < 0 ? NULL : PyBool_FromLong(rc);
 }
 
@@ -140,18 +140,9 @@ PyObject *fg_append_sample(PyObject *Py_UNUSED(self), PyObject *const *args,
  * its item of parts (as JointSample.__init__ sets them, whose steps these are), inserted:
  * by append_one, else by the history's own insert. The caller checked every history
  * under the graph's lock, as framegraph._apply.add_joint_samples does. */
-PyObject *fg_joint_samples(PyObject *Py_UNUSED(self), PyObject *const *args,
-                           Py_ssize_t nargs)
+PyObject *fg_insert_joint_samples(PyObject *histories, PyTypeObject *cls, PyObject *stamp,
+                                  PyObject *kind, PyObject *parts)
 {
-    if (nargs != 5 || !PyList_CheckExact(args[0]) || !PyType_Check(args[1]) ||
-        !PyLong_CheckExact(args[2]) || !PyList_CheckExact(args[4]) ||
-        PyList_GET_SIZE(args[0]) != PyList_GET_SIZE(args[4])) {
-        PyErr_SetString(PyExc_TypeError, "joint_samples(histories, cls, stamp, kind, parts): "
-                        "two lists of one length, a type and an int");
-        return NULL;
-    }
-    PyObject *histories = args[0], *stamp = args[2], *kind = args[3], *parts = args[4];
-    PyTypeObject *cls = (PyTypeObject *)args[1];
     Py_ssize_t n = PyList_GET_SIZE(histories);
     PyObject *out = PyList_New(n);
     if (out == NULL)
@@ -168,7 +159,7 @@ PyObject *fg_joint_samples(PyObject *Py_UNUSED(self), PyObject *const *args,
             set_slot(smp, SL_S_NEXT, Py_None) < 0)
             goto fail;
         PyObject *h = PyList_GET_ITEM(histories, i);
-        int rc = append_one(h, smp);
+        int rc = fg_append_one(h, smp);
         if (rc < 0)
             goto fail;
         if (rc == 0) {
@@ -182,6 +173,20 @@ PyObject *fg_joint_samples(PyObject *Py_UNUSED(self), PyObject *const *args,
 fail:
     Py_DECREF(out);
     return NULL;
+}
+
+PyObject *fg_joint_samples(PyObject *Py_UNUSED(self), PyObject *const *args,
+                           Py_ssize_t nargs)
+{
+    if (nargs != 5 || !PyList_CheckExact(args[0]) || !PyType_Check(args[1]) ||
+        !PyLong_CheckExact(args[2]) || !PyList_CheckExact(args[4]) ||
+        PyList_GET_SIZE(args[0]) != PyList_GET_SIZE(args[4])) {
+        PyErr_SetString(PyExc_TypeError, "joint_samples(histories, cls, stamp, kind, parts): "
+                        "two lists of one length, a type and an int");
+        return NULL;
+    }
+    return fg_insert_joint_samples(args[0], (PyTypeObject *)args[1], args[2], args[3],
+                                   args[4]);
 }
 
 int fg_append_init(void)

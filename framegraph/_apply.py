@@ -20,16 +20,23 @@ import numpy as np
 from ._writes import parse_stamp
 from .changes import AddFrame, Change, ClearDynamic, RemoveEdge, RemoveFrame, SetEdge
 from .errors import InvalidInputError
-from .history import EdgeHistory, Sample, insert_joint_samples
+from .history import EdgeHistory, JointSample, Sample, insert_joint_samples
 from .names import _CACHE as _NAMES  # validated name -> normalized name
 from .names import normalize_frame_name
 from .records import EdgeRole, FrameKind
 from .stamps import seconds_to_ns
 from .transform import Transform, TransformKind
 
-__all__ = ["apply", "set_existing", "add_leaf", "add_samples", "add_joint_samples"]
+__all__ = ["apply", "set_existing", "add_leaf", "add_samples", "add_joint_samples",
+           "write_joint_state"]
+
+try:  # the C write of a robot's joint state (framegraph/_robot.c), when it was built
+    from ._speedups import robot_write as _robot_write
+except ImportError:  # pragma: no cover - the pure-Python build
+    _robot_write = None
 
 _PROJ = TransformKind.PROJECTION
+_RIGID = TransformKind.RIGID
 _SPATIAL, _IMAGE = FrameKind.SPATIAL, FrameKind.IMAGE
 _TREE, _REDUNDANT = EdgeRole.TREE, EdgeRole.REDUNDANT
 _monotonic, _wall = _time.monotonic, _time.time
@@ -166,14 +173,45 @@ def _add(g, keys, stamp: float, insert, projections) -> bool | None:
             e.arrival_wall = None
         g._version += 1
         version = g._version
+    _told(g, version, chosen, samples, ns)
+    return True
+
+
+def write_joint_state(g, state: tuple, positions, stamp: float) -> bool:
+    """A robot's joint state written in one C call (``framegraph._speedups.robot_write``,
+    framegraph/_robot.c), the common case of :func:`framegraph.robots.set_joint_positions`:
+    the names resolved, the limits checked, each joint's pose and sample, the edges'
+    arrival and the model's state (``state``: ``RobotModel.c_state``), under the graph's
+    lock, then one version and one notification. False (nothing changed) when it
+    declines and the robots' Python path must run: no C build, a journal, a stamp not a
+    float in range, or anything the C code leaves to Python (see its comment). The
+    caller holds the robots' lock."""
+    if _robot_write is None or g.journal is not None or type(stamp) is not float:
+        return False
+    try:
+        ns = seconds_to_ns(stamp)
+    except InvalidInputError:
+        return False
+    with g._lock:
+        r = _robot_write(state, positions, stamp, ns, g._topo.edges, ns + g._cache_ns,
+                         JointSample, _RIGID, _monotonic())
+        if r is None:
+            return False
+        g._version += 1
+        version = g._version
+    _told(g, version, *r, ns)
+    return True
+
+
+def _told(g, version: int, edges, samples, ns: int) -> None:
+    """The listeners told of new samples at ``ns`` (one batch of ``SetEdge`` records)."""
     if g._change_listeners:
         wall = _wall()
-        g._notify(version, [SetEdge(p, c, smp.transform._matrix, smp.kind.value, ns, None,
-                                    e.role.value, wall)
-                            for (p, c), smp, e in zip(keys, samples, chosen, strict=True)])
+        g._notify(version, [SetEdge(e.parent, e.child, smp.transform._matrix, smp.kind.value,
+                                    ns, None, e.role.value, wall)
+                            for e, smp in zip(edges, samples, strict=True)])
     elif g._listeners:
         g._notify(version, None)
-    return True
 
 
 def add_leaf(g, parent, child, T: Transform, stamp, stamp_ns):

@@ -24,7 +24,7 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 
-#include "_shepperd.h"
+#include "_joint_pose.h"
 
 static PyObject *apply_affine(PyObject *self, PyObject *args)
 {
@@ -82,38 +82,6 @@ done:
  * C-contiguous; q a list of n floats): per joint ((x, y, z, w), (tx, ty, tz), 1.0), the
  * quaternion of the matrix T(q) by shepperd (what Sample.parts() computes from that
  * matrix) and its translation, the layout of Sample._parts. */
-/* ((x, y, z, w), (tx, ty, tz), 1.0) of a quaternion and a 4x4 matrix's translation,
- * built directly (Py_BuildValue parses its format on every call: ~10x the cost). */
-static PyObject *parts_tuple(const double *q, const double *m)
-{
-    PyObject *pq = PyTuple_New(4), *pt = PyTuple_New(3), *out = PyTuple_New(3);
-    PyObject *one = PyFloat_FromDouble(1.0);
-    if (pq == NULL || pt == NULL || out == NULL || one == NULL)
-        goto fail;
-    for (int i = 0; i < 4; i++) {
-        PyObject *f = PyFloat_FromDouble(q[i]);
-        if (f == NULL)
-            goto fail;
-        PyTuple_SET_ITEM(pq, i, f);
-    }
-    for (int i = 0; i < 3; i++) {
-        PyObject *f = PyFloat_FromDouble(m[4 * i + 3]);
-        if (f == NULL)
-            goto fail;
-        PyTuple_SET_ITEM(pt, i, f);
-    }
-    PyTuple_SET_ITEM(out, 0, pq);
-    PyTuple_SET_ITEM(out, 1, pt);
-    PyTuple_SET_ITEM(out, 2, one);
-    return out;
-fail:
-    Py_XDECREF(pq);
-    Py_XDECREF(pt);
-    Py_XDECREF(out);
-    Py_XDECREF(one);
-    return NULL;
-}
-
 static PyObject *joint_poses(PyObject *Py_UNUSED(self), PyObject *args)
 {
     Py_buffer basis = {0};
@@ -137,11 +105,8 @@ static PyObject *joint_poses(PyObject *Py_UNUSED(self), PyObject *args)
             Py_CLEAR(result);
             goto done;
         }
-        double c = cos(x), s = sin(x);
-        for (int j = 0; j < 16; j++)
-            m[j] = ((b[j] + c * b[16 + j]) + s * b[32 + j]) + x * b[48 + j];
         double qq[4];
-        shepperd(m, qq);
+        joint_pose(b, x, m, qq);
         PyObject *parts = parts_tuple(qq, m);
         if (parts == NULL) {
             Py_CLEAR(result);

@@ -105,6 +105,11 @@ class RobotModel:
         self.stamps = [-math.inf] * n
         self.hints = [0.0] * n  # angles last journaled (RobotJointHints)
         self.angular = [j.type != "prismatic" for j in self.moving]
+        # what the C write of a joint state reads (framegraph/_robot.c): these very lists,
+        # changed in place there and here (never rebind them)
+        self.c_state = (self.index, self.lower, self.upper, self.lead, self.followers,
+                        self.mult, self.off, self.positions, self.stamps, self.hints,
+                        self.angular, self.kernel.basis.tobytes(), self.edge_keys)
 
     def joint_names(self) -> list[str]:
         return [self.prefix + j.name for j in self.desc.joints]

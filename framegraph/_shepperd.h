@@ -1,6 +1,6 @@
 /* framegraph/_shepperd.h: a rotation matrix's unit quaternion, for the C modules.
  *
- * Included by _speedups.c (a rigid sample's rotation) and _ckernels.c (a joint's). */
+ * Included by _speedups.c (a rigid sample's rotation) and _joint_pose.h (a joint's). */
 #ifndef FRAMEGRAPH_SHEPPERD_H
 #define FRAMEGRAPH_SHEPPERD_H
 

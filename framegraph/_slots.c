@@ -99,7 +99,8 @@ static const struct {
     {"sample", "transform"}, {"sample", "kind"}, {"sample", "_parts"}, {"sample", "_flat"},
     {"sample", "_next"},
     {"transform", "_kind"}, {"transform", "_matrix"}, {"transform", "_drift"},
-    {"edge", "static"}, {"frame", "name"}, {"frame", "up"}, {"frame", "parent"},
+    {"edge", "static"}, {"edge", "projection"}, {"edge", "last_arrival"},
+    {"edge", "arrival_wall"}, {"frame", "name"}, {"frame", "up"}, {"frame", "parent"},
     {"lazypath", "a"}, {"lazypath", "b"},
 };
 /* The slots' names, interned, for the attribute fall-back of a type never bound. */

@@ -8,8 +8,8 @@
  * instructions); any other object, or a type never bound, goes through the attribute
  * of the slot's name. And the int64 conversions of stamps.
  *
- * _slots.c binds; _append.c (a history's appends), _walk.c (a static tree path) and
- * _speedups.c (the evaluator, the module) read. */
+ * _slots.c binds; _append.c (a history's appends), _walk.c (a static tree path),
+ * _robot.c (a robot's joint state) and _speedups.c (the evaluator, the module) read. */
 #ifndef FRAMEGRAPH_SLOTS_H
 #define FRAMEGRAPH_SLOTS_H
 
@@ -26,7 +26,8 @@ typedef struct {
 enum { SL_EDGE_HISTORY, SL_H_STAMPS, SL_H_SAMPLES, SL_H_HEAD, SL_H_DURATION, SL_H_MAX,
        SL_H_DROPPED_BY, SL_H_DROPPED_UNTIL, SL_H_DROPPED_FROM, SL_S_STAMP, SL_S_TRANSFORM,
        SL_S_KIND, SL_S_PARTS, SL_S_FLAT, SL_S_NEXT, SL_T_KIND, SL_T_MATRIX, SL_T_DRIFT,
-       SL_EDGE_STATIC, SL_F_NAME, SL_F_UP, SL_F_PARENT, SL_LP_A, SL_LP_B, SL_COUNT };
+       SL_EDGE_STATIC, SL_E_PROJECTION, SL_E_ARRIVAL, SL_E_WALL, SL_F_NAME, SL_F_UP,
+       SL_F_PARENT, SL_LP_A, SL_LP_B, SL_COUNT };
 
 extern fg_slot fg_slots[SL_COUNT];
 
@@ -110,6 +111,16 @@ PyObject *fg_bind_slots(PyObject *self, PyObject *args);
 int fg_append_init(void);
 PyObject *fg_append_sample(PyObject *self, PyObject *const *args, Py_ssize_t nargs);
 PyObject *fg_joint_samples(PyObject *self, PyObject *const *args, Py_ssize_t nargs);
+/* A history's append of one sample: 1 appended; 0 Python must insert (nothing changed);
+ * -1 an error is set. */
+int fg_append_one(PyObject *history, PyObject *sample);
+/* joint_samples' work: new samples of cls, one per history (a list) from the items of
+ * parts (a list of the same length), inserted; the list of them (a new reference). */
+PyObject *fg_insert_joint_samples(PyObject *histories, PyTypeObject *cls, PyObject *stamp,
+                                  PyObject *kind, PyObject *parts);
+
+/* _robot.c */
+PyObject *fg_robot_write(PyObject *self, PyObject *const *args, Py_ssize_t nargs);
 
 /* _walk.c */
 PyObject *fg_walk_static(PyObject *self, PyObject *const *args, Py_ssize_t nargs);

@@ -2,8 +2,9 @@
  *
  * Its functions are each the mirror of a Python reference that stays the fallback:
  * append_sample and joint_samples (a history's appends, _append.c), walk_static (a static
- * tree path, _walk.c), bind_slots (_slots.c, see _slots.h), and here
- * compose_quat(steps, time, out, similarity, rigid): the same float operations, in the same order, as the pure-Python loop of compose_quat
+ * tree path, _walk.c), robot_write (a robot's joint state, _robot.c), bind_slots
+ * (_slots.c, see _slots.h), and here compose_quat(steps, time, out, similarity, rigid):
+ * the same float operations, in the same order, as the pure-Python loop of compose_quat
  * (framegraph/_evaluate.py), which stays the reference and the fallback. It reads the
  * plan's quaternion steps and the edges' histories in the layout documented at the top
  * of framegraph/history.py (Python lists, tuples, ints and floats; nothing is copied or
@@ -351,6 +352,9 @@ static PyMethodDef methods[] = {
      "append_sample(history, sample) -> bool\n\nEdgeHistory.insert's append case in C."},
     {"joint_samples", (PyCFunction)(void (*)(void))fg_joint_samples, METH_FASTCALL,
      "joint_samples(histories, cls, stamp, kind, parts) -> list of the new samples"},
+    {"robot_write", (PyCFunction)(void (*)(void))fg_robot_write, METH_FASTCALL,
+     "robot_write(state, positions, stamp, ns, edges, oldest, cls, rigid, mono) -> "
+     "(edges, samples) or None\n\nA robot's joint state written in one call (_robot.c)."},
     {"walk_static", (PyCFunction)(void (*)(void))fg_walk_static, METH_FASTCALL,
      "walk_static(target, source, out, rigid[, result]) -> (chain_t, chain_s), the "
      "answer (a `result`), or None\n\n"

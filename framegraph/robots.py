@@ -50,7 +50,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from ._apply import add_joint_samples, add_samples
+from ._apply import add_joint_samples, add_samples, write_joint_state
 from ._robot_model import LIMIT_TOLERANCE, JointInfo, RobotInfo, RobotModel
 from .changes import AddRobot, RemoveFrame, RemoveRobot, RobotJointHints
 from .errors import (
@@ -280,7 +280,12 @@ def set_joint_positions(graph, robot, positions: Mapping, stamp: float | None = 
     reg = _registry(graph)
     with reg.lock:
         model = _get(reg, robot)
-        _write(graph, reg, [(model, positions)], stamp, model.name)
+        if stamp is None:
+            stamp = _time.time()
+        # in one C call when it can (_apply.write_joint_state), else the steps below
+        if not (model.root in graph._topo.frames
+                and write_joint_state(graph, model.c_state, positions, stamp)):
+            _write(graph, reg, [(model, positions)], stamp, model.name)
 
 
 def set_joint_states(graph, positions: Mapping, stamp: float | None = None) -> list[str]:
@@ -313,6 +318,14 @@ def set_joint_states(graph, positions: Mapping, stamp: float | None = None) -> l
                 "with the robot's prefix", joints=sorted(ambiguous), robots=owners)
         if unknown:
             raise _unknown(unknown, None)
+        if stamp is None:
+            stamp = _time.time()
+        if len(groups) == 1:  # one robot: in one C call when it can, as above
+            (name, p), = groups.items()
+            model = reg.models[name]
+            if model.root in graph._topo.frames and write_joint_state(graph, model.c_state,
+                                                                      p, stamp):
+                return [name]
         _write(graph, reg, [(reg.models[n], p) for n, p in groups.items()], stamp, None)
         return list(groups)
 
