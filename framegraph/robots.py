@@ -297,6 +297,13 @@ def set_joint_states(graph, positions: Mapping, stamp: float | None = None) -> l
     """
     reg = _registry(graph)
     with reg.lock:
+        if stamp is None:
+            stamp = _time.time()
+        if len(reg.models) == 1:  # one robot: its own names are every name there is
+            model, = reg.models.values()
+            if model.root in graph._topo.frames and write_joint_state(graph, model.c_state,
+                                                                      positions, stamp):
+                return [model.name]
         groups: dict[str, dict] = {}
         unknown, ambiguous = [], {}
         for name, value in positions.items():
@@ -318,9 +325,7 @@ def set_joint_states(graph, positions: Mapping, stamp: float | None = None) -> l
                 "with the robot's prefix", joints=sorted(ambiguous), robots=owners)
         if unknown:
             raise _unknown(unknown, None)
-        if stamp is None:
-            stamp = _time.time()
-        if len(groups) == 1:  # one robot: in one C call when it can, as above
+        if len(groups) == 1:  # one robot named: in one C call when it can, as above
             (name, p), = groups.items()
             model = reg.models[name]
             if model.root in graph._topo.frames and write_joint_state(graph, model.c_state,
