@@ -18,6 +18,10 @@ the service itself held the client for.
 The server runs with a ``gc.callbacks`` hook that writes each full (generation 2)
 collection's start and end to a file; ``full_gcs`` and ``full_gc_max_ms`` are those that
 overlapped the read (each stops every thread of the server while it walks the heap).
+And it times every event-loop callback (``asyncio.Handle._run``): ``loop_callback_max_ms``
+is the longest one that overlapped the read (wall), ``loop_callback_max_cpu_ms`` the most
+CPU time the loop's thread spent in one (``time.thread_time``): the time a request held
+the event loop itself, whatever the machine or the other threads did meanwhile.
 
     python bench/whole_graph.py [--runs N]
 """
@@ -65,6 +69,19 @@ def note(phase, info):
         else:
             out.write(f"{began[0]:.4f} {time.time():.4f}\\n")
 gc.callbacks.append(note)
+# every event-loop callback of 10 ms or more: its start and end (wall), and the CPU time the
+# loop's thread spent in it (time.thread_time): more wall than CPU is a wait (for a core,
+# or for the GIL held by another thread), the CPU is the loop held by the callback itself
+import asyncio.events
+holds = open(sys.argv.pop(1), "a", buffering=1)
+_run = asyncio.events.Handle._run
+def timed(self, _run=_run, wall=time.time, cpu=time.thread_time):
+    w, c = wall(), cpu()
+    _run(self)
+    dw = wall() - w
+    if dw >= 0.01:
+        holds.write(f"{w:.4f} {w + dw:.4f} {(cpu() - c) * 1000:.1f}\\n")
+asyncio.events.Handle._run = timed
 sys.argv[0] = "framegraph"
 runpy.run_module("framegraph", run_name="__main__")
 """
@@ -84,7 +101,8 @@ def _fill(c: httpx.Client) -> None:
         assert r.status_code == 200, r.text[:200]
 
 
-def _during(url: str, c: httpx.Client, route: str, stalls, gc_log: Path) -> dict:
+def _during(url: str, c: httpx.Client, route: str, stalls, gc_log: Path,
+            hold_log: Path) -> dict:
     done, info = threading.Event(), {}
 
     def big():
@@ -112,6 +130,9 @@ def _during(url: str, c: httpx.Client, route: str, stalls, gc_log: Path) -> dict
     fulls = [(float(a), float(b)) for a, b in (line.split() for line in
                                                 gc_log.read_text().splitlines())]
     fulls = [(a, b) for a, b in fulls if b > spans[0][0] and a < spans[-1][1]]
+    holds = [(float(a), float(b), float(c)) for a, b, c in (line.split() for line in
+                                                            hold_log.read_text().splitlines())]
+    holds = [(a, b, c) for a, b, c in holds if b > spans[0][0] and a < spans[-1][1]]
     clear = [not any(g0 < b and g1 > a for g0, g1 in gaps) for a, b in spans]
     outside = [ms for ms, ok in zip(lat, clear, strict=True) if ok]
     return {**info, "health_n": len(lat), "health_p50_ms": round(statistics.median(lat), 1),
@@ -121,6 +142,9 @@ def _during(url: str, c: httpx.Client, route: str, stalls, gc_log: Path) -> dict
             if gaps else 0, "health_over_50ms": sum(ms > 50 for ms in lat),
             "health_over_50ms_outside_stalls": sum(ms > 50 for ms in outside),
             "health_max_outside_stalls_ms": round(max(outside, default=0), 1),
+            "loop_callback_max_ms": round(max(((b - a) * 1000 for a, b, _ in holds),
+                                              default=0), 1),
+            "loop_callback_max_cpu_ms": round(max((c for _, _, c in holds), default=0), 1),
             "full_gcs": len(fulls),
             "full_gc_max_ms": round(max(((b - a) * 1000 for a, b in fulls), default=0), 1)}
 
@@ -148,7 +172,10 @@ def main() -> int:
     env.update(PYTHONPATH=str(REPO), FRAMEGRAPH_MAX_BATCH=str(BATCH + 10))
     gc_log = Path(tempfile.mkdtemp()) / "full_gcs.txt"
     gc_log.write_text("")
-    proc = subprocess.Popen([sys.executable, "-c", SERVE, str(gc_log), "serve", "--store",
+    hold_log = gc_log.with_name("loop_callbacks.txt")
+    hold_log.write_text("")
+    proc = subprocess.Popen([sys.executable, "-c", SERVE, str(gc_log), str(hold_log), "serve",
+                             "--store",
                              ":memory:", "--port", str(port), "--log-level", "error"],
                             cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     url = f"http://127.0.0.1:{port}"
@@ -163,7 +190,8 @@ def main() -> int:
         with httpx.Client(base_url=url, timeout=300) as c:
             _fill(c)
             for run in range(runs):
-                out = {route: _during(url, c, route, stalls, gc_log) for route in READS}
+                out = {route: _during(url, c, route, stalls, gc_log, hold_log)
+                       for route in READS}
                 out["loadavg"] = Path("/proc/loadavg").read_text().split()[:3]
                 out["run"] = run + 1
                 print(json.dumps(out, indent=1), flush=True)
