@@ -9,7 +9,9 @@ The connection limits (deadlines, the cap, accepting) are :mod:`framegraph_servi
 
 :class:`QueuedWebSocketProtocol` is uvicorn's WebSocket protocol without its pause after
 every received message: it stops reading a socket only once ``READ_HIGH_WATER`` messages
-wait unread, so a stream publisher at 1 kHz costs no two ``epoll_ctl`` calls a message.
+wait unread, so a stream publisher at 1 kHz costs no two ``epoll_ctl`` calls a message;
+it offers the stream its :class:`~framegraph_service.stream.frames.FrameWire` (frames
+written to the transport directly, under the ASGI send path).
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from .guard import (
     GuardedServer,
     raise_fd_limit,
 )
+from .stream.frames import WIRE_EXTENSION, FrameWire
 from .workers import REUSE_PORT_ENV, reuse_port_socket
 
 __all__ = ["QueuedWebSocketProtocol", "serve", "uvicorn_config", "tune_gc", "GC_FULL_AFTER",
@@ -63,7 +66,8 @@ READ_HIGH_WATER = 64  # messages a socket may have waiting unread before reads p
 
 
 class QueuedWebSocketProtocol(WebSocketsSansIOProtocol):
-    """uvicorn's WebSocket protocol, pausing reads at ``READ_HIGH_WATER`` unread messages.
+    """uvicorn's WebSocket protocol, pausing reads at ``READ_HIGH_WATER`` unread messages,
+    with a :class:`FrameWire` in the scope's extensions (``"framegraph.wire"``).
 
     uvicorn pauses the transport after each message and resumes it when the app reads
     one (two ``epoll_ctl`` system calls a message: a quarter of the loop's busy time for a
@@ -81,6 +85,12 @@ class QueuedWebSocketProtocol(WebSocketsSansIOProtocol):
     @read_paused.setter
     def read_paused(self, value: bool) -> None:
         self._paused = bool(value)
+
+    def handle_connect(self, event) -> None:
+        super().handle_connect(event)
+        scope = getattr(self, "scope", None)  # none when the handshake was refused
+        if scope is not None:  # the app's task has not started yet: it sees the wire
+            scope["extensions"][WIRE_EXTENSION] = FrameWire(self)
 
 
 def _guard(app, settings) -> ConnectionGuard:

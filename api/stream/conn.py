@@ -6,6 +6,11 @@ pushes of a subscription are keyed, so an unsent push is replaced by a newer one
 take more. A send that cannot complete within ``max_lag`` seconds (the reader stopped
 reading) closes the socket with code 1013 and a reason that says so; one timer per
 ``max_lag`` seconds of sending watches for that, not one per message.
+
+On a connection that offers a :class:`~framegraph_service.stream.frames.FrameWire`, a
+reply or push that finds nothing queued and the transport taking more is written at
+once, in the caller's loop pass (a fan-out wakes no writer task); only what must wait
+goes through the queue and the writer task, which writes through the wire too.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ from starlette.websockets import WebSocket, WebSocketDisconnect
 from framegraph.errors import UnauthorizedError
 
 from ..deps import check_token
+from .frames import WIRE_EXTENSION
 
 __all__ = ["Access", "Outbox", "TooSlowError", "dumps", "CLOSE_TOO_SLOW"]
 
@@ -100,13 +106,26 @@ class Outbox:
         self._sending_since: float | None = None  # loop time the send under way began
         self._watch: asyncio.TimerHandle | None = None
         self._stalled = False
+        self._wire = ws.scope.get("extensions", {}).get(WIRE_EXTENSION)
+
+    def _direct(self) -> bool:
+        """Whether a message may be written now, ahead of the writer task: nothing waits
+        in the queue or in a send, and the transport takes more."""
+        return (self._wire is not None and self._sending_since is None and not self._replies
+                and not self._latest and not self.closed and self._wire.ready())
 
     def reply(self, text: str) -> None:
+        if self._direct():
+            self._wire.write(text)
+            return
         self._replies.append(text)
         self._ready.set()
 
     def push(self, key, text: str) -> None:
         """The newest push of ``key``, replacing one not sent yet."""
+        if self._direct():
+            self._wire.write(text)
+            return
         self._latest.pop(key, None)
         self._latest[key] = text
         self._ready.set()
@@ -154,7 +173,7 @@ class Outbox:
                             self._watch = loop.call_at(self._sending_since + self.max_lag,
                                                        self._check)
                         try:
-                            await self.ws.send_text(text)
+                            await self._send(text)
                         except asyncio.CancelledError:
                             if self._stalled:
                                 raise TooSlowError(
@@ -168,6 +187,16 @@ class Outbox:
             if self._watch is not None:
                 self._watch.cancel()
                 self._watch = None
+
+    async def _send(self, text: str) -> None:
+        wire = self._wire
+        if wire is not None:
+            if not wire.ready():
+                await wire.wait_writable()
+            if wire.ready():
+                wire.write(text)
+                return
+        await self.ws.send_text(text)  # closed or closing: the ASGI path says how
 
     def _check(self) -> None:
         """The stall watch: no timer per message (a send hardly ever waits), one per

@@ -1,0 +1,81 @@
+"""Direct writes of WebSocket text frames, under the ASGI send path.
+
+A stream message to a subscriber through ``WebSocket.send_text`` passes starlette, the
+service's middleware wrappers and uvicorn's ``send`` (an awaited coroutine each), ~30 us
+a send on this machine, and needs the connection's writer task to wake up for it. Here
+:class:`FrameWire` (put in the scope's ``extensions`` as ``"framegraph.wire"`` by
+:class:`~framegraph_service.server.QueuedWebSocketProtocol`) writes the frame to the
+transport at once, from whatever code produced the message: a lookup fan-out writes
+every subscriber's frame in the loop pass that saw the change.
+
+It writes only while the connection is open and its transport takes more (uvicorn's
+``writable``, cleared past the transport's high-water mark); otherwise the caller queues
+as before (:class:`~framegraph_service.stream.conn.Outbox`) and waits with
+:meth:`FrameWire.wait_writable`, so backpressure, coalescing and the close rules are
+those of the ASGI path. A connection with a negotiated extension (permessage-deflate)
+frames through the websockets protocol object; one without gets the frame built here (a
+server frame is not masked: a header and the UTF-8 payload), once for a run of
+identical messages.
+"""
+
+from __future__ import annotations
+
+import struct
+
+__all__ = ["FrameWire", "text_frame", "WIRE_EXTENSION"]
+
+WIRE_EXTENSION = "framegraph.wire"
+
+_last: list = [None, b""]  # the latest (text, frame): a fan-out of one message reuses it
+
+
+def text_frame(text: str) -> bytes:
+    """One unmasked, unfragmented text frame (RFC 6455 section 5.2) carrying ``text``."""
+    if text == _last[0]:
+        return _last[1]
+    payload = text.encode()
+    n = len(payload)
+    if n < 126:
+        head = bytes((0x81, n))
+    elif n < 65536:
+        head = struct.pack("!BBH", 0x81, 126, n)
+    else:
+        head = struct.pack("!BBQ", 0x81, 127, n)
+    frame = head + payload
+    _last[0], _last[1] = text, frame
+    return frame
+
+
+class FrameWire:
+    """Text frames straight to one connection's transport (uvicorn's websockets-sansio
+    protocol ``protocol``)."""
+
+    __slots__ = ("_p", "_raw")
+
+    def __init__(self, protocol):
+        self._p = protocol
+        self._raw: bool | None = None  # frames built here (no extension negotiated)
+
+    def ready(self) -> bool:
+        """Whether a frame written now goes out in order: the connection is open (accepted,
+        no close sent or received) and its transport is below its high-water mark."""
+        p = self._p
+        return (p.handshake_complete and p.writable.is_set() and not p.close_sent
+                and not p.disconnected and p.initial_response is None
+                and not p.transport.is_closing())
+
+    async def wait_writable(self) -> None:
+        """Until the transport takes more (or the connection is lost)."""
+        await self._p.writable.wait()
+
+    def write(self, text: str) -> None:
+        """Send ``text`` as one frame; call only when :meth:`ready`."""
+        p = self._p
+        raw = self._raw
+        if raw is None:
+            raw = self._raw = not p.conn.extensions
+        if raw:
+            p.transport.write(text_frame(text))
+        else:
+            p.conn.send_text(text.encode())
+            p.transport.write(b"".join(p.conn.data_to_send()))

@@ -1,0 +1,145 @@
+"""The stream's direct frame writes (api/stream/frames.py) through a real server, read
+with a strict frame parser of our own: frame lengths of every size class, many
+subscribers of one pair, a lookup subscriber that stops reading, a deflating socket."""
+
+from __future__ import annotations
+
+import base64
+import contextlib
+import json
+import os
+import socket
+import struct
+import time
+
+import httpx
+import pytest
+
+from tests.api_helpers import quat_body, running_server
+from tests.stream_helpers import open_ws, recv, recv_until, send
+
+pytestmark = pytest.mark.server
+
+
+def edge(parent, child, t):
+    return {"parent": parent, "child": child, "translation": list(t),
+            "rotation": {"quaternion": quat_body((0, 0, 0, 1))}}
+
+
+def raw_ws(url: str, path: str = "/ws") -> socket.socket:
+    host, port = url.removeprefix("http://").split(":")
+    s = socket.create_connection((host, int(port)), timeout=60)
+    key = base64.b64encode(os.urandom(16)).decode()
+    s.sendall((f"GET {path} HTTP/1.1\r\nHost: {host}\r\nUpgrade: websocket\r\n"
+               f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\n"
+               "Sec-WebSocket-Version: 13\r\n\r\n").encode())
+    head = b""
+    while b"\r\n\r\n" not in head:
+        head += s.recv(1)
+    assert head.startswith(b"HTTP/1.1 101"), head
+    return s
+
+
+def masked_text(text: str) -> bytes:
+    payload, mask = text.encode(), os.urandom(4)
+    n = len(payload)
+    if n < 126:
+        head = bytes([0x81, 0x80 | n])
+    elif n < 65536:
+        head = bytes([0x81, 0x80 | 126]) + struct.pack("!H", n)
+    else:
+        head = bytes([0x81, 0x80 | 127]) + struct.pack("!Q", n)
+    return head + mask + bytes(b ^ mask[i % 4] for i, b in enumerate(payload))
+
+
+def frames(data: bytes):
+    """(opcode, payload) of each whole server frame in ``data``; a server frame must be
+    final and unmasked, with the shortest length encoding (RFC 6455 section 5.2)."""
+    i = 0
+    while i + 2 <= len(data):
+        b0, b1 = data[i], data[i + 1]
+        assert b0 & 0x80 and not b0 & 0x70, "a fragmented or reserved-bit frame"
+        assert not b1 & 0x80, "a masked server frame"
+        n, j = b1 & 0x7F, i + 2
+        if n == 126:
+            n, j = struct.unpack("!H", data[j:j + 2])[0], j + 2
+            assert n >= 126
+        elif n == 127:
+            n, j = struct.unpack("!Q", data[j:j + 8])[0], j + 8
+            assert n >= 65536
+        if j + n > len(data):
+            return
+        yield b0 & 0x0F, data[j:j + n]
+        i = j + n
+
+
+def test_ten_subscribers_of_a_pair_get_every_size_of_frame(tmp_path):
+    """Small acks, ~300-byte lookup pushes, a points push over 64 KiB: each a whole,
+    well-formed frame with the same answer for every subscriber of the pair."""
+    pts = [[float(i), 0.5, -1.0] for i in range(4000)]  # a push of ~100 KB
+    with running_server(tmp_path) as url:
+        httpx.put(f"{url}/transforms", json=edge("world", "tool", [1, 0, 0]))
+        with contextlib.ExitStack() as stack:
+            subs = [stack.enter_context(open_ws(url)) for _ in range(10)]
+            for k, ws in enumerate(subs):
+                send(ws, op="subscribe", id=f"s{k % 2}", lookup={"target": "world",
+                                                                 "source": "tool"})
+                assert recv(ws)["op"] == "ack"
+                assert recv(ws)["translation"] == [1.0, 0.0, 0.0]
+            send(subs[0], op="subscribe", id="p", points={"target": "world",
+                                                          "source": "tool", "points": pts})
+            assert recv(subs[0]) == {"op": "ack", "id": "p", "subscribed": "points"}
+            assert recv(subs[0])["points"][1] == [2.0, 0.5, -1.0]
+            with open_ws(url) as pub:
+                for x in (2, 3):
+                    send(pub, op="publish", id=x, **edge("world", "tool", [x, 0, 0]))
+                    assert recv(pub)["op"] == "ack"
+                    for k, ws in enumerate(subs):
+                        msg, before = recv_until(ws, lambda m: m.get("op") == "lookup")
+                        assert (msg["id"], msg["translation"]) == (f"s{k % 2}", [x, 0.0, 0.0])
+                        if k == 0:  # its two subscriptions' pushes, in either order
+                            pushed = before or [recv_until(ws, lambda m: m["op"] == "points")[0]]
+                            assert pushed[-1]["points"][3999] == [3999.0 + x, 0.5, -1.0]
+
+
+def test_a_lookup_subscriber_that_stops_reading_is_closed_with_a_reason(tmp_path):
+    """Pushes go straight to the socket while it takes them; then they wait (the newest
+    per subscription) and a reader gone for ``stream_max_lag`` is closed with 1013."""
+    pts = [[float(i), 0.0, 0.0] for i in range(20_000)]  # ~500 KB a push
+    with running_server(tmp_path, stream_max_lag=0.5, ws_ping_interval=600) as url:
+        httpx.put(f"{url}/transforms", json=edge("world", "tool", [0, 0, 0]))
+        s = raw_ws(url)
+        s.sendall(masked_text(json.dumps({"op": "subscribe", "id": "p", "points": {
+            "target": "world", "source": "tool", "points": pts}})))
+        for x in range(1, 41):  # ~20 MB of pushes, more than the socket buffers hold
+            r = httpx.put(f"{url}/transforms", json=edge("world", "tool", [x, 0, 0]))
+            assert r.status_code == 200
+        time.sleep(2)  # the server gives up on this reader meanwhile
+        data = b""
+        s.settimeout(20)
+        while True:  # now read everything: the close frame comes after the backlog
+            chunk = s.recv(1 << 20)
+            if not chunk:
+                break
+            data += chunk
+        s.close()
+        got = list(frames(data))
+        assert got[-1][0] == 0x8, "no close frame at the end"
+        code, reason = struct.unpack("!H", got[-1][1][:2])[0], got[-1][1][2:]
+        assert code == 1013 and b"too slow" in reason
+        texts = [json.loads(p) for op, p in got[:-1]]
+        assert texts[0] == {"op": "ack", "id": "p", "subscribed": "points"}
+        xs = [m["points"][0][0] for m in texts[1:]]
+        assert xs == sorted(xs) and xs[0] == 0.0 and len(xs) < 41  # in order, coalesced
+
+
+def test_a_deflating_socket_gets_its_pushes_compressed_and_whole(tmp_path):
+    with running_server(tmp_path, ws_per_message_deflate=True) as url, open_ws(url) as ws:
+        assert "permessage-deflate" in ws.response.headers.get("Sec-WebSocket-Extensions", "")
+        httpx.put(f"{url}/transforms", json=edge("world", "tool", [1, 0, 0]))
+        send(ws, op="subscribe", id="s", lookup={"target": "world", "source": "tool"})
+        assert recv(ws)["op"] == "ack"
+        assert recv(ws)["translation"] == [1.0, 0.0, 0.0]
+        httpx.put(f"{url}/transforms", json=edge("world", "tool", [5, 0, 0]))
+        msg, _ = recv_until(ws, lambda m: m.get("op") == "lookup")
+        assert msg["translation"] == [5.0, 0.0, 0.0]
