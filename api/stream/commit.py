@@ -45,64 +45,79 @@ class GroupCommitter:
         self.max_items = int(max_items)
         self._queue: deque[tuple[list, asyncio.Future]] = deque()
         self._queued_items = 0
-        self._wake: asyncio.Event | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
         self._last_submit = -1e9  # loop time of the latest submit
-        self._dense = False       # the latest submit came within 2 * max_delay of the one before
-        self._task: asyncio.Task | None = None
+        self._in_flight = False   # a transaction is being committed
+        self._timer: asyncio.TimerHandle | None = None  # a dense message waiting for company
         # one thread: transactions are serial anyway, and REST keeps the shared pool
         self._executor = ThreadPoolExecutor(1, thread_name_prefix="framegraph-commit")
         self.transactions = 0
         self.messages = 0
 
     def start(self) -> None:
-        if self._task is None:
-            self._wake = asyncio.Event()
-            self._task = asyncio.get_running_loop().create_task(self._run())
+        if self._loop is None:
+            self._loop = asyncio.get_running_loop()
 
     async def stop(self) -> None:
-        if self._task is not None:
-            self._task.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._task
-            self._task = None
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
+        self._loop = None
         self._executor.shutdown(wait=False)
 
     def submit(self, items: list) -> asyncio.Future:
         """Queue one message's items (applied atomically); the future gives, per item,
-        whether its edge is new, or raises the message's error."""
-        loop = asyncio.get_running_loop()
+        whether its edge is new, or raises the message's error.
+
+        A message that finds the committer idle is handed to the commit thread at once
+        (no task in between: one wake-up of that thread), or after ``max_delay`` when the
+        message before it came less than ``2 * max_delay`` earlier."""
+        loop = self._loop
         fut = loop.create_future()
         now = loop.time()
-        self._dense = now - self._last_submit < 2 * self.max_delay
+        dense = now - self._last_submit < 2 * self.max_delay
         self._last_submit = now
         self._queue.append((items, fut))
         self._queued_items += len(items)
-        self._wake.set()
+        if not self._in_flight:
+            if self._timer is None and dense and self._queued_items < self.max_items:
+                self._timer = loop.call_later(self.max_delay, self._start)
+            elif self._timer is None or self._queued_items >= self.max_items:
+                self._start()
         return fut
 
-    async def _run(self) -> None:
-        loop = asyncio.get_running_loop()
-        while True:
-            await self._wake.wait()
-            self._wake.clear()
-            if not self._queue:
+    def _start(self) -> None:
+        """Hand the queue's head (up to ``max_items``) to the commit thread."""
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
+        if self._in_flight or not self._queue or self._loop is None:
+            return
+        self._in_flight = True
+        self._executor.submit(self._work, self._take(), self._loop)
+
+    def _work(self, batch: list, loop: asyncio.AbstractEventLoop) -> None:
+        """In the commit thread: commit, then one hand-back to the loop."""
+        try:
+            outcomes = self._commit(batch)
+        except Exception as exc:  # pragma: no cover - _commit catches what it can
+            outcomes = [exc] * len(batch)
+        with contextlib.suppress(RuntimeError):  # the loop closed meanwhile (shutdown)
+            loop.call_soon_threadsafe(self._done, batch, outcomes)
+
+    def _done(self, batch: list, outcomes: list) -> None:
+        """On the loop: what arrived during that commit waited for it already, so it goes
+        to the commit thread first (its fsync overlaps the acks); then the futures."""
+        self._in_flight = False
+        if self._queue:
+            self._start()
+        for (_, fut), outcome in zip(batch, outcomes, strict=True):
+            if fut.done():
                 continue
-            if self._dense and self._queued_items < self.max_items:
-                await asyncio.sleep(self.max_delay)  # idle: let a few more arrive
-            while self._queue:
-                batch = self._take()
-                try:
-                    outcomes = await loop.run_in_executor(self._executor, self._commit, batch)
-                except Exception as exc:  # pragma: no cover - _commit catches what it can
-                    outcomes = [exc] * len(batch)
-                for (_, fut), outcome in zip(batch, outcomes, strict=True):
-                    if fut.done():
-                        continue
-                    if isinstance(outcome, BaseException):
-                        fut.set_exception(outcome)
-                    else:
-                        fut.set_result(outcome)
-                # what arrived during that commit waited for it already: commit it now
+            if isinstance(outcome, BaseException):
+                fut.set_exception(outcome)
+            else:
+                fut.set_result(outcome)
 
     def _take(self) -> list[tuple[list, asyncio.Future]]:
         batch, count = [], 0
