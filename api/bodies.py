@@ -14,7 +14,7 @@ import sys
 from typing import Any
 
 from framegraph.errors import FrameGraphError, InvalidInputError, InvalidTransformError
-from framegraph.wire import _rigid_from_quaternion_floats, tf_message_items, transform_from_wire
+from framegraph.wire import _rigid_from_unit_floats, tf_message_items, transform_from_wire
 
 from .routers._common import check_batch, stamp_value
 from .schemas import FRAME_NAME_PATTERN, STAMP_MAX, TFMessage, TransformBatch, TransformIn
@@ -108,9 +108,9 @@ def _plain_item(raw) -> dict | None:
     # what transform_from_wire does with this body, without its checks of the body's
     # form (done above): the quaternion formula, or None (e.g. not a unit quaternion: the
     # full path says so)
-    T = _rigid_from_quaternion_floats(
-        {"x": float(q["x"]), "y": float(q["y"]), "z": float(q["z"]), "w": float(q["w"])},
-        None if t is None else [float(v) for v in t])
+    tx, ty, tz = (0.0, 0.0, 0.0) if t is None else t
+    T = _rigid_from_unit_floats(float(q["x"]), float(q["y"]), float(q["z"]), float(q["w"]),
+                                float(tx), float(ty), float(tz))
     if T is None:
         return None
     return {"parent": parent, "child": child, "transform": T,

@@ -25,7 +25,7 @@ from ._scalar import canonical, qts_to_flat12, quat_from_rows, rpy_from_quat
 from .errors import InvalidInputError, InvalidTransformError
 from .rotations import euler_from_quat
 from .stamps import ros_time, to_ns
-from .transform import Transform, TransformKind
+from .transform import QUATERNION_UNIT_ATOL, Transform, TransformKind
 
 __all__ = ["transform_from_wire", "transform_to_wire", "lookup_to_wire", "edge_to_wire",
            "frame_to_wire", "tf_message_items", "transform_stamped", "ros_stamp",
@@ -160,8 +160,6 @@ def _rigid_from_quaternion_floats(q, t) -> Transform | None:
     formula (:func:`framegraph._scalar.qts_to_flat12`), so the two agree to rounding
     (tests/test_stream_wire.py).
     """
-    from .transform import QUATERNION_UNIT_ATOL
-
     if not isinstance(q, dict) or len(q) != 4:
         return None
     try:
@@ -174,11 +172,21 @@ def _rigid_from_quaternion_floats(q, t) -> Transform | None:
         return None
     if not all(map(_is_num, (x, y, z, w, *t))):
         return None
+    return _rigid_from_unit_floats(x, y, z, w, float(t[0]), float(t[1]), float(t[2]))
+
+
+_LAST_ROW = (0.0, 0.0, 0.0, 1.0)
+
+
+def _rigid_from_unit_floats(x, y, z, w, tx: float, ty: float, tz: float) -> Transform | None:
+    """:func:`_rigid_from_quaternion_floats` of numbers already checked finite (the
+    stream's body parser checks them itself): None when the quaternion is off unit norm
+    by more than ``QUATERNION_UNIT_ATOL``."""
     n = math.sqrt(x * x + y * y + z * z + w * w)
     if not abs(n - 1.0) <= QUATERNION_UNIT_ATOL:
         return None
-    m = np.array(qts_to_flat12(x / n, y / n, z / n, w / n, float(t[0]), float(t[1]),
-                               float(t[2]), 1.0) + (0.0, 0.0, 0.0, 1.0)).reshape(4, 4)
+    m = np.array(qts_to_flat12(x / n, y / n, z / n, w / n, tx, ty, tz, 1.0)
+                 + _LAST_ROW).reshape(4, 4)
     return Transform._trusted(m, TransformKind.RIGID)
 
 
