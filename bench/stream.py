@@ -237,9 +237,11 @@ async def echo(url: str, seconds: float):
     return len(times) / seconds, times
 
 
-def fsync_loop(path: Path, seconds: float):
+def fsync_loop(path: Path, seconds: float, rate: float | None = None):
     """The disk's floor: a bare SQLite loop (WAL, ``synchronous=FULL``, the store's
-    settings), one small upsert per committed transaction; commits/s and commit times."""
+    settings), one small upsert per committed transaction; commits/s and commit times.
+    ``rate``: at most that many commits a second (a disk idle between commits is slower
+    to commit: the floor of a 100 Hz publisher is not the flat-out loop's)."""
     import sqlite3
 
     db = sqlite3.connect(str(path), isolation_level=None)
@@ -250,6 +252,10 @@ def fsync_loop(path: Path, seconds: float):
     t0 = time.perf_counter()
     k = 0
     while time.perf_counter() - t0 < seconds:
+        if rate:
+            delay = t0 + k / rate - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
         t = time.perf_counter()
         db.execute("BEGIN IMMEDIATE")
         db.execute("INSERT INTO t (k, v) VALUES (?, ?) ON CONFLICT(k) DO UPDATE SET v = "

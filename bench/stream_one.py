@@ -6,7 +6,8 @@
 Starts ``framegraph serve`` of the source tree ``--tree`` (default: this one; another
 tree, e.g. from ``git archive``, needs ``framegraph_service -> api`` linked), warms it up
 with one second of the case, then runs the case and prints bench/stream.py's figures and
-the user/system CPU of each server thread (Linux ``/proc``). ``--py-spy OUT`` records the
+the user/system CPU of each server thread (Linux ``/proc``), and (with a store) the
+disk's floor: a bare SQLite commit loop paced at the same rate. ``--py-spy OUT`` records the
 server with py-spy (``--threads``, 1 kHz, raw format: one stack per line) during the case.
 Run it alternately on two trees to compare them in the same machine state.
 """
@@ -55,7 +56,9 @@ def main() -> None:
         asyncio.run(bs.arm(url, rate, 1.0, args.subs))  # warm-up
         spy = None
         if args.spy:
-            spy = subprocess.Popen(["py-spy", "record", "-p", str(proc.pid), "-r", "1000",
+            exe = Path(sys.executable).with_name("py-spy")  # the venv's (extra "bench")
+            spy = subprocess.Popen([str(exe) if exe.exists() else "py-spy", "record",
+                                    "-p", str(proc.pid), "-r", "1000",
                                     "--threads", "-f", "raw", "-o", args.spy,
                                     "-d", str(int(args.seconds + 2))],
                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -77,6 +80,10 @@ def main() -> None:
                       f"{(s - s0) * tick:.0f} ms")
         if spy is not None:
             spy.wait()
+        if not args.memory:  # the disk's floor at this rate, in the same machine state
+            _, times = bs.fsync_loop(Path(store).parent / "floor.db", args.seconds, rate)
+            print(f"  bare SQLite commit at {args.rate:g}/s: p50 {bs.pct(times, 50):.2f} ms "
+                  f"p99 {bs.pct(times, 99):.2f} max {bs.pct(times, 100):.2f}")
     finally:
         proc.terminate()
         proc.wait()
