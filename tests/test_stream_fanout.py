@@ -143,3 +143,43 @@ def test_a_deflating_socket_gets_its_pushes_compressed_and_whole(tmp_path):
         httpx.put(f"{url}/transforms", json=edge("world", "tool", [5, 0, 0]))
         msg, _ = recv_until(ws, lambda m: m.get("op") == "lookup")
         assert msg["translation"] == [5.0, 0.0, 0.0]
+
+
+def test_the_change_feed_keeps_version_order_with_rest_and_stream_writers_together(tmp_path):
+    """The stream's commit thread hands its records back with its outcome (one wake-up);
+    records of REST writes made meanwhile wait with them, so the feed stays in version
+    order and a follower replaying it ends at the graph's state."""
+    import threading
+
+    with running_server(tmp_path, store=tmp_path / "s.db") as url:
+        httpx.put(f"{url}/transforms", json=edge("world", "a", [0, 0, 0]))
+        with open_ws(url) as feed, open_ws(url) as pub:
+            send(feed, op="subscribe", id="c", changes=True)
+            assert recv(feed)["op"] == "ack"
+
+            def rest():
+                with httpx.Client() as client:
+                    for k in range(60):
+                        client.put(f"{url}/transforms", json=edge("world", "a", [0, k, 0]))
+
+            writer = threading.Thread(target=rest)
+            writer.start()
+            for k in range(60):
+                send(pub, op="publish", id=k, **edge("world", "a", [k, 0, 0]))
+            acks = [recv(pub) for _ in range(60)]
+            writer.join()
+            assert all(a["op"] == "ack" for a in acks)
+            send(pub, op="publish", id="last", **edge("world", "a", [1000, 7, 7]))
+            assert recv(pub)["id"] == "last"
+            recs = []
+            while not recs or recs[-1]["change"]["matrix"][0][3] != 1000.0:
+                msg = recv(feed)
+                if msg.get("op") == "change" and msg["change"]["type"] == "SetEdge":
+                    recs.append(msg)
+        versions = [r["version"] for r in recs]
+        assert versions == sorted(versions) and len(versions) == 121
+        seqs = [r["seq"] for r in recs]
+        assert seqs == sorted(seqs)
+        got = httpx.get(f"{url}/lookup", params={"target": "world", "source": "a"}).json()
+        assert got["translation"] == [1000.0, 7.0, 7.0]
+

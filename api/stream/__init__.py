@@ -24,7 +24,7 @@ class Streams:
         self.hub = ChangeHub(graph, settings.stream_change_window)
         self.board = LookupBoard(graph, self.hub)
         self.committer = GroupCommitter(graph, settings.stream_commit_delay,
-                                        settings.max_batch)
+                                        settings.max_batch, hub=self.hub)
 
     def start(self) -> None:
         """Start on the serving event loop (from the app's lifespan)."""

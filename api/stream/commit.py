@@ -39,8 +39,9 @@ class GroupCommitter:
         Most items in one transaction (the rest wait for the next).
     """
 
-    def __init__(self, graph, max_delay: float, max_items: int):
+    def __init__(self, graph, max_delay: float, max_items: int, hub=None):
         self.graph = graph
+        self.hub = hub  # a ChangeHub: its records of a commit come back with the outcome
         self.max_delay = float(max_delay)
         self.max_items = int(max_items)
         self._queue: deque[tuple[list, asyncio.Future]] = deque()
@@ -97,7 +98,10 @@ class GroupCommitter:
         self._executor.submit(self._work, self._take(), self._loop)
 
     def _work(self, batch: list, loop: asyncio.AbstractEventLoop) -> None:
-        """In the commit thread: commit, then one hand-back to the loop."""
+        """In the commit thread: commit, then one hand-back to the loop (with the change
+        records the commit made, so the subscribers' fan-out needs no wake-up of its own)."""
+        if self.hub is not None:
+            self.hub.hold()
         try:
             outcomes = self._commit(batch)
         except Exception as exc:  # pragma: no cover - _commit catches what it can
@@ -106,8 +110,11 @@ class GroupCommitter:
             loop.call_soon_threadsafe(self._done, batch, outcomes)
 
     def _done(self, batch: list, outcomes: list) -> None:
-        """On the loop: what arrived during that commit waited for it already, so it goes
-        to the commit thread first (its fsync overlaps the acks); then the futures."""
+        """On the loop: the commit's change records to the hub (its fan-out follows in
+        this loop pass); what arrived during that commit waited for it already, so it
+        goes to the commit thread next (its fsync overlaps the acks); then the futures."""
+        if self.hub is not None:
+            self.hub.release()
         self._in_flight = False
         if self._queue:
             self._start()

@@ -3,7 +3,9 @@
 Fed only by :meth:`FrameGraph.subscribe_changes` (so writes from REST, the stream,
 rosbridge and, later, other replicas all arrive the same way). The listener runs in the
 writer's thread and only hands the records to the event loop
-(``loop.call_soon_threadsafe``); it never blocks a writer. On the loop each record gets
+(``loop.call_soon_threadsafe``; while the stream's commit thread has a commit under way,
+they wait for the one wake-up that hands its outcome back, in their order: see
+:meth:`ChangeHub.hold`); it never blocks a writer. On the loop each record gets
 the next sequence number and joins a bounded window, from which change subscribers read
 by cursor (no per-subscriber queue) and resume with ``since``.
 """
@@ -14,6 +16,7 @@ import asyncio
 import json
 import logging
 import secrets
+import threading
 from collections import deque
 from collections.abc import Callable
 from itertools import islice
@@ -79,6 +82,8 @@ class ChangeHub:
         self._on_entries: set[Callable[[], None]] = set()
         self._on_tick: set[Callable[[int], None]] = set()
         self._tick_scheduled = False
+        self._hold_lock = threading.Lock()
+        self._held: list | None = None  # records waiting for a hand-back (hold())
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> None:
@@ -93,10 +98,33 @@ class ChangeHub:
             self._unsubscribe = None
 
     def _from_writer(self, version: int, changes: list) -> None:
-        """The graph's change listener: runs in the writer's thread, never blocks it."""
-        loop = self._loop
-        if loop is not None and not loop.is_closed():
-            loop.call_soon_threadsafe(self._append, version, tuple(changes))
+        """The graph's change listener: runs in the writer's thread, never blocks it
+        (graph writers call it in version order, under the graph's write lock)."""
+        record = (version, tuple(changes))
+        with self._hold_lock:
+            if self._held is not None:  # a hand-back is coming: these records go with it
+                self._held.append(record)
+                return
+            loop = self._loop
+            if loop is not None and not loop.is_closed():
+                loop.call_soon_threadsafe(self._append, *record)
+
+    def hold(self) -> None:
+        """Called by a writer thread that will wake the loop anyway once its write is
+        done (the stream's commit thread): until :meth:`release` runs on the loop in that
+        wake-up, every writer's records (in their order) wait for it, instead of waking
+        the loop once more."""
+        with self._hold_lock:
+            if self._held is None:
+                self._held = []
+
+    def release(self) -> None:
+        """On the loop: the records held since :meth:`hold`, in order; then records go
+        to the loop directly again."""
+        with self._hold_lock:
+            records, self._held = self._held, None
+        for version, changes in records or ():
+            self._append(version, changes)
 
     # ------------------------------------------------------------------ on the loop
     def _append(self, version: int, changes: tuple) -> None:
