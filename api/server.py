@@ -90,7 +90,12 @@ class QueuedWebSocketProtocol(WebSocketsSansIOProtocol):
         super().handle_connect(event)
         scope = getattr(self, "scope", None)  # none when the handshake was refused
         if scope is not None:  # the app's task has not started yet: it sees the wire
-            scope["extensions"][WIRE_EXTENSION] = FrameWire(self)
+            self._wire = scope["extensions"][WIRE_EXTENSION] = FrameWire(self)
+
+    def send_receive_event_to_app(self) -> None:
+        wire = getattr(self, "_wire", None)
+        if wire is None or not wire.take():
+            super().send_receive_event_to_app()
 
 
 def _guard(app, settings) -> ConnectionGuard:

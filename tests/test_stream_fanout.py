@@ -183,3 +183,23 @@ def test_the_change_feed_keeps_version_order_with_rest_and_stream_writers_togeth
         got = httpx.get(f"{url}/lookup", params={"target": "world", "source": "a"}).json()
         assert got["translation"] == [1000.0, 7.0, 7.0]
 
+
+def test_a_publisher_past_its_unacked_limit_waits_and_keeps_its_order(tmp_path):
+    """Messages are handled as they are read until ``stream_max_pending`` publishes wait
+    for their commit; the next ones wait in the socket's queue, then go in order."""
+    with running_server(tmp_path, store=tmp_path / "s.db", stream_max_pending=2,
+                        stream_commit_delay=0.02) as url, open_ws(url) as ws:
+        for k in range(40):
+            if k % 7 == 3:
+                send(ws, op="ping", id=f"p{k}")
+            send(ws, op="publish", id=k, **edge("world", f"f{k % 5}", [k, 0, 0]))
+        got = [recv(ws) for _ in range(40 + 6)]
+        final = httpx.get(f"{url}/lookup", params={"target": "world", "source": "f4"}).json()
+    assert final["translation"] == [39.0, 0.0, 0.0]
+    assert [m["id"] for m in got if m["op"] == "ack"] == list(range(40))
+    pongs = [m["id"] for m in got if m["op"] == "pong"]
+    assert pongs == [f"p{k}" for k in range(40) if k % 7 == 3]
+    for i, m in enumerate(got):  # ping p{k} came after publish k - 1 and was read only
+        if m["op"] == "pong":    # once at most one publish before it waited for its ack
+            k = int(m["id"][1:])
+            assert len([a for a in got[:i] if a["op"] == "ack"]) >= k - 1

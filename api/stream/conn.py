@@ -107,6 +107,18 @@ class Outbox:
         self._watch: asyncio.TimerHandle | None = None
         self._stalled = False
         self._wire = ws.scope.get("extensions", {}).get(WIRE_EXTENSION)
+        self._failure: BaseException | None = None
+
+    @property
+    def wire(self):
+        """The connection's :class:`~framegraph_service.stream.frames.FrameWire`, or None."""
+        return self._wire
+
+    def fail(self, exc: BaseException) -> None:
+        """End :meth:`run` with ``exc`` (a failure outside the connection's tasks: the
+        connection is closed with 1011 and the error logged, as for one inside them)."""
+        self._failure = exc
+        self._ready.set()
 
     def _direct(self) -> bool:
         """Whether a message may be written now, ahead of the writer task: nothing waits
@@ -163,6 +175,8 @@ class Outbox:
             while True:
                 await self._ready.wait()
                 self._ready.clear()
+                if self._failure is not None:
+                    raise self._failure
                 while True:
                     batch = self._next_batch()
                     if not batch:

@@ -12,10 +12,15 @@ It writes only while the connection is open and its transport takes more (uvicor
 ``writable``, cleared past the transport's high-water mark); otherwise the caller queues
 as before (:class:`~framegraph_service.stream.conn.Outbox`) and waits with
 :meth:`FrameWire.wait_writable`, so backpressure, coalescing and the close rules are
-those of the ASGI path. A connection with a negotiated extension (permessage-deflate)
-frames through the websockets protocol object; one without gets the frame built here (a
-server frame is not masked: a header and the UTF-8 payload), once for a run of
-identical messages.
+those of the ASGI path. Received text messages go the same way round when the app
+sets :attr:`FrameWire.on_text`: the protocol calls it from ``data_received``, skipping
+the ASGI queue, the receiving task's wake-up and the ASGI receive path; a message that
+must wait (the app stopped taking them: backpressure) goes to the ASGI queue, and while
+any waits there, so do the ones after it.
+
+A connection with a negotiated extension (permessage-deflate) frames through the
+websockets protocol object; one without gets the frame built here (a server frame is not
+masked: a header and the UTF-8 payload), once for a run of identical messages.
 """
 
 from __future__ import annotations
@@ -50,11 +55,39 @@ class FrameWire:
     """Text frames straight to one connection's transport (uvicorn's websockets-sansio
     protocol ``protocol``)."""
 
-    __slots__ = ("_p", "_raw")
+    __slots__ = ("_p", "_raw", "on_text", "queued")
 
     def __init__(self, protocol):
         self._p = protocol
         self._raw: bool | None = None  # frames built here (no extension negotiated)
+        #: set by the app: called with each text message in the loop pass that read it
+        #: (no ASGI receive, no task wake-up), while no message waits in the ASGI queue
+        self.on_text = None
+        self.queued = 0  # messages put in the ASGI queue and not yet handled by the app
+
+    def take(self) -> bool:
+        """Called by the protocol for each complete message: hand it to :attr:`on_text`
+        (True), or leave it to the ASGI queue (False; counted in :attr:`queued` until the
+        app calls :meth:`handled`), so messages keep their order either way."""
+        p = self._p
+        on_text = self.on_text
+        if on_text is None or self.queued or p.curr_msg_data_type != "text" or p.close_sent:
+            if not p.close_sent:
+                self.queued += 1
+            return False
+        data = p.frames[0] if len(p.frames) == 1 else b"".join(p.frames)
+        try:
+            text = data.decode()
+        except UnicodeDecodeError:  # uvicorn's path closes the connection (1007)
+            return False
+        p.frames = []
+        on_text(text)
+        return True
+
+    def handled(self) -> None:
+        """The app handled a message it received from the ASGI queue."""
+        if self.queued:
+            self.queued -= 1
 
     def ready(self) -> bool:
         """Whether a frame written now goes out in order: the connection is open (accepted,

@@ -63,6 +63,8 @@ class StreamConnection:
         self.pending = 0      # publishes not acknowledged yet
         self._drained = asyncio.Event()
         self._drained.set()
+        self.wire = self.outbox.wire
+        self._taking = False  # messages come through wire.on_text (see take_direct)
 
     # ------------------------------------------------------------------ replies
     def error(self, msg_id, exc: Exception) -> None:
@@ -79,6 +81,35 @@ class StreamConnection:
         self.outbox.reply(dumps({"op": "ack", "id": msg_id, **fields}))
 
     # ------------------------------------------------------------------ receive
+    def take_direct(self) -> None:
+        """Receive through the wire (:attr:`FrameWire.on_text`): each message is handled
+        in the loop pass that read it; :meth:`receive_loop` still takes what waits in the
+        ASGI queue (messages that came while this connection was at its limit of
+        unacknowledged publishes) and the disconnect."""
+        if self.wire is not None:
+            self._taking = True
+            self.wire.on_text = self.on_text
+
+    def on_text(self, text: str) -> None:
+        try:
+            self.receive_one(text)
+        except Exception as exc:  # a bug: the connection is closed (1011), the error logged
+            self._taking = False
+            self.wire.on_text = None
+            self.outbox.fail(exc)
+            return
+        if self.pending >= self.settings.stream_max_pending:
+            self.wire.on_text = None  # backpressure: what comes next waits in the queue
+
+    def receive_one(self, text: str | None) -> None:
+        msg_id = None
+        try:
+            msg = parse_message(text)
+            msg_id = msg.get("id")
+            self.handle(msg)
+        except (FrameGraphError, ValidationError) as exc:
+            self.error(msg_id, exc)
+
     async def receive_loop(self) -> None:
         while True:
             if self.pending >= self.settings.stream_max_pending:
@@ -86,13 +117,9 @@ class StreamConnection:
             message = await self.ws.receive()
             if message["type"] == "websocket.disconnect":
                 raise WebSocketDisconnect(message.get("code", 1000))
-            msg_id = None
-            try:
-                msg = parse_message(message.get("text"))
-                msg_id = msg.get("id")
-                self.handle(msg)
-            except (FrameGraphError, ValidationError) as exc:
-                self.error(msg_id, exc)
+            self.receive_one(message.get("text"))
+            if self.wire is not None:
+                self.wire.handled()
 
     def handle(self, msg: dict) -> None:
         op, msg_id = msg["op"], msg.get("id")
@@ -126,6 +153,8 @@ class StreamConnection:
         self.pending -= 1
         if self.pending < self.settings.stream_max_pending:
             self._drained.set()
+            if self._taking:
+                self.wire.on_text = self.on_text
         if fut.cancelled():
             return
         exc = fut.exception()
@@ -225,6 +254,9 @@ class StreamConnection:
         self.outbox.drop(sub_id)
 
     def cleanup(self) -> None:
+        self._taking = False
+        if self.wire is not None:
+            self.wire.on_text = None
         for sub_id in list(self.subs):
             self._unsubscribe(sub_id)
 
@@ -233,6 +265,7 @@ async def stream_endpoint(ws: WebSocket) -> None:
     """``/ws``: the framegraph stream."""
     await ws.accept()
     conn = StreamConnection(ws, ws.app.state.streams)
+    conn.take_direct()
     await serve_socket(ws, conn.outbox, conn.receive_loop, conn.cleanup)
 
 
