@@ -59,7 +59,7 @@ def main() -> None:
             exe = Path(sys.executable).with_name("py-spy")  # the venv's (extra "bench")
             spy = subprocess.Popen([str(exe) if exe.exists() else "py-spy", "record",
                                     "-p", str(proc.pid), "-r", "1000",
-                                    "--threads", "-f", "raw", "-o", args.spy,
+                                    "--threads", "--nonblocking", "-f", "raw", "-o", args.spy,
                                     "-d", str(int(args.seconds + 2))],
                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
             time.sleep(1.0)
