@@ -11,6 +11,7 @@ from framegraph.wire import edge_to_wire
 
 from ..bodies import batch_items, put_items
 from ..deps import AppSettings, Graph, require_read, require_write
+from ..jsonbody import model_body, request_body
 from ..metrics import note_write, subscription
 from ..schemas import NAME_Q, BatchOut, EdgeOut, EdgesOut, TransformBatch, TransformIn
 from ._common import ERRORS, json_response, not_modified, version_after, version_etag
@@ -56,8 +57,16 @@ def put_transform(body: TransformIn, graph: Graph, request: Request):
 
 
 @router.post("/transforms/batch", response_model=BatchOut, dependencies=[Depends(require_write)],
+             openapi_extra=request_body(TransformBatch),
              summary="Set many edges atomically (all or none)")
-def post_batch(body: TransformBatch, graph: Graph, settings: AppSettings, request: Request):
+async def post_batch(graph: Graph, settings: AppSettings, request: Request):
+    # parsed and validated in the thread pool (api/jsonbody.py): a batch of 10,000 items
+    # took ~240 ms of the event loop as a declared body
+    body = await model_body(request, TransformBatch)
+    return await run_in_threadpool(_batch, body, graph, settings, request)
+
+
+def _batch(body: TransformBatch, graph, settings, request: Request):
     items = batch_items(body, settings)
     created = graph.set_transforms(items)
     note_write(request, items)

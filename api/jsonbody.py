@@ -1,0 +1,75 @@
+"""JSON request bodies parsed and validated off the event loop.
+
+FastAPI reads a route's body model on the event loop: ``json.loads`` of the bytes, then
+pydantic's validation. For a ``POST /transforms/batch`` of 10,000 items that is ~240 ms
+(1.1 MB: ~100 ms to parse, ~140 ms to validate) during which no other client is answered.
+A route that takes its body through :func:`model_body` reads the bytes on the loop (as
+they arrive, under the body limits of :mod:`framegraph_service.limits`) and parses and
+validates them in the thread pool, by FastAPI's own rules and with its errors, so the
+answers are those of a declared body: a JSON content type (``application/json`` or
+``application/*+json``) is parsed, any other body is validated as bytes (and refused), a
+missing one is "Field required", undecodable JSON a ``json_invalid`` error at its
+position. Its schema is declared with :func:`request_body` (``openapi_extra``).
+"""
+
+from __future__ import annotations
+
+import email.message
+import json
+
+from fastapi import HTTPException, Request
+from fastapi.exceptions import RequestValidationError
+from pydantic import BaseModel, ValidationError
+from starlette.concurrency import run_in_threadpool
+
+__all__ = ["model_body", "parse_model", "request_body"]
+
+
+def request_body(model: type[BaseModel]) -> dict:
+    """``openapi_extra`` declaring ``model`` as the route's required JSON body (the
+    component FastAPI makes of it; another route must declare it for it to exist)."""
+    return {"requestBody": {"required": True, "content": {"application/json": {
+        "schema": {"$ref": f"#/components/schemas/{model.__name__}"}}}}}
+
+
+async def model_body(request: Request, model: type[BaseModel]) -> BaseModel:
+    """The request's body as ``model``: read here, parsed and validated in a worker
+    thread (:func:`parse_model`)."""
+    chunks = [chunk async for chunk in request.stream()]
+    raw = chunks[0] if len(chunks) == 1 else b"".join(chunks)
+    del chunks
+    return await run_in_threadpool(parse_model, model, raw, request.headers.get("content-type"))
+
+
+def parse_model(model: type[BaseModel], raw: bytes, content_type: str | None) -> BaseModel:
+    """``raw`` as FastAPI reads a required body of type ``model`` (its steps, in the
+    calling thread); raises :class:`RequestValidationError` (or the 400 FastAPI gives a
+    body it cannot decode) as FastAPI would."""
+    body = raw if raw else None
+    if raw and content_type and _is_json(content_type):
+        try:
+            body = json.loads(raw)
+        except json.JSONDecodeError as e:
+            raise RequestValidationError(
+                [{"type": "json_invalid", "loc": ("body", e.pos), "msg": "JSON decode error",
+                  "input": {}, "ctx": {"error": e.msg}}], body=e.doc) from e
+        except ValueError as e:  # not UTF-8 (or -16, -32): FastAPI's parse error
+            raise HTTPException(400, "There was an error parsing the body") from e
+    if body is None:
+        raise RequestValidationError([{"type": "missing", "loc": ("body",),
+                                       "msg": "Field required", "input": None}])
+    try:
+        return model.model_validate(body, from_attributes=True)  # (as FastAPI validates)
+    except ValidationError as exc:
+        raise RequestValidationError([{**e, "loc": ("body", *e["loc"])}
+                                      for e in exc.errors(include_url=False)],
+                                     body=body) from None
+
+
+def _is_json(content_type: str) -> bool:
+    message = email.message.Message()
+    message["content-type"] = content_type
+    if message.get_content_maintype() != "application":
+        return False
+    subtype = message.get_content_subtype()
+    return subtype == "json" or subtype.endswith("+json")
