@@ -196,4 +196,23 @@ def create_app(settings: Settings | None = None, *, graph: FrameGraph | None = N
     app.add_middleware(CatchAllMiddleware)  # a 500 keeps the connection
     # outermost: the request id, the log line and the request metrics see every answer
     app.add_middleware(ObserveMiddleware, metrics=metrics)
+    _build_routes(app)
     return app
+
+
+def _build_routes(app: FastAPI) -> None:
+    """Build every route's request state now, before serving: FastAPI (0.16x) builds an
+    included router's routes (their pydantic validators) at the router's first request,
+    70-120 ms for a router here, on the event loop, while every other client waits (142
+    ms for all of them at once). A FastAPI without lazy routers has nothing to build."""
+    stack = list(app.router.routes)
+    while stack:
+        route = stack.pop()
+        candidates = getattr(route, "effective_candidates", None)
+        if not callable(candidates):
+            continue
+        stack.extend(c for c in candidates() if callable(getattr(c, "effective_candidates",
+                                                                None)))
+        low = getattr(route, "effective_low_priority_routes", None)
+        if callable(low):
+            low()
