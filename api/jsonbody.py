@@ -24,6 +24,8 @@ from starlette.concurrency import run_in_threadpool
 
 __all__ = ["model_body", "parse_model", "request_body"]
 
+_MISSING = object()  # no body at all (FastAPI's Undefined)
+
 
 def request_body(model: type[BaseModel]) -> dict:
     """``openapi_extra`` declaring ``model`` as the route's required JSON body (the
@@ -45,7 +47,7 @@ def parse_model(model: type[BaseModel], raw: bytes, content_type: str | None) ->
     """``raw`` as FastAPI reads a required body of type ``model`` (its steps, in the
     calling thread); raises :class:`RequestValidationError` (or the 400 FastAPI gives a
     body it cannot decode) as FastAPI would."""
-    body = raw if raw else None
+    body = raw if raw else _MISSING  # (a JSON null is a body: validated, and refused)
     if raw and content_type and _is_json(content_type):
         try:
             body = json.loads(raw)
@@ -53,9 +55,9 @@ def parse_model(model: type[BaseModel], raw: bytes, content_type: str | None) ->
             raise RequestValidationError(
                 [{"type": "json_invalid", "loc": ("body", e.pos), "msg": "JSON decode error",
                   "input": {}, "ctx": {"error": e.msg}}], body=e.doc) from e
-        except ValueError as e:  # not UTF-8 (or -16, -32): FastAPI's parse error
+        except Exception as e:  # not UTF-8, nested too deep (RecursionError): as FastAPI
             raise HTTPException(400, "There was an error parsing the body") from e
-    if body is None:
+    if body is _MISSING:
         raise RequestValidationError([{"type": "missing", "loc": ("body",),
                                        "msg": "Field required", "input": None}])
     try:

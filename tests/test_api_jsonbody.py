@@ -26,6 +26,9 @@ BODIES = [
     ("text content type", json.dumps(GOOD).encode(), "text/plain"),
     ("a +json content type", json.dumps(GOOD).encode(), "application/merge-patch+json"),
     ("a list", b"[1, 2]", "application/json"),
+    ("null", b"null", "application/json"),
+    ("nested too deep", b"[" * 200_000, "application/json"),
+    ("an item nested too deep", b'{"transforms": ' + b"[" * 100_000, "application/json"),
     ("no transforms", b"{}", "application/json"),
     ("a bad item", json.dumps({"transforms": [{"parent": "root", "child": "b",
                                                "translation": [1, "x", 3]}]}).encode(),
@@ -63,3 +66,15 @@ def test_a_batch_too_big_for_the_body_limit_is_refused_before_parsing(tmp_path):
         assert r.status_code == 413, r.text
         assert r.json()["error"]["code"] == "payload_too_large"
         assert c.get("/transforms").json()["transforms"] == []
+
+
+def test_the_batch_body_schema_is_the_declared_model(tmp_path):
+    """The batch route declares its body by hand (``openapi_extra``): a reference that
+    must resolve to the ``TransformBatch`` component."""
+    with running_server(tmp_path) as url:
+        schema = httpx.get(f"{url}/openapi.json").json()
+    body = schema["paths"]["/v1/transforms/batch"]["post"]["requestBody"]
+    assert body["required"] is True
+    ref = body["content"]["application/json"]["schema"]["$ref"]
+    assert ref == "#/components/schemas/TransformBatch"
+    assert "transforms" in schema["components"]["schemas"]["TransformBatch"]["properties"]
