@@ -50,6 +50,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from . import _kinematics
 from ._apply import add_joint_samples, add_samples, write_joint_state
 from ._robot_model import LIMIT_TOLERANCE, JointInfo, RobotInfo, RobotModel
 from .changes import AddRobot, RemoveFrame, RemoveRobot, RobotJointHints
@@ -283,8 +284,7 @@ def set_joint_positions(graph, robot, positions: Mapping, stamp: float | None = 
         if stamp is None:
             stamp = _time.time()
         # in one C call when it can (_apply.write_joint_state), else the steps below
-        if not (model.root in graph._topo.frames
-                and write_joint_state(graph, model.c_state, positions, stamp)):
+        if not _c_write(graph, model, positions, stamp):
             _write(graph, reg, [(model, positions)], stamp, model.name)
 
 
@@ -301,8 +301,7 @@ def set_joint_states(graph, positions: Mapping, stamp: float | None = None) -> l
             stamp = _time.time()
         if len(reg.models) == 1:  # one robot: its own names are every name there is
             model, = reg.models.values()
-            if model.root in graph._topo.frames and write_joint_state(graph, model.c_state,
-                                                                      positions, stamp):
+            if _c_write(graph, model, positions, stamp):
                 return [model.name]
         groups: dict[str, dict] = {}
         unknown, ambiguous = [], {}
@@ -328,11 +327,19 @@ def set_joint_states(graph, positions: Mapping, stamp: float | None = None) -> l
         if len(groups) == 1:  # one robot named: in one C call when it can, as above
             (name, p), = groups.items()
             model = reg.models[name]
-            if model.root in graph._topo.frames and write_joint_state(graph, model.c_state,
-                                                                      p, stamp):
+            if _c_write(graph, model, p, stamp):
                 return [name]
         _write(graph, reg, [(reg.models[n], p) for n, p in groups.items()], stamp, None)
         return list(groups)
+
+
+def _c_write(graph, model: RobotModel, positions, stamp) -> bool:
+    """The joint state in one C call (:func:`framegraph._apply.write_joint_state`) when
+    the robot's root is in the graph and the joint kernels are built in C too (without
+    ``framegraph._ckernels`` :func:`_write` takes numpy's matrices, which may differ from
+    the C formula by an ulp); False (nothing changed): :func:`_write`'s turn."""
+    return (model.root in graph._topo.frames and _kinematics._joint_poses_c is not None
+            and write_joint_state(graph, model.c_state, positions, stamp))
 
 
 def _write(graph, reg, batches, stamp, robot_name) -> None:
