@@ -334,7 +334,10 @@ def test_a_kept_alive_client_is_never_evicted_and_a_newcomer_gets_in_when_a_slot
 def _reconnecting_flood(url: str, count: int, seconds: float, lifetimes: list[float],
                         stop: threading.Event) -> None:
     """``count`` sockets that never send a byte, each opened again at once when the server
-    closes it (an attacker's flood); the lifetimes (s, from connect) of those it closed."""
+    closes it (an attacker's flood); the lifetimes of those it closed, in seconds from the
+    start of the connect (the server accepts after that, so a lifetime is never shorter
+    than the age the server saw; timed from when this loop resumed after the connect, it
+    was 29 ms short of it once, under load in CI)."""
     host, port = url.removeprefix("http://").split(":")
     addr = (host, int(port))
     deadline = time.monotonic() + seconds
@@ -344,13 +347,13 @@ def _reconnecting_flood(url: str, count: int, seconds: float, lifetimes: list[fl
         while time.monotonic() < deadline and not stop.is_set():
             sock = socket.socket()
             sock.setblocking(False)
+            born = time.monotonic()
             try:
                 await asyncio.wait_for(loop.sock_connect(sock, addr), 2)
             except (OSError, TimeoutError):
                 sock.close()
                 await asyncio.sleep(0.05)
                 continue
-            born = time.monotonic()
             try:
                 while time.monotonic() < deadline and not stop.is_set():
                     try:
