@@ -40,13 +40,21 @@ BODIES = [
 ]
 
 
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    """One server for every body (of the bodies, only one is accepted: its edge is new)."""
+    with running_server(tmp_path_factory.mktemp("jsonbody")) as url:
+        yield url
+
+
 @pytest.mark.parametrize("case, raw, content_type", BODIES, ids=[b[0] for b in BODIES])
-def test_the_batch_body_is_read_as_fastapi_reads_it(tmp_path, case, raw, content_type):
+def test_the_batch_body_is_read_as_fastapi_reads_it(server, case, raw, content_type):
     headers = {} if content_type is None else {"content-type": content_type}
-    with running_server(tmp_path) as url, httpx.Client(base_url=url) as c:
+    with httpx.Client(base_url=server) as c:
         uid = c.post("/transforms/uploads").json()["id"]
         theirs = c.post(f"/transforms/uploads/{uid}", content=raw, headers=headers)
         ours = c.post("/transforms/batch", content=raw, headers=headers)
+        c.delete(f"/transforms/uploads/{uid}")
     if theirs.status_code == 200:  # accepted by both: the batch applied
         assert ours.status_code == 200, ours.text
         assert ours.json()["created"] == [True]
