@@ -138,7 +138,7 @@ PyObject *fg_append_sample(PyObject *Py_UNUSED(self), PyObject *const *args,
  * joint_samples(histories, cls, stamp, kind, parts) -> list: one new sample of class cls
  * (framegraph.history.JointSample) per history, each with that stamp (an int), kind and
  * its item of parts (as JointSample.__init__ sets them, whose steps these are), inserted:
- * by append_one, else by the history's own insert. The caller checked every history
+ * by fg_append_one, else by the history's own insert. The caller checked every history
  * under the graph's lock, as framegraph._apply.add_joint_samples does. */
 PyObject *fg_insert_joint_samples(PyObject *histories, PyTypeObject *cls, PyObject *stamp,
                                   PyObject *kind, PyObject *parts)

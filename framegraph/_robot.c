@@ -39,11 +39,9 @@
 enum { ROBOT_MAX_JOINTS = 256 };
 static const double PI = 3.141592653589793;  /* math.pi */
 
-/* Item i of a list of numbers as a double: 0 done, -1 not an exact float or int (no
- * exception). */
-static inline int list_double(PyObject *list, Py_ssize_t i, double *out)
+/* An exact float or int as a double: 0 done, -1 anything else (no exception). */
+static inline int number_value(PyObject *o, double *out)
 {
-    PyObject *o = PyList_GET_ITEM(list, i);
     if (PyFloat_CheckExact(o)) {
         *out = PyFloat_AS_DOUBLE(o);
         return 0;
@@ -58,21 +56,17 @@ static inline int list_double(PyObject *list, Py_ssize_t i, double *out)
     return 0;
 }
 
-/* A position given by the caller as a double: 0 done, -1 decline (no exception). */
+/* Item i of a list of numbers as a double (number_value). */
+static inline int list_double(PyObject *list, Py_ssize_t i, double *out)
+{
+    return number_value(PyList_GET_ITEM(list, i), out);
+}
+
+/* A position given by the caller as a double: 0 done, -1 decline (not a number, or not
+ * finite). */
 static int position_value(PyObject *v, double *out)
 {
-    if (PyFloat_CheckExact(v))
-        *out = PyFloat_AS_DOUBLE(v);
-    else if (PyLong_CheckExact(v)) {
-        *out = PyLong_AsDouble(v);
-        if (*out == -1.0 && PyErr_Occurred()) {
-            PyErr_Clear();
-            return -1;
-        }
-    }
-    else
-        return -1;
-    return isfinite(*out) ? 0 : -1;
+    return number_value(v, out) == 0 && isfinite(*out) ? 0 : -1;
 }
 
 /* The index of an exact int in [0, n), or -1. */
@@ -116,7 +110,8 @@ PyObject *fg_robot_write(PyObject *Py_UNUSED(self), PyObject *const *args, Py_ss
     for (size_t k = 0; k < sizeof lists / sizeof lists[0]; k++)
         if (!PyList_CheckExact(lists[k]) || PyList_GET_SIZE(lists[k]) != n)
             Py_RETURN_NONE;
-    if (n == 0 || n > ROBOT_MAX_JOINTS || PyBytes_GET_SIZE(basis) != n * 64 * (Py_ssize_t)sizeof(double))
+    if (n == 0 || n > ROBOT_MAX_JOINTS ||
+        PyBytes_GET_SIZE(basis) != n * 64 * (Py_ssize_t)sizeof(double))
         Py_RETURN_NONE;
     const double stamp = PyFloat_AS_DOUBLE(stamp_obj);
     long long oldest = as_ll(args[5]);

@@ -324,7 +324,7 @@ def set_joint_states(graph, positions: Mapping, stamp: float | None = None) -> l
                 "with the robot's prefix", joints=sorted(ambiguous), robots=owners)
         if unknown:
             raise _unknown(unknown, None)
-        if len(groups) == 1:  # one robot named: in one C call when it can, as above
+        if len(groups) == 1 and len(reg.models) > 1:  # (one robot: tried above already)
             (name, p), = groups.items()
             model = reg.models[name]
             if _c_write(graph, model, p, stamp):
@@ -343,9 +343,7 @@ def _c_write(graph, model: RobotModel, positions, stamp) -> bool:
 
 
 def _write(graph, reg, batches, stamp, robot_name) -> None:
-    if stamp is None:
-        stamp = _time.time()
-    elif isinstance(stamp, bool) or not isinstance(stamp, (int, float)) \
+    if isinstance(stamp, bool) or not isinstance(stamp, (int, float)) \
             or not math.isfinite(stamp):
         raise InvalidInputError(f"stamp must be a finite number of seconds; got {stamp!r}",
                                 field="stamp")

@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import base64
 import json
+import os
+import socket
+import struct
 
 from websockets.sync.client import connect
 
@@ -48,3 +52,31 @@ def sync_point(ws) -> list[dict]:
     send(ws, op="ping", id=token)
     _, before = recv_until(ws, lambda m: m.get("op") == "pong" and m.get("id") == token)
     return before
+
+
+def raw_ws(url: str, path: str = "/ws") -> socket.socket:
+    """A WebSocket opened by hand on a plain socket (so the test decides when it reads)."""
+    host, port = url.removeprefix("http://").split(":")
+    s = socket.create_connection((host, int(port)), timeout=60)
+    key = base64.b64encode(os.urandom(16)).decode()
+    s.sendall((f"GET {path} HTTP/1.1\r\nHost: {host}\r\nUpgrade: websocket\r\n"
+               f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\n"
+               "Sec-WebSocket-Version: 13\r\n\r\n").encode())
+    head = b""
+    while b"\r\n\r\n" not in head:
+        head += s.recv(1)
+    assert head.startswith(b"HTTP/1.1 101"), head
+    return s
+
+
+def masked_text(text: str) -> bytes:
+    """One masked client text frame (RFC 6455 section 5.2) carrying ``text``."""
+    payload, mask = text.encode(), os.urandom(4)
+    n = len(payload)
+    if n < 126:
+        head = bytes([0x81, 0x80 | n])
+    elif n < 65536:
+        head = bytes([0x81, 0x80 | 126]) + struct.pack("!H", n)
+    else:
+        head = bytes([0x81, 0x80 | 127]) + struct.pack("!Q", n)
+    return head + mask + bytes(b ^ mask[i % 4] for i, b in enumerate(payload))

@@ -4,11 +4,8 @@ subscribers of one pair, a lookup subscriber that stops reading, a deflating soc
 
 from __future__ import annotations
 
-import base64
 import contextlib
 import json
-import os
-import socket
 import struct
 import time
 
@@ -16,7 +13,7 @@ import httpx
 import pytest
 
 from tests.api_helpers import quat_body, running_server
-from tests.stream_helpers import open_ws, recv, recv_until, send
+from tests.stream_helpers import masked_text, open_ws, raw_ws, recv, recv_until, send
 
 pytestmark = pytest.mark.server
 
@@ -24,32 +21,6 @@ pytestmark = pytest.mark.server
 def edge(parent, child, t):
     return {"parent": parent, "child": child, "translation": list(t),
             "rotation": {"quaternion": quat_body((0, 0, 0, 1))}}
-
-
-def raw_ws(url: str, path: str = "/ws") -> socket.socket:
-    host, port = url.removeprefix("http://").split(":")
-    s = socket.create_connection((host, int(port)), timeout=60)
-    key = base64.b64encode(os.urandom(16)).decode()
-    s.sendall((f"GET {path} HTTP/1.1\r\nHost: {host}\r\nUpgrade: websocket\r\n"
-               f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\n"
-               "Sec-WebSocket-Version: 13\r\n\r\n").encode())
-    head = b""
-    while b"\r\n\r\n" not in head:
-        head += s.recv(1)
-    assert head.startswith(b"HTTP/1.1 101"), head
-    return s
-
-
-def masked_text(text: str) -> bytes:
-    payload, mask = text.encode(), os.urandom(4)
-    n = len(payload)
-    if n < 126:
-        head = bytes([0x81, 0x80 | n])
-    elif n < 65536:
-        head = bytes([0x81, 0x80 | 126]) + struct.pack("!H", n)
-    else:
-        head = bytes([0x81, 0x80 | 127]) + struct.pack("!Q", n)
-    return head + mask + bytes(b ^ mask[i % 4] for i, b in enumerate(payload))
 
 
 def frames(data: bytes):

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from tests.api_helpers import quat_body, running_server, server_process
-from tests.stream_helpers import open_ws, recv, recv_until, send, sync_point
+from tests.stream_helpers import masked_text, open_ws, raw_ws, recv, recv_until, send, sync_point
 
 pytestmark = pytest.mark.server
 
@@ -193,44 +193,14 @@ def test_tokens_guard_publish_and_subscribe(tmp_path):
             assert recv(ws)["op"] == "ack"
 
 
-def _raw_ws(url: str, path: str = "/ws"):
-    """A WebSocket opened by hand on a plain socket (so the test decides when it reads)."""
-    import base64
-    import os
-    import socket
-
-    host, port = url.removeprefix("http://").split(":")
-    s = socket.create_connection((host, int(port)), timeout=60)
-    key = base64.b64encode(os.urandom(16)).decode()
-    s.sendall((f"GET {path} HTTP/1.1\r\nHost: {host}\r\nUpgrade: websocket\r\n"
-               f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\n"
-               "Sec-WebSocket-Version: 13\r\n\r\n").encode())
-    head = b""
-    while b"\r\n\r\n" not in head:
-        head += s.recv(1)
-    assert head.startswith(b"HTTP/1.1 101"), head
-    return s
-
-
-def _masked_text_frame(text: str) -> bytes:
-    import os
-    import struct
-
-    payload, mask = text.encode(), os.urandom(4)
-    n = len(payload)
-    head = bytes([0x81]) + (bytes([0x80 | n]) if n < 126 else bytes([0x80 | 126])
-                            + struct.pack("!H", n))
-    return head + mask + bytes(b ^ mask[i % 4] for i, b in enumerate(payload))
-
-
 def test_a_subscriber_that_stops_reading_is_closed_with_a_reason(tmp_path):
     import json as _json
     import struct
 
     with running_server(tmp_path, stream_max_lag=0.5, stream_change_window=200_000,
                         ws_ping_interval=600) as url:
-        s = _raw_ws(url)
-        s.sendall(_masked_text_frame(_json.dumps({"op": "subscribe", "id": "c",
+        s = raw_ws(url)
+        s.sendall(masked_text(_json.dumps({"op": "subscribe", "id": "c",
                                                   "changes": True})))
         pad = "p" * 100  # long names: ~600 bytes of records per edge
         for k in range(8):  # ~10 MB of records, more than the socket buffers hold
