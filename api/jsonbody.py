@@ -9,7 +9,9 @@ validates them in the thread pool, by FastAPI's own rules and with its errors, s
 answers are those of a declared body: a JSON content type (``application/json`` or
 ``application/*+json``) is parsed, any other body is validated as bytes (and refused), a
 missing one is "Field required", undecodable JSON a ``json_invalid`` error at its
-position. Its schema is declared with :func:`request_body` (``openapi_extra``).
+position. Its schema is declared with :func:`request_body` (``openapi_extra``), which
+also records the model in :data:`DECLARED`, so that the OpenAPI document holds its
+component even when no route declares it the FastAPI way (:mod:`framegraph_service.openapi`).
 """
 
 from __future__ import annotations
@@ -22,14 +24,18 @@ from fastapi.exceptions import RequestValidationError
 from pydantic import BaseModel, ValidationError
 from starlette.concurrency import run_in_threadpool
 
-__all__ = ["model_body", "parse_model", "request_body"]
+__all__ = ["model_body", "parse_model", "request_body", "DECLARED"]
 
 _MISSING = object()  # no body at all (FastAPI's Undefined)
 
+#: the body models :func:`request_body` declared, by component name
+DECLARED: dict[str, type[BaseModel]] = {}
+
 
 def request_body(model: type[BaseModel]) -> dict:
-    """``openapi_extra`` declaring ``model`` as the route's required JSON body (the
-    component FastAPI makes of it; another route must declare it for it to exist)."""
+    """``openapi_extra`` declaring ``model`` as the route's required JSON body, by a
+    reference to its component (added from :data:`DECLARED` where FastAPI made none)."""
+    DECLARED[model.__name__] = model
     return {"requestBody": {"required": True, "content": {"application/json": {
         "schema": {"$ref": f"#/components/schemas/{model.__name__}"}}}}}
 

@@ -22,6 +22,7 @@ from typing import Any
 from framegraph.errors import FrameGraphError
 
 from .errors import STATUS
+from .jsonbody import DECLARED
 from .tags import API_PREFIX
 
 __all__ = ["install_openapi", "ERROR_CODES", "DESCRIPTIONS", "all_error_codes"]
@@ -247,10 +248,24 @@ def _tidy(value):
     return value
 
 
+def _add_declared_bodies(comps: dict) -> None:
+    """The components of the bodies read off the loop (:data:`jsonbody.DECLARED`) that no
+    route declares as a parameter, made as FastAPI makes them (pydantic's schema with
+    FastAPI's reference template); components FastAPI made already are kept."""
+    for name, model in DECLARED.items():
+        if name in comps:
+            continue
+        made = model.model_json_schema(ref_template="#/components/schemas/{model}")
+        for inner, inner_schema in made.pop("$defs", {}).items():
+            comps.setdefault(inner, inner_schema)
+        comps[name] = made
+
+
 def _finish(schema: dict) -> dict:
     examples = {k: _tidy(v) for k, v in _examples().items()}
     enum = all_error_codes()
     comps = schema.setdefault("components", {}).setdefault("schemas", {})
+    _add_declared_bodies(comps)
     if "ErrorBody" in comps:
         comps["ErrorBody"].setdefault("properties", {}).setdefault("code", {})["enum"] = enum
     for path, ops in schema.get("paths", {}).items():

@@ -1,9 +1,11 @@
-"""``POST /transforms/batch`` reads its body off the event loop (api/jsonbody.py) and must
-answer every body exactly as FastAPI's own reading of the same model does.
+"""``POST /transforms/batch`` and ``POST /transforms/uploads/{id}`` read their bodies off
+the event loop (api/jsonbody.py) and must answer every body exactly as FastAPI's own
+reading of the same model does.
 
-``POST /transforms/uploads/{id}`` still declares ``TransformBatch`` as its body (FastAPI
-parses and validates it on the loop), so the two routes, on one real server, are given
-the same bodies, good and bad, and must give the same status and error object.
+The oracle is FastAPI itself: a bare FastAPI app with the service's error handlers and
+one route that declares ``TransformBatch`` as its body the usual way (parsed and
+validated by FastAPI). Both routes of one real server are given the same bodies, good and
+bad, and must give the oracle's status and error object.
 """
 
 from __future__ import annotations
@@ -13,6 +15,10 @@ import json
 import httpx
 import pytest
 from api_helpers import running_server
+from fastapi import FastAPI
+from fastapi.testclient import TestClient
+from framegraph_service.errors import install_error_handlers
+from framegraph_service.schemas import TransformBatch
 
 pytestmark = pytest.mark.server
 
@@ -41,27 +47,51 @@ BODIES = [
 
 
 @pytest.fixture(scope="module")
+def oracle():
+    """FastAPI reading a declared ``TransformBatch`` body, with the service's errors."""
+    app = FastAPI()
+    install_error_handlers(app)
+
+    @app.post("/batch")
+    def batch(body: TransformBatch):
+        return {"items": len(body.transforms)}
+
+    with TestClient(app, raise_server_exceptions=False) as client:
+        yield client
+
+
+@pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    """One server for every body (of the bodies, only one is accepted: its edge is new)."""
+    """One server for every body (of the bodies, only the good ones are accepted, each
+    under a new child name)."""
     with running_server(tmp_path_factory.mktemp("jsonbody")) as url:
         yield url
 
 
 @pytest.mark.parametrize("case, raw, content_type", BODIES, ids=[b[0] for b in BODIES])
-def test_the_batch_body_is_read_as_fastapi_reads_it(server, case, raw, content_type):
+def test_the_batch_body_is_read_as_fastapi_reads_it(oracle, server, case, raw, content_type):
     headers = {} if content_type is None else {"content-type": content_type}
+    child = f"c{BODIES.index((case, raw, content_type))}"
+    raw = raw.replace(b'"child": "a"', f'"child": "{child}"'.encode())  # new each time
+    theirs = oracle.post("/batch", content=raw, headers=headers)
     with httpx.Client(base_url=server) as c:
         uid = c.post("/transforms/uploads").json()["id"]
-        theirs = c.post(f"/transforms/uploads/{uid}", content=raw, headers=headers)
+        part = c.post(f"/transforms/uploads/{uid}", content=raw, headers=headers)
         ours = c.post("/transforms/batch", content=raw, headers=headers)
-        c.delete(f"/transforms/uploads/{uid}")
-    if theirs.status_code == 200:  # accepted by both: the batch applied
+        committed = c.post(f"/transforms/uploads/{uid}/commit") if part.status_code == 200 \
+            else c.delete(f"/transforms/uploads/{uid}")
+    if theirs.status_code == 200:  # accepted by all: the batch applied, the part staged
         assert ours.status_code == 200, ours.text
         assert ours.json()["created"] == [True]
+        assert part.status_code == 200, part.text
+        assert part.json()["items"] == 1
+        assert committed.status_code == 200, committed.text
+        assert committed.json() == {"applied": 1, "created": [False]}  # the batch made it
     else:
-        assert ours.status_code == theirs.status_code, (ours.text, theirs.text)
-        assert ours.json() == theirs.json()
-        assert ours.status_code != 500
+        for answer in (ours, part):
+            assert answer.status_code == theirs.status_code, (answer.text, theirs.text)
+            assert answer.json() == theirs.json()
+            assert answer.status_code != 500
 
 
 def test_a_batch_too_big_for_the_body_limit_is_refused_before_parsing(tmp_path):
@@ -76,13 +106,16 @@ def test_a_batch_too_big_for_the_body_limit_is_refused_before_parsing(tmp_path):
         assert c.get("/transforms").json()["transforms"] == []
 
 
-def test_the_batch_body_schema_is_the_declared_model(tmp_path):
-    """The batch route declares its body by hand (``openapi_extra``): a reference that
-    must resolve to the ``TransformBatch`` component."""
-    with running_server(tmp_path) as url:
-        schema = httpx.get(f"{url}/openapi.json").json()
-    body = schema["paths"]["/v1/transforms/batch"]["post"]["requestBody"]
+@pytest.mark.parametrize("path", ["/v1/transforms/batch", "/v1/transforms/uploads/{upload}"])
+def test_the_body_schema_is_the_declared_model(server, path):
+    """Both routes declare their body by hand (``openapi_extra``): a reference that must
+    resolve to the ``TransformBatch`` component, the schema FastAPI would have made."""
+    schema = httpx.get(f"{server}/openapi.json").json()
+    body = schema["paths"][path]["post"]["requestBody"]
     assert body["required"] is True
     ref = body["content"]["application/json"]["schema"]["$ref"]
     assert ref == "#/components/schemas/TransformBatch"
-    assert "transforms" in schema["components"]["schemas"]["TransformBatch"]["properties"]
+    made = TransformBatch.model_json_schema(ref_template="#/components/schemas/{model}")
+    made.pop("$defs")
+    assert schema["components"]["schemas"]["TransformBatch"] == made
+    assert schema["components"]["schemas"]["TransformIn"]["properties"]["child"]

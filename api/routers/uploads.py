@@ -8,9 +8,11 @@ from __future__ import annotations
 from fastapi import APIRouter, Depends, Path, Request
 from fastapi.responses import Response
 from pydantic import BaseModel, Field
+from starlette.concurrency import run_in_threadpool
 
 from ..bodies import batch_items
 from ..deps import AppSettings, Graph, require_write
+from ..jsonbody import model_body, request_body
 from ..metrics import note_write
 from ..schemas import TransformBatch
 from ._common import ERRORS, json_response
@@ -50,9 +52,16 @@ def open_upload(request: Request):
 
 
 @router.post("/transforms/uploads/{upload}", response_model=UploadOut,
+             openapi_extra=request_body(TransformBatch),
              summary="Stage one part (a POST /transforms/batch body) of an upload")
-def add_part(body: TransformBatch, settings: AppSettings, request: Request,
-             upload: str = UPLOAD_ID):
+async def add_part(settings: AppSettings, request: Request, upload: str = UPLOAD_ID):
+    # a part is up to max_batch items, as a batch: parsed and validated in the thread pool
+    # (api/jsonbody.py), not on the event loop
+    body = await model_body(request, TransformBatch)
+    return await run_in_threadpool(_add_part, body, settings, request, upload)
+
+
+def _add_part(body: TransformBatch, settings, request: Request, upload: str) -> Response:
     items = batch_items(body, settings)  # validated now: a bad part is refused at once
     return _answer(request, upload, _uploads(request).add(upload, items))
 
