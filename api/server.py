@@ -106,8 +106,10 @@ def _guard(app, settings) -> ConnectionGuard:
         cap = settings.max_connections
         if cap > soft - FD_RESERVE:
             cap = max(1, soft - FD_RESERVE)
-            log.warning("max_connections %d exceeds the file-descriptor limit %d less %d kept "
-                        "in reserve; using %d", settings.max_connections, soft, FD_RESERVE, cap)
+            # the default asks for more than most hosts allow: only a setting is warned of
+            say = log.warning if "max_connections" in settings.model_fields_set else log.info
+            say("max_connections %d exceeds the file-descriptor limit %d less %d kept in "
+                "reserve; using %d", settings.max_connections, soft, FD_RESERVE, cap)
         guard = ConnectionGuard(header_timeout=settings.header_timeout,
                                 body_timeout=settings.body_timeout, max_connections=cap)
         app.state.connection_guard = guard

@@ -53,8 +53,8 @@ class Settings(BaseSettings):
     keep_alive_timeout: float = Field(5.0, gt=0,
                                       description="Seconds an idle kept-alive connection stays "
                                                   "open.")
-    max_connections: int = Field(10_000, gt=0,
-                                 description="Most open HTTP connections (at most the "
+    max_connections: int = Field(32_768, gt=0,
+                                 description="Most open HTTP connections (lowered to the "
                                              "file-descriptor limit less 256); beyond, new "
                                              "ones wait in the kernel's listen queue until "
                                              "one closes, or evict the oldest that has not "

@@ -391,7 +391,7 @@ def main() -> int:
                     data += chunk
             assert data.startswith(b"HTTP/1.1 200 "), data[:200]
 
-        n = max(1, args.requests // 5)
+        n = args.requests  # as many as the kept-alive client: a p99 over 5 slowest, not 1
         results["health, new connection"] = _time(lambda: fresh("/health"), n, share(2))
         results["lookup, new connection"] = _time(
             lambda: fresh("/lookup?target=A&source=camera"), n, share(1))

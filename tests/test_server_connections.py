@@ -16,6 +16,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import os
+import resource
 import socket
 import threading
 import time
@@ -182,6 +183,23 @@ def test_the_connection_cap_evicts_the_oldest_connection_without_a_request(tmp_p
         finally:
             for s in idle:
                 s.close()
+
+
+@pytest.mark.parametrize("asked", [None, "above the limit"])
+def test_the_cap_is_as_many_connections_as_the_descriptors_allow(tmp_path, asked):
+    """The default cap (32,768) is lowered to the descriptor limit less 256 without a
+    warning; a cap set above the limit is lowered with one."""
+    hard = resource.getrlimit(resource.RLIMIT_NOFILE)[1]  # serve raises its soft limit to it
+    limit = None if hard == resource.RLIM_INFINITY else hard
+    settings = {} if asked is None else {"max_connections": (limit or 1 << 20) + 1000}
+    asked_for = settings.get("max_connections", 32_768)
+    expected = asked_for if limit is None else min(asked_for, limit - 256)
+    with server_process(tmp_path, demo=True, **settings) as (_proc, url), \
+            httpx.Client(base_url=url, timeout=10.0) as client:
+        assert _metrics(client)["framegraph_connections_max"] == expected
+    log = "".join(f.read_text(errors="replace") for f in tmp_path.glob("server-*.log"))
+    warned = "exceeds the file-descriptor limit" in log  # the server logs at "warning"
+    assert warned == (asked is not None and expected < asked_for), log
 
 
 def _raw_requests(url: str, count: int, request: bytes) -> list[bytes]:
