@@ -89,8 +89,8 @@ class QueuedWebSocketProtocol(WebSocketsSansIOProtocol):
     def handle_connect(self, event) -> None:
         super().handle_connect(event)
         scope = getattr(self, "scope", None)  # none when the handshake was refused
-        if scope is not None:  # the app's task has not started yet: it sees the wire
-            self._wire = scope["extensions"][WIRE_EXTENSION] = FrameWire(self)
+        if scope is not None and FrameWire.fits(self):  # the app's task has not started
+            self._wire = scope["extensions"][WIRE_EXTENSION] = FrameWire(self)  # (it sees it)
 
     def send_receive_event_to_app(self) -> None:
         wire = getattr(self, "_wire", None)

@@ -21,6 +21,13 @@ any waits there, so do the ones after it.
 A connection with a negotiated extension (permessage-deflate) frames through the
 websockets protocol object; one without gets the frame built here (a server frame is not
 masked: a header and the UTF-8 payload), once for a run of identical messages.
+
+The wire reads the state of uvicorn's websockets-sansio protocol, which is not a public
+interface and has changed between uvicorn releases (``disconnected`` came in 0.5x, the
+``frames`` of a message in 0.4x). :meth:`FrameWire.fits` checks a connection's protocol
+for every attribute the wire reads before one is made, and :meth:`FrameWire.take` leaves
+a message whose parts it cannot find to uvicorn: with another uvicorn the stream takes the
+ASGI path, slower, but the same messages.
 """
 
 from __future__ import annotations
@@ -57,6 +64,21 @@ class FrameWire:
 
     __slots__ = ("_p", "_raw", "on_text", "queued")
 
+    #: the protocol's state the wire reads, made by its ``__init__`` (uvicorn 0.55-0.58)
+    STATE = ("handshake_complete", "close_sent", "disconnected", "initial_response",
+             "writable", "transport", "conn")
+    #: the websockets ``ServerProtocol`` calls it makes (websockets 11 and later)
+    CONN = ("extensions", "send_text", "data_to_send")
+
+    @classmethod
+    def fits(cls, protocol) -> bool:
+        """Whether ``protocol`` (a connected uvicorn websockets-sansio protocol) has every
+        attribute the wire reads: if not, no wire is made and the app uses the ASGI path."""
+        conn = getattr(protocol, "conn", None)
+        return (all(hasattr(protocol, name) for name in cls.STATE)
+                and all(hasattr(conn, name) for name in cls.CONN)
+                and callable(getattr(getattr(protocol, "writable", None), "is_set", None)))
+
     def __init__(self, protocol):
         self._p = protocol
         self._raw: bool | None = None  # frames built here (no extension negotiated)
@@ -71,11 +93,13 @@ class FrameWire:
         app calls :meth:`handled`), so messages keep their order either way."""
         p = self._p
         on_text = self.on_text
-        if on_text is None or self.queued or p.curr_msg_data_type != "text" or p.close_sent:
+        frames = getattr(p, "frames", None)  # (a uvicorn that keeps them elsewhere: uvicorn's)
+        if (on_text is None or self.queued or getattr(p, "curr_msg_data_type", None) != "text"
+                or p.close_sent or type(frames) is not list):
             if not p.close_sent:
                 self.queued += 1
             return False
-        data = p.frames[0] if len(p.frames) == 1 else b"".join(p.frames)
+        data = frames[0] if len(frames) == 1 else b"".join(frames)
         try:
             text = data.decode()
         except UnicodeDecodeError:  # uvicorn's path closes the connection (1007)
