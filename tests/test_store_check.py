@@ -65,6 +65,30 @@ def crashed(tmp_path) -> Path:
     return out
 
 
+_KILLED = """
+import os, signal, sys
+from framegraph.graph import FrameGraph
+from framegraph.store import SQLiteStore
+from framegraph.transform import Transform
+graph = FrameGraph(journal=SQLiteStore(sys.argv[1]))
+for i in range(int(sys.argv[2])):
+    graph.set_transform("world", f"f{i}", Transform.from_rpy([0, 0, 0.01 * i], [i, 0, 0]))
+os.kill(os.getpid(), signal.SIGKILL)
+"""
+
+
+@pytest.fixture
+def killed(tmp_path) -> Path:
+    """A store with 150 acknowledged edges whose process was killed (-9) while serving:
+    its -wal and SQLite's index of it (-shm) are left beside it."""
+    path = tmp_path / "killed.db"
+    proc = subprocess.run([sys.executable, "-c", _KILLED, str(path), str(EDGES)], cwd=REPO,
+                          env=_env(), capture_output=True, text=True, timeout=BOUND)
+    assert proc.returncode == -9, proc.stderr
+    assert Path(f"{path}-wal").stat().st_size > 0 and Path(f"{path}-shm").exists()
+    return path
+
+
 def _refused(store: Path) -> str:
     """The server must exit non-zero with ONE stderr line naming the file; files unchanged."""
     files = [store, Path(f"{store}-wal")]
@@ -132,6 +156,52 @@ def test_a_damaged_wal_is_refused_and_recovered(crashed, tmp_path):
     with running_server(tmp_path / "logs", store=out) as url:
         edges = httpx.get(f"{url}/health", timeout=10).json()["edges"]
     assert 0 < edges < EDGES  # the writes before the damage, no more
+
+
+def test_a_killed_store_is_served_whole(killed, tmp_path):
+    """Control: the WAL agrees with its index, so the store opens with every edge."""
+    with running_server(tmp_path / "logs", store=killed) as url:
+        assert httpx.get(f"{url}/health", timeout=10).json()["edges"] == EDGES
+
+
+@pytest.mark.parametrize("cut", ["at a frame boundary", "inside a frame"])
+def test_a_wal_cut_short_is_refused(killed, cut):
+    """A WAL cut between two commits is a valid, shorter WAL to SQLite (it would serve the
+    older graph); SQLite's index (-shm) left by the killed process records the last commit."""
+    wal = Path(f"{killed}-wal")
+    scan = scan_wal(wal)
+    assert scan.valid == scan.frames > 10
+    keep = 32 + (scan.frames // 2) * (24 + scan.page_size) + (0 if "boundary" in cut else 100)
+    with open(wal, "r+b") as f:
+        f.truncate(keep)
+    line = _refused(killed)
+    assert "cut short" in line and "-shm" in line and "store recover" in line
+
+
+def test_an_empty_wal_is_refused(crashed):
+    """The store wrote its 'open' mark through the WAL, so an empty WAL lost every write."""
+    Path(f"{crashed}-wal").write_bytes(b"")
+    line = _refused(crashed)
+    assert "empty" in line and "-wal" in line
+
+
+def test_a_refused_store_keeps_its_wal(tmp_path):
+    """A store refused at start (here: a newer schema, written into its WAL) is left as it
+    was: SQLite's last read-write connection would merge the WAL into it and delete it."""
+    live = tmp_path / "live" / "store.db"
+    live.parent.mkdir()
+    store = SQLiteStore(str(live))
+    FrameGraph(journal=store).add_frame("a")
+    other = sqlite3.connect(live, isolation_level=None)
+    other.execute("UPDATE meta SET value = '99' WHERE key = 'schema_version'")
+    out = tmp_path / "store.db"
+    shutil.copyfile(live, out)  # copied while open: the newer schema is in the WAL
+    shutil.copyfile(f"{live}-wal", f"{out}-wal")
+    other.close()
+    store.close()
+    line = _refused(out)  # (it compares the -wal's digest before and after too)
+    assert "schema version 99" in line
+    assert Path(f"{out}-wal").stat().st_size > 0
 
 
 def test_a_wrong_schema_version_is_refused(tmp_path):

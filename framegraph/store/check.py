@@ -9,9 +9,14 @@ wrong and how to recover:
 * a 0-byte or too-short file, or one whose header is not SQLite's;
 * a WAL whose header is damaged, or in which a commit follows a damaged frame (frames
   SQLite would silently skip; a torn tail after a crash holds no commit and is fine);
-* a missing WAL while the main file says the store is open (see :mod:`.sqlite`: the
-  store writes ``state = 'open'`` into the main file when it opens and ``'closed'`` when
-  it closes cleanly, and SQLite deletes the WAL only on a clean close).
+* a missing or empty WAL while the main file says the store is open (see :mod:`.sqlite`:
+  the store writes ``state = 'open'`` into the main file when it opens, a write that
+  leaves frames in the WAL, and ``'closed'`` when it closes cleanly, and SQLite deletes
+  the WAL only on a clean close);
+* a WAL shorter than the store's own index of it says (``<store>-shm``, SQLite's
+  WAL-index, which a process killed while serving leaves behind with the number of the
+  last committed frame): the WAL was cut, and the writes past its end are gone. Without
+  the index (deleted too) a WAL cut between two commits cannot be told from a whole one.
 
 :func:`recover` copies the files aside, reads what SQLite can read of the copy, and
 writes it into a new store beside the original. Nothing is ever deleted or modified.
@@ -27,7 +32,8 @@ from pathlib import Path
 
 from ..errors import StoreError
 
-__all__ = ["check_files", "scan_wal", "WalScan", "SQLITE_MAGIC", "recovery_advice"]
+__all__ = ["check_files", "scan_wal", "indexed_frames", "WalScan", "SQLITE_MAGIC",
+           "recovery_advice"]
 
 SQLITE_MAGIC = b"SQLite format 3\x00"
 _WAL_MAGIC = (0x377F0682, 0x377F0683)
@@ -49,6 +55,7 @@ class WalScan:
     frames: int
     valid: int
     lost_commits: int
+    salt: bytes = b""  # the header's two salts, as stored (they name the WAL's generation)
 
 
 def _checksum(data: bytes, s0: int, s1: int, big: bool) -> tuple[int, int]:
@@ -110,7 +117,35 @@ def scan_wal(wal: str | os.PathLike) -> WalScan:
             _page, commit, fs1, fs2 = struct.unpack(">4I", data[off:off + 16])
             if (fs1, fs2) == (salt1, salt2) and commit:
                 lost += 1
-    return WalScan(True, page_size, frames, valid, lost)
+    return WalScan(True, page_size, frames, valid, lost, data[16:24])
+
+
+_INDEX_VERSION = 3007000
+_INDEX_HEADER = struct.Struct("=IIIBBHII8s8s8s")  # SQLite's WalIndexHdr, native order
+
+
+def indexed_frames(path: str, salt: bytes) -> int | None:
+    """The last committed frame of the WAL that SQLite's WAL-index (``<path>-shm``) records,
+    when it is readable and indexes the WAL generation ``salt``; else None.
+
+    Examples
+    --------
+    >>> import tempfile, os
+    >>> indexed_frames(os.path.join(tempfile.mkdtemp(), "none.db"), b"12345678") is None
+    True
+    """
+    try:
+        with open(f"{path}-shm", "rb") as f:
+            head = f.read(2 * _INDEX_HEADER.size)
+    except OSError:
+        return None
+    if len(head) < 2 * _INDEX_HEADER.size or head[:48] != head[48:96]:
+        return None  # none, or caught mid-update: no claim either way
+    version, _unused, _change, init, _big, _page, mx_frame, _pages, _ck, index_salt, _hc = \
+        _INDEX_HEADER.unpack(head[:48])
+    if version != _INDEX_VERSION or not init or index_salt != salt:
+        return None
+    return mx_frame
 
 
 def _main_state(path: str) -> str | None:
@@ -176,6 +211,18 @@ def check_files(path: str) -> None:
             raise StoreError(f"store file {path}: its WAL {wal} is damaged at frame "
                              f"{scan.valid + 1} and {scan.lost_commits} committed write(s) "
                              "after it would be skipped; " + recovery_advice(path), path=path)
+        indexed = indexed_frames(path, scan.salt) if scan.frames else None
+        if indexed is not None and indexed > scan.valid:
+            raise StoreError(f"store file {path}: its WAL {wal} was cut short: it holds "
+                             f"{scan.valid} committed frame(s), but the store's WAL index "
+                             f"({path}-shm) records {indexed}, so the latest writes are gone; "
+                             "copy the whole -wal file back beside it, or "
+                             + recovery_advice(path), path=path)
+        if scan.frames == 0 and _main_state(path) == "open":
+            raise StoreError(f"store file {path}: its WAL {wal} is empty although framegraph "
+                             "did not close the store cleanly, so its latest writes are gone; "
+                             "copy the whole -wal file back beside it, or "
+                             + recovery_advice(path), path=path)
     elif _main_state(path) == "open":
         raise StoreError(f"store file {path}: its WAL {wal} is missing although framegraph "
                          "did not close the store cleanly, so its latest writes may be gone "

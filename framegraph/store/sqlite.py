@@ -102,6 +102,8 @@ class SQLiteStore:
             self._open_read_only(denied)
             return
         try:
+            if os.path.exists(self.path):
+                self._inspect_read_only()  # a refused store is left exactly as it was
             self._db = sqlite3.connect(self.path, check_same_thread=False,
                                        isolation_level=None, timeout=10.0)
             self._db.execute("PRAGMA foreign_keys=ON")
@@ -120,6 +122,22 @@ class SQLiteStore:
             raise StoreError(f"store file {self.path} cannot be used: {exc} (it is corrupt, "
                              "truncated or not a framegraph store; "
                              f"{recovery_advice(self.path)})", path=self.path) from None
+
+    def _inspect_read_only(self) -> None:
+        """Run the refusals of :meth:`_check_or_create` on a read-only connection first.
+
+        SQLite checkpoints the WAL into the main file and deletes it when the last
+        read-write connection closes, so a store refused on such a connection (a newer
+        schema, another program's database, a main file that fails the integrity check)
+        would be changed on the way out; a read-only connection never writes (and with no
+        WAL beside the file, reading it as immutable makes SQLite create no -wal or -shm)."""
+        wal = os.path.exists(f"{self.path}-wal")
+        uri = Path(self.path).as_uri() + ("?mode=ro" if wal else "?mode=ro&immutable=1")
+        db = sqlite3.connect(uri, uri=True, isolation_level=None, timeout=10.0)
+        try:
+            self._refusals(db)
+        finally:
+            db.close()
 
     def _open_read_only(self, denied: str) -> None:
         """Serve a store this process may not write: reads work, every write fails (503)."""
@@ -156,6 +174,21 @@ class SQLiteStore:
 
     def _check_or_create(self) -> None:
         db = self._db
+        version = self._refusals(db)
+        if version is None:
+            db.execute("BEGIN IMMEDIATE")  # schema and meta in one transaction
+            for statement in _SCHEMA.split(";"):
+                if statement.strip():
+                    db.execute(statement)
+            db.execute("INSERT INTO meta VALUES ('application', ?), ('schema_version', ?)",
+                       (APPLICATION, str(SCHEMA_VERSION)))
+            db.execute("COMMIT")
+        elif version < SCHEMA_VERSION:
+            self._migrate(version)
+
+    def _refusals(self, db: sqlite3.Connection) -> int | None:
+        """Raise :class:`StoreError` if ``db`` must not be served; else its schema version
+        (None: an empty database, to be made a store). Reads only."""
         ok = db.execute("PRAGMA quick_check").fetchone()[0]
         if ok != "ok":
             # SQLite's report spans lines ("*** in database main ***\n..."): keep one line
@@ -166,14 +199,7 @@ class SQLiteStore:
                              f"{recovery_advice(self.path)}", path=self.path)
         tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
         if not tables:
-            db.execute("BEGIN IMMEDIATE")  # schema and meta in one transaction
-            for statement in _SCHEMA.split(";"):
-                if statement.strip():
-                    db.execute(statement)
-            db.execute("INSERT INTO meta VALUES ('application', ?), ('schema_version', ?)",
-                       (APPLICATION, str(SCHEMA_VERSION)))
-            db.execute("COMMIT")
-            return
+            return None
         if "meta" not in tables:
             raise StoreError(f"store file {self.path} is an SQLite database but not a "
                              f"framegraph store (tables: {', '.join(sorted(tables))})",
@@ -192,8 +218,7 @@ class SQLiteStore:
                              f"this framegraph understands ({SCHEMA_VERSION}); upgrade "
                              "framegraph instead of risking a misread", path=self.path,
                              schema_version=version)
-        if version < SCHEMA_VERSION:
-            self._migrate(version)
+        return version
 
     def _migrate(self, version: int) -> None:
         """Each step one transaction, ending with the new schema_version."""
