@@ -13,9 +13,15 @@ import re
 import sys
 from typing import Any
 
-from framegraph.errors import FrameGraphError, InvalidInputError, InvalidTransformError
+from framegraph.errors import (
+    FrameGraphError,
+    InvalidInputError,
+    InvalidTransformError,
+    LimitExceededError,
+)
 from framegraph.wire import _rigid_from_unit_floats, tf_message_items, transform_from_wire
 
+from .jsonbody import json_values
 from .routers._common import check_batch, stamp_value
 from .schemas import FRAME_NAME_PATTERN, STAMP_MAX, TFMessage, TransformBatch, TransformIn
 
@@ -56,6 +62,37 @@ def batch_items(body: TransformBatch, settings) -> list[dict]:
         except FrameGraphError as exc:
             raise type(exc)(f"transforms[{i}]: {exc.message}", **exc.details) from None
     return items
+
+
+VALUES_PER_ITEM = 64  # JSON values one transform item can need (a matrix, a stamp... ~40)
+
+
+def batch_count_check(settings):
+    """A :func:`~framegraph_service.jsonbody.model_body` precheck: a parsed body whose
+    ``transforms`` list is longer than ``max_batch`` is refused (413) before validation
+    makes an object of each item."""
+    def check(body) -> None:
+        if isinstance(body, dict) and isinstance(body.get("transforms"), list):
+            check_batch(len(body["transforms"]), settings)
+    return check
+
+
+def batch_values_check(settings):
+    """A :func:`~framegraph_service.jsonbody.model_body` raw check: a body with more JSON
+    values than ``max_batch`` items can hold (:data:`VALUES_PER_ITEM` each) is refused
+    (413) before it is parsed, so the memory parsing takes is bounded by ``max_batch``,
+    not by the body's size."""
+    bound = settings.max_batch * VALUES_PER_ITEM + 16
+
+    def check(raw: bytes) -> None:
+        values = json_values(raw)
+        if values > bound:
+            raise LimitExceededError(
+                f"the body holds up to {values} JSON values, more than a batch of at most "
+                f"{settings.max_batch} transforms can ({bound}); send at most max_batch "
+                "transforms per request (setting max_batch), or a bigger batch in parts "
+                "(/transforms/uploads)", limit="max_batch", maximum=settings.max_batch)
+    return check
 
 
 def tf_items(msg: dict | TFMessage, settings, *, static: bool) -> list[dict]:

@@ -18,13 +18,15 @@ from __future__ import annotations
 
 import email.message
 import json
+from collections.abc import Callable
+from typing import Any
 
 from fastapi import HTTPException, Request
 from fastapi.exceptions import RequestValidationError
 from pydantic import BaseModel, ValidationError
 from starlette.concurrency import run_in_threadpool
 
-__all__ = ["model_body", "parse_model", "request_body", "DECLARED"]
+__all__ = ["model_body", "parse_model", "request_body", "json_values", "DECLARED"]
 
 _MISSING = object()  # no body at all (FastAPI's Undefined)
 
@@ -40,20 +42,37 @@ def request_body(model: type[BaseModel]) -> dict:
         "schema": {"$ref": f"#/components/schemas/{model.__name__}"}}}}}
 
 
-async def model_body(request: Request, model: type[BaseModel]) -> BaseModel:
+async def model_body(request: Request, model: type[BaseModel],
+                     precheck: Callable[[Any], None] | None = None,
+                     raw_check: Callable[[bytes], None] | None = None) -> BaseModel:
     """The request's body as ``model``: read here, parsed and validated in a worker
     thread (:func:`parse_model`)."""
     chunks = [chunk async for chunk in request.stream()]
     raw = chunks[0] if len(chunks) == 1 else b"".join(chunks)
     del chunks
-    return await run_in_threadpool(parse_model, model, raw, request.headers.get("content-type"))
+    return await run_in_threadpool(parse_model, model, raw, request.headers.get("content-type"),
+                                   precheck, raw_check)
 
 
-def parse_model(model: type[BaseModel], raw: bytes, content_type: str | None) -> BaseModel:
+def json_values(raw: bytes) -> int:
+    """An upper bound of the JSON values in ``raw`` (every value but a container's first
+    follows a comma; containers are counted once more), counted at memchr speed: what
+    ``json.loads`` would make objects of, ~30-60 bytes of memory each for 2-4 bytes of
+    body (``[],`` x 5.6 million is 16 MB of body and 360 MB of lists)."""
+    return raw.count(b",") + raw.count(b"[") + raw.count(b"{") + 1
+
+
+def parse_model(model: type[BaseModel], raw: bytes, content_type: str | None,
+                precheck: Callable[[Any], None] | None = None,
+                raw_check: Callable[[bytes], None] | None = None) -> BaseModel:
     """``raw`` as FastAPI reads a required body of type ``model`` (its steps, in the
     calling thread); raises :class:`RequestValidationError` (or the 400 FastAPI gives a
-    body it cannot decode) as FastAPI would."""
+    body it cannot decode) as FastAPI would. ``raw_check`` may refuse the bytes before
+    they are parsed, ``precheck`` the parsed JSON before validation (count limits:
+    parsing and validation make objects per value and per item)."""
     body = raw if raw else _MISSING  # (a JSON null is a body: validated, and refused)
+    if raw and raw_check is not None:
+        raw_check(raw)
     if raw and content_type and _is_json(content_type):
         try:
             body = json.loads(raw)
@@ -66,6 +85,8 @@ def parse_model(model: type[BaseModel], raw: bytes, content_type: str | None) ->
     if body is _MISSING:
         raise RequestValidationError([{"type": "missing", "loc": ("body",),
                                        "msg": "Field required", "input": None}])
+    if precheck is not None:
+        precheck(body)
     try:
         return model.model_validate(body, from_attributes=True)  # (as FastAPI validates)
     except ValidationError as exc:

@@ -139,7 +139,9 @@ class TransformBatch(_Body):
         {"parent": "link1", "child": "link2", "translation": [0.3, 0, 0],
          "rotation": {"rpy": [0, 0.2, 0]}, "stamp": 1.0}]}]})
 
-    transforms: list[TransformIn]
+    # fail_fast: a body of 350,000 bad items would otherwise make 350,000 error objects
+    # (~450 bytes of memory per byte of body) before max_batch is looked at
+    transforms: list[TransformIn] = Field(fail_fast=True)
 
 
 class FrameIn(_Body):
@@ -395,7 +397,7 @@ class TFMessage(BaseModel):
         "transform": {"translation": {"x": 1.0, "y": 0.0, "z": 0.0},
                       "rotation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}}]}]})
 
-    transforms: list[TransformStamped]
+    transforms: list[TransformStamped] = Field(fail_fast=True)  # (see TransformBatch)
 
 
 class ErrorBody(BaseModel):

@@ -204,7 +204,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="seconds to send a request's body (default 60)")
     p.add_argument("--keep-alive-timeout", type=_positive,
                    help="seconds an idle kept-alive connection stays open (default 5)")
-    p.add_argument("--max-connections", type=int, help="most open connections (default 10000)")
+    p.add_argument("--max-connections", type=int,
+                   help="most open connections (default 32768, lowered to the file-descriptor "
+                        "limit less 256)")
     p.set_defaults(func=cmd_serve)
 
     p = sub.add_parser("store", help="check or recover a store file (never deletes anything)")

@@ -119,3 +119,41 @@ def test_the_body_schema_is_the_declared_model(server, path):
     made.pop("$defs")
     assert schema["components"]["schemas"]["TransformBatch"] == made
     assert schema["components"]["schemas"]["TransformIn"]["properties"]["child"]
+
+
+MANY_VALUES = b'{"transforms": [' + b"[]," * 349_000 + b"[]]}"  # 1 MB: 349,001 items
+
+
+@pytest.mark.parametrize("method, path", [("POST", "/transforms/batch"), ("POST", "/tf"),
+                                          ("POST", "/tf_static"), ("POST", "upload")])
+def test_a_body_of_more_json_values_than_max_batch_items_hold_is_refused_unparsed(
+        server, method, path):
+    """Parsed, each ``[]`` would be a list (~60 bytes of memory for 3 bytes of body) and a
+    validation error: the body is refused by its count of values first (413)."""
+    with httpx.Client(base_url=server, timeout=30) as c:
+        if path == "upload":
+            path = f"/transforms/uploads/{c.post('/transforms/uploads').json()['id']}"
+        r = c.request(method, path, content=MANY_VALUES,
+                      headers={"content-type": "application/json"})
+        assert r.status_code == 413, r.text
+        error = r.json()["error"]
+        assert error["code"] == "payload_too_large" and error["limit"] == "max_batch"
+        assert "JSON values" in error["message"]
+
+
+def test_a_joint_state_of_more_values_than_joints_is_refused_unparsed(server):
+    raw = b'{"name": [' + b'"j",' * 50_000 + b'"j"], "position": []}'
+    r = httpx.put(f"{server}/joint_states", content=raw,
+                  headers={"content-type": "application/json"}, timeout=30)
+    assert r.status_code == 413, r.text
+    assert r.json()["error"]["code"] == "payload_too_large"
+
+
+def test_a_batch_of_bad_items_reports_the_first_one(server):
+    """Validation stops at the first bad item (fail_fast): not one error per item."""
+    items = [{"parent": "root", "child": f"x{i}", "translation": [1, "x", 3]}
+             for i in range(5000)]
+    r = httpx.post(f"{server}/transforms/batch", json={"transforms": items}, timeout=30)
+    assert r.status_code == 422, r.text
+    error = r.json()["error"]
+    assert [e["field"] for e in error["errors"]] == ["transforms[0].translation[1]"]

@@ -13,12 +13,13 @@ from starlette.concurrency import run_in_threadpool
 
 from framegraph import robots as lib
 from framegraph._robot_wire import joint_state_positions, robot_to_wire
-from framegraph.errors import InvalidInputError
+from framegraph.errors import InvalidInputError, LimitExceededError
 from framegraph.transform import Transform
 from framegraph.urdf import origin_matrix
 from framegraph.wire import transform_from_wire
 
 from ..deps import Graph, require_read, require_write
+from ..jsonbody import json_values, model_body, request_body
 from ..schemas import RosTime
 from ._common import ERRORS, json_response
 
@@ -77,6 +78,9 @@ class RobotsOut(BaseModel):
     robots: list[RobotOut]
 
 
+MAX_STATE = 10_000  # joints in one JointState: far above any robot, and a bound on memory
+
+
 class JointStateHeader(BaseModel):
     model_config = ConfigDict(extra="allow")
     stamp: RosTime | None = None
@@ -90,12 +94,13 @@ class JointState(BaseModel):
         "header": {"stamp": {"sec": 12, "nanosec": 500000000}},
         "name": ["shoulder_pan_joint", "elbow_joint"], "position": [0.5, -1.2]}]})
     header: JointStateHeader | None = None
-    name: list[str] = Field(json_schema_extra={"uniqueItems": True},
-                            description="Joint names, each once.")
-    position: list[float] = Field(description="One position per name, in name's order "
+    name: list[str] = Field(json_schema_extra={"uniqueItems": True}, max_length=MAX_STATE,
+                            fail_fast=True, description="Joint names, each once.")
+    position: list[float] = Field(max_length=MAX_STATE, fail_fast=True,
+                                  description="One position per name, in name's order "
                                               "(radians or metres).")
-    velocity: list[float] | None = None
-    effort: list[float] | None = None
+    velocity: list[float] | None = Field(None, max_length=MAX_STATE, fail_fast=True)
+    effort: list[float] | None = Field(None, max_length=MAX_STATE, fail_fast=True)
 
 
 class JointStatesOut(BaseModel):
@@ -143,6 +148,9 @@ def _query_transform(xyz: str | None, rpy: str | None) -> Transform | None:
 def _json_options(raw: bytes) -> dict:
     try:
         body = RobotIn.model_validate(json.loads(raw))
+    except RecursionError:  # json.loads of arrays or objects nested ~1,000 deep and more
+        raise InvalidInputError("body nests too deeply to be parsed (a robot's options are "
+                                "an object of a few levels)", field="body") from None
     except ValueError as exc:  # JSON or pydantic: one message naming the field
         errors = getattr(exc, "errors", None)
         if callable(errors) and errors():
@@ -210,15 +218,30 @@ async def delete_robot(name: str, graph: Graph):
 
 
 @router.put("/joint_states", response_model=JointStatesOut,
-            dependencies=[Depends(require_write)],
+            dependencies=[Depends(require_write)], openapi_extra=request_body(JointState),
             summary="A sensor_msgs/JointState: the named joints at its stamp, atomically",
             description="Joint names are the robots' prefixed names (`robot` limits them to "
                         "one robot, whose URDF names then work too). A zero or missing "
                         "`header.stamp` means now. Unknown joints: 404 naming them; a "
                         "position outside its joint's limits: 422 naming joint and limits.")
-def put_joint_states(body: JointState, graph: Graph, robot: str | None = Query(None),
-                     stamp: float | None = Query(None, description="Seconds; overrides "
-                                                 "header.stamp (the client sends this)")):
+async def put_joint_states(request: Request, graph: Graph, robot: str | None = Query(None),
+                           stamp: float | None = Query(None, description="Seconds; overrides "
+                                                       "header.stamp (the client sends "
+                                                       "this)")):
+    # parsed and validated in the thread pool (api/jsonbody.py), its size bounded first
+    body = await model_body(request, JointState, raw_check=_joint_state_values)
+    return await run_in_threadpool(_joint_states, body, graph, robot, stamp)
+
+
+def _joint_state_values(raw: bytes) -> None:
+    values = json_values(raw)
+    if values > 4 * MAX_STATE + 64:
+        raise LimitExceededError(f"the body holds up to {values} JSON values, more than a "
+                                 f"JointState of at most {MAX_STATE} joints can",
+                                 limit="joints", maximum=MAX_STATE)
+
+
+def _joint_states(body: JointState, graph, robot: str | None, stamp: float | None):
     positions, header_stamp = joint_state_positions(body.model_dump())
     if stamp is None:
         stamp = time.time() if header_stamp is None else header_stamp

@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 from fastapi import APIRouter, Depends, Query, Request
+from starlette.concurrency import run_in_threadpool
 
 from framegraph.errors import FrameGraphError
 from framegraph.names import normalize_frame_name
 from framegraph.wire import transform_stamped
 
-from ..bodies import tf_items
+from ..bodies import batch_count_check, batch_values_check, tf_items
 from ..deps import AppSettings, Graph, require_read, require_write
+from ..jsonbody import model_body, request_body
 from ..metrics import note_write
 from ..schemas import NAME_Q, STAMP_MAX, TFMessage, TransformStamped
 from ._common import ERRORS, json_response
@@ -51,16 +53,25 @@ def reparented(graph, items: list[dict]) -> list[dict]:
     return moved
 
 
-@router.post("/tf", dependencies=[Depends(require_write)],
+@router.post("/tf", dependencies=[Depends(require_write)], openapi_extra=request_body(TFMessage),
              summary="A tf2_msgs/TFMessage (rosbridge JSON): time-stamped samples")
-def post_tf(msg: TFMessage, graph: Graph, settings: AppSettings, request: Request):
-    return json_response(_apply(msg, graph, settings, static=False, request=request))
+async def post_tf(graph: Graph, settings: AppSettings, request: Request):
+    return await _post(graph, settings, request, static=False)
 
 
 @router.post("/tf_static", dependencies=[Depends(require_write)],
+             openapi_extra=request_body(TFMessage),
              summary="A tf2_msgs/TFMessage of static transforms")
-def post_tf_static(msg: TFMessage, graph: Graph, settings: AppSettings, request: Request):
-    return json_response(_apply(msg, graph, settings, static=True, request=request))
+async def post_tf_static(graph: Graph, settings: AppSettings, request: Request):
+    return await _post(graph, settings, request, static=True)
+
+
+async def _post(graph, settings, request: Request, static: bool):
+    # parsed and validated in the thread pool (api/jsonbody.py), its count checked first
+    msg = await model_body(request, TFMessage, batch_count_check(settings),
+                           batch_values_check(settings))
+    return await run_in_threadpool(
+        lambda: json_response(_apply(msg, graph, settings, static=static, request=request)))
 
 
 @router.get("/tf", response_model=TransformStamped, dependencies=[Depends(require_read)],

@@ -9,7 +9,7 @@ from framegraph.names import normalize_frame_name
 from framegraph.stamps import seconds_or_none, to_ns
 from framegraph.wire import edge_to_wire
 
-from ..bodies import batch_items, put_items
+from ..bodies import batch_count_check, batch_items, batch_values_check, put_items
 from ..deps import AppSettings, Graph, require_read, require_write
 from ..jsonbody import model_body, request_body
 from ..metrics import note_write, subscription
@@ -62,7 +62,8 @@ def put_transform(body: TransformIn, graph: Graph, request: Request):
 async def post_batch(graph: Graph, settings: AppSettings, request: Request):
     # parsed and validated in the thread pool (api/jsonbody.py): a batch of 10,000 items
     # took ~240 ms of the event loop as a declared body
-    body = await model_body(request, TransformBatch)
+    body = await model_body(request, TransformBatch, batch_count_check(settings),
+                            batch_values_check(settings))
     return await run_in_threadpool(_batch, body, graph, settings, request)
 
 

@@ -10,7 +10,7 @@ from fastapi.responses import Response
 from pydantic import BaseModel, Field
 from starlette.concurrency import run_in_threadpool
 
-from ..bodies import batch_items
+from ..bodies import batch_count_check, batch_items, batch_values_check
 from ..deps import AppSettings, Graph, require_write
 from ..jsonbody import model_body, request_body
 from ..metrics import note_write
@@ -57,7 +57,8 @@ def open_upload(request: Request):
 async def add_part(settings: AppSettings, request: Request, upload: str = UPLOAD_ID):
     # a part is up to max_batch items, as a batch: parsed and validated in the thread pool
     # (api/jsonbody.py), not on the event loop
-    body = await model_body(request, TransformBatch)
+    body = await model_body(request, TransformBatch, batch_count_check(settings),
+                            batch_values_check(settings))
     return await run_in_threadpool(_add_part, body, settings, request, upload)
 
 
