@@ -342,3 +342,20 @@ def test_strings_and_booleans_are_not_numbers(value):
                                     "points": [[0, 0, 0]], "time": "1"})
         expect_error(r, 422, "invalid_input")
         assert "x" not in {f["name"] for f in c.get("/frames").json()["frames"]}
+
+
+@pytest.mark.parametrize("value, named", [("1", "a string"), (" 1 ", "a string"),
+                                          ("1e3", "a string"), (True, "true or false"),
+                                          (None, "null"), ({"x": 1}, "an object")])
+@pytest.mark.parametrize("route, field, width", [("/points", "points", 3),
+                                                 ("/vectors", "vectors", 3),
+                                                 ("/planes", "planes", 4)])
+def test_geometry_rows_hold_numbers_only(value, named, route, field, width):
+    """The schema says number: a string (numpy would read "1" as 1.0), a boolean, a null
+    (numpy: nan) or an object in a row is refused, naming the row."""
+    rows = [[0.0] * width, [1.0] * (width - 1) + [value]]
+    with make_client(demo=True) as c:
+        r = c.post(route, json={"target": "A", "source": "camera", field: rows})
+        err = expect_error(r, 422, "invalid_input")
+        assert err["field"] == field and err["index"] == 1, err
+        assert named in err["message"], err

@@ -296,3 +296,14 @@ def test_the_schema_states_the_robot_rules_the_service_enforces(tmp_path):
         expect_error(c.post("/robots", content=b"", headers=XML), 422, "invalid_input")
         err = expect_error(c.post("/robots", json={"urdf": ""}), 422, "invalid_input")
         assert err["field"] == "urdf"
+
+
+def test_a_robot_body_nested_too_deep_is_a_422_that_keeps_the_connection(tmp_path):
+    deep = ("[" * 1000 + "]" * 1000).encode()
+    with running_server(tmp_path) as url, httpx.Client(base_url=url, timeout=30) as c:
+        r = c.post("/robots", params={"name": "r"}, content=deep,
+                   headers={"content-type": "application/json"})
+        assert r.status_code == 422, r.text
+        assert r.json()["error"]["code"] == "invalid_input"
+        assert "nests too deeply" in r.json()["error"]["message"]
+        assert c.get("/health").status_code == 200  # the same connection, still served

@@ -8,7 +8,6 @@ document by hand.
 from __future__ import annotations
 
 import json
-import re
 
 import numpy as np
 from fastapi import APIRouter, Depends, Request
@@ -159,25 +158,28 @@ async def _parse(request: Request, model: type[BaseModel], field: str,
             raise InvalidInputError(f"{field} must be a list of rows", field=field)
         check_rows(len(data))
         meta = meta_from(obj)
-        if _BOOL_TOKEN.search(raw) is not None:
-            _no_booleans(data, field)
+        _numbers_only(data, field)  # (this slow path only: the fast one reads numbers alone)
         return meta, as_points_array(data, field, widths)
 
     return await run_in_threadpool(parse_json)
 
 
-# a JSON true/false outside a string (frame names are quoted and have no quotes inside);
-# a hit is checked exactly, since a name like "a.true.b" matches too
-_BOOL_TOKEN = re.compile(rb'(?<!")\b(?:true|false)\b(?!")')
+_JSON_TYPE = {bool: "true or false", str: "a string", type(None): "null", dict: "an object",
+              list: "an array"}
 
 
-def _no_booleans(data: list, field: str) -> None:
-    """422 if a row holds true or false: the schema says number, and numpy would take them."""
+def _numbers_only(data: list, field: str) -> None:
+    """422 naming the row if a row holds anything but JSON numbers: the schema says
+    number, and numpy would take ``"1"``, ``true`` or ``null`` (as nan) in its place."""
     for i, row in enumerate(data):
-        if isinstance(row, bool) or (isinstance(row, list)
-                                     and any(isinstance(v, bool) for v in row)):
-            raise InvalidInputError(f"{field} row {i} holds true or false; rows hold numbers",
-                                    field=field, index=i)
+        if not isinstance(row, list):
+            continue  # not a row at all: as_points_array says so
+        for v in row:
+            kind = type(v)
+            if kind is not float and kind is not int:
+                what = _JSON_TYPE.get(kind, kind.__name__)
+                raise InvalidInputError(f"{field} row {i} holds {what} ({json.dumps(v)[:40]}); "
+                                        "rows hold numbers", field=field, index=i)
 
 
 def _over(fn, arr: np.ndarray, rows: int = IN_PLACE_ROWS) -> np.ndarray:
