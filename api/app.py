@@ -13,7 +13,7 @@ from framegraph.graph import FrameGraph
 from framegraph.robots import restore as restore_robots
 from framegraph.store import open_store
 
-from .auth import OPEN_PATHS, AuthMiddleware
+from .auth import OPEN_PATHS, AuthMiddleware, access
 from .errors import CatchAllMiddleware, install_error_handlers
 from .limits import BodyLimitMiddleware
 from .methods import HeadMiddleware
@@ -83,11 +83,12 @@ def _lab_player(settings: Settings, graph: FrameGraph, on_publish=None):
     return JointPlayer(graph, on_publish=on_publish)
 
 
-def _declare_bearer(app: FastAPI, settings: Settings) -> None:
+def _declare_bearer(app: FastAPI, settings: Settings, open_paths: frozenset) -> None:
     """Declare the bearer token in the OpenAPI document (``/docs`` gets its Authorize button).
 
-    Every operation lists it as optional (``{}`` too): which one needs it depends on the
-    tokens the service was started with (see :mod:`framegraph_service.auth`).
+    Each operation lists it as this service needs it, by the tokens it was started with
+    (see :mod:`framegraph_service.auth`): required (``[{"bearer": []}]``) where a token is
+    set for that access, else optional (``{}`` too).
     """
     base = app.openapi
 
@@ -101,11 +102,13 @@ def _declare_bearer(app: FastAPI, settings: Settings) -> None:
                            "it is set; reads need FRAMEGRAPH_READ_TOKEN (or the write token) "
                            "when that is set; /health and the documentation are open."}
         for path, ops in schema.get("paths", {}).items():
-            for op in ops.values():
+            for method, op in ops.items():
                 if not isinstance(op, dict):
                     continue
-                if not path.endswith("/health"):
-                    op["security"] = [{"bearer": []}, {}]
+                need = access(method, path.removeprefix(API_PREFIX) or "/", open_paths)
+                if need != "open":
+                    required = settings.token if need == "write" else settings.read_token
+                    op["security"] = [{"bearer": []}] if required else [{"bearer": []}, {}]
                 if path.endswith("/graph.dot") and "200" in op.get("responses", {}):
                     # DOT text only (FastAPI adds its default JSON next to it)
                     op["responses"]["200"].get("content", {}).pop("application/json", None)
@@ -183,13 +186,14 @@ def create_app(settings: Settings | None = None, *, graph: FrameGraph | None = N
     from .openapi import install_openapi
 
     install_openapi(app)
-    _declare_bearer(app, settings)
+    # (the auth below and the OpenAPI document's security agree on what is open)
+    open_paths = frozenset(OPEN_PATHS | {app.openapi_url} | ui_open_paths() | {"/metrics"})
+    _declare_bearer(app, settings, open_paths)
     app.add_middleware(HeadMiddleware)  # innermost: the auth and limits see HEAD as it came
     app.add_middleware(BodyLimitMiddleware)
     # outside the body limit: a caller without the token learns nothing, not even the limit;
     # /metrics checks its own token (FRAMEGRAPH_METRICS_TOKEN or the read token)
-    app.add_middleware(AuthMiddleware, open_paths=OPEN_PATHS | {app.openapi_url}
-                       | ui_open_paths() | {"/metrics"})
+    app.add_middleware(AuthMiddleware, open_paths=open_paths)
     if settings.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins,
                            allow_methods=["*"], allow_headers=["*"])

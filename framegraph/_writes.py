@@ -286,8 +286,10 @@ def prepare_edges(topo, items: list[Item], cache_duration_ns: int, *, first: int
                     f"{where}: sample stamp {it.stamp_ns / NS_PER_S} s is older than the edge's "
                     f"newest ({newest / NS_PER_S} s) minus cache_duration "
                     f"({cache_duration_ns / NS_PER_S:g} s); it would be dropped at once (tf2 "
-                    "drops such data with a warning). Clear old histories with "
-                    "clear_dynamic() after a clock jump", parent=P, child=C,
+                    "drops such data with a warning). After a clock jump (or a stamp far in "
+                    "the future), empty the histories: clear_dynamic() (REST: DELETE "
+                    "/transforms?dynamic=true), or replace this edge (replace=True)",
+                    parent=P, child=C,
                     stamp=it.stamp_ns / NS_PER_S, stamp_ns=it.stamp_ns,
                     newest=newest / NS_PER_S, cache_duration=cache_duration_ns / NS_PER_S)
             ov.newest[key] = it.stamp_ns if newest is None else max(newest, it.stamp_ns)

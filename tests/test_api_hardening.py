@@ -359,3 +359,21 @@ def test_geometry_rows_hold_numbers_only(value, named, route, field, width):
         err = expect_error(r, 422, "invalid_input")
         assert err["field"] == field and err["index"] == 1, err
         assert named in err["message"], err
+
+
+@pytest.mark.parametrize("tokens", [{}, {"token": "write-token-for-the-test"},
+                                    {"token": "write-token-for-the-test",
+                                     "read_token": "read-token-for-the-test"}])
+def test_the_openapi_security_says_which_operations_need_a_token(tokens):
+    """Required (``[{"bearer": []}]``) where this service was started with the token that
+    access needs, optional (``{}`` too) where it was not; open paths declare none."""
+    with make_client(**tokens) as c:
+        paths = c.get("/openapi.json").json()["paths"]
+    required, optional = [{"bearer": []}], [{"bearer": []}, {}]
+    write = required if "token" in tokens else optional
+    read = required if "read_token" in tokens else optional
+    assert paths["/v1/transforms"]["put"]["security"] == write
+    assert paths["/v1/transforms/batch"]["post"]["security"] == write
+    assert paths["/v1/lookup"]["get"]["security"] == read
+    assert paths["/v1/points"]["post"]["security"] == read  # geometry computes, reads only
+    assert "security" not in paths["/v1/health"]["get"]
