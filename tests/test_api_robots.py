@@ -307,3 +307,21 @@ def test_a_robot_body_nested_too_deep_is_a_422_that_keeps_the_connection(tmp_pat
         assert r.json()["error"]["code"] == "invalid_input"
         assert "nests too deeply" in r.json()["error"]["message"]
         assert c.get("/health").status_code == 200  # the same connection, still served
+
+
+def test_the_robot_routes_publish_the_rules_they_enforce():
+    """The schema states the name and stamp rules the service applies (schemathesis reads
+    them), and the service refuses what they exclude."""
+    with make_client() as c:
+        paths = c.get("/openapi.json").json()["paths"]
+        post = {p["name"]: p["schema"] for p in paths["/v1/robots"]["post"]["parameters"]}
+        assert "pattern" in post["name"]["anyOf"][0] and "pattern" in post["prefix"]
+        assert "pattern" in post["parent"]["anyOf"][0]
+        put = {p["name"]: p["schema"] for p in paths["/v1/joint_states"]["put"]["parameters"]}
+        assert put["stamp"]["anyOf"][0]["maximum"] < 1e10
+        assert "pattern" in put["robot"]["anyOf"][0]
+        for params in ({"robot": "a b"}, {"stamp": 1e300}):
+            r = c.put("/joint_states", params=params, json={"name": [], "position": []})
+            expect_error(r, 422, "invalid_input")
+        expect_error(c.post("/robots", params={"name": "a b"}, content=b"<robot/>"), 422,
+                     "invalid_input")

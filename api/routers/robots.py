@@ -20,7 +20,7 @@ from framegraph.wire import transform_from_wire
 
 from ..deps import Graph, require_read, require_write
 from ..jsonbody import json_values, model_body, request_body
-from ..schemas import RosTime
+from ..schemas import NAME_Q, STAMP_MAX, RosTime
 from ._common import ERRORS, json_response
 
 router = APIRouter(tags=["robots"], responses=ERRORS)
@@ -78,6 +78,10 @@ class RobotsOut(BaseModel):
     robots: list[RobotOut]
 
 
+#: a robot's name (framegraph.robots): letters, digits and _ . -, parts apart by single "/"
+ROBOT_NAME_Q = {"pattern": r"^[A-Za-z0-9_.\-]+(?:/[A-Za-z0-9_.\-]+)*$", "max_length": 128}
+#: a prefix of frame and joint names ("left/"): what a frame name may hold, or nothing
+PREFIX_PATTERN = r"^[A-Za-z0-9_.\-/]*$"
 MAX_STATE = 10_000  # joints in one JointState: far above any robot, and a bound on memory
 
 
@@ -174,8 +178,10 @@ def _json_options(raw: bytes) -> dict:
              description="Body: the URDF XML (options as query parameters; `xyz` and `rpy` "
                          "give T_parent_root as in a URDF origin), or JSON `{urdf, name, "
                          "prefix, parent, transform, initial}`.")
-async def post_robot(request: Request, graph: Graph, name: str | None = Query(None),
-                     prefix: str = Query(""), parent: str | None = Query(None),
+async def post_robot(request: Request, graph: Graph,
+                     name: str | None = Query(None, **ROBOT_NAME_Q),
+                     prefix: str = Query("", pattern=PREFIX_PATTERN, max_length=64),
+                     parent: str | None = Query(None, **NAME_Q),
                      xyz: str | None = _triple_query("T_parent_root's translation"),
                      rpy: str | None = _triple_query("T_parent_root's roll, pitch, yaw "
                                                      "(radians)")):
@@ -224,8 +230,10 @@ async def delete_robot(name: str, graph: Graph):
                         "one robot, whose URDF names then work too). A zero or missing "
                         "`header.stamp` means now. Unknown joints: 404 naming them; a "
                         "position outside its joint's limits: 422 naming joint and limits.")
-async def put_joint_states(request: Request, graph: Graph, robot: str | None = Query(None),
-                           stamp: float | None = Query(None, description="Seconds; overrides "
+async def put_joint_states(request: Request, graph: Graph,
+                           robot: str | None = Query(None, **ROBOT_NAME_Q),
+                           stamp: float | None = Query(None, ge=-STAMP_MAX, le=STAMP_MAX,
+                                                       description="Seconds; overrides "
                                                        "header.stamp (the client sends "
                                                        "this)")):
     # parsed and validated in the thread pool (api/jsonbody.py), its size bounded first
