@@ -295,3 +295,24 @@ def test_server_process_helper_still_starts_on_a_new_path(tmp_path):
     """A path that does not exist yet is a new store, as before."""
     with server_process(tmp_path, store=tmp_path / "new.db") as (_proc, url):
         assert httpx.get(f"{url}/health", timeout=10).json()["status"] == "ok"
+
+
+def test_store_check_says_what_a_path_that_is_no_store_is(tmp_path):
+    """A directory, another program's SQLite file, a path in a missing directory: each
+    answer says what it is, not a bare error number or a wrong cause."""
+    directory = _framegraph("store", "check", str(tmp_path))
+    assert directory.returncode != 0 and "is not a file" in directory.stderr, directory
+    foreign = tmp_path / "foreign.db"
+    db = sqlite3.connect(foreign)
+    db.execute("CREATE TABLE t (a)")
+    db.commit()
+    db.close()
+    check = _framegraph("store", "check", str(foreign))
+    assert check.returncode != 0 and "not a framegraph store (tables: t)" in check.stderr, check
+    missing = tmp_path / "no-such-directory" / "store.db"
+    proc = subprocess.run([sys.executable, "-m", "framegraph", "serve", "--port",
+                           str(free_port()), "--store", str(missing)], cwd=REPO, env=_env(),
+                          capture_output=True, text=True, timeout=BOUND,
+                          stdin=subprocess.DEVNULL)
+    assert proc.returncode != 0
+    assert "does not exist" in proc.stderr and "permission" not in proc.stderr, proc.stderr

@@ -17,6 +17,9 @@ def cmd_store_check(args) -> int:
     path = os.path.abspath(args.file)
     if not os.path.exists(path):
         raise InvalidInputError(f"store file {path} does not exist", field="file")
+    if not os.path.isfile(path):
+        raise InvalidInputError(f"{path} is not a file (a store is one SQLite file); give "
+                                "the file's path", field="file")
     check_files(path)
     frames, edges = _count_rows(path)
     print(f"{path}: ok ({frames} frames, {edges} edges)")
@@ -31,7 +34,7 @@ def _count_rows(path: str) -> tuple[int, int]:
 
     from ..errors import StoreError
     from .check import recovery_advice
-    from .sqlite import APPLICATION, SCHEMA_VERSION
+    from .sqlite import refusals
 
     wal = Path(f"{path}-wal")
     # without a WAL, immutable: SQLite creates no -wal/-shm beside the file; with one, a
@@ -46,11 +49,10 @@ def _count_rows(path: str) -> tuple[int, int]:
     try:
         db = sqlite3.connect(uri, uri=True)
         try:
-            ok = db.execute("PRAGMA quick_check").fetchone()[0]
-            if ok != "ok":
-                raise StoreError(f"store file {path} failed SQLite's integrity check; "
-                                 f"{recovery_advice(path)}", path=path)
-            meta = dict(db.execute("SELECT key, value FROM meta"))
+            version = refusals(db, path)  # the service's own refusals, on the copy
+            if version is None:
+                raise StoreError(f"store file {path} is an empty SQLite database (the "
+                                 "service would make it a new, empty store)", path=path)
             frames = db.execute("SELECT count(*) FROM frames").fetchone()[0]
             edges = db.execute("SELECT count(*) FROM edges").fetchone()[0]
         finally:
@@ -61,12 +63,6 @@ def _count_rows(path: str) -> tuple[int, int]:
     finally:
         if scratch is not None:
             scratch.cleanup()
-    if meta.get("application") != APPLICATION:
-        raise StoreError(f"store file {path} is not a framegraph store", path=path)
-    if meta.get("schema_version") != str(SCHEMA_VERSION):
-        raise StoreError(f"store file {path} has schema version "
-                         f"{meta.get('schema_version')!r}; this framegraph reads "
-                         f"{SCHEMA_VERSION}", path=path)
     return frames, edges
 
 

@@ -116,9 +116,10 @@ class SQLiteStore:
         except sqlite3.Error as exc:
             denied = _permission_problem(self.path)
             if denied:
-                raise StoreError(f"store file {self.path} cannot be opened: {exc} ({denied}; "
-                                 "fix the permissions, or serve a copy)",
-                                 path=self.path) from None
+                advice = "" if "does not exist" in denied else \
+                    "; fix the permissions, or serve a copy"
+                raise StoreError(f"store file {self.path} cannot be opened: {exc} ({denied}"
+                                 f"{advice})", path=self.path) from None
             raise StoreError(f"store file {self.path} cannot be used: {exc} (it is corrupt, "
                              "truncated or not a framegraph store; "
                              f"{recovery_advice(self.path)})", path=self.path) from None
@@ -135,7 +136,7 @@ class SQLiteStore:
         uri = Path(self.path).as_uri() + ("?mode=ro" if wal else "?mode=ro&immutable=1")
         db = sqlite3.connect(uri, uri=True, isolation_level=None, timeout=10.0)
         try:
-            self._refusals(db)
+            refusals(db, self.path)
         finally:
             db.close()
 
@@ -174,7 +175,7 @@ class SQLiteStore:
 
     def _check_or_create(self) -> None:
         db = self._db
-        version = self._refusals(db)
+        version = refusals(db, self.path)
         if version is None:
             db.execute("BEGIN IMMEDIATE")  # schema and meta in one transaction
             for statement in _SCHEMA.split(";"):
@@ -185,40 +186,6 @@ class SQLiteStore:
             db.execute("COMMIT")
         elif version < SCHEMA_VERSION:
             self._migrate(version)
-
-    def _refusals(self, db: sqlite3.Connection) -> int | None:
-        """Raise :class:`StoreError` if ``db`` must not be served; else its schema version
-        (None: an empty database, to be made a store). Reads only."""
-        ok = db.execute("PRAGMA quick_check").fetchone()[0]
-        if ok != "ok":
-            # SQLite's report spans lines ("*** in database main ***\n..."): keep one line
-            report = "; ".join(line.strip() for line in str(ok).splitlines()
-                               if line.strip() and not line.startswith("***"))
-            raise StoreError(f"store file {self.path} failed SQLite's integrity check "
-                             f"({report}); it is corrupt or truncated: "
-                             f"{recovery_advice(self.path)}", path=self.path)
-        tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
-        if not tables:
-            return None
-        if "meta" not in tables:
-            raise StoreError(f"store file {self.path} is an SQLite database but not a "
-                             f"framegraph store (tables: {', '.join(sorted(tables))})",
-                             path=self.path)
-        meta = dict(db.execute("SELECT key, value FROM meta"))
-        if meta.get("application") != APPLICATION:
-            raise StoreError(f"store file {self.path} is not a framegraph store "
-                             f"(application {meta.get('application')!r})", path=self.path)
-        try:
-            version = int(meta.get("schema_version", "0"))
-        except ValueError:
-            raise StoreError(f"store file {self.path} has an unreadable schema version "
-                             f"{meta.get('schema_version')!r}", path=self.path) from None
-        if version > SCHEMA_VERSION:
-            raise StoreError(f"store file {self.path} has schema version {version}, newer than "
-                             f"this framegraph understands ({SCHEMA_VERSION}); upgrade "
-                             "framegraph instead of risking a misread", path=self.path,
-                             schema_version=version)
-        return version
 
     def _migrate(self, version: int) -> None:
         """Each step one transaction, ending with the new schema_version."""
@@ -359,6 +326,42 @@ class SQLiteStore:
             self._db.close()
 
 
+def refusals(db: sqlite3.Connection, path: str) -> int | None:
+    """Raise :class:`StoreError` if the database ``db`` (the store file ``path``) must not be
+    served; else its schema version (None: an empty database, to be made a store). Reads
+    only: the service (before it writes anything) and ``framegraph store check`` ask it."""
+    ok = db.execute("PRAGMA quick_check").fetchone()[0]
+    if ok != "ok":
+        # SQLite's report spans lines ("*** in database main ***\n..."): keep one line
+        report = "; ".join(line.strip() for line in str(ok).splitlines()
+                           if line.strip() and not line.startswith("***"))
+        raise StoreError(f"store file {path} failed SQLite's integrity check "
+                         f"({report}); it is corrupt or truncated: "
+                         f"{recovery_advice(path)}", path=path)
+    tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+    if not tables:
+        return None
+    if "meta" not in tables:
+        raise StoreError(f"store file {path} is an SQLite database but not a "
+                         f"framegraph store (tables: {', '.join(sorted(tables))})",
+                         path=path)
+    meta = dict(db.execute("SELECT key, value FROM meta"))
+    if meta.get("application") != APPLICATION:
+        raise StoreError(f"store file {path} is not a framegraph store "
+                         f"(application {meta.get('application')!r})", path=path)
+    try:
+        version = int(meta.get("schema_version", "0"))
+    except ValueError:
+        raise StoreError(f"store file {path} has an unreadable schema version "
+                         f"{meta.get('schema_version')!r}", path=path) from None
+    if version > SCHEMA_VERSION:
+        raise StoreError(f"store file {path} has schema version {version}, newer than "
+                         f"this framegraph understands ({SCHEMA_VERSION}); upgrade "
+                         "framegraph instead of risking a misread", path=path,
+                         schema_version=version)
+    return version
+
+
 def _coalesce(changes: list[Change]) -> list[Change]:
     """``changes`` with repeated samples of one dynamic edge reduced to the one the store
     keeps, so a group commit of many stream messages writes each edge once.
@@ -413,6 +416,9 @@ def _permission_problem(path: str) -> str | None:
     files. (``os.access`` answers for the real user; root passes every check.)
     """
     directory = os.path.dirname(path) or "."
+    if not os.path.isdir(directory):
+        return (f"the directory {directory} does not exist; create it, or give a path in "
+                "an existing one")
     if os.path.exists(path) and not os.access(path, os.W_OK):
         return f"no write permission on the file {path}"
     if not os.access(directory, os.W_OK):
