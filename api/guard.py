@@ -46,6 +46,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import errno
+import json
 import logging
 import resource
 import socket
@@ -424,6 +425,15 @@ class GuardedH11Protocol(H11Protocol):
     def data_received(self, data: bytes) -> None:
         super().data_received(data)
         self._track()
+
+    def send_400_response(self, msg: str) -> None:
+        """uvicorn answers a request h11 cannot parse with plain text: the error object."""
+        body = json.dumps({"error": {"code": "http_error", "message": (
+            f"the request is not valid HTTP/1.1 ({msg}); the connection is closed")}}).encode()
+        self.transport.write(b"HTTP/1.1 400 Bad Request\r\ncontent-type: application/json\r\n"
+                             b"connection: close\r\ncontent-length: %d\r\n\r\n%s"
+                             % (len(body), body))
+        self.transport.close()
 
     def on_response_complete(self) -> None:
         super().on_response_complete()

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import os
 import resource
 import socket
@@ -474,3 +475,19 @@ def test_connections_beyond_the_cap_wait_and_get_in_as_slots_free(tmp_path):
             kept.close()
             for s in idle + slow:
                 s.close()
+
+
+def test_a_request_that_is_not_http_gets_the_json_error(tmp_path):
+    with running_server(tmp_path) as url:
+        host, port = url.removeprefix("http://").split(":")
+        with socket.create_connection((host, int(port)), timeout=BOUND) as s:
+            s.sendall(b"NOT HTTP AT ALL\r\n\r\n")
+            data = b""
+            while chunk := s.recv(65536):  # the server closes the connection after it
+                data += chunk
+        head, _, body = data.partition(b"\r\n\r\n")
+        assert head.startswith(b"HTTP/1.1 400 "), data
+        assert b"content-type: application/json" in head.lower(), head
+        error = json.loads(body)["error"]
+        assert error["code"] == "http_error" and "not valid HTTP/1.1" in error["message"]
+        assert httpx.get(f"{url}/health", timeout=10).status_code == 200
