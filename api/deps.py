@@ -82,10 +82,20 @@ def check_token(settings: Settings, authorization: str | None, *, write: bool) -
     if write:
         if settings.token is not None and not _matches(bearer_token(authorization),
                                                        settings.token):
-            raise UnauthorizedError(WRITE_DENIED)
+            raise UnauthorizedError(_denied(authorization, WRITE_DENIED))
     elif settings.read_token is not None and not _matches(
             bearer_token(authorization), settings.read_token, settings.token):
-        raise UnauthorizedError(READ_DENIED)
+        raise UnauthorizedError(_denied(authorization, READ_DENIED))
+
+
+def _denied(authorization: str | None, why: str) -> str:
+    """``why``, after what was wrong with what was sent (nothing, another scheme, a token
+    that is not the one needed), never echoing the token."""
+    if authorization is None:
+        return why
+    if bearer_token(authorization) is None:
+        return f"the Authorization header is not 'Bearer <token>'; {why}"
+    return f"the bearer token sent is not one this request accepts; {why}"
 
 
 async def require_write(request: Request) -> None:

@@ -60,7 +60,8 @@ class BodyLimitMiddleware:
                 if size > limit:
                     resp = error_response(
                         "payload_too_large", f"request body of {size} bytes exceeds the limit "
-                        f"of {limit} bytes (setting {setting})", limit=setting, maximum=limit)
+                        f"of {limit} bytes (setting {setting})", limit=setting, maximum=limit,
+                        type="LimitExceededError")  # (as the streamed 413's: one error shape)
                     return await resp(scope, receive, send)
         seen = 0
 

@@ -40,16 +40,17 @@ def normalize_frame_name(name, field: str = "frame") -> str:
     if not isinstance(name, str):
         raise InvalidFrameNameError(f"{field} must be a string; got {type(name).__name__}",
                                     field=field)
+    label = field if field.endswith("name") else f"{field} name"  # (not "name name")
     if not name:
-        raise InvalidFrameNameError(f"{field} name must not be empty", field=field)
+        raise InvalidFrameNameError(f"{label} must not be empty", field=field)
     if len(name) > MAX_NAME_LENGTH:
         raise InvalidFrameNameError(
-            f"{field} name is {len(name)} characters long; at most {MAX_NAME_LENGTH} allowed",
+            f"{label} is {len(name)} characters long; at most {MAX_NAME_LENGTH} allowed",
             field=field, value=name[:MAX_NAME_LENGTH] + "...")
     if _VALID.fullmatch(name) is None:
         pos = next(i for i, c in enumerate(name) if _VALID.fullmatch(c) is None)
         raise InvalidFrameNameError(
-            f"{field} name {name!r} has an invalid character {name[pos]!r} at position {pos}; "
+            f"{label} {name!r} has an invalid character {name[pos]!r} at position {pos}; "
             "allowed are letters, digits and _ . - /", field=field, value=name)
     if len(_CACHE) > 65536:
         _CACHE.clear()
