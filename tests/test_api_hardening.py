@@ -364,11 +364,11 @@ def test_geometry_rows_hold_numbers_only(value, named, route, field, width):
 @pytest.mark.parametrize("tokens", [{}, {"token": "write-token-for-the-test"},
                                     {"token": "write-token-for-the-test",
                                      "read_token": "read-token-for-the-test"}])
-def test_the_openapi_security_says_which_operations_need_a_token(tokens):
+def test_the_openapi_security_says_which_operations_need_a_token(tmp_path, tokens):
     """Required (``[{"bearer": []}]``) where this service was started with the token that
     access needs, optional (``{}`` too) where it was not; open paths declare none."""
-    with make_client(**tokens) as c:
-        paths = c.get("/openapi.json").json()["paths"]
+    with running_server(tmp_path, **tokens) as url:
+        paths = httpx.get(f"{url}/openapi.json", timeout=30).json()["paths"]
     required, optional = [{"bearer": []}], [{"bearer": []}, {}]
     write = required if "token" in tokens else optional
     read = required if "read_token" in tokens else optional

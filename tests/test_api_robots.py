@@ -309,10 +309,10 @@ def test_a_robot_body_nested_too_deep_is_a_422_that_keeps_the_connection(tmp_pat
         assert c.get("/health").status_code == 200  # the same connection, still served
 
 
-def test_the_robot_routes_publish_the_rules_they_enforce():
+def test_the_robot_routes_publish_the_rules_they_enforce(tmp_path):
     """The schema states the name and stamp rules the service applies (schemathesis reads
     them), and the service refuses what they exclude."""
-    with make_client() as c:
+    with running_server(tmp_path) as url, httpx.Client(base_url=url, timeout=30) as c:
         paths = c.get("/openapi.json").json()["paths"]
         post = {p["name"]: p["schema"] for p in paths["/v1/robots"]["post"]["parameters"]}
         assert "pattern" in post["name"]["anyOf"][0] and "pattern" in post["prefix"]
