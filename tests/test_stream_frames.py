@@ -48,7 +48,7 @@ def test_a_protocol_without_some_state_the_wire_reads_gets_no_wire(missing):
                     return getattr(conn, attr)
 
             protocol.conn = Without()
-        else:
+        elif hasattr(protocol, name):
             delattr(protocol, name)
         return FrameWire.fits(protocol)
 

@@ -27,7 +27,10 @@ interface and has changed between uvicorn releases (``disconnected`` came in 0.5
 ``frames`` of a message in 0.4x). :meth:`FrameWire.fits` checks a connection's protocol
 for every attribute the wire reads before one is made, and :meth:`FrameWire.take` leaves
 a message whose parts it cannot find to uvicorn: with another uvicorn the stream takes the
-ASGI path, slower, but the same messages.
+ASGI path, slower, but the same messages. (On uvicorn 0.50 that path kept a subscriber
+that stopped reading open: its send did not wait for the transport to drain. So the
+project needs uvicorn 0.55 or later, whose protocol the wire fits: checked with 0.55 and
+0.58 by the stream tests.)
 """
 
 from __future__ import annotations
