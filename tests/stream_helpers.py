@@ -71,12 +71,23 @@ def raw_ws(url: str, path: str = "/ws") -> socket.socket:
 
 def masked_text(text: str) -> bytes:
     """One masked client text frame (RFC 6455 section 5.2) carrying ``text``."""
-    payload, mask = text.encode(), os.urandom(4)
+    return _masked(0x1, text.encode())
+
+
+def masked_close(payload: bytes) -> bytes:
+    """One masked client close frame carrying ``payload`` (a status code, maybe a reason):
+    a client's answer to the server's close, after which the server ends the connection
+    at once (without it, uvicorn waits 10 s for the answer before it closes the socket)."""
+    return _masked(0x8, payload)
+
+
+def _masked(opcode: int, payload: bytes) -> bytes:
+    mask = os.urandom(4)
     n = len(payload)
     if n < 126:
-        head = bytes([0x81, 0x80 | n])
+        head = bytes([0x80 | opcode, 0x80 | n])
     elif n < 65536:
-        head = bytes([0x81, 0x80 | 126]) + struct.pack("!H", n)
+        head = bytes([0x80 | opcode, 0x80 | 126]) + struct.pack("!H", n)
     else:
-        head = bytes([0x81, 0x80 | 127]) + struct.pack("!Q", n)
+        head = bytes([0x80 | opcode, 0x80 | 127]) + struct.pack("!Q", n)
     return head + mask + bytes(b ^ mask[i % 4] for i, b in enumerate(payload))

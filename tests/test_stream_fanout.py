@@ -13,7 +13,7 @@ import httpx
 import pytest
 
 from tests.api_helpers import quat_body, running_server
-from tests.stream_helpers import masked_text, open_ws, raw_ws, recv, recv_until, send
+from tests.stream_helpers import masked_close, masked_text, open_ws, raw_ws, recv, recv_until, send
 
 pytestmark = pytest.mark.server
 
@@ -88,11 +88,17 @@ def test_a_lookup_subscriber_that_stops_reading_is_closed_with_a_reason(tmp_path
         time.sleep(2)  # the server gives up on this reader meanwhile
         data = b""
         s.settimeout(20)
+        answered = False
         while True:  # now read everything: the close frame comes after the backlog
             chunk = s.recv(1 << 20)
             if not chunk:
                 break
             data += chunk
+            if not answered:  # answer the close, as a client does; read on until EOF
+                close = next((p for op, p in frames(data) if op == 0x8), None)
+                if close is not None:
+                    s.sendall(masked_close(close[:2]))
+                    answered = True
         s.close()
         got = list(frames(data))
         assert got[-1][0] == 0x8, "no close frame at the end"
