@@ -35,6 +35,17 @@ from framegraph.transform import Transform
 BOUND = 30.0  # seconds any wait may take
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _short_follower_block():
+    """The followers of this module block in XREAD for 0.1 s, not 1 s: a store's close()
+    waits for its follower to notice, so each closed store took ~1 s of teardown."""
+    from framegraph.store import follower
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(follower, "BLOCK_MS", 100)
+        yield
+
+
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
     require_redis_server()
