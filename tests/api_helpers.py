@@ -3,7 +3,8 @@
 * :func:`make_client` -- an in-process client on the ASGI app (Starlette's ``TestClient``,
   an ``httpx.Client``; server exceptions come back as 500 responses, as from a real server).
 * :func:`running_server` -- the real service, ``python -m framegraph serve``, as a
-  subprocess on a free loopback port; it never outlives the ``with`` block.
+  subprocess on a free loopback port; it never outlives the ``with`` block
+  (:class:`ServerLaunch`: several launched at once, to start side by side).
 * :func:`expect_error`, :func:`npy_body`, :func:`npy_array` -- small assertion and .npy
   helpers.
 """
@@ -35,9 +36,9 @@ with warnings.catch_warnings():
 
 from framegraph_service import Settings, create_app
 
-__all__ = ["REPO", "NPY", "make_client", "running_server", "server_process", "expect_error",
-           "npy_body", "npy_array", "free_port", "rigid_matrix", "quat_body", "interpolated",
-           "tf_msg", "flat_routes"]
+__all__ = ["REPO", "NPY", "make_client", "running_server", "server_process", "ServerLaunch",
+           "expect_error", "npy_body", "npy_array", "free_port", "rigid_matrix", "quat_body",
+           "interpolated", "tf_msg", "flat_routes"]
 
 REPO = Path(__file__).resolve().parent.parent
 NPY = "application/x-npy"
@@ -137,6 +138,64 @@ def _wait_healthy(proc: subprocess.Popen, url: str, log: Path) -> bool:
                        f"{SERVER_START_TIMEOUT} s; its log:\n{log.read_text()}")
 
 
+class ServerLaunch:
+    """``python -m framegraph serve`` on 127.0.0.1, launched when this is made; entering
+    it waits for ``/health`` and gives ``(process, base_url)``, leaving it stops the
+    process. Launch several before entering any and they start side by side (a start is
+    ~1.3 s, mostly imports). Arguments as for :func:`server_process`. Leave it even if
+    it was never entered (an ``ExitStack.push(launch.__exit__)``): that stops it too.
+    """
+
+    def __init__(self, tmp_path: Path, *, store: str | Path | None = None,
+                 args: tuple[str, ...] = (), log_level: str = "warning", **settings):
+        # (a redis:// URL stays a string: Path() would fold its '//')
+        self._store = str(store) if store is not None else str(Path(tmp_path) / "framegraph.db")
+        self._demo = bool(settings.pop("demo", False))
+        env = {k: v for k, v in os.environ.items() if not k.startswith("FRAMEGRAPH_")}
+        env.update({f"FRAMEGRAPH_{k.upper()}": _env_value(v) for k, v in settings.items()})
+        env["PYTHONPATH"] = os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")]).rstrip(
+            os.pathsep)
+        env["PYTHONUNBUFFERED"] = "1"
+        self._env, self._args, self._log_level = env, tuple(args), log_level
+        Path(tmp_path).mkdir(parents=True, exist_ok=True)
+        self._log = Path(tmp_path) / f"server-{os.getpid()}-{time.monotonic_ns()}.log"
+        self._attempts = 0
+        self.proc: subprocess.Popen | None = None
+        self.url = ""
+        self._launch()
+
+    def _launch(self) -> None:
+        self._attempts += 1
+        port = free_port()
+        cmd = [sys.executable, "-m", "framegraph", "serve", "--host", "127.0.0.1",
+               "--port", str(port), "--store", self._store, "--log-level", self._log_level]
+        if self._demo:
+            cmd.append("--demo")
+        cmd += list(self._args)
+        self.url = f"http://127.0.0.1:{port}"
+        with open(self._log, "wb") as out:
+            self.proc = subprocess.Popen(
+                cmd, cwd=str(REPO), env=self._env, stdin=subprocess.DEVNULL, stdout=out,
+                stderr=subprocess.STDOUT,
+                preexec_fn=_die_with_parent if sys.platform == "linux" else None)
+
+    def __enter__(self) -> tuple[subprocess.Popen, str]:
+        while True:  # a free port may be taken between the probe and the bind
+            if _wait_healthy(self.proc, self.url, self._log):
+                return self.proc, self.url
+            text = self._log.read_text(errors="replace")
+            if "address already in use" not in text.lower():
+                raise RuntimeError(f"the server exited with status {self.proc.returncode} "
+                                   f"before answering /health; its log:\n{text}")
+            if self._attempts >= 3:
+                raise RuntimeError("could not find a free port for the server in 3 attempts")
+            self._launch()
+
+    def __exit__(self, *exc) -> None:
+        if self.proc is not None:
+            _stop(self.proc)
+
+
 @contextlib.contextmanager
 def server_process(tmp_path: Path, *, store: str | Path | None = None,
                    args: tuple[str, ...] = (), log_level: str = "warning",
@@ -150,41 +209,11 @@ def server_process(tmp_path: Path, *, store: str | Path | None = None,
     is terminated (killed after a timeout) when the block ends, however it ends; a test
     may kill it itself first (SIGKILL for durability tests).
     """
-    # (a redis:// URL stays a string: Path() would fold its '//')
-    store = str(store) if store is not None else str(Path(tmp_path) / "framegraph.db")
-    demo = bool(settings.pop("demo", False))
-    env = {k: v for k, v in os.environ.items() if not k.startswith("FRAMEGRAPH_")}
-    env.update({f"FRAMEGRAPH_{k.upper()}": _env_value(v) for k, v in settings.items()})
-    env["PYTHONPATH"] = os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")]).rstrip(
-        os.pathsep)
-    env["PYTHONUNBUFFERED"] = "1"
-    Path(tmp_path).mkdir(parents=True, exist_ok=True)
-    log = Path(tmp_path) / f"server-{os.getpid()}-{time.monotonic_ns()}.log"
-    for _attempt in range(3):  # a free port may be taken between the probe and the bind
-        port = free_port()
-        cmd = [sys.executable, "-m", "framegraph", "serve", "--host", "127.0.0.1",
-               "--port", str(port), "--store", str(store), "--log-level", log_level]
-        if demo:
-            cmd.append("--demo")
-        cmd += list(args)
-        url = f"http://127.0.0.1:{port}"
-        with open(log, "wb") as out:
-            proc = subprocess.Popen(
-                cmd, cwd=str(REPO), env=env, stdin=subprocess.DEVNULL, stdout=out,
-                stderr=subprocess.STDOUT,
-                preexec_fn=_die_with_parent if sys.platform == "linux" else None)
-        try:
-            if not _wait_healthy(proc, url, log):
-                text = log.read_text(errors="replace")
-                if "address already in use" in text.lower():
-                    continue
-                raise RuntimeError(f"the server exited with status {proc.returncode} "
-                                   f"before answering /health; its log:\n{text}")
-            yield proc, url
-            return
-        finally:
-            _stop(proc)
-    raise RuntimeError("could not find a free port for the server in 3 attempts")
+    launch = ServerLaunch(tmp_path, store=store, args=args, log_level=log_level, **settings)
+    try:
+        yield launch.__enter__()
+    finally:
+        launch.__exit__()
 
 
 @contextlib.contextmanager

@@ -32,7 +32,7 @@ from pathlib import Path
 
 import httpx
 import pytest
-from api_helpers import server_process
+from api_helpers import ServerLaunch
 from redis_helpers import RedisServer, require_redis_server
 from redis_helpers import redis_server as started_redis
 from test_durability import Op, State, Workload, _check_restart, _diff, _read_state
@@ -59,14 +59,31 @@ class Replicas:
         self.procs: list = [None] * n
         self.urls: list = [None] * n
         self.clients: list = [None] * n
-        for i in range(n):
-            self.start(i)
+        try:
+            self._start_together(range(n))
+        except BaseException:
+            self.close()
+            raise
 
-    def start(self, i: int) -> None:
-        proc, url = self.stack.enter_context(server_process(
-            self.tmp_path / f"replica{i}", store=self.url, **self.settings))
+    def _launch(self, i: int) -> ServerLaunch:
+        launch = ServerLaunch(self.tmp_path / f"replica{i}", store=self.url, **self.settings)
+        self.stack.push(launch.__exit__)  # stopped by close(), entered or not
+        return launch
+
+    def _started(self, i: int, launch: ServerLaunch) -> None:
+        proc, url = launch.__enter__()
         self.procs[i], self.urls[i] = proc, url
         self.clients[i] = self.stack.enter_context(httpx.Client(base_url=url, timeout=15.0))
+
+    def _start_together(self, indexes) -> None:
+        """Launch the replicas at once (a start is ~1.3 s, mostly imports), then wait
+        for each to answer."""
+        launches = [(i, self._launch(i)) for i in indexes]
+        for i, launch in launches:
+            self._started(i, launch)
+
+    def start(self, i: int) -> None:
+        self._started(i, self._launch(i))
 
     def kill(self, i: int) -> None:
         with contextlib.suppress(ProcessLookupError):
@@ -78,6 +95,11 @@ class Replicas:
                          for p in sorted((self.tmp_path / f"replica{i}").glob("*.log")))
 
     def close(self) -> None:
+        # SIGTERM to every replica first, so they shut down together (a Redis replica
+        # takes ~0.8 s to stop: its follower's blocking read); the stack then waits for each
+        for proc in self.procs:
+            if proc is not None and proc.poll() is None:
+                proc.terminate()
         self.stack.close()
 
 
