@@ -171,7 +171,8 @@ def test_monitor_needs_both_frames_of_a_pair(capsys):
 def _cal(path, n, offset=0.0, start=0):
     data = {"transforms": [{"parent": "root", "child": f"c{i}", "translation": [i + offset, 0, 0],
                             **RIGID} for i in range(start, start + n)]}
-    path.write_text(yaml.safe_dump(data))
+    # libyaml's emitter when present: the pure-Python one took ~2.4 s for 12,000 transforms
+    path.write_text(yaml.dump(data, Dumper=getattr(yaml, "CSafeDumper", yaml.SafeDumper)))
     return path
 
 
