@@ -27,7 +27,6 @@ from api_helpers import (
     make_client,
     npy_body,
     running_server,
-    server_process,
 )
 
 from framegraph.client import Client
@@ -36,6 +35,14 @@ pytestmark = pytest.mark.server
 
 BOUND = 60.0
 EYE = np.eye(4).tolist()
+
+
+@pytest.fixture(scope="module")
+def demo_url(tmp_path_factory):
+    """One demo server for the tests that read the demo frames or write frames of their
+    own (world -> robot) and assert nothing about the rest of the graph."""
+    with running_server(tmp_path_factory.mktemp("demo"), demo=True) as url:
+        yield url
 
 
 # ----------------------------------------------------------------------------- body limits
@@ -98,22 +105,20 @@ def _post(path: str, body: bytes) -> bytes:
     ("/project", "points", b'"image": "image", "source": "table"'),
     ("/backproject", "pixels", b'"image": "image", "target": "A"'),
 ])
-def test_deeply_nested_json_is_a_422_and_keeps_the_connection(tmp_path, path, field, extra):
+def test_deeply_nested_json_is_a_422_and_keeps_the_connection(demo_url, path, field, extra):
     depth = 1000
     nested = b"[" * depth + b"]" * depth
     body = b"{" + extra + b', "%s": %s}' % (field.encode(), nested)
     ok = _post(path, b"{" + extra + b', "%s": []}' % field.encode())
-    with running_server(tmp_path, demo=True) as url:
-        answers = _raw(url, [_post(path, body), ok, _post(path, body)])
+    answers = _raw(demo_url, [_post(path, body), ok, _post(path, body)])
     assert answers[0].startswith(b"HTTP/1.1 422 "), answers[0][:300]
     assert b'"invalid_input"' in answers[0]
     assert answers[1].split(b" ")[1] in (b"200", b"422"), answers[1][:300]
     assert answers[2].startswith(b"HTTP/1.1 422 ")
 
 
-def test_stamps_outside_int64_nanoseconds_are_refused_and_lock_nothing(tmp_path):
-    with running_server(tmp_path, demo=True) as url, httpx.Client(base_url=url,
-                                                                  timeout=10) as c:
+def test_stamps_outside_int64_nanoseconds_are_refused_and_lock_nothing(demo_url):
+    with httpx.Client(base_url=demo_url, timeout=10) as c:
         for t in ("1e300", "1.8e299", "9.3e9", "-9.3e9"):
             expect_error(c.get("/tf", params={"target": "A", "source": "B", "time": t}),
                          422, "invalid_input")
@@ -205,9 +210,8 @@ def test_health_answers_while_a_big_frames_read_runs(tmp_path):
 
 
 # ----------------------------------------------------------------------------- HTTP
-def test_head_works_and_405_says_what_is_allowed(tmp_path):
-    with running_server(tmp_path, demo=True) as url, httpx.Client(base_url=url,
-                                                                  timeout=10) as c:
+def test_head_works_and_405_says_what_is_allowed(demo_url):
+    with httpx.Client(base_url=demo_url, timeout=10) as c:
         for path, params in (("/health", {}), ("/frames", {}), ("/transforms", {}),
                              ("/lookup", {"target": "A", "source": "camera"}),
                              ("/frames/A", {})):
@@ -305,10 +309,9 @@ def test_the_placeholder_token_is_refused_at_start(tmp_path, how):
 
 
 # ----------------------------------------------------------------------------- schema
-def test_openapi_declares_the_bearer_scheme_and_every_rule(tmp_path):
-    with server_process(tmp_path, store=":memory:") as (_proc, url):
-        schema = httpx.get(f"{url}/openapi.json", timeout=10).json()
-        docs = httpx.get(f"{url}/docs", timeout=10)
+def test_openapi_declares_the_bearer_scheme_and_every_rule(demo_url):
+    schema = httpx.get(f"{demo_url}/openapi.json", timeout=10).json()
+    docs = httpx.get(f"{demo_url}/docs", timeout=10)
     assert schema["components"]["securitySchemes"]["bearer"] == {
         **schema["components"]["securitySchemes"]["bearer"], "type": "http",
         "scheme": "bearer"}
