@@ -15,6 +15,14 @@ from tests.stream_helpers import masked_text, open_ws, raw_ws, recv, recv_until,
 pytestmark = pytest.mark.server
 
 
+@pytest.fixture(scope="module")
+def url(tmp_path_factory):
+    """One server with the default settings for the tests that need nothing else; each
+    writes frames of its own names (only ``world`` is common), so none sees another's."""
+    with running_server(tmp_path_factory.mktemp("ws")) as url:
+        yield url
+
+
 def edge(parent, child, t, stamp=None, q=(0, 0, 0, 1)):
     body = {"parent": parent, "child": child, "translation": list(t),
             "rotation": {"quaternion": quat_body(q)}}
@@ -42,32 +50,31 @@ def test_publish_acks_after_commit_and_rest_sees_it(tmp_path):
         assert got["translation"] == [0.0, 3.0, 0.0]
 
 
-def test_errors_carry_the_rest_error_object_and_the_socket_stays_open(tmp_path):
+def test_errors_carry_the_rest_error_object_and_the_socket_stays_open(url):
     bad = edge("world", "a", [0, 0, 0], q=(0, 0, 0, 2))  # not a unit quaternion
-    with running_server(tmp_path) as url:
-        rest = httpx.put(f"{url}/transforms", json=bad).json()["error"]
-        with open_ws(url) as ws:
-            send(ws, op="publish", id=7, **bad)
-            msg = recv(ws)
-            assert msg["op"] == "error" and msg["id"] == 7
-            assert msg["error"] == rest
-            send(ws, op="publish", id=8, parent="world")  # no child: a validation error
-            msg = recv(ws)
-            assert msg["error"]["code"] == "invalid_input" and msg["error"]["field"] == "child"
-            ws.send("not json")
-            assert recv(ws)["error"]["field"] == "message"
-            send(ws, op="teleport", id=9)
-            msg = recv(ws)
-            assert (msg["id"], msg["error"]["code"], msg["error"]["field"]) == (9, "invalid_input",
-                                                                                 "op")
-            # one bad message of a batch fails the whole message, nothing of it applies
-            send(ws, op="publish", id=10, transforms=[edge("world", "b", [1, 0, 0]),
-                                                      edge("b", "b", [0, 0, 0])])
-            assert recv(ws)["error"]["code"] == "invalid_input"
-            send(ws, op="publish", id=11, **edge("world", "c", [0, 1, 0]))
-            assert recv(ws) == {"op": "ack", "id": 11, "applied": 1, "created": [True]}
-        frames = {f["name"] for f in httpx.get(f"{url}/frames").json()["frames"]}
-        assert "b" not in frames and "c" in frames
+    rest = httpx.put(f"{url}/transforms", json=bad).json()["error"]
+    with open_ws(url) as ws:
+        send(ws, op="publish", id=7, **bad)
+        msg = recv(ws)
+        assert msg["op"] == "error" and msg["id"] == 7
+        assert msg["error"] == rest
+        send(ws, op="publish", id=8, parent="world")  # no child: a validation error
+        msg = recv(ws)
+        assert msg["error"]["code"] == "invalid_input" and msg["error"]["field"] == "child"
+        ws.send("not json")
+        assert recv(ws)["error"]["field"] == "message"
+        send(ws, op="teleport", id=9)
+        msg = recv(ws)
+        assert (msg["id"], msg["error"]["code"], msg["error"]["field"]) == (9, "invalid_input",
+                                                                             "op")
+        # one bad message of a batch fails the whole message, nothing of it applies
+        send(ws, op="publish", id=10, transforms=[edge("world", "b", [1, 0, 0]),
+                                                  edge("b", "b", [0, 0, 0])])
+        assert recv(ws)["error"]["code"] == "invalid_input"
+        send(ws, op="publish", id=11, **edge("world", "c", [0, 1, 0]))
+        assert recv(ws) == {"op": "ack", "id": 11, "applied": 1, "created": [True]}
+    frames = {f["name"] for f in httpx.get(f"{url}/frames").json()["frames"]}
+    assert "b" not in frames and "c" in frames
 
 
 def test_group_commit_isolates_a_bad_message_among_good_ones(tmp_path):
@@ -84,8 +91,8 @@ def test_group_commit_isolates_a_bad_message_among_good_ones(tmp_path):
         assert edges == {("world", "a"), ("world", "b")}
 
 
-def test_lookup_subscription_pushes_the_lookup_answer_on_change(tmp_path):
-    with running_server(tmp_path) as url, open_ws(url) as ws:
+def test_lookup_subscription_pushes_the_lookup_answer_on_change(url):
+    with open_ws(url) as ws:
         send(ws, op="subscribe", id="s", lookup={"target": "world", "source": "tool"})
         assert recv(ws) == {"op": "ack", "id": "s", "subscribed": "lookup"}
         first = recv(ws)  # once at once: not resolvable yet, so the error
@@ -109,11 +116,11 @@ def test_lookup_subscription_pushes_the_lookup_answer_on_change(tmp_path):
         assert not [m for m in before + sync_point(ws) if m.get("op") == "lookup"]
 
 
-def test_thresholds_hold_back_small_moves(tmp_path):
-    with running_server(tmp_path) as url, open_ws(url) as ws:
-        send(ws, op="publish", id=0, **edge("world", "tool", [0, 0, 0], 1.0))
+def test_thresholds_hold_back_small_moves(url):
+    with open_ws(url) as ws:
+        send(ws, op="publish", id=0, **edge("world", "th_tool", [0, 0, 0], 1.0))
         recv(ws)
-        send(ws, op="subscribe", id="s", lookup={"target": "world", "source": "tool"},
+        send(ws, op="subscribe", id="s", lookup={"target": "world", "source": "th_tool"},
              min_translation=0.5, min_rotation_deg=10)
         recv(ws)
         assert recv(ws)["translation"] == [0.0, 0.0, 0.0]
@@ -122,21 +129,21 @@ def test_thresholds_hold_back_small_moves(tmp_path):
                                     ([0.2, 0, 0], (0, 0, np.sin(0.04), np.cos(0.04))),  # 4.6 deg
                                     ([0.7, 0, 0], (0, 0, 0, 1)),                  # 0.7 m: push
                                     ([0.7, 0, 0], (0, 0, np.sin(0.1), np.cos(0.1)))]):  # 11.5 deg
-            send(ws, op="publish", id=i + 1, **edge("world", "tool", t, 2.0 + i, q))
+            send(ws, op="publish", id=i + 1, **edge("world", "th_tool", t, 2.0 + i, q))
             _, before = recv_until(ws, lambda m, i=i: m.get("id") == i + 1 and m["op"] == "ack")
             pushes += [m for m in before + sync_point(ws) if m.get("op") == "lookup"]
         assert [p["time"] for p in pushes] == [4.0, 5.0]
 
 
-def test_points_subscription_moves_with_the_frame(tmp_path):
-    with running_server(tmp_path) as url, open_ws(url) as ws:
-        send(ws, op="publish", id=0, **edge("world", "tool", [1, 0, 0], 1.0))
+def test_points_subscription_moves_with_the_frame(url):
+    with open_ws(url) as ws:
+        send(ws, op="publish", id=0, **edge("world", "pt_tool", [1, 0, 0], 1.0))
         recv(ws)
-        send(ws, op="subscribe", id="p", points={"target": "world", "source": "tool",
+        send(ws, op="subscribe", id="p", points={"target": "world", "source": "pt_tool",
                                                  "points": [[0, 0, 0], [1, 2, 3]]})
         recv(ws)
         assert recv(ws)["points"] == [[1.0, 0.0, 0.0], [2.0, 2.0, 3.0]]
-        send(ws, op="publish", id=1, **edge("world", "tool", [0, 5, 0], 2.0))
+        send(ws, op="publish", id=1, **edge("world", "pt_tool", [0, 5, 0], 2.0))
         push, _ = recv_until(ws, lambda m: m.get("op") == "points")
         assert push["points"] == [[0.0, 5.0, 0.0], [1.0, 7.0, 3.0]] and push["time"] == 2.0
 
@@ -252,13 +259,13 @@ def test_heartbeat_closes_a_silent_client(tmp_path):
                 time.sleep(0.2)
 
 
-def test_per_message_compression_is_declined_unless_enabled(tmp_path):
-    """Small JSON frames cost more CPU deflated than they save: off by default."""
-    for enabled, want in ((False, None), (True, "permessage-deflate")):
-        (tmp_path / str(enabled)).mkdir()
-        with running_server(tmp_path / str(enabled), ws_per_message_deflate=enabled) as url, \
-                open_ws(url) as ws:  # websockets offers permessage-deflate by default
-            ext = ws.response.headers.get("Sec-WebSocket-Extensions")
-            assert (ext and ext.split(";")[0].strip()) == want, ext
-            send(ws, op="ping", id=1)
-            assert recv(ws) == {"op": "pong", "id": 1}
+def test_per_message_compression_is_declined_unless_enabled(url, tmp_path):
+    """Small JSON frames cost more CPU deflated than they save: off by default (the
+    module's server has the default settings)."""
+    with running_server(tmp_path, ws_per_message_deflate=True) as enabled_url:
+        for base, want in ((url, None), (enabled_url, "permessage-deflate")):
+            with open_ws(base) as ws:  # websockets offers permessage-deflate by default
+                ext = ws.response.headers.get("Sec-WebSocket-Extensions")
+                assert (ext and ext.split(";")[0].strip()) == want, ext
+                send(ws, op="ping", id=1)
+                assert recv(ws) == {"op": "pong", "id": 1}
