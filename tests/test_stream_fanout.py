@@ -18,6 +18,14 @@ from tests.stream_helpers import masked_close, masked_text, open_ws, raw_ws, rec
 pytestmark = pytest.mark.server
 
 
+@pytest.fixture(scope="module")
+def url(tmp_path_factory):
+    """One server with the default settings for the tests that need nothing else (their
+    frames differ: world -> tool, world -> a)."""
+    with running_server(tmp_path_factory.mktemp("fanout")) as url:
+        yield url
+
+
 def edge(parent, child, t):
     return {"parent": parent, "child": child, "translation": list(t),
             "rotation": {"quaternion": quat_body((0, 0, 0, 1))}}
@@ -44,33 +52,32 @@ def frames(data: bytes):
         i = j + n
 
 
-def test_ten_subscribers_of_a_pair_get_every_size_of_frame(tmp_path):
+def test_ten_subscribers_of_a_pair_get_every_size_of_frame(url):
     """Small acks, ~300-byte lookup pushes, a points push over 64 KiB: each a whole,
     well-formed frame with the same answer for every subscriber of the pair."""
     pts = [[float(i), 0.5, -1.0] for i in range(4000)]  # a push of ~100 KB
-    with running_server(tmp_path) as url:
-        httpx.put(f"{url}/transforms", json=edge("world", "tool", [1, 0, 0]))
-        with contextlib.ExitStack() as stack:
-            subs = [stack.enter_context(open_ws(url)) for _ in range(10)]
-            for k, ws in enumerate(subs):
-                send(ws, op="subscribe", id=f"s{k % 2}", lookup={"target": "world",
-                                                                 "source": "tool"})
-                assert recv(ws)["op"] == "ack"
-                assert recv(ws)["translation"] == [1.0, 0.0, 0.0]
-            send(subs[0], op="subscribe", id="p", points={"target": "world",
-                                                          "source": "tool", "points": pts})
-            assert recv(subs[0]) == {"op": "ack", "id": "p", "subscribed": "points"}
-            assert recv(subs[0])["points"][1] == [2.0, 0.5, -1.0]
-            with open_ws(url) as pub:
-                for x in (2, 3):
-                    send(pub, op="publish", id=x, **edge("world", "tool", [x, 0, 0]))
-                    assert recv(pub)["op"] == "ack"
-                    for k, ws in enumerate(subs):
-                        msg, before = recv_until(ws, lambda m: m.get("op") == "lookup")
-                        assert (msg["id"], msg["translation"]) == (f"s{k % 2}", [x, 0.0, 0.0])
-                        if k == 0:  # its two subscriptions' pushes, in either order
-                            pushed = before or [recv_until(ws, lambda m: m["op"] == "points")[0]]
-                            assert pushed[-1]["points"][3999] == [3999.0 + x, 0.5, -1.0]
+    httpx.put(f"{url}/transforms", json=edge("world", "tool", [1, 0, 0]))
+    with contextlib.ExitStack() as stack:
+        subs = [stack.enter_context(open_ws(url)) for _ in range(10)]
+        for k, ws in enumerate(subs):
+            send(ws, op="subscribe", id=f"s{k % 2}", lookup={"target": "world",
+                                                             "source": "tool"})
+            assert recv(ws)["op"] == "ack"
+            assert recv(ws)["translation"] == [1.0, 0.0, 0.0]
+        send(subs[0], op="subscribe", id="p", points={"target": "world",
+                                                      "source": "tool", "points": pts})
+        assert recv(subs[0]) == {"op": "ack", "id": "p", "subscribed": "points"}
+        assert recv(subs[0])["points"][1] == [2.0, 0.5, -1.0]
+        with open_ws(url) as pub:
+            for x in (2, 3):
+                send(pub, op="publish", id=x, **edge("world", "tool", [x, 0, 0]))
+                assert recv(pub)["op"] == "ack"
+                for k, ws in enumerate(subs):
+                    msg, before = recv_until(ws, lambda m: m.get("op") == "lookup")
+                    assert (msg["id"], msg["translation"]) == (f"s{k % 2}", [x, 0.0, 0.0])
+                    if k == 0:  # its two subscriptions' pushes, in either order
+                        pushed = before or [recv_until(ws, lambda m: m["op"] == "points")[0]]
+                        assert pushed[-1]["points"][3999] == [3999.0 + x, 0.5, -1.0]
 
 
 def test_a_lookup_subscriber_that_stops_reading_is_closed_with_a_reason(tmp_path):
@@ -122,43 +129,42 @@ def test_a_deflating_socket_gets_its_pushes_compressed_and_whole(tmp_path):
         assert msg["translation"] == [5.0, 0.0, 0.0]
 
 
-def test_the_change_feed_keeps_version_order_with_rest_and_stream_writers_together(tmp_path):
+def test_the_change_feed_keeps_version_order_with_rest_and_stream_writers_together(url):
     """The stream's commit thread hands its records back with its outcome (one wake-up);
     records of REST writes made meanwhile wait with them, so the feed stays in version
     order and a follower replaying it ends at the graph's state."""
     import threading
 
-    with running_server(tmp_path, store=tmp_path / "s.db") as url:
-        httpx.put(f"{url}/transforms", json=edge("world", "a", [0, 0, 0]))
-        with open_ws(url) as feed, open_ws(url) as pub:
-            send(feed, op="subscribe", id="c", changes=True)
-            assert recv(feed)["op"] == "ack"
+    httpx.put(f"{url}/transforms", json=edge("world", "a", [0, 0, 0]))
+    with open_ws(url) as feed, open_ws(url) as pub:
+        send(feed, op="subscribe", id="c", changes=True)
+        assert recv(feed)["op"] == "ack"
 
-            def rest():
-                with httpx.Client() as client:
-                    for k in range(60):
-                        client.put(f"{url}/transforms", json=edge("world", "a", [0, k, 0]))
+        def rest():
+            with httpx.Client() as client:
+                for k in range(60):
+                    client.put(f"{url}/transforms", json=edge("world", "a", [0, k, 0]))
 
-            writer = threading.Thread(target=rest)
-            writer.start()
-            for k in range(60):
-                send(pub, op="publish", id=k, **edge("world", "a", [k, 0, 0]))
-            acks = [recv(pub) for _ in range(60)]
-            writer.join()
-            assert all(a["op"] == "ack" for a in acks)
-            send(pub, op="publish", id="last", **edge("world", "a", [1000, 7, 7]))
-            assert recv(pub)["id"] == "last"
-            recs = []
-            while not recs or recs[-1]["change"]["matrix"][0][3] != 1000.0:
-                msg = recv(feed)
-                if msg.get("op") == "change" and msg["change"]["type"] == "SetEdge":
-                    recs.append(msg)
-        versions = [r["version"] for r in recs]
-        assert versions == sorted(versions) and len(versions) == 121
-        seqs = [r["seq"] for r in recs]
-        assert seqs == sorted(seqs)
-        got = httpx.get(f"{url}/lookup", params={"target": "world", "source": "a"}).json()
-        assert got["translation"] == [1000.0, 7.0, 7.0]
+        writer = threading.Thread(target=rest)
+        writer.start()
+        for k in range(60):
+            send(pub, op="publish", id=k, **edge("world", "a", [k, 0, 0]))
+        acks = [recv(pub) for _ in range(60)]
+        writer.join()
+        assert all(a["op"] == "ack" for a in acks)
+        send(pub, op="publish", id="last", **edge("world", "a", [1000, 7, 7]))
+        assert recv(pub)["id"] == "last"
+        recs = []
+        while not recs or recs[-1]["change"]["matrix"][0][3] != 1000.0:
+            msg = recv(feed)
+            if msg.get("op") == "change" and msg["change"]["type"] == "SetEdge":
+                recs.append(msg)
+    versions = [r["version"] for r in recs]
+    assert versions == sorted(versions) and len(versions) == 121
+    seqs = [r["seq"] for r in recs]
+    assert seqs == sorted(seqs)
+    got = httpx.get(f"{url}/lookup", params={"target": "world", "source": "a"}).json()
+    assert got["translation"] == [1000.0, 7.0, 7.0]
 
 
 def test_a_publisher_past_its_unacked_limit_waits_and_keeps_its_order(tmp_path):
