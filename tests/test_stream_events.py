@@ -34,8 +34,15 @@ def put(url, child, x, parent="world"):
     assert r.status_code in (200, 201), r.text
 
 
-def test_lookup_events_push_the_lookup_answer(tmp_path):
-    with running_server(tmp_path) as url, httpx.Client(timeout=20) as c, c.stream(
+@pytest.fixture(scope="module")
+def url(tmp_path_factory):
+    """One server with the default settings for the tests that need nothing else."""
+    with running_server(tmp_path_factory.mktemp("events")) as url:
+        yield url
+
+
+def test_lookup_events_push_the_lookup_answer(url):
+    with httpx.Client(timeout=20) as c, c.stream(
             "GET", f"{url}/events", params={"target": "world", "source": "tool"}) as r:
         assert r.headers["content-type"].startswith("text/event-stream")
         it = events(r.iter_lines())
@@ -70,13 +77,11 @@ def test_change_events_carry_ids_and_resume_from_last_event_id(tmp_path):
         assert ev["event"] == "resync_required" and ev["data"]["seq"] == 6
 
 
-def test_bad_event_queries_are_errors(tmp_path):
-    with running_server(tmp_path) as url:
-        r = httpx.get(f"{url}/events", params={"target": "world"})
-        assert r.status_code == 422 and r.json()["error"]["field"] == "source"
-        r = httpx.get(f"{url}/events", params={"changes": 1},
-                      headers={"Last-Event-ID": "x"})
-        assert r.status_code == 422 and r.json()["error"]["field"] == "Last-Event-ID"
+def test_bad_event_queries_are_errors(url):
+    r = httpx.get(f"{url}/events", params={"target": "world"})
+    assert r.status_code == 422 and r.json()["error"]["field"] == "source"
+    r = httpx.get(f"{url}/events", params={"changes": 1}, headers={"Last-Event-ID": "x"})
+    assert r.status_code == 422 and r.json()["error"]["field"] == "Last-Event-ID"
 
 
 def test_events_need_the_read_token_when_set(tmp_path):

@@ -30,6 +30,14 @@ def assert_stamp(stamp: dict, sec: int, nanosec: int, tol_ns: int = STAMP_TOLERA
     assert abs(got - (sec * 1_000_000_000 + nanosec)) <= tol_ns, (stamp, sec, nanosec)
 
 
+@pytest.fixture(scope="module")
+def url(tmp_path_factory):
+    """One server with the default settings for the two tests that need nothing else and
+    load no robot (their frames differ: a -> b, odom -> base)."""
+    with running_server(tmp_path_factory.mktemp("rosbridge")) as url:
+        yield url
+
+
 def ros_client(url: str, port: int | None = None) -> roslibpy.Ros:
     host, main_port = url.removeprefix("http://").split(":")
     if port is None:  # /rosbridge on the main port
@@ -101,8 +109,8 @@ def test_roslibpy_publishes_and_subscribes_tf(tmp_path):
             sub_ros.close()
 
 
-def test_unserved_ops_and_topics_get_a_status_error(tmp_path):
-    with running_server(tmp_path) as url, open_ws(url, "/rosbridge") as ws:
+def test_unserved_ops_and_topics_get_a_status_error(url):
+    with open_ws(url, "/rosbridge") as ws:
         send(ws, op="call_service", id="c1", service="/rosapi/topics")
         msg = recv(ws)
         assert (msg["op"], msg["level"], msg["id"]) == ("status", "error", "c1")
@@ -128,12 +136,11 @@ def test_unserved_ops_and_topics_get_a_status_error(tmp_path):
         assert r.json()["translation"] == [1.0, 0.0, 0.0]
 
 
-def test_throttled_tf_subscription_coalesces_to_the_newest_per_edge(tmp_path):
+def test_throttled_tf_subscription_coalesces_to_the_newest_per_edge(url):
     def stamps(ws) -> list[int]:
         return [t["header"]["stamp"]["sec"] for t in recv(ws)["msg"]["transforms"]]
 
-    with running_server(tmp_path) as url, open_ws(url, "/rosbridge") as slow, \
-            open_ws(url, "/rosbridge") as fast:
+    with open_ws(url, "/rosbridge") as slow, open_ws(url, "/rosbridge") as fast:
         send(slow, op="subscribe", id="t", topic="/tf", throttle_rate=300, queue_length=1)
         send(fast, op="subscribe", id="u", topic="/tf")
         send(fast, op="publish", topic="/tf", msg={"transforms": [
