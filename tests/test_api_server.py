@@ -127,7 +127,7 @@ def test_frames_and_static_edges_survive_a_restart(tmp_path):
         expect_error(http.get("/frames/gone"), 404, "frame_not_found")
 
 
-def test_websocket_reads_pause_past_the_high_water_mark_and_resume(tmp_path):
+def test_websocket_reads_pause_past_the_high_water_mark_and_resume(server):
     """``QueuedWebSocketProtocol``: a burst far past ``READ_HIGH_WATER`` messages, sent
     before any answer is read, is answered completely and in order."""
     import json
@@ -136,7 +136,7 @@ def test_websocket_reads_pause_past_the_high_water_mark_and_resume(tmp_path):
     from stream_helpers import open_ws
 
     burst = 20 * READ_HIGH_WATER
-    with running_server(tmp_path) as url, open_ws(url) as ws:
+    with open_ws(str(server.base_url)) as ws:  # the module's server: pings change nothing
         for i in range(burst):
             ws.send(json.dumps({"op": "ping", "id": i}))
         got = [json.loads(ws.recv(timeout=30))["id"] for _ in range(burst)]
