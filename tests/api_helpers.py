@@ -124,15 +124,18 @@ def _stop(proc: subprocess.Popen) -> None:
 def _wait_healthy(proc: subprocess.Popen, url: str, log: Path) -> bool:
     """True once GET /health answers 200; False if the process died (e.g. port taken)."""
     deadline = time.monotonic() + SERVER_START_TIMEOUT
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            return False
-        try:
-            if httpx.get(f"{url}/health", timeout=1.0).status_code == 200:
-                return True
-        except httpx.TransportError:
-            pass
-        time.sleep(0.05)
+    # one client for every probe: each httpx.get() builds a client (its TLS context: ~30 ms
+    # of CPU), which a 2-core machine takes from the server that is starting
+    with httpx.Client(timeout=1.0) as client:
+        while time.monotonic() < deadline:
+            if proc.poll() is not None:
+                return False
+            try:
+                if client.get(f"{url}/health").status_code == 200:
+                    return True
+            except httpx.TransportError:
+                pass
+            time.sleep(0.05)
     _stop(proc)
     raise TimeoutError(f"the server at {url} did not answer /health within "
                        f"{SERVER_START_TIMEOUT} s; its log:\n{log.read_text()}")
