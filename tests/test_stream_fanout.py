@@ -89,9 +89,10 @@ def test_a_lookup_subscriber_that_stops_reading_is_closed_with_a_reason(tmp_path
         s = raw_ws(url)
         s.sendall(masked_text(json.dumps({"op": "subscribe", "id": "p", "points": {
             "target": "world", "source": "tool", "points": pts}})))
-        for x in range(1, 41):  # ~20 MB of pushes, more than the socket buffers hold
-            r = httpx.put(f"{url}/transforms", json=edge("world", "tool", [x, 0, 0]))
-            assert r.status_code == 200
+        with httpx.Client() as c:  # one client: httpx.put() builds one (~30 ms) per call
+            for x in range(1, 41):  # ~20 MB of pushes, more than the socket buffers hold
+                r = c.put(f"{url}/transforms", json=edge("world", "tool", [x, 0, 0]))
+                assert r.status_code == 200
         time.sleep(2)  # the server gives up on this reader meanwhile
         data = b""
         s.settimeout(20)
