@@ -144,8 +144,10 @@ def test_ages_survive_a_restart(tmp_path):
         assert httpx.put(f"{u}/transforms", json={"parent": "a", "child": "b",
                                                   "translation": [0, 0, 0], "stamp": 1.0,
                                                   "ttl": 1.0}).status_code == 201
-    time.sleep(1.3)
+        acked = time.monotonic()
     with server_process(tmp_path, store=store) as (_p, u):
+        # the edge is 1.3 s old at least: the restart itself takes most of that
+        time.sleep(max(0.0, 1.3 - (time.monotonic() - acked)))
         edge = httpx.get(f"{u}/transforms", params={"parent": "a", "child": "b"}).json()
         assert edge["age"] >= 1.3 and edge["stale"] is True
         err = httpx.get(f"{u}/lookup", params={"target": "a", "source": "b"}).json()["error"]
