@@ -353,11 +353,11 @@ def test_strings_and_booleans_are_not_numbers(value):
 @pytest.mark.parametrize("route, field, width", [("/points", "points", 3),
                                                  ("/vectors", "vectors", 3),
                                                  ("/planes", "planes", 4)])
-def test_geometry_rows_hold_numbers_only(value, named, route, field, width):
+def test_geometry_rows_hold_numbers_only(demo_url, value, named, route, field, width):
     """The schema says number: a string (numpy would read "1" as 1.0), a boolean, a null
     (numpy: nan) or an object in a row is refused, naming the row."""
     rows = [[0.0] * width, [1.0] * (width - 1) + [value]]
-    with make_client(demo=True) as c:
+    with httpx.Client(base_url=demo_url, timeout=30) as c:
         r = c.post(route, json={"target": "A", "source": "camera", field: rows})
         err = expect_error(r, 422, "invalid_input")
         assert err["field"] == field and err["index"] == 1, err
