@@ -32,7 +32,7 @@ from pathlib import Path
 
 from ..errors import StoreError
 
-__all__ = ["check_files", "scan_wal", "indexed_frames", "WalScan", "SQLITE_MAGIC",
+__all__ = ["check_files", "scan_wal", "wal_index", "WalScan", "SQLITE_MAGIC",
            "recovery_advice"]
 
 SQLITE_MAGIC = b"SQLite format 3\x00"
@@ -124,14 +124,18 @@ _INDEX_VERSION = 3007000
 _INDEX_HEADER = struct.Struct("=IIIBBHII8s8s8s")  # SQLite's WalIndexHdr, native order
 
 
-def indexed_frames(path: str, salt: bytes) -> int | None:
-    """The last committed frame of the WAL that SQLite's WAL-index (``<path>-shm``) records,
-    when it is readable and indexes the WAL generation ``salt``; else None.
+def wal_index(path: str) -> tuple[int, bytes] | None:
+    """``(last committed frame, salts)`` of the WAL generation that SQLite's WAL-index
+    (``<path>-shm``) records, when it is readable; else None.
+
+    Read it before the WAL itself: a live writer only adds frames after the index says so,
+    or starts a new generation (new salts), so an index read first never claims more than
+    the WAL read after it holds.
 
     Examples
     --------
     >>> import tempfile, os
-    >>> indexed_frames(os.path.join(tempfile.mkdtemp(), "none.db"), b"12345678") is None
+    >>> wal_index(os.path.join(tempfile.mkdtemp(), "none.db")) is None
     True
     """
     try:
@@ -141,11 +145,11 @@ def indexed_frames(path: str, salt: bytes) -> int | None:
         return None
     if len(head) < 2 * _INDEX_HEADER.size or head[:48] != head[48:96]:
         return None  # none, or caught mid-update: no claim either way
-    version, _unused, _change, init, _big, _page, mx_frame, _pages, _ck, index_salt, _hc = \
+    version, _unused, _change, init, _big, _page, mx_frame, _pages, _ck, salt, _hc = \
         _INDEX_HEADER.unpack(head[:48])
-    if version != _INDEX_VERSION or not init or index_salt != salt:
+    if version != _INDEX_VERSION or not init:
         return None
-    return mx_frame
+    return mx_frame, salt
 
 
 def _main_state(path: str) -> str | None:
@@ -202,6 +206,7 @@ def check_files(path: str) -> None:
         raise StoreError(f"store file {path}: truncated ({size} bytes, shorter than its "
                          f"header); {recovery_advice(path)}", path=path)
     if os.path.exists(wal):
+        index = wal_index(path)  # (first: see wal_index)
         scan = scan_wal(wal)
         if not scan.header_ok:
             raise StoreError(f"store file {path}: its WAL {wal} has a damaged header, so the "
@@ -211,8 +216,8 @@ def check_files(path: str) -> None:
             raise StoreError(f"store file {path}: its WAL {wal} is damaged at frame "
                              f"{scan.valid + 1} and {scan.lost_commits} committed write(s) "
                              "after it would be skipped; " + recovery_advice(path), path=path)
-        indexed = indexed_frames(path, scan.salt) if scan.frames else None
-        if indexed is not None and indexed > scan.valid:
+        indexed = index[0] if index is not None and index[1] == scan.salt else None
+        if scan.frames and indexed is not None and indexed > scan.valid:
             raise StoreError(f"store file {path}: its WAL {wal} was cut short: it holds "
                              f"{scan.valid} committed frame(s), but the store's WAL index "
                              f"({path}-shm) records {indexed}, so the latest writes are gone; "
