@@ -105,9 +105,13 @@ def _declare_bearer(app: FastAPI, settings: Settings, open_paths: frozenset) -> 
             for method, op in ops.items():
                 if not isinstance(op, dict):
                     continue
-                need = access(method, path.removeprefix(API_PREFIX) or "/", open_paths)
-                if need != "open":
+                bare = path.removeprefix(API_PREFIX) or "/"
+                need = access(method, bare, open_paths)
+                if bare == "/metrics":  # open to the middleware: it checks its own token
+                    need, required = "metrics", settings.metrics_token or settings.read_token
+                else:
                     required = settings.token if need == "write" else settings.read_token
+                if need != "open":
                     op["security"] = [{"bearer": []}] if required else [{"bearer": []}, {}]
                 if path.endswith("/graph.dot") and "200" in op.get("responses", {}):
                     # DOT text only (FastAPI adds its default JSON next to it)

@@ -53,6 +53,7 @@ import socket
 import struct
 from collections import OrderedDict
 
+import h11
 import uvicorn
 from uvicorn.protocols.http.h11_impl import H11Protocol
 
@@ -427,7 +428,11 @@ class GuardedH11Protocol(H11Protocol):
         self._track()
 
     def send_400_response(self, msg: str) -> None:
-        """uvicorn answers a request h11 cannot parse with plain text: the error object."""
+        """uvicorn answers a request h11 cannot parse with plain text: the error object.
+        (Mid-body, after an answer was started, only the connection is closed.)"""
+        if self.conn.our_state is not h11.IDLE:
+            self.transport.close()
+            return
         body = json.dumps({"error": {"code": "http_error", "message": (
             f"the request is not valid HTTP/1.1 ({msg}); the connection is closed")}}).encode()
         self.transport.write(b"HTTP/1.1 400 Bad Request\r\ncontent-type: application/json\r\n"

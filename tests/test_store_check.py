@@ -185,6 +185,35 @@ def test_an_empty_wal_is_refused(crashed):
     assert "empty" in line and "-wal" in line
 
 
+def test_an_empty_wal_reset_by_a_truncate_checkpoint_is_served(killed, tmp_path):
+    """A backup tool's ``wal_checkpoint(TRUNCATE)`` empties the WAL after moving every
+    write into the main file, and resets the index (-shm) to 0 frames: nothing is lost."""
+    db = sqlite3.connect(killed, isolation_level=None)
+    assert db.execute("PRAGMA wal_checkpoint(TRUNCATE)").fetchone()[0] == 0
+    shutil.copyfile(killed, tmp_path / "copy.db")  # while that connection holds it open
+    shutil.copyfile(f"{killed}-wal", tmp_path / "copy.db-wal")
+    shutil.copyfile(f"{killed}-shm", tmp_path / "copy.db-shm")
+    db.close()
+    assert Path(tmp_path / "copy.db-wal").stat().st_size == 0
+    with running_server(tmp_path / "logs", store=tmp_path / "copy.db") as url:
+        assert httpx.get(f"{url}/health", timeout=10).json()["edges"] == EDGES
+
+
+def test_a_store_of_schema_version_0_is_refused_and_kept(tmp_path):
+    live = tmp_path / "live" / "store.db"
+    live.parent.mkdir()
+    store = SQLiteStore(str(live))
+    FrameGraph(journal=store).add_frame("a")
+    other = sqlite3.connect(live, isolation_level=None)
+    other.execute("UPDATE meta SET value = '0' WHERE key = 'schema_version'")
+    out = tmp_path / "store.db"
+    shutil.copyfile(live, out)
+    shutil.copyfile(f"{live}-wal", f"{out}-wal")
+    other.close()
+    store.close()
+    assert "schema version 0" in _refused(out)
+
+
 def test_a_refused_store_keeps_its_wal(tmp_path):
     """A store refused at start (here: a newer schema, written into its WAL) is left as it
     was: SQLite's last read-write connection would merge the WAL into it and delete it."""

@@ -223,7 +223,10 @@ def check_files(path: str) -> None:
                              f"({path}-shm) records {indexed}, so the latest writes are gone; "
                              "copy the whole -wal file back beside it, or "
                              + recovery_advice(path), path=path)
-        if scan.frames == 0 and _main_state(path) == "open":
+        # (an empty WAL whose index says 0 frames was reset by a TRUNCATE checkpoint,
+        # e.g. a backup tool's, after everything was in the main file)
+        reset = index is not None and index[0] == 0
+        if scan.frames == 0 and not reset and _main_state(path) == "open":
             raise StoreError(f"store file {path}: its WAL {wal} is empty although framegraph "
                              "did not close the store cleanly, so its latest writes are gone; "
                              "copy the whole -wal file back beside it, or "

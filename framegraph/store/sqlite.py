@@ -102,17 +102,24 @@ class SQLiteStore:
             self._open_read_only(denied)
             return
         try:
-            if os.path.exists(self.path):
-                self._inspect_read_only()  # a refused store is left exactly as it was
+            # a refused store is left exactly as it was (a hot rollback journal, from a kill
+            # during a new store's first transaction, needs the read-write connection)
+            inspected = os.path.exists(self.path) and not _hot_journal(self.path)
+            if inspected:
+                self._inspect_read_only()
             self._db = sqlite3.connect(self.path, check_same_thread=False,
                                        isolation_level=None, timeout=10.0)
-            self._db.execute("PRAGMA foreign_keys=ON")
-            self._check_or_create()
-            self._db.execute(_ROBOTS)
-            # only once the file is known to be ours: WAL mode rewrites the file header
-            self._db.execute("PRAGMA journal_mode=WAL")
-            self._db.execute("PRAGMA synchronous=FULL")
-            self._mark("open")
+            try:
+                self._db.execute("PRAGMA foreign_keys=ON")
+                self._check_or_create(checked=inspected)
+                self._db.execute(_ROBOTS)
+                # only once the file is known to be ours: WAL mode rewrites the file header
+                self._db.execute("PRAGMA journal_mode=WAL")
+                self._db.execute("PRAGMA synchronous=FULL")
+                self._mark("open")
+            except BaseException:
+                self._db.close()
+                raise
         except sqlite3.Error as exc:
             denied = _permission_problem(self.path)
             if denied:
@@ -173,9 +180,11 @@ class SQLiteStore:
             self.read_only = (f"store file {self.path} is read-only ({denied or exc}): reads "
                               "work, writes fail; fix the permissions and restart")
 
-    def _check_or_create(self) -> None:
+    def _check_or_create(self, checked: bool = False) -> None:
+        """``checked``: :func:`refusals` ran on a read-only connection already (then its
+        integrity check, which reads the whole file, is not run twice)."""
         db = self._db
-        version = refusals(db, self.path)
+        version = refusals(db, self.path, integrity=not checked)
         if version is None:
             db.execute("BEGIN IMMEDIATE")  # schema and meta in one transaction
             for statement in _SCHEMA.split(";"):
@@ -326,11 +335,11 @@ class SQLiteStore:
             self._db.close()
 
 
-def refusals(db: sqlite3.Connection, path: str) -> int | None:
+def refusals(db: sqlite3.Connection, path: str, integrity: bool = True) -> int | None:
     """Raise :class:`StoreError` if the database ``db`` (the store file ``path``) must not be
     served; else its schema version (None: an empty database, to be made a store). Reads
     only: the service (before it writes anything) and ``framegraph store check`` ask it."""
-    ok = db.execute("PRAGMA quick_check").fetchone()[0]
+    ok = db.execute("PRAGMA quick_check").fetchone()[0] if integrity else "ok"
     if ok != "ok":
         # SQLite's report spans lines ("*** in database main ***\n..."): keep one line
         report = "; ".join(line.strip() for line in str(ok).splitlines()
@@ -358,6 +367,10 @@ def refusals(db: sqlite3.Connection, path: str) -> int | None:
         raise StoreError(f"store file {path} has schema version {version}, newer than "
                          f"this framegraph understands ({SCHEMA_VERSION}); upgrade "
                          "framegraph instead of risking a misread", path=path,
+                         schema_version=version)
+    if version < 1:
+        raise StoreError(f"store file {path} has schema version {version}, which no "
+                         f"framegraph wrote; {recovery_advice(path)}", path=path,
                          schema_version=version)
     return version
 
@@ -407,6 +420,15 @@ def _coalesce(changes: list[Change]) -> list[Change]:
 def _jsonable(value):
     """A record field as JSON (arrays as nested lists)."""
     return value.tolist() if isinstance(value, np.ndarray) else value
+
+
+def _hot_journal(path: str) -> bool:
+    """Whether a rollback journal with content lies beside ``path`` (only a read-write
+    connection can roll it back)."""
+    try:
+        return os.path.getsize(f"{path}-journal") > 0
+    except OSError:
+        return False
 
 
 def _permission_problem(path: str) -> str | None:
