@@ -380,6 +380,4 @@ def test_the_openapi_security_says_which_operations_need_a_token(tmp_path, token
     assert paths["/v1/lookup"]["get"]["security"] == read
     assert paths["/v1/points"]["post"]["security"] == read  # geometry computes, reads only
     assert "security" not in paths["/v1/health"]["get"]
-    metrics = paths.get("/v1/metrics") or paths.get("/metrics")
-    if metrics is not None:  # /metrics checks the read (or its own) token itself
-        assert metrics["get"]["security"] == read
+    assert paths["/v1/metrics"]["get"]["security"] == read  # (it checks that token itself)
