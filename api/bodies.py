@@ -17,11 +17,10 @@ from framegraph.errors import (
     FrameGraphError,
     InvalidInputError,
     InvalidTransformError,
-    LimitExceededError,
 )
 from framegraph.wire import _rigid_from_unit_floats, tf_message_items, transform_from_wire
 
-from .jsonbody import json_values
+from .jsonbody import values_check
 from .routers._common import check_batch, stamp_value
 from .schemas import FRAME_NAME_PATTERN, STAMP_MAX, TFMessage, TransformBatch, TransformIn
 
@@ -82,17 +81,11 @@ def batch_values_check(settings):
     values than ``max_batch`` items can hold (:data:`VALUES_PER_ITEM` each) is refused
     (413) before it is parsed, so the memory parsing takes is bounded by ``max_batch``,
     not by the body's size."""
-    bound = settings.max_batch * VALUES_PER_ITEM + 16
-
-    def check(raw: bytes) -> None:
-        values = json_values(raw)
-        if values > bound:
-            raise LimitExceededError(
-                f"the body holds up to {values} JSON values, more than a batch of at most "
-                f"{settings.max_batch} transforms can ({bound}); send at most max_batch "
-                "transforms per request (setting max_batch), or a bigger batch in parts "
-                "(/transforms/uploads)", limit="max_batch", maximum=settings.max_batch)
-    return check
+    return values_check(settings.max_batch * VALUES_PER_ITEM + 16,
+                        f"a batch of at most {settings.max_batch} transforms",
+                        "; send at most max_batch transforms per request (setting "
+                        "max_batch), or a bigger batch in parts (/transforms/uploads)",
+                        limit="max_batch", maximum=settings.max_batch)
 
 
 def tf_items(msg: dict | TFMessage, settings, *, static: bool) -> list[dict]:

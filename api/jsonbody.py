@@ -26,7 +26,10 @@ from fastapi.exceptions import RequestValidationError
 from pydantic import BaseModel, ValidationError
 from starlette.concurrency import run_in_threadpool
 
-__all__ = ["model_body", "parse_model", "request_body", "json_values", "DECLARED"]
+from framegraph.errors import LimitExceededError
+
+__all__ = ["model_body", "parse_model", "request_body", "json_values", "values_check",
+           "DECLARED"]
 
 _MISSING = object()  # no body at all (FastAPI's Undefined)
 
@@ -60,6 +63,18 @@ def json_values(raw: bytes) -> int:
     ``json.loads`` would make objects of, ~30-60 bytes of memory each for 2-4 bytes of
     body (``[],`` x 5.6 million is 16 MB of body and 360 MB of lists)."""
     return raw.count(b",") + raw.count(b"[") + raw.count(b"{") + 1
+
+
+def values_check(bound: int, what: str, advice: str, **details) -> Callable[[bytes], None]:
+    """A ``raw_check`` refusing (413) a body with more than ``bound`` JSON values
+    (:func:`json_values`) before it is parsed: ``what`` it would have to be, ``advice`` how
+    to send it instead, ``details`` the error's ``limit`` and ``maximum``."""
+    def check(raw: bytes) -> None:
+        values = json_values(raw)
+        if values > bound:
+            raise LimitExceededError(f"the body holds up to {values} JSON values, more than "
+                                     f"{what} can ({bound}){advice}", **details)
+    return check
 
 
 def parse_model(model: type[BaseModel], raw: bytes, content_type: str | None,

@@ -111,3 +111,14 @@ def redis_server(directory: Path) -> Iterator[RedisServer]:
         yield server
     finally:
         server.stop()
+
+
+@pytest.fixture(scope="module", autouse=True)
+def short_follower_block():
+    """Imported by a test module: its in-process followers block in XREAD for 0.1 s, not
+    1 s (a store's close() waits for its follower to notice, ~1 s of teardown each)."""
+    from framegraph.store import follower
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(follower, "BLOCK_MS", 100)
+        yield

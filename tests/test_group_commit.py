@@ -24,7 +24,7 @@ import time
 import httpx
 import pytest
 from api_helpers import server_process
-from redis_helpers import RedisServer, require_redis_server
+from redis_helpers import RedisServer, require_redis_server, short_follower_block  # noqa: F401
 from redis_helpers import redis_server as started_redis
 
 from framegraph.errors import EdgeKindConflictError, LimitExceededError, ParentConflictError
@@ -33,17 +33,6 @@ from framegraph.store import open_store
 from framegraph.transform import Transform
 
 BOUND = 30.0  # seconds any wait may take
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _short_follower_block():
-    """The followers of this module block in XREAD for 0.1 s, not 1 s: a store's close()
-    waits for its follower to notice, so each closed store took ~1 s of teardown."""
-    from framegraph.store import follower
-
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(follower, "BLOCK_MS", 100)
-        yield
 
 
 @pytest.fixture(scope="module")

@@ -14,7 +14,7 @@ import time
 import numpy as np
 import pytest
 from redis_helpers import redis_server as started_redis
-from redis_helpers import require_redis_server
+from redis_helpers import require_redis_server, short_follower_block  # noqa: F401
 
 from framegraph.changes import AddFrame, SetEdge
 from framegraph.errors import InvalidInputError, LimitExceededError, StoreError
@@ -25,17 +25,6 @@ from framegraph.store.redis_store import RedisStore
 from framegraph.transform import Transform
 
 BOUND = 20.0  # seconds any wait may take (a bound, not an assertion)
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _short_follower_block():
-    """The followers of this module block in XREAD for 0.1 s, not 1 s: a store's close()
-    waits for its follower to notice, so each closed store took ~1 s of teardown."""
-    from framegraph.store import follower
-
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(follower, "BLOCK_MS", 100)
-        yield
 
 
 @pytest.fixture(scope="module")

@@ -199,35 +199,31 @@ def test_an_empty_wal_reset_by_a_truncate_checkpoint_is_served(killed, tmp_path)
         assert httpx.get(f"{url}/health", timeout=10).json()["edges"] == EDGES
 
 
-def test_a_store_of_schema_version_0_is_refused_and_kept(tmp_path):
+def _store_with_schema(tmp_path, version: str) -> Path:
+    """A store, copied while open, whose meta says ``schema_version = version``: the
+    change is in its WAL (a read-write close would merge it into the file)."""
     live = tmp_path / "live" / "store.db"
     live.parent.mkdir()
     store = SQLiteStore(str(live))
     FrameGraph(journal=store).add_frame("a")
     other = sqlite3.connect(live, isolation_level=None)
-    other.execute("UPDATE meta SET value = '0' WHERE key = 'schema_version'")
+    other.execute("UPDATE meta SET value = ? WHERE key = 'schema_version'", (version,))
     out = tmp_path / "store.db"
     shutil.copyfile(live, out)
     shutil.copyfile(f"{live}-wal", f"{out}-wal")
     other.close()
     store.close()
-    assert "schema version 0" in _refused(out)
+    return out
+
+
+def test_a_store_of_schema_version_0_is_refused_and_kept(tmp_path):
+    assert "schema version 0" in _refused(_store_with_schema(tmp_path, "0"))
 
 
 def test_a_refused_store_keeps_its_wal(tmp_path):
     """A store refused at start (here: a newer schema, written into its WAL) is left as it
     was: SQLite's last read-write connection would merge the WAL into it and delete it."""
-    live = tmp_path / "live" / "store.db"
-    live.parent.mkdir()
-    store = SQLiteStore(str(live))
-    FrameGraph(journal=store).add_frame("a")
-    other = sqlite3.connect(live, isolation_level=None)
-    other.execute("UPDATE meta SET value = '99' WHERE key = 'schema_version'")
-    out = tmp_path / "store.db"
-    shutil.copyfile(live, out)  # copied while open: the newer schema is in the WAL
-    shutil.copyfile(f"{live}-wal", f"{out}-wal")
-    other.close()
-    store.close()
+    out = _store_with_schema(tmp_path, "99")
     line = _refused(out)  # (it compares the -wal's digest before and after too)
     assert "schema version 99" in line
     assert Path(f"{out}-wal").stat().st_size > 0

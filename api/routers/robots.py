@@ -13,13 +13,13 @@ from starlette.concurrency import run_in_threadpool
 
 from framegraph import robots as lib
 from framegraph._robot_wire import joint_state_positions, robot_to_wire
-from framegraph.errors import InvalidInputError, LimitExceededError
+from framegraph.errors import InvalidInputError
 from framegraph.transform import Transform
 from framegraph.urdf import origin_matrix
 from framegraph.wire import transform_from_wire
 
 from ..deps import Graph, require_read, require_write
-from ..jsonbody import json_values, model_body, request_body
+from ..jsonbody import model_body, request_body, values_check
 from ..schemas import NAME_Q, STAMP_MAX, RosTime
 from ._common import ERRORS, json_response
 
@@ -241,12 +241,9 @@ async def put_joint_states(request: Request, graph: Graph,
     return await run_in_threadpool(_joint_states, body, graph, robot, stamp)
 
 
-def _joint_state_values(raw: bytes) -> None:
-    values = json_values(raw)
-    if values > 4 * MAX_STATE + 64:
-        raise LimitExceededError(f"the body holds up to {values} JSON values, more than a "
-                                 f"JointState of at most {MAX_STATE} joints can",
-                                 limit="joints", maximum=MAX_STATE)
+_joint_state_values = values_check(4 * MAX_STATE + 64,
+                                   f"a JointState of at most {MAX_STATE} joints", "",
+                                   limit="joints", maximum=MAX_STATE)
 
 
 def _joint_states(body: JointState, graph, robot: str | None, stamp: float | None):
