@@ -18,6 +18,13 @@ and is closed.
 selector loop accepts up to the listen backlog, 1,024 sockets, in one pass, and so
 stalls every established connection under a flood) and caps the open connections:
 
+* an accepted socket waits in the *lobby* until its first byte (or its end) comes: one
+  reader on the event loop and one entry, no transport and no HTTP protocol yet (those
+  cost ~10x the accept). A flood of sockets that never send a byte is then accepted and
+  closed at a fraction of the cost of a connection, so the kernel's accept queue, where a
+  newcomer waits behind the flood's reconnect waves in first-come order, drains fast;
+  the header deadline runs from the accept;
+
 * ``max_connections`` (at most the file-descriptor limit less a reserve of 256): at the
   cap the server stops reading its listening sockets, so a flood's further connections
   wait in the kernel's accept queue (or their SYNs are dropped once it is full) and cost
@@ -26,16 +33,20 @@ stalls every established connection under a flood) and caps the open connections
   sweep closes at most ``SWEEP_BATCH`` per pass, so the connections already in are served
   between two batches whatever the flood does;
 * at the cap a newcomer may still get in by evicting the oldest connection that has not
-  sent a complete request in ``EVICT_MIN_AGE`` seconds, at most ``EVICT_RATE`` a second
-  (a leak of idle sockets cannot lock clients out for a whole ``header_timeout``, and a
-  flood that reconnects at once cannot turn the eviction into an accept-and-close storm);
-  a connection that has completed a request (a kept-alive client) is never evicted.
+  sent a complete request in ``EVICT_MIN_AGE`` seconds, at most ``EVICT_RATE`` a second,
+  or ``SILENT_EVICT_RATE`` for a socket in the lobby, which costs only its accept and its
+  close (a leak of idle sockets cannot lock clients out for a whole ``header_timeout``,
+  and a flood that reconnects at once cannot turn the eviction into an accept-and-close
+  storm: each slot can be taken over at most once per ``EVICT_MIN_AGE``); a connection
+  that has completed a request (a kept-alive client) is never evicted.
 
 The deadlines cost no timer per connection: every connection waiting on one of the two
 deadlines sits in an ordered pool of that deadline (``fresh`` and ``idle`` for the
 header deadline, ``body`` for the body one), appended when armed; one timeout per pool
 means each pool is in deadline order, so one sweep timer per server (armed for the
-earliest deadline) closes the expired connections from the pools' heads. 18,700 open
+earliest deadline) closes the expired connections from the pools' heads. (A socket leaves
+the lobby for ``fresh`` with the deadline of its accept: in order but for sockets whose
+first byte came late, which are then closed at most ``header_timeout`` after it.) 18,700 open
 connections are then 18,700 pool entries rather than 18,700 timer handles in the event
 loop's heap, each with its bound method and context (objects the cyclic garbage
 collector walks at every full collection).
@@ -46,36 +57,37 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import errno
-import json
 import logging
+import os
 import resource
+import select
 import socket
 import struct
 from collections import OrderedDict
+from typing import TYPE_CHECKING
 
-import h11
-import uvicorn
-from uvicorn.protocols.http.h11_impl import H11Protocol
+if TYPE_CHECKING:
+    from .guarded_http import GuardedH11Protocol
 
-__all__ = ["GuardedH11Protocol", "GuardedServer", "ConnectionGuard", "raise_fd_limit",
-           "FD_RESERVE", "BACKLOG", "ACCEPT_BATCH", "SWEEP_BATCH", "EVICT_MIN_AGE",
-           "EVICT_RATE"]
+__all__ = ["ConnectionGuard", "raise_fd_limit", "TIMEOUT_RESPONSE", "FD_RESERVE", "BACKLOG",
+           "ACCEPT_BATCH", "SWEEP_BATCH", "EVICT_MIN_AGE", "EVICT_RATE", "SILENT_EVICT_RATE"]
 
 log = logging.getLogger("framegraph.api")
 
 FD_RESERVE = 256  # descriptors kept for the store, logs, the thread pool's needs
 GC_FULL_AFTER = 100  # young (generation 1) collections between two full ones; CPython: 10
 BACKLOG = 1024  # the listening socket's queue of connections not yet accepted (the kernel's)
-ACCEPT_BATCH = 8  # connections accepted per pass of the event loop, at most
+ACCEPT_BATCH = 16  # connections accepted per pass of the event loop, at most
 SWEEP_BATCH = 16  # connections past a deadline closed per pass of the event loop, at most
 EVICT_MIN_AGE = 1.0  # seconds without a complete request before a connection may be evicted
 EVICT_RATE = 100.0  # evictions per second at most (and at most as many in a burst)
+SILENT_EVICT_RATE = 2000.0  # the same for sockets that have not sent a byte (the lobby's)
 ACCEPT_RETRY = 1.0  # seconds before accepting again after EMFILE (asyncio waits as long)
 _TIMEOUT_BODY = (b'{"error":{"code":"request_timeout","message":"the request was not received '
                  b'in time (settings header_timeout, body_timeout); the connection is closed"}}')
-_TIMEOUT_RESPONSE = (b"HTTP/1.1 408 Request Timeout\r\ncontent-type: application/json\r\n"
-                     b"connection: close\r\ncontent-length: %d\r\n\r\n%s"
-                     % (len(_TIMEOUT_BODY), _TIMEOUT_BODY))
+TIMEOUT_RESPONSE = (b"HTTP/1.1 408 Request Timeout\r\ncontent-type: application/json\r\n"
+                    b"connection: close\r\ncontent-length: %d\r\n\r\n%s"
+                    % (len(_TIMEOUT_BODY), _TIMEOUT_BODY))
 _OUT_OF_DESCRIPTORS = (errno.EMFILE, errno.ENFILE, errno.ENOBUFS, errno.ENOMEM)
 
 
@@ -95,7 +107,7 @@ def raise_fd_limit() -> int:
 class _Listener:
     """One listening socket the guard accepts from (its own reader on the event loop)."""
 
-    __slots__ = ("loop", "sock", "factory", "reading", "closed")
+    __slots__ = ("loop", "sock", "factory", "reading", "closed", "kind")
 
     def __init__(self, loop, sock: socket.socket, factory):
         self.loop = loop
@@ -103,6 +115,7 @@ class _Listener:
         self.factory = factory
         self.reading = False
         self.closed = False
+        self.kind = (int(sock.family), int(sock.type), sock.proto)  # of accepted sockets
 
     def waiting(self) -> int:
         """Connections the kernel has completed that wait to be accepted (Linux: the
@@ -114,22 +127,67 @@ class _Listener:
             return 0
 
 
+class _Budget:
+    """A token bucket: ``rate`` tokens a second, at most ``rate`` held."""
+
+    __slots__ = ("rate", "tokens", "at")
+
+    def __init__(self, rate: float):
+        self.rate = rate
+        self.tokens = rate
+        self.at = 0.0
+
+    def funded_at(self, now: float) -> float:
+        """When the bucket holds a token (``now`` if it does)."""
+        self.tokens = min(self.rate, self.tokens + (now - self.at) * self.rate)
+        self.at = now
+        return now if self.tokens >= 1 else now + (1 - self.tokens) / self.rate
+
+    def take(self) -> None:
+        self.tokens -= 1
+
+
+class _Waiting:
+    """An accepted socket in the lobby: a bare descriptor (no socket object, no
+    transport) that has sent nothing yet."""
+
+    __slots__ = ("fd", "listener", "_deadline")
+
+    def __init__(self, fd: int, listener: _Listener, deadline: float):
+        self.fd = fd
+        self.listener = listener
+        self._deadline = deadline
+
+    def _close(self, *, timeout_answer: bool) -> None:
+        """Close the socket (a 408 first when its header deadline passed). Closing the
+        descriptor takes it out of the lobby's epoll set too."""
+        if timeout_answer:
+            with contextlib.suppress(OSError):  # the peer may be gone already
+                os.write(self.fd, TIMEOUT_RESPONSE)  # (fits an empty send buffer)
+        os.close(self.fd)
+
+
 class ConnectionGuard:
     """The limits and the bookkeeping shared by every connection of one server.
 
-    ``fresh`` holds connections that have not sent a complete request yet, ``idle`` the
-    kept-alive ones between requests (both on the header deadline), ``body`` those
-    sending a body (on the body deadline); each oldest first, which is deadline order.
+    ``lobby`` holds the sockets accepted that have not sent a byte yet (no transport, no
+    protocol: :class:`_Waiting`), ``fresh`` the connections that have not sent a complete
+    request yet, ``idle`` the kept-alive ones between requests (all three on the header
+    deadline), ``body`` those sending a body (on the body deadline); each oldest first,
+    which is deadline order.
 
     ``open`` counts the HTTP connections made (``connection_made`` to ``connection_lost``),
-    ``pending`` the sockets accepted whose transport is being made: together they are
-    held to ``max_connections`` at accept time.
+    ``pending`` the sockets out of the lobby whose transport is being made: with the
+    lobby they are held to ``max_connections`` at accept time (:attr:`held`).
     """
 
     def __init__(self, *, header_timeout: float, body_timeout: float, max_connections: int):
         self.header_timeout = float(header_timeout)
         self.body_timeout = float(body_timeout)
         self.max_connections = int(max_connections)
+        self.lobby: OrderedDict[int, _Waiting] = OrderedDict()  # by descriptor
+        self._lobby_poll: select.epoll | None = None  # the lobby's sockets, for reading
+        self._lobby_loop: asyncio.AbstractEventLoop | None = None
         self.fresh: OrderedDict[int, GuardedH11Protocol] = OrderedDict()
         self.idle: OrderedDict[int, GuardedH11Protocol] = OrderedDict()
         self.body: OrderedDict[int, GuardedH11Protocol] = OrderedDict()
@@ -143,8 +201,8 @@ class ConnectionGuard:
         self.paused_total = 0.0  # seconds accepting was stopped, the current stop excluded
         self._sweep: asyncio.Handle | None = None
         self._sweep_at = float("inf")
-        self._tokens = EVICT_RATE  # the eviction budget (a token bucket)
-        self._tokens_at = 0.0
+        self._budget = _Budget(EVICT_RATE)  # for evicting connections that sent bytes
+        self._silent_budget = _Budget(SILENT_EVICT_RATE)  # for the lobby's
         self._wake: asyncio.TimerHandle | None = None  # accept again then (paused)
         self._wake_at = float("inf")
         self._wake_soon = False
@@ -173,9 +231,9 @@ class ConnectionGuard:
         now = loop.time()
         nxt = float("inf")
         budget = SWEEP_BATCH
-        for pool in (self.fresh, self.idle, self.body):
+        for pool in (self.lobby, self.fresh, self.idle, self.body):
             while pool:
-                proto = next(iter(pool.values()))
+                key, proto = next(iter(pool.items()))
                 if proto._deadline > now + 1e-3:  # (call_at may run a hair early)
                     nxt = min(nxt, proto._deadline)
                     break
@@ -185,7 +243,8 @@ class ConnectionGuard:
                 budget -= 1
                 self.closed_by_timeout += 1
                 proto._close(timeout_answer=True)  # leaves the pool
-                pool.pop(id(proto), None)
+                if pool.pop(key, None) is not None and pool is self.lobby:
+                    self.freed(loop)
         if nxt <= now:  # more expired than one batch: go on after the loop's next poll
             self._sweep_at = now
             self._sweep = loop.call_soon(self._expire, loop)
@@ -196,6 +255,10 @@ class ConnectionGuard:
     def listen(self, loop, sock: socket.socket, factory) -> None:
         """Accept from ``sock`` (listening already, asyncio's reader on it replaced)."""
         loop.remove_reader(sock.fileno())
+        if self._lobby_poll is None:
+            self._lobby_poll = select.epoll()
+            self._lobby_loop = loop
+            loop.add_reader(self._lobby_poll.fileno(), self._lobby_ready, loop)
         lst = _Listener(loop, sock, factory)
         self.listeners.append(lst)
         if self.paused_since is None:
@@ -229,29 +292,39 @@ class ConnectionGuard:
             return self.paused_total
         return self.paused_total + max(0.0, now - self.paused_since)
 
+    @property
+    def held(self) -> int:
+        """The connections that hold a descriptor: in the lobby, being made, and open."""
+        return len(self.lobby) + self.pending + self.open
+
     def _full(self) -> bool:
-        return self.open + self.pending >= self.max_connections
+        return self.held >= self.max_connections
+
+    def _eviction(self, now: float) -> tuple[float, OrderedDict | None, _Budget | None]:
+        """When a newcomer may next evict, and from which pool: the lobby's or ``fresh``'s
+        oldest connection, once it is ``EVICT_MIN_AGE`` old and that pool's budget has a
+        token (inf, None, None: none to evict)."""
+        best: tuple[float, OrderedDict | None, _Budget | None] = (float("inf"), None, None)
+        for pool, budget in ((self.lobby, self._silent_budget), (self.fresh, self._budget)):
+            if pool and budget.rate > 0:
+                oldest = next(iter(pool.values()))
+                aged = oldest._deadline - self.header_timeout + EVICT_MIN_AGE
+                when = max(aged, budget.funded_at(now))
+                if when < best[0]:
+                    best = (when, pool, budget)
+        return best
 
     def _evictable_at(self, now: float) -> float:
-        """When a newcomer may next evict: the oldest connection without a complete
-        request is ``EVICT_MIN_AGE`` old and the budget has a token (inf: none to evict)."""
-        if not self.fresh or EVICT_RATE <= 0:
-            return float("inf")
-        self._tokens = min(EVICT_RATE, self._tokens + (now - self._tokens_at) * EVICT_RATE)
-        self._tokens_at = now
-        oldest = next(iter(self.fresh.values()))
-        aged = oldest._deadline - self.header_timeout + EVICT_MIN_AGE
-        funded = now if self._tokens >= 1 else now + (1 - self._tokens) / EVICT_RATE
-        return max(aged, funded)
+        return self._eviction(now)[0]
 
-    def _evict(self) -> None:
-        """Close the oldest connection without a complete request (``_evictable_at`` said
-        one may go now)."""
-        self._tokens -= 1
-        key, proto = next(iter(self.fresh.items()))
-        del self.fresh[key]
+    def _evict(self, now: float) -> None:
+        """Close the oldest connection without a complete request of the pool that may
+        evict now (``_evictable_at`` said one may)."""
+        _when, pool, budget = self._eviction(now)
+        budget.take()
+        _key, oldest = pool.popitem(last=False)
         self.closed_by_cap += 1
-        proto._close(timeout_answer=False)
+        oldest._close(timeout_answer=False)
 
     def _accept(self, lst: _Listener) -> None:
         """The listening socket is readable: accept up to ``ACCEPT_BATCH`` connections."""
@@ -262,9 +335,10 @@ class ConnectionGuard:
                 self._pause(loop)
                 return
             try:
-                conn, _addr = lst.sock.accept()
+                # a bare descriptor: the socket object is made only if a byte comes
+                fd, _addr = lst.sock._accept()
             except (BlockingIOError, InterruptedError, ConnectionAbortedError):
-                return  # the queue is empty
+                break  # the queue is empty
             except OSError as exc:
                 if exc.errno not in _OUT_OF_DESCRIPTORS:
                     raise  # the event loop logs it
@@ -272,23 +346,63 @@ class ConnectionGuard:
                             "again in %.0f s", exc, self.open, ACCEPT_RETRY)
                 self._retry_after = loop.time() + ACCEPT_RETRY
                 self._pause(loop)
-                return
+                break
             if full:
-                self._evict()
-            conn.setblocking(False)
+                self._evict(loop.time())
             self.accepted += 1
-            self.pending += 1
-            loop.create_task(self._admit(lst, conn))
+            waiting = _Waiting(fd, lst, loop.time() + self.header_timeout)
+            self.lobby[fd] = waiting
+            self._lobby_poll.register(fd, select.EPOLLIN)
+            if waiting._deadline < self._sweep_at:
+                self._schedule(loop, waiting._deadline)
+        self._lobby_ready(loop)  # a normal client's request is in already: no pass here
 
-    async def _admit(self, lst: _Listener, conn: socket.socket) -> None:
+    def _lobby_ready(self, loop) -> None:
+        """Sockets in the lobby are readable: make their connections (or close them, if
+        the peer is gone)."""
+        if self._lobby_poll is None:
+            return
+        for fd, events in self._lobby_poll.poll(0, 4 * ACCEPT_BATCH):
+            waiting = self.lobby.pop(fd, None)
+            if waiting is None:
+                continue
+            if events & (select.EPOLLERR | select.EPOLLHUP):  # reset, or closed both ways
+                os.close(fd)
+                self.freed(loop)
+                continue
+            self._lobby_poll.unregister(fd)
+            family, type_, proto = waiting.listener.kind
+            sock = socket.socket(family, type_, proto, fileno=fd)
+            sock.setblocking(False)
+            self.pending += 1
+            loop.create_task(self._admit(waiting, sock))
+
+    async def _admit(self, waiting: _Waiting, conn: socket.socket) -> None:
+        lst = waiting.listener
+
+        def protocol():
+            proto = lst.factory()
+            proto._start_deadline = waiting._deadline  # the header deadline from the accept
+            return proto
+
         try:
-            await lst.loop.connect_accepted_socket(lst.factory, conn)
+            await lst.loop.connect_accepted_socket(protocol, conn)
         except Exception as exc:  # the peer went away meanwhile, or the protocol failed
             log.debug("an accepted connection could not be set up: %r", exc)
             conn.close()
         finally:
             self.pending -= 1
             self.freed(lst.loop)
+
+    def close_lobby(self) -> None:
+        """Close every socket in the lobby (the server is shutting down)."""
+        while self.lobby:
+            self.lobby.popitem(last=False)[1]._close(timeout_answer=False)
+        if self._lobby_poll is not None:
+            with contextlib.suppress(Exception):  # (the loop may be closing)
+                self._lobby_loop.remove_reader(self._lobby_poll.fileno())
+            self._lobby_poll.close()
+            self._lobby_poll = None
 
     def _pause(self, loop) -> None:
         """Stop reading every listening socket; wake when a newcomer could evict (or
@@ -335,150 +449,3 @@ class ConnectionGuard:
             self._read(lst)
 
 
-class GuardedH11Protocol(H11Protocol):
-    """uvicorn's h11 protocol with header and body deadlines, counted by its guard.
-
-    Give it to uvicorn as ``http=GuardedH11Protocol.bind(guard)`` (a subclass bound to
-    one :class:`ConnectionGuard`).
-    """
-
-    guard: ConnectionGuard
-
-    @classmethod
-    def bind(cls, guard: ConnectionGuard) -> type[GuardedH11Protocol]:
-        return type("GuardedH11Protocol", (cls,), {"guard": guard})
-
-    # ------------------------------------------------------------------ deadlines
-    def _arm(self, seconds: float, pool: OrderedDict) -> None:
-        self._disarm()
-        self.guard.arm(self, pool, seconds)
-
-    def _disarm(self) -> None:
-        pool = self._pool
-        if pool is not None:
-            pool.pop(id(self), None)
-            self._pool = None
-
-    def _close(self, *, timeout_answer: bool) -> None:
-        self._disarm()
-        transport = self.transport
-        if transport is None or transport.is_closing():
-            return
-        cycle = self.cycle
-        if timeout_answer and (cycle is None or cycle.response_complete
-                               or not cycle.response_started):
-            with contextlib.suppress(Exception):  # the peer may be gone already
-                transport.write(_TIMEOUT_RESPONSE)
-        if cycle is not None and not cycle.response_complete:
-            cycle.keep_alive = False
-        transport.close()
-
-    def _track(self) -> None:
-        """Move the deadlines along with the request the h11 state machine has reached."""
-        transport = self.transport
-        if transport is None or transport.is_closing():
-            self._disarm()
-            return
-        cycle = self.cycle
-        if cycle is not None and cycle is not self._seen_cycle:
-            # a new request's headers are in
-            self._seen_cycle = cycle
-            if cycle.more_body:
-                self._arm(self.guard.body_timeout, self.guard.body)
-            else:
-                self._disarm()
-        elif cycle is not None and not cycle.more_body and self._pool is self.guard.body:
-            self._disarm()  # the body is in: the application has it now
-
-    # ------------------------------------------------------------------ uvicorn hooks
-    _pool: OrderedDict | None = None  # the deadline pool this connection waits in
-    _deadline = 0.0  # loop.time() of its deadline there
-    _counted = False  # in the guard's ``open``
-
-    def connection_made(self, transport) -> None:
-        self._pool = None
-        self._seen_cycle = None
-        super().connection_made(transport)
-        guard = self.guard
-        guard.open += 1
-        self._counted = True
-        self._arm(guard.header_timeout, guard.fresh)
-
-    def _uncount(self) -> None:
-        if self._counted:
-            self._counted = False
-            self.guard.open -= 1
-            self.guard.freed(self.loop)
-
-    def connection_lost(self, exc) -> None:
-        self._disarm()
-        self._uncount()
-        super().connection_lost(exc)
-
-    def handle_websocket_upgrade(self, event) -> None:
-        # the transport passes to uvicorn's WebSocket protocol, which has its own ping
-        # timeouts: no deadline of ours may close it, and it leaves our count now (this
-        # protocol will not see connection_lost)
-        self._disarm()
-        self._uncount()
-        super().handle_websocket_upgrade(event)
-
-    def data_received(self, data: bytes) -> None:
-        super().data_received(data)
-        self._track()
-
-    def send_400_response(self, msg: str) -> None:
-        """uvicorn answers a request h11 cannot parse with plain text: the error object.
-        (Mid-body, after an answer was started, only the connection is closed.)"""
-        if self.conn.our_state is not h11.IDLE:
-            self.transport.close()
-            return
-        body = json.dumps({"error": {"code": "http_error", "message": (
-            f"the request is not valid HTTP/1.1 ({msg}); the connection is closed")}}).encode()
-        self.transport.write(b"HTTP/1.1 400 Bad Request\r\ncontent-type: application/json\r\n"
-                             b"connection: close\r\ncontent-length: %d\r\n\r\n%s"
-                             % (len(body), body))
-        self.transport.close()
-
-    def on_response_complete(self) -> None:
-        super().on_response_complete()
-        if self.transport.is_closing():
-            self._disarm()
-            return
-        before = self._seen_cycle
-        self._track()  # a pipelined request may have started already
-        if self._seen_cycle is before:
-            # idle until the next request: uvicorn's keep-alive timer closes a silent
-            # connection; this deadline one that dribbles a partial request
-            self._arm(self.guard.header_timeout, self.guard.idle)
-
-
-class GuardedServer(uvicorn.Server):
-    """uvicorn's server whose listening sockets its connection guard accepts from.
-
-    ``serve(sockets)`` with the sockets bound (uvicorn's ``Config.bind_socket``, or
-    :func:`~framegraph_service.workers.reuse_port_socket`), as :func:`serve` does; without
-    sockets asyncio accepts, and the deadlines hold but not the cap.
-    """
-
-    async def startup(self, sockets: list[socket.socket] | None = None) -> None:
-        await super().startup(sockets=sockets)
-        guard = getattr(self.config.http_protocol_class, "guard", None)
-        if not self.started or not sockets or guard is None:
-            return
-        loop = asyncio.get_running_loop()
-        config = self.config
-
-        def factory() -> asyncio.Protocol:  # as uvicorn's startup makes its protocols
-            return config.http_protocol_class(config=config, server_state=self.server_state,
-                                              app_state=self.lifespan.state, _loop=loop)
-
-        for sock in sockets:
-            guard.listen(loop, sock, factory)
-
-    async def shutdown(self, sockets: list[socket.socket] | None = None) -> None:
-        guard = getattr(self.config.http_protocol_class, "guard", None)
-        if guard is not None:
-            for sock in sockets or []:
-                guard.unlisten(sock)
-        await super().shutdown(sockets=sockets)

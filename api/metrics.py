@@ -262,8 +262,8 @@ class _ConnectionCollector:
         guard = getattr(self.owner.app_state, "connection_guard", None)
         if guard is None:
             return
-        yield _gauge("framegraph_connections", "Open HTTP connections (WebSockets not "
-                     "counted).", guard.open)
+        yield _gauge("framegraph_connections", "Open HTTP connections, those that have "
+                     "not sent a byte yet included (WebSockets not counted).", guard.held)
         yield _gauge("framegraph_connections_max", "The cap on open connections (setting "
                      "max_connections, at most the file-descriptor limit less a reserve).",
                      guard.max_connections)

@@ -25,14 +25,8 @@ import os
 import uvicorn
 from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIOProtocol
 
-from .guard import (
-    BACKLOG,
-    FD_RESERVE,
-    ConnectionGuard,
-    GuardedH11Protocol,
-    GuardedServer,
-    raise_fd_limit,
-)
+from .guard import BACKLOG, FD_RESERVE, ConnectionGuard, raise_fd_limit
+from .guarded_http import GuardedH11Protocol, GuardedServer
 from .stream.frames import WIRE_EXTENSION, FrameWire
 from .workers import REUSE_PORT_ENV, reuse_port_socket
 

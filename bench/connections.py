@@ -5,8 +5,10 @@ Starts ``python -m framegraph serve --demo`` on 127.0.0.1, then worker processes
 one header line every few seconds and never finish; a socket the server closes is
 opened again a second later, so the flood stays near its size for the whole run. Meanwhile the main
 process times ``--requests`` GETs of /health and of /lookup, each on a kept-alive client
-and each on a new connection (each of the four an equal share of the time left, so a slow
-one leaves the others their turn), and prints the percentiles, with the server's side: its
+and each on a new connection (one of each kind per round, the rounds spread evenly over
+``--measure`` seconds, so that every kind meets the flood's reconnect waves, which come
+every ``header_timeout`` + 1 s), and prints the percentiles, the slowest requests with
+when they came, and the server's side: its
 descriptors, open connections and those it closed by timeout and by the cap (``GET
 /metrics``), and the flood's failed connects. Loopback only; every loop is bounded by
 ``--seconds``.
@@ -253,6 +255,8 @@ def main() -> int:
     ap.add_argument("--idle", type=int, default=20_000)
     ap.add_argument("--slowloris", type=int, default=2_000)
     ap.add_argument("--requests", type=int, default=500, help="per route and client kind")
+    ap.add_argument("--measure", type=float, default=40.0,
+                    help="seconds the requests are spread over (several header timeouts)")
     ap.add_argument("--seconds", type=float, default=90.0, help="bound of the whole flood")
     ap.add_argument("--settle", type=float, default=20.0,
                     help="seconds to let the flood build up before measuring")
@@ -347,17 +351,10 @@ def main() -> int:
         deadline = start + args.seconds - 5
         flood_started = _flood_state(state)
 
-        def share(left: int) -> float:
-            """The deadline of the next of ``left`` measurements: an equal share of the
-            time that is left, so a slow one leaves the others their turn."""
-            now = time.monotonic()
-            return now + max(0.0, deadline - now) / left
-
         def lookup(c):
             r = c("/lookup", params={"target": "A", "source": "camera"})
             assert r.status_code == 200, r.text
 
-        results = {}
         ports: set = set()  # the kept-alive client's local ports: one unless it reconnected
 
         def kept_get(path, **kw):
@@ -366,19 +363,6 @@ def main() -> int:
             if stream is not None:
                 ports.add(stream.get_extra_info("client_addr"))
             return r
-
-        server_before = {"fds": _fds(served), **_guard_figures(kept)}
-        window = [time.time()]
-        cpu_before = {"server": _cpu_seconds(served),
-                      "flood": _cpu_seconds([p.pid for p in workers]), "wall": time.monotonic()}
-        try:
-            results["health, kept-alive"] = _time(lambda: kept_get("/health"), args.requests,
-                                                  share(4))
-            results["lookup, kept-alive"] = _time(lambda: lookup(kept_get), args.requests,
-                                                  share(3))
-            server_after = {"fds": _fds(served), **_guard_figures(kept)}
-        finally:
-            kept.close()
 
         def fresh(target: str):
             # a raw HTTP/1.1 request on a new socket (an httpx.Client per request would time
@@ -391,10 +375,36 @@ def main() -> int:
                     data += chunk
             assert data.startswith(b"HTTP/1.1 200 "), data[:200]
 
-        n = args.requests  # as many as the kept-alive client: a p99 over 5 slowest, not 1
-        results["health, new connection"] = _time(lambda: fresh("/health"), n, share(2))
-        results["lookup, new connection"] = _time(
-            lambda: fresh("/lookup?target=A&source=camera"), n, share(1))
+        kinds = {"health, kept-alive": lambda: kept_get("/health"),
+                 "lookup, kept-alive": lambda: lookup(kept_get),
+                 "health, new connection": lambda: fresh("/health"),
+                 "lookup, new connection": lambda: fresh("/lookup?target=A&source=camera")}
+        results: dict[str, list[float]] = {k: [] for k in kinds}
+        slowest: list[tuple[float, float, str]] = []  # (ms, seconds into the window, kind)
+        server_before = {"fds": _fds(served), **_guard_figures(kept)}
+        window = [time.time()]
+        cpu_before = {"server": _cpu_seconds(served),
+                      "flood": _cpu_seconds([p.pid for p in workers]), "wall": time.monotonic()}
+        # one request of each kind per round, the rounds spread evenly over --measure
+        # seconds: the flood's reconnect waves (every header_timeout + 1 s) fall on every
+        # kind alike, and a window of several waves cannot miss them
+        t0 = time.monotonic()
+        end = min(deadline, t0 + args.measure)
+        try:
+            for i in range(args.requests):
+                now = time.monotonic()
+                if now > end:
+                    break
+                time.sleep(max(0.0, t0 + i * (end - t0) / args.requests - now))
+                for kind, fn in kinds.items():
+                    samples = _time(fn, 1, end + 30)
+                    results[kind] += samples
+                    if samples:
+                        slowest.append((samples[0] * 1000, time.monotonic() - t0, kind))
+            server_after = {"fds": _fds(served), **_guard_figures(kept)}
+        finally:
+            kept.close()
+        slowest = sorted(slowest, reverse=True)[:10]
         server_end = _fds(served)
         wall = time.monotonic() - cpu_before["wall"]
         window.append(time.time())
@@ -423,6 +433,8 @@ def main() -> int:
                           "load_at_start": load_at_start, "load_at_end": _load(),
                           "measured_epoch": [round(t, 2) for t in window],
                           "settled_seconds": settled,
+                          "slowest": [{"ms": round(ms, 1), "at_s": round(at, 1), "kind": k}
+                                      for ms, at, k in slowest],
                           "latency": {k: _percentiles(v) for k, v in results.items() if v}},
                          indent=2))
     finally:

@@ -395,9 +395,10 @@ def _reconnecting_flood(url: str, count: int, seconds: float, lifetimes: list[fl
 def test_a_reconnecting_flood_beyond_the_cap_cannot_take_the_descriptors_or_churn(tmp_path):
     """A flood of 5x the cap that reconnects the moment it is closed: the server holds no
     more sockets than the cap, the rest wait in the kernel's queue; it evicts no connection
-    younger than EVICT_MIN_AGE and at most EVICT_RATE a second (no accept-and-close storm);
+    younger than EVICT_MIN_AGE, so each slot at most once a EVICT_MIN_AGE, and (the flood
+    sends nothing) at most SILENT_EVICT_RATE a second (no accept-and-close storm);
     a kept-alive client is served throughout; and when the flood ends, new clients get in."""
-    from framegraph_service.guard import ACCEPT_BATCH, EVICT_MIN_AGE, EVICT_RATE
+    from framegraph_service.guard import ACCEPT_BATCH, EVICT_MIN_AGE, SILENT_EVICT_RATE
 
     cap, flood, seconds = 60, 300, 8.0
     with server_process(tmp_path, demo=True, max_connections=cap, header_timeout=60,
@@ -430,7 +431,9 @@ def test_a_reconnecting_flood_beyond_the_cap_cannot_take_the_descriptors_or_chur
             assert paused, "the server never stopped accepting at the cap"
             assert most <= base + cap + ACCEPT_BATCH, (most, base, cap)
             evicted = seen['framegraph_connections_closed_total{reason="cap"}']
-            assert 0 < evicted <= EVICT_RATE * (elapsed + 1), (evicted, elapsed)
+            slots = cap / EVICT_MIN_AGE  # evictions a second the age allows at most
+            assert 0 < evicted <= min(SILENT_EVICT_RATE, slots) * (elapsed + 1), \
+                (evicted, elapsed)
             assert lifetimes, "the flood saw none of its sockets closed"
             assert min(lifetimes) >= EVICT_MIN_AGE, sorted(lifetimes)[:5]
             # the flood is gone: its sockets leave, and a new client gets in at once
