@@ -127,6 +127,19 @@ class _Listener:
             return 0
 
 
+_HAS_EPOLL = hasattr(select, "epoll")  # Linux
+
+
+def _accept_bare(sock: socket.socket) -> tuple[int, object]:
+    """Accept a connection from a listening socket as a bare descriptor (CPython's
+    ``socket._accept``, what ``socket.accept`` wraps; else ``accept`` and ``detach``)."""
+    raw = getattr(sock, "_accept", None)
+    if raw is not None:
+        return raw()
+    conn, addr = sock.accept()
+    return conn.detach(), addr
+
+
 class _Budget:
     """A token bucket: ``rate`` tokens a second, at most ``rate`` held."""
 
@@ -151,12 +164,13 @@ class _Waiting:
     """An accepted socket in the lobby: a bare descriptor (no socket object, no
     transport) that has sent nothing yet."""
 
-    __slots__ = ("fd", "listener", "_deadline")
+    __slots__ = ("fd", "listener", "_deadline", "made")
 
     def __init__(self, fd: int, listener: _Listener, deadline: float):
         self.fd = fd
         self.listener = listener
         self._deadline = deadline
+        self.made = False  # its protocol's connection_made has run (it left ``pending``)
 
     def _close(self, *, timeout_answer: bool) -> None:
         """Close the socket (a 408 first when its header deadline passed). Closing the
@@ -188,6 +202,7 @@ class ConnectionGuard:
         self.lobby: OrderedDict[int, _Waiting] = OrderedDict()  # by descriptor
         self._lobby_poll: select.epoll | None = None  # the lobby's sockets, for reading
         self._lobby_loop: asyncio.AbstractEventLoop | None = None
+        self.admitting: set[asyncio.Task] = set()  # connections being made
         self.fresh: OrderedDict[int, GuardedH11Protocol] = OrderedDict()
         self.idle: OrderedDict[int, GuardedH11Protocol] = OrderedDict()
         self.body: OrderedDict[int, GuardedH11Protocol] = OrderedDict()
@@ -215,7 +230,7 @@ class ConnectionGuard:
         proto._deadline = deadline = loop.time() + seconds
         pool[id(proto)] = proto
         proto._pool = pool
-        if deadline < self._sweep_at:  # only the first arm of an empty pool lands here
+        if deadline < self._sweep_at:  # the first arm of empty pools, or a promoted socket's
             self._schedule(loop, deadline)
 
     def _schedule(self, loop, when: float) -> None:
@@ -255,7 +270,7 @@ class ConnectionGuard:
     def listen(self, loop, sock: socket.socket, factory) -> None:
         """Accept from ``sock`` (listening already, asyncio's reader on it replaced)."""
         loop.remove_reader(sock.fileno())
-        if self._lobby_poll is None:
+        if self._lobby_poll is None and _HAS_EPOLL:
             self._lobby_poll = select.epoll()
             self._lobby_loop = loop
             loop.add_reader(self._lobby_poll.fileno(), self._lobby_ready, loop)
@@ -336,7 +351,7 @@ class ConnectionGuard:
                 return
             try:
                 # a bare descriptor: the socket object is made only if a byte comes
-                fd, _addr = lst.sock._accept()
+                fd, _addr = _accept_bare(lst.sock)
             except (BlockingIOError, InterruptedError, ConnectionAbortedError):
                 break  # the queue is empty
             except OSError as exc:
@@ -351,8 +366,16 @@ class ConnectionGuard:
                 self._evict(loop.time())
             self.accepted += 1
             waiting = _Waiting(fd, lst, loop.time() + self.header_timeout)
+            if self._lobby_poll is None:  # no epoll (macOS, BSD): no lobby either
+                self._promote(loop, waiting)
+                continue
+            try:
+                self._lobby_poll.register(fd, select.EPOLLIN)
+            except OSError as exc:  # out of epoll watches or memory: as out of descriptors
+                log.warning("a connection could not wait for its request (%s): closed", exc)
+                os.close(fd)
+                continue
             self.lobby[fd] = waiting
-            self._lobby_poll.register(fd, select.EPOLLIN)
             if waiting._deadline < self._sweep_at:
                 self._schedule(loop, waiting._deadline)
         self._lobby_ready(loop)  # a normal client's request is in already: no pass here
@@ -371,18 +394,24 @@ class ConnectionGuard:
                 self.freed(loop)
                 continue
             self._lobby_poll.unregister(fd)
-            family, type_, proto = waiting.listener.kind
-            sock = socket.socket(family, type_, proto, fileno=fd)
-            sock.setblocking(False)
-            self.pending += 1
-            loop.create_task(self._admit(waiting, sock))
+            self._promote(loop, waiting)
+
+    def _promote(self, loop, waiting: _Waiting) -> None:
+        """Make the connection of a socket that has sent its first byte (or may have)."""
+        family, type_, proto = waiting.listener.kind
+        sock = socket.socket(family, type_, proto, fileno=waiting.fd)
+        sock.setblocking(False)
+        self.pending += 1
+        task = loop.create_task(self._admit(waiting, sock))
+        self.admitting.add(task)
+        task.add_done_callback(self.admitting.discard)
 
     async def _admit(self, waiting: _Waiting, conn: socket.socket) -> None:
         lst = waiting.listener
 
         def protocol():
             proto = lst.factory()
-            proto._start_deadline = waiting._deadline  # the header deadline from the accept
+            proto._admission = waiting  # the header deadline from the accept; the count
             return proto
 
         try:
@@ -391,14 +420,19 @@ class ConnectionGuard:
             log.debug("an accepted connection could not be set up: %r", exc)
             conn.close()
         finally:
-            self.pending -= 1
-            self.freed(lst.loop)
+            if not waiting.made:  # (else connection_made moved it to ``open``)
+                self.pending -= 1
+                self.freed(lst.loop)
 
     def close_lobby(self) -> None:
-        """Close every socket in the lobby (the server is shutting down)."""
-        while self.lobby:
-            self.lobby.popitem(last=False)[1]._close(timeout_answer=False)
-        if self._lobby_poll is not None:
+        """Close the sockets in the lobby that came from a listening socket no longer
+        listened to (a server sharing this guard shuts down); with the last listener, the
+        lobby's epoll set too."""
+        for fd, waiting in list(self.lobby.items()):
+            if waiting.listener.closed:
+                del self.lobby[fd]
+                waiting._close(timeout_answer=False)
+        if self._lobby_poll is not None and not self.listeners:
             with contextlib.suppress(Exception):  # (the loop may be closing)
                 self._lobby_loop.remove_reader(self._lobby_poll.fileno())
             self._lobby_poll.close()

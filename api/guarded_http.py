@@ -79,7 +79,7 @@ class GuardedH11Protocol(H11Protocol):
     _pool: OrderedDict | None = None  # the deadline pool this connection waits in
     _deadline = 0.0  # loop.time() of its deadline there
     _counted = False  # in the guard's ``open``
-    _start_deadline: float | None = None  # the header deadline set at the accept, if any
+    _admission = None  # the guard's record of its accept (api.guard._Waiting), if any
 
     def connection_made(self, transport) -> None:
         self._pool = None
@@ -88,9 +88,13 @@ class GuardedH11Protocol(H11Protocol):
         guard = self.guard
         guard.open += 1
         self._counted = True
-        start = self._start_deadline
-        self._arm(guard.header_timeout if start is None else max(0.0, start - self.loop.time()),
-                  guard.fresh)
+        admission = self._admission
+        if admission is None:
+            self._arm(guard.header_timeout, guard.fresh)
+            return
+        admission.made = True  # from the guard's ``pending`` to its ``open``
+        guard.pending -= 1
+        self._arm(max(0.0, admission._deadline - self.loop.time()), guard.fresh)
 
     def _uncount(self) -> None:
         if self._counted:
@@ -170,4 +174,6 @@ class GuardedServer(uvicorn.Server):
             for sock in sockets or []:
                 guard.unlisten(sock)
             guard.close_lobby()
+            if guard.admitting:  # connections being made: in uvicorn's list once made
+                await asyncio.wait(set(guard.admitting), timeout=5.0)
         await super().shutdown(sockets=sockets)

@@ -28,9 +28,12 @@ def _connect(url: str) -> socket.socket:
     return socket.create_connection((host, int(port)), timeout=BOUND)
 
 
-def _read_until_closed(s: socket.socket) -> bytes:
+def _read_until_closed(s: socket.socket, within: float = 20.0) -> bytes:
+    """What the server sends ``s`` until it closes it; a socket still open after
+    ``within`` seconds fails the test (TimeoutError)."""
+    s.settimeout(within)
     data = b""
-    with contextlib.suppress(OSError):
+    with contextlib.suppress(ConnectionResetError):
         while chunk := s.recv(65536):
             data += chunk
     return data
@@ -76,12 +79,12 @@ def test_the_header_deadline_runs_from_the_accept_not_from_the_first_byte(tmp_pa
         finally:
             s.close()
     assert data.startswith(b"HTTP/1.1 408 "), data
-    assert lived < silent + timeout - 0.5, lived  # 5 s if the deadline restarted
+    assert timeout - 0.3 <= lived < silent + timeout - 0.5, lived  # 5 s if it restarted
 
 
 def test_sockets_in_the_lobby_count_toward_the_connections_and_leave_when_closed(tmp_path):
     n = 50
-    with running_server(tmp_path, header_timeout=60) as url, \
+    with running_server(tmp_path, header_timeout=600) as url, \
             httpx.Client(base_url=url, timeout=BOUND) as client:
         alone = _connections(client)  # this client's own
         socks = [_connect(url) for _ in range(n)]
@@ -115,8 +118,8 @@ def test_a_newcomer_evicts_a_silent_socket_at_the_cap(tmp_path):
 
 
 def test_a_server_with_sockets_in_its_lobby_stops_cleanly(tmp_path):
-    """SIGTERM with silent sockets in the lobby: the server closes them, shuts down (its
-    store closed, so the next start serves it) and logs no error."""
+    """SIGTERM with silent sockets in the lobby: the server shuts down (its store closed,
+    so the next start serves it), the sockets are closed, and it logs no error."""
     with server_process(tmp_path, header_timeout=60) as (proc, url):
         socks = [_connect(url) for _ in range(20)]
         try:
