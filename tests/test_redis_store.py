@@ -165,3 +165,55 @@ def test_a_tampered_store_refuses_writes_and_changes_nothing(url):
         assert store.load() == before
     finally:
         store.close()
+
+
+def test_a_follower_reconnected_while_idle_checks_its_position_before_applying(tmp_path):
+    """redis-py reconnects a pooled connection that the server closed while it sat idle,
+    silently, before the next command. A follower held between two reads (here: applying
+    an entry, the graph's write lock taken) while Redis restarts from an older dump and
+    takes other writes under the same versions must notice the new connection and check
+    its position: it resyncs, rather than applying the new store's entries on top of the
+    write the store lost."""
+    from redis_helpers import RedisServer
+
+    require_redis_server()
+    server = RedisServer(tmp_path / "redis", durable=False)
+    server.start()
+    stores = []
+    try:
+        def attach(graph):
+            store = open_store(server.url)
+            store.attach(graph)
+            stores.append(store)
+            return store
+
+        replica, writer = FrameGraph(), FrameGraph()
+        attach(replica)
+        w = attach(writer)
+        writer.set_transform("world", "kept", Transform.from_translation([1, 0, 0]))
+        _wait(lambda: "kept" in replica)
+        server.client().save()  # the dump Redis comes back from
+        with replica._write_lock:  # the follower reads the next entry and waits here
+            writer.set_transform("world", "lost", Transform.from_translation([2, 0, 0]))
+            time.sleep(0.5)
+            w.close()
+            stores.remove(w)
+            server.kill()
+            server.start()
+            other = FrameGraph()
+            attach(other)
+            for name in ("new0", "new1"):  # the versions the lost write had, and one more
+                other.set_transform("world", name, Transform.from_translation([3, 0, 0]))
+        _wait(lambda: "new0" in replica and "lost" not in replica)
+        assert sorted(replica.frame_names()) == ["kept", "new0", "new1", "world"]
+    finally:
+        for s in stores:
+            s.close()
+        server.stop()
+
+
+def _wait(predicate) -> None:
+    deadline = time.monotonic() + BOUND
+    while not predicate():
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.02)

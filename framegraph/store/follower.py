@@ -40,6 +40,16 @@ class Follower(threading.Thread):
         self.resyncs = 0
         self._stopping = threading.Event()
         self._conn = None
+        self._connects = 0  # connects of the follower's connection so far
+        self._checked = 0  # ... of which the position was checked after the last
+
+    def _on_connect(self, connection) -> None:
+        """redis-py's hook on every connect, its own silent reconnects included (its pool
+        reconnects a connection the server closed while it was idle, before the next
+        command): counted, so that entries read on a new connection are never applied
+        before the position is checked (a Redis restart may have lost writes)."""
+        connection.on_connect()
+        self._connects += 1
 
     @property
     def stopping(self) -> bool:
@@ -59,9 +69,11 @@ class Follower(threading.Thread):
         resync_reason: str | None = None
         while not self._stopping.is_set():
             try:
-                if self._conn is None:
-                    self._conn = self.store.new_connection()
-                    self._conn.ping()
+                if self._conn is None or self._connects != self._checked:
+                    if self._conn is None:
+                        self._conn = self.store.new_connection(on_connect=self._on_connect)
+                        self._conn.ping()
+                    self._checked = self._connects
                     resync_reason = resync_reason or self._check_position()
                 if resync_reason is not None:
                     self._resync(resync_reason)
@@ -120,8 +132,8 @@ class Follower(threading.Thread):
         while not self._stopping.is_set():
             applied = self.store.applied or 0
             reply = r.xread({stream: f"{applied}-0"}, count=BATCH, block=BLOCK_MS)
-            if self._stopping.is_set():
-                return None
+            if self._stopping.is_set() or self._connects != self._checked:
+                return None  # (reconnected: the position is checked before any is applied)
             entries = reply[0][1] if reply else []
             if not entries:
                 # nothing new: a stream that lost its entries (deleted) leaves the version

@@ -355,9 +355,12 @@ class RedisStore:
         self.follower = Follower(self, graph)
         self.follower.start()
 
-    def new_connection(self):
-        """A separate Redis client (the follower's blocking reads use their own)."""
-        return self._redis_mod.Redis.from_url(self.url, **self._conn_args)
+    def new_connection(self, on_connect=None):
+        """A separate Redis client (the follower's blocking reads use their own);
+        ``on_connect(connection)``, if given, runs at each of its connects in place of
+        redis-py's handshake and must call ``connection.on_connect()``."""
+        return self._redis_mod.Redis.from_url(self.url, redis_connect_func=on_connect,
+                                              **self._conn_args)
 
     def health(self) -> str | None:
         """None when the replica is in step with the store, else why it is not."""
