@@ -22,8 +22,10 @@ always``) and real ``python -m framegraph serve`` processes on it, all on 127.0.
    (``-c 1`` and ``-c 50``); one replica's write path without HTTP
    (:meth:`FrameGraph.set_transform` from 1 and 50 threads, group commit on and off, with
    the mean writes per store call); and the store alone (:meth:`RedisStore.write` from 1 and 50
-   threads, unconditional, no graph) to show where the time goes. Target: >= 50% of the
-   bare figure.
+   threads, unconditional, no graph) to show where the time goes. And the same writes
+   published over the stream (``/ws``, one transform a message, each acked once committed
+   to Redis): one message in flight per client, and a window of 16 unacked per client.
+   Target: >= 50% of the bare figure.
 3. **Change propagation** between replicas: a ``GET /lookup?...&wait=`` waiting on
    replica B for a frame that a ``PUT`` on replica A creates; the time from A's answer
    (the ack) to B's answer, p50 / p99. And in one process, two graphs on two store
@@ -34,6 +36,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import os
 import shutil
 import statistics
@@ -138,6 +141,72 @@ def write_load(ports: list[int], clients: int, seconds: float, tag: str) -> dict
         stop_at = time.perf_counter() + seconds
         await asyncio.gather(*(_writer(ports[j % len(ports)], f"{tag}{j}", stop_at, counts,
                                        lat) for j in range(clients)))
+
+    t0 = time.perf_counter()
+    asyncio.run(run())
+    dt = time.perf_counter() - t0
+    lat.sort()
+    return {"rps": counts[0] / dt, "p50": lat[len(lat) // 2] * 1e3,
+            "p99": lat[int(0.99 * (len(lat) - 1))] * 1e3}
+
+
+async def _ws_writer(port: int, child: str, stop_at: float, window: int, counts: list,
+                     lat: list, edges: int = 1):
+    """Publish a new sample of ``child``'s edge per message over ``/ws`` (of ``edges``
+    edges, ``child``0.. in one batch, when more than one: a robot's tick), at most
+    ``window`` unacked; count the edge samples acked (each ack: committed to the store)."""
+    import json
+
+    import websockets
+
+    async with websockets.connect(f"ws://127.0.0.1:{port}/ws", max_queue=None) as ws:
+        sent: dict[int, float] = {}
+        room = asyncio.Semaphore(window)
+        finished = False
+
+        async def acks():
+            async for text in ws:
+                msg = json.loads(text)
+                if msg.get("op") == "error":
+                    raise RuntimeError(text[:300])
+                if msg.get("op") == "ack":
+                    lat.append(time.perf_counter() - sent.pop(msg["id"]))
+                    counts[0] += edges
+                    room.release()
+                    if finished and not sent:
+                        return
+
+        reader = asyncio.create_task(acks())
+        i = 0
+        while time.perf_counter() < stop_at and not reader.done():
+            await room.acquire()
+            i += 1
+            sent[i] = time.perf_counter()
+            one = {"parent": "odom", "child": child, "translation": [i, 0, 0],
+                   "rotation": {"rpy": [0, 0, 0]}, "stamp": 1000 + i}
+            if edges > 1:
+                body = {"transforms": [{**one, "child": f"{child}_{e}"} for e in range(edges)]}
+            else:
+                body = one
+            await ws.send(json.dumps({"op": "publish", "id": i, **body}))
+        finished = True
+        if sent and not reader.done():
+            await asyncio.wait_for(reader, 30)
+        else:
+            reader.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await reader
+
+
+def ws_write_load(ports: list[int], clients: int, seconds: float, tag: str,
+                  window: int, edges: int = 1) -> dict:
+    counts, lat = [0], []
+
+    async def run():
+        stop_at = time.perf_counter() + seconds
+        await asyncio.gather(*(_ws_writer(ports[j % len(ports)], f"{tag}{j}", stop_at,
+                                          window, counts, lat, edges)
+                               for j in range(clients)))
 
     t0 = time.perf_counter()
     asyncio.run(run())
@@ -413,6 +482,21 @@ def main() -> int:
                               f"server {cpu / wall:.2f} cores")
                     table.add(f"server CPU per PUT, {clients} client(s), 1 replica",
                               cpu / (one["rps"] * wall) * 1e6, " us")
+                    for window, edges in ((1, 1), (16, 1), (16, 6)):
+                        cpu0, t0 = tree_cpu(reps[0][0].pid), time.perf_counter()
+                        ws = ws_write_load([reps[0][1]], clients, args.seconds,
+                                           f"w{rep}_{clients}_{window}_{edges}_", window,
+                                           edges)
+                        cpu, wall = tree_cpu(reps[0][0].pid) - cpu0, time.perf_counter() - t0
+                        what = "edge samples in 6-edge messages" if edges > 1 else "publish"
+                        name = f"{what} over /ws, {clients} client(s), window {window}, " \
+                            "1 replica"
+                        table.add(name, ws["rps"], note=f"{ws['rps'] / bare:.0%} of bare; "
+                                  f"ack p50 {ws['p50']:.1f} ms, p99 {ws['p99']:.1f} ms; "
+                                  f"server {cpu / wall:.2f} cores")
+                        table.add(f"server CPU per edge sample, {what} over /ws, {clients} "
+                                  f"client(s), window {window}",
+                                  cpu / (ws["rps"] * wall) * 1e6, " us")
                     three = write_load([r[1] for r in reps], clients, args.seconds,
                                        f"t{rep}_{clients}_")
                     table.add(f"PUT /transforms, {clients} client(s), 3 replicas",
@@ -430,6 +514,10 @@ def main() -> int:
                 bare = table.median(f"bare redis SET, {clients} client(s)")
                 for name in (f"PUT /transforms, {clients} client(s), 1 replica",
                              f"PUT /transforms, {clients} client(s), 3 replicas",
+                             f"publish over /ws, {clients} client(s), window 1, 1 replica",
+                             f"publish over /ws, {clients} client(s), window 16, 1 replica",
+                             f"edge samples in 6-edge messages over /ws, {clients} client(s), "
+                             "window 16, 1 replica",
                              f"FrameGraph.set_transform, {clients} thread(s), group commit"):
                     extra.append((f"{name} / bare (medians)",
                                   f"{table.median(name) / bare:.0%}", "target >= 50%"))

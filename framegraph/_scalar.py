@@ -297,6 +297,21 @@ GIMBAL_EPS = 1e-7
 """Gimbal lock: the middle Euler angle within this of 0 or pi (the batch kernel's rule)."""
 
 
+def quat_from_rpy(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """The unit quaternion ``(x, y, z, w)`` of ``Rz(yaw) Ry(pitch) Rx(roll)`` (fixed axes,
+    radians): the product ``qz(yaw) qy(pitch) qx(roll)`` of the half-angle quaternions,
+    written out.
+
+    >>> [round(v, 12) for v in quat_from_rpy(0.0, 0.0, math.pi / 2)]
+    [0.0, 0.0, 0.707106781187, 0.707106781187]
+    """
+    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
+    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
+    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+    return (sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy, cr * cp * cy + sr * sp * sy)
+
+
 def rpy_from_quat(x: float, y: float, z: float, w: float) -> list[float]:
     """``[roll, pitch, yaw]`` of a quaternion: ``rotations.euler_from_quat("xyz", q,
     warn=False)`` step by step, bit for bit.

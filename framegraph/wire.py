@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from ._scalar import canonical, qts_to_flat12, quat_from_rows, rpy_from_quat
+from ._scalar import canonical, qts_to_flat12, quat_from_rows, quat_from_rpy, rpy_from_quat
 from .errors import InvalidInputError, InvalidTransformError
 from .rotations import euler_from_quat
 from .stamps import ros_time, to_ns
@@ -125,6 +125,10 @@ def _transform_from_wire(body: dict[str, Any]) -> Transform:
         q = [value["x"], value["y"], value["z"], value["w"]]
         return Transform.from_quaternion(q, t, scale=scale, kind=kind)
     if form == "rpy":
+        if scale == 1.0 and kind in (None, "rigid", TransformKind.RIGID):
+            fast = _rigid_from_rpy_floats(value, t, degrees)
+            if fast is not None:
+                return fast
         return Transform.from_rpy(value, t, degrees=degrees, scale=scale, kind=kind)
     if form == "euler":
         if not isinstance(value, dict):
@@ -173,6 +177,28 @@ def _rigid_from_quaternion_floats(q, t) -> Transform | None:
     if not all(map(_is_num, (x, y, z, w, *t))):
         return None
     return _rigid_from_unit_floats(x, y, z, w, float(t[0]), float(t[1]), float(t[2]))
+
+
+def _rigid_from_rpy_floats(rpy, t, degrees: bool) -> Transform | None:
+    """``Transform.from_rpy(rpy, t, degrees=degrees)`` of a wire body in float math, by
+    the quaternion of the angles (:func:`framegraph._scalar.quat_from_rpy`): the same
+    rotation, to rounding (tests/test_stream_wire.py), at a tenth of the cost of the
+    general path's small-array kernels. Only for three finite numbers and a translation
+    of three or none; anything else returns None and takes the general path (and its
+    errors)."""
+    if not isinstance(rpy, (list, tuple)) or len(rpy) != 3:
+        return None
+    if t is None:
+        t = (0.0, 0.0, 0.0)
+    elif not isinstance(t, (list, tuple)) or len(t) != 3:
+        return None
+    if not all(map(_is_num, (*rpy, *t))):
+        return None
+    r, p, y = (math.radians(a) for a in rpy) if degrees else map(float, rpy)
+    if not all(map(math.isfinite, (r, p, y))):
+        return None
+    return _rigid_from_unit_floats(*quat_from_rpy(r, p, y), float(t[0]), float(t[1]),
+                                   float(t[2]))
 
 
 _LAST_ROW = (0.0, 0.0, 0.0, 1.0)

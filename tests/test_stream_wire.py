@@ -1,4 +1,5 @@
-"""The float fast path of quaternion wire bodies agrees with Transform.from_quaternion."""
+"""The float fast paths of quaternion and rpy wire bodies agree with
+Transform.from_quaternion and Transform.from_rpy."""
 
 from __future__ import annotations
 
@@ -30,6 +31,22 @@ def test_fast_quaternion_path_matches_from_quaternion(q, t, off):
     assert not got.matrix.flags.writeable
 
 
+@given(st.lists(st.floats(-10, 10, allow_nan=False), min_size=3, max_size=3),
+       st.one_of(st.none(), st.lists(finite, min_size=3, max_size=3)), st.booleans())
+def test_fast_rpy_path_matches_from_rpy(rpy, t, degrees):
+    if degrees:
+        rpy = [a * 36.0 for a in rpy]
+    body = {"rotation": {"rpy": rpy}, "degrees": degrees}
+    if t is not None:
+        body["translation"] = t
+    got = transform_from_wire(body)
+    want = Transform.from_rpy(rpy, t, degrees=degrees)
+    assert got.kind is want.kind
+    np.testing.assert_allclose(got.matrix, want.matrix, rtol=0, atol=1e-12 * (1 + max(
+        map(abs, t or [0.0]))))
+    assert not got.matrix.flags.writeable
+
+
 def test_fast_path_leaves_bad_input_to_the_general_errors():
     import pytest
 
@@ -43,6 +60,9 @@ def test_fast_path_leaves_bad_input_to_the_general_errors():
            "rotation": {"quaternion": {"x": 0, "y": 0, "z": 0, "w": 1}}}
     with pytest.raises(InvalidTransformError):
         transform_from_wire(nan)
+    for rpy in ([0, 0], [0, 0, float("inf")], [0, 0, 1e308 * 10]):
+        with pytest.raises(InvalidTransformError):
+            transform_from_wire({"translation": [0, 0, 0], "rotation": {"rpy": rpy}})
 
 
 def test_change_records_round_trip_generically():
