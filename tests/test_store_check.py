@@ -164,6 +164,23 @@ def test_a_killed_store_is_served_whole(killed, tmp_path):
         assert httpx.get(f"{url}/health", timeout=10).json()["edges"] == EDGES
 
 
+@pytest.mark.parametrize("ending", ["returns", "raises"])
+def test_a_store_left_open_by_a_process_that_ends_is_served_whole(tmp_path, ending):
+    """A program that writes through the store and ends without close() (its last line,
+    or an exception): SQLite merges and deletes the WAL as the connection goes, so the
+    store must have been marked closed on the way out, not refused as a lost WAL."""
+    path = tmp_path / "left.db"
+    code = _KILLED.replace("os.kill(os.getpid(), signal.SIGKILL)",
+                           "raise SystemExit('ended') " if ending == "raises" else "")
+    proc = subprocess.run([sys.executable, "-c", code, str(path), str(EDGES)], cwd=REPO,
+                          env=_env(), capture_output=True, text=True, timeout=BOUND)
+    assert proc.returncode == (1 if ending == "raises" else 0), proc.stderr
+    check = _framegraph("store", "check", str(path))
+    assert check.returncode == 0, check.stderr
+    with running_server(tmp_path / "logs", store=path) as url:
+        assert httpx.get(f"{url}/health", timeout=10).json()["edges"] == EDGES
+
+
 @pytest.mark.parametrize("cut", ["at a frame boundary", "inside a frame"])
 def test_a_wal_cut_short_is_refused(killed, cut):
     """A WAL cut between two commits is a valid, shorter WAL to SQLite (it would serve the

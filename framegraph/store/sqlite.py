@@ -17,6 +17,7 @@ import json
 import os
 import sqlite3
 import threading
+import weakref
 from pathlib import Path
 
 import numpy as np
@@ -120,6 +121,12 @@ class SQLiteStore:
             except BaseException:
                 self._db.close()
                 raise
+            if self.read_only is None:
+                # a process that ends (or drops the store) without close() still closes it
+                # cleanly: else SQLite merges and deletes the WAL as the connection goes,
+                # the main file keeps 'open', and the next start refuses it as a lost WAL
+                self._finalizer = weakref.finalize(self, _close_cleanly, self._db,
+                                                   self._lock)
         except sqlite3.Error as exc:
             denied = _permission_problem(self.path)
             if denied:
@@ -168,11 +175,8 @@ class SQLiteStore:
         ``'open'`` while a service holds the store: a later start that finds ``'open'``
         in the main file and no WAL beside it knows that the WAL was lost.
         """
-        db = self._db
         try:
-            db.execute("INSERT INTO meta VALUES ('state', ?) ON CONFLICT(key) DO UPDATE "
-                       "SET value = excluded.value", (state,))
-            db.execute("PRAGMA wal_checkpoint(FULL)")
+            _write_state(self._db, state)
         except sqlite3.OperationalError as exc:
             if "readonly" not in str(exc) and "read-only" not in str(exc):
                 raise
@@ -326,13 +330,38 @@ class SQLiteStore:
             out.append(AddRobot(name, urdf, **opts))
         return out
 
+    _finalizer: weakref.finalize | None = None
+
     def close(self) -> None:
-        with self._lock:
+        if self._finalizer is not None:
             if self.read_only is None:
-                # failing, the next start finds 'open' and the WAL beside it: still fine
-                with contextlib.suppress(sqlite3.Error):
-                    self._mark("closed")
+                self._finalizer()  # (once: a second close, or the exit, does nothing)
+                return
+            self._finalizer.detach()  # it became read-only: nothing to mark
+        with self._lock:
             self._db.close()
+
+
+def _write_state(db: sqlite3.Connection, state: str) -> None:
+    """The store's ``state`` in its meta table, checkpointed into the main file."""
+    db.execute("INSERT INTO meta VALUES ('state', ?) ON CONFLICT(key) DO UPDATE "
+               "SET value = excluded.value", (state,))
+    db.execute("PRAGMA wal_checkpoint(FULL)")
+
+
+def _close_cleanly(db: sqlite3.Connection, lock: threading.Lock) -> None:
+    """Mark the store closed and close its connection (:meth:`SQLiteStore.close`, also at
+    the interpreter's exit). A lock still held after 5 s (a write stuck in another
+    thread) leaves the store marked open: the next start then finds the WAL beside it."""
+    if not lock.acquire(timeout=5.0):
+        return
+    try:
+        # failing, the next start finds 'open' and the WAL beside it: still fine
+        with contextlib.suppress(sqlite3.Error):
+            _write_state(db, "closed")
+        db.close()
+    finally:
+        lock.release()
 
 
 def refusals(db: sqlite3.Connection, path: str, integrity: bool = True) -> int | None:
