@@ -150,7 +150,10 @@ def _transform_from_wire(body: dict[str, Any]) -> Transform:
 
 
 def _is_num(v) -> bool:
-    return (type(v) is float or type(v) is int) and math.isfinite(v)
+    try:
+        return (type(v) is float or type(v) is int) and math.isfinite(v)
+    except OverflowError:  # an int beyond float range: the general path names it
+        return False
 
 
 def _rigid_from_quaternion_floats(q, t) -> Transform | None:

@@ -206,6 +206,7 @@ def test_a_follower_reconnected_while_idle_checks_its_position_before_applying(t
                 other.set_transform("world", name, Transform.from_translation([3, 0, 0]))
         _wait(lambda: "new0" in replica and "lost" not in replica)
         assert sorted(replica.frame_names()) == ["kept", "new0", "new1", "world"]
+        assert stores[0].follower.resyncs == 1  # it had the lost write, and noticed
     finally:
         for s in stores:
             s.close()

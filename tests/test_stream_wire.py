@@ -39,6 +39,9 @@ def test_fast_rpy_path_matches_from_rpy(rpy, t, degrees):
     body = {"rotation": {"rpy": rpy}, "degrees": degrees}
     if t is not None:
         body["translation"] = t
+    from framegraph.wire import _rigid_from_rpy_floats
+
+    assert _rigid_from_rpy_floats(rpy, t, degrees) is not None  # the fast path is taken
     got = transform_from_wire(body)
     want = Transform.from_rpy(rpy, t, degrees=degrees)
     assert got.kind is want.kind
@@ -60,7 +63,7 @@ def test_fast_path_leaves_bad_input_to_the_general_errors():
            "rotation": {"quaternion": {"x": 0, "y": 0, "z": 0, "w": 1}}}
     with pytest.raises(InvalidTransformError):
         transform_from_wire(nan)
-    for rpy in ([0, 0], [0, 0, float("inf")], [0, 0, 1e308 * 10]):
+    for rpy in ([0, 0], [0, 0, float("inf")], [0, 0, 1e308 * 10], [0, 0, 10**400]):
         with pytest.raises(InvalidTransformError):
             transform_from_wire({"translation": [0, 0, 0], "rotation": {"rpy": rpy}})
 

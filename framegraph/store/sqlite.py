@@ -125,7 +125,7 @@ class SQLiteStore:
                 # a process that ends (or drops the store) without close() still closes it
                 # cleanly: else SQLite merges and deletes the WAL as the connection goes,
                 # the main file keeps 'open', and the next start refuses it as a lost WAL
-                self._finalizer = weakref.finalize(self, _close_cleanly, self._db,
+                self._finalizer = weakref.finalize(self, _close_at_exit, self._db,
                                                    self._lock)
         except sqlite3.Error as exc:
             denied = _permission_problem(self.path)
@@ -334,11 +334,12 @@ class SQLiteStore:
 
     def close(self) -> None:
         if self._finalizer is not None:
-            if self.read_only is None:
-                self._finalizer()  # (once: a second close, or the exit, does nothing)
-                return
-            self._finalizer.detach()  # it became read-only: nothing to mark
+            self._finalizer.detach()  # closed here: nothing left for the exit to do
         with self._lock:
+            if self.read_only is None:
+                # failing, the next start finds 'open' and the WAL beside it: still fine
+                with contextlib.suppress(sqlite3.Error):
+                    self._mark("closed")
             self._db.close()
 
 
@@ -349,14 +350,15 @@ def _write_state(db: sqlite3.Connection, state: str) -> None:
     db.execute("PRAGMA wal_checkpoint(FULL)")
 
 
-def _close_cleanly(db: sqlite3.Connection, lock: threading.Lock) -> None:
-    """Mark the store closed and close its connection (:meth:`SQLiteStore.close`, also at
-    the interpreter's exit). A lock still held after 5 s (a write stuck in another
-    thread) leaves the store marked open: the next start then finds the WAL beside it."""
+def _close_at_exit(db: sqlite3.Connection, lock: threading.Lock) -> None:
+    """What :meth:`SQLiteStore.close` does, for a store never closed: at the interpreter's
+    exit, or when the store object is dropped. A lock still held after 5 s at exit (a
+    write stuck in a daemon thread) is left alone, and the store with it, as before this
+    hook: rather a store the next start may refuse (``framegraph store recover`` keeps
+    everything) than a mark written beside a write in flight."""
     if not lock.acquire(timeout=5.0):
         return
     try:
-        # failing, the next start finds 'open' and the WAL beside it: still fine
         with contextlib.suppress(sqlite3.Error):
             _write_state(db, "closed")
         db.close()
