@@ -18,12 +18,13 @@ and is closed.
 selector loop accepts up to the listen backlog, 1,024 sockets, in one pass, and so
 stalls every established connection under a flood) and caps the open connections:
 
-* an accepted socket waits in the *lobby* until its first byte (or its end) comes: one
-  reader on the event loop and one entry, no transport and no HTTP protocol yet (those
-  cost ~10x the accept). A flood of sockets that never send a byte is then accepted and
-  closed at a fraction of the cost of a connection, so the kernel's accept queue, where a
-  newcomer waits behind the flood's reconnect waves in first-come order, drains fast;
-  the header deadline runs from the accept;
+* an accepted socket waits in the *lobby* until its first byte (or its end) comes: a bare
+  descriptor in an epoll set of the guard's own (itself one reader on the event loop),
+  no socket object, transport or HTTP protocol yet (those cost several times the
+  accept). A flood of sockets that never send a byte is then accepted and closed at a
+  fraction of the cost of a connection, so the kernel's accept queue, where a newcomer
+  waits behind the flood's reconnect waves in first-come order, drains fast; the header
+  deadline runs from the accept;
 
 * ``max_connections`` (at most the file-descriptor limit less a reserve of 256): at the
   cap the server stops reading its listening sockets, so a flood's further connections
@@ -423,6 +424,13 @@ class ConnectionGuard:
             if not waiting.made:  # (else connection_made moved it to ``open``)
                 self.pending -= 1
                 self.freed(lst.loop)
+
+    def made(self, admission: _Waiting) -> None:
+        """The connection of ``admission`` is made (its protocol's ``connection_made``): it
+        leaves ``pending`` for ``open``."""
+        admission.made = True
+        self.pending -= 1
+        self.open += 1
 
     def close_lobby(self) -> None:
         """Close the sockets in the lobby that came from a listening socket no longer

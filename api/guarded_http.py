@@ -86,14 +86,13 @@ class GuardedH11Protocol(H11Protocol):
         self._seen_cycle = None
         super().connection_made(transport)
         guard = self.guard
-        guard.open += 1
         self._counted = True
         admission = self._admission
         if admission is None:
+            guard.open += 1
             self._arm(guard.header_timeout, guard.fresh)
             return
-        admission.made = True  # from the guard's ``pending`` to its ``open``
-        guard.pending -= 1
+        guard.made(admission)
         self._arm(max(0.0, admission._deadline - self.loop.time()), guard.fresh)
 
     def _uncount(self) -> None:

@@ -1,9 +1,10 @@
 """Processes and observations for ``bench/scale.py``: redis-server, ``framegraph serve``
 and HAProxy on free loopback ports, and what the operating system says about them
-(connections per worker, CPU used)."""
+(connections per worker, CPU used); and the timed run of a set of load clients."""
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import os
 import shutil
@@ -170,3 +171,22 @@ def tree_switches(pid: int) -> int:
                         total += int(line.split()[1])
             todo += [int(c) for c in Path(f"/proc/{p}/task/{p}/children").read_text().split()]
     return total
+
+
+def timed_clients(client, n: int, seconds: float) -> dict:
+    """Run ``n`` load clients, ``client(j, stop_at, counts, lat)`` coroutines that stop at
+    ``stop_at`` (``time.perf_counter()``), adding to ``counts[0]`` and appending each
+    latency to ``lat``: the rate over the whole run and the latency p50 / p99 (ms)."""
+    counts: list = [0]
+    lat: list = []
+
+    async def run():
+        stop_at = time.perf_counter() + seconds
+        await asyncio.gather(*(client(j, stop_at, counts, lat) for j in range(n)))
+
+    t0 = time.perf_counter()
+    asyncio.run(run())
+    dt = time.perf_counter() - t0
+    lat.sort()
+    return {"rps": counts[0] / dt, "p50": lat[len(lat) // 2] * 1e3,
+            "p99": lat[int(0.99 * (len(lat) - 1))] * 1e3}

@@ -9,6 +9,7 @@ import json
 import time
 
 import websockets
+from _scale_procs import timed_clients
 
 
 async def _ws_writer(port: int, child: str, stop_at: float, window: int, counts: list,
@@ -57,17 +58,6 @@ async def _ws_writer(port: int, child: str, stop_at: float, window: int, counts:
 
 def ws_write_load(ports: list[int], clients: int, seconds: float, tag: str,
                   window: int, edges: int = 1) -> dict:
-    counts, lat = [0], []
-
-    async def run():
-        stop_at = time.perf_counter() + seconds
-        await asyncio.gather(*(_ws_writer(ports[j % len(ports)], f"{tag}{j}", stop_at,
-                                          window, counts, lat, edges)
-                               for j in range(clients)))
-
-    t0 = time.perf_counter()
-    asyncio.run(run())
-    dt = time.perf_counter() - t0
-    lat.sort()
-    return {"rps": counts[0] / dt, "p50": lat[len(lat) // 2] * 1e3,
-            "p99": lat[int(0.99 * (len(lat) - 1))] * 1e3}
+    return timed_clients(lambda j, stop_at, counts, lat: _ws_writer(
+        ports[j % len(ports)], f"{tag}{j}", stop_at, window, counts, lat, edges),
+        clients, seconds)

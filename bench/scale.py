@@ -61,6 +61,7 @@ from _scale_procs import (  # noqa: E402
     start_haproxy,
     start_redis,
     start_serve,
+    timed_clients,
     tree_cpu,
     tree_switches,
 )
@@ -89,18 +90,8 @@ async def _worker(port: int, request: bytes, stop_at: float, counts: list, lat: 
 
 def load(port: int, requests: list[bytes], seconds: float) -> dict:
     """Each connection sends its request in a loop for ``seconds``."""
-    counts, lat = [0], []
-
-    async def run():
-        stop_at = time.perf_counter() + seconds
-        await asyncio.gather(*(_worker(port, r, stop_at, counts, lat) for r in requests))
-
-    t0 = time.perf_counter()
-    asyncio.run(run())
-    dt = time.perf_counter() - t0
-    lat.sort()
-    return {"rps": counts[0] / dt, "p50": lat[len(lat) // 2] * 1e3,
-            "p99": lat[int(0.99 * (len(lat) - 1))] * 1e3}
+    return timed_clients(lambda j, stop_at, counts, lat: _worker(
+        port, requests[j], stop_at, counts, lat), len(requests), seconds)
 
 
 def get_request(path: str) -> bytes:
@@ -135,19 +126,8 @@ async def _writer(port: int, child: str, stop_at: float, counts: list, lat: list
 
 
 def write_load(ports: list[int], clients: int, seconds: float, tag: str) -> dict:
-    counts, lat = [0], []
-
-    async def run():
-        stop_at = time.perf_counter() + seconds
-        await asyncio.gather(*(_writer(ports[j % len(ports)], f"{tag}{j}", stop_at, counts,
-                                       lat) for j in range(clients)))
-
-    t0 = time.perf_counter()
-    asyncio.run(run())
-    dt = time.perf_counter() - t0
-    lat.sort()
-    return {"rps": counts[0] / dt, "p50": lat[len(lat) // 2] * 1e3,
-            "p99": lat[int(0.99 * (len(lat) - 1))] * 1e3}
+    return timed_clients(lambda j, stop_at, counts, lat: _writer(
+        ports[j % len(ports)], f"{tag}{j}", stop_at, counts, lat), clients, seconds)
 
 
 def redis_benchmark(port: int, clients: int, n: int) -> float:

@@ -336,11 +336,7 @@ class SQLiteStore:
         if self._finalizer is not None:
             self._finalizer.detach()  # closed here: nothing left for the exit to do
         with self._lock:
-            if self.read_only is None:
-                # failing, the next start finds 'open' and the WAL beside it: still fine
-                with contextlib.suppress(sqlite3.Error):
-                    self._mark("closed")
-            self._db.close()
+            _close_db(self._db, mark=self.read_only is None)
 
 
 def _write_state(db: sqlite3.Connection, state: str) -> None:
@@ -359,11 +355,18 @@ def _close_at_exit(db: sqlite3.Connection, lock: threading.Lock) -> None:
     if not lock.acquire(timeout=5.0):
         return
     try:
-        with contextlib.suppress(sqlite3.Error):
-            _write_state(db, "closed")
-        db.close()
+        _close_db(db, mark=True)
     finally:
         lock.release()
+
+
+def _close_db(db: sqlite3.Connection, *, mark: bool) -> None:
+    """Mark the store closed (``mark``: it is writable) and close its connection. Failing
+    to mark, the next start finds 'open' and the WAL beside it: still fine."""
+    if mark:
+        with contextlib.suppress(sqlite3.Error):
+            _write_state(db, "closed")
+    db.close()
 
 
 def refusals(db: sqlite3.Connection, path: str, integrity: bool = True) -> int | None:
