@@ -423,7 +423,9 @@ class ConnectionGuard:
         finally:
             if not waiting.made:  # (else connection_made moved it to ``open``)
                 self.pending -= 1
-                self.freed(lst.loop)
+            # a slot freed, or a connection that a paused accept may evict later: its
+            # wake-up is re-armed (with every connection still pending, it had none)
+            self.freed(lst.loop)
 
     def made(self, admission: _Waiting) -> None:
         """The connection of ``admission`` is made (its protocol's ``connection_made``): it
