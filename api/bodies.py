@@ -18,7 +18,12 @@ from framegraph.errors import (
     InvalidInputError,
     InvalidTransformError,
 )
-from framegraph.wire import _rigid_from_unit_floats, tf_message_items, transform_from_wire
+from framegraph.wire import (
+    _rigid_from_rpy_floats,
+    _rigid_from_unit_floats,
+    tf_message_items,
+    transform_from_wire,
+)
 
 from .jsonbody import values_check
 from .routers._common import check_batch, stamp_value
@@ -116,9 +121,10 @@ def _num(v) -> bool:
 
 
 def _plain_item(raw) -> dict | None:
-    """The item of the commonest stream body, without pydantic: ``{parent, child,
-    translation?, rotation: {quaternion: {x, y, z, w}}, stamp?}`` with finite numbers, valid
-    names and a unit quaternion. Anything else (or anything wrong) is None, and the caller
+    """The item of the commonest stream bodies, without pydantic: ``{parent, child,
+    translation?, rotation: {quaternion: {x, y, z, w}} or {rpy: [r, p, y]}, stamp?}`` with
+    finite numbers, valid names and a unit quaternion (radians for ``rpy``). Anything
+    else (or anything wrong) is None, and the caller
     takes the full path, which gives the REST errors; what this accepts, that path accepts
     and turns into the same item (tests/test_stream_bodies.py)."""
     if type(raw) is not dict or not raw.keys() <= _PLAIN_KEYS:
@@ -128,19 +134,27 @@ def _plain_item(raw) -> dict | None:
             or len(child) > 256 or not _NAME.fullmatch(parent) or not _NAME.fullmatch(child):
         return None
     rot, t, stamp = raw.get("rotation"), raw.get("translation"), raw.get("stamp")
-    if type(rot) is not dict or len(rot) != 1 or type(q := rot.get("quaternion")) is not dict \
-            or q.keys() != _XYZW or not all(map(_num, q.values())):
+    if type(rot) is not dict or len(rot) != 1:
         return None
     if t is not None and (type(t) is not list or len(t) != 3 or not all(map(_num, t))):
         return None
     if stamp is not None and not (_num(stamp) and -STAMP_MAX <= stamp <= STAMP_MAX):
         return None
     # what transform_from_wire does with this body, without its checks of the body's
-    # form (done above): the quaternion formula, or None (e.g. not a unit quaternion: the
+    # form (done here): the quaternion formula, or None (e.g. not a unit quaternion: the
     # full path says so)
     tx, ty, tz = (0.0, 0.0, 0.0) if t is None else t
-    T = _rigid_from_unit_floats(float(q["x"]), float(q["y"]), float(q["z"]), float(q["w"]),
-                                float(tx), float(ty), float(tz))
+    if type(q := rot.get("quaternion")) is dict:
+        if q.keys() != _XYZW or not all(map(_num, q.values())):
+            return None
+        T = _rigid_from_unit_floats(float(q["x"]), float(q["y"]), float(q["z"]),
+                                    float(q["w"]), float(tx), float(ty), float(tz))
+    elif type(rpy := rot.get("rpy")) is list:
+        if len(rpy) != 3 or not all(map(_num, rpy)):
+            return None
+        T = _rigid_from_rpy_floats(rpy, (tx, ty, tz), False)
+    else:
+        return None
     if T is None:
         return None
     return {"parent": parent, "child": child, "transform": T,
@@ -172,7 +186,7 @@ def publish_items(body: dict[str, Any], settings) -> list[dict]:
     ``POST /transforms/batch`` body (``{"transforms": [...]}``), or the first wrapped as
     ``{"transform": {...}}``. Raises :class:`~pydantic.ValidationError` (answered as
     ``invalid_input`` by :func:`framegraph_service.errors.validation_error_object`) or a library
-    error. The commonest body (quaternion, translation, stamp) skips pydantic
+    error. The commonest bodies (quaternion or rpy, translation, stamp) skip pydantic
     (:func:`_plain_item`): a 6-joint arm at 1 kHz is 6,000 items a second.
     """
     items = _plain_items(body, settings)

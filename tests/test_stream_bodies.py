@@ -60,6 +60,27 @@ def test_plain_bodies_give_the_items_of_the_pydantic_path(q, t, stamp, batch):
     same_items(publish_items(body, SETTINGS), got)
 
 
+@given(st.lists(number, min_size=3, max_size=3),
+       st.one_of(st.none(), st.lists(number, min_size=3, max_size=3)),
+       st.one_of(st.none(), number), st.booleans())
+def test_plain_rpy_bodies_give_the_items_of_the_pydantic_path(rpy, t, stamp, batch):
+    one = {"parent": "world", "child": "tool", "rotation": {"rpy": rpy}}
+    if t is not None:
+        one["translation"] = t
+    if stamp is not None:
+        one["stamp"] = stamp
+    body = {"transforms": [one, edge([0, 0, 0, 1], [1, 2, 3], 2, "tool", "tip")]} \
+        if batch else one
+    got = _plain_items(body, SETTINGS)
+    assert got is not None
+    same_items(got, slow(body))
+    same_items(publish_items(body, SETTINGS), got)
+
+
+def rpy_edge(rpy, **extra) -> dict:
+    return {"parent": "a", "child": "b", "rotation": {"rpy": rpy}, **extra}
+
+
 BAD = {
     "int-looking string": edge([0, 0, 0, 1], ["1", 0, 0]),
     "bool stamp": edge([0, 0, 0, 1], [0, 0, 0], True),
@@ -75,6 +96,13 @@ BAD = {
     "one bad in a batch": {"transforms": [edge([0, 0, 0, 1]), edge([0, 0, 0, 1], None, "x")]},
     "400-digit translation": edge([0, 0, 0, 1], [10**400, 0, 0]),
     "400-digit stamp": edge([0, 0, 0, 1], [0, 0, 0], -(10**400)),
+    "rpy of two angles": rpy_edge([0, 1]),
+    "rpy with a string": rpy_edge([0, "1", 0]),
+    "rpy with nan": rpy_edge([0, float("nan"), 0]),
+    "400-digit rpy": rpy_edge([10**400, 0, 0]),
+    "rpy as an object": rpy_edge({"r": 0, "p": 0, "y": 0}),
+    "rpy and a quaternion": {"parent": "a", "child": "b", "rotation": {
+        "rpy": [0, 0, 0], "quaternion": {"x": 0, "y": 0, "z": 0, "w": 1}}},
 }
 
 
@@ -91,7 +119,8 @@ def test_anything_else_takes_the_full_path_and_its_error(name):
 
 def test_other_plain_forms_still_work_through_the_full_path():
     for body in ({"parent": "a", "child": "b", "translation": [1, 0, 0]},
-                 {"parent": "a", "child": "b", "rotation": {"rpy": [0, 0, 1]}, "stamp": 1.5},
+                 rpy_edge([0, 0, 90], degrees=True, stamp=1.5),
+                 rpy_edge([0, 0, 1], scale=2.0),
                  {"parent": "a", "child": "b", "translation": [0, 0, 1],
                   "rotation": {"quaternion": {"x": 0, "y": 0, "z": 0, "w": 1}}, "ttl": 2.0}):
         assert _plain_items(body, SETTINGS) is None
