@@ -49,14 +49,16 @@ class AsyncClient(_Operations):
             raise self._unavailable(req, exc) from exc
         return self._finish(req, resp)
 
-    def stream(self, *, window: int = 256):
-        """An :class:`~framegraph.stream.AsyncStream` on ``/ws``: ``async with c.stream() as s``."""
+    def stream(self, *, window: int = 256, reconnect: bool = True):
+        """An :class:`~framegraph.stream.AsyncStream` on ``/ws``: ``async with c.stream() as s``
+        (``reconnect``: renew the subscriptions after a dropped connection)."""
         from .stream import AsyncStream
 
         auth = self._headers.get("Authorization", b"")
         auth = auth.decode() if isinstance(auth, bytes) else auth
         token = auth[len("Bearer "):] or None
-        return AsyncStream(self.base_url, token, self.timeout, window=window)
+        return AsyncStream(self.base_url, token, self.timeout, window=window,
+                           reconnect=reconnect)
 
     async def aclose(self) -> None:
         """Close the connections (also done by ``async with AsyncClient(...) as c:``)."""

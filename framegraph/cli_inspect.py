@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 
 from .cli_tools import exit_when_stdout_closes
-from .errors import FrameGraphError, InvalidInputError
+from .errors import FrameGraphError, InvalidInputError, ServiceUnavailableError
 
 __all__ = ["format_lookup", "tree_lines", "cmd_lookup", "cmd_echo_changes", "cmd_tree",
            "cmd_check", "cmd_view_frames"]
@@ -77,6 +77,9 @@ def _watch_lookup(args, client_factory) -> int:
         while True:
             try:
                 res = next(it)
+            except ServiceUnavailableError as exc:  # the stream is gone for good
+                print(f"error: {exc.message}", file=sys.stderr, flush=True)
+                return 1
             except FrameGraphError as exc:  # not resolvable yet: say so and keep following
                 print(f"waiting: {exc.message}", file=sys.stderr, flush=True)
                 continue

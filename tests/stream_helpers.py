@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import contextlib
 import json
 import os
 import socket
@@ -10,7 +11,7 @@ import struct
 
 from websockets.sync.client import connect
 
-__all__ = ["ws_url", "open_ws", "send", "recv", "recv_until", "sync_point"]
+__all__ = ["ws_url", "open_ws", "send", "recv", "recv_until", "sync_point", "Cutover"]
 
 TIMEOUT = 20.0
 
@@ -91,3 +92,65 @@ def _masked(opcode: int, payload: bytes) -> bytes:
     else:
         head = bytes([0x80 | opcode, 0x80 | 127]) + struct.pack("!Q", n)
     return head + mask + bytes(b ^ mask[i % 4] for i, b in enumerate(payload))
+
+
+class Cutover:
+    """A TCP proxy on 127.0.0.1 (threads) in front of a server, to drop and redirect a
+    client's connections: ``cut()`` closes every connection through it, ``refuse`` makes
+    it close each new connection at once (a handshake cut short, as a proxy whose backend
+    is down), and ``target`` (a port) may change between connections."""
+
+    def __init__(self, target: int):
+        import threading
+
+        self.target, self.refuse = target, False
+        self._lsock = socket.create_server(("127.0.0.1", 0))
+        self.port = self._lsock.getsockname()[1]
+        self.url = f"http://127.0.0.1:{self.port}"
+        self._conns: list[socket.socket] = []
+        self._lock = threading.Lock()
+        threading.Thread(target=self._accept, daemon=True).start()
+
+    def _accept(self) -> None:
+        import threading
+
+        while True:
+            try:
+                client, _ = self._lsock.accept()
+            except OSError:
+                return
+            if self.refuse:
+                client.close()
+                continue
+            try:
+                upstream = socket.create_connection(("127.0.0.1", self.target), timeout=5)
+            except OSError:
+                client.close()
+                continue
+            with self._lock:
+                self._conns += [client, upstream]
+            for a, b in ((client, upstream), (upstream, client)):
+                threading.Thread(target=self._pipe, args=(a, b), daemon=True).start()
+
+    @staticmethod
+    def _pipe(a: socket.socket, b: socket.socket) -> None:
+        try:
+            while data := a.recv(65536):
+                b.sendall(data)
+        except OSError:
+            pass
+        for s in (a, b):
+            with contextlib.suppress(OSError):
+                s.shutdown(socket.SHUT_RDWR)
+
+    def cut(self) -> None:
+        with self._lock:
+            conns, self._conns = self._conns, []
+        for s in conns:
+            with contextlib.suppress(OSError):
+                s.shutdown(socket.SHUT_RDWR)
+            s.close()
+
+    def close(self) -> None:
+        self.cut()
+        self._lsock.close()

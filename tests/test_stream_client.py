@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import asyncio
 import json
+import socket
 import subprocess
 import sys
+import threading
+import time
 
 import numpy as np
 import pytest
@@ -13,8 +16,10 @@ import pytest
 from framegraph import Transform
 from framegraph.changes import SetEdge
 from framegraph.client import AsyncClient, Client
-from framegraph.errors import FrameNotFoundError, InvalidInputError
-from tests.api_helpers import REPO, running_server
+from framegraph.errors import FrameNotFoundError, InvalidInputError, ServiceUnavailableError
+from framegraph.stream import Stream
+from tests.api_helpers import REPO, running_server, server_process
+from tests.stream_helpers import Cutover
 
 pytestmark = pytest.mark.server
 
@@ -31,7 +36,7 @@ def test_stream_publish_lookups_and_changes(tmp_path):
         assert res.time == 1.0 and res.path == ("world", "tool")
         futs = [s.publish("world", "tool", Transform.from_translation([k, 0, 0]),
                           stamp=1.0 + k, wait=False) for k in range(1, 20)]
-        assert [f.result(20) for f in futs] == [[False]] * 19
+        assert [f.result(20) for f in futs] == [False] * 19
         with pytest.raises(InvalidInputError):
             s.publish("world", "world", Transform.identity())
         events = [next(changes) for _ in range(3 + 19)]
@@ -106,3 +111,149 @@ def test_stream_reconnects_and_resumes_the_change_feed_with_since(tmp_path):
         while res.transform.translation[0] != 3.0:
             res = next(lookups)
         assert s.publish("world", "c", Transform.identity())  # publishing works again
+
+
+def _soon(fn, timeout: float = 30.0):
+    """``fn()`` in a thread: its value (or its exception); a failure if it hangs."""
+    box: dict = {}
+
+    def run():
+        try:
+            box["value"] = fn()
+        except BaseException as exc:  # noqa: BLE001 - handed to the test
+            box["error"] = exc
+
+    t = threading.Thread(target=run, daemon=True)
+    t.start()
+    t.join(timeout)
+    assert not t.is_alive(), f"hung for {timeout} s"
+    if "error" in box:
+        raise box["error"]
+    return box["value"]
+
+
+def _port(url: str) -> int:
+    return int(url.rsplit(":", 1)[1])
+
+
+def test_a_reconnect_through_failed_handshakes_resumes_lookups_and_a_feed_from_now(tmp_path):
+    with running_server(tmp_path) as url, Client(url) as c:
+        proxy = Cutover(_port(url))
+        try:
+            with Client(proxy.url) as pc, pc.stream() as s:
+                changes = s.changes()  # from now: its position is the subscription's seq
+                lookups = s.lookups("world", "a")
+                with pytest.raises(FrameNotFoundError):
+                    _soon(lambda: next(lookups))  # both subscriptions are in place
+                proxy.refuse = True  # reconnects fail their handshake (a proxy's backend down)
+                proxy.cut()
+                c.set_transform("world", "a", Transform.from_translation([1, 0, 0]))
+                time.sleep(0.6)
+                proxy.refuse = False
+                assert [_soon(lambda: next(changes)).seq for _ in range(3)] == [1, 2, 3]
+                res = _soon(lambda: next(lookups))
+                assert res.transform.translation[0] == 1.0
+        finally:
+            proxy.close()
+
+
+def test_a_feed_resumed_on_a_restarted_server_says_resync_required(tmp_path):
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    with running_server(tmp_path / "a") as url_a, running_server(tmp_path / "b") as url_b, \
+            Client(url_a) as ca, Client(url_b) as cb:
+        proxy = Cutover(_port(url_a))
+        try:
+            with Client(proxy.url) as pc, pc.stream() as s:
+                changes = s.changes(since=0)
+                ca.set_transform("world", "a", Transform.identity())
+                first = [_soon(lambda: next(changes)) for _ in range(3)]
+                assert [e.seq for e in first] == [1, 2, 3] and first[0].epoch
+                for child in ("b", "c"):  # another run: its own numbering, past seq 3
+                    cb.set_transform("world", child, Transform.identity())
+                proxy.target = _port(url_b)  # the same address now reaches another run
+                proxy.cut()
+                ev = _soon(lambda: next(changes))
+                assert ev.resync_required and ev.epoch not in (None, first[0].epoch)
+                cb.set_transform("world", "d", Transform.identity())
+                after = [_soon(lambda: next(changes)) for _ in range(2)]
+                assert [e.seq for e in after] == [ev.seq + 1, ev.seq + 2]
+                assert after[1].change.child == "d" and after[1].epoch == ev.epoch
+        finally:
+            proxy.close()
+
+
+def test_a_slow_lookup_reader_gets_the_newest_value_not_a_backlog(tmp_path):
+    with running_server(tmp_path) as url, Client(url) as c, c.stream() as s:
+        lookups = s.lookups("world", "a")
+        for k in range(50):
+            s.publish("world", "a", Transform.from_translation([k, 0, 0]), stamp=1.0 + k)
+        time.sleep(2.0)  # the pushes arrive meanwhile, unread
+        assert _soon(lambda: next(lookups)).transform.translation[0] == 49
+
+
+def test_a_change_reader_far_behind_gets_one_resync_then_the_records_after_it(tmp_path):
+    with running_server(tmp_path) as url, Stream(url, max_queue=5) as s:
+        changes = s.changes()
+        for k in range(10):
+            s.publish("world", f"e{k}", Transform.identity())  # 20 records, unread
+        time.sleep(2.0)
+        ev = _soon(lambda: next(changes))
+        assert ev.resync_required and ev.change is None
+        rest = [_soon(lambda: next(changes)) for _ in range(20 - ev.seq)]
+        assert [e.seq for e in rest] == list(range(ev.seq + 1, 21))
+        assert not any(e.resync_required for e in rest)
+
+
+def test_a_dropped_stream_without_reconnect_raises_the_library_error(tmp_path):
+    with running_server(tmp_path) as url, Client(url) as c, c.stream(reconnect=False) as s:
+        lookups = s.lookups("world", "a")
+        with pytest.raises(FrameNotFoundError):
+            _soon(lambda: next(lookups))
+        s._ws.socket.shutdown(socket.SHUT_RDWR)
+        with pytest.raises(ServiceUnavailableError):
+            _soon(lambda: next(lookups))
+        with pytest.raises(ServiceUnavailableError):
+            _soon(lambda: s.publish("world", "a", Transform.identity()))
+        with pytest.raises(ServiceUnavailableError):
+            _soon(lambda: next(lookups))  # and again: a closed stream stays closed
+
+
+def test_async_stream_subscribes_when_asked_and_ends_its_iterators_when_closed(tmp_path):
+    async def main(url):
+        async with AsyncClient(url) as c:
+            async with c.stream() as s:
+                feed = s.changes()  # subscribed now, not at the first read
+                assert await s.publish("world", "a", Transform.identity(), stamp=1.0)
+                assert (await asyncio.wait_for(feed.__anext__(), 20)).seq == 1
+                lookups = s.lookups("world", "a")
+                assert (await asyncio.wait_for(lookups.__anext__(), 20)).time == 1.0
+                assert await (await s.publish("world", "b", Transform.identity(),
+                                              wait=False)) is True
+            seqs = []
+            with pytest.raises(ServiceUnavailableError):
+                while True:
+                    seqs.append((await asyncio.wait_for(feed.__anext__(), 20)).seq)
+            assert seqs == [2, 3, 4, 5]
+            with pytest.raises(ServiceUnavailableError):
+                await asyncio.wait_for(lookups.__anext__(), 20)
+
+    with running_server(tmp_path) as url:
+        asyncio.run(main(url))
+
+
+def test_cli_lookup_watch_ends_with_an_error_when_the_service_is_gone(tmp_path):
+    with server_process(tmp_path) as (proc, url):
+        Client(url).set_transform("world", "tool", Transform.identity())
+        watch = subprocess.Popen([sys.executable, "-m", "framegraph", "lookup", "world",
+                                  "tool", "--watch", "--url", url], cwd=REPO, text=True,
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        try:
+            assert watch.stdout.readline().startswith("T_world_tool")
+            proc.terminate()
+            proc.wait(30)
+            _, err = watch.communicate(timeout=60)
+        finally:
+            watch.kill()
+        assert watch.returncode == 1
+        assert "error:" in err and "closed" in err

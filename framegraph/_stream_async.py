@@ -1,0 +1,197 @@
+"""The asyncio stream client, :class:`AsyncStream` (see :mod:`framegraph.stream`)."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+
+from ._stream_core import (
+    MAX_QUEUE,
+    RECONNECT_DELAYS,
+    _Base,
+    _failures,
+    _lookup_result,
+    _LoopBox,
+    _points_result,
+    _settle,
+    _Subscription,
+    _unavailable,
+    publish_body,
+)
+from .errors import ServiceUnavailableError
+
+__all__ = ["AsyncStream"]
+
+
+class _AsyncIterator:
+    """An async subscription (subscribed when made): raises pushed errors and goes on."""
+
+    def __init__(self, stream: AsyncStream, sub: _Subscription, parse, sent: asyncio.Task):
+        self._stream, self._sub, self._parse, self._sent = stream, sub, parse, sent
+
+    def __aiter__(self):
+        return self
+
+    async def __anext__(self):
+        await self._sent  # the subscribe's own failure (no reconnect), if any
+        return self._parse(await self._sub.box.get())
+
+    async def aclose(self) -> None:
+        await self._stream._unsubscribe(self._sub)
+
+
+class AsyncStream(_Base):
+    """The asyncio :class:`Stream`: the same methods as coroutines / async iterators."""
+
+    def __init__(self, base_url: str, token: str | None = None, timeout: float = 10.0,
+                 window: int = 256, reconnect: bool = True, max_queue: int = MAX_QUEUE):
+        super().__init__(base_url, token, timeout, reconnect, max_queue)
+        self.window = window
+        self._ws = None
+        self._reader = None
+        self._sem = None
+        self._subscribing: set[asyncio.Task] = set()
+
+    async def __aenter__(self) -> AsyncStream:
+        self._sem = asyncio.Semaphore(self.window)
+        await self._connect()
+        self._reader = asyncio.ensure_future(self._read())
+        return self
+
+    async def __aexit__(self, *exc) -> None:
+        await self.aclose()
+
+    async def _connect(self) -> None:
+        from websockets.asyncio.client import connect
+
+        try:
+            ws = await connect(self.url, additional_headers=self._headers(),
+                               open_timeout=self.timeout)
+            for sub in list(self._subs.values()):
+                await ws.send(json.dumps(sub.renewal()))
+        except _failures() as exc:
+            raise ServiceUnavailableError(f"cannot open the stream {self.url}: {exc}",
+                                          url=self.url) from None
+        self._ws = ws
+
+    async def _send(self, msg: dict, *, first: bool = False) -> None:
+        if not first and self._subscribing:  # subscriptions made earlier go out first
+            await asyncio.gather(*self._subscribing, return_exceptions=True)
+        if self._closed:
+            raise _unavailable(self.url, "is closed")
+        try:
+            await self._ws.send(json.dumps(msg, allow_nan=False))
+        except _failures():
+            raise _unavailable(self.url, "dropped (reconnecting)" if self.reconnect
+                               else "closed") from None
+
+    async def _read(self) -> None:
+        while not self._closed:
+            try:
+                text = await self._ws.recv()
+            except _failures():
+                if self._closed or not await self._reconnect():
+                    self._fail(_unavailable(self.url, "closed"))
+                    return
+                continue
+            reply = self._route(json.loads(text))
+            if reply is not None:
+                self._sem.release()
+                _settle(*reply)
+
+    async def _reconnect(self) -> bool:
+        if not self.reconnect:
+            return False
+        for delay in RECONNECT_DELAYS * 3:
+            await asyncio.sleep(delay)
+            if self._closed:
+                return False
+            pending, self._pending = self._pending, {}
+            for fut in pending.values():
+                self._sem.release()
+                _settle(fut, ServiceUnavailableError(
+                    "the stream reconnected before this publish was acknowledged; it "
+                    "may or may not have been applied", url=self.url))
+            try:
+                await self._connect()
+                return True
+            except ServiceUnavailableError:
+                continue
+        return False
+
+    def _fail(self, exc: BaseException) -> None:
+        for fut in self._fail_all(exc):
+            _settle(fut, exc)
+
+    async def publish_many(self, items, *, wait: bool = True):
+        body = publish_body(items)
+        msg_id = f"p{next(self._ids)}"
+        await self._sem.acquire()
+        fut = asyncio.get_running_loop().create_future()
+        self._pending[msg_id] = fut
+        try:
+            await self._send({"op": "publish", "id": msg_id, **body})
+        except ServiceUnavailableError:
+            if self._pending.pop(msg_id, None) is not None:
+                self._sem.release()
+            raise
+        return await asyncio.wait_for(fut, self.timeout) if wait else fut
+
+    async def publish(self, parent, child, transform, stamp=None, *, ttl=None, reparent=False,
+                      wait: bool = True):
+        out = await self.publish_many([(parent, child, transform, stamp, ttl, reparent)],
+                                      wait=wait)
+        if wait:
+            return out[0]
+        one = asyncio.get_running_loop().create_future()
+        out.add_done_callback(lambda f: _settle(one, f.exception() or f.result()[0]))
+        return one
+
+    def _subscribe(self, request: dict, latest: bool, parse) -> _AsyncIterator:
+        sub = self._new_sub(request, _LoopBox, latest)
+
+        async def send():
+            try:
+                await self._send(sub.request, first=True)
+            except ServiceUnavailableError:
+                if not self.reconnect:
+                    raise  # else renewed with the others when the stream is back
+
+        task = asyncio.ensure_future(send())
+        self._subscribing.add(task)
+        task.add_done_callback(self._subscribing.discard)
+        return _AsyncIterator(self, sub, parse, task)
+
+    async def _unsubscribe(self, sub: _Subscription) -> None:
+        if self._subs.pop(sub.id, None) is not None and not self._closed:
+            with contextlib.suppress(ServiceUnavailableError):
+                await self._send({"op": "unsubscribe", "id": sub.id})
+        sub.box.close(_unavailable(self.url, "subscription was closed"))
+
+    def lookups(self, target: str, source: str, *, path=None, max_rate_hz=None,
+                min_translation=None, min_rotation_deg=None):
+        """An async iterator of LookupResult; a pushed error is raised by ``__anext__``
+        and the iterator goes on (``aclose()`` unsubscribes)."""
+        return self._subscribe(self._lookup_request(target, source, path, max_rate_hz,
+                                                    min_translation, min_rotation_deg),
+                               True, _lookup_result)
+
+    def points(self, target: str, source: str, points, *, path=None, max_rate_hz=None,
+               min_translation=None, min_rotation_deg=None):
+        """An async iterator of :class:`PointsResult`."""
+        return self._subscribe(self._lookup_request(target, source, path, max_rate_hz,
+                                                    min_translation, min_rotation_deg,
+                                                    points), True, _points_result)
+
+    def changes(self, since: int | None = None, epoch: str | None = None):
+        """An async iterator of :class:`ChangeEvent`."""
+        return self._subscribe(self._changes_request(since, epoch), False, lambda e: e)
+
+    async def aclose(self) -> None:
+        self._closed = True
+        if self._ws is not None:
+            await self._ws.close()
+        if self._reader is not None:
+            self._reader.cancel()
+        self._fail(_unavailable(self.url, "is closed"))
