@@ -310,6 +310,7 @@ class FrameGraph(ReadMethods, GeometryMethods, RobotMethods, ListenerMethods):
         Runs under the write lock, so it never interleaves with a write's validation and
         commit; ``gate()``, called under that lock first, may refuse (False: nothing is
         applied). ``replace`` empties the graph first (a resync from a snapshot).
+        Robot models follow the records (:func:`framegraph._robot_replica.replicated`).
         Listeners are told as for any write. Returns whether the records were applied.
         """
         with self._write_lock:
@@ -320,6 +321,9 @@ class FrameGraph(ReadMethods, GeometryMethods, RobotMethods, ListenerMethods):
             with self._lock:
                 apply(self, changes, replay=replace)
                 version = self._version
+        from ._robot_replica import replicated  # robot models follow (outside the write
+
+        replicated(self, changes, replace)  # lock: the robots' lock is always taken first)
         self._notify(version, changes)
         return True
 

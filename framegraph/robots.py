@@ -450,6 +450,18 @@ def remove_robot(graph, name: str) -> None:
             reg.joints.pop(n, None)
 
 
+def read_joint(graph, model: RobotModel, i: int) -> None:
+    """Joint ``i``'s position and stamp from the newest sample of its edge (an angle: the
+    one nearest the joint's hint), when the edge has one."""
+    try:
+        e = graph.edge(model.parents[i], model.children[i])
+    except LookupError:
+        return
+    if e.last_stamp is not None:
+        model.positions[i] = model.kernel.position(i, e.transform.matrix, model.hints[i])
+        model.stamps[i] = e.last_stamp
+
+
 def restore(graph, changes) -> None:
     """Rebuild the robot models of ``AddRobot`` / ``RemoveRobot`` / ``RobotJointHints``
     records (from a store or a replica) whose frames and edges ``graph`` already holds;
@@ -471,14 +483,7 @@ def restore(graph, changes) -> None:
                 near = {**(c.initial or {}), **(c.hints or {})}
                 for i, j in enumerate(model.moving):
                     model.hints[i] = model.positions[i] = near.get(j.name, 0.0)
-                    try:
-                        e = graph.edge(model.parents[i], model.children[i])
-                    except LookupError:
-                        continue
-                    if e.last_stamp is not None:
-                        model.positions[i] = model.kernel.position(
-                            i, e.transform.matrix, model.hints[i])
-                        model.stamps[i] = e.last_stamp
+                    read_joint(graph, model, i)
                 _register(reg, model)
             elif isinstance(c, RobotJointHints) and c.name in reg.models:
                 model = reg.models[c.name]
@@ -486,3 +491,4 @@ def restore(graph, changes) -> None:
                     i = model.index.get(jn)
                     if isinstance(i, int):
                         model.hints[i] = v
+                        read_joint(graph, model, i)  # the branch the hint names

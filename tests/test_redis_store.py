@@ -15,10 +15,12 @@ import numpy as np
 import pytest
 from redis_helpers import redis_server as started_redis
 from redis_helpers import require_redis_server, short_follower_block  # noqa: F401
+from robot_files import urdf_path
 
 from framegraph.changes import AddFrame, SetEdge
 from framegraph.errors import InvalidInputError, LimitExceededError, StoreError
 from framegraph.graph import FrameGraph
+from framegraph.robots import add_robot, remove_robot, robot, robots, set_joint_positions
 from framegraph.store import open_store
 from framegraph.store.follower import Follower
 from framegraph.store.redis_store import RedisStore
@@ -218,3 +220,24 @@ def _wait(predicate) -> None:
     while not predicate():
         assert time.monotonic() < deadline, "timed out"
         time.sleep(0.02)
+
+
+def test_a_robot_added_on_one_replica_moves_on_the_others(attached, url):
+    a, _ = attached()
+    b, _ = attached()
+    a.add_frame("world")
+    add_robot(a, urdf_path("ur5_robot.urdf"), prefix="a/", parent="world")
+    wait_until(lambda: [r.name for r in robots(b)] == ["a/ur5"])
+    set_joint_positions(a, "a/ur5", {"a/shoulder_pan_joint": 4.0}, stamp=3.0)
+    pan = lambda g: robot(g, "a/ur5").joint("a/shoulder_pan_joint")  # noqa: E731
+    # its hint (a write of its own, after the sample's) comes along: 4, not 4 - 2 pi
+    wait_until(lambda: pan(b).stamp == 3.0 and abs(pan(b).position - 4.0) < 1e-12)
+    # B moves it too (its model was rebuilt from the records)
+    set_joint_positions(b, "a/ur5", {"a/elbow_joint": 1.0}, stamp=4.0)
+    wait_until(lambda: robot(a, "a/ur5").joint("a/elbow_joint").stamp == 4.0)
+    c, _ = attached()  # a new replica loads the robot from the snapshot
+    assert pan(c).position == pytest.approx(4.0, abs=1e-12)
+    np.testing.assert_array_equal(c.lookup("world", "a/ee_link").matrix,
+                                  a.lookup("world", "a/ee_link").matrix)
+    remove_robot(b, "a/ur5")
+    wait_until(lambda: robots(a) == [] and "a/ee_link" not in a)

@@ -17,10 +17,12 @@ from hypothesis import given
 from hypothesis import settings as hsettings
 from hypothesis import strategies as st
 from redis_helpers import RedisServer, require_redis_server
+from robot_files import SMALL_URDF, urdf_path
 
 from framegraph.changes import AddFrame, RemoveEdge, RemoveFrame, SetEdge
 from framegraph.errors import StoreError
 from framegraph.graph import FrameGraph
+from framegraph.robots import add_robot, remove_robot, restore, robot, robots, set_joint_positions
 from framegraph.store import SQLiteStore, open_store
 from framegraph.transform import Transform
 
@@ -252,3 +254,36 @@ def test_cleared_samples_are_kept_alike(tmp_path, redis_url):
     finally:
         sqlite.close()
         redis_store.close()
+
+
+def test_robots_survive_a_restart_through_every_store(make_store):
+    store = make_store()
+    g = FrameGraph(journal=store)
+    g.add_frame("world")
+    add_robot(g, urdf_path("ur5_robot.urdf"), prefix="a/", parent="world",
+              transform=Transform.from_translation([1, 0, 0]))
+    add_robot(g, SMALL_URDF)
+    add_robot(g, urdf_path("panda.urdf"))
+    remove_robot(g, "panda")
+    # 4.0 rad is more than pi from the last hint: a RobotJointHints record is written
+    q = {"a/shoulder_pan_joint": 4.0, "a/elbow_joint": -2.5, "a/wrist_3_joint": 0.25}
+    set_joint_positions(g, "a/ur5", q, stamp=20.0)
+    expected = g.lookup("world", "a/ee_link").matrix
+
+    store2 = make_store()
+    changes = store2.load()
+    g2 = FrameGraph(journal=store2)
+    g2.apply_changes(changes)
+    restore(g2, changes)
+    assert [r.name for r in robots(g2)] == ["a/ur5", "two_link"]
+    r = robot(g2, "a/ur5")
+    assert (r.parent, r.prefix, r.root) == ("world", "a/", "a/world")
+    for name, value in q.items():  # read back from the stored joint edges and hints
+        assert r.joint(name).position == pytest.approx(value, abs=1e-12)
+        assert r.joint(name).stamp == 20.0
+    np.testing.assert_allclose(g2.lookup("world", "a/ee_link").matrix, expected, atol=1e-12)
+    remove_robot(g2, "two_link")
+    add_robot(g2, SMALL_URDF)  # added again: last in the order
+    remove_robot(g2, "two_link")
+    assert [c.name for c in make_store().load() if type(c).__name__ == "AddRobot"] == \
+        ["a/ur5"]

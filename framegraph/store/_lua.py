@@ -6,7 +6,9 @@ client sees the reply. The script checks the version the writer validated agains
 updates the snapshot keys, bumps the version and appends the change to the stream, or
 (on a stale version) changes nothing.
 
-KEYS: version, frames, descriptions, edges, stamps, ttls, stream, token, cleared.
+KEYS: version, frames, descriptions, edges, stamps, ttls, stream, token, cleared, robots
+(name -> AddRobot record), robot_order (a sorted set: the version that added each robot),
+robot_hints (``["robot","joint"]`` -> angle).
 ARGV: base version ('' = unconditional), stream maxlen, touch-set prefix, change payload
 (JSON), the write's random token (kept in KEYS[8] and the entry's ``w`` field, so a
 replica can tell that the entry of a version is the one it applied), then the
@@ -18,6 +20,11 @@ operations, flat:
 * ``X name``                                         remove a frame and its edges
 * ``C all`` or ``C n key1 ... keyn``                 clear the samples of every dynamic
   edge, or of those edges (they stay dynamic: ``cleared`` marks them)
+* ``B name record hints_prefix``                     add (or replace) a robot
+* ``Q name hints_prefix``                            remove a robot
+* ``J name n field1 angle1 ... fieldn anglen``       a robot's joint hints (if it exists)
+
+``hints_prefix`` is the start of every ``robot_hints`` field of that robot.
 
 Stamps compare exactly when both are integers (nanoseconds: by length, then as text),
 else as numbers.
@@ -117,6 +124,28 @@ while i <= n do
         redis.call('HSET', KEYS[9], key, '1')
       end
     end
+  elseif op == 'B' or op == 'Q' then
+    local name, pfx = ARGV[i+1], ARGV[i+(op == 'B' and 3 or 2)]
+    for _, f in ipairs(redis.call('HKEYS', KEYS[12])) do
+      if string.sub(f, 1, #pfx) == pfx then redis.call('HDEL', KEYS[12], f) end
+    end
+    if op == 'B' then
+      redis.call('HSET', KEYS[10], name, ARGV[i+2])
+      redis.call('ZADD', KEYS[11], cur + 1, name)
+      i = i + 4
+    else
+      redis.call('HDEL', KEYS[10], name)
+      redis.call('ZREM', KEYS[11], name)
+      i = i + 3
+    end
+  elseif op == 'J' then
+    local n = tonumber(ARGV[i+2])
+    if redis.call('HEXISTS', KEYS[10], ARGV[i+1]) == 1 then
+      for j = 1, n do
+        redis.call('HSET', KEYS[12], ARGV[i+1+2*j], ARGV[i+2+2*j])
+      end
+    end
+    i = i + 3 + 2 * n
   else
     return redis.error_reply('framegraph: unknown operation ' .. tostring(op))
   end

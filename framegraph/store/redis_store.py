@@ -9,6 +9,8 @@ What Redis holds, under the prefix ``p``:
 * the snapshot: ``p:frames`` (name -> frame record), ``p:descriptions``, ``p:edges``
   (edge -> record with the newest sample), ``p:stamps``, ``p:ttls`` and one set
   ``p:touch:<frame>`` of the edges at each frame;
+* the robots: ``p:robots`` (name -> AddRobot record), ``p:robot_order`` (the order
+  they were added in) and ``p:robot_hints`` (their joint hints);
 * ``p:stream`` -- every write, in commit order: stream id ``<version>-0``, fields ``v``
   (the version) and ``c`` (the change records, JSON), trimmed to about ``maxlen``.
 
@@ -24,6 +26,7 @@ follows the stream (:class:`~framegraph.store.follower.Follower`).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import secrets
 import threading
@@ -31,7 +34,16 @@ import urllib.parse
 
 import numpy as np
 
-from ..changes import AddFrame, Change, RemoveEdge, RemoveFrame, SetEdge
+from ..changes import (
+    AddFrame,
+    AddRobot,
+    Change,
+    RemoveEdge,
+    RemoveFrame,
+    RemoveRobot,
+    RobotJointHints,
+    SetEdge,
+)
 from ..errors import StoreError, WriteConflictError
 from ._lua import WRITE
 from .records import RECORD_TYPES, dumps_records, record_from_dict, record_to_dict
@@ -42,6 +54,15 @@ APPLICATION = "framegraph"
 SCHEMA_VERSION = 1
 DEFAULT_MAXLEN = 100_000
 CATCH_UP_TIMEOUT = 2.0  # seconds a writer waits for its follower after a conflict
+
+
+_RECORDED = (AddFrame, SetEdge, RemoveEdge, RemoveFrame, AddRobot, RemoveRobot,
+             RobotJointHints)
+
+
+def _hints_prefix(robot: str) -> str:
+    """The start of every ``p:robot_hints`` field of ``robot`` (``["robot","joint"]``)."""
+    return json.dumps([robot, ""])[:-3]
 
 
 def is_redis_url(location: str) -> bool:
@@ -139,11 +160,11 @@ class RedisStore:
         p = self.prefix
         self.keys = {name: f"{p}:{name}" for name in (
             "meta", "version", "frames", "descriptions", "edges", "stamps", "ttls", "stream",
-            "token", "cleared")}
+            "token", "cleared", "robots", "robot_order", "robot_hints")}
         self.touch_prefix = f"{p}:touch:"
         self._write_keys = [self.keys[k] for k in (
             "version", "frames", "descriptions", "edges", "stamps", "ttls", "stream", "token",
-            "cleared")]
+            "cleared", "robots", "robot_order", "robot_hints")]
         self._script = self._r.register_script(WRITE)
         self.epoch = self._check_or_create()
         # the store version the attached graph reflects (None: not attached, writes are
@@ -208,6 +229,16 @@ class RedisStore:
                 edges = getattr(c, "edges", None)
                 ops += ["C", "all"] if edges is None else \
                     ["C", str(len(edges)), *(_edge_key(p, ch) for p, ch in edges)]
+            elif isinstance(c, AddRobot):
+                ops += ["B", c.name, json.dumps(record_to_dict(c), allow_nan=False),
+                        _hints_prefix(c.name)]
+            elif isinstance(c, RemoveRobot):
+                ops += ["Q", c.name, _hints_prefix(c.name)]
+            elif isinstance(c, RobotJointHints):
+                angles = sorted(c.positions.items())
+                ops += ["J", c.name, str(len(angles))]
+                for joint, angle in angles:
+                    ops += [json.dumps([c.name, joint]), repr(float(angle))]
             else:
                 raise StoreError(f"the Redis store cannot record a {type(c).__name__}")
         return ops
@@ -224,8 +255,7 @@ class RedisStore:
         if not changes:
             return
         for c in changes:
-            if not isinstance(c, (AddFrame, SetEdge, RemoveEdge, RemoveFrame)) and \
-                    type(c).__name__ != "ClearDynamic":
+            if not isinstance(c, _RECORDED) and type(c).__name__ != "ClearDynamic":
                 raise StoreError(f"the Redis store cannot record a {type(c).__name__}; "
                                  "nothing was written", path=self.location)
         token = secrets.token_hex(8)
@@ -298,8 +328,10 @@ class RedisStore:
             pipe = self._r.pipeline(transaction=True)
             pipe.get(k["version"]).hgetall(k["frames"]).hgetall(k["descriptions"])
             pipe.hgetall(k["edges"]).hgetall(k["ttls"]).hget(k["meta"], "epoch")
-            pipe.get(k["token"]).hgetall(k["cleared"])
-            version, frames, descs, edges, ttls, epoch, token, cleared = pipe.execute()
+            pipe.get(k["token"]).hgetall(k["cleared"]).hgetall(k["robots"])
+            pipe.zrange(k["robot_order"], 0, -1).hgetall(k["robot_hints"])
+            version, frames, descs, edges, ttls, epoch, token, cleared, robots, order, \
+                hints = pipe.execute()
         except self._redis_mod.RedisError as exc:
             raise self._error(exc, "read") from None
         out: list[Change] = []
@@ -327,6 +359,7 @@ class RedisStore:
         if cleared:  # dynamic edges whose samples were cleared: the edge, then the clear
             clear = RECORD_TYPES["ClearDynamic"]
             out.append(clear(tuple(tuple(json.loads(key)) for key in sorted(cleared))))
+        out += _robot_records(robots, order, hints)  # after the edges their models read
         return int(version or 0), out, (epoch or b"").decode(), (token or b"").decode()
 
     def load(self) -> list[Change]:
@@ -376,3 +409,19 @@ class RedisStore:
         if self.follower is not None:
             self.follower.stop()
         self._r.close()
+
+
+def _robot_records(robots: dict, order: list, hints: dict) -> list[AddRobot]:
+    """The stored robots as AddRobot records, in the order they were added, each with
+    its latest joint hints."""
+    by_robot: dict[str, dict] = {}
+    for field, angle in hints.items():
+        name, joint = json.loads(field)
+        by_robot.setdefault(name, {})[joint] = float(angle)
+    out = []
+    for name in order:
+        rec = record_from_dict(json.loads(robots[name]))
+        if by_robot.get(rec.name):
+            rec = dataclasses.replace(rec, hints={**(rec.hints or {}), **by_robot[rec.name]})
+        out.append(rec)
+    return out
