@@ -211,8 +211,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("store", help="check or recover a store file (never deletes anything)")
     store_sub = p.add_subparsers(dest="store_command", required=True, metavar="ACTION")
-    q = store_sub.add_parser("check", help="say whether the service would open FILE, and why not")
-    q.add_argument("file")
+    q = store_sub.add_parser("check", help="say whether the service would open FILE (or a "
+                             "redis:// store), and why not")
+    q.add_argument("file", metavar="FILE|URL")
     q.set_defaults(func=lambda a: _store_cli().cmd_store_check(a))
     q = store_sub.add_parser("recover", help="copy what FILE still holds into a new file")
     q.add_argument("file")

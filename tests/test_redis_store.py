@@ -8,6 +8,7 @@ state (the other write is not lost, the retried one is not doubled).
 
 from __future__ import annotations
 
+import re
 import threading
 import time
 
@@ -241,3 +242,35 @@ def test_a_robot_added_on_one_replica_moves_on_the_others(attached, url):
                                   a.lookup("world", "a/ee_link").matrix)
     remove_robot(b, "a/ur5")
     wait_until(lambda: robots(a) == [] and "a/ee_link" not in a)
+
+
+@pytest.mark.parametrize(("query", "says"), [
+    ("/0?foo=bar", "unknown option(s) foo"),
+    ("/0?decode_responses=true", "unknown option(s) decode_responses"),
+    ("/abc", "must be a number"),
+    ("/0?db=1", "not as ?db="),
+    ("/0?maxlen=0", "maxlen must be a positive integer"),
+])
+def test_a_store_url_redis_py_would_misread_is_refused_by_name(server, query, says):
+    base = server.url.rsplit("/", 1)[0]  # redis://127.0.0.1:port
+    with pytest.raises(StoreError, match=re.escape(says)):
+        open_store(base + query)
+
+
+def test_store_check_reads_a_redis_store_and_creates_nothing(server, url):
+    import subprocess
+    import sys
+
+    from api_helpers import REPO
+
+    cmd = [sys.executable, "-m", "framegraph", "store", "check", url]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=60, cwd=REPO)
+    assert out.returncode != 0 and "holds no framegraph store" in out.stderr
+    assert server.client().keys(url.rsplit("prefix=", 1)[1] + ":*") == []  # nothing made
+    store = open_store(url)
+    store.write([AddFrame("world", "spatial"), AddFrame("tool", "spatial"),
+                 SetEdge("world", "tool", T(1).matrix, "rigid")])
+    store.close()
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=60, cwd=REPO)
+    assert out.returncode == 0, out.stderr
+    assert "ok (2 frames, 1 edges, 0 robots, version 1)" in out.stdout

@@ -1,4 +1,4 @@
-"""``framegraph store check FILE`` and ``framegraph store recover FILE``: never delete anything."""
+"""``framegraph store check FILE|URL`` and ``store recover FILE``: never delete anything."""
 
 from __future__ import annotations
 
@@ -13,7 +13,10 @@ __all__ = ["cmd_store_check", "cmd_store_recover"]
 def cmd_store_check(args) -> int:
     """Open the store as the service would (read-only); print one line: ok or what is wrong."""
     from .check import check_files
+    from .redis_store import is_redis_url
 
+    if is_redis_url(args.file):
+        return _check_redis(args.file)
     path = os.path.abspath(args.file)
     if not os.path.exists(path):
         raise InvalidInputError(f"store file {path} does not exist", field="file")
@@ -23,6 +26,25 @@ def cmd_store_check(args) -> int:
     check_files(path)
     frames, edges = _count_rows(path)
     print(f"{path}: ok ({frames} frames, {edges} edges)")
+    return 0
+
+
+def _check_redis(url: str) -> int:
+    """``store check redis://...``: the snapshot read as a replica reads it (nothing is
+    written: a missing store is reported, not created)."""
+    from ..changes import AddRobot, SetEdge
+    from .redis_store import RedisStore
+
+    store = RedisStore(url, create=False)
+    try:
+        version, records, _epoch, _token = store.snapshot()
+    finally:
+        store.close()
+    frames = sum(type(c).__name__ == "AddFrame" for c in records)
+    edges = sum(isinstance(c, SetEdge) for c in records)
+    robots = sum(isinstance(c, AddRobot) for c in records)
+    print(f"{store.location}: ok ({frames} frames, {edges} edges, {robots} robots, "
+          f"version {version})")
     return 0
 
 
@@ -69,7 +91,12 @@ def _count_rows(path: str) -> tuple[int, int]:
 def cmd_store_recover(args) -> int:
     """Copy what is readable into a new store file beside the original (deletes nothing)."""
     from .recover import recover
+    from .redis_store import is_redis_url
 
+    if is_redis_url(args.file):
+        raise InvalidInputError("store recover copies a damaged SQLite file; a Redis store is "
+                                "kept by Redis itself (its append-only file: redis-check-aof)",
+                                field="file")
     out, frames, edges = recover(os.path.abspath(args.file), args.output)
     print(f"recovered {frames} frames and {edges} edges into {out}; {args.file} is untouched. "
           f"Check it ('framegraph store check {out}'), then serve it with --store {out}")

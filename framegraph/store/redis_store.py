@@ -65,6 +65,29 @@ def _hints_prefix(robot: str) -> str:
     return json.dumps([robot, ""])[:-3]
 
 
+# query options passed on to redis-py (TLS files and checks, the client's name); the
+# others would change what the store relies on (decode_responses, retries, timeouts)
+_PASSED_OPTIONS = ("client_name", "ssl_cert_reqs", "ssl_ca_certs", "ssl_ca_path",
+                   "ssl_certfile", "ssl_keyfile", "ssl_check_hostname")
+
+
+def _check_url(parts, query: dict, url: str) -> None:
+    """Refuse what redis-py would misread or silently ignore in a store URL."""
+    where = _redacted(url)
+    db = parts.path.strip("/")
+    if db and not db.isdigit():
+        raise StoreError(f"store {where}: the database in the path must be a number "
+                         f"(redis://host:port/0); got {db!r}", path=where)
+    if "db" in query:
+        raise StoreError(f"store {where}: give the database in the path "
+                         "(redis://host:port/1), not as ?db=", path=where)
+    unknown = sorted(set(query) - set(_PASSED_OPTIONS))
+    if unknown:
+        raise StoreError(f"store {where}: unknown option(s) {', '.join(unknown)}; a Redis "
+                         f"store URL takes prefix, maxlen and {', '.join(_PASSED_OPTIONS)}",
+                         path=where, option=unknown[0])
+
+
 def is_redis_url(location: str) -> bool:
     """Whether ``location`` names a Redis store (``redis://`` or ``rediss://``).
 
@@ -127,7 +150,7 @@ class RedisStore:
     applies_writes = False  # the graph applies its own writes (see attach)
     group_commit = True  # one call carries many writes (framegraph._group)
 
-    def __init__(self, url: str):
+    def __init__(self, url: str, *, create: bool = True):
         try:
             import redis
             from redis.backoff import NoBackoff
@@ -146,6 +169,7 @@ class RedisStore:
         except ValueError:
             raise StoreError(f"store {_redacted(url)}: maxlen must be a positive integer",
                              path=_redacted(url)) from None
+        _check_url(parts, query, url)
         rest = urllib.parse.urlencode(query, doseq=True)
         self.url = urllib.parse.urlunsplit(parts._replace(query=rest))
         self.location = _redacted(url)  # for messages (and /health): never the password
@@ -166,7 +190,7 @@ class RedisStore:
             "version", "frames", "descriptions", "edges", "stamps", "ttls", "stream", "token",
             "cleared", "robots", "robot_order", "robot_hints")]
         self._script = self._r.register_script(WRITE)
-        self.epoch = self._check_or_create()
+        self.epoch = self._check_or_create(create)
         # the store version the attached graph reflects (None: not attached, writes are
         # unconditional); read and changed only under the graph's write lock
         self._applied: int | None = None
@@ -181,9 +205,12 @@ class RedisStore:
         return StoreError(f"could not {doing} Redis store {self.location}: {exc}",
                           path=self.location)
 
-    def _check_or_create(self) -> str:
+    def _check_or_create(self, create: bool = True) -> str:
         r = self._r
         try:
+            if not create and not r.exists(self.keys["meta"]):
+                raise StoreError(f"store {self.location} holds no framegraph store (no key "
+                                 f"{self.keys['meta']}; another prefix?)", path=self.location)
             r.hsetnx(self.keys["meta"], "application", APPLICATION)
             r.hsetnx(self.keys["meta"], "schema_version", str(SCHEMA_VERSION))
             r.hsetnx(self.keys["meta"], "epoch", secrets.token_hex(8))
