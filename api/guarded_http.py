@@ -167,7 +167,12 @@ class GuardedServer(uvicorn.Server):
         for sock in sockets:
             guard.listen(loop, sock, factory)
 
+    #: callables run when the shutdown starts (e.g. ending the endless event streams)
+    on_shutdown: tuple = ()
+
     async def shutdown(self, sockets: list[socket.socket] | None = None) -> None:
+        for hook in self.on_shutdown:
+            hook()
         guard = getattr(self.config.http_protocol_class, "guard", None)
         if guard is not None:
             for sock in sockets or []:

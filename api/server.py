@@ -139,6 +139,9 @@ def serve(app, settings, *, log_level: str = "info") -> int:
             yield
 
     main = GuardedServer(uvicorn_config(app, settings, log_level=log_level))
+    streams = getattr(app.state, "streams", None)
+    if streams is not None:
+        main.on_shutdown = (streams.close_events,)
     tune_gc()
     extra = []
     if settings.rosbridge_port is not None:

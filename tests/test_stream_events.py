@@ -7,7 +7,7 @@ import json
 import httpx
 import pytest
 
-from tests.api_helpers import running_server
+from tests.api_helpers import running_server, server_process
 
 pytestmark = pytest.mark.server
 
@@ -93,3 +93,24 @@ def test_events_need_the_read_token_when_set(tmp_path):
                 headers={"Authorization": "Bearer r"}) as r:
             assert r.status_code == 200
             assert next(events(r.iter_lines()))["data"]["error"]["code"] == "frame_not_found"
+
+
+def test_event_streams_end_when_the_server_stops(tmp_path):
+    """uvicorn waits for open responses before it stops: an endless event stream held a
+    SIGTERM'd server until its client went away."""
+    import time
+
+    with server_process(tmp_path) as (proc, url):
+        put(url, "tool", 1.0)
+        with httpx.Client(timeout=30) as c, \
+                c.stream("GET", f"{url}/events?changes=1&since=0") as feed, \
+                c.stream("GET", f"{url}/events?target=world&source=tool") as pose:
+            feed_lines, pose_lines = feed.iter_lines(), pose.iter_lines()
+            assert next(events(feed_lines))["event"] == "change"
+            assert next(events(pose_lines))["event"] == "lookup"
+            t = time.monotonic()
+            proc.terminate()
+            assert proc.wait(30) in (0, -15)  # uvicorn re-raises the signal once it stopped
+            assert time.monotonic() - t < 20  # (a bound, not a timing: it waited forever)
+            list(feed_lines)  # both streams ended: these return
+            list(pose_lines)

@@ -9,7 +9,8 @@
   ``event: resync_required`` with the current sequence number first.
 
 A comment line (``: ping``) every ``ws_ping_interval`` seconds keeps proxies open and
-finds clients that left.
+finds clients that left. At the server's shutdown every stream ends (an ``EventSource``
+reconnects, e.g. to another replica).
 """
 
 from __future__ import annotations
@@ -49,8 +50,9 @@ def _since(since: int | None, last_event_id: str | None) -> int | None:
 async def _lookup_events(request: Request, streams, sub: LookupSub, slot: list,
                          ready: asyncio.Event, ping: float):
     streams.board.add(sub)
+    unwake = streams.on_close(ready.set)
     try:
-        while not await request.is_disconnected():
+        while not streams.closing and not await request.is_disconnected():
             try:
                 await asyncio.wait_for(ready.wait(), ping)
             except TimeoutError:
@@ -58,13 +60,14 @@ async def _lookup_events(request: Request, streams, sub: LookupSub, slot: list,
                 continue
             ready.clear()
             text = slot.pop() if slot else None
-            if text is None:
+            if text is None or streams.closing:
                 continue
             msg = json.loads(text)
             op = msg.pop("op")
             msg.pop("id", None)
             yield _event(op, json.dumps(msg, separators=(",", ":")))
     finally:
+        unwake()
         streams.board.remove(sub)
 
 
@@ -78,8 +81,9 @@ async def _change_events(request: Request, streams, since: int | None, ping: flo
             cursor = since
     ready = asyncio.Event()
     remove = hub.on_entries(ready.set)
+    unwake = streams.on_close(ready.set)
     try:
-        while not await request.is_disconnected():
+        while not streams.closing and not await request.is_disconnected():
             entries = hub.entries_after(cursor, 256)
             if entries is None:  # fell behind: say so, and go on from now
                 cursor = hub.seq
@@ -97,6 +101,7 @@ async def _change_events(request: Request, streams, since: int | None, ping: flo
             except TimeoutError:
                 yield ": ping\n\n"
     finally:
+        unwake()
         remove()
 
 

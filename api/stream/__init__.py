@@ -25,6 +25,21 @@ class Streams:
         self.board = LookupBoard(graph, self.hub)
         self.committer = GroupCommitter(graph, settings.stream_commit_delay,
                                         settings.max_batch, hub=self.hub)
+        #: the server is shutting down: every ``GET /events`` stream ends (else uvicorn
+        #: would wait for them, forever, before the process could stop)
+        self.closing = False
+        self._event_wakers: set = set()
+
+    def on_close(self, wake):
+        """Call ``wake()`` when the service starts shutting down; the remover."""
+        self._event_wakers.add(wake)
+        return lambda: self._event_wakers.discard(wake)
+
+    def close_events(self) -> None:
+        """At the start of the server's shutdown (before it waits for connections)."""
+        self.closing = True
+        for wake in list(self._event_wakers):
+            wake()
 
     def start(self) -> None:
         """Start on the serving event loop (from the app's lifespan)."""
