@@ -34,7 +34,7 @@ import sys
 import threading
 import time
 
-__all__ = ["REUSE_PORT_ENV", "reuse_port_socket", "supervise"]
+__all__ = ["REUSE_PORT_ENV", "port_taken", "reuse_port_socket", "supervise"]
 
 log = logging.getLogger("framegraph.api")
 
@@ -59,6 +59,22 @@ def reuse_port_socket(host: str, port: int) -> socket.socket:
         sock.close()
         raise
     return sock
+
+
+def port_taken(host: str, port: int) -> str | None:
+    """Why ``(host, port)`` cannot be ours (another program listens on it), or None.
+
+    The workers bind with ``SO_REUSEPORT``, which would silently share the port with any
+    program of the same user that bound it so too (a balancer, another ``serve
+    --workers``); a plain bind first fails on any listener."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # TIME_WAIT is fine
+        try:
+            probe.bind((host, port))
+        except OSError as exc:
+            return exc.strerror or str(exc)
+    return None
 
 
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child

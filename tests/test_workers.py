@@ -143,8 +143,13 @@ def _healthy_on(port: int, pid: int, deadline: float, conns: list) -> bool:
     return _request(sock, "GET", "/health")[0] == 200
 
 
-def test_a_taken_port_stops_the_supervisor(tmp_path, redis_server):
+@pytest.mark.parametrize("reuse_port", [False, True])
+def test_a_taken_port_stops_the_supervisor(tmp_path, redis_server, reuse_port):
+    """Held by another program, plainly or with SO_REUSEPORT (which the workers' own
+    sockets would silently have shared)."""
     with socket.socket() as taken:
+        if reuse_port:
+            taken.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
         taken.bind(("127.0.0.1", 0))
         taken.listen()
         port = taken.getsockname()[1]
@@ -152,8 +157,9 @@ def test_a_taken_port_stops_the_supervisor(tmp_path, redis_server):
                             "--store", redis_server.url, "--host", "127.0.0.1", "--port",
                             str(port), "--log-level", "warning"], cwd=REPO, env=_env(),
                            capture_output=True, text=True, timeout=120)
-    assert r.returncode == 1, r.stderr
-    assert "exited with 1 at start; stopping the others" in r.stderr, r.stderr
+    assert r.returncode != 0, r.stderr
+    assert f"port {port} on 127.0.0.1 is taken" in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr and "exited with" not in r.stderr  # none started
 
 
 def test_a_workers_accepted_connections_get_tcp_nodelay():
