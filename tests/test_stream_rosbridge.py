@@ -115,6 +115,10 @@ def test_unserved_ops_and_topics_get_a_status_error(url):
         msg = recv(ws)
         assert (msg["op"], msg["level"], msg["id"]) == ("status", "error", "c1")
         assert "call_service" in msg["msg"]
+        send(ws, id="n1", topic="/tf")  # no op: rosbridge's ops are named, not the stream's
+        msg = recv(ws)
+        assert (msg["op"], msg["level"], msg["id"]) == ("status", "error", "n1")
+        assert "advertise" in msg["msg"] and "ping" not in msg["msg"]
         send(ws, op="subscribe", id="s1", topic="/chatter", type="std_msgs/String")
         msg = recv(ws)
         assert msg["level"] == "error" and "/chatter" in msg["msg"]

@@ -63,6 +63,9 @@ def test_errors_carry_the_rest_error_object_and_the_socket_stays_open(url):
         assert msg["error"]["code"] == "invalid_input" and msg["error"]["field"] == "child"
         ws.send("not json")
         assert recv(ws)["error"]["field"] == "message"
+        send(ws, op=5, id="n")  # not a string op: answered with its id
+        msg = recv(ws)
+        assert (msg["id"], msg["error"]["field"]) == ("n", "op")
         send(ws, op="teleport", id=9)
         msg = recv(ws)
         assert (msg["id"], msg["error"]["code"], msg["error"]["field"]) == (9, "invalid_input",
@@ -198,6 +201,16 @@ def test_tokens_guard_publish_and_subscribe(tmp_path):
         with open_ws(url, additional_headers=headers) as ws:
             send(ws, op="publish", id=3, **edge("world", "a", [1, 0, 0]))
             assert recv(ws)["op"] == "ack"
+        with open_ws(url) as ws:  # a token in the message itself
+            send(ws, op="subscribe", id="c", changes=True, token="wrong")
+            assert recv(ws)["error"]["code"] == "unauthorized"
+            send(ws, op="publish", id=4, token="w-secret", **edge("world", "a", [2, 0, 0]))
+            assert recv(ws) == {"op": "ack", "id": 4, "applied": 1, "created": [False]}
+            send(ws, op="publish", id=5, **edge("world", "a", [3, 0, 0]))  # it stays granted
+            assert recv(ws)["op"] == "ack"
+        with open_ws(url) as ws:
+            send(ws, op="subscribe", id="c", changes=True, token="r-secret")
+            assert recv(ws)["op"] == "ack"
 
 
 def test_a_subscriber_that_stops_reading_is_closed_with_a_reason(tmp_path):
@@ -269,3 +282,20 @@ def test_per_message_compression_is_declined_unless_enabled(url, tmp_path):
                 assert (ext and ext.split(";")[0].strip()) == want, ext
                 send(ws, op="ping", id=1)
                 assert recv(ws) == {"op": "pong", "id": 1}
+
+
+@pytest.mark.parametrize(("msg", "field"), [
+    ({"lookup": {"target": "world", "source": "a"}, "max_rate": 5}, "max_rate"),
+    ({"lookup": {"target": "world", "source": "a", "time": 3.0}}, "lookup.time"),
+    ({"points": {"target": "world", "source": "a", "points": [[0, 0, 0]], "frame": "x"}},
+     "points.frame"),
+    ({"changes": True, "since": 0, "from": 3}, "from"),
+])
+def test_a_subscribe_with_a_field_it_does_not_take_is_refused_by_name(url, msg, field):
+    with open_ws(url) as ws:
+        send(ws, op="subscribe", id="s", **msg)
+        err = recv(ws)
+        assert err["op"] == "error" and err["id"] == "s"
+        assert err["error"]["code"] == "invalid_input" and err["error"]["field"] == field
+        send(ws, op="subscribe", id="s", changes=True)  # nothing was subscribed: id free
+        assert recv(ws)["op"] == "ack"

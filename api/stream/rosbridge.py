@@ -31,7 +31,7 @@ from framegraph.wire import rigid_parts
 from ..bodies import tf_items
 from ..errors import validation_error_object
 from .conn import Access, Outbox, dumps, serve_socket
-from .ws import parse_message
+from .ws import OpMissingError, parse_message
 
 __all__ = ["rosbridge_endpoint", "TF_TOPICS"]
 
@@ -175,12 +175,14 @@ class RosbridgeConnection:
                 raise WebSocketDisconnect(message.get("code", 1000))
             msg_id = None
             try:
-                msg = parse_message(message.get("text"))
+                msg = parse_message(message.get("text"), OPS)
                 msg_id = msg.get("id")
                 self.handle(msg)
+            except OpMissingError as exc:
+                self.status(exc.msg_id, f"{exc.code}: {exc.message}")
             except ValidationError as exc:
-                self.status(msg_id, validation_error_object(exc.errors(include_url=False))
-                            ["message"])
+                self.status(msg_id, "invalid_input: " + validation_error_object(
+                    exc.errors(include_url=False))["message"])
             except FrameGraphError as exc:
                 self.status(msg_id, f"{exc.code}: {exc.message}")
 

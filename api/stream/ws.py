@@ -2,7 +2,8 @@
 
 Client -> server messages carry ``op`` and an optional ``id``:
 
-* ``auth`` ``{token}``: the read or write token (or connect with ``Authorization``);
+* ``auth`` ``{token}``: the read or write token (or connect with ``Authorization``, or
+  put ``token`` in any message: it is checked first, as by ``auth``);
 * ``publish``: a ``PUT /transforms`` or ``POST /transforms/batch`` body, applied
   atomically and committed to the store before ``{"op": "ack", "id", "applied"}``;
 * ``subscribe`` with ``lookup: {target, source, path?}`` (``max_rate_hz``,
@@ -34,8 +35,33 @@ __all__ = ["stream_endpoint", "echo_endpoint", "OPS"]
 OPS = ("auth", "publish", "subscribe", "unsubscribe", "ping")
 
 
-def parse_message(text: str | None) -> dict:
-    """One client message as a dict with a string ``op``, or an ``invalid_input`` error."""
+_SUBSCRIBE_FIELDS = {
+    "lookup": ({"op", "id", "lookup", "max_rate_hz", "min_translation", "min_rotation_deg"},
+               {"target", "source", "path"}),
+    "points": ({"op", "id", "points", "max_rate_hz", "min_translation", "min_rotation_deg"},
+               {"target", "source", "path", "points"}),
+    "changes": ({"op", "id", "changes", "since", "epoch"}, None),
+}
+
+
+def _unknown_fields(msg: dict, kind: str) -> None:
+    """Refuse fields a subscription of ``kind`` does not take (a typo is not ignored)."""
+    fields, spec_fields = _SUBSCRIBE_FIELDS[kind]
+    extra = sorted(map(str, set(msg) - fields))
+    where = ""
+    if not extra and spec_fields is not None and isinstance(msg.get(kind), dict):
+        extra, where = sorted(map(str, set(msg[kind]) - spec_fields)), f"{kind}."
+        fields = spec_fields
+    if extra:
+        raise InvalidInputError(f"unknown field(s) {', '.join(where + e for e in extra)} in a "
+                                f"{kind} subscription; it takes "
+                                f"{', '.join(where + f for f in sorted(fields))}",
+                                field=where + extra[0])
+
+
+def parse_message(text: str | None, ops: tuple[str, ...] = OPS) -> dict:
+    """One client message as a dict with a string ``op`` (one of ``ops`` is expected),
+    or an ``invalid_input`` error (:class:`OpMissingError` carries the message's id)."""
     if text is None:
         raise InvalidInputError("messages are JSON text frames; got a binary frame",
                                 field="message")
@@ -46,8 +72,18 @@ def parse_message(text: str | None) -> dict:
     if not isinstance(msg, dict):
         raise InvalidInputError("a message is a JSON object with an 'op'", field="message")
     if not isinstance(msg.get("op"), str):
-        raise InvalidInputError(f"a message needs 'op', one of {', '.join(OPS)}", field="op")
+        msg_id = msg.get("id")
+        raise OpMissingError(f"a message needs 'op', one of {', '.join(ops)}",
+                             msg_id if isinstance(msg_id, (str, int, float)) else None)
     return msg
+
+
+class OpMissingError(InvalidInputError):
+    """A JSON object without a string ``op``; ``msg_id`` is its ``id``, to answer with."""
+
+    def __init__(self, message: str, msg_id):
+        super().__init__(message, field="op")
+        self.msg_id = msg_id
 
 
 class StreamConnection:
@@ -107,6 +143,8 @@ class StreamConnection:
             msg = parse_message(text)
             msg_id = msg.get("id")
             self.handle(msg)
+        except OpMissingError as exc:  # answered with the message's id all the same
+            self.error(exc.msg_id, exc)
         except (FrameGraphError, ValidationError) as exc:
             self.error(msg_id, exc)
 
@@ -123,6 +161,8 @@ class StreamConnection:
 
     def handle(self, msg: dict) -> None:
         op, msg_id = msg["op"], msg.get("id")
+        if "token" in msg and op != "auth":  # a token in the message itself, as with auth
+            self.access.auth(msg.pop("token"))
         if op == "publish":
             self.access.need(write=True)
             body = {k: v for k, v in msg.items() if k not in ("op", "id")}
@@ -183,6 +223,7 @@ class StreamConnection:
             raise InvalidInputError("subscribe needs exactly one of 'lookup': {target, "
                                     "source, path?}, 'points': {target, source, points} or "
                                     f"'changes': true; got {kinds or 'none'}", field="lookup")
+        _unknown_fields(msg, kinds[0])
         if kinds[0] == "changes":
             return self._subscribe_changes(sub_id, msg)
         spec = msg[kinds[0]]
