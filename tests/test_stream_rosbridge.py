@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import inspect
 import queue
+import time
 
 import httpx
 import pytest
@@ -196,3 +197,37 @@ def test_joint_states_on_the_rosbridge_stream_move_a_robot(tmp_path):
         assert abs(joint["position"] - 0.5) < 1e-12
         res = httpx.get(f"{url}/lookup", params={"target": "base", "source": "tool"}).json()
         assert res["time_ns"] == 12_000_000_500
+
+
+def test_a_rosbridge_client_subscribed_to_joint_states_gets_the_robots_joints(tmp_path):
+    """roslibpy subscribes to /joint_states; joint states published over REST (and over
+    rosbridge) reach it as sensor_msgs/JointState, its stamp exact."""
+    with running_server(tmp_path) as url:
+        r = httpx.post(f"{url}/robots", content=ARM_URDF,
+                       headers={"Content-Type": "application/xml"})
+        assert r.status_code == 201, r.text
+        host, port = url.removeprefix("http://").split(":")
+        ros = roslibpy.Ros(f"ws://{host}:{port}/rosbridge")  # on the main port
+        ros.run(timeout=20)
+        got = queue.Queue()
+        try:
+            listener = roslibpy.Topic(ros, "/joint_states", "sensor_msgs/JointState")
+            listener.subscribe(got.put)
+            time.sleep(0.5)  # the subscription is in place before the first move
+            r = httpx.put(f"{url}/joint_states", json={
+                "header": {"stamp": {"sec": 7, "nanosec": 123456789}},
+                "name": ["elbow"], "position": [0.25]})
+            assert r.status_code in (200, 204), r.text
+            msg = got.get(timeout=20)
+            assert msg["name"] == ["elbow"] and msg["position"] == [0.25]
+            stamp = msg["header"]["stamp"]
+            assert (stamp["sec"], stamp["nanosec"]) == (7, 123456789)
+            with open_ws(url, "/rosbridge") as ws:
+                send(ws, op="publish", topic="/joint_states", msg={
+                    "header": {"stamp": {"sec": 8, "nanosec": 1}}, "name": ["elbow"],
+                    "position": [-0.5]})
+                msg = got.get(timeout=20)
+            assert msg["position"] == [-0.5] and msg["header"]["stamp"]["sec"] == 8
+            listener.unsubscribe()
+        finally:
+            ros.close()

@@ -87,6 +87,11 @@ class GroupCommitter:
                 self._start()
         return fut
 
+    def run(self, fn, *args) -> asyncio.Future:
+        """``fn(*args)`` in the commit thread, after the transactions handed to it already
+        (a write that is not a ``set_transforms`` call: a robot's joint states)."""
+        return asyncio.wrap_future(self._executor.submit(fn, *args), loop=self._loop)
+
     def _start(self) -> None:
         """Hand the queue's head (up to ``max_items``) to the commit thread."""
         if self._timer is not None:

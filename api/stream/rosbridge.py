@@ -3,8 +3,9 @@
 Served: ``advertise``/``unadvertise``, ``publish`` on ``/tf`` and ``/tf_static``
 (``tf2_msgs/TFMessage``; ROS 2 ``sec``/``nanosec`` and ROS 1 ``secs``/``nsecs`` stamps),
 ``subscribe``/``unsubscribe`` on them (``throttle_rate`` in ms, ``queue_length``), and
-``/joint_states`` (``sensor_msgs/JointState``) when the graph has a robot model
-(``set_joint_positions``). Anything else is answered with rosbridge's ``status`` message
+``/joint_states`` (``sensor_msgs/JointState``): published, it moves the graph's robot
+models (``set_joint_states``); subscribed, it carries each robot's joint positions when
+they move. Anything else is answered with rosbridge's ``status`` message
 (``level: "error"``); the connection stays open. Published messages go through the same
 group committer as ``/ws`` publishes (durable before they are visible), and subscribers
 read the same change hub.
@@ -16,8 +17,6 @@ ROS 1 and ROS 2 clients read them unchanged.
 from __future__ import annotations
 
 import asyncio
-import math
-import time
 from collections import OrderedDict, deque
 
 from pydantic import ValidationError
@@ -31,6 +30,7 @@ from framegraph.wire import rigid_parts
 from ..bodies import tf_items
 from ..errors import validation_error_object
 from .conn import Access, Outbox, dumps, serve_socket
+from .feeds import Feed, JointFeed, ros_time
 from .ws import OpMissingError, parse_message
 
 __all__ = ["rosbridge_endpoint", "TF_TOPICS"]
@@ -40,11 +40,6 @@ TF_TYPES = {"tf2_msgs/TFMessage", "tf2_msgs/msg/TFMessage"}
 JOINT_TOPIC = "/joint_states"
 JOINT_TYPES = {"sensor_msgs/JointState", "sensor_msgs/msg/JointState"}
 OPS = ("advertise", "unadvertise", "publish", "subscribe", "unsubscribe", "auth")
-
-
-def ros_time(ns: int) -> dict:
-    sec, nanosec = divmod(int(ns), 1_000_000_000)
-    return {"sec": sec, "nanosec": nanosec, "secs": sec, "nsecs": nanosec}
 
 
 def _stamp_ns(change) -> int:
@@ -66,22 +61,16 @@ def transform_stamped_of(parent: str, child: str, matrix, kind, stamp_ns: int) -
                           "rotation": parts["quaternion"]}}
 
 
-class TfFeed:
-    """One topic subscribed on one connection, read by cursor from the change hub."""
+class TfFeed(Feed):
+    """``/tf`` or ``/tf_static``: every new edge value (``queue_length`` per edge while
+    throttled)."""
 
     def __init__(self, conn: RosbridgeConnection, topic: str, throttle_ms: float,
                  queue_length: int):
-        self.conn, self.topic = conn, topic
+        super().__init__(conn, topic, throttle_ms)
         self.static = TF_TOPICS[topic]
-        self.ids: set = set()
-        self.throttle = throttle_ms / 1000.0
         self.queue_length = max(1, queue_length)
-        hub = conn.streams.hub
-        self.cursor = hub.seq
-        self.last_sent = -math.inf
-        self.timer = None
         self.pending: OrderedDict = OrderedDict()  # (parent, child) -> deque of stamped
-        self.remove = hub.on_entries(lambda: conn.outbox.poke())
         if self.static:  # tf_static is latched: the current static edges at once
             self._snapshot()
 
@@ -121,28 +110,12 @@ class TfFeed:
                                               _stamp_ns(c))
                     if ts is not None:
                         self._queue(c.parent, c.child, ts)
-        if not self.pending:
+        if not self.pending or not self.send_now():
             return []
-        now = time.monotonic()
-        due = self.last_sent + self.throttle
-        if now < due:
-            if self.timer is None:
-                self.timer = asyncio.get_running_loop().call_later(due - now, self._due)
-            return []
-        self.last_sent = now
         transforms = [ts for q in self.pending.values() for ts in q]
         self.pending.clear()
         return [dumps({"op": "publish", "topic": self.topic,
                        "msg": {"transforms": transforms}})]
-
-    def _due(self) -> None:
-        self.timer = None
-        self.conn.outbox.poke()
-
-    def close(self) -> None:
-        self.remove()
-        if self.timer is not None:
-            self.timer.cancel()
 
 
 class RosbridgeConnection:
@@ -213,7 +186,7 @@ class RosbridgeConnection:
             self.publish(msg, msg_id)
         elif op == "subscribe":
             self.access.need(write=False)
-            topic = self._topic(msg)
+            topic = self._topic(msg, joint_ok=True)
             self._type(msg, topic)
             throttle = msg.get("throttle_rate") or 0
             queue = msg.get("queue_length") or 0
@@ -223,11 +196,13 @@ class RosbridgeConnection:
                                             field=name)
             feed = self.feeds.get(topic)
             if feed is None:
-                feed = self.feeds[topic] = TfFeed(self, topic, float(throttle), int(queue))
+                feed = self.feeds[topic] = JointFeed(self, topic, float(throttle)) \
+                    if topic == JOINT_TOPIC else TfFeed(self, topic, float(throttle),
+                                                        int(queue))
                 self.outbox.add_feed(topic, feed.pull)
             feed.ids.add(msg_id)
         elif op == "unsubscribe":
-            topic = self._topic(msg)
+            topic = self._topic(msg, joint_ok=True)
             feed = self.feeds.get(topic)
             if feed is not None:
                 feed.ids.discard(msg_id)
@@ -246,11 +221,12 @@ class RosbridgeConnection:
         if not isinstance(body, dict):
             raise InvalidInputError("publish needs 'msg', the message object", field="msg")
         if topic == JOINT_TOPIC:
-            return self._joint_states(body)
-        items = tf_items(body, self.settings, static=TF_TOPICS[topic])
+            fut = self._joint_states(body)
+        else:
+            fut = self.streams.committer.submit(tf_items(body, self.settings,
+                                                         static=TF_TOPICS[topic]))
         self.pending += 1
         self._drained.clear()
-        fut = self.streams.committer.submit(items)
         fut.add_done_callback(lambda f: self._published(msg_id, topic, f))
 
     def _published(self, msg_id, topic: str, fut: asyncio.Future) -> None:
@@ -263,9 +239,11 @@ class RosbridgeConnection:
                 "internal error; the service log has the details"
             self.status(msg_id, f"publish on {topic} failed: {text}")
 
-    def _joint_states(self, body: dict) -> None:
+    def _joint_states(self, body: dict) -> asyncio.Future:
         """A ``sensor_msgs/JointState``: the named joints of the loaded robots, at its
-        stamp (zero or none: now), atomically (:func:`framegraph.robots.set_joint_states`)."""
+        stamp (zero or none: now), atomically (:func:`framegraph.robots.set_joint_states`),
+        committed in the commit thread (not on the event loop: the commit waits for the
+        disk); the future of it."""
         from framegraph import robots
         from framegraph.wire import ros_stamp
 
@@ -281,8 +259,9 @@ class RosbridgeConnection:
         header = body.get("header") or {}
         ns = ros_stamp(header.get("stamp") if isinstance(header, dict) else None,
                        "msg.header.stamp")
-        robots.set_joint_states(graph, dict(zip(names, positions, strict=True)),
-                                None if ns is None else ns / 1e9)
+        return self.streams.committer.run(robots.set_joint_states, graph,
+                                          dict(zip(names, positions, strict=True)),
+                                          None if ns is None else ns / 1e9)
 
     def _drop(self, topic: str) -> None:
         feed = self.feeds.pop(topic)

@@ -1,0 +1,104 @@
+"""rosbridge topic feeds (:mod:`.rosbridge`): what a ``subscribe`` reads from the change
+hub, throttled as rosbridge's ``throttle_rate`` says; and the ``/joint_states`` feed."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+
+from framegraph.changes import SetEdge
+
+from .conn import dumps
+
+__all__ = ["Feed", "JointFeed", "ros_time"]
+
+
+def ros_time(ns: int) -> dict:
+    """A ROS time in both spellings (ROS 2 ``sec``/``nanosec``, ROS 1 ``secs``/``nsecs``)."""
+    sec, nanosec = divmod(int(ns), 1_000_000_000)
+    return {"sec": sec, "nanosec": nanosec, "secs": sec, "nsecs": nanosec}
+
+
+class Feed:
+    """One topic subscribed on one connection, read by cursor from the change hub, sent
+    at most once per ``throttle_rate`` ms (rosbridge's throttle)."""
+
+    def __init__(self, conn, topic: str, throttle_ms: float):
+        self.conn, self.topic = conn, topic
+        self.ids: set = set()
+        self.throttle = throttle_ms / 1000.0
+        hub = conn.streams.hub
+        self.cursor = hub.seq
+        self.last_sent = -math.inf
+        self.timer = None
+        self.remove = hub.on_entries(lambda: conn.outbox.poke())
+
+    def send_now(self) -> bool:
+        """Whether what is pending may go now (else a wake-up when it may)."""
+        now = time.monotonic()
+        due = self.last_sent + self.throttle
+        if now < due:
+            if self.timer is None:
+                self.timer = asyncio.get_running_loop().call_later(due - now, self._due)
+            return False
+        self.last_sent = now
+        return True
+
+    def _due(self) -> None:
+        self.timer = None
+        self.conn.outbox.poke()
+
+    def close(self) -> None:
+        self.remove()
+        if self.timer is not None:
+            self.timer.cancel()
+
+
+class JointFeed(Feed):
+    """``/joint_states``: one ``sensor_msgs/JointState`` per robot that moved since the
+    last one sent (at most one per ``throttle_rate``), with every moving joint's current
+    position and the newest stamp of its joint edges (exact nanoseconds); ``velocity``
+    and ``effort`` empty (the graph keeps positions only)."""
+
+    def __init__(self, conn, topic: str, throttle_ms: float):
+        super().__init__(conn, topic, throttle_ms)
+        self.moved: dict[str, int] = {}  # robot -> newest joint stamp (ns)
+
+    def pull(self, limit: int) -> list[str]:
+        from framegraph import robots as _robots
+
+        hub, graph = self.conn.streams.hub, self.conn.streams.graph
+        entries = hub.entries_after(self.cursor)
+        if entries is None:  # fell behind the window: every robot's current joints
+            self.cursor = hub.seq
+            entries = []
+            for info in _robots.robots(graph):
+                stamps = [j.stamp for j in info.joints if j.stamp is not None]
+                self.moved[info.name] = round(max(stamps) * 1e9) if stamps else 0
+        elif entries:
+            self.cursor = entries[-1].seq
+        touched = {}
+        for e in entries:
+            c = e.change
+            if isinstance(c, SetEdge) and c.stamp_ns is not None:
+                touched[(c.parent, c.child)] = int(c.stamp_ns)
+        infos = _robots.robots(graph) if touched or self.moved else []
+        for info in infos if touched else ():
+            for j in info.joints:
+                ns = touched.get((j.parent, j.child))
+                if ns is not None and j.position is not None:
+                    self.moved[info.name] = max(ns, self.moved.get(info.name, ns))
+        if not self.moved or not self.send_now():
+            return []
+        out = []
+        for info in infos:
+            if info.name in self.moved:
+                moving = [j for j in info.joints if j.position is not None]
+                out.append(dumps({"op": "publish", "topic": self.topic, "msg": {
+                    "header": {"stamp": ros_time(self.moved[info.name]), "frame_id": ""},
+                    "name": [j.name for j in moving],
+                    "position": [float(j.position) for j in moving],
+                    "velocity": [], "effort": []}}))
+        self.moved.clear()
+        return out
