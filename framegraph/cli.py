@@ -166,8 +166,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("serve", help="run the REST service (the main job)",
-                       description="Run the REST service on the embedded SQLite store. "
-                       "Settings not given here come from FRAMEGRAPH_* variables.")
+                       description="Run the REST service (and the /ws, /rosbridge and "
+                       "/events streams) on a store: the embedded SQLite file by default, or "
+                       "a Redis store shared by replicas. Settings not given here come from "
+                       "FRAMEGRAPH_* variables.")
     p.add_argument("--host", help="address to bind (default 127.0.0.1)")
     p.add_argument("--port", type=int, help="TCP port (default 8000)")
     p.add_argument("--store", help="SQLite store file, :memory:, or redis://host:port/db "
