@@ -25,6 +25,7 @@ status 1) when one dies at start (the port taken, a bad setting).
 
 from __future__ import annotations
 
+import errno
 import logging
 import os
 import signal
@@ -73,7 +74,9 @@ def port_taken(host: str, port: int) -> str | None:
         try:
             probe.bind((host, port))
         except OSError as exc:
-            return exc.strerror or str(exc)
+            if exc.errno == errno.EADDRINUSE:
+                return exc.strerror or str(exc)
+            raise  # (e.g. an address this host does not have: the workers' bind says so)
     return None
 
 

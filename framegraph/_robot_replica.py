@@ -4,12 +4,17 @@ mean for the models :mod:`framegraph.robots` keeps (the graph holds only frames 
 
 from __future__ import annotations
 
+import logging
+
 from .changes import AddRobot, RemoveRobot, RobotJointHints, SetEdge
+from .errors import FrameGraphError
 from .robots import _ATTR, _registry, read_joint, restore
 
 __all__ = ["replicated"]
 
 _ROBOT_RECORDS = (AddRobot, RemoveRobot, RobotJointHints)
+
+log = logging.getLogger("framegraph")
 
 
 def replicated(graph, changes, replace: bool) -> None:
@@ -25,8 +30,12 @@ def replicated(graph, changes, replace: bool) -> None:
         if replace:
             reg.models.clear()
             reg.joints.clear()
-        if robot_records:
-            restore(graph, robot_records)
+        for record in robot_records:
+            try:
+                restore(graph, [record])
+            except FrameGraphError as exc:  # e.g. a URDF this version cannot read: the
+                log.error("robot %r from the store is left out: %s",  # frames stay
+                          getattr(record, "name", "?"), exc.message)
         if not reg.models:
             return
         joints = {(m.parents[i], m.children[i]): (m, i)

@@ -63,21 +63,29 @@ class AsyncStream(_Base):
         await self.aclose()
 
     async def _connect(self) -> None:
+        """Open a connection, renew every subscription on it (including one made while
+        the renewals were being sent), then make it the stream's."""
         from websockets.asyncio.client import connect
 
         try:
             ws = await connect(self.url, additional_headers=self._headers(),
                                open_timeout=self.timeout)
-            for sub in list(self._subs.values()):
-                await ws.send(json.dumps(sub.renewal()))
+            if self._closed:  # closed during the handshake: nobody would close it
+                await ws.close()
+                raise _unavailable(self.url, "is closed")
+            while todo := [sub for sub in self._subs.values() if sub.sent_on is not ws]:
+                for sub in todo:
+                    await ws.send(json.dumps(sub.renewal()))
+                    sub.sent_on = ws
         except _failures() as exc:
             raise ServiceUnavailableError(f"cannot open the stream {self.url}: {exc}",
                                           url=self.url) from None
-        self._ws = ws
+        self._ws = ws  # (no await since the last renewal: nothing made in between)
 
     async def _send(self, msg: dict, *, first: bool = False) -> None:
         if not first and self._subscribing:  # subscriptions made earlier go out first
             await asyncio.gather(*self._subscribing, return_exceptions=True)
+        self._check_alive()
         if self._closed:
             raise _unavailable(self.url, "is closed")
         try:
@@ -95,7 +103,11 @@ class AsyncStream(_Base):
                     self._fail(_unavailable(self.url, "closed"))
                     return
                 continue
-            reply = self._route(json.loads(text))
+            try:
+                msg = json.loads(text)
+            except ValueError:
+                continue  # not JSON: nothing it could be the reply of
+            reply = self._route(msg) if isinstance(msg, dict) else None
             if reply is not None:
                 self._sem.release()
                 _settle(*reply)
@@ -120,14 +132,21 @@ class AsyncStream(_Base):
                 continue
         return False
 
-    def _fail(self, exc: BaseException) -> None:
+    def _fail(self, exc: ServiceUnavailableError) -> None:
         for fut in self._fail_all(exc):
+            self._sem.release()
             _settle(fut, exc)
 
     async def publish_many(self, items, *, wait: bool = True):
         body = publish_body(items)
         msg_id = f"p{next(self._ids)}"
-        await self._sem.acquire()
+        self._check_alive()
+        while True:  # a full window: wait for acks, or for the stream to be gone
+            try:
+                await asyncio.wait_for(self._sem.acquire(), 0.25)
+                break
+            except TimeoutError:
+                self._check_alive()
         fut = asyncio.get_running_loop().create_future()
         self._pending[msg_id] = fut
         try:
@@ -152,8 +171,12 @@ class AsyncStream(_Base):
         sub = self._new_sub(request, _LoopBox, latest)
 
         async def send():
+            if sub.box.closed is not None or sub.sent_on is self._ws:
+                return  # the stream is gone, or a reconnect renewed it already
             try:
+                ws = self._ws
                 await self._send(sub.request, first=True)
+                sub.sent_on = ws
             except ServiceUnavailableError:
                 if not self.reconnect:
                     raise  # else renewed with the others when the stream is back

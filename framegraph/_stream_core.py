@@ -195,8 +195,11 @@ class _Subscription:
         self.request = {**request, "id": sub_id}
         self.last_seq: int | None = request.get("since")
         self.epoch: str | None = request.get("epoch")
+        self.sent_on = None  # the connection it was (re)subscribed on (AsyncStream)
 
     def renewal(self) -> dict:
+        """The subscribe message after a reconnect: the change feed resumes after its
+        last seq, in its server run (``epoch``)."""
         req = dict(self.request)
         if self.last_seq is not None:
             req["since"] = self.last_seq
@@ -208,6 +211,16 @@ class _Subscription:
         return ChangeEvent(self.last_seq or 0, None, None, True, self.epoch)
 
     def take(self, msg: dict) -> None:
+        """One message of this subscription; one the client cannot read (a record type
+        it does not know, from a newer server) goes to the reader as an error."""
+        try:
+            self._take(msg)
+        except (KeyError, TypeError, ValueError, FrameGraphError) as exc:
+            self.box.add(exc if isinstance(exc, FrameGraphError) else FrameGraphError(
+                f"unreadable stream message ({type(exc).__name__}: {exc}): {msg!r:.200}"),
+                self._resync)
+
+    def _take(self, msg: dict) -> None:
         op = msg.get("op")
         if op == "ack":  # a change feed from now starts at the ack's seq
             if self.last_seq is None and isinstance(msg.get("seq"), int):
@@ -258,14 +271,24 @@ class _Base:
         self._pending: dict[Any, Any] = {}
         self._subs: dict[str, _Subscription] = {}
         self._closed = False
+        #: the stream is gone for good (closed, or the reconnects ran out): every call and
+        #: every subscription made from now raises it
+        self._dead: ServiceUnavailableError | None = None
 
     def _headers(self):
         return {"Authorization": f"Bearer {self.token}"} if self.token else None
 
     def _new_sub(self, request: dict, box_type, latest: bool) -> _Subscription:
         sub = _Subscription(f"s{next(self._ids)}", request, box_type(latest, self.max_queue))
-        self._subs[sub.id] = sub
+        if self._dead is not None:
+            sub.box.close(self._dead)
+        else:
+            self._subs[sub.id] = sub
         return sub
+
+    def _check_alive(self) -> None:
+        if self._dead is not None:
+            raise _unavailable(self.url, "is closed")
 
     def _route(self, msg: dict) -> Any:
         """Settle a publish reply (returned: (future, outcome)) or feed a subscription."""
@@ -277,9 +300,11 @@ class _Base:
                 sub.take(msg)
         return reply
 
-    def _fail_all(self, exc: BaseException) -> list:
-        """Close every subscription's box with ``exc``; the unsettled futures."""
-        for sub in self._subs.values():
+    def _fail_all(self, exc: ServiceUnavailableError) -> list:
+        """The stream is gone: close every subscription's box with ``exc``; the
+        unsettled futures (each holds a window slot its caller frees)."""
+        self._dead = self._dead or exc
+        for sub in list(self._subs.values()):
             sub.box.close(exc)
         pending, self._pending = self._pending, {}
         return list(pending.values())

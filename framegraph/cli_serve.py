@@ -106,13 +106,14 @@ def cmd_serve(args) -> int:
         RedisStore(settings.store).close()  # fail here, in one line, if Redis is not there
         from framegraph_service.workers import port_taken, supervise
 
-        for port in (settings.port, settings.rosbridge_port):
+        for option, port in (("--port", settings.port),
+                             ("--rosbridge-port", settings.rosbridge_port)):
             why = port and port_taken(settings.host, port)
             if why:
                 raise InvalidInputError(
                     f"port {port} on {settings.host} is taken ({why}): another program "
                     "listens on it (the workers would share it with that program); stop it "
-                    "or choose another --port", field="port")
+                    f"or choose another {option}", field=option.lstrip("-"))
 
         print(f"framegraph: serving on http://{settings.host}:{settings.port} with {workers} "
               f"worker processes (store: {where}; docs at /docs)", file=sys.stderr, flush=True)

@@ -323,8 +323,10 @@ class FrameGraph(ReadMethods, GeometryMethods, RobotMethods, ListenerMethods):
                 version = self._version
         from ._robot_replica import replicated  # robot models follow (outside the write
 
-        replicated(self, changes, replace)  # lock: the robots' lock is always taken first)
-        self._notify(version, changes)
+        try:                                # lock: the robots' lock is always taken first)
+            replicated(self, changes, replace)
+        finally:  # the graph holds the records whatever the models make of them
+            self._notify(version, changes)
         return True
 
     # ------------------------------------------------------------------ lookups

@@ -432,6 +432,18 @@ def robots(graph) -> list[RobotInfo]:
         return [reg.models[n].info() for n in sorted(reg.models)]
 
 
+def robots_now(graph) -> list[RobotInfo] | None:
+    """:func:`robots`, or None while a write holds the robots (an event loop must not
+    wait for a commit)."""
+    reg = _registry(graph)
+    if not reg.lock.acquire(blocking=False):
+        return None
+    try:
+        return [reg.models[n].info() for n in sorted(reg.models)]
+    finally:
+        reg.lock.release()
+
+
 def robot(graph, name: str) -> RobotInfo:
     """The robot ``name`` (:class:`RobotNotFoundError` if there is none)."""
     reg = _registry(graph)

@@ -95,19 +95,30 @@ class Stream(_Base):
 
     # ------------------------------------------------------------------ connection
     def _connect(self) -> None:
+        """Open a connection (outside the lock: a handshake may take ``timeout``), then,
+        under it, renew every subscription on it and make it the stream's."""
         from websockets.sync.client import connect
 
         try:
             ws = connect(self.url, additional_headers=self._headers(),
                          open_timeout=self.timeout).__enter__()  # closed by close()
-            for sub in list(self._subs.values()):
-                ws.send(json.dumps(sub.renewal()))
         except _failures() as exc:
             raise ServiceUnavailableError(f"cannot open the stream {self.url}: {exc}",
                                           url=self.url) from None
-        self._ws = ws
+        with self._lock:
+            try:
+                if self._closed:  # closed during the handshake: nobody would close it
+                    raise _unavailable(self.url, "is closed")
+                for sub in list(self._subs.values()):
+                    ws.send(json.dumps(sub.renewal()))
+            except (ServiceUnavailableError, *_failures()) as exc:
+                ws.close()
+                raise ServiceUnavailableError(f"cannot open the stream {self.url}: {exc}",
+                                              url=self.url) from None
+            self._ws = ws
 
     def _send(self, msg: dict) -> None:
+        self._check_alive()
         if self._closed:
             raise _unavailable(self.url, "is closed")
         try:
@@ -125,8 +136,14 @@ class Stream(_Base):
                     self._fail(_unavailable(self.url, "closed"))
                     return
                 continue
+            try:
+                msg = json.loads(text)
+            except ValueError:
+                continue  # not JSON: nothing it could be the reply of
+            if not isinstance(msg, dict):
+                continue
             with self._lock:
-                reply = self._route(json.loads(text))
+                reply = self._route(msg)
             if reply is not None:
                 self._window.release()
                 _settle(*reply)
@@ -146,17 +163,17 @@ class Stream(_Base):
                     "the stream reconnected before this publish was acknowledged; it "
                     "may or may not have been applied", url=self.url))
             try:
-                with self._lock:
-                    self._connect()
+                self._connect()
                 return True
             except ServiceUnavailableError:
                 continue
         return False
 
-    def _fail(self, exc: BaseException) -> None:
+    def _fail(self, exc: ServiceUnavailableError) -> None:
         with self._lock:
             futures = self._fail_all(exc)
         for fut in futures:
+            self._window.release()
             _settle(fut, exc)
 
     # ------------------------------------------------------------------ publish
@@ -165,7 +182,9 @@ class Stream(_Base):
         body = publish_body(items)
         msg_id = f"p{next(self._ids)}"
         fut: Future = Future()
-        self._window.acquire()
+        self._check_alive()
+        while not self._window.acquire(timeout=0.25):  # a full window: wait for acks,
+            self._check_alive()                         # or for the stream to be gone
         with self._lock:
             self._pending[msg_id] = fut
         try:
@@ -200,7 +219,9 @@ class Stream(_Base):
         return _Iterator(self, sub, parse)
 
     def _unsubscribe(self, sub: _Subscription) -> None:
-        if self._subs.pop(sub.id, None) is not None and not self._closed:
+        with self._lock:
+            was = self._subs.pop(sub.id, None)
+        if was is not None and not self._closed:
             with contextlib.suppress(ServiceUnavailableError):  # gone with the connection
                 self._send({"op": "unsubscribe", "id": sub.id})
         sub.box.close(_unavailable(self.url, "subscription was closed"))

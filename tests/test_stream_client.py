@@ -189,7 +189,10 @@ def test_a_slow_lookup_reader_gets_the_newest_value_not_a_backlog(tmp_path):
         for k in range(50):
             s.publish("world", "a", Transform.from_translation([k, 0, 0]), stamp=1.0 + k)
         time.sleep(2.0)  # the pushes arrive meanwhile, unread
-        assert _soon(lambda: next(lookups)).transform.translation[0] == 49
+        reads = 1
+        while _soon(lambda: next(lookups)).transform.translation[0] != 49:
+            reads += 1  # (a push still on its way when the reading began)
+        assert reads <= 2  # not the 51 a backlog holds
 
 
 def test_a_change_reader_far_behind_gets_one_resync_then_the_records_after_it(tmp_path):
@@ -217,6 +220,8 @@ def test_a_dropped_stream_without_reconnect_raises_the_library_error(tmp_path):
             _soon(lambda: s.publish("world", "a", Transform.identity()))
         with pytest.raises(ServiceUnavailableError):
             _soon(lambda: next(lookups))  # and again: a closed stream stays closed
+        with pytest.raises(ServiceUnavailableError):
+            s.changes()  # made after: refused at once rather than waiting forever
 
 
 def test_async_stream_subscribes_when_asked_and_ends_its_iterators_when_closed(tmp_path):
@@ -230,13 +235,17 @@ def test_async_stream_subscribes_when_asked_and_ends_its_iterators_when_closed(t
                 assert (await asyncio.wait_for(lookups.__anext__(), 20)).time == 1.0
                 assert await (await s.publish("world", "b", Transform.identity(),
                                               wait=False)) is True
-            seqs = []
+                seqs = [(await asyncio.wait_for(feed.__anext__(), 20)).seq for _ in range(4)]
+                assert seqs == [2, 3, 4, 5]
             with pytest.raises(ServiceUnavailableError):
-                while True:
-                    seqs.append((await asyncio.wait_for(feed.__anext__(), 20)).seq)
-            assert seqs == [2, 3, 4, 5]
+                await asyncio.wait_for(feed.__anext__(), 20)
             with pytest.raises(ServiceUnavailableError):
                 await asyncio.wait_for(lookups.__anext__(), 20)
+            with pytest.raises(ServiceUnavailableError):
+                await s.publish("world", "c", Transform.identity())
+            late = s.changes()  # made after the close: ends at once
+            with pytest.raises(ServiceUnavailableError):
+                await asyncio.wait_for(late.__anext__(), 20)
 
     with running_server(tmp_path) as url:
         asyncio.run(main(url))
@@ -257,3 +266,46 @@ def test_cli_lookup_watch_ends_with_an_error_when_the_service_is_gone(tmp_path):
             watch.kill()
         assert watch.returncode == 1
         assert "error:" in err and "closed" in err
+
+
+def test_a_change_record_the_client_cannot_read_is_raised_and_the_feed_goes_on():
+    """(e.g. a newer server's record type): the reader must not die of it."""
+    from framegraph._stream_core import _Subscription, _ThreadBox
+    from framegraph.errors import FrameGraphError
+
+    sub = _Subscription("s1", {"op": "subscribe", "changes": True}, _ThreadBox(False, 10))
+    sub.take({"op": "change", "id": "s1", "seq": 1, "version": 1,
+              "change": {"type": "Teleport", "to": "mars"}})
+    sub.take({"op": "change", "id": "s1", "seq": 2})  # no record at all
+    sub.take({"op": "change", "id": "s1", "seq": 3, "version": 3,
+              "change": {"type": "RemoveFrame", "name": "a"}})
+    for _ in range(2):
+        with pytest.raises(FrameGraphError):
+            sub.box.get()
+    ev = sub.box.get()
+    assert ev.seq == 3 and ev.change.name == "a"
+
+
+def test_a_publish_waiting_for_room_in_the_window_raises_once_the_stream_is_gone(tmp_path):
+    import os
+    import signal
+
+    with server_process(tmp_path) as (proc, url):
+        proxy = Cutover(_port(url))
+        try:
+            with Stream(proxy.url, window=2, reconnect=False) as s:
+                s.publish("world", "a", Transform.identity())
+                os.kill(proc.pid, signal.SIGSTOP)  # no acks from now: the window fills
+                try:
+                    futs = [s.publish("world", "a", Transform.identity(), wait=False)
+                            for _ in range(2)]
+                    proxy.cut()
+                    with pytest.raises(ServiceUnavailableError):
+                        _soon(lambda: s.publish("world", "a", Transform.identity()))
+                    for f in futs:
+                        with pytest.raises(ServiceUnavailableError):
+                            f.result(20)
+                finally:
+                    os.kill(proc.pid, signal.SIGCONT)
+        finally:
+            proxy.close()

@@ -213,12 +213,17 @@ def test_a_rosbridge_client_subscribed_to_joint_states_gets_the_robots_joints(tm
         try:
             listener = roslibpy.Topic(ros, "/joint_states", "sensor_msgs/JointState")
             listener.subscribe(got.put)
-            time.sleep(0.5)  # the subscription is in place before the first move
-            r = httpx.put(f"{url}/joint_states", json={
-                "header": {"stamp": {"sec": 7, "nanosec": 123456789}},
-                "name": ["elbow"], "position": [0.25]})
-            assert r.status_code in (200, 204), r.text
+            deadline = time.monotonic() + 20
+            while got.empty():  # until the subscription is in place and has seen a move
+                assert time.monotonic() < deadline, "no JointState came"
+                r = httpx.put(f"{url}/joint_states", json={
+                    "header": {"stamp": {"sec": 7, "nanosec": 123456789}},
+                    "name": ["elbow"], "position": [0.25]})
+                assert r.status_code in (200, 204), r.text
+                time.sleep(0.2)
             msg = got.get(timeout=20)
+            while not got.empty():
+                got.get()  # (one a move)
             assert msg["name"] == ["elbow"] and msg["position"] == [0.25]
             stamp = msg["header"]["stamp"]
             assert (stamp["sec"], stamp["nanosec"]) == (7, 123456789)

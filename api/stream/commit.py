@@ -89,7 +89,9 @@ class GroupCommitter:
 
     def run(self, fn, *args) -> asyncio.Future:
         """``fn(*args)`` in the commit thread, after the transactions handed to it already
-        (a write that is not a ``set_transforms`` call: a robot's joint states)."""
+        (a write that is not a ``set_transforms`` call: a robot's joint states). Messages
+        still waiting for a transaction go after it: order holds per kind of write (one
+        socket's ``/tf`` messages, its ``/joint_states`` messages), not across them."""
         return asyncio.wrap_future(self._executor.submit(fn, *args), loop=self._loop)
 
     def _start(self) -> None:

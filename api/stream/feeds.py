@@ -7,6 +7,7 @@ import asyncio
 import math
 import time
 
+from framegraph import stamps
 from framegraph.changes import SetEdge
 
 from .conn import dumps
@@ -15,9 +16,10 @@ __all__ = ["Feed", "JointFeed", "ros_time"]
 
 
 def ros_time(ns: int) -> dict:
-    """A ROS time in both spellings (ROS 2 ``sec``/``nanosec``, ROS 1 ``secs``/``nsecs``)."""
-    sec, nanosec = divmod(int(ns), 1_000_000_000)
-    return {"sec": sec, "nanosec": nanosec, "secs": sec, "nsecs": nanosec}
+    """:func:`framegraph.stamps.ros_time` in both spellings (ROS 2 ``sec``/``nanosec``,
+    ROS 1 ``secs``/``nsecs``)."""
+    t = stamps.ros_time(int(ns))
+    return {**t, "secs": t["sec"], "nsecs": t["nanosec"]}
 
 
 class Feed:
@@ -63,32 +65,38 @@ class JointFeed(Feed):
 
     def __init__(self, conn, topic: str, throttle_ms: float):
         super().__init__(conn, topic, throttle_ms)
+        self.touched: dict[tuple[str, str], int] = {}  # edge -> newest sample (ns)
         self.moved: dict[str, int] = {}  # robot -> newest joint stamp (ns)
+        self.everything = False  # fell behind: every robot's joints
 
     def pull(self, limit: int) -> list[str]:
-        from framegraph import robots as _robots
+        from framegraph.robots import robots_now
 
         hub, graph = self.conn.streams.hub, self.conn.streams.graph
         entries = hub.entries_after(self.cursor)
-        if entries is None:  # fell behind the window: every robot's current joints
-            self.cursor = hub.seq
-            entries = []
-            for info in _robots.robots(graph):
-                stamps = [j.stamp for j in info.joints if j.stamp is not None]
-                self.moved[info.name] = round(max(stamps) * 1e9) if stamps else 0
+        if entries is None:  # fell behind the window
+            self.cursor, self.everything = hub.seq, True
         elif entries:
             self.cursor = entries[-1].seq
-        touched = {}
-        for e in entries:
-            c = e.change
-            if isinstance(c, SetEdge) and c.stamp_ns is not None:
-                touched[(c.parent, c.child)] = int(c.stamp_ns)
-        infos = _robots.robots(graph) if touched or self.moved else []
-        for info in infos if touched else ():
+            for e in entries:
+                c = e.change
+                if isinstance(c, SetEdge) and c.stamp_ns is not None:
+                    self.touched[(c.parent, c.child)] = int(c.stamp_ns)
+        if not (self.touched or self.moved or self.everything):
+            return []
+        infos = robots_now(graph)
+        if infos is None:  # a commit holds the robots: look again in a moment
+            asyncio.get_running_loop().call_later(0.002, self.conn.outbox.poke)
+            return []
+        for info in infos:
             for j in info.joints:
-                ns = touched.get((j.parent, j.child))
+                ns = self.touched.get((j.parent, j.child))
+                if ns is None and self.everything and j.stamp is not None:
+                    ns = _newest_ns(graph, j)
                 if ns is not None and j.position is not None:
                     self.moved[info.name] = max(ns, self.moved.get(info.name, ns))
+        self.touched.clear()
+        self.everything = False
         if not self.moved or not self.send_now():
             return []
         out = []
@@ -102,3 +110,11 @@ class JointFeed(Feed):
                     "velocity": [], "effort": []}}))
         self.moved.clear()
         return out
+
+
+def _newest_ns(graph, joint) -> int | None:
+    """The newest sample stamp of ``joint``'s edge, exact (integer nanoseconds)."""
+    try:
+        return graph.edge(joint.parent, joint.child).last_stamp_ns
+    except LookupError:
+        return None

@@ -248,9 +248,6 @@ class RosbridgeConnection:
         from framegraph.wire import ros_stamp
 
         graph = self.streams.graph
-        if not robots.robots(graph):
-            raise InvalidInputError("/joint_states needs a robot model: load a URDF first "
-                                    "(POST /robots)", field="topic")
         names, positions = body.get("name"), body.get("position")
         if not isinstance(names, list) or not isinstance(positions, list) \
                 or len(names) != len(positions):
@@ -259,8 +256,13 @@ class RosbridgeConnection:
         header = body.get("header") or {}
         ns = ros_stamp(header.get("stamp") if isinstance(header, dict) else None,
                        "msg.header.stamp")
-        return self.streams.committer.run(robots.set_joint_states, graph,
-                                          dict(zip(names, positions, strict=True)),
+        def apply(positions: dict, stamp) -> None:  # in the commit thread: the robots'
+            if not robots.robots(graph):            # lock is held across commits there
+                raise InvalidInputError("/joint_states needs a robot model: load a URDF "
+                                        "first (POST /robots)", field="topic")
+            robots.set_joint_states(graph, positions, stamp)
+
+        return self.streams.committer.run(apply, dict(zip(names, positions, strict=True)),
                                           None if ns is None else ns / 1e9)
 
     def _drop(self, topic: str) -> None:

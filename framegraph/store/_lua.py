@@ -7,8 +7,8 @@ updates the snapshot keys, bumps the version and appends the change to the strea
 (on a stale version) changes nothing.
 
 KEYS: version, frames, descriptions, edges, stamps, ttls, stream, token, cleared, robots
-(name -> AddRobot record), robot_order (a sorted set: the version that added each robot),
-robot_hints (``["robot","joint"]`` -> angle).
+(name -> AddRobot record), robot_order (a sorted set: each robot's position, one past
+the last one's when added), robot_hints (``["robot","joint"]`` -> angle).
 ARGV: base version ('' = unconditional), stream maxlen, touch-set prefix, change payload
 (JSON), the write's random token (kept in KEYS[8] and the entry's ``w`` field, so a
 replica can tell that the entry of a version is the one it applied), then the
@@ -131,7 +131,8 @@ while i <= n do
     end
     if op == 'B' then
       redis.call('HSET', KEYS[10], name, ARGV[i+2])
-      redis.call('ZADD', KEYS[11], cur + 1, name)
+      local last = redis.call('ZREVRANGE', KEYS[11], 0, 0, 'WITHSCORES')[2]
+      redis.call('ZADD', KEYS[11], (tonumber(last) or 0) + 1, name)
       i = i + 4
     else
       redis.call('HDEL', KEYS[10], name)

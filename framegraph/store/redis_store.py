@@ -160,7 +160,7 @@ class RedisStore:
                              "'redis[hiredis]'") from None
         self._redis_mod = redis
         parts = urllib.parse.urlsplit(url)
-        query = urllib.parse.parse_qs(parts.query)
+        query = urllib.parse.parse_qs(parts.query, keep_blank_values=True)
         self.prefix = query.pop("prefix", ["framegraph"])[-1]
         try:
             self.maxlen = int(query.pop("maxlen", [str(DEFAULT_MAXLEN)])[-1])
@@ -211,9 +211,10 @@ class RedisStore:
             if not create and not r.exists(self.keys["meta"]):
                 raise StoreError(f"store {self.location} holds no framegraph store (no key "
                                  f"{self.keys['meta']}; another prefix?)", path=self.location)
-            r.hsetnx(self.keys["meta"], "application", APPLICATION)
-            r.hsetnx(self.keys["meta"], "schema_version", str(SCHEMA_VERSION))
-            r.hsetnx(self.keys["meta"], "epoch", secrets.token_hex(8))
+            if create:
+                r.hsetnx(self.keys["meta"], "application", APPLICATION)
+                r.hsetnx(self.keys["meta"], "schema_version", str(SCHEMA_VERSION))
+                r.hsetnx(self.keys["meta"], "epoch", secrets.token_hex(8))
             meta = {k.decode(): v.decode() for k, v in r.hgetall(self.keys["meta"]).items()}
         except self._redis_mod.RedisError as exc:
             raise self._error(exc, "open") from None
