@@ -118,6 +118,9 @@ class FrameGraph(ReadMethods, GeometryMethods, RobotMethods, ListenerMethods):
         self._write_lock = threading.Lock()
         self._lock = threading.Lock()
         self._version = 0
+        #: the shared store's version the graph reflects (its journal's ``applied``, taken
+        #: with each write applied; None for a journal without one: SQLite, none)
+        self.journal_position: int | None = None
         self._group_commit = None  # a journal with group_commit: see _group.py
         self._listeners: list[Callable[[int], None]] = []
         self._change_listeners: list[Callable[[int, list], None]] = []
@@ -321,6 +324,7 @@ class FrameGraph(ReadMethods, GeometryMethods, RobotMethods, ListenerMethods):
             with self._lock:
                 apply(self, changes, replay=replace)
                 version = self._version
+                self._mark_position()
         from ._robot_replica import replicated  # robot models follow (outside the write
 
         try:                                # lock: the robots' lock is always taken first)
@@ -444,6 +448,12 @@ class FrameGraph(ReadMethods, GeometryMethods, RobotMethods, ListenerMethods):
         with self._lock:
             apply(self, changes)
             version = self._version
+            self._mark_position()
         self._notify(version, changes)
+
+    def _mark_position(self) -> None:
+        """Under the state lock, after a write applied: :attr:`journal_position`."""
+        if self.journal is not None:
+            self.journal_position = getattr(self.journal, "applied", None)
 
 

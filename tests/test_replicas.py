@@ -212,6 +212,36 @@ def test_a_wait_on_one_replica_is_woken_by_a_write_on_another(tmp_path, redis_se
         assert r.json()["matrix"][0][3] == 4.5
 
 
+def test_a_long_poll_holds_whichever_replica_answers_it(tmp_path, redis_server):
+    """Behind a balancer each read may reach another replica: the ETag of GET /transforms
+    names the shared store's state, so a conditional read with wait holds on any of them
+    (it answered 200 at once, the whole body, when each replica had a tag of its own)."""
+    with replicas(tmp_path, redis_server.url, n=2) as rs:
+        a, b = rs.clients
+        assert _put(a, "world", "polled", 1.0).status_code == 201
+        converge(rs.clients)
+        tags = {c.get("/transforms").headers["etag"] for c in (a, b)}
+        assert len(tags) == 1
+        tag = tags.pop()
+        t = time.monotonic()
+        r = b.get("/transforms", params={"wait": 1.0}, headers={"If-None-Match": tag})
+        assert r.status_code == 304 and time.monotonic() - t >= 0.9  # held, then unchanged
+        answer = {}
+
+        def poll():
+            answer["r"] = b.get("/transforms", params={"wait": 20.0},
+                                headers={"If-None-Match": tag}, timeout=30.0)
+
+        th = threading.Thread(target=poll)
+        th.start()
+        time.sleep(0.3)
+        assert _put(a, "world", "polled", 2.0).status_code == 200  # a write on the other
+        th.join(timeout=40)
+        r = answer["r"]
+        assert r.status_code == 200 and r.headers["etag"] != tag
+        assert r.headers["etag"] == a.get("/transforms").headers["etag"]
+
+
 # ----------------------------------------------------------------------------- concurrency
 RIG = [("rig", f"rig/r{j}") for j in range(4)]
 

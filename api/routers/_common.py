@@ -37,8 +37,13 @@ def json_response(content, status_code: int = 200) -> Response:
 
 
 def version_etag(request: Request, graph) -> str:
-    """A weak ETag naming the graph's state: this service run and its version (read it
-    before the answer is built, so that a write meanwhile only makes the tag older)."""
+    """A weak ETag naming the graph's state: this service run and its version, or, on a
+    shared store, the store's epoch and version (the same on every replica, so a long
+    poll through a balancer holds). Read it before the answer is built, so that a write
+    meanwhile only makes the tag older."""
+    position = graph.journal_position
+    if position is not None:
+        return f'W/"{graph.journal.epoch}-{position}"'
     return f'W/"{request.app.state.streams.hub.epoch}-{graph.version}"'
 
 
