@@ -293,7 +293,9 @@ class RedisStore:
             ok, version = self._script(keys=self._write_keys, args=args)
         except self._redis_mod.RedisError as exc:
             raise StoreError(f"could not write to Redis store {self.location}: {exc}; the "
-                             "write was not acknowledged", path=self.location) from None
+                             "write was not acknowledged (if Redis ran it before the "
+                             "connection went, the replicas will show it: read before "
+                             "writing it again)", path=self.location) from None
         if ok == -1:
             raise StoreError(f"Redis store {self.location}: the stream {self.keys['stream']} "
                              f"holds entries past version {version} (its keys were changed "
