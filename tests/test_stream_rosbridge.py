@@ -233,6 +233,13 @@ def test_a_rosbridge_client_subscribed_to_joint_states_gets_the_robots_joints(tm
                     "position": [-0.5]})
                 msg = got.get(timeout=20)
             assert msg["position"] == [-0.5] and msg["header"]["stamp"]["sec"] == 8
+            with open_ws(url, "/rosbridge") as ws:  # a late sample changes the past only
+                for stamp, q in ((6, 0.75), (9, 0.125)):
+                    send(ws, op="publish", topic="/joint_states", msg={
+                        "header": {"stamp": {"sec": stamp, "nanosec": 0}},
+                        "name": ["elbow"], "position": [q]})
+                msg = got.get(timeout=20)
+            assert msg["position"] == [0.125] and msg["header"]["stamp"]["sec"] == 9
             listener.unsubscribe()
         finally:
             ros.close()

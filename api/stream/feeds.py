@@ -58,15 +58,15 @@ class Feed:
 
 
 class JointFeed(Feed):
-    """``/joint_states``: one ``sensor_msgs/JointState`` per robot that moved since the
-    last one sent (at most one per ``throttle_rate``), with every moving joint's current
-    position and the newest stamp of its joint edges (exact nanoseconds); ``velocity``
-    and ``effort`` empty (the graph keeps positions only)."""
+    """``/joint_states``: one ``sensor_msgs/JointState`` per robot whose joints have a
+    newer sample than the last one sent (at most one per ``throttle_rate``), with every
+    moving joint's current position and the newest stamp of its joint edges (exact
+    nanoseconds); ``velocity`` and ``effort`` empty (the graph keeps positions only)."""
 
     def __init__(self, conn, topic: str, throttle_ms: float):
         super().__init__(conn, topic, throttle_ms)
-        self.touched: dict[tuple[str, str], int] = {}  # edge -> newest sample (ns)
-        self.moved: dict[str, int] = {}  # robot -> newest joint stamp (ns)
+        self.touched: set[tuple[str, str]] = set()  # edges with a new sample
+        self.sent: dict[str, int] = {}  # robot -> stamp of the last JointState sent (ns)
         self.everything = False  # fell behind: every robot's joints
 
     def pull(self, limit: int) -> list[str]:
@@ -78,37 +78,39 @@ class JointFeed(Feed):
             self.cursor, self.everything = hub.seq, True
         elif entries:
             self.cursor = entries[-1].seq
-            for e in entries:
-                c = e.change
-                if isinstance(c, SetEdge) and c.stamp_ns is not None:
-                    self.touched[(c.parent, c.child)] = int(c.stamp_ns)
-        if not (self.touched or self.moved or self.everything):
+            self.touched.update((e.change.parent, e.change.child) for e in entries
+                                if isinstance(e.change, SetEdge)
+                                and e.change.stamp_ns is not None)
+        before = self.last_sent
+        if not (self.touched or self.everything) or not self.send_now():
             return []
         infos = robots_now(graph)
         if infos is None:  # a commit holds the robots: look again in a moment
+            self.last_sent = before  # (nothing went)
             asyncio.get_running_loop().call_later(0.002, self.conn.outbox.poke)
-            return []
-        for info in infos:
-            for j in info.joints:
-                ns = self.touched.get((j.parent, j.child))
-                if ns is None and self.everything and j.stamp is not None:
-                    ns = _newest_ns(graph, j)
-                if ns is not None and j.position is not None:
-                    self.moved[info.name] = max(ns, self.moved.get(info.name, ns))
-        self.touched.clear()
-        self.everything = False
-        if not self.moved or not self.send_now():
             return []
         out = []
         for info in infos:
-            if info.name in self.moved:
-                moving = [j for j in info.joints if j.position is not None]
-                out.append(dumps({"op": "publish", "topic": self.topic, "msg": {
-                    "header": {"stamp": ros_time(self.moved[info.name]), "frame_id": ""},
-                    "name": [j.name for j in moving],
-                    "position": [float(j.position) for j in moving],
-                    "velocity": [], "effort": []}}))
-        self.moved.clear()
+            moving = [j for j in info.joints if j.position is not None]
+            if not self.everything and not any((j.parent, j.child) in self.touched
+                                               for j in moving):
+                continue
+            # the robot's state is its joints' newest samples: a late sample (older than
+            # the newest) changes the past, not the joint state, and sends nothing
+            newest = max((ns for j in moving if (ns := _newest_ns(graph, j)) is not None),
+                         default=None)
+            if newest is None or newest <= self.sent.get(info.name, -1):
+                continue
+            self.sent[info.name] = newest
+            out.append(dumps({"op": "publish", "topic": self.topic, "msg": {
+                "header": {"stamp": ros_time(newest), "frame_id": ""},
+                "name": [j.name for j in moving],
+                "position": [float(j.position) for j in moving],
+                "velocity": [], "effort": []}}))
+        self.touched.clear()
+        self.everything = False
+        if not out:
+            self.last_sent = before  # nothing went: the throttle is not spent
         return out
 
 
