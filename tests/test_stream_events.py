@@ -75,6 +75,17 @@ def test_change_events_carry_ids_and_resume_from_last_event_id(tmp_path):
         with c.stream("GET", f"{url}/events", params={"changes": 1, "since": 0}) as r:
             ev = next(events(r.iter_lines()))
         assert ev["event"] == "resync_required" and ev["data"]["seq"] == 6
+        epoch = got[0]["data"]["epoch"]
+        assert epoch and ev["data"]["epoch"] == epoch
+        # an id of another server run (its numbering started again) cannot resume here
+        with c.stream("GET", f"{url}/events", params={"changes": 1, "epoch": "0" * 16},
+                      headers={"Last-Event-ID": "5"}) as r:
+            ev = next(events(r.iter_lines()))
+        assert ev["event"] == "resync_required" and ev["data"]["seq"] == 6
+        with c.stream("GET", f"{url}/events", params={"changes": 1, "epoch": epoch},
+                      headers={"Last-Event-ID": "5"}) as r:
+            ev = next(events(r.iter_lines()))
+        assert ev["event"] == "change" and ev["id"] == "6"
 
 
 def test_bad_event_queries_are_errors(url):

@@ -3,10 +3,12 @@
 * ``?target=&source=[&max_rate_hz=&min_translation=&min_rotation_deg=]``: the
   ``GET /lookup`` answer as ``event: lookup`` whenever it changes (and once at once), or
   ``event: error`` with the REST error object until the pair resolves;
-* ``?changes=1[&since=]``: the change feed, one ``event: change`` per record with an
-  ``id:`` line (its sequence number); a reconnecting ``EventSource`` sends the last one
-  back as ``Last-Event-ID``, which resumes like ``since``. Records gone from the window:
-  ``event: resync_required`` with the current sequence number first.
+* ``?changes=1[&since=&epoch=]``: the change feed, one ``event: change`` per record with
+  an ``id:`` line (its sequence number) and the server run's ``epoch`` in its data; a
+  reconnecting ``EventSource`` sends the last id back as ``Last-Event-ID``, which resumes
+  like ``since``. Records gone from the window, or an ``epoch`` of another server run
+  (sequence numbers start again with each run): ``event: resync_required`` with the
+  current sequence number first.
 
 A comment line (``: ping``) every ``ws_ping_interval`` seconds keeps proxies open and
 finds clients that left. At the server's shutdown every stream ends (an ``EventSource``
@@ -71,11 +73,13 @@ async def _lookup_events(request: Request, streams, sub: LookupSub, slot: list,
         streams.board.remove(sub)
 
 
-async def _change_events(request: Request, streams, since: int | None, ping: float):
+async def _change_events(request: Request, streams, since: int | None, epoch: str | None,
+                         ping: float):
     hub = streams.hub
     cursor = hub.seq
     if since is not None:
-        if since > hub.seq or hub.entries_after(since, 1) is None:
+        if (epoch is not None and epoch != hub.epoch) or since > hub.seq \
+                or hub.entries_after(since, 1) is None:
             yield _event("resync_required", json.dumps({"seq": hub.seq, "epoch": hub.epoch}))
         else:
             cursor = since
@@ -93,7 +97,8 @@ async def _change_events(request: Request, streams, since: int | None, ping: flo
             if entries:
                 cursor = entries[-1].seq
                 yield "".join(_event("change", f'{{"seq":{e.seq},"version":{e.version},'
-                                     f'"change":{e.text}}}', e.seq) for e in entries)
+                                     f'"epoch":"{hub.epoch}","change":{e.text}}}', e.seq)
+                              for e in entries)
                 continue
             ready.clear()
             try:
@@ -149,7 +154,8 @@ async def events(request: Request) -> StreamingResponse:
             raise InvalidInputError("give either changes=1 or target and source, not both",
                                     field="changes")
         since = _since(_int_param(request, "since"), request.headers.get("last-event-id"))
-        gen = _change_events(request, streams, since, ping)
+        epoch = request.query_params.get("epoch") or None
+        gen = _change_events(request, streams, since, epoch, ping)
     else:
         if target is None or source is None:
             raise InvalidInputError("give target and source (a lookup), or changes=1",
