@@ -274,3 +274,22 @@ def test_store_check_reads_a_redis_store_and_creates_nothing(server, url):
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=60, cwd=REPO)
     assert out.returncode == 0, out.stderr
     assert "ok (2 frames, 1 edges, 0 robots, version 1)" in out.stdout
+
+
+def test_a_replica_applies_replicated_writes_while_its_robots_are_busy(attached):
+    """A local joint-state write holds the robots' lock, and on a conflict waits for its
+    own follower to catch up: the follower must not wait for that lock (it did, and the
+    write hung 100 s, its replica serving stale state meanwhile)."""
+    from framegraph.robots import _registry
+
+    a, _ = attached()
+    b, _ = attached()
+    a.add_frame("world")
+    add_robot(a, urdf_path("ur5_robot.urdf"), prefix="a/", parent="world")
+    wait_until(lambda: [r.name for r in robots(b)] == ["a/ur5"])
+    with _registry(b).lock:  # as a joint-state write on B does
+        set_joint_positions(a, "a/ur5", {"a/elbow_joint": 0.5}, stamp=2.0)
+        a.set_transform("world", "elsewhere", T(1))
+        wait_until(lambda: "elsewhere" in b)  # B's follower went on
+    pan = lambda: robot(b, "a/ur5").joint("a/elbow_joint")  # noqa: E731
+    wait_until(lambda: pan().stamp == 2.0 and abs(pan().position - 0.5) < 1e-12)

@@ -222,6 +222,10 @@ def test_a_long_poll_holds_whichever_replica_answers_it(tmp_path, redis_server):
         converge(rs.clients)
         tags = {c.get("/transforms").headers["etag"] for c in (a, b)}
         assert len(tags) == 1
+        rs.kill(1)
+        rs.start(1)  # a replica just started (nothing written since) has it too
+        b = rs.clients[1]
+        assert b.get("/transforms").headers["etag"] in tags
         tag = tags.pop()
         t = time.monotonic()
         r = b.get("/transforms", params={"wait": 1.0}, headers={"If-None-Match": tag})

@@ -204,14 +204,14 @@ async def post_robot(request: Request, graph: Graph,
 
 @router.get("/robots", response_model=RobotsOut, dependencies=[Depends(require_read)],
             summary="Every robot: links, joints, current positions")
-async def list_robots(graph: Graph):
+def list_robots(graph: Graph):  # (in the thread pool: a joint-state write holds the robots)
     return json_response({"robots": [robot_to_wire(r) for r in lib.robots(graph)]})
 
 
 @router.get("/robots/{name:path}", response_model=RobotOut,
             dependencies=[Depends(require_read)],
             summary="One robot: links, joints with type, axis, limits, current position")
-async def get_robot(name: str, graph: Graph):
+def get_robot(name: str, graph: Graph):  # (in the thread pool, as list_robots)
     return json_response(robot_to_wire(lib.robot(graph, name)))
 
 

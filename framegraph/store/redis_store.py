@@ -415,6 +415,7 @@ class RedisStore:
         self.epoch = epoch
         self.graph = graph
         graph.journal = self
+        graph.journal_position = self._applied  # (the ETag of the snapshot's state)
         self.follower = Follower(self, graph)
         self.follower.start()
 
