@@ -250,6 +250,10 @@ def test_a_robot_added_on_one_replica_moves_on_the_others(attached, url):
     ("/abc", "must be a number"),
     ("/0?db=1", "not as ?db="),
     ("/0?maxlen=0", "maxlen must be a positive integer"),
+    ("/0?foo=", "unknown option(s) foo"),
+    ("/0?prefix=", "prefix is empty"),
+    ("/0?prefix=a&prefix=b", "option prefix is given twice"),
+    ("/0?ssl_cert_reqs=none", "ssl_cert_reqs is a TLS option; TLS is rediss://"),
 ])
 def test_a_store_url_redis_py_would_misread_is_refused_by_name(server, query, says):
     base = server.url.rsplit("/", 1)[0]  # redis://127.0.0.1:port

@@ -81,7 +81,18 @@ def _check_url(parts, query: dict, url: str) -> None:
     if "db" in query:
         raise StoreError(f"store {where}: give the database in the path "
                          "(redis://host:port/1), not as ?db=", path=where)
-    unknown = sorted(set(query) - set(_PASSED_OPTIONS))
+    twice = sorted(k for k, v in query.items() if len(v) > 1)
+    if twice:
+        raise StoreError(f"store {where}: option {twice[0]} is given twice", path=where,
+                         option=twice[0])
+    if query.get("prefix") == [""] or query.get("maxlen") == [""]:
+        empty = "prefix" if query.get("prefix") == [""] else "maxlen"
+        raise StoreError(f"store {where}: {empty} is empty", path=where, option=empty)
+    tls = sorted(k for k in query if k.startswith("ssl_"))
+    if tls and parts.scheme != "rediss":
+        raise StoreError(f"store {where}: {tls[0]} is a TLS option; TLS is rediss://",
+                         path=where, option=tls[0])
+    unknown = sorted(set(query) - set(_PASSED_OPTIONS) - {"prefix", "maxlen"})
     if unknown:
         raise StoreError(f"store {where}: unknown option(s) {', '.join(unknown)}; a Redis "
                          f"store URL takes prefix, maxlen and {', '.join(_PASSED_OPTIONS)}",
@@ -161,6 +172,7 @@ class RedisStore:
         self._redis_mod = redis
         parts = urllib.parse.urlsplit(url)
         query = urllib.parse.parse_qs(parts.query, keep_blank_values=True)
+        _check_url(parts, query, url)
         self.prefix = query.pop("prefix", ["framegraph"])[-1]
         try:
             self.maxlen = int(query.pop("maxlen", [str(DEFAULT_MAXLEN)])[-1])
@@ -169,7 +181,6 @@ class RedisStore:
         except ValueError:
             raise StoreError(f"store {_redacted(url)}: maxlen must be a positive integer",
                              path=_redacted(url)) from None
-        _check_url(parts, query, url)
         rest = urllib.parse.urlencode(query, doseq=True)
         self.url = urllib.parse.urlunsplit(parts._replace(query=rest))
         self.location = _redacted(url)  # for messages (and /health): never the password
