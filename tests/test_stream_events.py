@@ -108,7 +108,8 @@ def test_events_need_the_read_token_when_set(tmp_path):
 
 def test_event_streams_end_when_the_server_stops(tmp_path):
     """uvicorn waits for open responses before it stops: an endless event stream held a
-    SIGTERM'd server until its client went away."""
+    SIGTERM'd server until its client went away, and a long poll until its wait ran out."""
+    import threading
     import time
 
     with server_process(tmp_path) as (proc, url):
@@ -119,8 +120,25 @@ def test_event_streams_end_when_the_server_stops(tmp_path):
             feed_lines, pose_lines = feed.iter_lines(), pose.iter_lines()
             assert next(events(feed_lines))["event"] == "change"
             assert next(events(pose_lines))["event"] == "lookup"
+            waits = {}
+
+            def long_poll(name, path, params, headers=None):
+                waits[name] = httpx.get(f"{url}{path}", params=params, headers=headers,
+                                        timeout=60)
+
+            tag = httpx.get(f"{url}/transforms").headers["etag"]
+            polls = [threading.Thread(target=long_poll, args=a) for a in (
+                ("lookup", "/lookup", {"target": "world", "source": "nowhere", "wait": 25}),
+                ("edges", "/transforms", {"wait": 25}, {"If-None-Match": tag}))]
+            for th in polls:
+                th.start()
+            time.sleep(0.5)  # (waiting by now; if not, they answer at once all the same)
             t = time.monotonic()
             proc.terminate()
+            for th in polls:
+                th.join(40)
+            assert waits["lookup"].status_code == 404  # the answer of that moment
+            assert waits["edges"].status_code == 304  # unchanged, said at once
             assert proc.wait(30) in (0, -15)  # uvicorn re-raises the signal once it stopped
             assert time.monotonic() - t < 20  # (a bound, not a timing: it waited forever)
             list(feed_lines)  # both streams ended: these return

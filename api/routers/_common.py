@@ -68,16 +68,19 @@ async def version_after(request: Request, graph, etag: str, wait: float) -> str:
     """The graph's ETag once it differs from ``etag``, or after ``wait`` seconds.
 
     Waits on an asyncio event set from the graph's change listener (no worker thread held):
-    a conditional read with ``wait`` is a long poll that answers as soon as a write lands.
+    a conditional read with ``wait`` is a long poll that answers as soon as a write lands
+    (or the server starts to shut down).
     """
     loop = asyncio.get_running_loop()
     changed = asyncio.Event()
     unsubscribe = graph.subscribe(lambda _v: loop.call_soon_threadsafe(changed.set))
     deadline = loop.time() + wait
+    streams = request.app.state.streams
+    unwake = streams.on_close(changed.set)  # the server stops: answer now
     try:
         while (now := version_etag(request, graph)) == etag:
             remaining = deadline - loop.time()
-            if remaining <= 0:
+            if remaining <= 0 or streams.closing:
                 break
             changed.clear()
             try:
@@ -86,6 +89,7 @@ async def version_after(request: Request, graph, etag: str, wait: float) -> str:
                 break
         return version_etag(request, graph) if now == etag else now
     finally:
+        unwake()
         unsubscribe()
 
 

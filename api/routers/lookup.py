@@ -48,7 +48,8 @@ async def _wait_for(graph, wait: float, attempt, frames: tuple = (), app=None):
     Waits on an asyncio event set from the graph's change listener: no worker thread is
     held while waiting. While one of ``frames`` is still missing a change is not a reason
     to try again (a failed lookup of a missing frame computes name suggestions): the
-    next try waits until they all exist, or for the last one at the deadline.
+    next try waits until they all exist, or for the last one at the deadline. When the
+    server starts to shut down, the wait ends with the answer of that moment.
     """
     try:
         return attempt()
@@ -61,9 +62,13 @@ async def _wait_for(graph, wait: float, attempt, frames: tuple = (), app=None):
     deadline = _time.monotonic() + wait
     counted = subscription(app, "lookup_wait")  # framegraph_subscriptions while waiting
     counted.__enter__()
+    streams = getattr(getattr(app, "state", None), "streams", None)
+    unwake = streams.on_close(changed.set) if streams is not None else (lambda: None)
     try:
         while True:
             changed.clear()
+            if streams is not None and streams.closing:  # the server stops: answer now
+                return attempt()
             if all(f in graph for f in frames):
                 try:
                     return attempt()
@@ -77,6 +82,7 @@ async def _wait_for(graph, wait: float, attempt, frames: tuple = (), app=None):
             except TimeoutError:
                 return attempt()
     finally:
+        unwake()
         unsubscribe()
         counted.__exit__(None, None, None)
 
