@@ -73,7 +73,8 @@ def parse_message(text: str | None, ops: tuple[str, ...] = OPS) -> dict:
         raise InvalidInputError("a message is a JSON object with an 'op'", field="message")
     if not isinstance(msg.get("op"), str):
         msg_id = msg.get("id")
-        raise OpMissingError(f"a message needs 'op', one of {', '.join(ops)}",
+        got = "" if "op" not in msg else f"; got {type(msg['op']).__name__} {msg['op']!r:.40}"
+        raise OpMissingError(f"a message needs 'op', a string: one of {', '.join(ops)}{got}",
                              msg_id if isinstance(msg_id, (str, int, float)) else None)
     return msg
 
