@@ -52,6 +52,7 @@ import numpy as np
 
 from . import _kinematics
 from ._apply import add_joint_samples, add_samples, write_joint_state
+from ._model_lock import ModelLock
 from ._robot_model import LIMIT_TOLERANCE, JointInfo, RobotInfo, RobotModel
 from .changes import AddRobot, RemoveFrame, RemoveRobot, RobotJointHints
 from .errors import (
@@ -78,7 +79,7 @@ _CREATE = threading.Lock()
 
 class _Registry:
     def __init__(self):
-        self.lock = threading.RLock()
+        self.lock = ModelLock()
         self.models: dict[str, RobotModel] = {}
         self.joints: dict[str, RobotModel] = {}  # prefixed joint name -> its robot
 
@@ -474,7 +475,13 @@ def read_joint(graph, model: RobotModel, i: int) -> None:
         model.stamps[i] = e.last_stamp
 
 
-def restore(graph, changes) -> None:
+def present(graph, model: RobotModel) -> bool:
+    """Whether ``model``'s links are in ``graph`` (its root alone for a one-link robot)."""
+    links = [f for f in model.frame.values() if f != model.root] or [model.root]
+    return any(f in graph for f in links)
+
+
+def restore(graph, changes, *, replicated: bool = False) -> None:
     """Rebuild the robot models of ``AddRobot`` / ``RemoveRobot`` / ``RobotJointHints``
     records (from a store or a replica) whose frames and edges ``graph`` already holds;
     joint positions are read back from the newest sample of each joint edge (an angle:
@@ -492,6 +499,8 @@ def restore(graph, changes) -> None:
                 except InvalidURDFError as exc:
                     raise StoreError(f"robot {c.name!r} in the store has an unreadable URDF: "
                                      f"{exc.message}", robot=c.name) from None
+                if replicated and not present(graph, model):
+                    continue  # removed by a newer write this replica applied already
                 near = {**(c.initial or {}), **(c.hints or {})}
                 for i, j in enumerate(model.moving):
                     model.hints[i] = model.positions[i] = near.get(j.name, 0.0)

@@ -297,3 +297,34 @@ def test_a_replica_applies_replicated_writes_while_its_robots_are_busy(attached)
         wait_until(lambda: "elsewhere" in b)  # B's follower went on
     pan = lambda: robot(b, "a/ur5").joint("a/elbow_joint")  # noqa: E731
     wait_until(lambda: pan().stamp == 2.0 and abs(pan().position - 0.5) < 1e-12)
+
+
+def test_the_robots_lock_applies_what_was_queued_while_it_was_held_in_order():
+    """framegraph._model_lock.ModelLock: the follower queues and tries the lock; a holder
+    applies what came meanwhile as it lets go (nothing is left behind, nothing reordered)."""
+    from framegraph._model_lock import ModelLock
+
+    lock, done = ModelLock(), []
+    lock.drain = done.append
+    held = threading.Event()
+    go = threading.Event()
+
+    def holder():
+        with lock:
+            held.set()
+            go.wait(10)
+
+    t = threading.Thread(target=holder)
+    t.start()
+    held.wait(10)
+    for k in range(3):  # as replicated() does while a write holds the lock
+        lock.pending.append(k)
+        assert not lock.acquire(blocking=False)
+    assert done == []
+    go.set()
+    t.join(10)
+    assert done == [0, 1, 2] and not lock.pending
+    lock.pending.append(3)
+    assert lock.acquire(blocking=False)  # a free lock applies at once
+    assert done == [0, 1, 2, 3]
+    lock.release()

@@ -38,7 +38,9 @@ def _event(event: str, data: str, event_id: int | None = None) -> str:
 
 
 def _since(since: int | None, last_event_id: str | None) -> int | None:
-    if since is None and last_event_id:
+    """Where a change feed resumes: ``Last-Event-ID`` (an ``EventSource`` reconnecting
+    sends the last id it got, with the URL it was opened with), else ``since``."""
+    if last_event_id:
         try:
             since = int(last_event_id)
         except ValueError:

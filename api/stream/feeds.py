@@ -58,15 +58,16 @@ class Feed:
 
 
 class JointFeed(Feed):
-    """``/joint_states``: one ``sensor_msgs/JointState`` per robot whose joints have a
-    newer sample than the last one sent (at most one per ``throttle_rate``), with every
-    moving joint's current position and the newest stamp of its joint edges (exact
-    nanoseconds); ``velocity`` and ``effort`` empty (the graph keeps positions only)."""
+    """``/joint_states``: one ``sensor_msgs/JointState`` per robot one of whose joints has
+    another newest sample than when it was last sent (at most one per ``throttle_rate``),
+    with every moving joint's current position and the newest stamp of its joint edges
+    (exact nanoseconds); ``velocity`` and ``effort`` empty (the graph keeps positions
+    only)."""
 
     def __init__(self, conn, topic: str, throttle_ms: float):
         super().__init__(conn, topic, throttle_ms)
         self.touched: set[tuple[str, str]] = set()  # edges with a new sample
-        self.sent: dict[str, int] = {}  # robot -> stamp of the last JointState sent (ns)
+        self.sent: dict[str, int | None] = {}  # joint -> its newest stamp (ns) last sent
         self.everything = False  # fell behind: every robot's joints
 
     def pull(self, limit: int) -> list[str]:
@@ -95,15 +96,16 @@ class JointFeed(Feed):
             if not self.everything and not any((j.parent, j.child) in self.touched
                                                for j in moving):
                 continue
-            # the robot's state is its joints' newest samples: a late sample (older than
-            # the newest) changes the past, not the joint state, and sends nothing
-            newest = max((ns for j in moving if (ns := _newest_ns(graph, j)) is not None),
-                         default=None)
-            if newest is None or newest <= self.sent.get(info.name, -1):
+            # the robot's state is its joints' newest samples: it is sent when one of
+            # them changed (moved on, or went back: a clear, a replay); a late sample
+            # (older than its joint's newest) changes the past only, and sends nothing
+            newest = {j.name: _newest_ns(graph, j) for j in moving}
+            if all(self.sent.get(n, -1) == ns for n, ns in newest.items()):
                 continue
-            self.sent[info.name] = newest
+            self.sent.update(newest)
+            stamp = max((ns for ns in newest.values() if ns is not None), default=0)
             out.append(dumps({"op": "publish", "topic": self.topic, "msg": {
-                "header": {"stamp": ros_time(newest), "frame_id": ""},
+                "header": {"stamp": ros_time(stamp), "frame_id": ""},
                 "name": [j.name for j in moving],
                 "position": [float(j.position) for j in moving],
                 "velocity": [], "effort": []}}))

@@ -165,8 +165,9 @@ class Follower(threading.Thread):
         self.store._set_applied(-1)  # every local write conflicts until the snapshot is in
         while not self._stopping.is_set():
             version, records, epoch, token = self.store.snapshot()
-            if self.graph.apply_replicated(records, replace=True, gate=lambda v=version, t=token:
-                                           self.store._gate_snapshot(v, t)):
+            if self.graph.apply_replicated(records, replace=True,
+                                           gate=lambda v=version, t=token, e=epoch:
+                                           self.store._gate_snapshot(v, t, e)):
                 break  # (else a local write landed after the snapshot: take another)
         self.store.epoch = epoch
         self.resyncs += 1

@@ -73,9 +73,9 @@ _PASSED_OPTIONS = ("client_name", "ssl_cert_reqs", "ssl_ca_certs", "ssl_ca_path"
 
 def _check_url(parts, query: dict, url: str) -> None:
     """Refuse what redis-py would misread or silently ignore in a store URL."""
-    where = _redacted(url)
+    where = _redacted(url).split("?", 1)[0]  # (an option's value may be a secret)
     db = parts.path.strip("/")
-    if db and not db.isdigit():
+    if db and not (db.isascii() and db.isdigit()):
         raise StoreError(f"store {where}: the database in the path must be a number "
                          f"(redis://host:port/0); got {db!r}", path=where)
     if "db" in query:
@@ -334,11 +334,14 @@ class RedisStore:
         self._set_applied(version, token)
         return True
 
-    def _gate_snapshot(self, version: int, token: str) -> bool:
+    def _gate_snapshot(self, version: int, token: str, epoch: str | None = None) -> bool:
         """Under the graph's write lock: whether a snapshot of ``version`` is not older
-        than a write this replica committed meanwhile; if so, it counts as applied."""
+        than a write this replica committed meanwhile; if so, it counts as applied (and
+        its ``epoch`` is the store's from now: the ETag taken with it names both)."""
         if self._applied is not None and self._applied > version:
             return False
+        if epoch is not None:
+            self.epoch = epoch
         self._set_applied(version, token)
         return True
 
