@@ -103,11 +103,8 @@ class AsyncStream(_Base):
                     self._fail(_unavailable(self.url, "closed"))
                     return
                 continue
-            try:
-                msg = json.loads(text)
-            except ValueError:
-                continue  # not JSON: nothing it could be the reply of
-            reply = self._route(msg) if isinstance(msg, dict) else None
+            msg = self._message(text)
+            reply = self._route(msg) if msg is not None else None
             if reply is not None:
                 self._sem.release()
                 _settle(*reply)
@@ -119,12 +116,9 @@ class AsyncStream(_Base):
             await asyncio.sleep(delay)
             if self._closed:
                 return False
-            pending, self._pending = self._pending, {}
-            for fut in pending.values():
+            for fut in self._take_unacked():
                 self._sem.release()
-                _settle(fut, ServiceUnavailableError(
-                    "the stream reconnected before this publish was acknowledged; it "
-                    "may or may not have been applied", url=self.url))
+                _settle(fut, self._unknown_fate())
             try:
                 await self._connect()
                 return True

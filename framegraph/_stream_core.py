@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import asyncio
 import itertools
+import json
 import threading
 from collections import deque
 from dataclasses import dataclass
@@ -299,6 +300,27 @@ class _Base:
             if sub is not None:
                 sub.take(msg)
         return reply
+
+    @staticmethod
+    def _message(text) -> dict | None:
+        """A received frame as a message (a JSON object), or None: nothing it could be
+        the reply of."""
+        try:
+            msg = json.loads(text)
+        except ValueError:
+            return None
+        return msg if isinstance(msg, dict) else None
+
+    def _take_unacked(self) -> list:
+        """At a reconnect: the publishes not acknowledged on the old connection (each
+        holds a window slot its caller frees), and the error their fate is."""
+        pending, self._pending = self._pending, {}
+        return list(pending.values())
+
+    def _unknown_fate(self) -> ServiceUnavailableError:
+        return ServiceUnavailableError(
+            "the stream reconnected before this publish was acknowledged; it may or may "
+            "not have been applied", url=self.url)
 
     def _fail_all(self, exc: ServiceUnavailableError) -> list:
         """The stream is gone: close every subscription's box with ``exc``; the

@@ -428,16 +428,18 @@ def _transforms(matrices) -> list[Transform]:
 
 def robots(graph) -> list[RobotInfo]:
     """Every robot in ``graph``, sorted by name."""
-    reg = _registry(graph)
-    with reg.lock:
-        return [reg.models[n].info() for n in sorted(reg.models)]
+    return _infos(graph, blocking=True)
 
 
 def robots_now(graph) -> list[RobotInfo] | None:
     """:func:`robots`, or None while a write holds the robots (an event loop must not
     wait for a commit)."""
+    return _infos(graph, blocking=False)
+
+
+def _infos(graph, blocking: bool) -> list[RobotInfo] | None:
     reg = _registry(graph)
-    if not reg.lock.acquire(blocking=False):
+    if not reg.lock.acquire(blocking):
         return None
     try:
         return [reg.models[n].info() for n in sorted(reg.models)]

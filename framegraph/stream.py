@@ -136,11 +136,8 @@ class Stream(_Base):
                     self._fail(_unavailable(self.url, "closed"))
                     return
                 continue
-            try:
-                msg = json.loads(text)
-            except ValueError:
-                continue  # not JSON: nothing it could be the reply of
-            if not isinstance(msg, dict):
+            msg = self._message(text)
+            if msg is None:
                 continue
             with self._lock:
                 reply = self._route(msg)
@@ -155,13 +152,11 @@ class Stream(_Base):
             time.sleep(delay)
             if self._closed:
                 return False
-            with self._lock:  # unacked: unknown fate; say so
-                pending, self._pending = self._pending, {}
-            for fut in pending.values():
+            with self._lock:
+                unacked = self._take_unacked()
+            for fut in unacked:
                 self._window.release()
-                _settle(fut, ServiceUnavailableError(
-                    "the stream reconnected before this publish was acknowledged; it "
-                    "may or may not have been applied", url=self.url))
+                _settle(fut, self._unknown_fate())
             try:
                 self._connect()
                 return True

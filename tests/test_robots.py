@@ -26,7 +26,6 @@ from framegraph.errors import (
 from framegraph.robots import (
     add_robot,
     remove_robot,
-    restore,
     robot,
     robots,
     set_joint_positions,
@@ -326,41 +325,7 @@ def test_remove_robot_removes_its_frames_and_edges():
 
 
 # ----------------------------------------------------------------------------- the store
-def test_robots_survive_a_restart_through_the_store(tmp_path):
-    path = tmp_path / "fg.db"
-    store = SQLiteStore(str(path))
-    g = FrameGraph(journal=store)
-    g.add_frame("world")
-    add_robot(g, urdf_path("ur5_robot.urdf"), prefix="a/", parent="world",
-              transform=Transform.from_translation([1, 0, 0]))
-    add_robot(g, SMALL_URDF)
-    add_robot(g, urdf_path("panda.urdf"))
-    remove_robot(g, "panda")
-    q = {"a/shoulder_pan_joint": 4.0, "a/elbow_joint": -2.5, "a/wrist_3_joint": 0.25}
-    set_joint_positions(g, "a/ur5", q, stamp=20.0)
-    expected = g.lookup("world", "a/ee_link").matrix
-    store.close()
-
-    store = SQLiteStore(str(path))
-    changes = store.load()
-    g2 = FrameGraph(journal=store)
-    g2.apply_changes(changes)
-    restore(g2, changes)
-    assert [r.name for r in robots(g2)] == ["a/ur5", "two_link"]
-    r = robot(g2, "a/ur5")
-    assert (r.parent, r.prefix, r.root) == ("world", "a/", "a/world")
-    for name, value in q.items():  # read back from the stored joint edges
-        assert r.joint(name).position == pytest.approx(value, abs=1e-12)
-        assert r.joint(name).stamp == 20.0
-    np.testing.assert_allclose(g2.lookup("world", "a/ee_link").matrix, expected, atol=1e-12)
-    set_joint_positions(g2, "a/ur5", {"a/elbow_joint": 0.0}, stamp=21.0)
-    remove_robot(g2, "two_link")
-    store.close()
-    store = SQLiteStore(str(path))
-    assert [c.name for c in store.load() if type(c).__name__ == "AddRobot"] == ["a/ur5"]
-    store.close()
-
-
+# (robots through a restart, on every store: tests/test_store.py)
 def test_a_store_of_schema_1_without_a_robots_table_still_loads(tmp_path):
     import sqlite3
 

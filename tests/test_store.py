@@ -269,6 +269,7 @@ def test_robots_survive_a_restart_through_every_store(make_store):
     q = {"a/shoulder_pan_joint": 4.0, "a/elbow_joint": -2.5, "a/wrist_3_joint": 0.25}
     set_joint_positions(g, "a/ur5", q, stamp=20.0)
     expected = g.lookup("world", "a/ee_link").matrix
+    store.close()  # a restart
 
     store2 = make_store()
     changes = store2.load()
@@ -282,8 +283,10 @@ def test_robots_survive_a_restart_through_every_store(make_store):
         assert r.joint(name).position == pytest.approx(value, abs=1e-12)
         assert r.joint(name).stamp == 20.0
     np.testing.assert_allclose(g2.lookup("world", "a/ee_link").matrix, expected, atol=1e-12)
+    set_joint_positions(g2, "a/ur5", {"a/elbow_joint": 0.0}, stamp=21.0)
     remove_robot(g2, "two_link")
     add_robot(g2, SMALL_URDF)  # added again: last in the order
     remove_robot(g2, "two_link")
+    store2.close()
     assert [c.name for c in make_store().load() if type(c).__name__ == "AddRobot"] == \
         ["a/ur5"]

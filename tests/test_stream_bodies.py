@@ -51,7 +51,12 @@ def edge(q, t=None, stamp=None, parent="world", child="tool") -> dict:
 def test_plain_bodies_give_the_items_of_the_pydantic_path(q, t, stamp, batch):
     q = np.array(q)
     q = q / np.linalg.norm(q) if np.linalg.norm(q) > 1e-3 else np.array([0, 0, 0, 1.0])
-    one = edge([float(v) for v in q], t, stamp)
+    plain_as_pydantic(edge([float(v) for v in q], t, stamp), batch)
+
+
+def plain_as_pydantic(one: dict, batch: bool) -> None:
+    """``one`` (alone, or in a batch after another edge) takes the plain path, and gives
+    the pydantic path's items."""
     body = {"transforms": [one, edge([0, 0, 0, 1], [1, 2, 3], 2, "tool", "tip")]} \
         if batch else one
     got = _plain_items(body, SETTINGS)
@@ -69,12 +74,7 @@ def test_plain_rpy_bodies_give_the_items_of_the_pydantic_path(rpy, t, stamp, bat
         one["translation"] = t
     if stamp is not None:
         one["stamp"] = stamp
-    body = {"transforms": [one, edge([0, 0, 0, 1], [1, 2, 3], 2, "tool", "tip")]} \
-        if batch else one
-    got = _plain_items(body, SETTINGS)
-    assert got is not None
-    same_items(got, slow(body))
-    same_items(publish_items(body, SETTINGS), got)
+    plain_as_pydantic(one, batch)
 
 
 def rpy_edge(rpy, **extra) -> dict:
